@@ -1,0 +1,224 @@
+"""The resolved, validated configuration of an env: one frozen dataclass, built once.
+
+``make_config(scenario="paper", **kwargs)`` starts from a named scenario (see
+:mod:`fftenv.scenarios`), applies the keyword overrides, validates every entry once and
+returns an :class:`EnvConfig`. Unknown keywords raise ``TypeError``; bad values raise
+``ValueError`` naming the parameter and the rule.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .disturbances import Disturbance, make_disturbance
+from .dynamics import RobotParams
+from .formation import formation_offsets
+from .graph import Graph, make_graph
+from .leader import LeaderParams
+from .paths import Path, make_path
+from .rewards import RewardWeights
+
+__all__ = ["EnvConfig", "make_config", "ENV_KWARGS"]
+
+ACTION_MODES = ("torque", "velocity")
+OBS_MODES = ("output", "full")
+
+
+@dataclass(frozen=True, eq=False)
+class EnvConfig:
+    """Everything that defines an env instance. Arrays are read-only."""
+
+    scenario: str
+    n_robots: int
+    robot: RobotParams
+    graph: Graph
+    path: Path
+    formation: np.ndarray  # (N, 2) offsets p_id [m], global frame
+    disturbance: Disturbance
+    leader: LeaderParams
+    init_pose: np.ndarray  # (N, 3) [x, y, theta] at t = 0
+    init_pose_noise: tuple[float, float]  # std of Gaussian noise added at reset: position [m], heading [rad]
+    init_phi: float  # phi(0); omega_s(0) = 0
+    control_dt: float  # s, agent step (zero-order hold on actions)
+    physics_dt: float  # s, RK4 step; control_dt is a multiple of it
+    max_cycles: int  # truncation after this many agent steps
+    action_mode: str  # "torque" | "velocity"
+    tau_max: tuple[float, float] | None  # N m, torque limits (tau_v, tau_omega); None: unsaturated
+    tau_ref: tuple[float, float]  # N m, normalization of the effort term (= tau_max when set)
+    velocity_limits: tuple[float, float]  # (v_max [m/s], omega_max [rad/s]) in velocity mode
+    inner_loop_gain: float  # 1/s, the velocity mode's inner loop bandwidth
+    obs_mode: str  # "output" | "full"
+    neighbour_slots: int  # K, padded neighbour slots in every observation
+    reward_weights: RewardWeights
+    arena_radius: float  # m, a robot farther than this from its slot ends the episode
+    max_speed: float  # |v| or |omega| above this is a divergence
+    render_trail: int = 200  # frames of trail drawn by the renderer
+
+    @property
+    def n_substeps(self) -> int:
+        return int(round(self.control_dt / self.physics_dt))
+
+    @property
+    def horizon(self) -> float:
+        """Simulated seconds before truncation."""
+        return self.max_cycles * self.control_dt
+
+    def to_dict(self) -> dict:
+        """A plain, JSON-friendly description (for logs and ``metrics.json``)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, np.ndarray):
+                v = v.tolist()
+            elif isinstance(v, Graph):
+                v = v.to_dict()
+            elif isinstance(v, (RobotParams, LeaderParams, RewardWeights)):
+                v = {k: getattr(v, k) for k in (x.name for x in dataclasses.fields(v)) if not k.startswith("_")}
+            elif isinstance(v, (Path, Disturbance)):
+                v = repr(v)
+            out[f.name] = v
+        return out
+
+
+#: keyword arguments accepted by the envs (and by :func:`make_config`)
+ENV_KWARGS = (
+    "n_robots", "robot", "graph", "path", "formation", "disturbance", "leader", "v_s", "init_pose",
+    "init_pose_noise", "init_phi", "control_dt", "physics_dt", "max_cycles", "action_mode", "tau_max",
+    "velocity_limits", "inner_loop_gain", "obs_mode", "neighbour_slots", "reward_weights",
+    "arena_radius", "max_speed", "render_trail", "seed_graph",
+)
+
+
+def _pos(name, value, integer=False):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a number, got {type(value).__name__}") from None
+    if not (np.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    if integer:
+        if v != int(v):
+            raise ValueError(f"{name} must be an integer, got {value!r}")
+        return int(v)
+    return v
+
+
+def _pair(name, value, allow_none=False):
+    if value is None and allow_none:
+        return None
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.size == 1:
+        arr = np.repeat(arr, 2)
+    if arr.shape != (2,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"{name} must be one or two finite values > 0, got {value!r}")
+    return (float(arr[0]), float(arr[1]))
+
+
+def default_start_poses(path: Path, offsets: np.ndarray, phi0: float, behind: float = 1.0) -> np.ndarray:
+    """Start poses ``behind`` metres behind each robot's slot along the path, heading along it."""
+    p0, t0 = path.point(phi0), path.tangent(phi0)
+    u = t0 / max(np.linalg.norm(t0), 1e-12)
+    xy = p0 + offsets - behind * u
+    return np.column_stack((xy, np.full(len(offsets), np.arctan2(u[1], u[0]))))
+
+
+def make_config(scenario="paper", **kwargs) -> EnvConfig:
+    """Resolve a scenario (name, dict or file path) and keyword overrides into an :class:`EnvConfig`."""
+    from .scenarios import load_scenario
+
+    unknown = set(kwargs) - set(ENV_KWARGS)
+    if unknown:
+        raise TypeError(f"unexpected keyword argument(s) {sorted(unknown)}; accepted: {list(ENV_KWARGS)}")
+    name, base = load_scenario(scenario)
+    spec = {**base, **kwargs}
+    n_default = int(base.get("n_robots", 4))
+    n = _pos("n_robots", spec.get("n_robots", n_default), integer=True)
+    size_changed = n != n_default
+    # For another N the scenario keeps its path and disturbance family but generates a grid
+    # formation, a chain graph and start poses behind the path's start (documented in the env).
+    if size_changed:
+        for k in ("formation", "graph", "init_pose"):
+            if k in base and k not in kwargs:
+                spec.pop(k)
+        spec.setdefault("formation", "grid")
+        spec.setdefault("graph", "chain")
+
+    robot = spec.get("robot", RobotParams())
+    if isinstance(robot, dict):
+        unknown_r = set(robot) - {"m", "I", "r", "R", "c_v", "c_omega"}
+        if unknown_r:
+            raise ValueError(f"robot: unknown parameters {sorted(unknown_r)}; known: m, I, r, R, c_v, c_omega")
+        robot = RobotParams(**robot)
+    if not isinstance(robot, RobotParams):
+        raise TypeError(f"robot: expected a dict or RobotParams, got {type(robot).__name__}")
+    robot.arrays(n)  # validates per-robot lengths
+
+    graph = make_graph(spec.get("graph", "chain"), n, rng=np.random.default_rng(spec.get("seed_graph", 0)))
+    path = make_path(spec.get("path", "paper"))
+    offsets = formation_offsets(spec.get("formation", "square"), n)
+    offsets.setflags(write=False)
+    disturbance = make_disturbance(spec.get("disturbance", "paper"))
+
+    leader = spec.get("leader", "adaptive")
+    if isinstance(leader, str):
+        leader = LeaderParams(mode=leader)
+    elif isinstance(leader, dict):
+        leader = LeaderParams(**leader)
+    if not isinstance(leader, LeaderParams):
+        raise TypeError(f"leader: expected 'fixed', 'adaptive', a dict or LeaderParams, got {type(leader).__name__}")
+    if "v_s" in spec:
+        leader = dataclasses.replace(leader, v_s=float(spec["v_s"]))
+
+    init_phi = float(spec.get("init_phi", 0.0))
+    if not np.isfinite(init_phi):
+        raise ValueError(f"init_phi must be finite, got {init_phi!r}")
+    init_pose = spec.get("init_pose")
+    if init_pose is None:
+        init_pose = default_start_poses(path, offsets, init_phi)
+    init_pose = np.array(init_pose, dtype=float)
+    if init_pose.shape != (n, 3) or not np.all(np.isfinite(init_pose)):
+        raise ValueError(f"init_pose must be a finite ({n}, 3) array of [x, y, theta], got shape {init_pose.shape}")
+    init_pose.setflags(write=False)
+    noise = np.asarray(spec.get("init_pose_noise", (0.0, 0.0)), dtype=float).reshape(-1)
+    if noise.shape != (2,) or np.any(noise < 0) or not np.all(np.isfinite(noise)):
+        raise ValueError(f"init_pose_noise must be two values >= 0 (position m, heading rad), got {noise.tolist()}")
+
+    physics_dt = _pos("physics_dt", spec.get("physics_dt", 1e-3))
+    control_dt = _pos("control_dt", spec.get("control_dt", 0.02))
+    ratio = control_dt / physics_dt
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio):
+        raise ValueError(f"control_dt must be a whole multiple of physics_dt, got {control_dt} / {physics_dt} = {ratio:.6g}")
+    max_cycles = spec.get("max_cycles")
+    max_cycles = int(round(20.0 / control_dt)) if max_cycles is None else _pos("max_cycles", max_cycles, integer=True)
+
+    action_mode = spec.get("action_mode", "torque")
+    if action_mode not in ACTION_MODES:
+        raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+    tau_max = _pair("tau_max", spec.get("tau_max", (200.0, 100.0)), allow_none=True)
+    if tau_max is None and action_mode == "velocity":
+        raise ValueError("tau_max: the velocity action mode needs torque limits (tau_max=None is for torque mode)")
+    obs_mode = spec.get("obs_mode", "output")
+    if obs_mode not in OBS_MODES:
+        raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
+    k_slots = spec.get("neighbour_slots")
+    k_slots = max(1, graph.max_in_degree) if k_slots is None else _pos("neighbour_slots", k_slots, integer=True)
+    if k_slots < graph.max_in_degree:
+        raise ValueError(f"neighbour_slots={k_slots} is less than the graph's largest in-degree {graph.max_in_degree}")
+
+    return EnvConfig(
+        scenario=name, n_robots=n, robot=robot, graph=graph, path=path, formation=offsets,
+        disturbance=disturbance, leader=leader, init_pose=init_pose,
+        init_pose_noise=(float(noise[0]), float(noise[1])), init_phi=init_phi,
+        control_dt=control_dt, physics_dt=physics_dt, max_cycles=max_cycles, action_mode=action_mode,
+        tau_max=tau_max, tau_ref=tau_max if tau_max is not None else (200.0, 100.0),
+        velocity_limits=_pair("velocity_limits", spec.get("velocity_limits", (3.0, 3.0))),
+        inner_loop_gain=_pos("inner_loop_gain", spec.get("inner_loop_gain", 20.0)),
+        obs_mode=obs_mode, neighbour_slots=k_slots,
+        reward_weights=RewardWeights.from_any(spec.get("reward_weights")),
+        arena_radius=_pos("arena_radius", spec.get("arena_radius", 50.0)),
+        max_speed=_pos("max_speed", spec.get("max_speed", 1e3)),
+        render_trail=_pos("render_trail", spec.get("render_trail", 200), integer=True),
+    )

@@ -1,0 +1,66 @@
+"""Formation offsets ``p_id`` and the distributed formation error ``e_i^p`` of (22)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["formation_offsets", "formation_error", "slot_error", "FORMATION_NAMES"]
+
+FORMATION_NAMES = ("square", "grid", "line", "wedge", "circle")
+PAPER_SQUARE = np.array([[0.0, 0.0], [-3.0, 0.0], [0.0, -3.0], [-3.0, -3.0]])  # Section 4
+
+
+def formation_offsets(spec, n_robots: int, spacing: float = 3.0) -> np.ndarray:
+    """Offsets ``p_id`` of shape ``(N, 2)`` in the global frame (as in the paper).
+
+    ``square``: the paper's square for N = 4, else the ``grid``; ``grid``: rows of
+    ceil(sqrt(N)) robots, robot 1 at the origin, the others behind (-x) and below (-y), like the
+    paper's square; ``line``: robots 1..N along -x; ``wedge``: a V behind robot 1;
+    ``circle``: a regular polygon of circumradius ``spacing`` (robot 1 at angle 0).
+    An ``(N, 2)`` array is taken as given.
+    """
+    n = int(n_robots)
+    if not (np.isfinite(spacing) and spacing > 0):
+        raise ValueError(f"formation: spacing must be > 0, got {spacing!r}")
+    if isinstance(spec, str):
+        if spec == "square" and n == 4:
+            return PAPER_SQUARE * (spacing / 3.0)
+        if spec in ("square", "grid"):
+            cols = int(np.ceil(np.sqrt(n)))
+            i = np.arange(n)
+            return -spacing * np.stack((i % cols, i // cols), axis=-1).astype(float)
+        if spec == "line":
+            return np.stack((-spacing * np.arange(n), np.zeros(n)), axis=-1)
+        if spec == "wedge":
+            i = np.arange(n)
+            rank = (i + 1) // 2
+            side = np.where(i % 2 == 1, 1.0, -1.0)
+            return np.stack((-spacing * rank, side * spacing * rank * (i > 0)), axis=-1)
+        if spec == "circle":
+            if n == 1:
+                return np.zeros((1, 2))
+            a = 2 * np.pi * np.arange(n) / n
+            return spacing * np.stack((np.cos(a) - 1.0, np.sin(a)), axis=-1)
+        raise ValueError(f"formation: unknown shape {spec!r}; choose one of {FORMATION_NAMES} or pass an (N, 2) array")
+    arr = np.asarray(spec, dtype=float)
+    if arr.shape != (n, 2):
+        raise ValueError(f"formation: offsets must have shape ({n}, 2), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("formation: offsets must be finite")
+    return arr.copy()
+
+
+def formation_error(p: np.ndarray, p_d: np.ndarray, p_r: np.ndarray, H: np.ndarray,
+                    pinning: np.ndarray) -> np.ndarray:
+    """(22) ``e_i^p = sum_j a_ij (p_i - p_j - p_ijd) + a_i0 (p_i - p_r - p_id)``, ``p_ijd = p_id - p_jd``.
+
+    With ``q = p - p_d`` this is ``e = H q - a_i0 p_r``. p: ``(B, N, 2)``, p_d: ``(N, 2)``,
+    p_r: ``(B, 2)``; returns ``(B, N, 2)``.
+    """
+    q = p - p_d
+    return H @ q - pinning[:, None] * p_r[:, None, :]
+
+
+def slot_error(p: np.ndarray, p_d: np.ndarray, p_r: np.ndarray) -> np.ndarray:
+    """``p_i - p_r - p_id``, the robot's offset from its own slot, ``(B, N, 2)``."""
+    return p - p_d - p_r[:, None, :]

@@ -1,0 +1,17 @@
+"""Small numerical helpers shared by the physics and the baseline: ``sig`` and RK4."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["sig", "wrap_angle"]
+
+
+def sig(x: np.ndarray, alpha: float) -> np.ndarray:
+    """``sig^alpha(x) = |x|^alpha sgn(x)``, elementwise (the paper's Notation section)."""
+    return np.sign(x) * np.abs(x) ** alpha
+
+
+def wrap_angle(theta: np.ndarray) -> np.ndarray:
+    """Wrap angles to ``[-pi, pi)``."""
+    return (theta + np.pi) % (2.0 * np.pi) - np.pi

@@ -1,0 +1,280 @@
+"""The PettingZoo ParallelEnv: a thin orchestrator around :class:`~fftenv.simulator.FormationSim`."""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from .config import make_config
+from .observations import OWN_FIELDS, SLOT_FIELDS, layout
+from .rewards import TERM_NAMES
+from .simulator import FormationSim
+
+__all__ = ["PathFormationEnv", "check_actions"]
+
+
+def check_actions(actions, agents, out: np.ndarray) -> np.ndarray:
+    """Validate an action dict against the live ``agents`` and write it into ``out (N, 2)``."""
+    if not isinstance(actions, dict):
+        raise TypeError(f"actions must be a dict {{agent: array of shape (2,)}}, got {type(actions).__name__}")
+    missing = [a for a in agents if a not in actions]
+    extra = [a for a in actions if a not in agents]
+    if missing or extra:
+        raise ValueError(f"actions: missing agents {missing}, unknown or finished agents {extra}; live agents: {agents}")
+    for i, a in enumerate(agents):
+        x = actions[a]
+        arr = np.asarray(x)
+        if arr.dtype.kind not in "fiu" or arr.shape != (2,):
+            raise ValueError(f"actions[{a!r}] must be a real array of shape (2,), got dtype {arr.dtype} shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"actions[{a!r}] is not finite: {arr.tolist()}")
+        out[i] = arr
+    return out
+
+
+class PathFormationEnv(ParallelEnv):
+    """
+    ## Description
+
+    N unicycle robots with torque-level dynamics and external disturbances follow a virtual
+    leader that moves along a parameterized path ``p_r(phi)``, keeping the formation offsets
+    ``p_id``, over a directed communication graph (Fan et al., *Path-Guided Finite-Time
+    Formation Control of Nonholonomic Mobile Robots Based on an Extended State Observer*,
+    Appl. Sci. 2022). Robot i follows (1)-(2):
+    ``x' = v cos(theta), y' = v sin(theta), theta' = omega,
+    m v' = f_v + (r/2) tau_v + d_v, I omega' = f_omega + r/(2R) tau_omega + d_omega``.
+    The default scenario ``"paper"`` is Section 4: 4 robots, the circle
+    ``p_r = [10 sin(phi/2), 10 cos(phi/2)]``, the square formation, a chain graph in which only
+    robot 1 hears the leader, the four disturbance functions, and the adaptive leader of (27).
+
+    ## Action Space
+
+    Per agent a ``Box(-1, 1, (2,), float32)``.
+    ``action_mode="torque"`` (default): ``(tau_v, tau_omega) = a * tau_max`` with
+    ``tau_max = (200, 100)`` N m; with ``tau_max=None`` the action is the raw torque in N m,
+    ``Box(-inf, inf)``, unsaturated (the paper's reproduction). ``action_mode="velocity"``:
+    ``(v_cmd, omega_cmd) = a * velocity_limits`` (default ``(3 m/s, 3 rad/s)``), tracked by an
+    inner loop ``tau = k (cmd - vel) / a_{1,2}`` (``k = inner_loop_gain``, on the true
+    velocities, saturated at ``tau_max``) evaluated at every physics step.
+    Out-of-range finite actions are clipped to ``[-1, 1]`` and counted in
+    ``infos[agent]["n_clipped"]``; non-finite actions, wrong shapes and wrong or missing agent
+    names raise ``ValueError``.
+
+    ## Observation Space
+
+    Per agent a ``Box(..., (D,), float32)`` with ``D = 15 + 7 K (+ 2 in "full" mode)``, where
+    ``K = neighbour_slots`` (default: the graph's largest in-degree, at least 1). Robot i sees
+    only what the graph lets it know: its own measurement, the leader's data if ``a_i0 = 1``
+    and its in-neighbours' relative poses. ``env.obs_layout`` maps every name to its slice.
+
+    | Num | Name | Observation |
+    |-----|------|-------------|
+    {own_rows}
+    | 15 + 7k + ... | nbr{k}_... | neighbour slot k = 0..K-1 (in-neighbours in increasing index, then padding): |
+    {slot_rows}
+    | D-2, D-1 | v, omega | true ``v_i, omega_i`` (only with ``obs_mode="full"``) |
+
+    In ``obs_mode="output"`` (default) the velocities are not observed, as in the paper: the
+    observer's job is left to the policy.
+
+    ## Rewards
+
+    Per robot, ``r_i = -control_dt * sum_k w_k c_k - w_failure * [fault]`` with the cost terms
+    (each also in ``infos[agent]["reward_terms"]``):
+    ``formation = ||e_i^p||`` (22); ``slot = ||p_i - p_r - p_id||``;
+    ``path_speed = |phi' - v_s| = |omega_s|`` (the leader's); ``along_speed = |t . p_i' - |dp_r/dphi| phi'|``
+    (t the unit tangent: the robot's own along-path speed error); ``effort = ||tau / tau_ref||^2``;
+    ``failure = 1`` on a fault termination. Default weights ``w = (1.0, 0.5, 1.0, 0.2, 0.01, 10.0)``
+    (``reward_weights`` overrides any of them). Multiplying by ``control_dt`` makes a return a
+    time integral, comparable between control rates.
+
+    ## Starting State
+
+    Scenario ``"paper"``: the poses of Section 4, ``v = omega = 0``, ``phi = 0``, ``omega_s = 0``.
+    Other N (or scenarios without poses): each robot 1 m behind its slot along the path's
+    tangent at ``phi(0)``, heading along it. ``init_pose_noise`` adds seeded Gaussian noise.
+
+    ## Episode End
+
+    * Termination: a robot's state stops being finite (``"non_finite_state"``; the last finite
+      state is returned), a speed exceeds ``max_speed`` (``"speed_limit"``), or a robot is
+      farther than ``arena_radius`` from its slot (``"left_arena"``); the reason is in
+      ``infos[agent]["termination_reason"]`` (``None`` otherwise). All robots end together.
+    * Truncation: after ``max_cycles`` steps (default: 20 s of simulated time, as in the paper).
+
+    ## Info
+
+    ``infos[agent]`` holds ``t``, ``state`` (true ``[x, y, theta, v, omega]``), ``disturbance``
+    (``(d_v, d_omega)``), ``sigma`` (true lumped ``(sigma_v, sigma_omega)`` of (5)-(6)), ``tau``
+    (applied torques), ``e_p`` (22), ``slot_error``, ``phi``, ``omega_s``, ``n_clipped``,
+    ``reward_terms`` and ``termination_reason``. They are for evaluation and baselines and never
+    enter the observation in ``"output"`` mode.
+
+    ## Arguments
+
+    ```python
+    import fftenv
+    env = fftenv.parallel_env(scenario="paper", control_dt=0.02, render_mode="rgb_array")
+    ```
+
+    | Parameter | Type | Default | Description |
+    |-----------|------|---------|-------------|
+    | scenario | str, dict or file | "paper" | named scenario or YAML/JSON/TOML file of these arguments |
+    | n_robots | int | 4 | N >= 1; another N than the scenario's generates a grid formation, a chain graph and start poses behind the path's start |
+    | path | str, dict or Path | "paper" | "paper", "line", "circle", "figure_eight", "sine" |
+    | formation | str or (N, 2) | "square" | "square" (paper), "grid", "line", "wedge", "circle" |
+    | graph | str or dict | "chain" | "chain", "tree", "complete", "random_tree" or {"adjacency", "pinning"} |
+    | disturbance | str, dict or Disturbance | "paper" | "paper", "none", "constant", "sinusoid", "random" |
+    | leader | str or dict | "adaptive" | "fixed" (phi' = v_s) or "adaptive" (law (27)) |
+    | v_s | float | 0.5 | commanded path speed |
+    | control_dt | float | 0.02 | agent step [s], a multiple of physics_dt |
+    | physics_dt | float | 1e-3 | RK4 step [s] |
+    | max_cycles | int | 20 s / control_dt | truncation |
+    | action_mode | str | "torque" | "torque" or "velocity" |
+    | tau_max | (float, float) or None | (200, 100) | torque limits [N m]; None: unsaturated raw torques |
+    | obs_mode | str | "output" | "output" (pose only) or "full" (adds v, omega) |
+    | neighbour_slots | int | max in-degree | K, padded neighbour slots |
+    | reward_weights | dict | see Rewards | weights of the reward terms |
+    | robot | dict | Table 1 | m, I, r, R (scalars or per robot), c_v, c_omega (damping in f_v, f_omega) |
+    | arena_radius | float | 50 | m |
+    | render_mode | str | None | "human" or "rgb_array" |
+
+    Unknown arguments raise ``TypeError``; bad values raise ``ValueError`` naming the parameter.
+
+    ## Version History
+
+    * v0: Initial version.
+    """
+
+    metadata = {"name": "path_formation_v0", "render_modes": ["human", "rgb_array"], "render_fps": 25,
+                "is_parallelizable": True}
+
+    def __init__(self, scenario="paper", render_mode=None, **kwargs):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.config = make_config(scenario, **kwargs)
+        self.render_mode = render_mode
+        self.sim = FormationSim(self.config, batch_size=1)
+        n = self.config.n_robots
+        self.possible_agents = [f"robot_{i + 1}" for i in range(n)]
+        self.agents = []
+        self.obs_layout = layout(self.config.neighbour_slots, self.config.obs_mode)
+        self._obs_space = self._make_obs_space()
+        bound = np.inf if self.config.tau_max is None else 1.0
+        self._act_space = spaces.Box(-bound, bound, (2,), np.float32)
+        self._obs_spaces = {a: self._obs_space for a in self.possible_agents}
+        self._act_spaces = {a: self._act_space for a in self.possible_agents}
+        self._action_buf = np.zeros((1, n, 2))
+        self.np_random, self._np_random_seed = seeding.np_random(None)
+        self._renderer = None
+        self._needs_reset = True
+
+    def _make_obs_space(self) -> spaces.Box:
+        L = self.obs_layout
+        dim = max(s.stop for s in L.values())
+        low, high = np.full(dim, -np.inf, np.float32), np.full(dim, np.inf, np.float32)
+        for name, sl in L.items():
+            base = name.split("_", 1)[1] if name.startswith("nbr") else name
+            if base in ("cos_theta", "sin_theta", "rel_heading"):
+                low[sl], high[sl] = -1.0, 1.0
+            elif base in ("mask", "hears_leader"):
+                low[sl], high[sl] = 0.0, 1.0
+            elif base == "theta":
+                low[sl], high[sl] = -np.pi, np.pi
+        return spaces.Box(low, high, (dim,), np.float32)
+
+    # PettingZoo returns the same space object every call
+    def observation_space(self, agent):
+        return self._obs_spaces[agent]
+
+    def action_space(self, agent):
+        return self._act_spaces[agent]
+
+    @property
+    def state_array(self) -> np.ndarray:
+        """The true state ``(N, 5)`` (a copy)."""
+        return self.sim.s[0].copy()
+
+    def reset(self, seed=None, options=None):
+        if seed is not None:
+            self.np_random, self._np_random_seed = seeding.np_random(seed)
+        self.sim.reset(self.np_random)
+        self.agents = list(self.possible_agents)
+        self._needs_reset = False
+        if self._renderer is not None:
+            self._renderer.clear()
+        obs, infos, _ = self._outputs()
+        if self.render_mode == "human":
+            self.render()
+        return obs, infos
+
+    def _outputs(self):
+        sim = self.sim
+        e_p = sim.formation_error()
+        obs_arr = sim.observe(e_p)[0].astype(np.float32)
+        terms = sim.reward_terms(e_p)
+        rew = sim.rewards(terms)[0]
+        s, d, sig = sim.s[0], sim.disturbance(sim.t)[0], sim.lumped_disturbance()[0]
+        slot, tau = sim.slot_error()[0], sim.tau[0]
+        phi, om, t = float(sim.lead[0, 0]), float(sim.lead[0, 1]), float(sim.t[0])
+        reason = sim.reason[0] or None
+        obs, infos = {}, {}
+        for i, a in enumerate(self.agents):
+            obs[a] = obs_arr[i]
+            infos[a] = {
+                "t": t, "state": s[i].copy(), "disturbance": d[i], "sigma": sig[i], "tau": tau[i].copy(),
+                "e_p": e_p[0, i], "slot_error": slot[i], "phi": phi, "omega_s": om,
+                "n_clipped": int(sim.n_clipped[0, i]),
+                "reward_terms": dict(zip(TERM_NAMES, terms[0, i].tolist())),
+                "termination_reason": reason,
+            }
+        return obs, infos, rew
+
+    def step(self, actions):
+        if self._needs_reset or not self.agents:
+            raise RuntimeError("step() called on an env that is not running; call reset() first")
+        check_actions(actions, self.agents, self._action_buf[0])
+        self.sim.step(self._action_buf)
+        obs, infos, rew = self._outputs()
+        terminated = bool(self.sim.terminated[0])
+        truncated = (not terminated) and int(self.sim.steps[0]) >= self.config.max_cycles
+        rewards = {a: float(rew[i]) for i, a in enumerate(self.agents)}
+        terminations = dict.fromkeys(self.agents, terminated)
+        truncations = dict.fromkeys(self.agents, truncated)
+        if self.render_mode == "human":
+            self.render()
+        if terminated or truncated:
+            self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    def render(self):
+        if self.render_mode is None:
+            import gymnasium
+
+            gymnasium.logger.warn("You are calling render() without a render_mode; pass render_mode='rgb_array' or 'human'.")
+            return None
+        if self._renderer is None:
+            from .rendering import Renderer
+
+            self._renderer = Renderer(self.config, mode=self.render_mode)
+        return self._renderer.render(self.sim, index=0)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def _table_rows(fields, start=0, prefix=""):
+    rows, i = [], start
+    for name, w, meaning in fields:
+        num = str(i) if w == 1 else f"{i}-{i + w - 1}"
+        rows.append(f"| {prefix}{num} | {name} | {meaning} |")
+        i += w
+    return "\n    ".join(rows)
+
+
+PathFormationEnv.__doc__ = PathFormationEnv.__doc__.replace("{own_rows}", _table_rows(OWN_FIELDS)).replace(
+    "{slot_rows}", _table_rows(SLOT_FIELDS, prefix="15 + 7k + "))

@@ -1,0 +1,82 @@
+"""Named scenarios: dictionaries of env keyword arguments, loadable by name or from a file.
+
+A scenario fixes the defaults; keyword arguments given to the env override them.
+Seed semantics: everything random in a scenario (disturbance draws, start-pose noise) is drawn
+from the env's RNG at ``reset(seed)``; the graph of ``random_tree`` is drawn once from
+``seed_graph`` when the env is built.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+__all__ = ["SCENARIOS", "load_scenario", "register_scenario"]
+
+#: Section 4 of the paper: 4 robots, chain graph with robot 1 pinned, the circle path,
+#: the square formation, the four disturbance functions, adaptive leader with v_s = 0.5.
+PAPER = {
+    "n_robots": 4,
+    "path": "paper",
+    "formation": "square",
+    "graph": "chain",
+    "disturbance": "paper",
+    "leader": "adaptive",
+    "init_pose": [[-1.3, 10.5, 0.2], [-1.4, 10.5, 0.2], [-1.0, 9.0, 0.2], [-0.1, 5.0, 0.2]],
+}
+
+SCENARIOS: dict[str, dict] = {"paper": PAPER}
+
+
+def register_scenario(name: str, spec: dict) -> None:
+    """Add a named scenario (a dict of env keyword arguments, optionally ``{"base": name}``)."""
+    if not isinstance(spec, dict):
+        raise TypeError(f"scenario {name!r}: expected a dict of env keyword arguments")
+    SCENARIOS[name] = dict(spec)
+
+
+def _read_file(path: str) -> dict:
+    with open(path, encoding="utf-8") as fh:
+        text = fh.read()
+    if path.endswith((".yaml", ".yml")):
+        import yaml
+
+        data = yaml.safe_load(text)
+    elif path.endswith(".json"):
+        data = json.loads(text)
+    elif path.endswith(".toml"):
+        import tomllib
+
+        data = tomllib.loads(text)
+    else:
+        raise ValueError(f"scenario: {path}: unknown file type (use .yaml, .json or .toml)")
+    if not isinstance(data, dict):
+        raise ValueError(f"scenario: {path}: the file must hold a mapping of env keyword arguments")
+    return data
+
+
+def load_scenario(spec) -> tuple[str, dict]:
+    """Return ``(name, kwargs)`` for a scenario name, a dict, or a YAML/JSON/TOML file path."""
+    from .config import ENV_KWARGS
+
+    if isinstance(spec, dict):
+        name, data = spec.get("name", "custom"), dict(spec)
+    elif isinstance(spec, str) and spec in SCENARIOS:
+        name, data = spec, dict(SCENARIOS[spec])
+    elif isinstance(spec, (str, os.PathLike)) and os.path.splitext(str(spec))[1]:
+        if not os.path.exists(spec):
+            raise ValueError(f"scenario: file {spec} does not exist")
+        name, data = os.path.splitext(os.path.basename(str(spec)))[0], _read_file(str(spec))
+        data.setdefault("name", name)
+    else:
+        raise ValueError(f"scenario: unknown scenario {spec!r}; known: {sorted(SCENARIOS)} (or a .yaml/.json/.toml file)")
+    data.pop("name", None)
+    base = data.pop("base", None)
+    if base is not None:
+        _, base_data = load_scenario(base)
+        data = {**base_data, **data}
+    unknown = set(data) - set(ENV_KWARGS)
+    if unknown:
+        where = f"file {spec}" if not isinstance(spec, dict) and spec not in SCENARIOS else f"scenario {name!r}"
+        raise ValueError(f"scenario: {where}: unknown key(s) {sorted(unknown)}; accepted: {list(ENV_KWARGS)}")
+    return name, data
