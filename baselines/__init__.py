@@ -1,0 +1,20 @@
+"""Classical baseline for fftenv: the paper's FFTESO-based distributed formation controller
+(Fan et al. 2022), its comparison observers, and the common evaluator.
+
+>>> import fftenv
+>>> from baselines import PaperController
+>>> env = fftenv.parallel_env(scenario="paper", control_dt=1e-3, physics_dt=1e-3, tau_max=None)
+>>> policy = PaperController("fftESO", gains="paper", env=env)
+
+``python -m baselines.evaluate --scenario paper --out results/paper`` reproduces Section 4.
+"""
+
+from .controller import GAIN_SETS, BaselineGains, Mailbox, PaperController, make_gains
+from .differentiator import TDParams, TrackingDifferentiator
+from .laws import ControlGains
+from .metrics import episode_metrics, evaluate_policy, rollout
+from .observers import OBSERVERS, ExtendedStateObserver, ObserverGains
+
+__all__ = ["PaperController", "Mailbox", "BaselineGains", "GAIN_SETS", "make_gains", "ObserverGains",
+           "ControlGains", "TDParams", "TrackingDifferentiator", "ExtendedStateObserver", "OBSERVERS",
+           "evaluate_policy", "episode_metrics", "rollout"]

@@ -1,0 +1,358 @@
+"""The paper's distributed controller as a policy for ``fftenv``'s parallel env (``torque`` mode).
+
+:class:`PaperController` is a thin layer: observation dict -> ``(B, N, D)`` array -> observers
+(7), (15) -> messages along the graph's edges -> guidance (24)-(26) -> dynamic laws (30), (33),
+(35) -> action dict. :meth:`PaperController.act_batch` is the batched entry point for B
+formations at once (e.g. :class:`fftenv.simulator.FormationSim` with ``batch_size = B``).
+
+Information flow. Robot i uses only
+
+* its own measurement ``(x_i, y_i, theta_i)`` and the observed formation error ``e_i^p`` (22)
+  (relative positions over the graph, computed by the env from what robot i senses);
+* if it hears the leader (``a_i0 > 0``): the leader's feed-forward ``(dp_r/dphi) v_s``
+  (observation ``leader_ff``);
+* the messages of its in-neighbours j (``a_ij > 0``): ``(v-hat_j, theta-hat_j)``, which (24)
+  needs, routed by a :class:`Mailbox`.
+
+Its model knowledge is the nominal Table 1 parameters (``a1 = r/(2m)``, ``a2 = r/(2 I R)``),
+not the env's true (possibly perturbed) ones; pass ``robot=RobotParams(...)`` to override.
+
+Discretization. At each call (time ``t_k``, measurement ``y_k``) the estimates and controls are
+computed from the current observer and differentiator states and ``y_k``; the torques are
+output (clipped to ``tau_max`` if the env has limits, and normalized to ``[-1, 1]``); then the
+observers and the tracking differentiators advance one forward-Euler step of ``control_dt``
+with the torque actually applied. The observation's ``theta`` is wrapped to ``[-pi, pi)``; the
+controller unwraps it against its previous value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+from fftenv.dynamics import RobotParams
+from fftenv.graph import Graph, make_graph
+from fftenv.numerics import wrap_angle
+from fftenv.observations import layout, neighbour_table
+
+from .differentiator import TDParams, TrackingDifferentiator
+from .laws import (ControlGains, guidance, heading_and_speed, neighbour_velocity_sum, omega_id_law,
+                   tau_omega_law, tau_v_law)
+from .observers import OBSERVERS, ExtendedStateObserver, ObserverGains, canonical_observer
+
+__all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "Mailbox", "PaperController"]
+
+
+@dataclass(frozen=True)
+class BaselineGains:
+    """One complete gain set: observers (7), (15); control laws (24), (30), (33), (35); the
+    tracking differentiator (Remark 2); the heading guard ``v_eps`` [m/s] of (25)."""
+
+    name: str = "custom"
+    observer: ObserverGains = field(default_factory=ObserverGains)
+    control: ControlGains = field(default_factory=ControlGains)
+    td: TDParams = field(default_factory=TDParams)
+    v_eps: float = 1e-3
+    note: str = ""
+
+    def __post_init__(self):
+        if not (np.isfinite(self.v_eps) and self.v_eps > 0):
+            raise ValueError(f"gains: v_eps > 0 violated (v_eps = {self.v_eps!r})")
+
+    def to_dict(self) -> dict:
+        out = {"name": self.name, "v_eps": self.v_eps}
+        for part in ("observer", "control", "td"):
+            obj = getattr(self, part)
+            out[part] = {f.name: getattr(obj, f.name) for f in fields(obj)}
+        return out
+
+
+#: Named gain sets.
+#:
+#: ``"paper"``: Section 4 (b = gamma = (90, 2700, 27000), alpha = 0.95, k_p = k_v = 15, k_theta = 5,
+#: k_omega = 10, all betas 0.95) with the differentiator at R = 100 (design notes section 7). Needs a
+#: control period of a few ms (see docs/paper-notes.md, "control_dt stability").
+#:
+#: ``"rl"``: for the env's default RL rate (control_dt = 0.02 s) with torque limits (200, 100) N m.
+#: The observer bandwidth is lowered from w0 = 30 to w0 = 5 rad/s ((15, 75, 125)), the differentiator
+#: from R = 100 to R = 8, and the control gains so that every loop's gain times control_dt stays
+#: well below 1 and the torques stay within the limits after the first second.
+GAIN_SETS: dict[str, BaselineGains] = {
+    "paper": BaselineGains(name="paper", note="Section 4 gains, tracking differentiator R = 100"),
+    "rl": BaselineGains(
+        name="rl",
+        observer=ObserverGains.bandwidth(5.0, alpha=0.95),
+        control=ControlGains(k_p=1.0, k_v=3.0, k_theta=2.0, k_omega=4.0),
+        td=TDParams(R=8.0),
+        note="RL-rate set: control_dt = 0.02 s, tau_max = (200, 100) N m; observer w0 = 5 rad/s, TD R = 8",
+    ),
+}
+
+_PARTS = {"observer": ObserverGains, "control": ControlGains, "td": TDParams}
+
+
+def make_gains(spec="paper") -> BaselineGains:
+    """A :class:`BaselineGains` from a name in :data:`GAIN_SETS`, an instance, or a flat dict of
+    overrides such as ``{"base": "paper", "b1": 60, "k_p": 5, "td_R": 50}`` (differentiator
+    fields take a ``td_`` prefix). Unknown names and keys raise ``ValueError``."""
+    if isinstance(spec, BaselineGains):
+        return spec
+    if isinstance(spec, str):
+        if spec not in GAIN_SETS:
+            raise ValueError(f"gains: unknown gain set {spec!r}; known: {sorted(GAIN_SETS)}")
+        return GAIN_SETS[spec]
+    if isinstance(spec, dict):
+        spec = dict(spec)
+        base = make_gains(spec.pop("base", "paper"))
+        upd = {part: {} for part in _PARTS}
+        top = {}
+        for k, v in spec.items():
+            if k in ("v_eps", "name", "note"):
+                top[k] = v
+            elif k.startswith("td_") and k[3:] in {f.name for f in fields(TDParams)}:
+                upd["td"][k[3:]] = float(v)
+            else:
+                part = next((p for p, cls in _PARTS.items() if p != "td" and k in {f.name for f in fields(cls)}), None)
+                if part is None:
+                    raise ValueError(f"gains: unknown gain {k!r}")
+                upd[part][k] = float(v)
+        parts = {p: replace(getattr(base, p), **u) if u else getattr(base, p) for p, u in upd.items()}
+        return replace(base, **parts, name=top.get("name", f"{base.name}+custom"),
+                       **{k: v for k, v in top.items() if k != "name"})
+    raise TypeError(f"gains: expected a name, a dict or BaselineGains, got {type(spec).__name__}")
+
+
+class Mailbox:
+    """Message routing along the graph's edges: robot i reads only its in-neighbours' messages.
+
+    Each robot publishes a message (named fields, arrays ``(B, N)``); :meth:`deliver` returns,
+    per field, robot i's inbox ``(B, N, K)``: slot k holds the message of in-neighbour
+    ``slots[i, k]`` (``adjacency[i, j] > 0``), empty slots hold 0 and have weight 0.
+    ``weights (N, K)`` are the edge weights ``a_ij`` of the slots.
+
+    This is the single place where information crosses between robots; subclass it (override
+    :meth:`deliver`, and :meth:`reset`) to add delays, dropouts or noise on the links.
+    """
+
+    def __init__(self, adjacency: np.ndarray, n_slots: int | None = None):
+        A = np.asarray(adjacency, dtype=float)
+        k = max(1, int((A > 0).sum(axis=1).max(initial=0))) if n_slots is None else int(n_slots)
+        self.adjacency = A
+        self.slots, self.mask = neighbour_table(A, k)  # (N, K) sender index, 1 if the slot is used
+        self.weights = A[np.arange(A.shape[0])[:, None], self.slots] * self.mask  # (N, K) a_ij
+
+    def reset(self) -> None:
+        """Forget any link state (nothing to forget for ideal links)."""
+
+    def deliver(self, messages: dict[str, np.ndarray], t=None) -> dict[str, np.ndarray]:
+        """Route ``{field: (B, N)}`` to the receivers: ``{field: (B, N, K)}``."""
+        return {k: v[:, self.slots] * self.mask for k, v in messages.items()}
+
+
+def _config_of(env=None, config=None):
+    if config is not None:
+        return config
+    if env is None:
+        raise TypeError("PaperController needs env=<fftenv parallel env> or config=<EnvConfig>")
+    base = getattr(env, "unwrapped", env)
+    for obj in (env, base, getattr(base, "env", None)):
+        cfg = getattr(obj, "config", None)
+        if cfg is not None:
+            return cfg
+    raise TypeError(f"PaperController: cannot find an fftenv EnvConfig on {type(env).__name__}")
+
+
+class PaperController:
+    """Fan et al.'s FFTESO-based distributed formation controller as a policy.
+
+    Parameters
+    ----------
+    observer : {"fftESO", "ftESO", "lESO"}
+        The ESO of both channels: the paper's FFTESO (7), (15), the FTESO of ref. [26] or the
+        LESO of ref. [29] (see :mod:`baselines.observers`).
+    gains : str, dict or BaselineGains
+        ``"paper"`` (Section 4), ``"rl"`` (for control_dt = 0.02 s with torque limits) or
+        overrides (see :func:`make_gains`).
+    env, config
+        The fftenv env (or its ``EnvConfig``): the graph, the observation layout, ``control_dt``
+        and ``tau_max`` are read from it. The env must be in ``action_mode="torque"``.
+    graph : Graph or dict, optional
+        The communication graph the controller believes in (default: the env's).
+    robot : RobotParams, optional
+        Model knowledge for ``a1, a2`` (default: nominal Table 1, whatever the env simulates).
+    control_dt : float, optional
+        Integration step of observers and differentiators (default: the env's ``control_dt``).
+    observer_init : {"measurement", "zero"}
+        Initial estimates (see :class:`~baselines.observers.ExtendedStateObserver`).
+    mailbox : callable, optional
+        ``mailbox(adjacency) -> Mailbox``, to model imperfect links.
+
+    Examples
+    --------
+    >>> import fftenv
+    >>> from baselines import PaperController
+    >>> env = fftenv.parallel_env(scenario="paper", control_dt=1e-3, physics_dt=1e-3, tau_max=None)
+    >>> ctrl = PaperController("fftESO", gains="paper", env=env)
+    >>> obs, infos = env.reset(seed=0); ctrl.reset(seed=0)
+    >>> obs, rew, term, trunc, infos = env.step(ctrl.act(obs, infos))
+    """
+
+    def __init__(self, observer: str = "fftESO", gains="paper", *, env=None, config=None, graph=None,
+                 robot: RobotParams | None = None, control_dt: float | None = None,
+                 observer_init: str = "measurement", mailbox=None):
+        cfg = _config_of(env, config)
+        if cfg.action_mode != "torque":
+            raise ValueError(f"PaperController drives the env's 'torque' action mode, got action_mode={cfg.action_mode!r}")
+        self.config = cfg
+        self.observer_name = canonical_observer(observer)
+        self.gains = make_gains(gains)
+        self.gains.observer.check(self.observer_name)
+        self.N = cfg.n_robots
+        self.agents = [f"robot_{i + 1}" for i in range(self.N)]
+        if env is not None and getattr(env, "possible_agents", None):
+            self.agents = list(env.possible_agents)
+        g = cfg.graph if graph is None else make_graph(graph, self.N)
+        self.graph: Graph = g
+        self.a_i0 = np.asarray(g.pinning, dtype=float)  # (N,)
+        self.s = np.asarray(g.s, dtype=float)  # (N,) s_i = sum_j a_ij + a_i0
+        self.mailbox = (mailbox or Mailbox)(g.adjacency)
+        self.L = layout(cfg.neighbour_slots, cfg.obs_mode)
+        self.dt = float(cfg.control_dt if control_dt is None else control_dt)
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"control_dt must be > 0, got {control_dt!r}")
+        self.tau_max = None if cfg.tau_max is None else np.asarray(cfg.tau_max, dtype=float)
+        p = (robot if robot is not None else RobotParams()).arrays(self.N)
+        self.a1, self.a2 = p["a1"], p["a2"]  # (N,) nominal model knowledge of (5)-(6)
+        self.observer_init = observer_init
+        self.reset()
+
+    # ---------------------------------------------------------------- state
+    def reset(self, seed=None, index=None) -> None:
+        """Forget the state; it is initialised from the next measurement. ``index`` (boolean
+        ``(B,)`` or ints) re-initialises only those formations of a batch at the next call.
+        ``seed`` is accepted for the policy interface (the controller is deterministic)."""
+        if index is not None and getattr(self, "eso", None) is not None and self.eso.initialized:
+            mask = np.zeros(self._B, dtype=bool)
+            mask[index] = True
+            self._pending = mask if self._pending is None else (self._pending | mask)
+            return
+        g = self.gains
+        self.eso = ExtendedStateObserver(self.observer_name, g.observer, self.a1, self.a2, init=self.observer_init)
+        self.td_v, self.td_theta, self.td_omega = (TrackingDifferentiator(g.td) for _ in range(3))
+        self.mailbox.reset()
+        self._B = None
+        self._pending = None
+        self._theta_prev = None  # unwrapped measured heading at the last call
+        self._theta_id_prev = None
+        self._last: dict[str, np.ndarray] = {}
+
+    # ---------------------------------------------------------------- the control step
+    def _field(self, obs, name):
+        sl = self.L[name]
+        return obs[..., sl][..., 0] if sl.stop - sl.start == 1 else obs[..., sl]
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """Actions ``(B, N, 2)`` for observations ``(B, N, D)`` of B formations (the env's layout).
+
+        Returns normalized actions ``tau / tau_max`` in ``[-1, 1]`` when the env has torque
+        limits, raw torques [N m] otherwise.
+        """
+        obs = np.asarray(obs, dtype=float)
+        if obs.ndim != 3 or obs.shape[1] != self.N:
+            raise ValueError(f"act_batch: observations must be (B, {self.N}, D), got {obs.shape}")
+        B = obs.shape[0]
+        x, y, th_w = self._field(obs, "x"), self._field(obs, "y"), self._field(obs, "theta")
+        e_p, leader_ff = self._field(obs, "e_p"), self._field(obs, "leader_ff")
+        g, cg = self.gains, self.gains.control
+        fresh = None
+        if self._B is None or B != self._B:
+            self.reset()
+            self._B = B
+            theta = np.array(th_w)
+            self.eso.initialize(x, y, theta)
+            self._theta_id_prev = theta.copy()  # (25) initial branch: the one nearest theta_i(0)
+            fresh = np.ones(B, dtype=bool)
+        else:
+            theta = self._theta_prev + wrap_angle(th_w - self._theta_prev)  # unwrap the measurement
+            if self._pending is not None and self._pending.any():
+                fresh = self._pending
+                theta[fresh] = th_w[fresh]
+                self.eso.initialize(x, y, theta, index=fresh)
+                self._theta_id_prev[fresh] = theta[fresh]
+            self._pending = None
+        self._theta_prev = theta
+
+        eso = self.eso
+        inj = eso.innovate(x, y, theta)  # (7), (15) at t_k
+        # messages: robot j publishes (v-hat_j, theta-hat_j); robot i reads its in-neighbours'
+        inbox = self.mailbox.deliver({"v_hat": eso.v_hat, "theta_hat": eso.theta_hat})
+        nbr = neighbour_velocity_sum(inbox["v_hat"], inbox["theta_hat"], self.mailbox.weights)
+        vartheta_id = guidance(e_p, nbr, leader_ff, self.a_i0, self.s, cg.k_p, cg.beta_p)  # (24)
+        v_id, theta_id = heading_and_speed(vartheta_id, self._theta_id_prev, g.v_eps)  # (25)-(26)
+        if fresh is not None:
+            self.td_v.initialize(v_id, None if fresh.all() else fresh)
+            self.td_theta.initialize(theta_id, None if fresh.all() else fresh)
+
+        e_v = eso.v_hat - v_id  # (28)
+        tau_v = tau_v_law(e_v, inj["g2_q"], eso.sigma_v_hat, self.td_v.derivative, self.a1,
+                          g.observer.gamma2, cg.k_v, cg.beta_v)  # (30)
+        e_theta = eso.theta_hat - theta_id  # (31)
+        omega_id = omega_id_law(e_theta, inj["g1_theta"], self.td_theta.derivative, g.observer.b1,
+                                cg.k_theta, cg.beta_theta)  # (33)
+        if fresh is not None:
+            self.td_omega.initialize(omega_id, None if fresh.all() else fresh)
+        e_omega = eso.omega_hat - omega_id
+        tau_w = tau_omega_law(e_omega, e_theta, inj["g2_theta"], eso.sigma_omega_hat, self.td_omega.derivative,
+                              self.a2, g.observer.b2, cg.k_omega, cg.beta_omega)  # (35)
+        tau = np.stack((tau_v, tau_w), axis=-1)
+        if self.tau_max is not None:
+            tau_applied = np.clip(tau, -self.tau_max, self.tau_max)
+            action = tau_applied / self.tau_max
+        else:
+            tau_applied = action = tau
+
+        self._last = {
+            "theta_hat": eso.theta_hat, "omega_hat": eso.omega_hat, "sigma_omega_hat": eso.sigma_omega_hat,
+            "q_hat": eso.q_hat, "v_hat": eso.v_hat, "sigma_v_hat": eso.sigma_v_hat,
+            "vartheta_id": vartheta_id, "nbr_sum": nbr, "v_id": v_id, "theta_id": theta_id, "omega_id": omega_id,
+            "v_id_dot": self.td_v.derivative, "theta_id_dot": self.td_theta.derivative,
+            "omega_id_dot": self.td_omega.derivative, "e_v": e_v, "e_theta": e_theta, "e_omega": e_omega,
+            "tau_raw": tau, "tau": tau_applied,
+        }
+        # advance observers and differentiators over [t_k, t_k + dt) with the applied torque
+        eso.advance(tau_applied, self.dt)
+        self.td_v.advance(v_id, self.dt)
+        self.td_theta.advance(theta_id, self.dt)
+        self.td_omega.advance(omega_id, self.dt)
+        self._theta_id_prev = theta_id
+        return action
+
+    def act(self, observations: dict, infos: dict | None = None) -> dict:
+        """``{agent: obs (D,)} -> {agent: action (2,)}`` for a single env. ``infos`` is not used:
+        the controller never sees the truth."""
+        obs = np.stack([np.asarray(observations[a], dtype=float) for a in self.agents])[None]
+        act = self.act_batch(obs)[0]
+        return {a: act[i] for i, a in enumerate(self.agents)}
+
+    __call__ = act
+
+    # ---------------------------------------------------------------- introspection
+    def estimates(self) -> dict[str, np.ndarray]:
+        """The estimates used at the last call (time ``t_k``), each ``(B, N)``:
+        ``v_hat, omega_hat, sigma_v_hat, sigma_omega_hat, theta_hat, q_hat``."""
+        keys = ("v_hat", "omega_hat", "sigma_v_hat", "sigma_omega_hat", "theta_hat", "q_hat")
+        return {k: self._last[k] for k in keys} if self._last else {}
+
+    def commands(self) -> dict[str, np.ndarray]:
+        """The virtual commands and tracking errors of the last call: ``vartheta_id (B, N, 2)``,
+        ``nbr_sum (B, N, 2)`` (the neighbour term of (24)), ``v_id, theta_id, omega_id``, their
+        derivative estimates, ``e_v, e_theta, e_omega``, ``tau_raw`` and ``tau`` ``(B, N, 2)``."""
+        return dict(self._last)
+
+    def __repr__(self):
+        return (f"PaperController(observer={self.observer_name!r}, gains={self.gains.name!r}, N={self.N}, "
+                f"control_dt={self.dt}, tau_max={None if self.tau_max is None else self.tau_max.tolist()})")
+
+
+OBSERVER_NAMES = OBSERVERS

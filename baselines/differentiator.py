@@ -1,0 +1,83 @@
+"""Second-order finite-time tracking differentiator (Remark 2, ref. [34]), batch-first.
+
+The control laws (30), (33), (35) need the derivatives of the virtual commands ``v_id``,
+``theta_id`` and ``omega_id``. Remark 2 takes them from "the second-order finite-time tracking
+differentiator proposed in [34]"; [34] is not reproduced in the paper, so we use the
+homogeneous form of the design notes (section 7):
+
+    z1' = z2
+    z2' = -R^2 ( k1 sig^a1(z1 - u) + k2 sig^a2(z2 / R) ),   a1 = a2 / (2 - a2)
+
+with ``k1 = 1, k2 = 2, a2 = 0.9`` (so ``a1 = 0.818``). ``R`` [rad/s] is a pure time scale: for
+``|z1 - u| ~ 1`` the pair behaves like a critically damped second-order filter of bandwidth
+``R``. ``z1`` tracks ``u`` and ``z2`` estimates ``u'``. Initial state ``z1 = u(0), z2 = 0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from fftenv.numerics import sig
+
+__all__ = ["TDParams", "td_rhs", "TrackingDifferentiator"]
+
+
+@dataclass(frozen=True)
+class TDParams:
+    """``R`` bandwidth [rad/s]; ``k1, k2 > 0``; ``0 < a2 < 1`` (``a1 = a2 / (2 - a2)``)."""
+
+    R: float = 100.0
+    k1: float = 1.0
+    k2: float = 2.0
+    a2: float = 0.9
+
+    def __post_init__(self):
+        for k, v in asdict(self).items():
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"tracking differentiator: {k} > 0 violated ({k} = {v!r})")
+        if not self.a2 < 1.0:
+            raise ValueError(f"tracking differentiator: a2 must be in (0, 1), got {self.a2!r}")
+
+    @property
+    def a1(self) -> float:
+        return self.a2 / (2.0 - self.a2)
+
+
+def td_rhs(z1, z2, u, p: TDParams):
+    """``(z1', z2')`` of the tracking differentiator for the input ``u`` (any shape)."""
+    R = p.R
+    return z2, -R * R * (p.k1 * sig(z1 - u, p.a1) + p.k2 * sig(z2 / R, p.a2))
+
+
+class TrackingDifferentiator:
+    """State ``z1, z2`` of one differentiator per entry of a ``(B, N)`` signal."""
+
+    def __init__(self, params: TDParams | None = None):
+        self.p = params if params is not None else TDParams()
+        self.z1 = self.z2 = None
+
+    @property
+    def initialized(self) -> bool:
+        return self.z1 is not None
+
+    def initialize(self, u, index=None):
+        """``z1 = u, z2 = 0`` (for all entries, or the formations in the boolean ``index (B,)``)."""
+        if index is None or not self.initialized:
+            self.z1 = np.array(u, dtype=float)
+            self.z2 = np.zeros_like(self.z1)
+        else:
+            self.z1[index] = u[index]
+            self.z2[index] = 0.0
+
+    @property
+    def derivative(self) -> np.ndarray:
+        """The current estimate of ``u'`` (``z2``)."""
+        return self.z2
+
+    def advance(self, u, dt: float):
+        """One forward-Euler step over ``dt`` with the input ``u`` held."""
+        d1, d2 = td_rhs(self.z1, self.z2, u, self.p)
+        self.z1 = self.z1 + dt * d1
+        self.z2 = self.z2 + dt * d2

@@ -1,0 +1,229 @@
+"""Extended state observers of the theta channel (7) and the q channel (15), batch-first.
+
+Each channel is a third-order ESO driven by one measured output ``y`` (``theta_i`` or
+``q_i = x_i cos(theta_i) + y_i sin(theta_i)``) with error ``e = y-hat - y`` (estimate minus
+measurement, as in (8) and (16)):
+
+    (7)  theta-hat'   = -b1 g1(e) + omega-hat
+         omega-hat'   = -b2 g2(e) + sigma_omega-hat + a2 tau_omega
+         sigma_omega' = -b3 g3(e)
+    (15) q-hat'       = -gamma1 g1(e) + v-hat + omega-hat (-x sin(theta) + y cos(theta))
+         v-hat'       = -gamma2 g2(e) + sigma_v-hat + a1 tau_v
+         sigma_v'     = -gamma3 g3(e)
+
+The injections ``g1, g2, g3`` distinguish the three observers compared in Section 4:
+
+============ ======================= ================================== ==================================
+observer     g1(e)                   g2(e)                              g3(e)
+============ ======================= ================================== ==================================
+``fftESO``   sig^a(e) + e            sig^(2a-1)(e) + 2 sig^a(e) + e     sig^(2a-1)(e) + 2 sig^a(e) + e
+``ftESO``    sig^a(e)                sig^(2a-1)(e)                      sig^(3a-2)(e)      (ref. [26])
+``lESO``     e                       e                                  e                  (ref. [29])
+============ ======================= ================================== ==================================
+
+The FFTESO's ``g2`` is the one of the error system (8) and the proof (10), which (15) prints
+too; (7) drops the last ``+ e`` (docs/paper-notes.md, B3). The velocity and disturbance
+estimates are read off the observer states: ``omega-hat, sigma_omega-hat`` from (7),
+``v-hat, sigma_v-hat`` from (15); ``theta-hat`` is the filtered heading.
+
+All arrays are ``(B, N)`` (B formations of N robots; a single env is B = 1). The pure
+functions below hold the math; :class:`ExtendedStateObserver` keeps the state of both channels
+and advances it by forward Euler over the control period.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from fftenv.numerics import sig
+
+__all__ = ["OBSERVERS", "ObserverGains", "injections", "eso_rhs", "q_output", "q_lever",
+           "ExtendedStateObserver"]
+
+#: the observer names accepted everywhere (case-insensitive aliases in :func:`canonical_observer`)
+OBSERVERS = ("fftESO", "ftESO", "lESO")
+_ALIASES = {"ffteso": "fftESO", "fteso": "ftESO", "leso": "lESO"}
+
+
+def canonical_observer(name: str) -> str:
+    """``"FFTESO"``, ``"fftESO"``, ``"ffteso"`` -> ``"fftESO"``; unknown names raise ``ValueError``."""
+    key = str(name).lower().replace("-", "").replace("_", "")
+    if key not in _ALIASES:
+        raise ValueError(f"observer must be one of {OBSERVERS}, got {name!r}")
+    return _ALIASES[key]
+
+
+@dataclass(frozen=True)
+class ObserverGains:
+    """Gains of (7) (``b1, b2, b3``) and (15) (``gamma1, gamma2, gamma3``) and the exponent ``alpha``.
+
+    Defaults are Section 4's: ``b = gamma = (90, 2700, 27000)`` (= ``(3 w0, 3 w0^2, w0^3)``
+    with ``w0 = 30`` rad/s), ``alpha = 0.95``. Validation (Theorems 1-2): all gains > 0,
+    ``b1 b2 > b3``, ``gamma1 gamma2 > gamma3``, ``1/2 < alpha < 1``; a ``ValueError`` names the
+    violated condition. :meth:`check` adds the FTESO's ``3 alpha - 2 > 0``.
+    """
+
+    b1: float = 90.0
+    b2: float = 2700.0
+    b3: float = 27000.0
+    gamma1: float = 90.0
+    gamma2: float = 2700.0
+    gamma3: float = 27000.0
+    alpha: float = 0.95
+
+    def __post_init__(self):
+        for k, v in asdict(self).items():
+            if not np.isfinite(v):
+                raise ValueError(f"observer gains: {k} must be finite, got {v!r}")
+        for k in ("b1", "b2", "b3", "gamma1", "gamma2", "gamma3"):
+            if not getattr(self, k) > 0:
+                raise ValueError(f"observer gains: {k} > 0 violated ({k} = {getattr(self, k)!r})")
+        if not self.b1 * self.b2 > self.b3:
+            raise ValueError(f"observer gains: b1*b2 > b3 violated ({self.b1!r}*{self.b2!r} <= {self.b3!r}) "
+                             "(Theorem 1)")
+        if not self.gamma1 * self.gamma2 > self.gamma3:
+            raise ValueError(f"observer gains: gamma1*gamma2 > gamma3 violated "
+                             f"({self.gamma1!r}*{self.gamma2!r} <= {self.gamma3!r}) (Theorem 2)")
+        if not 0.5 < self.alpha < 1.0:
+            raise ValueError(f"observer gains: alpha must be in (0.5, 1), got {self.alpha!r}")
+
+    @classmethod
+    def bandwidth(cls, w0: float, alpha: float = 0.95) -> "ObserverGains":
+        """Both channels at ``(3 w0, 3 w0^2, w0^3)`` (a triple pole at ``-w0`` for the LESO)."""
+        g = (3.0 * w0, 3.0 * w0 ** 2, float(w0) ** 3)
+        return cls(*g, *g, alpha=alpha)
+
+    def check(self, observer: str) -> "ObserverGains":
+        """Validate the gains for a particular observer (the FTESO needs ``alpha > 2/3``)."""
+        if canonical_observer(observer) == "ftESO" and not 3.0 * self.alpha - 2.0 > 0:
+            raise ValueError(f"observer gains: the FTESO needs 3*alpha - 2 > 0 (sig^(3 alpha - 2)), "
+                             f"i.e. alpha in (2/3, 1), got {self.alpha!r}")
+        return self
+
+
+def injections(observer: str, e: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The output-error injections ``(g1, g2, g3)`` of an observer (table in the module docstring)."""
+    if observer == "fftESO":
+        s_a = sig(e, alpha)
+        g1 = s_a + e  # (7)/(15), first row
+        g2 = sig(e, 2.0 * alpha - 1.0) + 2.0 * s_a + e  # (8)/(15), second and third rows
+        return g1, g2, g2
+    if observer == "ftESO":  # ref. [26]: the fractional-power chain
+        return sig(e, alpha), sig(e, 2.0 * alpha - 1.0), sig(e, 3.0 * alpha - 2.0)
+    if observer == "lESO":  # ref. [29]: the linear terms only
+        return e, e, e
+    raise ValueError(f"observer must be one of {OBSERVERS}, got {observer!r}")
+
+
+def eso_rhs(z1, z2, z3, y, u, coupling, k1, k2, k3, observer, alpha):
+    """Right-hand side of one third-order ESO channel, elementwise on ``(B, N)`` arrays.
+
+    ``z1' = -k1 g1(e) + z2 + coupling``, ``z2' = -k2 g2(e) + z3 + u``, ``z3' = -k3 g3(e)``
+    with ``e = z1 - y``. ``u`` is the known input (``a2 tau_omega`` or ``a1 tau_v``) and
+    ``coupling`` the known extra term of the first row (0 for (7); ``omega-hat * lever`` for (15)).
+    Returns ``(dz1, dz2, dz3, g1, g2, g3)``; the injections are reused by the control laws.
+    """
+    g1, g2, g3 = injections(observer, z1 - y, alpha)
+    return -k1 * g1 + z2 + coupling, -k2 * g2 + z3 + u, -k3 * g3, g1, g2, g3
+
+
+def q_output(x, y, theta):
+    """(15) ``q = x cos(theta) + y sin(theta)``."""
+    return x * np.cos(theta) + y * np.sin(theta)
+
+
+def q_lever(x, y, theta):
+    """``dq/dtheta = -x sin(theta) + y cos(theta)``: ``q' = v + omega * lever`` (15)."""
+    return -x * np.sin(theta) + y * np.cos(theta)
+
+
+class ExtendedStateObserver:
+    """The two ESO channels (7) and (15) of N robots in B formations, state in ``(B, N)`` arrays.
+
+    Usage per control step (time ``t_k``, measurement ``(x, y, theta)`` with ``theta``
+    unwrapped): :meth:`innovate` computes the errors and injections from the current state;
+    the estimates (attributes ``theta_hat, omega_hat, sigma_omega_hat, q_hat, v_hat,
+    sigma_v_hat``) and :attr:`inj` are what the control laws use at ``t_k``; then
+    :meth:`advance` integrates one forward-Euler step of length ``dt`` with the torque
+    actually applied over ``[t_k, t_k + dt)``.
+
+    ``init="measurement"`` (default) starts ``theta-hat(0) = theta(0)``, ``q-hat(0) = q(0)``,
+    all velocity and disturbance estimates 0; ``init="zero"`` starts every estimate at 0.
+    """
+
+    def __init__(self, observer: str = "fftESO", gains: ObserverGains | None = None,
+                 a1=0.2055, a2=0.2537, init: str = "measurement"):
+        self.observer = canonical_observer(observer)
+        self.gains = (gains if gains is not None else ObserverGains()).check(self.observer)
+        if init not in ("measurement", "zero"):
+            raise ValueError(f"observer init must be 'measurement' or 'zero', got {init!r}")
+        self.init_mode = init
+        self.a1, self.a2 = np.asarray(a1, dtype=float), np.asarray(a2, dtype=float)
+        self.theta_hat = self.omega_hat = self.sigma_omega_hat = None
+        self.q_hat = self.v_hat = self.sigma_v_hat = None
+        self.inj: dict[str, np.ndarray] = {}
+        self._rates = None
+
+    @property
+    def initialized(self) -> bool:
+        return self.theta_hat is not None
+
+    def initialize(self, x, y, theta, index=None):
+        """Set the state from the first measurement (all formations, or the boolean ``index (B,)``)."""
+        q = q_output(x, y, theta)
+        meas = self.init_mode == "measurement"
+        th0 = theta if meas else np.zeros_like(theta)
+        q0 = q if meas else np.zeros_like(q)
+        if index is None or not self.initialized:
+            self.theta_hat, self.q_hat = np.array(th0, dtype=float), np.array(q0, dtype=float)
+            self.omega_hat, self.sigma_omega_hat = np.zeros_like(self.theta_hat), np.zeros_like(self.theta_hat)
+            self.v_hat, self.sigma_v_hat = np.zeros_like(self.q_hat), np.zeros_like(self.q_hat)
+            return
+        for name in ("omega_hat", "sigma_omega_hat", "v_hat", "sigma_v_hat"):
+            getattr(self, name)[index] = 0.0
+        self.theta_hat[index] = th0[index]
+        self.q_hat[index] = q0[index]
+
+    def innovate(self, x, y, theta):
+        """Errors and injections at the current state for measurement ``(x, y, theta)`` ``(B, N)``.
+
+        Fills :attr:`inj` with ``e_theta, g1_theta, g2_theta, g3_theta, e_q, g1_q, g2_q, g3_q``
+        (the ``g`` of (7) and (15)); the control laws (30), (33), (35) reuse them.
+        """
+        g, obs = self.gains, self.observer
+        q = q_output(x, y, theta)
+        lever = q_lever(x, y, theta)
+        zero = 0.0
+        # (7) theta-channel, known inputs added in advance()
+        d_th, d_om, d_sw, g1t, g2t, g3t = eso_rhs(self.theta_hat, self.omega_hat, self.sigma_omega_hat,
+                                                  theta, zero, zero, g.b1, g.b2, g.b3, obs, g.alpha)
+        # (15) q-channel: q-dot = v + omega (-x sin(theta) + y cos(theta)), omega-hat from (7)
+        d_q, d_v, d_sv, g1q, g2q, g3q = eso_rhs(self.q_hat, self.v_hat, self.sigma_v_hat, q, zero,
+                                                self.omega_hat * lever, g.gamma1, g.gamma2, g.gamma3,
+                                                obs, g.alpha)
+        self.inj = {"e_theta": self.theta_hat - theta, "g1_theta": g1t, "g2_theta": g2t, "g3_theta": g3t,
+                    "e_q": self.q_hat - q, "g1_q": g1q, "g2_q": g2q, "g3_q": g3q}
+        self._rates = (d_th, d_om, d_sw, d_q, d_v, d_sv)
+        return self.inj
+
+    def advance(self, tau: np.ndarray, dt: float):
+        """One forward-Euler step over ``dt`` with the applied torques ``tau (B, N, 2)``
+        (uses the rates of the last :meth:`innovate`)."""
+        if self._rates is None:
+            raise RuntimeError("advance() needs a preceding innovate() at the same step")
+        d_th, d_om, d_sw, d_q, d_v, d_sv = self._rates
+        self.theta_hat = self.theta_hat + dt * d_th
+        self.omega_hat = self.omega_hat + dt * (d_om + self.a2 * tau[..., 1])  # (7) + a2 tau_omega
+        self.sigma_omega_hat = self.sigma_omega_hat + dt * d_sw
+        self.q_hat = self.q_hat + dt * d_q
+        self.v_hat = self.v_hat + dt * (d_v + self.a1 * tau[..., 0])  # (15) + a1 tau_v
+        self.sigma_v_hat = self.sigma_v_hat + dt * d_sv
+        self._rates = None
+
+    def estimates(self) -> dict[str, np.ndarray]:
+        """Copies of the current estimates, each ``(B, N)``."""
+        return {"theta_hat": self.theta_hat.copy(), "omega_hat": self.omega_hat.copy(),
+                "sigma_omega_hat": self.sigma_omega_hat.copy(), "q_hat": self.q_hat.copy(),
+                "v_hat": self.v_hat.copy(), "sigma_v_hat": self.sigma_v_hat.copy()}
