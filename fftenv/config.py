@@ -161,6 +161,7 @@ def make_config(scenario="paper", **kwargs) -> EnvConfig:
     offsets = formation_offsets(spec.get("formation", "square"), n)
     offsets.setflags(write=False)
     disturbance = make_disturbance(spec.get("disturbance", "paper"))
+    disturbance.sample(np.random.default_rng(0), n)  # a dry draw: per-robot shapes fail here, not at reset
 
     leader = spec.get("leader", "adaptive")
     if isinstance(leader, str):

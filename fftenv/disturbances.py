@@ -160,8 +160,8 @@ class RandomDisturbance(Disturbance):
         self.bias_std = np.asarray(bias_std, dtype=float)
         if self.std.shape != (2,) or np.any(self.std < 0) or not np.all(np.isfinite(self.std)):
             raise ValueError(f"disturbance: std must be two finite values >= 0, got {std!r}")
-        if self.bias_std.shape != (2,) or np.any(self.bias_std < 0):
-            raise ValueError(f"disturbance: bias_std must be two values >= 0, got {bias_std!r}")
+        if self.bias_std.shape != (2,) or np.any(self.bias_std < 0) or not np.all(np.isfinite(self.bias_std)):
+            raise ValueError(f"disturbance: bias_std must be two finite values >= 0, got {bias_std!r}")
         if not (np.isfinite(f_max) and f_max > 0):
             raise ValueError(f"disturbance: f_max must be > 0 rad/s, got {f_max!r}")
         if int(n_components) != n_components or n_components < 1:

@@ -98,8 +98,9 @@ class PathFormationEnv(ParallelEnv):
 
     ## Episode End
 
-    * Termination: a robot's state stops being finite (``"non_finite_state"``; the last finite
-      state is returned), a speed exceeds ``max_speed`` (``"speed_limit"``), or a robot is
+    * Termination: a robot's state stops being finite or exceeds ``1e12`` in magnitude
+      (``"non_finite_state"``; the last finite state is returned, and that step's torques are
+      discarded), a speed exceeds ``max_speed`` (``"speed_limit"``), or a robot is
       farther than ``arena_radius`` from its slot (``"left_arena"``); the reason is in
       ``infos[agent]["termination_reason"]`` (``None`` otherwise). All robots end together.
     * Truncation: after ``max_cycles`` steps (default: 20 s of simulated time, as in the paper).

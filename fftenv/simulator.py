@@ -21,6 +21,8 @@ from .rewards import TERM_NAMES
 __all__ = ["FormationSim", "rk4_step"]
 
 TERMINATION_REASONS = ("non_finite_state", "speed_limit", "left_arena")
+#: a state entry beyond this magnitude counts as non-finite (a numerical blow-up)
+STATE_BOUND = 1e12
 
 
 def rk4_step(f, t, y, h):
@@ -146,19 +148,23 @@ class FormationSim:
         y = (self.s, self.lead)
         t = self.t.copy()
         tau_sum = np.zeros_like(self.tau)
-        for _ in range(self.n_sub):
-            if self.cfg.action_mode == "velocity":
-                tau_sum += self._torque(y[0], u)
-            y = rk4_step(f, t, y, self.h)
-            t = t + self.h
-        self.tau = u if self.cfg.action_mode == "torque" else tau_sum / self.n_sub
+        with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is reported below, not warned about
+            for _ in range(self.n_sub):
+                if self.cfg.action_mode == "velocity":
+                    tau_sum += self._torque(y[0], u)
+                y = rk4_step(f, t, y, self.h)
+                t = t + self.h
+        tau_new = u if self.cfg.action_mode == "torque" else tau_sum / self.n_sub
         s_new, lead_new = y
         self.steps += 1
         self.t = self.cfg.control_dt * self.steps  # exact multiples: no drift from repeated sums
-        finite = np.all(np.isfinite(s_new), axis=(1, 2)) & np.all(np.isfinite(lead_new), axis=1)
+        # non-finite, or so large that float32 observations or squared norms would overflow
+        finite = (np.all(np.abs(s_new) <= STATE_BOUND, axis=(1, 2))
+                  & np.all(np.abs(lead_new) <= STATE_BOUND, axis=1))
         # keep the last finite state of a formation that blew up, so nothing non-finite leaves
         self.s = np.where(finite[:, None, None], s_new, self.s)
         self.lead = np.where(finite[:, None], lead_new, self.lead)
+        self.tau = np.where(finite[:, None, None], tau_new, self.tau)
         speed = np.max(np.abs(self.s[..., 3:]), axis=(1, 2)) > self.cfg.max_speed
         far = np.max(np.linalg.norm(self.slot_error(), axis=-1), axis=1) > self.cfg.arena_radius
         for mask, why in ((~finite, "non_finite_state"), (speed, "speed_limit"), (far, "left_arena")):
