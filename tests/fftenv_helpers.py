@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import warnings
+
 import numpy as np
 
 #: a coarse but stable rate for API tests: 5 RK4 steps of 10 ms per 50 ms agent step
@@ -38,3 +41,24 @@ def assert_outputs_equal(a, b):
     assert len(a) == len(b), f"episode lengths differ: {len(a)} != {len(b)}"
     for k, (x, y) in enumerate(zip(a, b)):
         assert data_equivalence(x, y, exact=True), f"rollouts differ at step {k}"
+
+
+#: The only warnings the strict checker runs allow: the observation boxes of positions,
+#: errors and relative positions are unbounded on purpose (a robot can be anywhere in the
+#: plane), and Gymnasium's and PettingZoo's checkers warn about infinite bounds.
+INFINITE_BOUND_WARNINGS = (
+    r".*(minimum|maximum) (observation space )?value is (-)?infinity\. This is probably too (low|high)",
+    r".*A Box observation space (minimum|maximum) value is (-)?infinity\. This is probably too (low|high)",
+)
+
+
+@contextlib.contextmanager
+def strict_warnings(allow_infinite_bounds=True):
+    """Turn every warning into an error (the checkers' "strict mode"), except the documented
+    infinite-bound warnings."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        if allow_infinite_bounds:
+            for msg in INFINITE_BOUND_WARNINGS:
+                warnings.filterwarnings("ignore", message=msg)
+        yield
