@@ -1,0 +1,29 @@
+# SAC, one policy shared by the robots (python -m baselines.train --algo sac).
+timesteps: 1000000
+n_formations: 8           # x 4 robots = 32 SB3 slots
+features: body
+desync: true
+env_kwargs:
+  init_pose_noise: [0.2, 0.05]
+residual_scale: 0.5
+controller_kwargs: {observer: fftESO}
+normalize: {obs: true, reward: true, clip_obs: 10.0, clip_reward: 10.0}
+algo_kwargs:
+  buffer_size: 300000
+  learning_starts: 5000
+  batch_size: 256
+  train_freq: 1           # env steps (each gives n_formations * n_robots transitions)
+  gradient_steps: 4
+  learning_rate: 3.0e-4
+  gamma: 0.99
+  tau: 0.005
+  ent_coef: auto
+  policy_kwargs:
+    net_arch: [256, 256]
+    activation_fn: relu
+eval: {freq: 100000, episodes: 2, seed0: 10000}
+checkpoint: {freq: 100000, keep: 2, replay_buffer: true}
+torch_threads: 1
+modes:
+  central:
+    n_formations: 8

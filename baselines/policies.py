@@ -1,0 +1,268 @@
+"""Trained SB3 models as policies of the parallel env, and the paper's controller as a residual base.
+
+:class:`SB3Policy` loads a training output folder (``model.zip``, ``vecnormalize.pkl``,
+``config.json``; see :mod:`baselines.train`) and exposes the policy interface every controller
+of ``baselines`` shares: ``reset(seed)`` and ``act(observations, infos) -> actions`` (dicts keyed
+by agent), plus ``act_batch(obs (B, N, D)) -> (B, N, 2)``. It rebuilds the training features
+(:class:`baselines.vec_env.FeatureBuilder`) and the observation normalization, so the shared
+evaluator scores it on exactly the observations it was trained on.
+
+Rates. The policy acts at the control period it was trained at (``policy_dt``, the training
+env's ``control_dt``). In an env with a shorter ``control_dt`` (e.g. the paper's 1 kHz setting)
+it decides every ``hold = policy_dt / control_dt`` steps and holds its action in between; in
+residual mode the paper's controller still runs at every env step and the held correction is
+added to its torques. In an env without torque limits (``tau_max=None``, the paper's
+reproduction) the normalized action is scaled by the training env's limits.
+
+:class:`BatchedResidualController` is the paper's controller for B formations, as used by the
+residual mode of the vector envs: ``act(raw_obs (B, N, D)) -> (B, N, 2)`` normalized torques, and
+:meth:`BatchedResidualController.applied` tells its observers the torque actually applied
+(controller + correction), so the ESOs do not mistake the correction for a disturbance.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+
+import numpy as np
+
+__all__ = ["BatchedResidualController", "SB3Policy", "load_policy", "default_gains"]
+
+
+def default_gains(control_dt: float) -> str:
+    """The controller's gain set for a control period: ``"paper"`` up to 2 ms (the paper's gains
+    need it, docs/paper-notes.md section 10), ``"rl"`` above."""
+    return "paper" if control_dt <= 2e-3 + 1e-12 else "rl"
+
+
+class BatchedResidualController:
+    """:class:`baselines.controller.PaperController` over B formations (its ``act_batch``).
+
+    Parameters
+    ----------
+    cfg : EnvConfig
+        The env's configuration (graph, layout, ``control_dt``, ``tau_max``).
+    batch_size : int
+        Number of formations.
+    observer : str
+        ``"fftESO"`` (default), ``"ftESO"`` or ``"lESO"``.
+    gains : str, dict or None
+        Controller gains; None picks :func:`default_gains` for ``cfg.control_dt``.
+    inform : bool
+        After each step, correct the observers' velocity estimates for the difference between the
+        applied torque and the controller's own (the ESO's input is the applied torque).
+    """
+
+    def __init__(self, cfg, batch_size: int, observer: str = "fftESO", gains=None, inform: bool = True):
+        from .controller import PaperController
+
+        self.cfg = cfg
+        self.B = int(batch_size)
+        self.gains = default_gains(cfg.control_dt) if gains is None else gains
+        self.ctrl = PaperController(observer, gains=self.gains, config=cfg)
+        self.inform = bool(inform)
+        self.tau_max = None if cfg.tau_max is None else np.asarray(cfg.tau_max, dtype=float)
+        self._own = None
+
+    def reset(self, mask=None) -> None:
+        """Re-initialize formations ``mask`` (all when None) from their next observation."""
+        if mask is None or np.all(mask):
+            self.ctrl.reset()
+        else:
+            self.ctrl.reset(index=np.asarray(mask, dtype=bool))
+
+    def act(self, raw_obs: np.ndarray) -> np.ndarray:
+        """The controller's actions ``(B, N, 2)`` (normalized if the env has torque limits)."""
+        self._own = np.asarray(self.ctrl.act_batch(raw_obs), dtype=float)
+        return self._own
+
+    def applied(self, actions: np.ndarray) -> None:
+        """Tell the observers that ``actions (B, N, 2)`` (env units) were applied instead of the
+        controller's own; their one-step velocity prediction is corrected by ``dt a (tau - tau_own)``."""
+        if not self.inform or self._own is None:
+            return
+        eso = getattr(self.ctrl, "eso", None)
+        if eso is None or getattr(eso, "v_hat", None) is None:
+            return
+        d = np.asarray(actions, dtype=float) - self._own
+        if self.tau_max is not None:
+            d = d * self.tau_max
+        dt = self.ctrl.dt
+        eso.v_hat = eso.v_hat + dt * self.ctrl.a1 * d[..., 0]  # (15): v-hat' has + a1 tau_v
+        eso.omega_hat = eso.omega_hat + dt * self.ctrl.a2 * d[..., 1]  # (7): omega-hat' has + a2 tau_omega
+
+
+def _load_json(path):
+    with open(path, encoding="utf-8") as fh:
+        return json.load(fh)
+
+
+def load_vecnormalize(path):
+    """The pickled :class:`~stable_baselines3.common.vec_env.VecNormalize` statistics (no venv
+    attached), in evaluation mode. Raises a clear error if the file is missing or unreadable."""
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"VecNormalize statistics not found: {path}")
+    try:
+        with open(path, "rb") as fh:
+            vn = pickle.load(fh)
+    except Exception as exc:  # noqa: BLE001
+        raise RuntimeError(f"cannot read VecNormalize statistics {path}: {exc}") from exc
+    vn.training = False
+    vn.norm_reward = False
+    return vn
+
+
+class SB3Policy:
+    """A trained SB3 model, with its observation normalization and features, as a policy.
+
+    Parameters
+    ----------
+    run_dir : str
+        A training output folder (``config.json``, ``model.zip``, ``vecnormalize.pkl``).
+    env, config
+        The env it will act in (or its ``EnvConfig``): its ``control_dt`` sets the action hold,
+        its layout must match the training env's.
+    model_path, vecnormalize_path : str, optional
+        Another model / statistics than the folder's (e.g. a checkpoint).
+    deterministic : bool
+        Use the policy's mean action (default) rather than sampling.
+    observer, gains
+        Residual models only: the controller under the correction (default: the training
+        controller's observer and the gains of :func:`default_gains` for the env's rate).
+    """
+
+    def __init__(self, run_dir: str, env=None, config=None, model_path=None, vecnormalize_path=None,
+                 deterministic: bool = True, observer=None, gains=None, name=None, model=None, vecnorm=None):
+        from fftenv.config import make_config
+
+        from .vec_env import FeatureBuilder
+
+        self.run_dir = run_dir
+        self.meta = _load_json(os.path.join(run_dir, "config.json"))
+        m = self.meta
+        self.train_cfg = make_config(m["scenario"], **m.get("env_kwargs", {}))
+        if config is None:
+            if env is None:
+                config = self.train_cfg
+            else:
+                base = getattr(env, "unwrapped", env)
+                config = getattr(env, "config", None) or getattr(base, "config")
+        self.config = config
+        if config.n_robots != self.train_cfg.n_robots or config.neighbour_slots != self.train_cfg.neighbour_slots \
+                or config.obs_mode != self.train_cfg.obs_mode:
+            raise ValueError("SB3Policy: the env's robots, neighbour slots or obs_mode differ from the training env's")
+        self.N = config.n_robots
+        self.agents = [f"robot_{i + 1}" for i in range(self.N)]
+        if env is not None and getattr(env, "possible_agents", None):
+            self.agents = list(env.possible_agents)
+        self.central = m["mode"] == "central"
+        self.policy_dt = float(self.train_cfg.control_dt)
+        ratio = self.policy_dt / config.control_dt
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(f"SB3Policy: the training control_dt {self.policy_dt} must be a whole multiple "
+                             f"of the env's control_dt {config.control_dt}")
+        self.hold = int(round(ratio))
+        self.features_kind = m.get("features", "body")
+        self.residual = bool(m.get("residual", False))
+        self.residual_scale = float(m.get("residual_scale", 0.5))
+        self.deterministic = deterministic
+        self.name = name or m.get("name") or os.path.basename(os.path.normpath(run_dir))
+        self.model = model if model is not None else self._load_model(model_path or os.path.join(run_dir, "model.zip"))
+        self.vecnorm = vecnorm if vecnorm is not None else (
+            load_vecnormalize(vecnormalize_path or os.path.join(run_dir, "vecnormalize.pkl"))
+            if m.get("normalize", {}).get("obs", True) else None)
+        self._FeatureBuilder = FeatureBuilder
+        # scale from normalized actions to the env's units
+        tmax = np.asarray(self.train_cfg.tau_max, dtype=float)
+        self.scale = tmax / np.asarray(config.tau_max, dtype=float) if config.tau_max is not None else tmax
+        self.bounded = config.tau_max is not None
+        if self.residual:
+            ctrl_kw = dict(m.get("controller_kwargs", {}))
+            if observer is not None:
+                ctrl_kw["observer"] = observer
+            ctrl_kw["gains"] = gains  # the env's rate decides (None -> default_gains)
+            self.ctrl_kwargs = ctrl_kw
+        self._B = None
+        self.reset()
+
+    def _load_model(self, path):
+        from .train import ALGOS
+
+        algo = self.meta["algo"]
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"model not found: {path}")
+        return ALGOS[algo].load(path, device="cpu")
+
+    def reset(self, seed=None, index=None) -> None:
+        """Start new episodes (all formations, or those in the boolean ``index``)."""
+        if index is None or self._B is None:
+            self._B = None
+            return
+        mask = np.asarray(index, dtype=bool)
+        self.features.reset(mask)
+        self._k[mask] = 0
+        self._a[mask] = 0.0
+        if self.residual:
+            self.ctrl.reset(mask)
+
+    def _setup(self, B):
+        self._B = B
+        self.features = self._FeatureBuilder(self.config, B, self.features_kind, dt=self.policy_dt)
+        self._k = np.zeros(B, dtype=np.int64)  # env steps since the episode started
+        self._a = np.zeros((B, self.N, 2))  # held normalized policy action
+        if self.residual:
+            self.ctrl = BatchedResidualController(self.config, B, **self.ctrl_kwargs)
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """Actions ``(B, N, 2)`` in the env's units for raw observations ``(B, N, D)``."""
+        obs = np.asarray(obs, dtype=float)
+        B = obs.shape[0]
+        if self._B != B:
+            self._setup(B)
+        decide = (self._k % self.hold) == 0
+        if decide.any():
+            # the feature history advances only at decision steps (differences over policy_dt)
+            feat = self.features(obs, self._a) if decide.all() else self._update_rows(obs, decide)
+            x = feat.reshape(B, -1) if self.central else feat.reshape(B * self.N, -1)
+            if self.vecnorm is not None:
+                x = self.vecnorm.normalize_obs(x)
+            a, _ = self.model.predict(x, deterministic=self.deterministic)
+            a = np.clip(np.asarray(a, dtype=float).reshape(B, self.N, 2), -1.0, 1.0)
+            self._a[decide] = a[decide]
+        self._k += 1
+        u = self._a * self.scale
+        if self.residual:
+            base = self.ctrl.act(obs)
+            if self.bounded:
+                u = np.clip(base + self.residual_scale * u, -1.0, 1.0)
+            else:
+                u = base + self.residual_scale * u
+            self.ctrl.applied(u)
+        return u
+
+    def _update_rows(self, obs, rows):
+        fb = self.features
+        prev, have, pv, hv = fb._prev.copy(), fb._have.copy(), fb._prev_vel.copy(), fb._have_vel.copy()
+        feat = fb(obs, self._a, update=True)
+        keep = ~rows
+        fb._prev[keep], fb._have[keep], fb._prev_vel[keep], fb._have_vel[keep] = prev[keep], have[keep], pv[keep], hv[keep]
+        return feat
+
+    def act(self, observations: dict, infos: dict | None = None) -> dict:
+        """``{agent: obs (D,)} -> {agent: action (2,)}`` for one env."""
+        obs = np.stack([np.asarray(observations[a], dtype=float) for a in self.agents])[None]
+        u = self.act_batch(obs)[0]
+        return {a: u[i].astype(np.float32) for i, a in enumerate(self.agents)}
+
+    __call__ = act
+
+    def __repr__(self):
+        return (f"SB3Policy({self.name!r}, algo={self.meta['algo']!r}, mode={self.meta['mode']!r}, "
+                f"residual={self.residual}, hold={self.hold})")
+
+
+def load_policy(run_dir: str, env=None, **kwargs) -> SB3Policy:
+    """Shorthand for :class:`SB3Policy`."""
+    return SB3Policy(run_dir, env=env, **kwargs)

@@ -1,0 +1,600 @@
+"""Train SB3 agents (PPO, SAC, TD3) on fftenv: one policy shared by the robots, or a centralized one.
+
+Usage::
+
+    python -m baselines.train --algo ppo --scenario paper --timesteps 2000000 --seed 0 --out runs/ppo
+    python -m baselines.train --algo sac --mode central --timesteps 500000 --out runs/sac_central
+    python -m baselines.train --algo ppo --residual --out runs/ppo_residual   # correction on the paper's controller
+    python -m baselines.train --resume --out runs/ppo                         # continue from the last checkpoint
+
+``--timesteps`` counts SB3 timesteps: robot transitions in ``shared`` mode (one env step of B
+formations of N robots is ``B * N`` timesteps), formation transitions in ``central`` mode.
+
+Hyper-parameters and env settings come from ``baselines/configs/<algo>.yaml`` (or ``--config
+FILE``, YAML or JSON); ``--set key=value`` overrides any entry (dotted keys, YAML values), e.g.
+``--set algo_kwargs.learning_rate=1e-4 --set n_formations=16``.
+
+Reward: the env's own reward (``fftenv.rewards``: ``-control_dt * sum_k w_k c_k`` over the
+formation, slot, path-speed, along-path-speed and effort terms, ``-w_failure`` on a fault) with
+the env's documented default weights ``(1.0, 0.5, 1.0, 0.2, 0.01, 10.0)``, the same for every
+algorithm and for scoring the baseline; ``VecNormalize`` rescales it for learning only.
+
+Output folder ``--out DIR``::
+
+    DIR/config.json          everything needed to rebuild env and policy (algo, mode, scenario,
+                             env kwargs, features, residual flag, seed, hyper-parameters)
+    DIR/model.zip            the final model
+    DIR/vecnormalize.pkl     its observation/reward normalization statistics
+    DIR/checkpoints/         model_<steps>.zip, vecnormalize_<steps>.pkl (+ replay buffer for
+                             SAC/TD3) and latest.json, all written atomically (temp file + rename)
+    DIR/tb/                  TensorBoard logs
+    DIR/evaluations.csv|json the learning curve: the shared evaluator (baselines.metrics.
+                             evaluate_policy) on the parallel env every ``eval.freq`` timesteps
+    DIR/timing.json          wall time and the share spent inside the env
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import json
+import os
+import pickle
+import platform
+import sys
+import time
+
+import numpy as np
+import yaml
+
+__all__ = ["ALGOS", "load_config", "train", "main", "CheckpointError", "read_latest_checkpoint"]
+
+CONFIG_DIR = os.path.join(os.path.dirname(__file__), "configs")
+EVAL_KEYS = ("return", "return_per_agent", "formation_iae", "final_formation_error", "path_speed_error",
+             "control_effort", "failure")
+
+
+class _Algos(dict):
+    """``{"ppo": PPO, "sac": SAC, "td3": TD3}``, imported on first use (torch stays out of
+    ``import baselines``)."""
+
+    def __missing__(self, key):
+        import stable_baselines3 as sb3
+
+        table = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}
+        if key not in table:
+            raise KeyError(f"unknown algorithm {key!r}; choose one of {sorted(table)}")
+        self.update(table)
+        return table[key]
+
+
+ALGOS = _Algos()
+ALGO_NAMES = ("ppo", "sac", "td3")
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint to resume from is missing or cannot be read."""
+
+
+# ------------------------------------------------------------------ configuration
+def _deep_update(base: dict, upd: dict) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in (upd or {}).items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _deep_update(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def _read_mapping(path: str) -> dict:
+    with open(path, encoding="utf-8") as fh:
+        data = json.load(fh) if path.endswith(".json") else yaml.safe_load(fh)
+    if not isinstance(data, dict):
+        raise ValueError(f"config {path}: expected a mapping")
+    return data
+
+
+def load_config(algo: str, path: str | None = None, mode: str = "shared", overrides=()) -> dict:
+    """The training configuration: ``configs/<algo>.yaml`` (or ``path``), its ``<mode>:`` section
+    merged in, then ``overrides`` (``"a.b=value"`` strings, YAML values)."""
+    if algo not in ALGO_NAMES:
+        raise ValueError(f"--algo must be one of {ALGO_NAMES}, got {algo!r}")
+    cfg = _read_mapping(path or os.path.join(CONFIG_DIR, f"{algo}.yaml"))
+    section = cfg.pop("modes", {}).get(mode, {})
+    cfg = _deep_update(cfg, section)
+    for item in overrides or ():
+        if "=" not in item:
+            raise ValueError(f"--set expects key=value, got {item!r}")
+        key, val = item.split("=", 1)
+        node = cfg
+        parts = key.strip().split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ValueError(f"--set {key}: {p} is not a mapping")
+        node[parts[-1]] = yaml.safe_load(val)
+    cfg.setdefault("algo_kwargs", {})
+    cfg.setdefault("env_kwargs", {})
+    return cfg
+
+
+def _policy_kwargs(spec: dict | None) -> dict:
+    import torch as th
+
+    spec = dict(spec or {})
+    act = spec.get("activation_fn")
+    if isinstance(act, str):
+        table = {"tanh": th.nn.Tanh, "relu": th.nn.ReLU, "elu": th.nn.ELU, "silu": th.nn.SiLU}
+        if act.lower() not in table:
+            raise ValueError(f"policy_kwargs.activation_fn must be one of {sorted(table)}, got {act!r}")
+        spec["activation_fn"] = table[act.lower()]
+    return spec
+
+
+def _algo_kwargs(algo: str, meta: dict, venv) -> dict:
+    """SB3 constructor arguments from the config: activation names resolved, ``action_noise:
+    {sigma}`` (TD3/SAC) turned into independent Gaussian noise per slot."""
+    kw = dict(meta.get("algo_kwargs", {}))
+    kw["policy_kwargs"] = _policy_kwargs(kw.get("policy_kwargs"))
+    noise = kw.pop("action_noise", None)
+    if noise and algo in ("td3", "sac"):
+        from stable_baselines3.common.noise import NormalActionNoise, VectorizedActionNoise
+
+        dim = venv.action_space.shape[0]
+        base = NormalActionNoise(np.zeros(dim), float(noise.get("sigma", 0.1)) * np.ones(dim))
+        kw["action_noise"] = VectorizedActionNoise(base, venv.num_envs)
+    return kw
+
+
+# ------------------------------------------------------------------ atomic files
+def _fsync_replace(tmp: str, path: str) -> None:
+    os.replace(tmp, path)
+    try:
+        fd = os.open(os.path.dirname(os.path.abspath(path)), os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError:  # pragma: no cover - platforms without directory fsync
+        pass
+
+
+def atomic_write(path: str, writer) -> None:
+    """Write ``path`` through ``writer(fileobj)`` into a temp file, then rename it into place."""
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        with open(tmp, "wb") as fh:
+            writer(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        _fsync_replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def atomic_json(path: str, data) -> None:
+    atomic_write(path, lambda fh: fh.write(json.dumps(data, indent=2, default=_json_default).encode()))
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def save_model(model, path: str) -> None:
+    atomic_write(path, model.save)
+
+
+def save_vecnormalize(vn, path: str) -> None:
+    atomic_write(path, lambda fh: pickle.dump(vn, fh))
+
+
+def read_latest_checkpoint(run_dir: str) -> dict:
+    """``checkpoints/latest.json`` of a run, with its files checked; raises :class:`CheckpointError`."""
+    ck = os.path.join(run_dir, "checkpoints")
+    manifest = os.path.join(ck, "latest.json")
+    if not os.path.isdir(ck) or not os.path.exists(manifest):
+        raise CheckpointError(f"cannot resume: no checkpoint in {ck} (missing latest.json); "
+                              "train without --resume first")
+    try:
+        with open(manifest, encoding="utf-8") as fh:
+            latest = json.load(fh)
+        files = {k: os.path.join(ck, latest[k]) for k in ("model", "vecnormalize")}
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CheckpointError(f"cannot resume: checkpoint manifest {manifest} is corrupt ({exc})") from exc
+    if latest.get("replay_buffer"):
+        files["replay_buffer"] = os.path.join(ck, latest["replay_buffer"])
+    for k, p in files.items():
+        if not os.path.exists(p):
+            raise CheckpointError(f"cannot resume: the checkpoint's {k} file {p} is missing")
+    latest["paths"] = files
+    return latest
+
+
+# ------------------------------------------------------------------ callbacks
+def _callbacks():
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class ProgressBar(BaseCallback):
+        """A tqdm bar over timesteps (SB3's own bar needs ``rich``)."""
+
+        def __init__(self, total: int, initial: int = 0):
+            super().__init__()
+            self.total, self.initial = int(total), int(initial)
+            self.bar = None
+
+        def _on_training_start(self):
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=self.total, initial=self.initial, unit="step", dynamic_ncols=True,
+                            disable=not sys.stderr.isatty() and os.environ.get("FFTENV_PROGRESS") != "1")
+            self._last = self.num_timesteps
+
+        def _on_step(self):
+            self.bar.update(self.num_timesteps - self._last)
+            self._last = self.num_timesteps
+            return True
+
+        def _on_training_end(self):
+            if self.bar is not None:
+                self.bar.close()
+
+    class Checkpoint(BaseCallback):
+        """Every ``freq`` timesteps: model, VecNormalize (and replay buffer) into
+        ``checkpoints/`` through temp files, then ``latest.json``; keeps the ``keep`` newest."""
+
+        def __init__(self, run_dir: str, freq: int, keep: int = 3, replay_buffer: bool = False, timers=None):
+            super().__init__()
+            self.dir = os.path.join(run_dir, "checkpoints")
+            self.freq, self.keep, self.replay = int(freq), int(keep), replay_buffer
+            self.timers = timers
+            self._next = None
+
+        def _on_training_start(self):
+            os.makedirs(self.dir, exist_ok=True)
+            self._next = (self.num_timesteps // self.freq + 1) * self.freq
+
+        def _on_step(self):
+            if self.freq > 0 and self.num_timesteps >= self._next:
+                self.save()
+                self._next = (self.num_timesteps // self.freq + 1) * self.freq
+            return True
+
+        def save(self):
+            t0 = time.perf_counter()
+            n = self.num_timesteps
+            model_f, vn_f = f"model_{n}_steps.zip", f"vecnormalize_{n}_steps.pkl"
+            save_model(self.model, os.path.join(self.dir, model_f))
+            vn = self.model.get_vec_normalize_env()
+            save_vecnormalize(vn, os.path.join(self.dir, vn_f))
+            latest = {"timesteps": int(n), "model": model_f, "vecnormalize": vn_f, "time": time.time()}
+            if self.replay and hasattr(self.model, "replay_buffer") and self.model.replay_buffer is not None:
+                rb_f = "replay_buffer.pkl"  # only the newest (it can be large)
+                atomic_write(os.path.join(self.dir, rb_f), self.model.save_replay_buffer)
+                latest["replay_buffer"] = rb_f
+            atomic_json(os.path.join(self.dir, "latest.json"), latest)
+            self._prune(n)
+            if self.timers is not None:
+                self.timers.add("checkpoint", time.perf_counter() - t0)
+
+        def _prune(self, newest):
+            steps = sorted(int(f[len("model_"):-len("_steps.zip")]) for f in os.listdir(self.dir)
+                           if f.startswith("model_") and f.endswith("_steps.zip"))
+            for s in steps[:-self.keep] if self.keep > 0 else []:
+                if s == newest:
+                    continue
+                for f in (f"model_{s}_steps.zip", f"vecnormalize_{s}_steps.pkl"):
+                    p = os.path.join(self.dir, f)
+                    if os.path.exists(p):
+                        os.remove(p)
+
+    class Evaluate(BaseCallback):
+        """Every ``freq`` timesteps (and at the start and end): the shared evaluator
+        (:func:`baselines.metrics.evaluate_policy`) on the parallel env with the current policy
+        and normalization; appends a row to ``evaluations.csv`` and ``evaluations.json``."""
+
+        def __init__(self, run_dir: str, meta: dict, freq: int, seeds, env_kwargs: dict, timers=None,
+                     start_wall: float = 0.0):
+            super().__init__()
+            self.run_dir, self.meta, self.freq, self.seeds = run_dir, meta, int(freq), list(seeds)
+            self.env_kwargs = env_kwargs
+            self.timers = timers
+            self.json_path = os.path.join(run_dir, "evaluations.json")
+            self.csv_path = os.path.join(run_dir, "evaluations.csv")
+            self.rows = []
+            self.start_wall = start_wall
+            self._next = None
+
+        def _on_training_start(self):
+            if os.path.exists(self.json_path):
+                with open(self.json_path, encoding="utf-8") as fh:
+                    self.rows = [r for r in json.load(fh) if r["timesteps"] <= self.num_timesteps]
+            self._t_start = time.perf_counter()
+            self._next = (self.num_timesteps // self.freq + 1) * self.freq if self.freq > 0 else None
+            if self.seeds and self.freq > 0 and not self.rows:
+                self.evaluate()
+
+        def _on_step(self):
+            if self._next is not None and self.num_timesteps >= self._next:
+                self.evaluate()
+                self._next = (self.num_timesteps // self.freq + 1) * self.freq
+            return True
+
+        def _on_training_end(self):
+            if self.seeds and (not self.rows or self.rows[-1]["timesteps"] != self.num_timesteps):
+                self.evaluate()
+
+        def evaluate(self):
+            from .metrics import evaluate_policy
+            from .policies import SB3Policy
+
+            t0 = time.perf_counter()
+            vn = copy.deepcopy(self.model.get_vec_normalize_env())
+            if vn is not None:
+                vn.venv = None
+                vn.training, vn.norm_reward = False, False
+            env_kwargs = {"scenario": self.meta["scenario"], **self.env_kwargs}
+
+            def factory(env):
+                return SB3Policy(self.run_dir, env=env, model=self.model, vecnorm=vn)
+
+            res = evaluate_policy(env_kwargs, factory, seeds=self.seeds)
+            s = res["summary"]
+            row = {"timesteps": int(self.num_timesteps),
+                   "wall_s": self.start_wall + time.perf_counter() - self._t_start}
+            for k in EVAL_KEYS:
+                row[k] = s[k]["mean"]
+                row[f"{k}_ci95"] = s[k]["ci95"]
+                self.logger.record(f"eval/{k}", s[k]["mean"])
+            self.rows.append(row)
+            atomic_json(self.json_path, self.rows)
+            fields = list(row)
+
+            def write_csv(fh):
+                import io
+
+                buf = io.StringIO()
+                w = csv.DictWriter(buf, fieldnames=fields)
+                w.writeheader()
+                w.writerows(self.rows)
+                fh.write(buf.getvalue().encode())
+
+            atomic_write(self.csv_path, write_csv)
+            if self.timers is not None:
+                self.timers.add("evaluation", time.perf_counter() - t0)
+            if self.verbose:
+                print(f"[eval] {row['timesteps']:>9d} steps: return {row['return_per_agent']:.3f}/robot, "
+                      f"final ||e_p|| {row['final_formation_error']:.3f} m, path-speed err "
+                      f"{row['path_speed_error']:.4f}, failure {row['failure']:.2f}", flush=True)
+
+    class EnvStats(BaseCallback):
+        """TensorBoard: the episodes' mean cost terms, and the share of time inside the env."""
+
+        def __init__(self, venv_core):
+            super().__init__()
+            self.core = venv_core
+            self._acc = {}
+            self._n = 0
+
+        def _on_training_start(self):
+            self._t0 = time.perf_counter()
+            self._env0 = self.core.env_seconds
+
+        def _on_step(self):
+            for info in self.locals.get("infos", ()):
+                terms = info.get("episode_reward_terms")
+                if terms:
+                    for k, v in terms.items():
+                        self._acc[k] = self._acc.get(k, 0.0) + v
+                    self._n += 1
+            return True
+
+        def _on_rollout_end(self):
+            if self._n:
+                for k, v in self._acc.items():
+                    self.logger.record(f"episode_terms/{k}", v / self._n)
+                self._acc, self._n = {}, 0
+            wall = time.perf_counter() - self._t0
+            if wall > 0:
+                self.logger.record("time/env_share", (self.core.env_seconds - self._env0) / wall)
+
+    return ProgressBar, Checkpoint, Evaluate, EnvStats
+
+
+# ------------------------------------------------------------------ training
+def _versions() -> dict:
+    import gymnasium
+    import pettingzoo
+    import stable_baselines3
+    import torch
+
+    return {"python": platform.python_version(), "numpy": np.__version__, "torch": torch.__version__,
+            "stable_baselines3": stable_baselines3.__version__, "gymnasium": gymnasium.__version__,
+            "pettingzoo": pettingzoo.__version__}
+
+
+def _make_venv(meta: dict, seed):
+    from .vec_env import make_vec_env
+
+    return make_vec_env(meta["mode"], scenario=meta["scenario"], n_formations=meta["n_formations"],
+                        env_kwargs=meta["env_kwargs"], features=meta["features"], residual=meta["residual"],
+                        residual_scale=meta["residual_scale"], controller_kwargs=meta["controller_kwargs"],
+                        seed=seed, desync=meta["desync"])
+
+
+def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", timesteps: int | None = None,
+          seed: int = 0, out: str = "runs/ppo", config: str | None = None, overrides=(), residual: bool = False,
+          resume: bool = False, eval_freq: int | None = None, eval_episodes: int | None = None,
+          checkpoint_freq: int | None = None, n_formations: int | None = None, progress: bool = True,
+          verbose: int = 1) -> dict:
+    """Train and return the run's summary (timing, final evaluation). See the module docstring."""
+    import torch as th
+    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    wall0 = time.perf_counter()
+    os.makedirs(out, exist_ok=True)
+    meta_path = os.path.join(out, "config.json")
+    latest = None
+    if resume:
+        if not os.path.exists(meta_path):
+            raise CheckpointError(f"cannot resume: {meta_path} does not exist")
+        with open(meta_path, encoding="utf-8") as fh:
+            meta = json.load(fh)
+        latest = read_latest_checkpoint(out)
+        if timesteps is not None:
+            meta["timesteps"] = int(timesteps)
+        algo, mode = meta["algo"], meta["mode"]
+    else:
+        cfg = load_config(algo, config, mode, overrides)
+        if n_formations is not None:
+            cfg["n_formations"] = int(n_formations)
+        if eval_freq is not None:
+            cfg.setdefault("eval", {})["freq"] = int(eval_freq)
+        if eval_episodes is not None:
+            cfg.setdefault("eval", {})["episodes"] = int(eval_episodes)
+        if checkpoint_freq is not None:
+            cfg.setdefault("checkpoint", {})["freq"] = int(checkpoint_freq)
+        norm = {"obs": True, "reward": True, "clip_obs": 10.0, "clip_reward": 10.0, **cfg.get("normalize", {})}
+        meta = {
+            "algo": algo, "mode": mode, "scenario": scenario, "seed": int(seed),
+            "timesteps": int(timesteps if timesteps is not None else cfg.get("timesteps", 1_000_000)),
+            "env_kwargs": cfg.get("env_kwargs", {}), "n_formations": int(cfg.get("n_formations", 16)),
+            "features": cfg.get("features", "body"), "desync": bool(cfg.get("desync", True)),
+            "residual": bool(residual or cfg.get("residual", False)),
+            "residual_scale": float(cfg.get("residual_scale", 0.5)),
+            "controller_kwargs": cfg.get("controller_kwargs", {}),
+            "normalize": norm, "algo_kwargs": cfg.get("algo_kwargs", {}),
+            "eval": {"freq": 200_000, "episodes": 2, "seed0": 10_000, "env_kwargs": {}, **cfg.get("eval", {})},
+            "checkpoint": {"freq": 200_000, "keep": 3, "replay_buffer": algo != "ppo", **cfg.get("checkpoint", {})},
+            "torch_threads": int(cfg.get("torch_threads", 1)),
+            "command": " ".join(sys.argv), "versions": _versions(),
+        }
+    th.set_num_threads(max(1, int(meta.get("torch_threads", 1))))
+    if not resume:
+        atomic_json(meta_path, meta)
+
+    core = _make_venv(meta, seed=meta["seed"] if not resume else meta["seed"] + 7919 * (latest["timesteps"] + 1))
+    venv = VecMonitor(core)
+    norm = meta["normalize"]
+    tb_dir = os.path.join(out, "tb")
+    Algo = ALGOS[algo]
+    if resume:
+        try:
+            venv = VecNormalize.load(latest["paths"]["vecnormalize"], venv)
+        except Exception as exc:  # noqa: BLE001
+            raise CheckpointError(f"cannot resume: {latest['paths']['vecnormalize']} is corrupt ({exc})") from exc
+        venv.training = True
+        try:
+            model = Algo.load(latest["paths"]["model"], env=venv, device="cpu", tensorboard_log=tb_dir)
+        except Exception as exc:  # noqa: BLE001
+            raise CheckpointError(f"cannot resume: {latest['paths']['model']} is corrupt ({exc})") from exc
+        if "replay_buffer" in latest["paths"]:
+            try:
+                model.load_replay_buffer(latest["paths"]["replay_buffer"])
+            except Exception as exc:  # noqa: BLE001
+                raise CheckpointError(f"cannot resume: {latest['paths']['replay_buffer']} is corrupt ({exc})") from exc
+        if model.num_timesteps != latest["timesteps"]:
+            model.num_timesteps = int(latest["timesteps"])
+    else:
+        venv = VecNormalize(venv, norm_obs=norm["obs"], norm_reward=norm["reward"], clip_obs=norm["clip_obs"],
+                            clip_reward=norm["clip_reward"], gamma=meta["algo_kwargs"].get("gamma", 0.99))
+        venv.seed(meta["seed"])
+        model = Algo("MlpPolicy", venv, seed=meta["seed"], device="cpu", tensorboard_log=tb_dir,
+                     verbose=0, **_algo_kwargs(algo, meta, venv))
+
+    ProgressBar, Checkpoint, Evaluate, EnvStats = _callbacks()
+    timers = core.timers
+    ev = meta["eval"]
+    seeds = [ev["seed0"] + k for k in range(int(ev["episodes"]))]
+    prior_wall = 0.0
+    timing_path = os.path.join(out, "timing.json")
+    if resume and os.path.exists(timing_path):
+        with open(timing_path, encoding="utf-8") as fh:
+            prior_wall = float(json.load(fh).get("wall_total_s", 0.0))
+    cb_eval = Evaluate(out, meta, ev["freq"], seeds, {**meta["env_kwargs"], **ev.get("env_kwargs", {})},
+                       timers=timers, start_wall=prior_wall)
+    cb_eval.verbose = verbose
+    ck = meta["checkpoint"]
+    cb_ck = Checkpoint(out, ck["freq"], ck["keep"], replay_buffer=ck.get("replay_buffer", False), timers=timers)
+    callbacks = [cb_eval, cb_ck, EnvStats(core)]
+    start = model.num_timesteps
+    remaining = max(0, meta["timesteps"] - start)
+    if progress:
+        callbacks.insert(0, ProgressBar(meta["timesteps"], start))
+    if verbose:
+        print(f"[train] {algo} {mode}{' residual' if meta['residual'] else ''}: {core.B} formations x "
+              f"{core.N} robots = {core.num_envs} slots, obs {core.observation_space.shape}, "
+              f"{remaining} timesteps from {start} -> {out}", flush=True)
+    t_learn = time.perf_counter()
+    env0 = core.env_seconds
+    model.learn(total_timesteps=remaining, callback=CallbackList(callbacks), reset_num_timesteps=False,
+                tb_log_name="run", progress_bar=False)
+    learn_s = time.perf_counter() - t_learn
+    cb_ck.save()
+    save_model(model, os.path.join(out, "model.zip"))
+    save_vecnormalize(model.get_vec_normalize_env(), os.path.join(out, "vecnormalize.pkl"))
+
+    env_s = core.env_seconds - env0
+    eval_s = timers.total.get("evaluation", 0.0)
+    ckpt_s = timers.total.get("checkpoint", 0.0)
+    wall_total = prior_wall + time.perf_counter() - wall0
+    timing = {
+        "timesteps": int(model.num_timesteps), "timesteps_this_run": int(model.num_timesteps - start),
+        "wall_total_s": wall_total, "wall_learn_s": learn_s, "env_s": env_s,
+        "evaluation_s": eval_s, "checkpoint_s": ckpt_s,
+        "env_share": env_s / learn_s if learn_s > 0 else None,
+        "env_share_excluding_eval": env_s / max(learn_s - eval_s - ckpt_s, 1e-9),
+        "timesteps_per_s": (model.num_timesteps - start) / max(learn_s - eval_s - ckpt_s, 1e-9),
+        "torch_threads": th.get_num_threads(), "cpu_count": os.cpu_count(), "timers": timers.as_dict(),
+    }
+    atomic_json(timing_path, timing)
+    final = cb_eval.rows[-1] if cb_eval.rows else None
+    if verbose:
+        print(f"[train] done: {timing['timesteps']} timesteps, learn {learn_s:.1f} s (eval {eval_s:.1f} s); "
+              f"time inside the env: {env_s:.1f} s = {100 * timing['env_share_excluding_eval']:.1f} % of "
+              f"training (excluding evaluation), {timing['timesteps_per_s']:.0f} timesteps/s", flush=True)
+    venv.close()
+    return {"out": out, "timing": timing, "final_eval": final, "meta": meta}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m baselines.train", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--algo", choices=ALGO_NAMES, default="ppo")
+    p.add_argument("--mode", choices=("shared", "central"), default="shared",
+                   help="shared: one policy for every robot (parameter sharing); central: fftenv/PathFormation-v0")
+    p.add_argument("--scenario", default="paper", help="fftenv scenario name or file")
+    p.add_argument("--timesteps", type=int, default=None, help="total SB3 timesteps (default: the config's)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--config", default=None, help="YAML/JSON config (default: baselines/configs/<algo>.yaml)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config entry, e.g. algo_kwargs.learning_rate=1e-4 (repeatable)")
+    p.add_argument("--residual", action="store_true", help="learn a correction added to PaperController's torques")
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
+    p.add_argument("--n-formations", type=int, default=None, help="formations stepped side by side")
+    p.add_argument("--eval-freq", type=int, default=None, help="evaluate every K timesteps (0: only at the end)")
+    p.add_argument("--eval-episodes", type=int, default=None)
+    p.add_argument("--checkpoint-freq", type=int, default=None)
+    p.add_argument("--no-progress", action="store_true")
+    a = p.parse_args(argv)
+    try:
+        train(algo=a.algo, mode=a.mode, scenario=a.scenario, timesteps=a.timesteps, seed=a.seed, out=a.out,
+              config=a.config, overrides=a.overrides, residual=a.residual, resume=a.resume,
+              eval_freq=a.eval_freq, eval_episodes=a.eval_episodes, checkpoint_freq=a.checkpoint_freq,
+              n_formations=a.n_formations, progress=not a.no_progress)
+    except CheckpointError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,570 @@
+"""Stable-Baselines3 vector envs over the batched simulator, for parameter-shared and centralized RL.
+
+:class:`SharedFormationVecEnv` (``--mode shared``)
+    ``B`` formations of ``N`` robots stepped in one call of :class:`fftenv.simulator.FormationSim`;
+    every robot is one SB3 sub-env slot, ``slot = b * N + i``, so one policy is shared by all
+    robots. ``num_envs = B * N``, observation ``(F,)`` per robot, action ``(2,)`` per robot, reward
+    the robot's own reward of the parallel env.
+:class:`CentralFormationVecEnv` (``--mode central``)
+    The Gymnasium vector env of ``fftenv/PathFormation-v0`` (``gym.make_vec`` with its
+    ``vector_entry_point``): one slot per formation, observation the ``N`` robots' features
+    concatenated, action ``(2 N,)``, reward the mean of the robots' rewards.
+
+Both follow SB3's ``VecEnv`` contract and autoreset a formation when it ends:
+
+* ``dones[k]`` is ``terminated or truncated``; ``infos[k]["TimeLimit.truncated"]`` is True only
+  for a time-limit end (not for a fault), so SB3 bootstraps the value of the last state on
+  truncation (PPO's ``collect_rollouts``, the replay buffers' ``handle_timeout_termination``)
+  and not on termination. (SuperSuit's ``pettingzoo_env_to_vec_env_v1`` route reports
+  ``terminated or truncated`` as one flag, so time limits look like deaths.)
+* ``infos[k]["terminal_observation"]`` holds the last observation of the finished episode;
+  the returned observation is already the first one of the next episode.
+* ``infos[k]["termination_reason"]`` names a fault (``""`` otherwise) and, on done,
+  ``infos[k]["episode_reward_terms"]`` the mean cost terms of the episode.
+
+Observations are built by :class:`FeatureBuilder` from the env's raw per-robot observation
+(``features="raw"`` passes it through; the default ``"body"`` rotates it into the robot's frame
+and adds finite-difference velocity features; see its docstring). The same builder is used by
+:class:`baselines.policies.SB3Policy` when a trained model is scored on the parallel env, so the
+features at evaluation are those seen in training.
+
+Residual mode (``residual=True``): the policy's action is a correction added to the paper's
+controller, ``a = clip(a_ctrl + residual_scale * a_policy, -1, 1)`` (normalized torques), with one
+controller per formation (``baselines.controller``).
+
+Wall time spent inside ``step``/``reset`` (simulator, features, controller) is accumulated in
+``timers`` so training can report the share of time spent in the env.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from fftenv.config import make_config
+from fftenv.observations import layout
+from fftenv.rewards import TERM_NAMES
+from fftenv.simulator import FormationSim
+
+__all__ = ["FeatureBuilder", "SharedFormationVecEnv", "CentralFormationVecEnv", "make_vec_env", "Timers"]
+
+FEATURE_KINDS = ("body", "raw")
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _rot(v, c, s):
+    """World-frame vectors ``v (..., 2)`` into the body frame of heading ``(c, s) (...)``."""
+    return np.stack((c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]), axis=-1)
+
+
+class FeatureBuilder:
+    """Policy features of every robot from the env's raw observations, batch-first.
+
+    ``builder(raw (B, N, D), last_action (B, N, 2)) -> (B, N, F)``; the builder keeps the
+    previous raw observation of each formation to form finite differences over the control
+    period ``dt``, and :meth:`reset` clears that history for formations that start a new episode
+    (their differences are then zero). Only what the robot's observation holds is used, so the
+    features respect the graph like the raw observation does.
+
+    ``kind="raw"``: the raw observation, plus the last action (``F = D + 2``).
+    ``kind="body"`` (default), in robot i's body frame (rotation by ``-theta_i``):
+
+    ============================ ===== ===========================================================
+    feature                      width meaning
+    ============================ ===== ===========================================================
+    e_p                          2     formation error (22), body frame
+    leader_slot, leader_ff       2+2   vector to own slot and the leader's nominal velocity (a_i0)
+    omega_s, hears_leader        1+1   the leader's path-speed correction (a_i0), a_i0
+    per slot k: mask, rel_pos,   7     neighbour j: mask, p_j - p_i (body), cos/sin(theta_j -
+    rel_heading, rel_offset            theta_i), p_jd - p_id (body)
+    vel                          2     (p_i(t) - p_i(t - dt)) / dt, body frame (about [v_i, 0])
+    omega                        1     wrap(theta_i(t) - theta_i(t - dt)) / dt
+    accel                        3     (vel, omega)(t) - (vel, omega)(t - dt), over dt
+    d_e_p, d_leader_slot         2+2   finite differences of e_p and leader_slot, body frame
+    per slot k: d_rel_pos,       3     finite differences of p_j - p_i (body) and of
+    d_rel_heading                      theta_j - theta_i
+    last_action                  2     the previous normalized action
+    ============================ ===== ===========================================================
+
+    ``F = 20 + 10 K``. The absolute position and heading are left out (the task is invariant to
+    them up to the path); VecNormalize standardizes the scales.
+    """
+
+    def __init__(self, cfg, batch_size: int, kind: str = "body", dt: float | None = None):
+        if kind not in FEATURE_KINDS:
+            raise ValueError(f"features must be one of {FEATURE_KINDS}, got {kind!r}")
+        self.kind = kind
+        self.B, self.N, self.K = int(batch_size), cfg.n_robots, cfg.neighbour_slots
+        self.L = layout(self.K, cfg.obs_mode)
+        self.D = max(s.stop for s in self.L.values())
+        self.dt = float(cfg.control_dt if dt is None else dt)
+        self.dim = self.D + 2 if kind == "raw" else 20 + 10 * self.K
+        self._prev = np.zeros((self.B, self.N, self.D))
+        self._prev_vel = np.zeros((self.B, self.N, 3))
+        self._have = np.zeros(self.B, dtype=bool)  # a previous observation exists (same episode)
+        self._have_vel = np.zeros(self.B, dtype=bool)
+
+    def reset(self, index=None) -> None:
+        """Forget the history of formations ``index`` (all when None)."""
+        idx = slice(None) if index is None else index
+        self._have[idx] = False
+        self._have_vel[idx] = False
+
+    def prime(self, index, raw: np.ndarray) -> None:
+        """Start the history of formations ``index`` at ``raw`` (the first observation of an episode)."""
+        self._prev[index] = raw[index]
+        self._have[index] = True
+        self._have_vel[index] = False
+
+    def __call__(self, raw: np.ndarray, last_action: np.ndarray, update: bool = True) -> np.ndarray:
+        raw = np.asarray(raw, dtype=float)
+        if self.kind == "raw":
+            return np.concatenate((raw, last_action), axis=-1).astype(np.float32)
+        L, K, dt = self.L, self.K, self.dt
+        g = lambda name, r=raw: r[..., L[name]]  # noqa: E731
+        th = g("theta")[..., 0]
+        c, s = g("cos_theta")[..., 0], g("sin_theta")[..., 0]
+        have = self._have[:, None, None]
+        prev = np.where(have, self._prev, raw)
+        cur = [_rot(g("e_p"), c, s), _rot(g("leader_slot"), c, s), _rot(g("leader_ff"), c, s),
+               g("omega_s"), g("hears_leader")]
+        for k in range(K):
+            cur += [g(f"nbr{k}_mask"), _rot(g(f"nbr{k}_rel_pos"), c, s), g(f"nbr{k}_rel_heading"),
+                    _rot(g(f"nbr{k}_rel_offset"), c, s)]
+        pos = raw[..., [L["x"].start, L["y"].start]]
+        ppos = prev[..., [L["x"].start, L["y"].start]]
+        vel = np.concatenate((_rot((pos - ppos) / dt, c, s),
+                              (_wrap(th - prev[..., L["theta"].start]) / dt)[..., None]), axis=-1)
+        hv = self._have_vel[:, None, None] & have
+        accel = np.where(hv, (vel - self._prev_vel) / dt, 0.0)
+        der = [vel, accel,
+               _rot((g("e_p") - g("e_p", prev)) / dt, c, s),
+               _rot((g("leader_slot") - g("leader_slot", prev)) / dt, c, s)]
+        for k in range(K):
+            hd = g(f"nbr{k}_rel_heading")
+            phd = g(f"nbr{k}_rel_heading", prev)
+            dang = np.arctan2(hd[..., 1] * phd[..., 0] - hd[..., 0] * phd[..., 1],
+                              hd[..., 0] * phd[..., 0] + hd[..., 1] * phd[..., 1])
+            der += [_rot((g(f"nbr{k}_rel_pos") - g(f"nbr{k}_rel_pos", prev)) / dt, c, s), (dang / dt)[..., None]]
+        out = np.concatenate(cur + der + [np.asarray(last_action, dtype=float)], axis=-1)
+        if update:
+            self._have_vel[:] = self._have
+            self._prev_vel[:] = vel
+            self._prev[:] = raw
+            self._have[:] = True
+        return out.astype(np.float32)
+
+
+class Timers:
+    """Accumulated wall time (s) of named sections; ``with timers("env"): ...``."""
+
+    def __init__(self):
+        self.total: dict[str, float] = {}
+        self.calls: dict[str, int] = {}
+        self._name = None
+
+    def __call__(self, name: str):
+        self._name = name
+        return self
+
+    def __enter__(self):
+        self._t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        dt = time.perf_counter() - self._t0
+        self.total[self._name] = self.total.get(self._name, 0.0) + dt
+        self.calls[self._name] = self.calls.get(self._name, 0) + 1
+        return False
+
+    def add(self, name: str, dt: float) -> None:
+        self.total[name] = self.total.get(name, 0.0) + dt
+        self.calls[name] = self.calls.get(name, 0) + 1
+
+    def as_dict(self) -> dict:
+        return {k: {"seconds": v, "calls": self.calls.get(k, 0)} for k, v in self.total.items()}
+
+
+class _Slot:
+    """What ``get_attr`` / ``set_attr`` / ``env_method`` see as one sub-env: robot ``robot`` of
+    formation ``formation``. Unknown attributes are looked up on the vector env."""
+
+    def __init__(self, venv, formation: int, robot: int | None):
+        self._venv = venv
+        self.formation = formation
+        self.robot = robot
+        self.agent = None if robot is None else f"robot_{robot + 1}"
+        self.render_mode = None
+
+    def __getattr__(self, name):  # only called when normal lookup fails
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self._venv, name)
+
+    def state(self) -> np.ndarray:
+        """True ``[x, y, theta, v, omega]`` of this robot (all robots of the formation if central)."""
+        s = self._venv.sim.s[self.formation]
+        return (s if self.robot is None else s[self.robot]).copy()
+
+    def formation_error(self) -> np.ndarray:
+        e = self._venv.sim.formation_error()[self.formation]
+        return e if self.robot is None else e[self.robot]
+
+
+class _FormationVecEnvBase(VecEnv):
+    """Shared machinery: the simulator, the features, the residual controller, timers, autoreset."""
+
+    central = False
+
+    def __init__(self, scenario="paper", n_formations: int = 8, env_kwargs: dict | None = None,
+                 features: str = "body", residual: bool = False, residual_scale: float = 0.5,
+                 controller_kwargs: dict | None = None, seed: int | None = None,
+                 desync: bool = True):
+        self.scenario = scenario
+        self.env_kwargs = dict(env_kwargs or {})
+        self.env_kwargs.pop("render_mode", None)
+        self.B = int(n_formations)
+        if self.B < 1:
+            raise ValueError(f"n_formations must be >= 1, got {n_formations!r}")
+        self._build_backend()
+        self.cfg = self.sim.cfg
+        self.N = self.cfg.n_robots
+        if self.cfg.tau_max is None:
+            raise ValueError("the SB3 vector envs need bounded actions: tau_max must not be None")
+        self.features = FeatureBuilder(self.cfg, self.B, features)
+        self.feature_kind = features
+        self.residual = bool(residual)
+        self.residual_scale = float(residual_scale)
+        self.controller_kwargs = dict(controller_kwargs or {})
+        self.controller = None
+        if self.residual:
+            from .policies import BatchedResidualController
+
+            self.controller = BatchedResidualController(self.cfg, self.B, **self.controller_kwargs)
+        self.timers = Timers()
+        self._rng = np.random.default_rng(seed)
+        self._pending_seed = seed
+        self.desync = bool(desync)
+        self._limit = np.full(self.B, self.cfg.max_cycles, dtype=np.int64)
+        self._last_action = np.zeros((self.B, self.N, 2))
+        self._ep_terms = np.zeros((self.B, self.N, len(TERM_NAMES)))
+        self._actions = None
+        self._ctrl_action = np.zeros((self.B, self.N, 2))
+        n = self.B if self.central else self.B * self.N
+        self._slots = [_Slot(self, k, None) if self.central else _Slot(self, k // self.N, k % self.N)
+                       for k in range(n)]
+        obs_space, act_space = self._spaces()
+        super().__init__(n, obs_space, act_space)
+
+    # -- backend hooks ------------------------------------------------------------------
+    def _build_backend(self):  # sets self.sim
+        raise NotImplementedError
+
+    def _spaces(self):
+        raise NotImplementedError
+
+    def _backend_reset(self, index, reset_raw=None, reset_mask=None):
+        """Reset formations ``index`` (bool mask, or None for all) and return the raw
+        observation ``(B, N, D)`` (rows outside ``index`` are unspecified). Formations in
+        ``reset_mask`` were already reset by the backend, with observation ``reset_raw``."""
+        raise NotImplementedError
+
+    def _backend_step(self, a):
+        """Step all formations under normalized actions ``(B, N, 2)``; return a dict of the raw
+        last observation ``raw (B, N, D)``, cost ``terms (B, N, T)``, rewards ``rew (B, N)``,
+        ``term (B,)``, ``steps (B,)`` and ``reason (B,)`` of the step, and, if the backend reset
+        formations itself, ``reset_mask (B,)`` and ``reset_raw (B, N, D)``."""
+        raise NotImplementedError
+
+    # -- helpers --------------------------------------------------------------------------
+    def _obs_to_slots(self, feat):  # (B, N, F) -> SB3 observation
+        raise NotImplementedError
+
+    def _actions_from_slots(self, actions):  # SB3 actions -> (B, N, 2)
+        raise NotImplementedError
+
+    def _rewards_to_slots(self, rew):
+        raise NotImplementedError
+
+    def _start(self, mask):
+        """Bookkeeping for formations (bool mask) that start an episode."""
+        self.features.reset(mask)
+        self._last_action[mask] = 0.0
+        self._ep_terms[mask] = 0.0
+        self._limit[mask] = self.cfg.max_cycles
+        if self.controller is not None:
+            self.controller.reset(mask)
+
+    # -- VecEnv API ---------------------------------------------------------------------------
+    def seed(self, seed: int | None = None):
+        """Seed the env's one RNG at the next :meth:`reset` (slot k reports ``seed + k``)."""
+        if seed is None:
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
+        self._pending_seed = seed
+        self._seeds = [seed + k for k in range(self.num_envs)]
+        return self._seeds
+
+    def reset(self):
+        t0 = time.perf_counter()
+        if self._pending_seed is not None:
+            self._rng = np.random.default_rng(self._pending_seed)
+            self._pending_seed = None
+        self._reset_seeds()
+        self._reset_options()
+        mask = np.ones(self.B, dtype=bool)
+        raw = self._backend_reset(None)
+        self._start(mask)
+        self.features.prime(mask, raw)
+        if self.desync and self.B > 1:
+            # spread the first episodes over the horizon (truncated early, so they bootstrap):
+            # otherwise every formation is at the same time of its episode in every rollout
+            self._limit[:] = self._rng.integers(self.cfg.max_cycles // 4, self.cfg.max_cycles + 1, self.B)
+            self._limit[0] = self.cfg.max_cycles
+        if self.controller is not None:
+            self._ctrl_action = self.controller.act(raw)
+        feat = self.features(raw, self._last_action, update=False)
+        self.timers.add("env_reset", time.perf_counter() - t0)
+        return self._obs_to_slots(feat)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self):
+        t0 = time.perf_counter()
+        a = self._actions_from_slots(self._actions)
+        if not np.all(np.isfinite(a)):
+            raise ValueError("actions are not finite")
+        a = np.clip(a, -1.0, 1.0)
+        if self.controller is not None:
+            applied = np.clip(self._ctrl_action + self.residual_scale * a, -1.0, 1.0)
+            self.controller.applied(applied)
+        else:
+            applied = a
+        out = self._backend_step(applied)
+        raw, terms, rew, term, steps, reasons = (out["raw"], out["terms"], out["rew"], out["term"],
+                                                   out["steps"], out["reason"])
+        self._ep_terms += terms
+        trunc = ~term & (steps >= self._limit)
+        done = term | trunc
+        self._last_action = a.copy()
+        feat = self.features(raw, self._last_action)
+        infos: list[dict[str, Any]] = [{"TimeLimit.truncated": False} for _ in range(self.num_envs)]
+        if done.any():
+            t_reset = time.perf_counter()
+            for b in np.flatnonzero(done):
+                ep = (self._ep_terms[b] / max(int(steps[b]), 1)).mean(axis=0)
+                ep_terms = dict(zip(TERM_NAMES, ep.tolist()))
+                for k in self._slot_range(b):
+                    infos[k]["TimeLimit.truncated"] = bool(trunc[b])
+                    infos[k]["terminal_observation"] = self._slot_obs(feat, b, k)
+                    infos[k]["termination_reason"] = str(reasons[b])
+                    infos[k]["episode_reward_terms"] = ep_terms
+            raw_new = self._backend_reset(done, out.get("reset_raw"), out.get("reset_mask"))
+            self._start(done)
+            feat[done] = self.features(raw_new, self._last_action, update=False)[done]
+            raw = raw.copy()
+            raw[done] = raw_new[done]
+            self.features.prime(done, raw_new)
+            self.timers.add("env_autoreset", time.perf_counter() - t_reset)
+        if self.controller is not None:
+            t_c = time.perf_counter()
+            self._ctrl_action = self.controller.act(raw)
+            self.timers.add("controller", time.perf_counter() - t_c)
+        obs = self._obs_to_slots(feat)
+        rews = self._rewards_to_slots(rew)
+        dones = np.repeat(done, 1 if self.central else self.N)
+        self.timers.add("env_step", time.perf_counter() - t0)
+        return obs, rews, dones, infos
+
+    def close(self) -> None:
+        pass
+
+    def _get_indices(self, indices):
+        if indices is None:
+            return range(self.num_envs)
+        if isinstance(indices, (int, np.integer)):
+            return [int(indices)]
+        return indices
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        return [getattr(self._slots[k], attr_name) for k in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        for k in self._get_indices(indices):
+            setattr(self._slots[k], attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        return [getattr(self._slots[k], method_name)(*method_args, **method_kwargs) for k in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self):
+        return [None for _ in range(self.num_envs)]
+
+    # -- info ---------------------------------------------------------------------------------
+    @property
+    def env_seconds(self) -> float:
+        """Wall time spent in :meth:`reset` and :meth:`step_wait` so far."""
+        return self.timers.total.get("env_step", 0.0) + self.timers.total.get("env_reset", 0.0)
+
+    def describe(self) -> dict:
+        """What is needed to rebuild this env (saved in ``config.json``)."""
+        return {"scenario": self.scenario, "env_kwargs": self.env_kwargs, "n_formations": self.B,
+                "features": self.feature_kind, "residual": self.residual,
+                "residual_scale": self.residual_scale, "controller_kwargs": self.controller_kwargs,
+                "central": self.central}
+
+
+class SharedFormationVecEnv(_FormationVecEnvBase):
+    """Parameter sharing: every robot of every formation is a slot, ``slot = b * N + i``.
+
+    Parameters
+    ----------
+    scenario, env_kwargs
+        As for :func:`fftenv.parallel_env` (``scenario="paper"``; ``env_kwargs`` override it).
+    n_formations : int
+        ``B``, formations stepped together; ``num_envs = B * N``.
+    features : {"body", "raw"}
+        See :class:`FeatureBuilder`.
+    residual : bool
+        Add the policy's action, times ``residual_scale``, to the paper's controller.
+    seed : int or None
+        Seeds the env's one RNG at the first reset (``seed()`` re-seeds at the next reset).
+    desync : bool
+        Truncate the first episode of formation b > 0 at a random step in
+        ``[max_cycles / 4, max_cycles]`` so the formations are not in lock-step (PPO's rollouts
+        then cover all phases of an episode). Only the first episode; later ones are full.
+    """
+
+    central = False
+
+    def _build_backend(self):
+        self.sim = FormationSim(make_config(self.scenario, **self.env_kwargs), batch_size=self.B)
+
+    def _spaces(self):
+        F = self.features.dim
+        return (spaces.Box(-np.inf, np.inf, (F,), np.float32), spaces.Box(-1.0, 1.0, (2,), np.float32))
+
+    def _backend_reset(self, index, reset_raw=None, reset_mask=None):
+        self.sim.reset(self._rng, index)
+        return self.sim.observe()
+
+    def _backend_step(self, a):
+        sim = self.sim
+        sim.step(a)
+        e_p = sim.formation_error()
+        raw = sim.observe(e_p)
+        terms = sim.reward_terms(e_p)
+        return {"raw": raw, "terms": terms, "rew": sim.rewards(terms), "term": sim.terminated.copy(),
+                "steps": sim.steps.copy(), "reason": sim.reason.copy()}
+
+    def _slot_range(self, b):
+        return range(b * self.N, (b + 1) * self.N)
+
+    def _slot_obs(self, feat, b, k):
+        return feat[b, k - b * self.N].copy()
+
+    def _obs_to_slots(self, feat):
+        return feat.reshape(self.B * self.N, -1)
+
+    def _actions_from_slots(self, actions):
+        return np.asarray(actions, dtype=float).reshape(self.B, self.N, 2)
+
+    def _rewards_to_slots(self, rew):
+        return rew.reshape(-1).astype(np.float32)
+
+
+class CentralFormationVecEnv(_FormationVecEnvBase):
+    """A centralized policy on ``fftenv/PathFormation-v0``: one slot per formation.
+
+    Built on ``gym.make_vec("fftenv/PathFormation-v0", num_envs=B, vectorization_mode=
+    "vector_entry_point")`` (the registered batched :class:`fftenv.gym_env.PathFormationVectorEnv`).
+    Observation: the robots' features (:class:`FeatureBuilder`) concatenated, robot 1 first;
+    action ``(2 N,)``; reward: the mean of the robots' rewards, as in the Gymnasium env. The
+    vector env's same-step autoreset (``final_obs``) is translated into SB3's
+    ``terminal_observation``; the ``desync`` first-episode limits are applied by this adapter.
+    """
+
+    central = True
+
+    def _build_backend(self):
+        import gymnasium as gym
+
+        import fftenv  # noqa: F401  (registers the id)
+
+        kw = dict(self.env_kwargs)
+        self.gym_vec = gym.make_vec("fftenv/PathFormation-v0", num_envs=self.B,
+                                    vectorization_mode="vector_entry_point", scenario=self.scenario, **kw)
+        self.sim = self.gym_vec.unwrapped.sim
+        self._D = self.gym_vec.unwrapped.single_observation_space.shape[0] // self.sim.N
+
+    def _spaces(self):
+        F = self.features.dim * self.N
+        return (spaces.Box(-np.inf, np.inf, (F,), np.float32),
+                spaces.Box(-1.0, 1.0, (2 * self.N,), np.float32))
+
+    def _backend_reset(self, index, reset_raw=None, reset_mask=None):
+        if index is None:
+            self.gym_vec.reset(seed=int(self._rng.integers(2**31)))
+            return self.sim.observe()
+        todo = index.copy()
+        if reset_mask is not None:
+            todo &= ~reset_mask
+        if todo.any():
+            self.sim.reset(self.gym_vec.unwrapped._rng, todo)
+        raw = self.sim.observe()
+        if reset_mask is not None:
+            raw[reset_mask] = reset_raw[reset_mask]
+        return raw
+
+    def _backend_step(self, a):
+        sim = self.sim
+        steps = sim.steps + 1  # the vector env may reset a formation inside step
+        obs, rew, term, trunc, info = self.gym_vec.step(a.reshape(self.B, 2 * self.N).astype(np.float32))
+        reason = np.asarray(info["termination_reason"], dtype=object)
+        shape = (self.B, self.N, self._D)
+        out = {"terms": info["reward_terms"], "term": np.asarray(term, dtype=bool), "steps": steps,
+               "reason": reason}
+        out["rew"] = sim.rewards(out["terms"])
+        if "final_obs" in info:  # SAME_STEP autoreset: final_obs is the last obs, obs the new one
+            mask = np.asarray(info["_final_obs"], dtype=bool)
+            raw = obs.reshape(shape).astype(float)
+            out["reset_raw"] = raw.copy()
+            out["reset_mask"] = mask
+            raw[mask] = np.asarray(info["final_obs"]).reshape(shape)[mask]
+            out["raw"] = raw
+        else:
+            out["raw"] = obs.reshape(shape).astype(float)
+        return out
+
+    def _slot_range(self, b):
+        return range(b, b + 1)
+
+    def _slot_obs(self, feat, b, k):
+        return feat[b].reshape(-1).copy()
+
+    def _obs_to_slots(self, feat):
+        return feat.reshape(self.B, -1)
+
+    def _actions_from_slots(self, actions):
+        return np.asarray(actions, dtype=float).reshape(self.B, self.N, 2)
+
+    def _rewards_to_slots(self, rew):
+        return rew.mean(axis=1).astype(np.float32)
+
+
+def make_vec_env(mode: str = "shared", **kwargs) -> _FormationVecEnvBase:
+    """``mode="shared"`` -> :class:`SharedFormationVecEnv`, ``"central"`` -> :class:`CentralFormationVecEnv`."""
+    if mode == "shared":
+        return SharedFormationVecEnv(**kwargs)
+    if mode == "central":
+        return CentralFormationVecEnv(**kwargs)
+    raise ValueError(f"mode must be 'shared' or 'central', got {mode!r}")
