@@ -83,19 +83,33 @@ class PathFormationVectorEnv(VectorEnv):
     """``num_envs`` independent formations stepped in one call of the batched simulator.
 
     Spaces are the centralized ones of :class:`PathFormationGymEnv`, batched. Autoreset mode
-    is ``SAME_STEP``: a finished formation is reset inside ``step`` and its last observation
-    is in ``infos["final_obs"]`` (with ``infos["_final_obs"]`` the mask). ``infos`` also holds
-    ``termination_reason`` (``""`` when none) and the per-robot cost terms
-    ``reward_terms: (num_envs, N, 6)``. Reward: the mean over robots.
+    (``autoreset_mode``, an :class:`~gymnasium.vector.AutoresetMode` or its value):
+    ``SAME_STEP`` (default): a finished formation is reset inside ``step`` and its last
+    observation is in ``infos["final_obs"]`` (with ``infos["_final_obs"]`` the mask);
+    ``NEXT_STEP`` (what Gymnasium's vector observation wrappers need): the ``step`` after a
+    formation finished resets it, ignores its action and returns its first observation with
+    reward 0. ``infos`` also holds ``termination_reason`` (``""`` when none), the per-robot
+    cost terms ``reward_terms: (num_envs, N, 6)`` and the per-robot clipped-action counts
+    ``n_clipped: (num_envs, N)``. Reward: the mean over robots.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}
 
-    def __init__(self, num_envs: int = 1, **kwargs):
+    def __init__(self, num_envs: int = 1, autoreset_mode=AutoresetMode.SAME_STEP, **kwargs):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            mode = None
+        if mode not in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
+            raise ValueError(f"autoreset_mode must be AutoresetMode.SAME_STEP or NEXT_STEP, got {autoreset_mode!r}")
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         kwargs.pop("render_mode", None)
         proto = PathFormationEnv(**kwargs)
         self.config = proto.config
         self.num_envs = int(num_envs)
+        self._pending = np.zeros(self.num_envs, dtype=bool)  # NEXT_STEP: formations to reset at the next step
         self.sim = FormationSim(self.config, batch_size=self.num_envs)
         self.single_observation_space, self.single_action_space = _central_spaces(proto)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -107,6 +121,7 @@ class PathFormationVectorEnv(VectorEnv):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         self.sim.reset(self._rng)
+        self._pending[:] = False
         return self._obs(), {}
 
     def _obs(self):
@@ -127,8 +142,21 @@ class PathFormationVectorEnv(VectorEnv):
         rew = sim.rewards(terms).mean(axis=1)
         term = sim.terminated.copy()
         trunc = ~term & (sim.steps >= self.config.max_cycles)
-        infos = {"termination_reason": sim.reason.astype(str), "reward_terms": terms}
+        infos = {"termination_reason": sim.reason.astype(str), "reward_terms": terms,
+                 "n_clipped": sim.n_clipped.copy()}
         done = term | trunc
+        if self.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP:
+            reset = self._pending.copy()
+            if reset.any():  # formations that finished at the last step start over; their step is void
+                sim.reset(self._rng, reset)
+                obs[reset] = self._obs()[reset]
+                rew[reset] = 0.0
+                terms[reset] = 0.0
+                term[reset] = trunc[reset] = False
+                infos["termination_reason"][reset] = ""
+                infos["n_clipped"][reset] = 0
+            self._pending = (term | trunc) & ~reset
+            return obs, rew, term, trunc, infos
         if done.any():
             infos["final_obs"] = obs.copy()
             infos["_final_obs"] = done
