@@ -338,10 +338,16 @@ class PaperController:
     __call__ = act
 
     # ---------------------------------------------------------------- introspection
-    def estimates(self) -> dict[str, np.ndarray]:
-        """The estimates used at the last call (time ``t_k``), each ``(B, N)``:
-        ``v_hat, omega_hat, sigma_v_hat, sigma_omega_hat, theta_hat, q_hat``."""
+    def estimates(self, which: str = "last") -> dict[str, np.ndarray]:
+        """Velocity and disturbance estimates, each ``(B, N)``: ``v_hat, omega_hat, sigma_v_hat,
+        sigma_omega_hat, theta_hat, q_hat``. ``which="last"``: those used at the last call (time
+        ``t_k``); ``"current"``: the observer state after the last advance, i.e. the estimates
+        at ``t_k + control_dt`` that the next call will use."""
         keys = ("v_hat", "omega_hat", "sigma_v_hat", "sigma_omega_hat", "theta_hat", "q_hat")
+        if which == "current":
+            return {k: getattr(self.eso, k).copy() for k in keys} if self.eso.initialized else {}
+        if which != "last":
+            raise ValueError(f"estimates: which must be 'last' or 'current', got {which!r}")
         return {k: self._last[k] for k in keys} if self._last else {}
 
     def commands(self) -> dict[str, np.ndarray]:

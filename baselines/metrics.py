@@ -8,7 +8,7 @@ velocity and disturbance estimates scored against the truth in ``infos`` (Tables
 
 Conventions. Row ``k`` of a recorded trajectory is time ``t_k``: the infos after ``k`` steps
 (row 0 is the state after ``reset``) and the estimates the policy used when it acted at
-``t_k`` (the last row has none: NaN). ``tau[k]`` (``k >= 1``) is the torque applied over
+``t_k`` (the last row: the policy's ``estimates(which="current")`` if it supports it, else NaN). ``tau[k]`` (``k >= 1``) is the torque applied over
 ``[t_{k-1}, t_k)``. Integrals of sampled signals use the trapezoidal rule; integrals of the
 held torques are exact sums. A window ``(t0, t1)`` is clipped to the recorded horizon; its
 key is ``f"{t0:g}-{t1:g}"`` with the nominal bounds (e.g. ``"0-5"``, ``"0-20"``).
@@ -43,7 +43,7 @@ def rollout(env, policy, seed=None, max_steps: int | None = None, progress=None)
     Returns a dict of arrays: ``t (T,)``, ``state (T, N, 5)``, ``sigma (T, N, 2)``,
     ``tau (T, N, 2)``, ``e_p (T, N, 2)``, ``slot_error (T, N, 2)``, ``along_speed (T, N)``,
     ``reward (T, N)`` (row 0 is 0), ``phi (T,)``, ``omega_s (T,)``, ``estimates`` (a dict of
-    ``(T, N)`` arrays, NaN in the last row; empty if the policy has no ``estimates()``),
+    ``(T, N)`` arrays; empty if the policy has no ``estimates()``),
     ``agents``, ``control_dt``, ``tau_ref`` and ``termination_reason`` (None if truncated).
     ``progress`` is an optional object with ``update(n)`` (a tqdm bar).
     """
@@ -84,8 +84,15 @@ def rollout(env, policy, seed=None, max_steps: int | None = None, progress=None)
             pending = 0
     if progress is not None and pending:
         progress.update(pending)
+    if has_est and steps:  # the estimates at the final time: the observer state after the last step
+        try:
+            e = policy.estimates(which="current")
+        except TypeError:
+            e = {}
+        for k in _EST_KEYS:
+            est[k].append(np.asarray(e[k])[0] if k in e else np.full(len(agents), np.nan))
     out = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
-    out["estimates"] = {k: np.vstack([np.asarray(v), np.full((1, len(agents)), np.nan)]) for k, v in est.items()}
+    out["estimates"] = {k: np.asarray(v, dtype=float) for k, v in est.items()}
     cfg = getattr(getattr(env, "unwrapped", env), "config", None)
     out["agents"] = agents
     out["control_dt"] = float(cfg.control_dt) if cfg is not None else float(np.diff(out["t"][:2])[0])

@@ -1,0 +1,160 @@
+"""Observers (7), (15): gain validation, injections, convergence on known plants, batching."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from baselines.observers import (OBSERVERS, ExtendedStateObserver, ObserverGains, canonical_observer, injections,
+                                 q_lever, q_output)
+
+# ---------------------------------------------------------------- gain validation
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(b1=2.0, b2=3.0, b3=9.0), r"b1\*b2 > b3 violated \(2.0\*3.0 <= 9.0\)"),
+    (dict(gamma1=1.0, gamma2=2.0, gamma3=2.0), r"gamma1\*gamma2 > gamma3 violated \(1.0\*2.0 <= 2.0\)"),
+    (dict(alpha=1.2), r"alpha must be in \(0.5, 1\), got 1.2"),
+    (dict(alpha=0.5), r"alpha must be in \(0.5, 1\)"),
+    (dict(b2=-1.0), r"b2 > 0 violated"),
+    (dict(gamma3=0.0), r"gamma3 > 0 violated"),
+    (dict(b1=float("nan")), r"b1 must be finite"),
+])
+def test_gain_validation_names_the_condition(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ObserverGains(**kwargs)
+
+
+def test_ftESO_needs_alpha_above_two_thirds():
+    g = ObserverGains(alpha=0.6)
+    g.check("fftESO")
+    g.check("lESO")
+    with pytest.raises(ValueError, match=r"3\*alpha - 2 > 0"):
+        g.check("ftESO")
+    with pytest.raises(ValueError, match="3"):
+        ExtendedStateObserver("ftESO", g)
+
+
+def test_paper_gains_are_the_default_and_a_bandwidth_triple():
+    g = ObserverGains()
+    assert (g.b1, g.b2, g.b3, g.gamma1, g.gamma2, g.gamma3, g.alpha) == (90, 2700, 27000, 90, 2700, 27000, 0.95)
+    assert ObserverGains.bandwidth(30.0) == g
+
+
+def test_observer_names():
+    assert canonical_observer("FFTESO") == "fftESO"
+    assert canonical_observer("ft-eso") == "ftESO"
+    assert canonical_observer("LESO") == "lESO"
+    with pytest.raises(ValueError, match="observer must be one of"):
+        canonical_observer("kalman")
+
+
+# ---------------------------------------------------------------- injections
+
+
+@given(st.floats(-50, 50, allow_nan=False), st.floats(0.51, 0.99))
+def test_injections(e, alpha):
+    s = lambda x, a: np.sign(x) * abs(x) ** a  # noqa: E731
+    l1, l2, l3 = injections("lESO", np.float64(e), alpha)
+    assert l1 == l2 == l3 == e
+    f1, f2, f3 = injections("fftESO", np.float64(e), alpha)
+    assert f1 == pytest.approx(s(e, alpha) + e)
+    assert f2 == f3 == pytest.approx(s(e, 2 * alpha - 1) + 2 * s(e, alpha) + e)  # (8), (15)
+    if alpha > 2 / 3:
+        t1, t2, t3 = injections("ftESO", np.float64(e), alpha)
+        assert (t1, t2, t3) == pytest.approx((s(e, alpha), s(e, 2 * alpha - 1), s(e, 3 * alpha - 2)))
+    for obs in OBSERVERS:  # odd functions, zero at zero
+        if obs == "ftESO" and alpha <= 2 / 3:
+            continue
+        gp, gm = injections(obs, np.float64(e), alpha), injections(obs, np.float64(-e), alpha)
+        assert np.allclose(gp, [-x for x in gm])
+
+
+# ---------------------------------------------------------------- convergence on a known plant
+
+
+def _simulate_theta_channel(observer, sigma_fn, T=2.0, dt=5e-4, gains=None, B=2, N=3):
+    """theta'' = a2 tau + sigma(t) with tau = sin(t), estimated by channel (7)."""
+    rng = np.random.default_rng(0)
+    a2 = 0.2537
+    th = rng.uniform(-1, 1, (B, N))
+    om = rng.uniform(-1, 1, (B, N))
+    eso = ExtendedStateObserver(observer, gains, a1=0.2, a2=a2)
+    zeros = np.zeros((B, N))
+    eso.initialize(zeros, zeros, th)
+    t = 0.0
+    for _ in range(int(round(T / dt))):
+        eso.innovate(zeros, zeros, th)
+        tau = np.stack((zeros, np.full((B, N), np.sin(t))), axis=-1)
+        eso.advance(tau, dt)
+        sig = sigma_fn(t)
+        th, om = th + dt * om, om + dt * (a2 * tau[..., 1] + sig)
+        t += dt
+    return eso, th, om, sigma_fn(t)
+
+
+@pytest.mark.parametrize("observer", OBSERVERS)
+def test_theta_channel_recovers_velocity_and_disturbance(observer):
+    sig = np.array([[1.0, -2.0, 3.0], [0.5, 0.0, -4.0]])
+    eso, th, om, s = _simulate_theta_channel(observer, lambda t: sig)
+    assert np.allclose(eso.theta_hat, th, atol=1e-4)
+    assert np.allclose(eso.omega_hat, om, atol=1e-3)
+    assert np.allclose(eso.sigma_omega_hat, s, atol=2e-2)
+
+
+def test_q_channel_recovers_linear_velocity():
+    """A unicycle with constant omega and constant sigma_v: the q-channel (15), with omega-hat
+    from (7), recovers v and sigma_v."""
+    dt, a1, a2 = 5e-4, 0.2055, 0.2537
+    x, y, th = np.array([[-1.3, 5.0]]), np.array([[10.5, 2.0]]), np.array([[0.2, -1.0]])
+    v, om = np.array([[1.0, 0.5]]), np.array([[0.3, -0.2]])
+    sig_v = np.array([[2.0, -3.0]])
+    eso = ExtendedStateObserver("fftESO", None, a1=a1, a2=a2)
+    eso.initialize(x, y, th)
+    for _ in range(4000):
+        eso.innovate(x, y, th)
+        tau = np.zeros((1, 2, 2))
+        eso.advance(tau, dt)
+        x, y, th = x + dt * v * np.cos(th), y + dt * v * np.sin(th), th + dt * om
+        v = v + dt * sig_v
+    assert np.allclose(eso.v_hat, v, atol=1e-3)
+    assert np.allclose(eso.sigma_v_hat, sig_v, atol=2e-2)
+    assert np.allclose(eso.omega_hat, om, atol=1e-3)
+
+
+def test_q_output_and_lever():
+    x, y, th = 2.0, -1.0, 0.7
+    assert q_output(x, y, th) == pytest.approx(x * np.cos(th) + y * np.sin(th))
+    h = 1e-6
+    assert q_lever(x, y, th) == pytest.approx((q_output(x, y, th + h) - q_output(x, y, th - h)) / (2 * h))
+
+
+def test_batch_entries_are_independent():
+    """A batch of formations gives the same estimates as each formation alone."""
+    sig = np.array([[1.0, -2.0, 3.0], [0.5, 0.0, -4.0]])
+    both, *_ = _simulate_theta_channel("fftESO", lambda t: sig, T=0.3)
+    for b in range(2):
+        one, *_ = _simulate_theta_channel("fftESO", lambda t: sig, T=0.3)
+        assert np.array_equal(one.omega_hat[b], both.omega_hat[b])
+
+
+def test_initialisation_modes():
+    x, y, th = np.array([[1.0]]), np.array([[2.0]]), np.array([[0.5]])
+    m = ExtendedStateObserver("fftESO")
+    m.initialize(x, y, th)
+    assert m.theta_hat[0, 0] == 0.5 and m.q_hat[0, 0] == pytest.approx(q_output(1.0, 2.0, 0.5))
+    assert m.v_hat[0, 0] == m.omega_hat[0, 0] == m.sigma_v_hat[0, 0] == m.sigma_omega_hat[0, 0] == 0.0
+    z = ExtendedStateObserver("fftESO", init="zero")
+    z.initialize(x, y, th)
+    assert z.theta_hat[0, 0] == 0.0 and z.q_hat[0, 0] == 0.0
+    with pytest.raises(ValueError, match="init"):
+        ExtendedStateObserver("fftESO", init="random")
+
+
+def test_advance_needs_innovate():
+    m = ExtendedStateObserver("lESO")
+    m.initialize(np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)))
+    with pytest.raises(RuntimeError):
+        m.advance(np.zeros((1, 1, 2)), 1e-3)
