@@ -9,6 +9,7 @@ returns an :class:`EnvConfig`. Unknown keywords raise ``TypeError``; bad values 
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -82,6 +83,39 @@ class EnvConfig:
             out[f.name] = v
         return out
 
+    def to_kwargs(self) -> dict:
+        """Env keyword arguments (plain lists, numbers and strings: YAML/JSON-ready) that
+        rebuild this config: ``make_config(cfg.to_kwargs())`` gives an equal config and the
+        same episodes. Raises ``TypeError`` for a custom Path or Disturbance subclass."""
+        plain = lambda v: v.tolist() if isinstance(v, np.ndarray) else (list(v) if isinstance(v, tuple) else v)  # noqa: E731
+        robot = {k: list(getattr(self.robot, k)) for k in ("m", "I", "r", "R", "c_v", "c_omega")}
+        return {
+            "name": self.scenario, "n_robots": self.n_robots, "robot": robot, "graph": self.graph.to_dict(),
+            "path": _spec_of(self.path, "path"), "formation": self.formation.tolist(),
+            "disturbance": _spec_of(self.disturbance, "disturbance"),
+            "leader": {f.name: getattr(self.leader, f.name) for f in dataclasses.fields(self.leader)},
+            "init_pose": self.init_pose.tolist(), "init_pose_noise": list(self.init_pose_noise),
+            "init_phi": self.init_phi, "control_dt": self.control_dt, "physics_dt": self.physics_dt,
+            "max_cycles": self.max_cycles, "action_mode": self.action_mode, "tau_max": plain(self.tau_max),
+            "velocity_limits": list(self.velocity_limits), "inner_loop_gain": self.inner_loop_gain,
+            "obs_mode": self.obs_mode, "neighbour_slots": self.neighbour_slots,
+            "reward_weights": dataclasses.asdict(self.reward_weights), "arena_radius": self.arena_radius,
+            "max_speed": self.max_speed, "render_trail": self.render_trail,
+        }
+
+
+def _spec_of(obj, kind: str) -> dict:
+    """``{"type": name, **constructor arguments}`` of a built-in Path or Disturbance."""
+    from .disturbances import _FAMILIES
+    from .paths import _PATHS
+
+    registry = _PATHS if kind == "path" else _FAMILIES
+    if registry.get(getattr(obj, "name", None)) is not type(obj):
+        raise TypeError(f"{kind}: a custom {type(obj).__name__} cannot be written to a scenario file")
+    args = {k: (v.tolist() if isinstance(v, np.ndarray) else list(v) if isinstance(v, tuple) else v)
+            for k, v in vars(obj).items() if not k.startswith("_") and k != "random"}
+    return {"type": obj.name, **args}
+
 
 #: keyword arguments accepted by the envs (and by :func:`make_config`)
 ENV_KWARGS = (
@@ -92,11 +126,30 @@ ENV_KWARGS = (
 )
 
 
-def _pos(name, value, integer=False):
+def _short(value, n=80) -> str:
+    r = repr(value)
+    return r if len(r) <= n else r[:n - 3] + "..."
+
+
+def _array(name, value) -> np.ndarray:
+    """``np.array(value, dtype=float)`` with an error that names the parameter and the value."""
     try:
-        v = float(value)
+        return np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a number, got {type(value).__name__}") from None
+        raise TypeError(f"{name} must be numeric (a number or a regular array of numbers), got {_short(value)}") from None
+
+
+def _num(name, value) -> float:
+    if isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be a number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a number, got {_short(value)}") from None
+
+
+def _pos(name, value, integer=False):
+    v = _num(name, value)
     if not (np.isfinite(v) and v > 0):
         raise ValueError(f"{name} must be finite and > 0, got {value!r}")
     if integer:
@@ -109,7 +162,7 @@ def _pos(name, value, integer=False):
 def _pair(name, value, allow_none=False):
     if value is None and allow_none:
         return None
-    arr = np.asarray(value, dtype=float).reshape(-1)
+    arr = _array(name, value).reshape(-1)
     if arr.size == 1:
         arr = np.repeat(arr, 2)
     if arr.shape != (2,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
@@ -126,7 +179,20 @@ def default_start_poses(path: Path, offsets: np.ndarray, phi0: float, behind: fl
 
 
 def make_config(scenario="paper", **kwargs) -> EnvConfig:
-    """Resolve a scenario (name, dict or file path) and keyword overrides into an :class:`EnvConfig`."""
+    """Resolve a scenario (name, dict or file path) and keyword overrides into an :class:`EnvConfig`.
+    An error in a value read from a scenario file names the file."""
+    try:
+        return _make_config(scenario, **kwargs)
+    except (TypeError, ValueError) as exc:
+        where = os.fspath(scenario) if isinstance(scenario, (str, os.PathLike)) and os.path.splitext(str(scenario))[1] else None
+        if where is None or where in str(exc):
+            raise
+        extra = f" with keyword overrides {sorted(kwargs)}" if kwargs else ""
+        cls = TypeError if isinstance(exc, TypeError) else ValueError
+        raise cls(f"{exc} (scenario file {where}{extra})") from exc
+
+
+def _make_config(scenario="paper", **kwargs) -> EnvConfig:
     from .scenarios import load_scenario
 
     unknown = set(kwargs) - set(ENV_KWARGS)
@@ -156,7 +222,10 @@ def make_config(scenario="paper", **kwargs) -> EnvConfig:
         raise TypeError(f"robot: expected a dict or RobotParams, got {type(robot).__name__}")
     robot.arrays(n)  # validates per-robot lengths
 
-    graph = make_graph(spec.get("graph", "chain"), n, rng=np.random.default_rng(spec.get("seed_graph", 0)))
+    seed_graph = spec.get("seed_graph", 0)
+    if isinstance(seed_graph, bool) or not isinstance(seed_graph, (int, np.integer)) or seed_graph < 0:
+        raise ValueError(f"seed_graph must be an integer >= 0, got {_short(seed_graph)}")
+    graph = make_graph(spec.get("graph", "chain"), n, rng=np.random.default_rng(seed_graph))
     path = make_path(spec.get("path", "paper"))
     offsets = formation_offsets(spec.get("formation", "square"), n)
     offsets.setflags(write=False)
@@ -167,23 +236,26 @@ def make_config(scenario="paper", **kwargs) -> EnvConfig:
     if isinstance(leader, str):
         leader = LeaderParams(mode=leader)
     elif isinstance(leader, dict):
-        leader = LeaderParams(**leader)
+        unknown_l = set(leader) - {f.name for f in dataclasses.fields(LeaderParams)}
+        if unknown_l:
+            raise ValueError(f"leader: unknown parameters {sorted(unknown_l)}; known: mode, v_s, rho1, rho2, beta_s")
+        leader = LeaderParams(**{k: (v if k == "mode" else _num(f"leader: {k}", v)) for k, v in leader.items()})
     if not isinstance(leader, LeaderParams):
         raise TypeError(f"leader: expected 'fixed', 'adaptive', a dict or LeaderParams, got {type(leader).__name__}")
     if "v_s" in spec:
-        leader = dataclasses.replace(leader, v_s=float(spec["v_s"]))
+        leader = dataclasses.replace(leader, v_s=_num("v_s", spec["v_s"]))
 
-    init_phi = float(spec.get("init_phi", 0.0))
+    init_phi = _num("init_phi", spec.get("init_phi", 0.0))
     if not np.isfinite(init_phi):
         raise ValueError(f"init_phi must be finite, got {init_phi!r}")
     init_pose = spec.get("init_pose")
     if init_pose is None:
         init_pose = default_start_poses(path, offsets, init_phi)
-    init_pose = np.array(init_pose, dtype=float)
+    init_pose = _array("init_pose", init_pose)
     if init_pose.shape != (n, 3) or not np.all(np.isfinite(init_pose)):
         raise ValueError(f"init_pose must be a finite ({n}, 3) array of [x, y, theta], got shape {init_pose.shape}")
     init_pose.setflags(write=False)
-    noise = np.asarray(spec.get("init_pose_noise", (0.0, 0.0)), dtype=float).reshape(-1)
+    noise = _array("init_pose_noise", spec.get("init_pose_noise", (0.0, 0.0))).reshape(-1)
     if noise.shape != (2,) or np.any(noise < 0) or not np.all(np.isfinite(noise)):
         raise ValueError(f"init_pose_noise must be two values >= 0 (position m, heading rad), got {noise.tolist()}")
 

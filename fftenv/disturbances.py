@@ -200,6 +200,9 @@ def make_disturbance(spec) -> Disturbance:
             raise ValueError(f"disturbance: 'type' must be one of {sorted(_FAMILIES)}, got {kind!r}")
         try:
             return _FAMILIES[kind](**spec)
-        except TypeError as exc:
-            raise TypeError(f"disturbance: bad arguments for {kind!r}: {exc}") from None
+        except (TypeError, ValueError) as exc:
+            if str(exc).startswith("disturbance:"):
+                raise
+            # a value numpy or float() cannot read: name the family and the arguments
+            raise TypeError(f"disturbance: bad arguments for {kind!r} {spec!r}: {exc}") from None
     raise TypeError(f"disturbance: expected a name, a dict or a Disturbance instance, got {type(spec).__name__}")

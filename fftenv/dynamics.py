@@ -21,7 +21,10 @@ STATE_DIM = 5  # x, y, theta, v, omega
 
 
 def _as_tuple(value, name: str) -> tuple[float, ...]:
-    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    try:
+        arr = np.atleast_1d(np.asarray(value, dtype=float))
+    except (TypeError, ValueError):
+        raise TypeError(f"robot: {name} must be a number or a sequence of numbers, got {value!r}") from None
     if arr.ndim != 1:
         raise ValueError(f"robot: {name} must be a scalar or a 1-D sequence, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):

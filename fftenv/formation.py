@@ -42,7 +42,10 @@ def formation_offsets(spec, n_robots: int, spacing: float = 3.0) -> np.ndarray:
             a = 2 * np.pi * np.arange(n) / n
             return spacing * np.stack((np.cos(a) - 1.0, np.sin(a)), axis=-1)
         raise ValueError(f"formation: unknown shape {spec!r}; choose one of {FORMATION_NAMES} or pass an (N, 2) array")
-    arr = np.asarray(spec, dtype=float)
+    try:
+        arr = np.asarray(spec, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"formation: expected a shape name or an (N, 2) array of numbers, got {spec!r}") from None
     if arr.shape != (n, 2):
         raise ValueError(f"formation: offsets must have shape ({n}, 2), got {arr.shape}")
     if not np.all(np.isfinite(arr)):

@@ -158,8 +158,13 @@ def make_graph(spec, n_robots: int, rng: np.random.Generator | None = None) -> G
         unknown = set(spec) - {"adjacency", "pinning", "name"}
         if unknown or "adjacency" not in spec or "pinning" not in spec:
             raise ValueError(f"graph: a mapping needs exactly the keys 'adjacency' and 'pinning' (and optional 'name'), got {sorted(spec)}")
-        g = Graph(np.asarray(spec["adjacency"], dtype=float), np.asarray(spec["pinning"], dtype=float),
-                  name=spec.get("name", "custom"))
+        arrays = {}
+        for key in ("adjacency", "pinning"):
+            try:
+                arrays[key] = np.asarray(spec[key], dtype=float)
+            except (TypeError, ValueError):
+                raise TypeError(f"graph: {key} must be a regular numeric array, got {spec[key]!r}") from None
+        g = Graph(arrays["adjacency"], arrays["pinning"], name=spec.get("name", "custom"))
         if g.n != n:
             raise ValueError(f"graph: adjacency is {g.n}x{g.n} but n_robots={n}")
         return g

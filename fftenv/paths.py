@@ -163,6 +163,9 @@ def make_path(spec) -> Path:
             raise ValueError(f"path: 'type' must be one of {PATH_NAMES}, got {kind!r}")
         try:
             return _PATHS[kind](**spec)
-        except TypeError as exc:
-            raise TypeError(f"path: bad arguments for {kind!r}: {exc}") from None
+        except (TypeError, ValueError) as exc:
+            if str(exc).startswith("path:"):
+                raise
+            # a value numpy or float() cannot read: name the path and the arguments
+            raise TypeError(f"path: bad arguments for {kind!r} {spec!r}: {exc}") from None
     raise TypeError(f"path: expected a name, a dict or a Path, got {type(spec).__name__}")

@@ -40,7 +40,13 @@ class RewardWeights:
             unknown = set(spec) - set(TERM_NAMES)
             if unknown:
                 raise ValueError(f"reward_weights: unknown keys {sorted(unknown)}; known: {list(TERM_NAMES)}")
-            return cls(**{k: float(v) for k, v in spec.items()})
+            vals = {}
+            for k, v in spec.items():
+                try:
+                    vals[k] = float(v)
+                except (TypeError, ValueError):
+                    raise TypeError(f"reward_weights: {k} must be a number, got {v!r}") from None
+            return cls(**vals)
         raise TypeError(f"reward_weights: expected a dict or RewardWeights, got {type(spec).__name__}")
 
     def vector(self) -> np.ndarray:

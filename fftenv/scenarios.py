@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import os
 
-__all__ = ["SCENARIOS", "load_scenario", "register_scenario"]
+__all__ = ["SCENARIOS", "load_scenario", "register_scenario", "save_scenario"]
 
 #: Section 4 of the paper: 4 robots, chain graph with robot 1 pinned, the circle path,
 #: the square formation, the four disturbance functions, adaptive leader with v_s = 0.5.
@@ -36,20 +36,23 @@ def register_scenario(name: str, spec: dict) -> None:
 
 
 def _read_file(path: str) -> dict:
-    with open(path, encoding="utf-8") as fh:
-        text = fh.read()
-    if path.endswith((".yaml", ".yml")):
-        import yaml
-
-        data = yaml.safe_load(text)
-    elif path.endswith(".json"):
-        data = json.loads(text)
-    elif path.endswith(".toml"):
-        import tomllib
-
-        data = tomllib.loads(text)
-    else:
+    if not path.endswith((".yaml", ".yml", ".json", ".toml")):
         raise ValueError(f"scenario: {path}: unknown file type (use .yaml, .json or .toml)")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+        if path.endswith((".yaml", ".yml")):
+            import yaml
+
+            data = yaml.safe_load(text)
+        elif path.endswith(".json"):
+            data = json.loads(text)
+        else:
+            import tomllib
+
+            data = tomllib.loads(text)
+    except Exception as exc:  # a parse error of any of the three libraries, or an unreadable file
+        raise ValueError(f"scenario: {path}: cannot be read: {type(exc).__name__}: {exc}") from exc
     if not isinstance(data, dict):
         raise ValueError(f"scenario: {path}: the file must hold a mapping of env keyword arguments")
     return data
@@ -80,3 +83,32 @@ def load_scenario(spec) -> tuple[str, dict]:
         where = f"file {spec}" if not isinstance(spec, dict) and spec not in SCENARIOS else f"scenario {name!r}"
         raise ValueError(f"scenario: {where}: unknown key(s) {sorted(unknown)}; accepted: {list(ENV_KWARGS)}")
     return name, data
+
+
+def save_scenario(cfg, path) -> None:
+    """Write a config (an :class:`~fftenv.config.EnvConfig` or a dict of env keyword arguments)
+    to a ``.yaml`` or ``.json`` file that :func:`load_scenario` reads back into the same config.
+
+    The file is written to a temporary file in the same directory and renamed, so an
+    interrupted save never leaves a half-written scenario behind.
+    """
+    import tempfile
+
+    data = cfg.to_kwargs() if hasattr(cfg, "to_kwargs") else dict(cfg)
+    path = os.fspath(path)
+    if path.endswith((".yaml", ".yml")):
+        import yaml
+
+        text = yaml.safe_dump(data, sort_keys=False)
+    elif path.endswith(".json"):
+        text = json.dumps(data, indent=2)
+    else:
+        raise ValueError(f"scenario: {path}: can only save .yaml or .json files")
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
