@@ -96,6 +96,17 @@ def _read_mapping(path: str) -> dict:
     return data
 
 
+def _yaml_value(text: str):
+    """A YAML scalar/list/map; numbers such as ``1e-4`` (a string in YAML 1.1) become floats."""
+    v = yaml.safe_load(text)
+    if isinstance(v, str):
+        try:
+            return float(v)
+        except ValueError:
+            return v
+    return v
+
+
 def load_config(algo: str, path: str | None = None, mode: str = "shared", overrides=()) -> dict:
     """The training configuration: ``configs/<algo>.yaml`` (or ``path``), its ``<mode>:`` section
     merged in, then ``overrides`` (``"a.b=value"`` strings, YAML values)."""
@@ -114,7 +125,7 @@ def load_config(algo: str, path: str | None = None, mode: str = "shared", overri
             node = node.setdefault(p, {})
             if not isinstance(node, dict):
                 raise ValueError(f"--set {key}: {p} is not a mapping")
-        node[parts[-1]] = yaml.safe_load(val)
+        node[parts[-1]] = _yaml_value(val)
     cfg.setdefault("algo_kwargs", {})
     cfg.setdefault("env_kwargs", {})
     return cfg

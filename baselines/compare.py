@@ -1,0 +1,392 @@
+"""Score the paper's controller (each observer) and trained RL models on the same seeds.
+
+Usage::
+
+    python -m baselines.compare --scenario paper --models runs/ppo runs/sac --episodes 10 --out results/compare
+    python -m baselines.compare --models runs/ppo --settings rl_rate,mismatch_rl_rate --episodes 5 --out results/c
+
+Every ``--models`` entry is a training output folder of :mod:`baselines.train`. Every policy is
+scored by the shared evaluator :func:`baselines.metrics.evaluate_policy` on the parallel env,
+with the same seeds (paired): seed k gives every policy the same start poses, disturbances and
+sensor noise. Settings (``--settings``, comma-separated; default all four):
+
+================== ==============================================================================
+setting            env
+================== ==============================================================================
+``rl_rate``        ``control_dt = 0.02`` s with torque limits ``(200, 100)`` N m: the RL rate.
+                   Baseline gains ``"rl"`` (the paper's gains diverge above 2 ms).
+``paper_1khz``     ``control_dt = physics_dt = 1e-3`` s, no torque limits (the paper's Section 4).
+                   Baseline gains ``"paper"``. RL models act every 20 ms (their training rate),
+                   holding the action, scaled by their training torque limits.
+``mismatch_*``     the same two rates with a plant the policies were not designed/trained for:
+                   masses x1.3 to 1.6 and inertias x0.6 to 0.8 per robot (the controller keeps
+                   the nominal Table 1 model), the paper's disturbances x1.5, and Gaussian sensor
+                   noise on the measured pose (0.01 m, 0.005 rad), which enters every
+                   observation derived from it (formation error, relative positions).
+================== ==============================================================================
+
+All settings add the evaluation start-pose noise ``--init-noise`` (default 0.2 m, 0.05 rad) so
+seeds differ; ``--init-noise 0 0`` gives the paper's exact start (every seed alike).
+
+Writes ``OUT/comparison.json`` (per setting and policy: per-seed scores and mean with 95 % CI of
+episodic return, formation IAE, final formation error, path-speed error, control effort, failure
+rate; paired differences against the FFTESO baseline), ``OUT/comparison.md`` (tables),
+``OUT/learning_curves.png`` (each model's ``evaluations.csv`` against the baseline) and
+``OUT/episode_<setting>.png`` (one seed, every policy side by side).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+__all__ = ["SETTINGS", "NoisySensors", "setting_env_kwargs", "compare", "main", "METRICS"]
+
+#: the scores compared (keys of :func:`baselines.metrics.episode_summary`) and their labels
+METRICS = {
+    "return_per_agent": "return / robot",
+    "formation_iae": "formation IAE [m s]",
+    "final_formation_error": "final formation error [m]",
+    "path_speed_error": "path-speed error [1/s]",
+    "control_effort": "control effort [s]",
+    "failure": "failure rate",
+}
+
+MISMATCH_ROBOT = {"m": [0.365 * 1.3, 0.365 * 1.6, 0.365 * 1.45, 0.365 * 1.5],
+                  "I": [0.3941 * 0.7, 0.3941 * 0.6, 0.3941 * 0.8, 0.3941 * 0.65]}
+SETTINGS = {
+    "rl_rate": {"env": {"control_dt": 0.02}, "gains": "rl", "sensor_noise": None},
+    "paper_1khz": {"env": {"control_dt": 1e-3, "physics_dt": 1e-3, "tau_max": None}, "gains": "paper",
+                   "sensor_noise": None},
+    "mismatch_rl_rate": {"env": {"control_dt": 0.02, "robot": MISMATCH_ROBOT,
+                                 "disturbance": {"type": "paper", "scale": 1.5}},
+                         "gains": "rl", "sensor_noise": (0.01, 0.005)},
+    "mismatch_1khz": {"env": {"control_dt": 1e-3, "physics_dt": 1e-3, "tau_max": None, "robot": MISMATCH_ROBOT,
+                              "disturbance": {"type": "paper", "scale": 1.5}},
+                      "gains": "paper", "sensor_noise": (0.01, 0.005)},
+}
+
+
+def setting_env_kwargs(name: str, scenario="paper", init_noise=(0.2, 0.05), n_robots: int | None = None,
+                       horizon: float | None = None) -> dict:
+    """``fftenv.parallel_env`` keyword arguments of a setting (``horizon`` [s] shortens the
+    episodes, default the env's 20 s)."""
+    if name not in SETTINGS:
+        raise ValueError(f"unknown setting {name!r}; choose from {sorted(SETTINGS)}")
+    kw = {"scenario": scenario, **SETTINGS[name]["env"]}
+    if horizon is not None:
+        kw["max_cycles"] = max(1, int(round(horizon / kw.get("control_dt", 0.02))))
+    if n_robots is not None and n_robots != 4 and "robot" in kw:
+        r = kw["robot"]
+        kw["robot"] = {k: [v[i % len(v)] for i in range(n_robots)] for k, v in r.items()}
+    if init_noise is not None and any(x > 0 for x in init_noise):
+        kw["init_pose_noise"] = list(init_noise)
+    return kw
+
+
+class NoisySensors:
+    """A parallel env whose robots measure their pose with Gaussian noise.
+
+    Robot i's measurement is ``(x_i, y_i, theta_i) + n_i``, ``n ~ N(0, diag(pos, pos, heading)^2)``,
+    drawn each step from an RNG seeded by ``reset(seed)`` (paired seeds see the same noise).
+    Every observation entry derived from measured poses is rebuilt from the noisy ones with the
+    env's own :class:`fftenv.observations.ObservationBuilder`: own pose, the formation error (22),
+    the vector to the own slot, the neighbours' relative poses. Leader data (the path point,
+    its feed-forward and omega_s) stay exact. ``infos`` keep the truth, for scoring.
+    """
+
+    def __init__(self, env, pos_std: float, heading_std: float):
+        from fftenv.observations import ObservationBuilder
+
+        self.env = env
+        self.pos_std, self.heading_std = float(pos_std), float(heading_std)
+        self.config = env.config
+        self.possible_agents = env.possible_agents
+        self.metadata = env.metadata
+        self._builder = ObservationBuilder(env.config)
+        self._rng = np.random.default_rng()
+        cfg = env.config
+        self._H, self._pin = np.asarray(cfg.graph.H), np.asarray(cfg.graph.pinning)
+
+    @property
+    def agents(self):
+        return self.env.agents
+
+    @property
+    def unwrapped(self):
+        return self.env
+
+    def observation_space(self, agent):
+        return self.env.observation_space(agent)
+
+    def action_space(self, agent):
+        return self.env.action_space(agent)
+
+    def _noisy(self, obs, infos):
+        from fftenv.formation import formation_error
+
+        agents = [a for a in self.possible_agents if a in infos]
+        if not agents:
+            return obs
+        cfg = self.config
+        s = np.stack([infos[a]["state"] for a in agents])[None]  # (1, N, 5)
+        n = len(agents)
+        pose = s[..., :3].copy()
+        pose[..., :2] += self.pos_std * self._rng.standard_normal((1, n, 2))
+        pose[..., 2] += self.heading_std * self._rng.standard_normal((1, n))
+        phi = np.array([infos[agents[0]]["phi"]])
+        om = np.array([infos[agents[0]]["omega_s"]])
+        p_r, tan = cfg.path.point(phi), cfg.path.tangent(phi)
+        e_p = formation_error(pose[..., :2], cfg.formation, p_r, self._H, self._pin)
+        o = self._builder(pose, s[..., 3:], e_p, p_r, tan, om)[0].astype(np.float32)
+        return {a: o[i] for i, a in enumerate(agents)}
+
+    def reset(self, seed=None, options=None):
+        self._rng = np.random.default_rng(None if seed is None else [int(seed), 7])
+        obs, infos = self.env.reset(seed=seed, options=options)
+        return self._noisy(obs, infos), infos
+
+    def step(self, actions):
+        obs, rew, term, trunc, infos = self.env.step(actions)
+        return self._noisy(obs, infos), rew, term, trunc, infos
+
+    def render(self):
+        return self.env.render()
+
+    def close(self):
+        self.env.close()
+
+
+def _env_factory(kw: dict, sensor_noise):
+    import fftenv
+
+    def make():
+        env = fftenv.parallel_env(**kw)
+        return NoisySensors(env, *sensor_noise) if sensor_noise else env
+
+    return make
+
+
+def _paired(a: list, b: list, key: str) -> dict:
+    """Mean and 95 % CI of the per-seed difference ``a - b`` (paired seeds)."""
+    from .metrics import mean_ci
+
+    by_b = {r["seed"]: r[key] for r in b}
+    d = [r[key] - by_b[r["seed"]] for r in a if r["seed"] in by_b and r[key] is not None and by_b[r["seed"]] is not None]
+    return mean_ci(d)
+
+
+def _fmt(s: dict, digits=3) -> str:
+    m, ci = s.get("mean"), s.get("ci95")
+    if m is None:
+        return "n/a"
+
+    def f(x):
+        if x == 0:
+            return "0"
+        ax = abs(x)
+        if ax >= 1e4 or ax < 1e-3:
+            return f"{x:.{digits - 1}e}"
+        return f"{x:.{max(0, digits - 1 - int(math.floor(math.log10(ax))))}f}" if ax < 100 else f"{x:.1f}"
+
+    return f(m) if ci is None else f"{f(m)} ± {f(ci)}"
+
+
+def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/compare", settings=None,
+            observers=("fftESO", "ftESO", "lESO"), seed0: int = 0, init_noise=(0.2, 0.05), progress: bool = True,
+            plot: bool = True, verbose: bool = True, horizon: float | None = None) -> dict:
+    """Run the comparison and write the reports; returns the ``comparison.json`` tree."""
+    from .controller import PaperController
+    from .metrics import evaluate_policy
+    from .policies import SB3Policy
+
+    os.makedirs(out, exist_ok=True)
+    settings = list(settings or SETTINGS)
+    seeds = [seed0 + k for k in range(int(episodes))]
+    for d in models:
+        for f in ("config.json", "model.zip"):
+            if not os.path.exists(os.path.join(d, f)):
+                raise FileNotFoundError(f"--models {d}: {f} not found (not a baselines.train output folder?)")
+    names = {}
+    for d in models:
+        base = os.path.basename(os.path.normpath(d))
+        names[d] = base if base not in names.values() else f"{base}_{len(names)}"
+    result = {"scenario": scenario, "seeds": seeds, "horizon": horizon, "init_noise": list(init_noise) if init_noise else None,
+              "metrics": METRICS, "reference": f"baseline_{observers[0]}" if observers else None,
+              "settings": {}, "models": {names[d]: d for d in models}}
+    trajectories = {}
+    t_all = time.perf_counter()
+    for sname in settings:
+        spec = SETTINGS[sname]
+        kw = setting_env_kwargs(sname, scenario, init_noise, horizon=horizon)
+        make = _env_factory(kw, spec["sensor_noise"])
+        entry = {"env_kwargs": kw, "sensor_noise": spec["sensor_noise"], "baseline_gains": spec["gains"],
+                 "policies": {}}
+        policies = [(f"baseline_{ob}", (lambda env, ob=ob: PaperController(ob, gains=spec["gains"], env=env)))
+                    for ob in observers]
+        policies += [(names[d], (lambda env, d=d: SB3Policy(d, env=env))) for d in models]
+        trajectories[sname] = {}
+        for pname, factory in policies:
+            t0 = time.perf_counter()
+            res = evaluate_policy(make, factory, seeds=seeds, progress=progress, return_trajectories=plot)
+            if plot:
+                trajectories[sname][pname] = res.pop("trajectories")[0]
+            res["wall_s"] = time.perf_counter() - t0
+            entry["policies"][pname] = res
+            if verbose:
+                s = res["summary"]
+                print(f"[compare] {sname:>16s} {pname:>22s}: final ||e_p|| {_fmt(s['final_formation_error'])} m, "
+                      f"IAE {_fmt(s['formation_iae'])}, path-speed {_fmt(s['path_speed_error'])}, "
+                      f"failure {_fmt(s['failure'])} ({res['wall_s']:.0f} s)", flush=True)
+        ref = result["reference"]
+        if ref in entry["policies"]:
+            entry["paired_vs_reference"] = {
+                p: {k: _paired(r["per_seed"], entry["policies"][ref]["per_seed"], k) for k in METRICS}
+                for p, r in entry["policies"].items() if p != ref}
+        result["settings"][sname] = entry
+    result["wall_s"] = time.perf_counter() - t_all
+    with open(os.path.join(out, "comparison.json"), "w", encoding="utf-8") as fh:
+        json.dump(result, fh, indent=2, default=lambda o: o.tolist() if isinstance(o, np.ndarray) else str(o))
+    with open(os.path.join(out, "comparison.md"), "w", encoding="utf-8") as fh:
+        fh.write(render_markdown(result))
+    if plot:
+        plot_learning_curves(models, names, result, os.path.join(out, "learning_curves.png"))
+        for sname, trajs in trajectories.items():
+            plot_episode(trajs, os.path.join(out, f"episode_{sname}.png"), title=f"{sname}, seed {seeds[0]}")
+    return result
+
+
+def render_markdown(result: dict) -> str:
+    lines = ["# Comparison: the paper's controller vs learned policies", "",
+             f"Scenario `{result['scenario']}`, {len(result['seeds'])} paired seeds {result['seeds']}"
+             + (f", start-pose noise {result['init_noise']} (m, rad)" if result.get("init_noise") else "")
+             + ". Mean ± 95 % CI half-width (Student t) over seeds. Return: the env's reward summed over "
+               "the episode, per robot (higher is better); formation IAE: "
+               "int mean_i ||e_i^p|| dt; final formation error: mean_i ||e_i^p(T)||; path-speed error: "
+               "time mean of |phi' - v_s|; effort: int sum_i ||tau_i / tau_ref||^2 dt; failure: share of "
+               "episodes ended by a fault.", ""]
+    for sname, entry in result["settings"].items():
+        lines += [f"## {sname}", "", f"env: `{json.dumps(entry['env_kwargs'])}`"
+                  + (f", sensor noise {entry['sensor_noise']} (m, rad)" if entry["sensor_noise"] else "")
+                  + f"; baseline gains `{entry['baseline_gains']}`.", ""]
+        head = "| policy | " + " | ".join(METRICS.values()) + " |"
+        lines += [head, "|" + "---|" * (len(METRICS) + 1)]
+        for p, r in entry["policies"].items():
+            lines.append(f"| {p} | " + " | ".join(_fmt(r["summary"][k]) for k in METRICS) + " |")
+        if entry.get("paired_vs_reference"):
+            lines += ["", f"Paired differences against `{result['reference']}` (policy minus reference):", "",
+                      head, "|" + "---|" * (len(METRICS) + 1)]
+            for p, d in entry["paired_vs_reference"].items():
+                lines.append(f"| {p} | " + " | ".join(_fmt(d[k]) for k in METRICS) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_learning_curves(models, names, result, path, setting="rl_rate"):
+    """Each model's ``evaluations.csv`` (final formation error and return per robot vs
+    timesteps) with the baselines' values in ``setting`` as horizontal lines."""
+    import csv
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2), dpi=90)
+    keys = (("final_formation_error", "final formation error [m]"), ("return_per_agent", "return / robot"))
+    for d in models:
+        p = os.path.join(d, "evaluations.csv")
+        if not os.path.exists(p):
+            continue
+        with open(p, encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+        x = np.array([float(r["timesteps"]) for r in rows])
+        for ax, (k, _) in zip(axes, keys):
+            y = np.array([float(r[k]) if r[k] not in ("", "None") else np.nan for r in rows])
+            ax.plot(x, y, marker=".", label=names[d])
+    entry = result["settings"].get(setting) or next(iter(result["settings"].values()), None)
+    if entry:
+        for j, (p, r) in enumerate(entry["policies"].items()):
+            if p.startswith("baseline_"):
+                for ax, (k, _) in zip(axes, keys):
+                    m = r["summary"][k]["mean"]
+                    if m is not None:
+                        ax.axhline(m, ls="--", lw=1, color=f"C{7 + j % 3}", label=p)
+    for ax, (k, lab) in zip(axes, keys):
+        ax.set_xlabel("timesteps")
+        ax.set_ylabel(lab)
+        ax.grid(alpha=0.3)
+    axes[0].set_yscale("log")
+    axes[1].set_yscale("symlog")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_episode(trajs: dict, path, title=""):
+    """One episode per policy: the robots' paths (left) and mean ||e_i^p|| over time (right)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), dpi=90)
+    for j, (p, tr) in enumerate(trajs.items()):
+        s = tr["state"]
+        for i in range(s.shape[1]):
+            axes[0].plot(s[:, i, 0], s[:, i, 1], color=f"C{j}", lw=0.8, label=p if i == 0 else None)
+        e = np.linalg.norm(tr["e_p"], axis=-1).mean(axis=1)
+        axes[1].semilogy(tr["t"], np.maximum(e, 1e-6), color=f"C{j}", lw=1, label=p)
+    axes[0].set_aspect("equal", adjustable="datalim")
+    axes[0].set_xlabel("x [m]")
+    axes[0].set_ylabel("y [m]")
+    axes[1].set_xlabel("t [s]")
+    axes[1].set_ylabel("mean ||e_i^p|| [m]")
+    axes[1].grid(alpha=0.3)
+    axes[1].legend(fontsize=7)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m baselines.compare", description=__doc__.split("\n\n")[0])
+    p.add_argument("--scenario", default="paper")
+    p.add_argument("--models", nargs="*", default=[], help="training output folders (baselines.train --out)")
+    p.add_argument("--episodes", type=int, default=5, help="paired seeds per policy and setting")
+    p.add_argument("--out", required=True)
+    p.add_argument("--settings", default=",".join(SETTINGS), help=f"comma-separated, from {list(SETTINGS)}")
+    p.add_argument("--observers", default="fftESO,ftESO,lESO", help="baseline observers (comma-separated)")
+    p.add_argument("--seed0", type=int, default=0)
+    p.add_argument("--init-noise", type=float, nargs=2, default=(0.2, 0.05), metavar=("POS_M", "HEADING_RAD"))
+    p.add_argument("--horizon", type=float, default=None, help="episode length [s] (default: the env's 20 s)")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+    a = p.parse_args(argv)
+    settings = [s.strip() for s in a.settings.split(",") if s.strip()]
+    for s in settings:
+        if s not in SETTINGS:
+            p.error(f"unknown setting {s!r}; choose from {list(SETTINGS)}")
+    observers = tuple(o.strip() for o in a.observers.split(",") if o.strip())
+    try:
+        res = compare(models=a.models, scenario=a.scenario, episodes=a.episodes, out=a.out, settings=settings,
+                      observers=observers, seed0=a.seed0, init_noise=tuple(a.init_noise),
+                      progress=not a.no_progress, plot=not a.no_plots, horizon=a.horizon)
+    except FileNotFoundError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"[compare] wrote {os.path.join(a.out, 'comparison.md')} and comparison.json ({res['wall_s']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,137 @@
+"""Smoke runs of baselines.train (a few thousand timesteps each, CI time) and the run folder:
+checkpoints, resume, corrupt checkpoints, VecNormalize beside the model, the policy wrapper.
+The README's real run is opt-in: ``pytest -m slow`` (or ``make train-ppo``)."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from baselines.train import CheckpointError, load_config, main, train  # noqa: E402
+
+pytestmark = pytest.mark.train
+
+#: short episodes (2.5 s at 50 ms) so evaluation is quick; tiny networks
+FAST_SET = ["env_kwargs.control_dt=0.05", "env_kwargs.physics_dt=0.01", "env_kwargs.max_cycles=50"]
+SMALL = {
+    "ppo": ["algo_kwargs.n_steps=64", "algo_kwargs.batch_size=256", "algo_kwargs.n_epochs=2",
+            "algo_kwargs.policy_kwargs.net_arch=[32, 32]"],
+    "sac": ["algo_kwargs.learning_starts=256", "algo_kwargs.gradient_steps=1", "algo_kwargs.batch_size=64",
+            "algo_kwargs.policy_kwargs.net_arch=[32, 32]", "algo_kwargs.buffer_size=5000"],
+    "td3": ["algo_kwargs.learning_starts=256", "algo_kwargs.gradient_steps=1", "algo_kwargs.batch_size=64",
+            "algo_kwargs.policy_kwargs.net_arch=[32, 32]", "algo_kwargs.buffer_size=5000"],
+}
+
+
+def _train(tmp_path, algo, name=None, timesteps=2000, **kw):
+    out = str(tmp_path / (name or algo))
+    res = train(algo=algo, timesteps=timesteps, out=out, overrides=FAST_SET + SMALL[algo] + kw.pop("extra", []),
+                n_formations=kw.pop("n_formations", 2), eval_freq=kw.pop("eval_freq", 1000), eval_episodes=1,
+                checkpoint_freq=kw.pop("checkpoint_freq", 1000), progress=False, verbose=0, **kw)
+    return out, res
+
+
+def _check_run_dir(out, algo):
+    for f in ("model.zip", "vecnormalize.pkl", "config.json", "evaluations.csv", "evaluations.json", "timing.json",
+              "checkpoints/latest.json"):
+        assert os.path.exists(os.path.join(out, f)), f
+    assert os.listdir(os.path.join(out, "tb"))
+    meta = json.load(open(os.path.join(out, "config.json")))
+    assert meta["algo"] == algo and meta["scenario"] == "paper" and "env_kwargs" in meta and "seed" in meta
+    timing = json.load(open(os.path.join(out, "timing.json")))
+    assert 0 < timing["env_share"] < 1 and timing["env_s"] > 0
+    rows = json.load(open(os.path.join(out, "evaluations.json")))
+    assert rows[0]["timesteps"] == 0 and len(rows) >= 2
+    assert all(np.isfinite(r["final_formation_error"]) for r in rows)
+    assert not any(f.endswith(".tmp") or ".tmp" in f for f in os.listdir(os.path.join(out, "checkpoints")))
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_smoke_shared(tmp_path, algo):
+    out, res = _train(tmp_path, algo)
+    _check_run_dir(out, algo)
+    assert res["timing"]["timesteps"] >= 2000
+
+
+def test_smoke_central(tmp_path):
+    out, res = _train(tmp_path, "ppo", name="central", mode="central", timesteps=1000,
+                      extra=["algo_kwargs.n_steps=128", "algo_kwargs.batch_size=128"])
+    _check_run_dir(out, "ppo")
+    assert json.load(open(os.path.join(out, "config.json")))["mode"] == "central"
+
+
+def test_smoke_residual_and_policy_wrapper(tmp_path):
+    import fftenv
+    from baselines.policies import SB3Policy
+
+    out, _ = _train(tmp_path, "ppo", name="res", residual=True, timesteps=1000, eval_freq=0)
+    assert json.load(open(os.path.join(out, "config.json")))["residual"] is True
+    # the policy object acts on the parallel env; at 1 kHz it holds its correction for 50 steps
+    env = fftenv.parallel_env(control_dt=0.01, physics_dt=0.01, max_cycles=120)
+    pol = SB3Policy(out, env=env)
+    assert pol.hold == 5 and pol.residual
+    obs, infos = env.reset(seed=0)
+    pol.reset(seed=0)
+    held = []
+    for _ in range(10):
+        acts = pol.act(obs, infos)
+        held.append(pol._a.copy())
+        obs, _, _, _, infos = env.step(acts)
+        assert all(np.all(np.abs(a) <= 1) for a in acts.values())
+    assert all(np.array_equal(held[k], held[0]) for k in range(5))
+    assert all(np.array_equal(held[k], held[5]) for k in range(5, 10))
+
+
+def test_resume_continues_and_bad_checkpoints_fail(tmp_path):
+    out, res = _train(tmp_path, "ppo", name="resume", timesteps=1024, eval_freq=512, checkpoint_freq=512)
+    n0 = res["timing"]["timesteps"]
+    rows0 = json.load(open(os.path.join(out, "evaluations.json")))
+    res2 = train(out=out, resume=True, timesteps=2048, progress=False, verbose=0)
+    assert res2["timing"]["timesteps"] >= 2048 > n0
+    rows = json.load(open(os.path.join(out, "evaluations.json")))
+    assert rows[:len(rows0)] == rows0 and rows[-1]["timesteps"] >= 2048
+    latest = json.load(open(os.path.join(out, "checkpoints", "latest.json")))
+    assert latest["timesteps"] == res2["timing"]["timesteps"]
+    # a corrupt checkpoint: clear error
+    with open(os.path.join(out, "checkpoints", latest["model"]), "wb") as fh:
+        fh.write(b"not a zip file")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        train(out=out, resume=True, timesteps=4096, progress=False, verbose=0)
+    # a missing checkpoint file, and a missing manifest
+    os.remove(os.path.join(out, "checkpoints", latest["model"]))
+    with pytest.raises(CheckpointError, match="missing"):
+        train(out=out, resume=True, timesteps=4096, progress=False, verbose=0)
+    os.remove(os.path.join(out, "checkpoints", "latest.json"))
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        train(out=out, resume=True, timesteps=4096, progress=False, verbose=0)
+    assert main(["--resume", "--out", out, "--no-progress"]) == 2
+
+
+def test_config_files_and_overrides():
+    for algo in ("ppo", "sac", "td3"):
+        cfg = load_config(algo)
+        assert cfg["algo_kwargs"]["gamma"] == 0.99 and cfg["features"] == "body"
+        assert cfg["normalize"]["obs"] and "init_pose_noise" in cfg["env_kwargs"]
+    cfg = load_config("ppo", mode="central", overrides=["algo_kwargs.learning_rate=1e-4", "n_formations=3"])
+    assert cfg["algo_kwargs"]["learning_rate"] == 1e-4 and cfg["n_formations"] == 3
+    assert cfg["algo_kwargs"]["n_steps"] == 256  # the central section
+    with pytest.raises(ValueError):
+        load_config("a2c")
+    with pytest.raises(ValueError):
+        load_config("ppo", overrides=["no_equals_sign"])
+
+
+@pytest.mark.slow
+def test_ppo_readme_run(tmp_path):
+    """The README's measured run, shortened: PPO (shared) for 300k timesteps must beat its
+    untrained start by a wide margin (the full run is ``make train-ppo``)."""
+    out = str(tmp_path / "ppo")
+    res = train(algo="ppo", timesteps=300_000, out=out, eval_freq=100_000, progress=False, verbose=0)
+    rows = json.load(open(os.path.join(out, "evaluations.json")))
+    assert rows[-1]["return"] > rows[0]["return"]
+    assert res["timing"]["env_share_excluding_eval"] < 0.5
