@@ -31,8 +31,8 @@ class LeaderParams:
             raise ValueError(f"leader: must be 'fixed' or 'adaptive', got {self.mode!r}")
         if not np.isfinite(self.v_s):
             raise ValueError(f"leader: v_s must be finite, got {self.v_s!r}")
-        if not (self.rho1 > 0 and self.rho2 > 0):
-            raise ValueError(f"leader: rho1 and rho2 must be > 0 (27), got {self.rho1}, {self.rho2}")
+        if not (0 < self.rho1 < np.inf and 0 < self.rho2 < np.inf):
+            raise ValueError(f"leader: rho1 and rho2 must be finite and > 0 (27), got {self.rho1}, {self.rho2}")
         if not (0 < self.beta_s < 1):
             raise ValueError(f"leader: beta_s must be in (0, 1) (27), got {self.beta_s}")
 

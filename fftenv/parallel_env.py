@@ -25,7 +25,10 @@ def check_actions(actions, agents, out: np.ndarray) -> np.ndarray:
         raise ValueError(f"actions: missing agents {missing}, unknown or finished agents {extra}; live agents: {agents}")
     for i, a in enumerate(agents):
         x = actions[a]
-        arr = np.asarray(x)
+        try:
+            arr = np.asarray(x)
+        except (TypeError, ValueError) as exc:  # ragged nesting and the like
+            raise ValueError(f"actions[{a!r}] must be a real array of shape (2,), got {x!r} ({exc})") from None
         if arr.dtype.kind not in "fiu" or arr.shape != (2,):
             raise ValueError(f"actions[{a!r}] must be a real array of shape (2,), got dtype {arr.dtype} shape {arr.shape}")
         if not np.all(np.isfinite(arr)):
