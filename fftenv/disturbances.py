@@ -29,10 +29,11 @@ class SinusoidCoeffs:
 
 
 def evaluate(coeffs: SinusoidCoeffs, t: np.ndarray) -> np.ndarray:
-    """Disturbance at times ``t`` of shape ``(B,)`` for coefficients batched as ``(B, N, 2[, K])``."""
+    """Disturbance at times ``t`` of shape ``(..., B)`` for coefficients batched as ``(B, N, 2[, K])``;
+    returns ``(..., B, N, 2)`` (e.g. ``t: (T, B)`` evaluates T time points in one call)."""
+    tt = np.asarray(t, dtype=float)[..., None, None, None]
     if coeffs.A.shape[-1] == 0:
-        return coeffs.c.copy()
-    tt = np.asarray(t, dtype=float)[:, None, None, None]
+        return np.broadcast_to(coeffs.c, tt.shape[:-4] + coeffs.c.shape).copy()
     return coeffs.c + np.sum(coeffs.A * np.sin(coeffs.w * tt + coeffs.phi), axis=-1)
 
 

@@ -5,16 +5,21 @@ Pure NumPy, no PettingZoo or Gymnasium inside. Arrays carry a leading batch axis
 ``[phi, omega_s]``, ``t: (B,)``. One control step holds the action (zero-order hold) and
 integrates robots and leader together with fixed-step RK4 at ``physics_dt``.
 The single env is the batch of one.
+
+The integrator lives in :mod:`fftenv.kernels`: a pure-NumPy backend and a compiled (numba)
+one that give the same numbers to about 1e-14; ``backend="auto"`` takes numba when it is
+installed (``pip install fftenv[fast]``) and the path is a built-in one. ``step`` assigns new
+arrays to ``s``, ``lead``, ``tau`` and ``t`` (arrays handed out earlier are never changed).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from .disturbances import SinusoidCoeffs, evaluate
-from .dynamics import lumped_disturbance, unicycle_rhs
-from .formation import formation_error, slot_error
-from .leader import path_update_rate
+from .dynamics import lumped_disturbance
+from .formation import slot_error
 from .observations import ObservationBuilder
 from .rewards import TERM_NAMES
 
@@ -39,11 +44,18 @@ class FormationSim:
 
     Actions are the env's normalized actions ``(B, N, 2)`` in ``[-1, 1]`` (or raw torques in
     N m when ``tau_max is None``); out-of-range values are clipped and counted.
+    ``backend``: ``"auto"`` (numba if available and the path is built in, else NumPy),
+    ``"numpy"`` or ``"numba"`` (an error if it cannot be used).
     """
 
-    def __init__(self, cfg, batch_size: int = 1):
+    #: formations per call above which the numba backend runs its parallel (threaded) kernel
+    PARALLEL_MIN_BATCH = 256
+
+    def __init__(self, cfg, batch_size: int = 1, backend: str = "auto"):
         if int(batch_size) != batch_size or batch_size < 1:
             raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+        if backend not in kernels.BACKENDS:
+            raise ValueError(f"backend must be one of {kernels.BACKENDS}, got {backend!r}")
         self.cfg = cfg
         self.B, self.N = int(batch_size), cfg.n_robots
         self.p = cfg.robot.arrays(self.N)
@@ -57,6 +69,20 @@ class FormationSim:
         self.w = cfg.reward_weights.vector()
         self.tau_ref = np.asarray(cfg.tau_ref)
         self.tau_max = None if cfg.tau_max is None else np.asarray(cfg.tau_max)
+        self._act_scale = self.tau_max if cfg.action_mode == "torque" else np.asarray(cfg.velocity_limits, float)
+        self._k = kernels.KernelConsts(cfg, self.p, self.H, self.pin, self.p_d)
+        spec = kernels.path_spec(cfg.path)
+        if backend == "numba" and (spec is None or not kernels.numba_available()):
+            why = "numba is not installed (pip install fftenv[fast])" if spec is not None else \
+                f"the path {type(cfg.path).__name__} is not built in"
+            raise ValueError(f"backend='numba' cannot be used: {why}")
+        self.backend = "numba" if backend != "numpy" and spec is not None and kernels.numba_available() else "numpy"
+        self._rot = None  # (w, [cos, sin](w h/2)) of the disturbance sinusoids, for the numba backend
+        # (22) over the in-neighbour lists: e_i = s_i q_i - sum_k a_ik q_nbr(i,k) - a_i0 p_r, O(edges)
+        self._nbr = self.obs_builder.nbr_idx
+        self._nbr_w = np.asarray(cfg.graph.adjacency)[np.arange(cfg.n_robots)[:, None], self._nbr] * self.obs_builder.nbr_mask
+        self._deg = np.asarray(cfg.graph.s, float)
+        self._dense_e = cfg.n_robots <= 16  # a dense H @ q is cheaper for small teams
         B, N = self.B, self.N
         self.s = np.zeros((B, N, 5))
         self.lead = np.zeros((B, 2))
@@ -100,35 +126,16 @@ class FormationSim:
         """``(d_v, d_omega)`` at times ``t: (B,)``, ``(B, N, 2)``."""
         return evaluate(self.coeffs, t)
 
-    def _torque(self, s, u):
-        if self.cfg.action_mode == "torque":
-            return u
-        # velocity mode: inner loop tau = k (cmd - vel) / a, saturated at tau_max
-        k = self.cfg.inner_loop_gain
-        tau = np.empty_like(u)
-        tau[..., 0] = k * (u[..., 0] - s[..., 3]) / self.p["a1"]
-        tau[..., 1] = k * (u[..., 1] - s[..., 4]) / self.p["a2"]
-        return np.clip(tau, -self.tau_max, self.tau_max)
-
-    def _rhs(self, u):
-        cfg, path, pin, H, p_d = self.cfg, self.cfg.path, self.pin, self.H, self.p_d
-        v_s = cfg.leader.v_s
-
-        def f(t, y):
-            s, lead = y
-            ds = unicycle_rhs(s, self._torque(s, u), self.disturbance(t), self.p)
-            dl = np.empty_like(lead)
-            if self.adaptive:
-                phi, om = lead[:, 0], lead[:, 1]
-                e_p = formation_error(s[..., :2], p_d, path.point(phi), H, pin)
-                dl[:, 0] = v_s - om  # phi-dot = v_s - omega_s
-                dl[:, 1] = path_update_rate(om, path.tangent(phi), e_p, pin, cfg.leader)  # (27)
-            else:
-                dl[:, 0] = v_s
-                dl[:, 1] = 0.0
-            return ds, dl
-
-        return f
+    def _integrate(self, u):
+        """One control step of every formation: ``(s_new, lead_new, tau)`` (not yet checked)."""
+        if self.backend == "numpy":
+            return kernels.step_numpy(self._k, self.s, self.lead, self.t, u, self.coeffs, self.cfg.path)
+        w = self.coeffs.w
+        if self._rot is None or not np.array_equal(self._rot[0], w):  # coefficients may be set by hand
+            a = (0.5 * self.h) * w
+            self._rot = (w.copy(), np.ascontiguousarray(np.stack((np.cos(a), np.sin(a)))))
+        return kernels.step_numba(self._k, self.s, self.lead, self.t, u, self.coeffs, self._rot[1],
+                                  parallel=self.B >= self.PARALLEL_MIN_BATCH)
 
     def scale_action(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Clip normalized actions to [-1, 1] (no clipping when ``tau_max is None``) and scale
@@ -136,35 +143,25 @@ class FormationSim:
         if self.tau_max is None:
             return a, np.zeros(a.shape[:2], dtype=bool)
         clipped = np.any(np.abs(a) > 1.0, axis=-1)
-        a = np.clip(a, -1.0, 1.0)
-        scale = self.tau_max if self.cfg.action_mode == "torque" else np.asarray(self.cfg.velocity_limits)
-        return a * scale, clipped
+        return np.clip(a, -1.0, 1.0) * self._act_scale, clipped
 
     def step(self, action: np.ndarray) -> None:
         """Advance every formation by one control step under the (held) action ``(B, N, 2)``."""
-        u, clipped = self.scale_action(action)
+        u, clipped = self.scale_action(np.asarray(action, dtype=float))
         self.n_clipped += clipped
-        f = self._rhs(u)
-        y = (self.s, self.lead)
-        t = self.t.copy()
-        tau_sum = np.zeros_like(self.tau)
         with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is reported below, not warned about
-            for _ in range(self.n_sub):
-                if self.cfg.action_mode == "velocity":
-                    tau_sum += self._torque(y[0], u)
-                y = rk4_step(f, t, y, self.h)
-                t = t + self.h
-        tau_new = u if self.cfg.action_mode == "torque" else tau_sum / self.n_sub
-        s_new, lead_new = y
+            s_new, lead_new, tau_new = self._integrate(u)
         self.steps += 1
         self.t = self.cfg.control_dt * self.steps  # exact multiples: no drift from repeated sums
         # non-finite, or so large that float32 observations or squared norms would overflow
         finite = (np.all(np.abs(s_new) <= STATE_BOUND, axis=(1, 2))
                   & np.all(np.abs(lead_new) <= STATE_BOUND, axis=1))
-        # keep the last finite state of a formation that blew up, so nothing non-finite leaves
-        self.s = np.where(finite[:, None, None], s_new, self.s)
-        self.lead = np.where(finite[:, None], lead_new, self.lead)
-        self.tau = np.where(finite[:, None, None], tau_new, self.tau)
+        if finite.all():
+            self.s, self.lead, self.tau = s_new, lead_new, tau_new
+        else:  # keep the last finite state of a formation that blew up, so nothing non-finite leaves
+            self.s = np.where(finite[:, None, None], s_new, self.s)
+            self.lead = np.where(finite[:, None], lead_new, self.lead)
+            self.tau = np.where(finite[:, None, None], tau_new, self.tau)
         speed = np.max(np.abs(self.s[..., 3:]), axis=(1, 2)) > self.cfg.max_speed
         far = np.max(np.linalg.norm(self.slot_error(), axis=-1), axis=1) > self.cfg.arena_radius
         for mask, why in ((~finite, "non_finite_state"), (speed, "speed_limit"), (far, "left_arena")):
@@ -181,7 +178,13 @@ class FormationSim:
 
     def formation_error(self) -> np.ndarray:
         """(22) ``e_i^p``, ``(B, N, 2)``."""
-        return formation_error(self.s[..., :2], self.p_d, self.path_point(), self.H, self.pin)
+        q = self.s[..., :2] - self.p_d
+        if self._dense_e:
+            e = self.H @ q
+        else:
+            e = self._deg[:, None] * q - np.einsum("nk,bnkd->bnd", self._nbr_w, q[:, self._nbr])
+        e -= self.pin[:, None] * self.path_point()[:, None, :]
+        return e
 
     def slot_error(self) -> np.ndarray:
         return slot_error(self.s[..., :2], self.p_d, self.path_point())

@@ -1,0 +1,225 @@
+"""The compiled control step (numba); see :mod:`fftenv.kernels` for the method and the NumPy
+reference it matches. Import fails without numba, and :mod:`fftenv.kernels` falls back.
+
+Each robot is integrated over the whole control step with its state in registers; the leader
+of each formation follows from the robots' stage states (see :mod:`fftenv.kernels`). The
+parallel kernel distributes formations over threads; results do not depend on the number of
+threads. Measured alternatives (a structure-of-arrays layout with one loop per stage, which
+LLVM did not vectorize) were not faster.
+
+Packed arguments (few arguments keep numba's call overhead low):
+``rob (N, 7)``: ``r/(2m), r/(2IR), 1/m, 1/I, c_v, c_omega, cw``;
+``fpar (20,)``: ``k_inner, tau_lim_v, tau_lim_w, h, v_s, rho1, rho2, beta_s, cq_x, cq_y, pp,
+k_path, path params (8)``; ``ipar (5,)``: ``n_sub, velocity, adaptive, path code, damped``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+_SMALL = 0.0625  # |d| below this: cos/sin(d) from Taylor polynomials (remainders below 1e-20)
+
+
+@njit(cache=True, inline="always")
+def _rot(c, s, d):
+    """``(cos(a + d), sin(a + d))`` from ``c = cos a, s = sin a`` (angle addition)."""
+    if abs(d) < _SMALL:
+        d2 = d * d
+        sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0) * (1.0 - d2 * (1.0 / 72.0)))))
+        cd = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0) * (1.0 - d2 * (1.0 / 90.0)))))
+    else:
+        sd = math.sin(d)
+        cd = math.cos(d)
+    return c * cd - s * sd, s * cd + c * sd
+
+
+@njit(cache=True, inline="always")
+def _path(code, k, fpar, phi, cu, su):
+    """``(p_x, p_y, t_x, t_y)`` of a built-in path at ``phi`` with ``cu, su = cos, sin(k phi)``."""
+    if code == 1:  # paper: R [sin, cos]
+        R = fpar[12]
+        Rk = R * k
+        return R * su, R * cu, Rk * cu, -(Rk * su)
+    if code == 2:  # circle: c + R [cos, sin]
+        R = fpar[12]
+        Rk = R * k
+        return fpar[13] + R * cu, fpar[14] + R * su, Rk * (-su), Rk * cu
+    if code == 3:  # figure eight: c + a [s, s c]
+        a = fpar[12]
+        ak = a * k
+        return fpar[13] + a * su, fpar[14] + a * (su * cu), ak * cu, ak * (cu * cu - su * su)
+    if code == 4:  # sine: start + [speed phi, amp sin]
+        return fpar[14] + fpar[12] * phi, fpar[15] + fpar[13] * su, fpar[12], (fpar[13] * k) * cu
+    # line: start + phi dir
+    return fpar[12] + phi * fpar[14], fpar[13] + phi * fpar[15], fpar[14], fpar[15]
+
+
+@njit(cache=True, inline="always")
+def _sig(x, beta):
+    r = math.sqrt(abs(x)) if beta == 0.5 else abs(x) ** beta
+    if x > 0:
+        return r
+    if x < 0:
+        return -r
+    return 0.0 * r
+
+
+@njit(cache=True, inline="always")
+def _leader_rhs(code, k, fpar, ph, cu, su, w, Px, Py):
+    px, py, tx, ty = _path(code, k, fpar, ph, cu, su)
+    coup = (tx * (Px - fpar[8]) + ty * (Py - fpar[9])) - fpar[10] * (tx * px + ty * py)
+    return fpar[4] - w, -fpar[5] * (_sig(w, fpar[7]) + fpar[6] * coup)  # phi-dot, (27)
+
+
+@njit(cache=True, inline="always")
+def _accel(velocity, damped, k_inner, lim_v, lim_w, uv, uw, g0, g1, im, ii, c0, c1, Fv, Fw, v, w, dv, dw):
+    """``(v', omega', tau_v, tau_w)`` of (2) at one stage."""
+    if velocity:  # inner loop on the true velocities, saturated
+        tv = min(max(k_inner * (uv - v) / g0, -lim_v), lim_v)
+        tw = min(max(k_inner * (uw - w) / g1, -lim_w), lim_w)
+        return g0 * tv + im * (dv - c0 * v), g1 * tw + ii * (dw - c1 * w), tv, tw
+    if damped:
+        return Fv + im * (dv - c0 * v), Fw + ii * (dw - c1 * w), 0.0, 0.0
+    return Fv + im * dv, Fw + ii * dw, 0.0, 0.0
+
+
+@njit(cache=True)
+def _formation(b, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out, P, SC):
+    N = s.shape[1]
+    K = dA.shape[3]
+    n_sub, velocity, adaptive, code, damped = ipar[0], ipar[1] != 0, ipar[2] != 0, ipar[3], ipar[4] != 0
+    k_inner, lim_v, lim_w, h = fpar[0], fpar[1], fpar[2], fpar[3]
+    hh = 0.5 * h
+    h6 = h / 6.0
+    t = t0[b]
+    P[:, :] = 0.0
+    for i in range(N):
+        x, y, th, v, om = s[b, i, 0], s[b, i, 1], s[b, i, 2], s[b, i, 3], s[b, i, 4]
+        cth, sth = math.cos(th), math.sin(th)
+        g0, g1, im, ii, c0, c1, cwi = rob[i, 0], rob[i, 1], rob[i, 2], rob[i, 3], rob[i, 4], rob[i, 5], rob[i, 6]
+        uv, uw = u[b, i, 0], u[b, i, 1]
+        Fv, Fw = g0 * uv, g1 * uw
+        tsv, tsw = 0.0, 0.0
+        dv0, dw0 = dc[b, i, 0], dc[b, i, 1]
+        if K > 0:
+            for ch in range(2):
+                acc = 0.0
+                for q in range(K):
+                    ang = dw[b, i, ch, q] * t + dphi[b, i, ch, q]
+                    SC[0, ch, q], SC[1, ch, q] = math.sin(ang), math.cos(ang)
+                    acc += dA[b, i, ch, q] * SC[0, ch, q]
+                if ch == 0:
+                    dv0 = dc[b, i, 0] + acc
+                else:
+                    dw0 = dc[b, i, 1] + acc
+        for sub in range(n_sub):
+            # disturbances at the substep's midpoint and end: rotate every sinusoid by w h / 2
+            dvm, dwm, dve, dwe = dv0, dw0, dv0, dw0
+            if K > 0:
+                for half in range(2):
+                    for ch in range(2):
+                        acc = 0.0
+                        for q in range(K):
+                            sn, cs = SC[0, ch, q], SC[1, ch, q]
+                            rc, rs = rot[0, b, i, ch, q], rot[1, b, i, ch, q]
+                            sn, cs = sn * rc + cs * rs, cs * rc - sn * rs
+                            SC[0, ch, q], SC[1, ch, q] = sn, cs
+                            acc += dA[b, i, ch, q] * sn
+                        val = dc[b, i, ch] + acc
+                        if half == 0:
+                            if ch == 0:
+                                dvm = val
+                            else:
+                                dwm = val
+                        elif ch == 0:
+                            dve = val
+                        else:
+                            dwe = val
+            r = 4 * sub
+            # stage 1
+            k1v, k1w, tv, tw = _accel(velocity, damped, k_inner, lim_v, lim_w, uv, uw, g0, g1, im, ii, c0, c1, Fv, Fw, v, om, dv0, dw0)
+            tsv += tv
+            tsw += tw
+            k1x, k1y, k1t = v * cth, v * sth, om
+            # stage 2
+            x2, y2, v2, om2 = x + k1x * hh, y + k1y * hh, v + k1v * hh, om + k1w * hh
+            c2, s2 = _rot(cth, sth, k1t * hh)
+            k2v, k2w, tv, tw = _accel(velocity, damped, k_inner, lim_v, lim_w, uv, uw, g0, g1, im, ii, c0, c1, Fv, Fw, v2, om2, dvm, dwm)
+            k2x, k2y, k2t = v2 * c2, v2 * s2, om2
+            # stage 3
+            x3, y3, v3, om3 = x + k2x * hh, y + k2y * hh, v + k2v * hh, om + k2w * hh
+            c3, s3 = _rot(cth, sth, k2t * hh)
+            k3v, k3w, tv, tw = _accel(velocity, damped, k_inner, lim_v, lim_w, uv, uw, g0, g1, im, ii, c0, c1, Fv, Fw, v3, om3, dvm, dwm)
+            k3x, k3y, k3t = v3 * c3, v3 * s3, om3
+            # stage 4
+            x4, y4, v4, om4 = x + k3x * h, y + k3y * h, v + k3v * h, om + k3w * h
+            c4, s4 = _rot(cth, sth, k3t * h)
+            k4v, k4w, tv, tw = _accel(velocity, damped, k_inner, lim_v, lim_w, uv, uw, g0, g1, im, ii, c0, c1, Fv, Fw, v4, om4, dve, dwe)
+            k4x, k4y, k4t = v4 * c4, v4 * s4, om4
+            if cwi != 0.0:  # P = sum_j cw_j p_j at the four stage states, for (27)
+                P[r, 0] += cwi * x
+                P[r, 1] += cwi * y
+                P[r + 1, 0] += cwi * x2
+                P[r + 1, 1] += cwi * y2
+                P[r + 2, 0] += cwi * x3
+                P[r + 2, 1] += cwi * y3
+                P[r + 3, 0] += cwi * x4
+                P[r + 3, 1] += cwi * y4
+            # combine
+            x = x + h6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
+            y = y + h6 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
+            dth = h6 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
+            th = th + dth
+            cth, sth = _rot(cth, sth, dth)
+            v = v + h6 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+            om = om + h6 * (k1w + 2.0 * k2w + 2.0 * k3w + k4w)
+            dv0, dw0 = dve, dwe
+        s_out[b, i, 0], s_out[b, i, 1], s_out[b, i, 2], s_out[b, i, 3], s_out[b, i, 4] = x, y, th, v, om
+        if velocity:
+            tau_out[b, i, 0], tau_out[b, i, 1] = tsv / n_sub, tsw / n_sub
+        else:
+            tau_out[b, i, 0], tau_out[b, i, 1] = uv, uw
+    # the leader, from the robots' stage states
+    ph, w = lead[b, 0], lead[b, 1]
+    pk, v_s = fpar[11], fpar[4]
+    if adaptive:
+        cu, su = math.cos(pk * ph), math.sin(pk * ph)
+        for sub in range(n_sub):
+            r = 4 * sub
+            a1, b1 = _leader_rhs(code, pk, fpar, ph, cu, su, w, P[r, 0], P[r, 1])
+            cu2, su2 = _rot(cu, su, pk * (a1 * hh))
+            a2, b2 = _leader_rhs(code, pk, fpar, ph + a1 * hh, cu2, su2, w + b1 * hh, P[r + 1, 0], P[r + 1, 1])
+            cu3, su3 = _rot(cu, su, pk * (a2 * hh))
+            a3, b3 = _leader_rhs(code, pk, fpar, ph + a2 * hh, cu3, su3, w + b2 * hh, P[r + 2, 0], P[r + 2, 1])
+            cu4, su4 = _rot(cu, su, pk * (a3 * h))
+            a4, b4 = _leader_rhs(code, pk, fpar, ph + a3 * h, cu4, su4, w + b3 * h, P[r + 3, 0], P[r + 3, 1])
+            dph = h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            ph = ph + dph
+            cu, su = _rot(cu, su, pk * dph)
+            w = w + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+    else:
+        for sub in range(n_sub):
+            ph = ph + h6 * (v_s + 2.0 * v_s + 2.0 * v_s + v_s)
+    lead_out[b, 0], lead_out[b, 1] = ph, w
+
+
+@njit(cache=True)
+def control_step(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out):
+    P = np.empty((4 * ipar[0], 2))
+    SC = np.empty((2, 2, dA.shape[3]))
+    for b in range(s.shape[0]):
+        _formation(b, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out, P, SC)
+
+
+@njit(cache=True, parallel=True)
+def control_step_parallel(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out):
+    B = s.shape[0]
+    n_chunks = min(B, 64)
+    for c in prange(n_chunks):
+        P = np.empty((4 * ipar[0], 2))
+        SC = np.empty((2, 2, dA.shape[3]))
+        for b in range(c * B // n_chunks, (c + 1) * B // n_chunks):
+            _formation(b, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out, P, SC)

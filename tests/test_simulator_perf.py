@@ -1,0 +1,158 @@
+"""Correctness of the optimized simulator paths (speed itself is shown by benchmarks/, not here).
+
+* the compiled (numba) and the pure-NumPy integrators agree to 1e-12 in every mode;
+* both agree with the plain coupled RK4 written out directly (the reference definition);
+* a batch of B formations equals B single runs; results are bit-identical run to run;
+* the sparse (22) equals the dense ``H q`` form.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fftenv import kernels
+from fftenv.config import make_config
+from fftenv.dynamics import unicycle_rhs
+from fftenv.formation import formation_error
+from fftenv.leader import path_update_rate
+from fftenv.simulator import FormationSim, rk4_step
+
+needs_numba = pytest.mark.skipif(not kernels.numba_available(), reason="numba not installed (extra 'fast')")
+
+CASES = {
+    "paper": {},
+    "velocity": dict(action_mode="velocity"),
+    "fixed_leader": dict(leader="fixed"),
+    "figure_eight_random": dict(path="figure_eight", disturbance="random"),
+    "sine_damped": dict(path="sine", robot={"c_v": 0.3, "c_omega": 0.1}),
+    "line_constant": dict(path="line", disturbance="constant", n_robots=6, graph="random_tree"),
+    "circle_unsaturated": dict(path="circle", tau_max=None, n_robots=5, graph="tree"),
+}
+
+
+def _rollout(cfg, B, n, backend, seed=0, scale=1.0):
+    sim = FormationSim(cfg, B, backend=backend)
+    sim.reset(np.random.default_rng(seed))
+    rng = np.random.default_rng(seed + 1)
+    out = []
+    for _ in range(n):
+        sim.step(scale * rng.uniform(-1, 1, (B, cfg.n_robots, 2)))
+        out.append((sim.s.copy(), sim.lead.copy(), sim.tau.copy()))
+    return sim, out
+
+
+@needs_numba
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_numba_matches_numpy(case):
+    cfg = make_config("paper", control_dt=0.02, **CASES[case])
+    scale = 20.0 if cfg.tau_max is None else 1.0
+    a, ra = _rollout(cfg, 3, 25, "numpy", scale=scale)
+    b, rb = _rollout(cfg, 3, 25, "numba", scale=scale)
+    assert a.backend == "numpy" and b.backend == "numba"
+    for (s1, l1, t1), (s2, l2, t2) in zip(ra, rb):
+        np.testing.assert_allclose(s2, s1, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(l2, l1, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(t2, t1, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(b.formation_error(), a.formation_error(), rtol=0, atol=1e-12)
+
+
+@needs_numba
+def test_numba_parallel_kernel_matches_serial(monkeypatch):
+    cfg = make_config("paper", disturbance="random")
+    _, serial = _rollout(cfg, 40, 5, "numba")
+    monkeypatch.setattr(FormationSim, "PARALLEL_MIN_BATCH", 1)
+    _, par = _rollout(cfg, 40, 5, "numba")
+    for x, y in zip(serial, par):
+        for u, v in zip(x, y):
+            np.testing.assert_array_equal(u, v)
+
+
+def _reference_step(cfg, s, lead, t, u):
+    """The coupled RK4 of robots and leader, written out with the public physics functions."""
+    p = cfg.robot.arrays(cfg.n_robots)
+    H, pin, p_d, path, lp = np.asarray(cfg.graph.H), np.asarray(cfg.graph.pinning), cfg.formation, cfg.path, cfg.leader
+    dist = cfg.disturbance.sample(np.random.default_rng(0), cfg.n_robots)
+    from fftenv.disturbances import SinusoidCoeffs, evaluate
+
+    batched = SinusoidCoeffs(*(x[None] for x in (dist.c, dist.A, dist.w, dist.phi)))
+
+    def f(tt, y):
+        ss, ll = y
+        ds = unicycle_rhs(ss, u, evaluate(batched, tt), p)
+        e_p = formation_error(ss[..., :2], p_d, path.point(ll[:, 0]), H, pin)
+        dl = np.stack((lp.v_s - ll[:, 1], path_update_rate(ll[:, 1], path.tangent(ll[:, 0]), e_p, pin, lp)), axis=-1)
+        return ds, dl
+
+    y = (s, lead)
+    for k in range(cfg.n_substeps):
+        y = rk4_step(f, t + k * cfg.physics_dt, y, cfg.physics_dt)
+    return y
+
+
+@pytest.mark.parametrize("backend", ["numpy", pytest.param("numba", marks=needs_numba)])
+def test_backends_match_the_coupled_rk4(backend):
+    cfg = make_config("paper", tau_max=None)
+    sim = FormationSim(cfg, 1, backend=backend)
+    sim.reset(np.random.default_rng(0))
+    sim.lead[0, 1] = 0.2
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        u = rng.normal(scale=30.0, size=(1, 4, 2))
+        s_ref, l_ref = _reference_step(cfg, sim.s.copy(), sim.lead.copy(), sim.t.copy(), u)
+        sim.step(u)
+        np.testing.assert_allclose(sim.s, s_ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sim.lead, l_ref, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("backend", ["numpy", pytest.param("numba", marks=needs_numba)])
+def test_batch_equals_single_runs_and_is_deterministic(backend):
+    cfg = make_config("paper", disturbance="random", init_pose_noise=(0.2, 0.1))
+    B = 4
+    batch, _ = _rollout(cfg, B, 8, backend, seed=3)
+    again, _ = _rollout(cfg, B, 8, backend, seed=3)
+    np.testing.assert_array_equal(batch.s, again.s)  # bit-identical run to run
+    np.testing.assert_array_equal(batch.lead, again.lead)
+    acts = np.random.default_rng(4).uniform(-1, 1, (8, B, cfg.n_robots, 2))
+    sims = [FormationSim(cfg, 1, backend=backend) for _ in range(B)]
+    batch = FormationSim(cfg, B, backend=backend)
+    batch.reset(np.random.default_rng(3))
+    for b, sim in enumerate(sims):
+        sim.reset(np.random.default_rng(0))
+        sim.s[:] = batch.s[b]
+        for name in ("c", "A", "w", "phi"):
+            getattr(sim.coeffs, name)[0] = getattr(batch.coeffs, name)[b]
+    for k in range(8):
+        batch.step(acts[k])
+        for b, sim in enumerate(sims):
+            sim.step(acts[k, b][None])
+            np.testing.assert_allclose(batch.s[b], sim.s[0], rtol=0, atol=1e-13)
+            np.testing.assert_allclose(batch.lead[b], sim.lead[0], rtol=0, atol=1e-13)
+
+
+def test_sparse_formation_error_equals_dense():
+    cfg = make_config("paper", n_robots=40, graph="random_tree", formation="circle")
+    sim = FormationSim(cfg, 3)
+    assert not sim._dense_e
+    sim.reset(np.random.default_rng(0))
+    sim.s[..., :2] += np.random.default_rng(1).normal(size=(3, 40, 2))
+    dense = formation_error(sim.s[..., :2], sim.p_d, sim.path_point(), sim.H, sim.pin)
+    np.testing.assert_allclose(sim.formation_error(), dense, rtol=0, atol=1e-12)
+
+
+def test_step_hands_out_new_arrays():
+    """Arrays read before a step are not changed by it (histories without copies stay valid)."""
+    sim = FormationSim(make_config("paper"), 2)
+    sim.reset(np.random.default_rng(0))
+    s0, l0 = sim.s, sim.lead
+    keep = s0.copy()
+    sim.step(np.ones((2, 4, 2)))
+    assert sim.s is not s0 and sim.lead is not l0
+    np.testing.assert_array_equal(s0, keep)
+
+
+def test_backend_argument_validated():
+    cfg = make_config("paper")
+    with pytest.raises(ValueError, match="backend"):
+        FormationSim(cfg, 1, backend="fortran")
+    assert FormationSim(cfg, 1, backend="numpy").backend == "numpy"
