@@ -74,22 +74,35 @@ class BaselineGains:
 #: k_omega = 10, all betas 0.95) with the differentiator at R = 100 (design notes section 7). Needs a
 #: control period of a few ms (see docs/paper-notes.md, "control_dt stability").
 #:
-#: ``"rl"``: for the env's default RL rate (control_dt = 0.02 s) with torque limits (200, 100) N m.
-#: The observer bandwidth is lowered from w0 = 30 to w0 = 5 rad/s ((15, 75, 125)), the differentiator
-#: from R = 100 to R = 8, and the control gains so that every loop's gain times control_dt stays
-#: well below 1 and the torques stay within the limits after the first second.
+#: ``"rl"``: for the env's default RL rate (control_dt = 0.02 s) with its torque limits (200, 100) N m.
+#: At 50 Hz the paper's observer (w0 = 30 rad/s) and differentiator (R = 100) are unstable under
+#: forward Euler (R dt = 2), and a uniformly lower bandwidth leaves a large lag bias
+#: (v~ ~ (gamma1/gamma3) sigma_v-dot, design notes section 8) that the followers accumulate along
+#: the chain. The FFTESO's injections are about 2.3 (g1) and 5 (g2, g3) times the linear term for
+#: |e| in [0.01, 1], so the set divides the w0 = 30 triple (90, 2700, 27000) by (2.3, 5, 5) and
+#: rounds: b = gamma = (40, 540, 5400), alpha = 0.95 (the linearized FFTESO then has about the
+#: LESO's w0 = 30 bandwidth, about the most forward Euler tolerates at 50 Hz in this loop). The
+#: tracking differentiator runs at R = 15 (R dt = 0.3), the guidance at k_p = 2 and the inner loops
+#: at k_v = 10, k_theta = 3, k_omega = 6. docs/paper-notes.md (B15) has the measurements.
 GAIN_SETS: dict[str, BaselineGains] = {
     "paper": BaselineGains(name="paper", note="Section 4 gains, tracking differentiator R = 100"),
     "rl": BaselineGains(
         name="rl",
-        observer=ObserverGains.bandwidth(5.0, alpha=0.95),
-        control=ControlGains(k_p=1.0, k_v=3.0, k_theta=2.0, k_omega=4.0),
-        td=TDParams(R=8.0),
-        note="RL-rate set: control_dt = 0.02 s, tau_max = (200, 100) N m; observer w0 = 5 rad/s, TD R = 8",
+        observer=ObserverGains(b1=40.0, b2=540.0, b3=5400.0, gamma1=40.0, gamma2=540.0, gamma3=5400.0, alpha=0.95),
+        control=ControlGains(k_p=2.0, k_v=10.0, k_theta=3.0, k_omega=6.0),
+        td=TDParams(R=15.0),
+        note="RL-rate set: control_dt = 0.02 s, tau_max = (200, 100) N m; b = gamma = (40, 540, 5400), TD R = 15",
     ),
 }
 
 _PARTS = {"observer": ObserverGains, "control": ControlGains, "td": TDParams}
+
+
+def _gain(name, value) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"gains: {name} must be a number, got {value!r}") from None
 
 
 def make_gains(spec="paper") -> BaselineGains:
@@ -109,14 +122,14 @@ def make_gains(spec="paper") -> BaselineGains:
         top = {}
         for k, v in spec.items():
             if k in ("v_eps", "name", "note"):
-                top[k] = v
+                top[k] = _gain(k, v) if k == "v_eps" else v
             elif k.startswith("td_") and k[3:] in {f.name for f in fields(TDParams)}:
-                upd["td"][k[3:]] = float(v)
+                upd["td"][k[3:]] = _gain(k, v)
             else:
                 part = next((p for p, cls in _PARTS.items() if p != "td" and k in {f.name for f in fields(cls)}), None)
                 if part is None:
                     raise ValueError(f"gains: unknown gain {k!r}")
-                upd[part][k] = float(v)
+                upd[part][k] = _gain(k, v)
         parts = {p: replace(getattr(base, p), **u) if u else getattr(base, p) for p, u in upd.items()}
         return replace(base, **parts, name=top.get("name", f"{base.name}+custom"),
                        **{k: v for k, v in top.items() if k != "name"})
@@ -239,7 +252,7 @@ class PaperController:
             return
         g = self.gains
         self.eso = ExtendedStateObserver(self.observer_name, g.observer, self.a1, self.a2, init=self.observer_init)
-        self.td_v, self.td_theta, self.td_omega = (TrackingDifferentiator(g.td) for _ in range(3))
+        self.td = TrackingDifferentiator(g.td)  # v_id, theta_id, omega_id stacked: (3, B, N)
         self.mailbox.reset()
         self._B = None
         self._pending = None
@@ -285,27 +298,27 @@ class PaperController:
 
         eso = self.eso
         inj = eso.innovate(x, y, theta)  # (7), (15) at t_k
+        # derivative estimates of v_id, theta_id, omega_id at t_k (0 where just initialised)
+        if self.td.initialized:
+            d_v, d_theta, d_omega = (self.td.derivative * (1.0 - fresh)[:, None]) if fresh is not None \
+                else self.td.derivative
+        else:
+            d_v = d_theta = d_omega = np.zeros_like(theta)
         # messages: robot j publishes (v-hat_j, theta-hat_j); robot i reads its in-neighbours'
         inbox = self.mailbox.deliver({"v_hat": eso.v_hat, "theta_hat": eso.theta_hat})
         nbr = neighbour_velocity_sum(inbox["v_hat"], inbox["theta_hat"], self.mailbox.weights)
         vartheta_id = guidance(e_p, nbr, leader_ff, self.a_i0, self.s, cg.k_p, cg.beta_p)  # (24)
         v_id, theta_id = heading_and_speed(vartheta_id, self._theta_id_prev, g.v_eps)  # (25)-(26)
-        if fresh is not None:
-            self.td_v.initialize(v_id, None if fresh.all() else fresh)
-            self.td_theta.initialize(theta_id, None if fresh.all() else fresh)
-
         e_v = eso.v_hat - v_id  # (28)
-        tau_v = tau_v_law(e_v, inj["g2_q"], eso.sigma_v_hat, self.td_v.derivative, self.a1,
-                          g.observer.gamma2, cg.k_v, cg.beta_v)  # (30)
+        tau_v = tau_v_law(e_v, inj["g2_q"], eso.sigma_v_hat, d_v, self.a1, g.observer.gamma2,
+                          cg.k_v, cg.beta_v)  # (30)
         e_theta = eso.theta_hat - theta_id  # (31)
-        omega_id = omega_id_law(e_theta, inj["g1_theta"], self.td_theta.derivative, g.observer.b1,
-                                cg.k_theta, cg.beta_theta)  # (33)
-        if fresh is not None:
-            self.td_omega.initialize(omega_id, None if fresh.all() else fresh)
+        omega_id = omega_id_law(e_theta, inj["g1_theta"], d_theta, g.observer.b1, cg.k_theta, cg.beta_theta)  # (33)
         e_omega = eso.omega_hat - omega_id
-        tau_w = tau_omega_law(e_omega, e_theta, inj["g2_theta"], eso.sigma_omega_hat, self.td_omega.derivative,
-                              self.a2, g.observer.b2, cg.k_omega, cg.beta_omega)  # (35)
-        tau = np.stack((tau_v, tau_w), axis=-1)
+        tau_w = tau_omega_law(e_omega, e_theta, inj["g2_theta"], eso.sigma_omega_hat, d_omega, self.a2,
+                              g.observer.b2, cg.k_omega, cg.beta_omega)  # (35)
+        tau = np.empty(tau_v.shape + (2,))
+        tau[..., 0], tau[..., 1] = tau_v, tau_w
         if self.tau_max is not None:
             tau_applied = np.clip(tau, -self.tau_max, self.tau_max)
             action = tau_applied / self.tau_max
@@ -316,15 +329,16 @@ class PaperController:
             "theta_hat": eso.theta_hat, "omega_hat": eso.omega_hat, "sigma_omega_hat": eso.sigma_omega_hat,
             "q_hat": eso.q_hat, "v_hat": eso.v_hat, "sigma_v_hat": eso.sigma_v_hat,
             "vartheta_id": vartheta_id, "nbr_sum": nbr, "v_id": v_id, "theta_id": theta_id, "omega_id": omega_id,
-            "v_id_dot": self.td_v.derivative, "theta_id_dot": self.td_theta.derivative,
-            "omega_id_dot": self.td_omega.derivative, "e_v": e_v, "e_theta": e_theta, "e_omega": e_omega,
-            "tau_raw": tau, "tau": tau_applied,
+            "v_id_dot": d_v, "theta_id_dot": d_theta, "omega_id_dot": d_omega,
+            "e_v": e_v, "e_theta": e_theta, "e_omega": e_omega, "tau_raw": tau, "tau": tau_applied,
         }
         # advance observers and differentiators over [t_k, t_k + dt) with the applied torque
         eso.advance(tau_applied, self.dt)
-        self.td_v.advance(v_id, self.dt)
-        self.td_theta.advance(theta_id, self.dt)
-        self.td_omega.advance(omega_id, self.dt)
+        u = np.empty((3,) + v_id.shape)  # (3, B, N)
+        u[0], u[1], u[2] = v_id, theta_id, omega_id
+        if fresh is not None:  # z1 = u(t_k), z2 = 0 (Remark 2's differentiator starts on the signal)
+            self.td.initialize(u, None if fresh.all() else fresh)
+        self.td.advance(u, self.dt)
         self._theta_id_prev = theta_id
         return action
 

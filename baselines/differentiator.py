@@ -52,7 +52,8 @@ def td_rhs(z1, z2, u, p: TDParams):
 
 
 class TrackingDifferentiator:
-    """State ``z1, z2`` of one differentiator per entry of a ``(B, N)`` signal."""
+    """State ``z1, z2`` of one differentiator per entry of a signal shaped ``(..., B, N)``
+    (the controller stacks ``v_id, theta_id, omega_id`` into one ``(3, B, N)`` signal)."""
 
     def __init__(self, params: TDParams | None = None):
         self.p = params if params is not None else TDParams()
@@ -63,13 +64,14 @@ class TrackingDifferentiator:
         return self.z1 is not None
 
     def initialize(self, u, index=None):
-        """``z1 = u, z2 = 0`` (for all entries, or the formations in the boolean ``index (B,)``)."""
+        """``z1 = u, z2 = 0`` (for all entries, or the formations in the boolean ``index (B,)``
+        of the batch axis, the second to last)."""
         if index is None or not self.initialized:
             self.z1 = np.array(u, dtype=float)
             self.z2 = np.zeros_like(self.z1)
         else:
-            self.z1[index] = u[index]
-            self.z2[index] = 0.0
+            self.z1[..., index, :] = u[..., index, :]
+            self.z2[..., index, :] = 0.0
 
     @property
     def derivative(self) -> np.ndarray:

@@ -64,8 +64,10 @@ def neighbour_velocity_sum(v_hat_j: np.ndarray, theta_hat_j: np.ndarray, weights
     Returns ``(B, N, 2)``.
     """
     wv = weights * v_hat_j
-    return np.stack((np.sum(wv * np.cos(theta_hat_j), axis=-1), np.sum(wv * np.sin(theta_hat_j), axis=-1)),
-                    axis=-1)
+    out = np.empty(wv.shape[:-1] + (2,))
+    out[..., 0] = (wv * np.cos(theta_hat_j)).sum(axis=-1)
+    out[..., 1] = (wv * np.sin(theta_hat_j)).sum(axis=-1)
+    return out
 
 
 def guidance(e_p, nbr_sum, leader_ff, a_i0, s, k_p, beta_p):

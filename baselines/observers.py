@@ -140,14 +140,19 @@ def q_lever(x, y, theta):
 
 
 class ExtendedStateObserver:
-    """The two ESO channels (7) and (15) of N robots in B formations, state in ``(B, N)`` arrays.
+    """The two ESO channels (7) and (15) of N robots in B formations.
+
+    The state lives in one array ``z (3, 2, B, N)``: rows ``z1, z2, z3`` of the ESO, channel 0 the
+    theta channel (7) ``(theta-hat, omega-hat, sigma_omega-hat)``, channel 1 the q channel (15)
+    ``(q-hat, v-hat, sigma_v-hat)``; the attributes ``theta_hat, omega_hat, sigma_omega_hat,
+    q_hat, v_hat, sigma_v_hat`` are ``(B, N)`` views of it. Both channels share one evaluation
+    of the injections (the gains are per-channel arrays).
 
     Usage per control step (time ``t_k``, measurement ``(x, y, theta)`` with ``theta``
     unwrapped): :meth:`innovate` computes the errors and injections from the current state;
-    the estimates (attributes ``theta_hat, omega_hat, sigma_omega_hat, q_hat, v_hat,
-    sigma_v_hat``) and :attr:`inj` are what the control laws use at ``t_k``; then
-    :meth:`advance` integrates one forward-Euler step of length ``dt`` with the torque
-    actually applied over ``[t_k, t_k + dt)``.
+    the estimates and :attr:`inj` are what the control laws use at ``t_k``; then
+    :meth:`advance` integrates one forward-Euler step of length ``dt`` with the torque actually
+    applied over ``[t_k, t_k + dt)``.
 
     ``init="measurement"`` (default) starts ``theta-hat(0) = theta(0)``, ``q-hat(0) = q(0)``,
     all velocity and disturbance estimates 0; ``init="zero"`` starts every estimate at 0.
@@ -160,31 +165,38 @@ class ExtendedStateObserver:
         if init not in ("measurement", "zero"):
             raise ValueError(f"observer init must be 'measurement' or 'zero', got {init!r}")
         self.init_mode = init
+        g = self.gains
+        # per-channel gains, shape (2, 1, 1): channel 0 = (7) b, channel 1 = (15) gamma
+        self._k = tuple(np.array([[[kb]], [[kg]]]) for kb, kg in ((g.b1, g.gamma1), (g.b2, g.gamma2), (g.b3, g.gamma3)))
         self.a1, self.a2 = np.asarray(a1, dtype=float), np.asarray(a2, dtype=float)
-        self.theta_hat = self.omega_hat = self.sigma_omega_hat = None
-        self.q_hat = self.v_hat = self.sigma_v_hat = None
+        self.z: np.ndarray | None = None
         self.inj: dict[str, np.ndarray] = {}
         self._rates = None
 
+    # (B, N) views of the state
+    theta_hat = property(lambda self: self.z[0, 0])
+    omega_hat = property(lambda self: self.z[1, 0])
+    sigma_omega_hat = property(lambda self: self.z[2, 0])
+    q_hat = property(lambda self: self.z[0, 1])
+    v_hat = property(lambda self: self.z[1, 1])
+    sigma_v_hat = property(lambda self: self.z[2, 1])
+
     @property
     def initialized(self) -> bool:
-        return self.theta_hat is not None
+        return self.z is not None
 
     def initialize(self, x, y, theta, index=None):
         """Set the state from the first measurement (all formations, or the boolean ``index (B,)``)."""
-        q = q_output(x, y, theta)
-        meas = self.init_mode == "measurement"
-        th0 = theta if meas else np.zeros_like(theta)
-        q0 = q if meas else np.zeros_like(q)
+        theta = np.asarray(theta, dtype=float)
+        y0 = np.stack((theta, q_output(x, y, theta)))  # (2, B, N)
+        if self.init_mode == "zero":
+            y0 = np.zeros_like(y0)
         if index is None or not self.initialized:
-            self.theta_hat, self.q_hat = np.array(th0, dtype=float), np.array(q0, dtype=float)
-            self.omega_hat, self.sigma_omega_hat = np.zeros_like(self.theta_hat), np.zeros_like(self.theta_hat)
-            self.v_hat, self.sigma_v_hat = np.zeros_like(self.q_hat), np.zeros_like(self.q_hat)
+            self.z = np.zeros((3,) + y0.shape)
+            self.z[0] = y0
             return
-        for name in ("omega_hat", "sigma_omega_hat", "v_hat", "sigma_v_hat"):
-            getattr(self, name)[index] = 0.0
-        self.theta_hat[index] = th0[index]
-        self.q_hat[index] = q0[index]
+        self.z[:, :, index] = 0.0
+        self.z[0][:, index] = y0[:, index]
 
     def innovate(self, x, y, theta):
         """Errors and injections at the current state for measurement ``(x, y, theta)`` ``(B, N)``.
@@ -192,20 +204,22 @@ class ExtendedStateObserver:
         Fills :attr:`inj` with ``e_theta, g1_theta, g2_theta, g3_theta, e_q, g1_q, g2_q, g3_q``
         (the ``g`` of (7) and (15)); the control laws (30), (33), (35) reuse them.
         """
-        g, obs = self.gains, self.observer
-        q = q_output(x, y, theta)
-        lever = q_lever(x, y, theta)
-        zero = 0.0
-        # (7) theta-channel, known inputs added in advance()
-        d_th, d_om, d_sw, g1t, g2t, g3t = eso_rhs(self.theta_hat, self.omega_hat, self.sigma_omega_hat,
-                                                  theta, zero, zero, g.b1, g.b2, g.b3, obs, g.alpha)
-        # (15) q-channel: q-dot = v + omega (-x sin(theta) + y cos(theta)), omega-hat from (7)
-        d_q, d_v, d_sv, g1q, g2q, g3q = eso_rhs(self.q_hat, self.v_hat, self.sigma_v_hat, q, zero,
-                                                self.omega_hat * lever, g.gamma1, g.gamma2, g.gamma3,
-                                                obs, g.alpha)
-        self.inj = {"e_theta": self.theta_hat - theta, "g1_theta": g1t, "g2_theta": g2t, "g3_theta": g3t,
-                    "e_q": self.q_hat - q, "g1_q": g1q, "g2_q": g2q, "g3_q": g3q}
-        self._rates = (d_th, d_om, d_sw, d_q, d_v, d_sv)
+        z, (k1, k2, k3) = self.z, self._k
+        c, s = np.cos(theta), np.sin(theta)
+        meas = np.empty(z.shape[1:])  # (2, B, N): the measured theta and q = x cos(theta) + y sin(theta) of (15)
+        meas[0] = theta
+        meas[1] = x * c + y * s
+        coupling = np.zeros_like(meas)
+        coupling[1] = z[1, 0] * (y * c - x * s)  # (15): omega-hat (-x sin(theta) + y cos(theta))
+        # (7) and (15) together; the known inputs a2 tau_omega, a1 tau_v are added in advance()
+        d1, d2, d3, g1, g2, g3 = eso_rhs(z[0], z[1], z[2], meas, 0.0, coupling, k1, k2, k3, self.observer,
+                                         self.gains.alpha)
+        e = z[0] - meas
+        self.inj = {"e_theta": e[0], "g1_theta": g1[0], "g2_theta": g2[0], "g3_theta": g3[0],
+                    "e_q": e[1], "g1_q": g1[1], "g2_q": g2[1], "g3_q": g3[1]}
+        r = np.empty_like(z)
+        r[0], r[1], r[2] = d1, d2, d3
+        self._rates = r
         return self.inj
 
     def advance(self, tau: np.ndarray, dt: float):
@@ -213,17 +227,13 @@ class ExtendedStateObserver:
         (uses the rates of the last :meth:`innovate`)."""
         if self._rates is None:
             raise RuntimeError("advance() needs a preceding innovate() at the same step")
-        d_th, d_om, d_sw, d_q, d_v, d_sv = self._rates
-        self.theta_hat = self.theta_hat + dt * d_th
-        self.omega_hat = self.omega_hat + dt * (d_om + self.a2 * tau[..., 1])  # (7) + a2 tau_omega
-        self.sigma_omega_hat = self.sigma_omega_hat + dt * d_sw
-        self.q_hat = self.q_hat + dt * d_q
-        self.v_hat = self.v_hat + dt * (d_v + self.a1 * tau[..., 0])  # (15) + a1 tau_v
-        self.sigma_v_hat = self.sigma_v_hat + dt * d_sv
+        r = self._rates
+        r[1, 0] += self.a2 * tau[..., 1]  # (7): + a2 tau_omega
+        r[1, 1] += self.a1 * tau[..., 0]  # (15): + a1 tau_v
+        self.z = self.z + dt * r  # a new array: earlier views keep the estimates at t_k
         self._rates = None
 
     def estimates(self) -> dict[str, np.ndarray]:
         """Copies of the current estimates, each ``(B, N)``."""
-        return {"theta_hat": self.theta_hat.copy(), "omega_hat": self.omega_hat.copy(),
-                "sigma_omega_hat": self.sigma_omega_hat.copy(), "q_hat": self.q_hat.copy(),
-                "v_hat": self.v_hat.copy(), "sigma_v_hat": self.sigma_v_hat.copy()}
+        return {k: getattr(self, k).copy() for k in
+                ("theta_hat", "omega_hat", "sigma_omega_hat", "q_hat", "v_hat", "sigma_v_hat")}
