@@ -12,6 +12,17 @@ from fftenv.dynamics import STATE_DIM, RobotParams, lumped_disturbance, unicycle
 from fftenv.numerics import sig, wrap_angle
 from fftenv.simulator import FormationSim
 
+try:  # the integrator backends (NumPy always; numba when installed)
+    from fftenv import kernels
+
+    BACKENDS = ["numpy"] + (["numba"] if kernels.numba_available() else [])
+except ImportError:  # pragma: no cover - a simulator without backends
+    kernels, BACKENDS = None, [None]
+
+
+def make_sim(cfg, batch_size=1, backend=None):
+    return FormationSim(cfg, batch_size=batch_size) if backend is None else FormationSim(cfg, batch_size, backend=backend)
+
 # ----------------------------------------------------------------------------- references
 
 
@@ -83,12 +94,13 @@ def open_loop_torques(rng, n_steps, n_robots):
 # ----------------------------------------------------------------------------- solve_ivp
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("leader", ["fixed", "adaptive"])
-def test_simulator_matches_solve_ivp_single(leader):
+def test_simulator_matches_solve_ivp_single(leader, backend):
     """B = 1: the RK4 simulator under a held torque sequence agrees with RK45 at rtol 1e-10."""
     cfg = make_config("paper", tau_max=None, leader=leader, control_dt=0.02, physics_dt=1e-3,
                       robot={"c_v": 0.1, "c_omega": [0.0, 0.05, 0.1, 0.2]})
-    sim = FormationSim(cfg, batch_size=1)
+    sim = make_sim(cfg, 1, backend)
     sim.reset(np.random.default_rng(0))
     # (27) is non-Lipschitz at omega_s = 0 (sig^0.5): start away from it so RK4 keeps its order
     sim.lead[0, 1] = 0.3
@@ -104,11 +116,12 @@ def test_simulator_matches_solve_ivp_single(leader):
     assert np.max(np.abs(sim.s[0, :, 3])) > 0.1
 
 
-def test_simulator_matches_solve_ivp_batched():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_simulator_matches_solve_ivp_batched(backend):
     """B = 3 formations with different torque sequences: each matches its own RK45 solution."""
     cfg = make_config("paper", tau_max=None, control_dt=0.02, physics_dt=1e-3, init_pose_noise=(0.2, 0.1))
     B, steps = 3, 15
-    sim = FormationSim(cfg, batch_size=B)
+    sim = make_sim(cfg, B, backend)
     sim.reset(np.random.default_rng(3))
     assert not np.allclose(sim.s[0], sim.s[1])  # the noisy starts differ
     sim.lead[:, 1] = [0.3, 0.4, 0.5]  # away from the non-Lipschitz point of (27)
@@ -149,17 +162,22 @@ def test_batched_equals_single():
 # ----------------------------------------------------------------------------- limit cases
 
 
-def free_sim(n=3, batch=1, **kw):
+@pytest.fixture(params=BACKENDS)
+def backend(request):
+    return request.param
+
+
+def free_sim(backend, n=3, batch=1, **kw):
     """A simulator with no disturbance, raw torques, a fixed leader (nothing drives the robots)."""
     cfg = make_config("paper", n_robots=n, disturbance="none", tau_max=None, leader="fixed",
                       control_dt=0.05, physics_dt=0.01, arena_radius=1e6, **kw)
-    sim = FormationSim(cfg, batch_size=batch)
+    sim = make_sim(cfg, batch, backend)
     sim.reset(np.random.default_rng(0))
     return cfg, sim
 
 
-def test_zero_torque_keeps_speed_and_a_straight_line():
-    cfg, sim = free_sim()
+def test_zero_torque_keeps_speed_and_a_straight_line(backend):
+    cfg, sim = free_sim(backend)
     v0 = np.array([0.5, -1.0, 2.0])
     sim.s[0, :, 3] = v0
     s0 = sim.s[0].copy()
@@ -173,8 +191,8 @@ def test_zero_torque_keeps_speed_and_a_straight_line():
         np.testing.assert_allclose(sim.s[0, :, :2], expect, rtol=0, atol=1e-12)
 
 
-def test_pure_rotation_stays_in_place():
-    cfg, sim = free_sim()
+def test_pure_rotation_stays_in_place(backend):
+    cfg, sim = free_sim(backend)
     w0 = np.array([1.0, -2.0, 0.3])
     sim.s[0, :, 4] = w0
     s0 = sim.s[0].copy()
@@ -185,8 +203,8 @@ def test_pure_rotation_stays_in_place():
         np.testing.assert_array_equal(sim.s[0, :, 4], w0)
 
 
-def test_constant_speeds_trace_a_circle():
-    cfg, sim = free_sim()
+def test_constant_speeds_trace_a_circle(backend):
+    cfg, sim = free_sim(backend)
     v0, w0 = np.array([1.0, 2.0, 0.5]), np.array([0.5, -1.0, 2.0])
     sim.s[0, :, 3], sim.s[0, :, 4] = v0, w0
     s0 = sim.s[0].copy()
@@ -202,8 +220,8 @@ def test_constant_speeds_trace_a_circle():
     np.testing.assert_allclose(np.linalg.norm(sim.s[0, :, :2] - centre, axis=1), np.abs(rad), atol=1e-7)
 
 
-def test_constant_torque_gives_constant_acceleration():
-    cfg, sim = free_sim()
+def test_constant_torque_gives_constant_acceleration(backend):
+    cfg, sim = free_sim(backend)
     tau = np.array([[2.0, 1.0], [-1.0, 0.5], [0.0, -3.0]])
     a = cfg.robot.arrays(3)
     for k in range(1, 21):
@@ -214,8 +232,8 @@ def test_constant_torque_gives_constant_acceleration():
         np.testing.assert_allclose(sim.tau[0], tau)
 
 
-def test_viscous_damping_decays_exponentially():
-    cfg, sim = free_sim(robot={"c_v": 0.2, "c_omega": 0.1})
+def test_viscous_damping_decays_exponentially(backend):
+    cfg, sim = free_sim(backend, robot={"c_v": 0.2, "c_omega": 0.1})
     sim.s[0, :, 3], sim.s[0, :, 4] = 2.0, 1.0
     for _ in range(40):
         sim.step(np.zeros((1, 3, 2)))
@@ -224,8 +242,8 @@ def test_viscous_damping_decays_exponentially():
     np.testing.assert_allclose(sim.s[0, :, 4], 1.0 * np.exp(-0.1 / 0.3941 * t), rtol=1e-9)
 
 
-def test_kinetic_energy_conserved_without_inputs():
-    cfg, sim = free_sim()
+def test_kinetic_energy_conserved_without_inputs(backend):
+    cfg, sim = free_sim(backend)
     sim.s[0, :, 3], sim.s[0, :, 4] = [1.0, 2.0, 3.0], [-1.0, 0.5, 0.2]
     ke = lambda s: 0.5 * 0.365 * s[:, 3] ** 2 + 0.5 * 0.3941 * s[:, 4] ** 2  # noqa: E731
     e0 = ke(sim.s[0])
@@ -234,9 +252,9 @@ def test_kinetic_energy_conserved_without_inputs():
     np.testing.assert_array_equal(ke(sim.s[0]), e0)
 
 
-def test_work_energy_balance_under_torque():
+def test_work_energy_balance_under_torque(backend):
     """d/dt (m v^2/2 + I omega^2/2) = (r/2) tau_v v + r/(2R) tau_omega omega (zero d, f)."""
-    cfg, sim = free_sim(n=2)
+    cfg, sim = free_sim(backend, n=2)
     tau = np.array([[1.0, -0.5], [-2.0, 0.3]])
     p = cfg.robot.arrays(2)
     ke = lambda s: 0.5 * p["m"] * s[:, 3] ** 2 + 0.5 * p["I"] * s[:, 4] ** 2  # noqa: E731
@@ -263,8 +281,8 @@ def test_constant_disturbance_accelerates_like_a_torque():
     np.testing.assert_allclose(sim.lumped_disturbance()[0], [[2.0, -0.394 / 0.3941]] * 2)
 
 
-def test_fixed_leader_advances_at_v_s():
-    cfg, sim = free_sim(v_s=0.7)
+def test_fixed_leader_advances_at_v_s(backend):
+    cfg, sim = free_sim(backend, v_s=0.7)
     for k in range(1, 11):
         sim.step(np.zeros((1, 3, 2)))
         assert sim.lead[0, 0] == pytest.approx(cfg.init_phi + 0.7 * k * cfg.control_dt, abs=1e-12)

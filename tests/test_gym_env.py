@@ -34,6 +34,12 @@ def test_check_env_with_render_modes():
         check_env(gym.make(ID, render_mode="rgb_array", **KW).unwrapped)
 
 
+def test_stable_baselines3_check_env_strict():
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    with strict_warnings(allow_infinite_bounds=False):  # SB3's checker does not even warn
+        sb3_checker.check_env(PathFormationGymEnv(**RANDOM), warn=True)
+
+
 def test_passive_env_checker_via_make():
     with strict_warnings():
         env = gym.make(ID, **KW)  # wraps the env in PassiveEnvChecker and OrderEnforcing
