@@ -394,7 +394,8 @@ def dt_sweep(observers, dts, gains="paper", scenario="paper", horizon=20.0, tau_
                 "control_dt": dt, "status": classify(m), "termination_reason": m["episode"]["termination_reason"],
                 "t_end": m["episode"]["t_end"],
                 "final_e_p": [f[r]["final_e_p"] for r in f], "max_e_p_after_5s": [f[r]["max_e_p_after"] for r in f],
-                "max_abs_omega_after_5s": float(np.max(np.abs(traj["state"][traj["t"] >= 5.0, :, 4]), initial=0.0)),
+                "max_abs_omega_after_5s": (float(np.max(np.abs(traj["state"][traj["t"] >= 5.0, :, 4])))
+                                           if traj["t"][-1] > 5.0 else None),
             }
     if bar is not None:
         bar.close()
@@ -415,16 +416,20 @@ def _write_sweep(res: dict, out: str, gains: str) -> str:
     with open(os.path.join(out, "dt_sweep.json"), "w", encoding="utf-8") as fh:
         json.dump(res, fh, indent=2)
     L = [f"# control_dt stability sweep (gains `{gains}`)", "",
+         "Each run: the scenario's 20 s (or --horizon), physics at <= 1 ms, observers and differentiators advanced by "
+         "forward Euler at control_dt. final ‖e^p‖: at the end of the run (at the termination for diverged runs). "
          "converged: max ||e_i^p|| over t >= 5 s < 0.1 m for every robot; oscillating: finite but not; "
          "diverged: the episode terminated (non-finite state, speed or arena limit).", "",
-         "| Observer | control_dt [s] | status | max ‖e^p‖ after 5 s (robots 1..N) [m] | final ‖e^p‖ [m] | max abs(ω) after 5 s |",
-         "|---|---|---|---|---|---|"]
+         "| Observer | control_dt [s] | status | t_end [s] | max ‖e^p‖ after 5 s (robots 1..N) [m] | final ‖e^p‖ [m] | "
+         "max abs(ω) after 5 s [rad/s] |",
+         "|---|---|---|---|---|---|---|"]
     for o, rows in res.items():
         for k, v in rows.items():
             if k == "coarsest_stable_control_dt":
                 continue
             fm = lambda xs: ", ".join(_fmt(x) for x in xs)  # noqa: E731
-            L.append(f"| {o} | {v['control_dt']:g} | {v['status']} | {fm(v['max_e_p_after_5s'])} | {fm(v['final_e_p'])} | "
+            L.append(f"| {o} | {v['control_dt']:g} | {v['status']} | {v['t_end']:.3g} | {fm(v['max_e_p_after_5s'])} | "
+                     f"{fm(v['final_e_p'])} | "
                      f"{_fmt(v['max_abs_omega_after_5s'])} |")
     L += ["", "| Observer | coarsest stable control_dt [s] |", "|---|---|"]
     L += [f"| {o} | {rows['coarsest_stable_control_dt']} |" for o, rows in res.items()]
