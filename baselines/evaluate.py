@@ -372,8 +372,10 @@ def classify(m: dict, converged_tol=0.1) -> str:
 
 
 def dt_sweep(observers, dts, gains="paper", scenario="paper", horizon=20.0, tau_max=None, extra=None,
-             progress=True) -> dict:
-    """Run each observer at each control period; returns ``{observer: {dt: summary}}``."""
+             progress=True, converged_tol=0.1) -> dict:
+    """Run each observer at each control period; returns ``{observer: {dt: summary}}`` plus
+    ``"coarsest_stable_control_dt"``: the largest dt such that it and every finer dt tried
+    converged (:func:`classify` with ``converged_tol``)."""
     out = {}
     total = sum(int(round(horizon / dt)) for dt in dts) * len(observers)
     bar = None
@@ -391,7 +393,7 @@ def dt_sweep(observers, dts, gains="paper", scenario="paper", horizon=20.0, tau_
             m = episode_metrics(traj, windows=((0.0, 5.0),))
             f = m["formation"]
             out[o][f"{dt:g}"] = {
-                "control_dt": dt, "status": classify(m), "termination_reason": m["episode"]["termination_reason"],
+                "control_dt": dt, "status": classify(m, converged_tol), "termination_reason": m["episode"]["termination_reason"],
                 "t_end": m["episode"]["t_end"],
                 "final_e_p": [f[r]["final_e_p"] for r in f], "max_e_p_after_5s": [f[r]["max_e_p_after"] for r in f],
                 "max_abs_omega_after_5s": (float(np.max(np.abs(traj["state"][traj["t"] >= 5.0, :, 4])))
@@ -412,13 +414,13 @@ def dt_sweep(observers, dts, gains="paper", scenario="paper", horizon=20.0, tau_
     return out
 
 
-def _write_sweep(res: dict, out: str, gains: str) -> str:
+def _write_sweep(res: dict, out: str, gains: str, converged_tol: float = 0.1) -> str:
     with open(os.path.join(out, "dt_sweep.json"), "w", encoding="utf-8") as fh:
         json.dump(res, fh, indent=2)
     L = [f"# control_dt stability sweep (gains `{gains}`)", "",
          "Each run: the scenario's 20 s (or --horizon), physics at <= 1 ms, observers and differentiators advanced by "
          "forward Euler at control_dt. final ‖e^p‖: at the end of the run (at the termination for diverged runs). "
-         "converged: max ||e_i^p|| over t >= 5 s < 0.1 m for every robot; oscillating: finite but not; "
+         f"converged: max ||e_i^p|| over t >= 5 s < {converged_tol:g} m for every robot; oscillating: finite but not; "
          "diverged: the episode terminated (non-finite state, speed or arena limit).", "",
          "| Observer | control_dt [s] | status | t_end [s] | max ‖e^p‖ after 5 s (robots 1..N) [m] | final ‖e^p‖ [m] | "
          "max abs(ω) after 5 s [rad/s] |",
@@ -487,6 +489,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="evaluate 'pkg.module:factory' (factory(env) -> policy with reset/act) instead of the observers")
     p.add_argument("--sweep-control-dt", default=None,
                    help="comma-separated control periods: measure the stability of each observer instead")
+    p.add_argument("--converged-tol", type=float, default=0.1,
+                   help="--sweep-control-dt: max ||e_i^p|| after 5 s [m] below which a run counts as converged (default 0.1)")
     p.add_argument("--settle-tol", type=float, default=0.05, help="settling threshold on ||e_i^p|| [m] (default 0.05)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -508,8 +512,9 @@ def main(argv=None) -> int:
 
     if args.sweep_control_dt:
         dts = [float(v) for v in args.sweep_control_dt.split(",")]
-        res = dt_sweep(observers, dts, gains_name, args.scenario, args.horizon, tau_max, extra, progress)
-        text = _write_sweep(res, out, gains_name)
+        res = dt_sweep(observers, dts, gains_name, args.scenario, args.horizon, tau_max, extra, progress,
+                       args.converged_tol)
+        text = _write_sweep(res, out, gains_name, args.converged_tol)
         print(text)
         print(f"control_dt sweep written to {os.path.abspath(out)}/dt_sweep.md and dt_sweep.json")
         return 0
