@@ -39,7 +39,7 @@ from fftenv.observations import layout, neighbour_table
 from .differentiator import TDParams, TrackingDifferentiator
 from .laws import (ControlGains, guidance, heading_and_speed, neighbour_velocity_sum, omega_id_law,
                    tau_omega_law, tau_v_law)
-from .observers import OBSERVERS, ExtendedStateObserver, ObserverGains, canonical_observer
+from .observers import ExtendedStateObserver, ObserverGains, canonical_observer
 
 __all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "Mailbox", "PaperController"]
 
@@ -374,5 +374,3 @@ class PaperController:
         return (f"PaperController(observer={self.observer_name!r}, gains={self.gains.name!r}, N={self.N}, "
                 f"control_dt={self.dt}, tau_max={None if self.tau_max is None else self.tau_max.tolist()})")
 
-
-OBSERVER_NAMES = OBSERVERS

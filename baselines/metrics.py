@@ -17,7 +17,6 @@ key is ``f"{t0:g}-{t1:g}"`` with the nominal bounds (e.g. ``"0-5"``, ``"0-20"``)
 from __future__ import annotations
 
 import math
-from typing import Callable
 
 import numpy as np
 
@@ -380,5 +379,3 @@ def evaluate_policy(env_fn_or_kwargs, policy, seeds=(0,), max_steps: int | None 
         out["trajectories"] = trajs
     return out
 
-
-EnvFactory = Callable[[], object]

@@ -22,7 +22,7 @@ def _record_obs(env_kwargs, steps, seed=0, policy=None):
     out = []
     for _ in range(steps):
         out.append(np.stack([obs[a] for a in env.possible_agents]))
-        obs, *_ , infos = env.step(ctrl.act(obs, infos))
+        obs, *_, infos = env.step(ctrl.act(obs, infos))
     return np.asarray(out, dtype=float), env
 
 
@@ -233,3 +233,23 @@ def test_paper_scenario_full_horizon(observer):
     for r, f in m["formation"].items():
         assert f["final_e_p"] < 0.05 and f["max_e_p_after"] < 0.1, (r, f)
     assert m["leader"]["max_path_speed_error_after"] < 1e-3
+
+
+def test_act_batch_drives_a_batched_simulator():
+    """B formations in one call (issue 5): the batched controller on a batched FormationSim gives
+    every formation the trajectory of a single env driven through the dict interface."""
+    from fftenv.simulator import FormationSim
+
+    env = fftenv.parallel_env(scenario="paper", max_cycles=40)  # deterministic: no random draws
+    sim = FormationSim(env.config, batch_size=3)
+    sim.reset(np.random.default_rng(0))
+    ctrl = PaperController("fftESO", "rl", env=env)
+    for _ in range(40):
+        sim.step(ctrl.act_batch(sim.observe().astype(np.float32)))  # as the env casts them
+    single = PaperController("fftESO", "rl", env=env)
+    obs, infos = env.reset(seed=0)
+    while env.agents:
+        obs, *_, infos = env.step(single.act(obs, infos))
+    assert not sim.terminated.any()
+    for b in range(3):
+        assert np.allclose(sim.s[b], env.state_array, rtol=1e-12, atol=1e-12)
