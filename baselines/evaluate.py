@@ -245,6 +245,7 @@ def make_figures(trajs: dict, out: str) -> list[str]:
 
     def save(fig, fname):
         p = os.path.join(out, fname)
+        fig.tight_layout()
         fig.savefig(p, dpi=110, bbox_inches="tight")
         plt.close(fig)
         written.append(p)
@@ -483,6 +484,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--physics-dt", type=float, default=None, help="RK4 step [s] (default: <= 1e-3, dividing control_dt)")
     p.add_argument("--tau-max", default=None,
                    help="torque limits: none | env | 'tv,tw' (default: none with --gains paper, env otherwise)")
+    p.add_argument("--observer-init", default="measurement", choices=("measurement", "zero"),
+                   help="initial observer state (default: measurement, see docs/paper-notes.md B12)")
     p.add_argument("--seeds", type=int, default=1, help="number of seeds 0..K-1 (for randomized scenarios; default 1)")
     p.add_argument("--env-kwargs", default=None, help="JSON dict of extra fftenv.parallel_env arguments")
     p.add_argument("--policy", default=None,
@@ -524,7 +527,8 @@ def main(argv=None) -> int:
         factory = _load_factory(args.policy)
         policies = {args.policy.rpartition(":")[2]: factory}
     else:
-        policies = {o: (lambda env, o=o: PaperController(o, gains, env=env)) for o in observers}
+        policies = {o: (lambda env, o=o: PaperController(o, gains, env=env, observer_init=args.observer_init))
+                    for o in observers}
     seeds = list(range(max(1, args.seeds)))
     windows = _windows(args.horizon)
     metrics, trajs = run_evaluation(policies, kw, seeds=seeds, windows=windows, settle_tol=args.settle_tol,
@@ -534,6 +538,7 @@ def main(argv=None) -> int:
     run = {
         "command": "python -m baselines.evaluate " + " ".join(argv if argv is not None else sys.argv[1:]),
         "scenario": args.scenario, "policies": list(policies), "gains": gains.to_dict(),
+        "observer_init": args.observer_init,
         "control_dt": cfg.control_dt, "physics_dt": cfg.physics_dt, "horizon": args.horizon,
         "tau_max": cfg.tau_max, "seeds": seeds, "windows": [list(w) for w in windows], "after": 5.0,
         "settle_tol": args.settle_tol, "env_kwargs": {k: v for k, v in kw.items()},
