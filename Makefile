@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
-.PHONY: reproduce test test-slow bench train-deps clean
+.PHONY: reproduce test test-slow bench train-deps train-ppo compare clean
 
 $(VENV)/.core: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -29,6 +29,16 @@ test-slow: $(VENV)/.train
 	$(PY) -m pytest -q -m slow
 
 train-deps: $(VENV)/.train
+
+# The measured PPO run of docs/rl.md (2 CPU cores), then the comparison against the baseline.
+PPO_STEPS ?= 3000000
+PPO_OUT   ?= runs/ppo_shared
+CMP_OUT   ?= results/compare
+train-ppo: $(VENV)/.train
+	nice -n 10 $(PY) -m baselines.train --algo ppo --scenario paper --timesteps $(PPO_STEPS) --seed 0 --out $(PPO_OUT)
+
+compare: $(VENV)/.train
+	nice -n 10 $(PY) -m baselines.compare --scenario paper --models $(PPO_OUT) --episodes 10 --out $(CMP_OUT)
 
 $(VENV)/.bench: $(VENV)/.train
 	$(PY) -m pip install -q -e ".[bench]"
