@@ -20,10 +20,11 @@ import math
 import numpy as np
 from numba import njit, prange
 
+_FM = {"contract"}  # fused multiply-add only: no reassociation, NaN/inf semantics kept
 _SMALL = 0.0625  # |d| below this: cos/sin(d) from Taylor polynomials (remainders below 1e-20)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", fastmath=_FM)
 def _rot(c, s, d):
     """``(cos(a + d), sin(a + d))`` from ``c = cos a, s = sin a`` (angle addition)."""
     if abs(d) < _SMALL:
@@ -36,7 +37,7 @@ def _rot(c, s, d):
     return c * cd - s * sd, s * cd + c * sd
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", fastmath=_FM)
 def _path(code, k, fpar, phi, cu, su):
     """``(p_x, p_y, t_x, t_y)`` of a built-in path at ``phi`` with ``cu, su = cos, sin(k phi)``."""
     if code == 1:  # paper: R [sin, cos]
@@ -57,7 +58,7 @@ def _path(code, k, fpar, phi, cu, su):
     return fpar[12] + phi * fpar[14], fpar[13] + phi * fpar[15], fpar[14], fpar[15]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", fastmath=_FM)
 def _sig(x, beta):
     r = math.sqrt(abs(x)) if beta == 0.5 else abs(x) ** beta
     if x > 0:
@@ -67,14 +68,14 @@ def _sig(x, beta):
     return 0.0 * r
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", fastmath=_FM)
 def _leader_rhs(code, k, fpar, ph, cu, su, w, Px, Py):
     px, py, tx, ty = _path(code, k, fpar, ph, cu, su)
     coup = (tx * (Px - fpar[8]) + ty * (Py - fpar[9])) - fpar[10] * (tx * px + ty * py)
     return fpar[4] - w, -fpar[5] * (_sig(w, fpar[7]) + fpar[6] * coup)  # phi-dot, (27)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", fastmath=_FM)
 def _accel(velocity, damped, k_inner, lim_v, lim_w, uv, uw, g0, g1, im, ii, c0, c1, Fv, Fw, v, w, dv, dw):
     """``(v', omega', tau_v, tau_w)`` of (2) at one stage."""
     if velocity:  # inner loop on the true velocities, saturated
@@ -86,7 +87,7 @@ def _accel(velocity, damped, k_inner, lim_v, lim_w, uv, uw, g0, g1, im, ii, c0, 
     return Fv + im * dv, Fw + ii * dw, 0.0, 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FM)
 def _formation(b, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out, P, SC):
     N = s.shape[1]
     K = dA.shape[3]

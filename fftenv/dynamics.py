@@ -104,4 +104,7 @@ def unicycle_rhs(s: np.ndarray, tau: np.ndarray, d: np.ndarray, p: dict[str, np.
 def lumped_disturbance(s: np.ndarray, d: np.ndarray, p: dict[str, np.ndarray]) -> np.ndarray:
     """The lumped disturbances ``sigma_v = (f_v + d_v)/m``, ``sigma_omega = (f_omega + d_omega)/I`` of (5)-(6)."""
     f_v, f_omega = model_terms(s, p)
-    return np.stack(((f_v + d[..., 0]) / p["m"], (f_omega + d[..., 1]) / p["I"]), axis=-1)
+    out = np.empty(np.broadcast_shapes(s.shape[:-1], d.shape[:-1]) + (2,))
+    np.divide(f_v + d[..., 0], p["m"], out=out[..., 0])
+    np.divide(f_omega + d[..., 1], p["I"], out=out[..., 1])
+    return out

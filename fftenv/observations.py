@@ -83,6 +83,8 @@ class ObservationBuilder:
         self.hear = (self.pin > 0).astype(float)
         self.rel_offset = (cfg.formation[self.nbr_idx] - cfg.formation[:, None, :]) * self.nbr_mask[..., None]
         self.L = layout(self.K, cfg.obs_mode)
+        self._any_hear = bool(np.any(self.hear))
+        self._template = self._make_template()
 
     def __call__(self, pose, vel, e_p, p_r, tangent, omega_s, out=None):
         """pose: ``(B, N, 3)`` measured ``[x, y, theta]``; vel: ``(B, N, 2)`` true ``[v, omega]``;
@@ -90,28 +92,35 @@ class ObservationBuilder:
         B, N = pose.shape[:2]
         if out is None:
             out = np.empty((B, N, self.dim))
+        out[...] = self._template  # the constant entries: hears_leader, offset, masks, rel_offset
         K, hear = self.K, self.hear[None, :, None]
         th = pose[..., 2]
         out[..., 0:2] = pose[..., :2]
         out[..., 2] = (th + np.pi) % (2 * np.pi) - np.pi
-        out[..., 3] = np.cos(th)
-        out[..., 4] = np.sin(th)
+        np.cos(th, out=out[..., 3])
+        np.sin(th, out=out[..., 4])
         out[..., 5:7] = e_p
-        out[..., 7] = self.hear
-        out[..., 8:10] = hear * (p_r[:, None, :] + self.cfg.formation - pose[..., :2])
-        out[..., 10:12] = hear * (self.cfg.leader.v_s * tangent[:, None, :])
-        out[..., 12] = self.hear * omega_s[:, None]
-        out[..., 13:15] = self.cfg.formation
+        if self._any_hear:
+            out[..., 8:10] = hear * (p_r[:, None, :] + self.cfg.formation - pose[..., :2])
+            out[..., 10:12] = hear * (self.cfg.leader.v_s * tangent[:, None, :])
+            out[..., 12] = self.hear * omega_s[:, None]
         # neighbour slots, (B, N, K, 7)
         slots = out[..., OWN_DIM:OWN_DIM + K * SLOT_DIM].reshape(B, N, K, SLOT_DIM)
         m = self.nbr_mask
         pj = pose[:, self.nbr_idx, :]  # (B, N, K, 3)
-        dth = pj[..., 2] - th[..., None]
-        slots[..., 0] = m
         slots[..., 1:3] = (pj[..., :2] - pose[:, :, None, :2]) * m[..., None]
-        slots[..., 3] = np.cos(dth) * m
-        slots[..., 4] = np.sin(dth) * m
-        slots[..., 5:7] = self.rel_offset
+        dth = pj[..., 2] - th[..., None]
+        np.multiply(np.cos(dth), m, out=slots[..., 3])
+        np.multiply(np.sin(dth), m, out=slots[..., 4])
         if self.full:
             out[..., -2:] = vel
         return out
+
+    def _make_template(self):
+        t = np.zeros((self.cfg.n_robots, self.dim))
+        t[:, 7] = self.hear
+        t[:, 13:15] = self.cfg.formation
+        slots = t[:, OWN_DIM:OWN_DIM + self.K * SLOT_DIM].reshape(self.cfg.n_robots, self.K, SLOT_DIM)
+        slots[..., 0] = self.nbr_mask
+        slots[..., 5:7] = self.rel_offset
+        return t

@@ -220,7 +220,8 @@ class PathFormationEnv(ParallelEnv):
         obs_arr = sim.observe(e_p)[0].astype(np.float32)
         terms = sim.reward_terms(e_p)
         rew = sim.rewards(terms)[0]
-        s, d, sig = sim.s[0], sim.disturbance(sim.t)[0], sim.lumped_disturbance()[0]
+        d = sim.disturbance(sim.t)
+        s, sig, d = sim.s[0], sim.lumped_disturbance(d)[0], d[0]
         slot, tau = sim.slot_error()[0], sim.tau[0]
         phi, om, t = float(sim.lead[0, 0]), float(sim.lead[0, 1]), float(sim.t[0])
         reason = sim.reason[0] or None

@@ -78,6 +78,7 @@ class FormationSim:
             raise ValueError(f"backend='numba' cannot be used: {why}")
         self.backend = "numba" if backend != "numpy" and spec is not None and kernels.numba_available() else "numpy"
         self._rot = None  # (w, [cos, sin](w h/2)) of the disturbance sinusoids, for the numba backend
+        self._pcache = None  # (phi, p_r, dp_r/dphi)
         # (22) over the in-neighbour lists: e_i = s_i q_i - sum_k a_ik q_nbr(i,k) - a_i0 p_r, O(edges)
         self._nbr = self.obs_builder.nbr_idx
         self._nbr_w = np.asarray(cfg.graph.adjacency)[np.arange(cfg.n_robots)[:, None], self._nbr] * self.obs_builder.nbr_mask
@@ -129,7 +130,8 @@ class FormationSim:
     def _integrate(self, u):
         """One control step of every formation: ``(s_new, lead_new, tau)`` (not yet checked)."""
         if self.backend == "numpy":
-            return kernels.step_numpy(self._k, self.s, self.lead, self.t, u, self.coeffs, self.cfg.path)
+            with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is reported by step(), not warned about
+                return kernels.step_numpy(self._k, self.s, self.lead, self.t, u, self.coeffs, self.cfg.path)
         w = self.coeffs.w
         if self._rot is None or not np.array_equal(self._rot[0], w):  # coefficients may be set by hand
             a = (0.5 * self.h) * w
@@ -149,32 +151,42 @@ class FormationSim:
         """Advance every formation by one control step under the (held) action ``(B, N, 2)``."""
         u, clipped = self.scale_action(np.asarray(action, dtype=float))
         self.n_clipped += clipped
-        with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is reported below, not warned about
-            s_new, lead_new, tau_new = self._integrate(u)
+        s_new, lead_new, tau_new = self._integrate(u)
         self.steps += 1
         self.t = self.cfg.control_dt * self.steps  # exact multiples: no drift from repeated sums
         # non-finite, or so large that float32 observations or squared norms would overflow
-        finite = (np.all(np.abs(s_new) <= STATE_BOUND, axis=(1, 2))
-                  & np.all(np.abs(lead_new) <= STATE_BOUND, axis=1))
+        finite = np.abs(s_new).max(axis=(1, 2)) <= STATE_BOUND  # False for NaN too
+        finite &= np.abs(lead_new).max(axis=1) <= STATE_BOUND
         if finite.all():
             self.s, self.lead, self.tau = s_new, lead_new, tau_new
         else:  # keep the last finite state of a formation that blew up, so nothing non-finite leaves
             self.s = np.where(finite[:, None, None], s_new, self.s)
             self.lead = np.where(finite[:, None], lead_new, self.lead)
             self.tau = np.where(finite[:, None, None], tau_new, self.tau)
-        speed = np.max(np.abs(self.s[..., 3:]), axis=(1, 2)) > self.cfg.max_speed
-        far = np.max(np.linalg.norm(self.slot_error(), axis=-1), axis=1) > self.cfg.arena_radius
-        for mask, why in ((~finite, "non_finite_state"), (speed, "speed_limit"), (far, "left_arena")):
-            new = mask & ~self.terminated
-            self.reason[new] = why
-            self.terminated |= mask
+        speed = np.abs(self.s[..., 3:]).max(axis=(1, 2)) > self.cfg.max_speed
+        slot = self.slot_error()
+        # the cap keeps the square finite for a huge arena_radius (states are <= STATE_BOUND anyway)
+        far = (slot[..., 0] ** 2 + slot[..., 1] ** 2).max(axis=1) > min(self.cfg.arena_radius, 1e150) ** 2
+        if not finite.all() or speed.any() or far.any():
+            for mask, why in ((~finite, "non_finite_state"), (speed, "speed_limit"), (far, "left_arena")):
+                new = mask & ~self.terminated
+                self.reason[new] = why
+                self.terminated |= mask
 
     # ------------------------------------------------------------------ outputs
+    def _path_state(self):
+        """``(p_r, dp_r/dphi)`` at the current ``phi``, each ``(B, 2)``; cached while ``phi`` is unchanged."""
+        phi = self.lead[:, 0]
+        c = self._pcache
+        if c is None or c[0].shape != phi.shape or not (c[0] == phi).all():
+            c = self._pcache = (phi.copy(), self.cfg.path.point(phi), self.cfg.path.tangent(phi))
+        return c[1], c[2]
+
     def path_point(self):
-        return self.cfg.path.point(self.lead[:, 0])
+        return self._path_state()[0].copy()
 
     def path_tangent(self):
-        return self.cfg.path.tangent(self.lead[:, 0])
+        return self._path_state()[1].copy()
 
     def formation_error(self) -> np.ndarray:
         """(22) ``e_i^p``, ``(B, N, 2)``."""
@@ -183,11 +195,11 @@ class FormationSim:
             e = self.H @ q
         else:
             e = self._deg[:, None] * q - np.einsum("nk,bnkd->bnd", self._nbr_w, q[:, self._nbr])
-        e -= self.pin[:, None] * self.path_point()[:, None, :]
+        e -= self.pin[:, None] * self._path_state()[0][:, None, :]
         return e
 
     def slot_error(self) -> np.ndarray:
-        return slot_error(self.s[..., :2], self.p_d, self.path_point())
+        return slot_error(self.s[..., :2], self.p_d, self._path_state()[0])
 
     def measurement(self) -> np.ndarray:
         """The measured output ``(x, y, theta)`` of each robot, ``(B, N, 3)``."""
@@ -195,19 +207,20 @@ class FormationSim:
 
     def observe(self, e_p=None) -> np.ndarray:
         e_p = self.formation_error() if e_p is None else e_p
-        return self.obs_builder(self.measurement(), self.s[..., 3:], e_p, self.path_point(),
-                                self.path_tangent(), self.lead[:, 1])
+        p_r, tan = self._path_state()
+        return self.obs_builder(self.measurement(), self.s[..., 3:], e_p, p_r, tan, self.lead[:, 1])
 
     def reward_terms(self, e_p=None) -> np.ndarray:
         """Cost terms ``(B, N, len(TERM_NAMES))`` in the order of :data:`fftenv.rewards.TERM_NAMES`."""
         e_p = self.formation_error() if e_p is None else e_p
         out = np.empty((self.B, self.N, len(TERM_NAMES)))
-        out[..., 0] = np.linalg.norm(e_p, axis=-1)
-        out[..., 1] = np.linalg.norm(self.slot_error(), axis=-1)
+        np.hypot(e_p[..., 0], e_p[..., 1], out=out[..., 0])
+        slot = self.slot_error()
+        np.hypot(slot[..., 0], slot[..., 1], out=out[..., 1])
         om = self.lead[:, 1]
         out[..., 2] = np.abs(om)[:, None]  # |phi-dot - v_s| = |omega_s|
-        tan = self.path_tangent()
-        tnorm = np.maximum(np.linalg.norm(tan, axis=-1), 1e-12)
+        tan = self._path_state()[1]
+        tnorm = np.maximum(np.hypot(tan[:, 0], tan[:, 1]), 1e-12)
         th, v = self.s[..., 2], self.s[..., 3]
         along = v * (np.cos(th) * tan[:, None, 0] + np.sin(th) * tan[:, None, 1]) / tnorm[:, None]
         out[..., 3] = np.abs(along - (tnorm * (self.cfg.leader.v_s - om))[:, None])
@@ -220,6 +233,7 @@ class FormationSim:
         w = self.w
         return -self.cfg.control_dt * (terms[..., :5] @ w[:5]) - w[5] * terms[..., 5]
 
-    def lumped_disturbance(self) -> np.ndarray:
-        """True ``(sigma_v, sigma_omega)`` of (5)-(6) at the current time, ``(B, N, 2)``."""
-        return lumped_disturbance(self.s, self.disturbance(self.t), self.p)
+    def lumped_disturbance(self, d=None) -> np.ndarray:
+        """True ``(sigma_v, sigma_omega)`` of (5)-(6) at the current time, ``(B, N, 2)``
+        (``d``: the disturbance at the current time, if already evaluated)."""
+        return lumped_disturbance(self.s, self.disturbance(self.t) if d is None else d, self.p)

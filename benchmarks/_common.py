@@ -1,0 +1,63 @@
+"""Shared helpers of the benchmarks: timing, the machine line, one printed line per figure."""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+
+__all__ = ["timeit", "machine", "line", "quick"]
+
+
+def quick() -> bool:
+    """``FFTENV_BENCH_QUICK=1`` shortens every benchmark (a smoke run; figures are noisier)."""
+    return os.environ.get("FFTENV_BENCH_QUICK", "") not in ("", "0")
+
+
+def timeit(fn, min_time=1.0, repeat=3, warmup=1):
+    """Best wall time per call of ``fn()`` over ``repeat`` rounds of at least ``min_time`` s each."""
+    if quick():
+        min_time, repeat = min(min_time, 0.2), 1
+    for _ in range(warmup):
+        fn()
+    best = float("inf")
+    for _ in range(repeat):
+        n, t0 = 0, time.perf_counter()
+        while True:
+            fn()
+            n += 1
+            dt = time.perf_counter() - t0
+            if dt >= min_time:
+                break
+        best = min(best, dt / n)
+    return best
+
+
+def machine() -> str:
+    import numpy as np
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for ln in fh:
+                if ln.startswith("model name"):
+                    cpu = ln.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    try:
+        import numba
+
+        nb = f"numba {numba.__version__}"
+    except ImportError:
+        nb = "no numba"
+    return (f"{cpu}, {os.cpu_count()} logical cores, Python {platform.python_version()}, "
+            f"NumPy {np.__version__}, {nb}")
+
+
+def line(name: str, ours: str, ref: str, ratio: float, target: str | None = None, ok: bool | None = None) -> str:
+    s = f"{name}: {ours} | {ref} | ratio {ratio:.2f}x"
+    if target:
+        s += f" (target {target}: {'met' if ok else 'NOT met'})"
+    print(s, flush=True)
+    return s

@@ -1,0 +1,90 @@
+"""Robot-steps per second of fftenv's batched Gymnasium ``VectorEnv`` (B formations of 4 robots,
+random actions, observations/rewards/autoreset included) vs VMAS on the CPU (torch,
+``simple_spread`` with 4 agents, the same B), measured in the same process.
+
+Two fftenv lines per B: the default physics (20 RK4 substeps of 1 ms per 20 ms step) and one
+RK4 step per env step (``physics_dt = control_dt``; VMAS's own default is one Euler substep).
+Both sides run on one thread by default (``torch.set_num_threads(1)``, numba's serial kernel):
+on a shared machine, oversubscribed thread pools make multi-threaded figures meaningless.
+``--threads 2`` lets torch use 2 threads and fftenv its parallel kernel.
+
+Run: ``python benchmarks/bench_batched.py``. Target: at least VMAS's throughput at every B,
+more at B >= 1024.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from _common import line, machine, quick, timeit
+
+BATCHES = (1, 32, 1024, 4096)
+
+
+def fftenv_stepper(B, **kw):
+    from fftenv.gym_env import PathFormationVectorEnv
+
+    env = PathFormationVectorEnv(num_envs=B, **kw)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = [rng.uniform(-1, 1, env.action_space.shape).astype(np.float32) for _ in range(8)]
+    k = [0]
+
+    def step():
+        env.step(acts[k[0] % 8])
+        k[0] += 1
+
+    return step
+
+
+def vmas_stepper(B, n_agents=4):
+    import torch
+    import vmas
+
+    env = vmas.make_env("simple_spread", num_envs=B, device="cpu", continuous_actions=True, n_agents=n_agents,
+                        seed=0, max_steps=None)
+    env.reset()
+    gen = torch.Generator().manual_seed(0)
+    acts = [[torch.rand(B, 2, generator=gen) * 2 - 1 for _ in range(n_agents)] for _ in range(8)]
+    k = [0]
+
+    def step():
+        env.step(acts[k[0] % 8])
+        k[0] += 1
+
+    return step
+
+
+def main(batches=BATCHES, threads=1):
+    import torch
+
+    from fftenv.simulator import FormationSim
+
+    torch.set_num_threads(threads)
+    FormationSim.PARALLEL_MIN_BATCH = 256 if threads > 1 else 10**12
+    print(f"# bench_batched on {machine()}, torch {torch.__version__} ({torch.get_num_threads()} threads)")
+    out = []
+    for B in batches:
+        if quick() and B > 1024:
+            continue
+        mt = 1.0 if B < 1024 else 2.0
+        t_vmas = timeit(vmas_stepper(B), min_time=mt)
+        t_ours = timeit(fftenv_stepper(B), min_time=mt)
+        t_one = timeit(fftenv_stepper(B, physics_dt=0.02), min_time=mt)
+        rs = lambda t: 4 * B / t  # noqa: E731
+        ratio = t_vmas / t_ours
+        target = "1x" if B < 1024 else ">1x"
+        ok = ratio >= 1.0 if B < 1024 else ratio > 1.0
+        out.append(line(f"robot-steps/s B={B} x 4 robots (VectorEnv, 20 RK4 substeps/step)",
+                        f"fftenv {rs(t_ours):,.0f}", f"VMAS-CPU simple_spread {rs(t_vmas):,.0f}", ratio, target, ok))
+        out.append(line(f"robot-steps/s B={B} x 4 robots (VectorEnv, 1 RK4 step/step)",
+                        f"fftenv {rs(t_one):,.0f}", f"VMAS-CPU simple_spread {rs(t_vmas):,.0f}", t_vmas / t_one))
+    return out
+
+
+if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--threads", type=int, default=1)
+    main(threads=ap.parse_args().threads)
