@@ -173,13 +173,27 @@ class ExtendedStateObserver:
         self.inj: dict[str, np.ndarray] = {}
         self._rates = None
 
-    # (B, N) views of the state
-    theta_hat = property(lambda self: self.z[0, 0])
-    omega_hat = property(lambda self: self.z[1, 0])
-    sigma_omega_hat = property(lambda self: self.z[2, 0])
-    q_hat = property(lambda self: self.z[0, 1])
-    v_hat = property(lambda self: self.z[1, 1])
-    sigma_v_hat = property(lambda self: self.z[2, 1])
+    def _component(row: int, channel: int, doc: str):
+        """A ``(B, N)`` view of one state component; assigning replaces it (copy-on-write, so
+        views handed out earlier, e.g. the estimates used at ``t_k``, keep their values)."""
+
+        def get(self):
+            return None if self.z is None else self.z[row, channel]
+
+        def set(self, value):
+            z = self.z.copy()
+            z[row, channel] = value
+            self.z = z
+
+        return property(get, set, doc=doc)
+
+    theta_hat = _component(0, 0, "(7) theta-hat")
+    omega_hat = _component(1, 0, "(7) omega-hat")
+    sigma_omega_hat = _component(2, 0, "(7) sigma_omega-hat")
+    q_hat = _component(0, 1, "(15) q-hat")
+    v_hat = _component(1, 1, "(15) v-hat")
+    sigma_v_hat = _component(2, 1, "(15) sigma_v-hat")
+    del _component
 
     @property
     def initialized(self) -> bool:

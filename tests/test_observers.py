@@ -158,3 +158,13 @@ def test_advance_needs_innovate():
     m.initialize(np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)))
     with pytest.raises(RuntimeError):
         m.advance(np.zeros((1, 1, 2)), 1e-3)
+
+
+def test_state_components_are_assignable_copy_on_write():
+    """Other code (e.g. a residual policy) may correct an estimate; earlier views keep their values."""
+    m = ExtendedStateObserver("fftESO")
+    m.initialize(np.zeros((1, 2)), np.ones((1, 2)), np.zeros((1, 2)))
+    before = m.v_hat
+    m.v_hat = m.v_hat + 1.5
+    assert np.all(m.v_hat == 1.5) and np.all(before == 0.0)
+    assert np.all(m.z[1, 1] == 1.5) and np.all(m.omega_hat == 0.0)
