@@ -178,6 +178,8 @@ class SB3Policy:
         tmax = np.asarray(self.train_cfg.tau_max, dtype=float)
         self.scale = tmax / np.asarray(config.tau_max, dtype=float) if config.tau_max is not None else tmax
         self.bounded = config.tau_max is not None
+        # env units -> the training's normalized torques (the features' ``last_action``)
+        self.to_train = 1.0 / self.scale
         if self.residual:
             ctrl_kw = dict(m.get("controller_kwargs", {}))
             if observer is not None:
@@ -204,6 +206,8 @@ class SB3Policy:
         self.features.reset(mask)
         self._k[mask] = 0
         self._a[mask] = 0.0
+        self._applied[mask] = 0.0
+        self._n_applied[mask] = 0
         if self.residual:
             self.ctrl.reset(mask)
 
@@ -212,6 +216,8 @@ class SB3Policy:
         self.features = self._FeatureBuilder(self.config, B, self.features_kind, dt=self.policy_dt)
         self._k = np.zeros(B, dtype=np.int64)  # env steps since the episode started
         self._a = np.zeros((B, self.N, 2))  # held normalized policy action
+        self._applied = np.zeros((B, self.N, 2))  # sum of the applied torques since the last decision
+        self._n_applied = np.zeros(B, dtype=np.int64)
         if self.residual:
             self.ctrl = BatchedResidualController(self.config, B, **self.ctrl_kwargs)
 
@@ -223,8 +229,14 @@ class SB3Policy:
             self._setup(B)
         decide = (self._k % self.hold) == 0
         if decide.any():
+            # the torque applied over the last policy period, in training units
+            last = self._applied / np.maximum(self._n_applied, 1)[:, None, None]
+            self._last = last
             # the feature history advances only at decision steps (differences over policy_dt)
-            feat = self.features(obs, self._a) if decide.all() else self._update_rows(obs, decide)
+            feat = self.features(obs, last) if decide.all() else self._update_rows(obs, decide)
+            self._applied[decide] = 0.0
+            self._n_applied[decide] = 0
+            self.last_features = feat
             x = feat.reshape(B, -1) if self.central else feat.reshape(B * self.N, -1)
             if self.vecnorm is not None:
                 x = self.vecnorm.normalize_obs(x)
@@ -240,14 +252,18 @@ class SB3Policy:
             else:
                 u = base + self.residual_scale * u
             self.ctrl.applied(u)
+        self._applied += u * self.to_train
+        self._n_applied += 1
         return u
 
     def _update_rows(self, obs, rows):
         fb = self.features
         prev, have, pv, hv = fb._prev.copy(), fb._have.copy(), fb._prev_vel.copy(), fb._have_vel.copy()
-        feat = fb(obs, self._a, update=True)
+        pa = fb._prev_act.copy()
+        feat = fb(obs, self._last, update=True)
         keep = ~rows
         fb._prev[keep], fb._have[keep], fb._prev_vel[keep], fb._have_vel[keep] = prev[keep], have[keep], pv[keep], hv[keep]
+        fb._prev_act[keep] = pa[keep]
         return feat
 
     def act(self, observations: dict, infos: dict | None = None) -> dict:

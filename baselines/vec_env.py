@@ -87,13 +87,18 @@ class FeatureBuilder:
     vel                          2     (p_i(t) - p_i(t - dt)) / dt, body frame (about [v_i, 0])
     omega                        1     wrap(theta_i(t) - theta_i(t - dt)) / dt
     accel                        3     (vel, omega)(t) - (vel, omega)(t - dt), over dt
+    sigma                        2     disturbance estimate: accel minus the nominal model's
+                                       (Table 1) response to the applied torque,
+                                       ``(accel_v - a1 tau_v, accel_omega - a2 tau_omega)``
     d_e_p, d_leader_slot         2+2   finite differences of e_p and leader_slot, body frame
     per slot k: d_rel_pos,       3     finite differences of p_j - p_i (body) and of
     d_rel_heading                      theta_j - theta_i
-    last_action                  2     the previous normalized action
+    last_action                  2     the normalized torque applied over the last step
     ============================ ===== ===========================================================
 
-    ``F = 20 + 10 K``. The absolute position and heading are left out (the task is invariant to
+    ``F = 22 + 10 K``. ``last_action`` is what the robot applied (in residual mode: controller
+    plus correction), normalized by the training torque limits ``tau_max``; the torque behind
+    ``accel`` is the mean of the last two (the differences are centred one step back). The absolute position and heading are left out (the task is invariant to
     them up to the path); VecNormalize standardizes the scales.
     """
 
@@ -105,7 +110,13 @@ class FeatureBuilder:
         self.L = layout(self.K, cfg.obs_mode)
         self.D = max(s.stop for s in self.L.values())
         self.dt = float(cfg.control_dt if dt is None else dt)
-        self.dim = self.D + 2 if kind == "raw" else 20 + 10 * self.K
+        self.dim = self.D + 2 if kind == "raw" else 22 + 10 * self.K
+        from fftenv.dynamics import RobotParams
+
+        nominal = RobotParams().arrays(self.N)  # the model knowledge of the controller: Table 1
+        tmax = np.asarray(cfg.tau_max if cfg.tau_max is not None else (200.0, 100.0), dtype=float)
+        self._gain = np.stack((nominal["a1"] * tmax[0], nominal["a2"] * tmax[1]), axis=-1)  # (N, 2)
+        self._prev_act = np.zeros((self.B, self.N, 2))
         self._prev = np.zeros((self.B, self.N, self.D))
         self._prev_vel = np.zeros((self.B, self.N, 3))
         self._have = np.zeros(self.B, dtype=bool)  # a previous observation exists (same episode)
@@ -116,6 +127,7 @@ class FeatureBuilder:
         idx = slice(None) if index is None else index
         self._have[idx] = False
         self._have_vel[idx] = False
+        self._prev_act[idx] = 0.0
 
     def prime(self, index, raw: np.ndarray) -> None:
         """Start the history of formations ``index`` at ``raw`` (the first observation of an episode)."""
@@ -144,7 +156,10 @@ class FeatureBuilder:
                               (_wrap(th - prev[..., L["theta"].start]) / dt)[..., None]), axis=-1)
         hv = self._have_vel[:, None, None] & have
         accel = np.where(hv, (vel - self._prev_vel) / dt, 0.0)
-        der = [vel, accel,
+        last_action = np.asarray(last_action, dtype=float)
+        applied = 0.5 * (last_action + self._prev_act) * self._gain
+        sigma = np.where(hv, np.stack((accel[..., 0], accel[..., 2]), axis=-1) - applied, 0.0)
+        der = [vel, accel, sigma,
                _rot((g("e_p") - g("e_p", prev)) / dt, c, s),
                _rot((g("leader_slot") - g("leader_slot", prev)) / dt, c, s)]
         for k in range(K):
@@ -153,10 +168,11 @@ class FeatureBuilder:
             dang = np.arctan2(hd[..., 1] * phd[..., 0] - hd[..., 0] * phd[..., 1],
                               hd[..., 0] * phd[..., 0] + hd[..., 1] * phd[..., 1])
             der += [_rot((g(f"nbr{k}_rel_pos") - g(f"nbr{k}_rel_pos", prev)) / dt, c, s), (dang / dt)[..., None]]
-        out = np.concatenate(cur + der + [np.asarray(last_action, dtype=float)], axis=-1)
+        out = np.concatenate(cur + der + [last_action], axis=-1)
         if update:
             self._have_vel[:] = self._have
             self._prev_vel[:] = vel
+            self._prev_act[:] = last_action
             self._prev[:] = raw
             self._have[:] = True
         return out.astype(np.float32)
@@ -353,7 +369,7 @@ class _FormationVecEnvBase(VecEnv):
         self._ep_terms += terms
         trunc = ~term & (steps >= self._limit)
         done = term | trunc
-        self._last_action = a.copy()
+        self._last_action = applied.copy()
         feat = self.features(raw, self._last_action)
         infos: list[dict[str, Any]] = [{"TimeLimit.truncated": False} for _ in range(self.num_envs)]
         if done.any():
@@ -453,15 +469,17 @@ class SharedFormationVecEnv(_FormationVecEnvBase):
         F = self.features.dim
         return (spaces.Box(-np.inf, np.inf, (F,), np.float32), spaces.Box(-1.0, 1.0, (2,), np.float32))
 
+    # raw observations are rounded to float32, as the parallel env returns them, so the
+    # features in training equal those the policy computes from the parallel env
     def _backend_reset(self, index, reset_raw=None, reset_mask=None):
         self.sim.reset(self._rng, index)
-        return self.sim.observe()
+        return self.sim.observe().astype(np.float32).astype(float)
 
     def _backend_step(self, a):
         sim = self.sim
         sim.step(a)
         e_p = sim.formation_error()
-        raw = sim.observe(e_p)
+        raw = sim.observe(e_p).astype(np.float32).astype(float)
         terms = sim.reward_terms(e_p)
         return {"raw": raw, "terms": terms, "rew": sim.rewards(terms), "term": sim.terminated.copy(),
                 "steps": sim.steps.copy(), "reason": sim.reason.copy()}
@@ -514,13 +532,13 @@ class CentralFormationVecEnv(_FormationVecEnvBase):
     def _backend_reset(self, index, reset_raw=None, reset_mask=None):
         if index is None:
             self.gym_vec.reset(seed=int(self._rng.integers(2**31)))
-            return self.sim.observe()
+            return self.sim.observe().astype(np.float32).astype(float)
         todo = index.copy()
         if reset_mask is not None:
             todo &= ~reset_mask
         if todo.any():
             self.sim.reset(self.gym_vec.unwrapped._rng, todo)
-        raw = self.sim.observe()
+        raw = self.sim.observe().astype(np.float32).astype(float)
         if reset_mask is not None:
             raw[reset_mask] = reset_raw[reset_mask]
         return raw

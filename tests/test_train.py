@@ -87,6 +87,28 @@ def test_smoke_residual_and_policy_wrapper(tmp_path):
     assert all(np.array_equal(held[k], held[5]) for k in range(5, 10))
 
 
+def test_policy_features_match_training(tmp_path):
+    """SB3Policy on the parallel env computes the features the vector env fed to the model."""
+    import fftenv
+    from baselines.policies import SB3Policy
+    from baselines.vec_env import SharedFormationVecEnv
+
+    out, _ = _train(tmp_path, "ppo", name="feat", timesteps=512, eval_freq=0, n_formations=1,
+                    extra=["algo_kwargs.n_steps=128", "algo_kwargs.batch_size=128"])
+    kw = {"control_dt": 0.05, "physics_dt": 0.01, "max_cycles": 50}
+    env = fftenv.parallel_env(**kw)
+    pol = SB3Policy(out, env=env)
+    venv = SharedFormationVecEnv(n_formations=1, env_kwargs=kw, seed=0, desync=False)
+    obs_v = venv.reset()
+    obs, infos = env.reset(seed=0)
+    for k in range(8):
+        acts = pol.act(obs, infos)
+        np.testing.assert_allclose(pol.last_features[0], obs_v, rtol=1e-4, atol=1e-4)
+        a = np.stack([acts[ag] for ag in env.possible_agents])
+        obs_v, *_ = venv.step(a)
+        obs, _, _, _, infos = env.step(acts)
+
+
 def test_resume_continues_and_bad_checkpoints_fail(tmp_path):
     out, res = _train(tmp_path, "ppo", name="resume", timesteps=1024, eval_freq=512, checkpoint_freq=512)
     n0 = res["timing"]["timesteps"]

@@ -151,12 +151,28 @@ def test_feature_builder_history_reset():
     raw[..., 3], raw[..., 4] = np.cos(raw[..., 2]), np.sin(raw[..., 2])
     f0 = fb(raw, np.zeros((2, 4, 2)))
     assert f0.shape == (2, 4, fb.dim)
-    assert np.all(f0[..., 15:28] == 0)  # no history: differences are 0
+    assert fb.dim == 22 + 10 * fb.K
+    assert np.all(f0[..., 15:30] == 0)  # no history: differences are 0
     f1 = fb(raw + 0.1, np.zeros((2, 4, 2)))
     assert np.any(f1[..., 15:18] != 0)
     fb.reset(np.array([True, False]))
     f2 = fb(raw + 0.2, np.zeros((2, 4, 2)))
-    assert np.all(f2[0, :, 15:28] == 0) and np.any(f2[1, :, 15:18] != 0)
+    assert np.all(f2[0, :, 15:30] == 0) and np.any(f2[1, :, 15:18] != 0)
+
+
+def test_sigma_feature_estimates_the_disturbance():
+    """accel minus the nominal torque response is about the true lumped disturbance (5)-(6)."""
+    v = _venv(B=1, max_cycles=60, env_kwargs={"control_dt": 0.01, "physics_dt": 0.001})
+    v.reset()
+    rng = np.random.default_rng(0)
+    err = []
+    for k in range(30):
+        obs, *_ = v.step(rng.uniform(-0.2, 0.2, (4, 2)).astype(np.float32))
+        if k > 3:
+            sig = obs[:, 21:23]
+            true = v.sim.lumped_disturbance()[0]
+            err.append(np.abs(sig - true).max() / (np.abs(true).max() + 1.0))
+    assert np.median(err) < 0.25
 
 
 def test_central_mode_matches_gym_env():
