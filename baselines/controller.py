@@ -199,7 +199,9 @@ class PaperController:
     observer_init : {"measurement", "zero"}
         Initial estimates (see :class:`~baselines.observers.ExtendedStateObserver`).
     mailbox : callable, optional
-        ``mailbox(adjacency) -> Mailbox``, to model imperfect links.
+        ``mailbox(adjacency) -> Mailbox``, to model imperfect links. Default: ideal links, or,
+        when the env has a ``comm`` model (delay, dropout, switching) and ``env`` is given,
+        :class:`fftenv.observations.LinkMailbox`, which replays the env's link realization.
 
     Examples
     --------
@@ -229,6 +231,13 @@ class PaperController:
         self.graph: Graph = g
         self.a_i0 = np.asarray(g.pinning, dtype=float)  # (N,)
         self.s = np.asarray(g.s, dtype=float)  # (N,) s_i = sum_j a_ij + a_i0
+        if mailbox is None and graph is None and getattr(cfg, "comm", None) is not None:
+            # the env's imperfect links (delay, dropout, switching): route messages like its observations
+            sim = getattr(getattr(env, "unwrapped", env), "sim", None)
+            if sim is not None and hasattr(sim, "links"):
+                from fftenv.observations import LinkMailbox
+
+                mailbox = lambda adjacency: LinkMailbox(sim)  # noqa: E731
         self.mailbox = (mailbox or Mailbox)(g.adjacency)
         self.L = layout(cfg.neighbour_slots, cfg.obs_mode)
         self.dt = float(cfg.control_dt if control_dt is None else control_dt)

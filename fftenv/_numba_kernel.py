@@ -8,7 +8,7 @@ threads. Measured alternatives (a structure-of-arrays layout with one loop per s
 LLVM did not vectorize) were not faster.
 
 Packed arguments (few arguments keep numba's call overhead low):
-``rob (N, 7)``: ``r/(2m), r/(2IR), 1/m, 1/I, c_v, c_omega, cw``;
+``rob (B, N, 7)`` (per formation: domain randomization): ``r/(2m), r/(2IR), 1/m, 1/I, c_v, c_omega, cw``;
 ``fpar (20,)``: ``k_inner, tau_lim_v, tau_lim_w, h, v_s, rho1, rho2, beta_s, cq_x, cq_y, pp,
 k_path, path params (8)``; ``ipar (5,)``: ``n_sub, velocity, adaptive, path code, damped``.
 """
@@ -100,7 +100,7 @@ def _formation(b, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out,
     for i in range(N):
         x, y, th, v, om = s[b, i, 0], s[b, i, 1], s[b, i, 2], s[b, i, 3], s[b, i, 4]
         cth, sth = math.cos(th), math.sin(th)
-        g0, g1, im, ii, c0, c1, cwi = rob[i, 0], rob[i, 1], rob[i, 2], rob[i, 3], rob[i, 4], rob[i, 5], rob[i, 6]
+        g0, g1, im, ii, c0, c1, cwi = rob[b, i, 0], rob[b, i, 1], rob[b, i, 2], rob[b, i, 3], rob[b, i, 4], rob[b, i, 5], rob[b, i, 6]
         uv, uw = u[b, i, 0], u[b, i, 1]
         Fv, Fw = g0 * uv, g1 * uw
         tsv, tsw = 0.0, 0.0

@@ -18,6 +18,7 @@ from .disturbances import Disturbance, make_disturbance
 from .dynamics import RobotParams
 from .formation import formation_offsets
 from .graph import Graph, make_graph
+from .imperfections import ActuatorModel, CommModel, RobotRandomization, SensorModel
 from .leader import LeaderParams
 from .paths import Path, make_path
 from .rewards import RewardWeights
@@ -57,6 +58,19 @@ class EnvConfig:
     arena_radius: float  # m, a robot farther than this from its slot ends the episode
     max_speed: float  # |v| or |omega| above this is a divergence
     render_trail: int = 200  # frames of trail drawn by the renderer
+    # imperfections (fftenv.imperfections); None: ideal, as in the paper
+    sensing: SensorModel | None = None
+    comm: CommModel | None = None
+    actuation: ActuatorModel | None = None
+    randomize_robot: RobotRandomization | None = None
+
+    @property
+    def comm_adjacency(self) -> np.ndarray:
+        """The union of the links of every graph the robots may use (the graph's, or all of a
+        switching schedule's): the neighbour slots of the observation are laid out on it."""
+        if self.comm is None or not self.comm.topologies:
+            return self.graph.adjacency
+        return np.maximum.reduce([self.graph.adjacency, *(g.adjacency for g in self.comm.topologies)])
 
     @property
     def n_substeps(self) -> int:
@@ -80,6 +94,8 @@ class EnvConfig:
                 v = {k: getattr(v, k) for k in (x.name for x in dataclasses.fields(v)) if not k.startswith("_")}
             elif isinstance(v, (Path, Disturbance)):
                 v = repr(v)
+            elif hasattr(v, "to_spec"):
+                v = v.to_spec()
             out[f.name] = v
         return out
 
@@ -101,6 +117,8 @@ class EnvConfig:
             "obs_mode": self.obs_mode, "neighbour_slots": self.neighbour_slots,
             "reward_weights": dataclasses.asdict(self.reward_weights), "arena_radius": self.arena_radius,
             "max_speed": self.max_speed, "render_trail": self.render_trail,
+            **{k: getattr(self, k).to_spec() for k in ("sensing", "comm", "actuation", "randomize_robot")
+               if getattr(self, k) is not None},
         }
 
 
@@ -123,6 +141,7 @@ ENV_KWARGS = (
     "init_pose_noise", "init_phi", "control_dt", "physics_dt", "max_cycles", "action_mode", "tau_max",
     "velocity_limits", "inner_loop_gain", "obs_mode", "neighbour_slots", "reward_weights",
     "arena_radius", "max_speed", "render_trail", "seed_graph",
+    "pinned", "sensing", "comm", "actuation", "randomize_robot",
 )
 
 
@@ -226,6 +245,17 @@ def _make_config(scenario="paper", **kwargs) -> EnvConfig:
     if isinstance(seed_graph, bool) or not isinstance(seed_graph, (int, np.integer)) or seed_graph < 0:
         raise ValueError(f"seed_graph must be an integer >= 0, got {_short(seed_graph)}")
     graph = make_graph(spec.get("graph", "chain"), n, rng=np.random.default_rng(seed_graph))
+    pinned = spec.get("pinned")
+    if pinned is not None:  # the robots (numbered 1..N) that hear the leader
+        idx = np.atleast_1d(np.asarray(pinned))
+        if idx.size == 0 or idx.dtype.kind not in "iu" or np.any(idx < 1) or np.any(idx > n) or len(set(idx.tolist())) != idx.size:
+            raise ValueError(f"pinned must be distinct robot numbers in 1..{n}, got {_short(pinned)}")
+        pin = np.zeros(n)
+        pin[idx - 1] = 1.0
+        graph = Graph(graph.adjacency, pin, name=graph.name)  # raises unless Assumption 1 still holds
+    comm = CommModel.from_spec(spec.get("comm"), n, graph)
+    sensing = SensorModel.from_spec(spec.get("sensing"))
+    randomize_robot = RobotRandomization.from_spec(spec.get("randomize_robot"))
     path = make_path(spec.get("path", "paper"))
     offsets = formation_offsets(spec.get("formation", "square"), n)
     offsets.setflags(write=False)
@@ -277,9 +307,14 @@ def _make_config(scenario="paper", **kwargs) -> EnvConfig:
     if obs_mode not in OBS_MODES:
         raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
     k_slots = spec.get("neighbour_slots")
-    k_slots = max(1, graph.max_in_degree) if k_slots is None else _pos("neighbour_slots", k_slots, integer=True)
-    if k_slots < graph.max_in_degree:
-        raise ValueError(f"neighbour_slots={k_slots} is less than the graph's largest in-degree {graph.max_in_degree}")
+    max_in = max([graph.max_in_degree] + ([] if comm is None else [g.max_in_degree for g in comm.topologies]))
+    if comm is not None and comm.topologies:
+        union = np.maximum.reduce([graph.adjacency, *(g.adjacency for g in comm.topologies)])
+        max_in = int((union > 0).sum(axis=1).max(initial=0))
+    k_slots = max(1, max_in) if k_slots is None else _pos("neighbour_slots", k_slots, integer=True)
+    if k_slots < max_in:
+        where = " (over its switching schedule)" if comm is not None and comm.topologies else ""
+        raise ValueError(f"neighbour_slots={k_slots} is less than the graph's largest in-degree {max_in}{where}")
 
     return EnvConfig(
         scenario=name, n_robots=n, robot=robot, graph=graph, path=path, formation=offsets,
@@ -294,4 +329,6 @@ def _make_config(scenario="paper", **kwargs) -> EnvConfig:
         arena_radius=_pos("arena_radius", spec.get("arena_radius", 50.0)),
         max_speed=_pos("max_speed", spec.get("max_speed", 1e3)),
         render_trail=_pos("render_trail", spec.get("render_trail", 200), integer=True),
+        sensing=sensing, comm=comm, actuation=ActuatorModel.from_spec(spec.get("actuation"), action_mode),
+        randomize_robot=randomize_robot,
     )

@@ -191,26 +191,39 @@ def step_numba(k, s, lead, t0, u, dist, rot, parallel=False):
 class KernelConsts:
     """Per-config constants of the integrator, computed once."""
 
-    def __init__(self, cfg, p, H, pin, p_d):
+    def __init__(self, cfg, p, H, pin, p_d, batch_size=1):
         self.h = float(cfg.physics_dt)
         self.n_sub = int(cfg.n_substeps)
         self.velocity = cfg.action_mode == "velocity"
         self.k_inner = float(cfg.inner_loop_gain)
         self.tau_lim = np.asarray(cfg.tau_max if cfg.tau_max is not None else (np.inf, np.inf), float)
-        self.g = np.ascontiguousarray(np.stack((p["a1"], p["a2"]), axis=-1))  # (N, 2)
+        B = int(batch_size)
+        self.g = np.empty((B, cfg.n_robots, 2))  # per formation (domain randomization), see set_robot
+        self.inv_mI = np.empty((B, cfg.n_robots, 2))
+        self.damp = np.empty((B, cfg.n_robots, 2))
         self.a12 = self.g  # the velocity loop divides by the same a1, a2 of (5)-(6)
-        self.inv_mI = np.ascontiguousarray(np.stack((1.0 / p["m"], 1.0 / p["I"]), axis=-1))
-        self.damp = np.ascontiguousarray(np.stack((p["c_v"], p["c_omega"]), axis=-1))
-        self.damped = bool(np.any(self.damp != 0))
+        self.damped = bool(np.any(np.asarray(p["c_v"]) != 0) or np.any(np.asarray(p["c_omega"]) != 0))
         lp = cfg.leader
         self.adaptive = lp.mode == "adaptive"
         self.v_s, self.rho1, self.rho2, self.beta_s = float(lp.v_s), float(lp.rho1), float(lp.rho2), float(lp.beta_s)
         cw, cq, pp = leader_coupling(H, pin, p_d)
         self.cw, self.cq, self.pp = np.ascontiguousarray(cw), np.ascontiguousarray(cq), pp
         # packed for the compiled kernel (see fftenv._numba_kernel)
-        self.rob = np.ascontiguousarray(np.column_stack((self.g, self.inv_mI, self.damp, self.cw)))
+        self.rob = np.empty((B, cfg.n_robots, 7))
+        self.rob[..., 6] = self.cw
+        self.set_robot(p)
         spec = path_spec(cfg.path)
         code, pk, prm = spec if spec is not None else (-1, 0.0, np.zeros(8))
         self.fpar = np.array([self.k_inner, *self.tau_lim, self.h, self.v_s, self.rho1, self.rho2, self.beta_s,
                               *self.cq, self.pp, pk, *prm], dtype=float)
         self.ipar = np.array([self.n_sub, self.velocity, self.adaptive, code, self.damped], dtype=np.int64)
+
+    def set_robot(self, p, index=slice(None)):
+        """Write the per-robot parameters ``p`` (arrays ``(N,)`` or ``(len(index), N)``, keys of
+        :meth:`RobotParams.arrays`) into the formations ``index``."""
+        self.g[index] = np.stack((p["a1"], p["a2"]), axis=-1)
+        self.inv_mI[index] = np.stack((1.0 / p["m"], 1.0 / p["I"]), axis=-1)
+        self.damp[index] = np.stack((p["c_v"], p["c_omega"]), axis=-1)
+        self.rob[index, :, 0:2] = self.g[index]
+        self.rob[index, :, 2:4] = self.inv_mI[index]
+        self.rob[index, :, 4:6] = self.damp[index]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["OWN_FIELDS", "SLOT_FIELDS", "layout", "obs_dim", "neighbour_table"]
+__all__ = ["OWN_FIELDS", "SLOT_FIELDS", "layout", "obs_dim", "neighbour_table", "LinkMailbox"]
 
 #: (name, width, meaning) of the robot's own block, in order
 OWN_FIELDS = (
@@ -78,7 +78,8 @@ class ObservationBuilder:
         self.K = cfg.neighbour_slots
         self.full = cfg.obs_mode == "full"
         self.dim = obs_dim(self.K, cfg.obs_mode)
-        self.nbr_idx, self.nbr_mask = neighbour_table(cfg.graph.adjacency, self.K)
+        # slots on the union of every graph the robots may use (a switching schedule's too)
+        self.nbr_idx, self.nbr_mask = neighbour_table(getattr(cfg, "comm_adjacency", cfg.graph.adjacency), self.K)
         self.pin = cfg.graph.pinning
         self.hear = (self.pin > 0).astype(float)
         self.rel_offset = (cfg.formation[self.nbr_idx] - cfg.formation[:, None, :]) * self.nbr_mask[..., None]
@@ -86,9 +87,11 @@ class ObservationBuilder:
         self._any_hear = bool(np.any(self.hear))
         self._template = self._make_template()
 
-    def __call__(self, pose, vel, e_p, p_r, tangent, omega_s, out=None):
+    def __call__(self, pose, vel, e_p, p_r, tangent, omega_s, out=None, nbr_pose=None, nbr_mask=None):
         """pose: ``(B, N, 3)`` measured ``[x, y, theta]``; vel: ``(B, N, 2)`` true ``[v, omega]``;
-        e_p: ``(B, N, 2)``; p_r, tangent: ``(B, 2)``; omega_s: ``(B,)``."""
+        e_p: ``(B, N, 2)``; p_r, tangent: ``(B, 2)``; omega_s: ``(B,)``; nbr_pose: ``(B, N, K, 3)``
+        the neighbours' poses as received (default: ``pose`` of the slot's robot); nbr_mask:
+        ``(B, N, K)`` the slots whose link is active (default: the graph's)."""
         B, N = pose.shape[:2]
         if out is None:
             out = np.empty((B, N, self.dim))
@@ -106,8 +109,11 @@ class ObservationBuilder:
             out[..., 12] = self.hear * omega_s[:, None]
         # neighbour slots, (B, N, K, 7)
         slots = out[..., OWN_DIM:OWN_DIM + K * SLOT_DIM].reshape(B, N, K, SLOT_DIM)
-        m = self.nbr_mask
-        pj = pose[:, self.nbr_idx, :]  # (B, N, K, 3)
+        m = self.nbr_mask if nbr_mask is None else nbr_mask.astype(float)
+        if nbr_mask is not None:
+            slots[..., 0] = m
+            slots[..., 5:7] = self.rel_offset * m[..., None]
+        pj = pose[:, self.nbr_idx, :] if nbr_pose is None else nbr_pose  # (B, N, K, 3)
         slots[..., 1:3] = (pj[..., :2] - pose[:, :, None, :2]) * m[..., None]
         dth = pj[..., 2] - th[..., None]
         np.multiply(np.cos(dth), m, out=slots[..., 3])
@@ -124,3 +130,44 @@ class ObservationBuilder:
         slots[..., 0] = self.nbr_mask
         slots[..., 5:7] = self.rel_offset
         return t
+
+
+class LinkMailbox:
+    """Message routing that honours the env's communication model (``comm``): the same per-edge
+    delays, packet losses (the receiver keeps the last message it got) and switching graphs as
+    the neighbour data in the observations. Interface of ``baselines.controller.Mailbox``
+    (``slots``, ``mask``, ``weights``, ``reset()``, ``deliver(messages)``); reads
+    :meth:`fftenv.simulator.FormationSim.links` of ``sim`` at every call, so call ``deliver`` once
+    per env step, after the step (as a controller does)."""
+
+    def __init__(self, sim, adjacency=None):
+        self.sim = sim
+        self.slots = sim.obs_builder.nbr_idx
+        self.mask = sim.obs_builder.nbr_mask
+        self.reset()
+
+    @property
+    def weights(self) -> np.ndarray:
+        return self.sim.links()["weights"]
+
+    def reset(self) -> None:
+        self._hist, self._last, self._head = None, None, 0
+
+    def deliver(self, messages: dict, t=None) -> dict:
+        links = self.sim.links()
+        delay, ok = links["delay"], links["delivered"]
+        L = int(delay.max(initial=0)) + 1
+        if self._hist is None or any(v.shape[0] != self._hist[k].shape[1] for k, v in messages.items()):
+            self._hist = {k: np.repeat(np.asarray(v, float)[None], L, axis=0) for k, v in messages.items()}
+            self._last = {k: v[:, self.slots] * self.mask for k, v in messages.items()}
+            self._head = 0
+            return {k: v.copy() for k, v in self._last.items()}
+        self._head += 1
+        out = {}
+        for k, v in messages.items():
+            h = self._hist[k]
+            h[self._head % L] = v
+            cand = h[(self._head - delay) % L, np.arange(v.shape[0])[:, None, None], self.slots[None]]
+            self._last[k] = np.where(ok, cand, self._last[k]) * self.mask
+            out[k] = self._last[k].copy()
+        return out

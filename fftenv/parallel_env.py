@@ -143,9 +143,18 @@ class PathFormationEnv(ParallelEnv):
     | reward_weights | dict | see Rewards | weights of the reward terms |
     | robot | dict | Table 1 | m, I, r, R (scalars or per robot), c_v, c_omega (damping in f_v, f_omega) |
     | arena_radius | float | 50 | m |
+    | pinned | list of int | [1] | the robots (1..N) that hear the leader; the graph must keep Assumption 1 |
+    | sensing | dict | None | pose measurement: {"noise": [m, rad] std per step, "bias": [m, rad] std per episode, "quantization": [m, rad], "delay": steps} |
+    | comm | dict | None | neighbour data and messages: {"delay": steps or (N, N), "dropout": p, "topologies": [graphs], "switch_period": s} |
+    | actuation | dict | None | torque mode: {"rate_limit": [N m/s, N m/s], "lag": s} |
+    | randomize_robot | dict | None | per-robot factors drawn at reset: {"m": [lo, hi], "I": ..., "r": ..., "R": ...} |
     | render_mode | str | None | "human" or "rgb_array" |
 
     Unknown arguments raise ``TypeError``; bad values raise ``ValueError`` naming the parameter.
+    The imperfections (``sensing``, ``comm``, ``actuation``, ``randomize_robot``; see
+    :mod:`fftenv.imperfections` and docs/scenarios.md) change what the robots observe and how
+    they actuate; ``infos`` and the rewards keep the true state and the true ``e_p``. Named
+    research scenarios: ``fftenv.scenarios.SCENARIOS``.
 
     ## Version History
 

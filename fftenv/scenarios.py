@@ -25,7 +25,34 @@ PAPER = {
     "init_pose": [[-1.3, 10.5, 0.2], [-1.4, 10.5, 0.2], [-1.0, 9.0, 0.2], [-0.1, 5.0, 0.2]],
 }
 
-SCENARIOS: dict[str, dict] = {"paper": PAPER}
+#: The research scenarios beyond the paper (docs/scenarios.md): each changes one condition of
+#: ``paper`` (plus start-pose noise, so seeds differ), except the large teams.
+_START = {"init_pose_noise": [0.2, 0.05]}
+SCENARIOS: dict[str, dict] = {
+    "paper": PAPER,
+    # sensing: the pose measurement every observation (and the baseline's observers) is built from
+    "paper_noisy": {"base": "paper", **_START, "sensing": {"noise": [0.01, 0.005]}},
+    "sensor_bias": {"base": "paper", **_START, "sensing": {"noise": [0.005, 0.002], "bias": [0.05, 0.02]}},
+    "quantized": {"base": "paper", **_START, "sensing": {"quantization": [0.01, 0.005]}},
+    "sensor_delay": {"base": "paper", **_START, "sensing": {"delay": 2}},
+    # model mismatch and actuation
+    "paper_mismatch": {"base": "paper", **_START, "randomize_robot": {"m": [0.8, 1.2], "I": [0.8, 1.2],
+                                                                      "r": [0.9, 1.1], "R": [0.9, 1.1]},
+                       "disturbance": {"type": "paper", "scale": 1.5}},
+    "actuator_lag": {"base": "paper", **_START, "actuation": {"lag": 0.05, "rate_limit": [4000.0, 2000.0]}},
+    # communication
+    "comm_delay": {"base": "paper", **_START, "comm": {"delay": 2}},
+    "dropout": {"base": "paper", **_START, "comm": {"dropout": 0.2}},
+    "switching": {"base": "paper", **_START, "graph": "tree",
+                  "comm": {"topologies": ["tree", "chain"], "switch_period": 2.0}},
+    "partial_leader": {"base": "paper", **_START, "pinned": [1, 3]},
+    # scale: generated formations, random spanning trees, other paths
+    "large_team": {"n_robots": 16, "path": "circle", "formation": "circle", "graph": "random_tree",
+                   "disturbance": "random", "init_pose_noise": [0.3, 0.1]},
+    "team_64": {"n_robots": 64, "path": "line", "formation": "grid", "graph": "random_tree",
+                "disturbance": "random", "init_pose_noise": [0.3, 0.1], "arena_radius": 200.0},
+    "figure_eight": {"base": "paper", **_START, "path": "figure_eight", "init_pose": None},
+}
 
 
 def register_scenario(name: str, spec: dict) -> None:
@@ -72,7 +99,7 @@ def load_scenario(spec) -> tuple[str, dict]:
         name, data = os.path.splitext(os.path.basename(str(spec)))[0], _read_file(str(spec))
         data.setdefault("name", name)
     else:
-        raise ValueError(f"scenario: unknown scenario {spec!r}; known: {sorted(SCENARIOS)} (or a .yaml/.json/.toml file)")
+        raise ValueError(f"scenario: unknown scenario {spec!r}; known: {sorted(SCENARIOS, key=lambda k: (k != 'paper', k))} (or a .yaml/.json/.toml file)")
     data.pop("name", None)
     base = data.pop("base", None)
     if base is not None:

@@ -70,7 +70,7 @@ class FormationSim:
         self.tau_ref = np.asarray(cfg.tau_ref)
         self.tau_max = None if cfg.tau_max is None else np.asarray(cfg.tau_max)
         self._act_scale = self.tau_max if cfg.action_mode == "torque" else np.asarray(cfg.velocity_limits, float)
-        self._k = kernels.KernelConsts(cfg, self.p, self.H, self.pin, self.p_d)
+        self._k = kernels.KernelConsts(cfg, self.p, self.H, self.pin, self.p_d, self.B)
         spec = kernels.path_spec(cfg.path)
         if backend == "numba" and (spec is None or not kernels.numba_available()):
             why = "numba is not installed (pip install fftenv[fast])" if spec is not None else \
@@ -82,6 +82,16 @@ class FormationSim:
         # (22) over the in-neighbour lists: e_i = s_i q_i - sum_k a_ik q_nbr(i,k) - a_i0 p_r, O(edges)
         self._nbr = self.obs_builder.nbr_idx
         self._nbr_w = np.asarray(cfg.graph.adjacency)[np.arange(cfg.n_robots)[:, None], self._nbr] * self.obs_builder.nbr_mask
+        # imperfect sensing / communication (fftenv.imperfections): what the robots observe
+        self._sens, self._comm, self._act, self._rand = cfg.sensing, cfg.comm, cfg.actuation, cfg.randomize_robot
+        self._imperfect = self._sens is not None or self._comm is not None
+        self._noise_rng = None
+        if self._comm is not None:
+            c, rows = self._comm, np.arange(cfg.n_robots)[:, None]
+            graphs = c.topologies or (cfg.graph,)
+            # (G, N, K) weights a_ij of the slots in each graph of the schedule
+            self._sched_w = np.stack([np.asarray(g.adjacency)[rows, self._nbr] * self.obs_builder.nbr_mask for g in graphs])
+            self._slot_delay = np.where(self.obs_builder.nbr_mask > 0, c.delay[rows, self._nbr], 0)  # (N, K)
         self._deg = np.asarray(cfg.graph.s, float)
         self._dense_e = cfg.n_robots <= 16  # a dense H @ q is cheaper for small teams
         B, N = self.B, self.N
@@ -121,6 +131,92 @@ class FormationSim:
         self.tau[idx] = 0.0
         self.terminated[idx] = False
         self.reason[idx] = ""
+        self._pcache = None
+        if self._rand is not None:  # domain randomization: per-robot parameters of each formation
+            base = cfg.robot.arrays(self.N)
+            p = self._rand.sample(rng, base, len(idx))
+            if self.p["m"].ndim == 1:
+                self.p = {k: np.broadcast_to(v, (self.B, self.N)).copy() for k, v in self.p.items()}
+            for k in self.p:
+                self.p[k][idx] = p[k]
+            self._k.set_robot(p, idx)
+        if self._imperfect:
+            self._reset_sensing(rng, idx)
+
+    # ------------------------------------------------------------------ sensing and links
+    def _reset_sensing(self, rng, idx):
+        B, N, sens, comm = self.B, self.N, self._sens, self._comm
+        if self._noise_rng is None or len(idx) == B:
+            self._noise_rng = np.random.default_rng(rng.integers(2 ** 63))  # per-step noise and packet losses
+            self._bias = np.zeros((B, N, 3))
+            Ls, Lc = (sens.delay + 1) if sens else 1, (comm.max_delay + 1) if comm else 1
+            self._true_hist, self._meas_hist = np.zeros((Ls, B, N, 3)), np.zeros((Lc, B, N, 3))
+            self._head = 0
+            K = self.obs_builder.K
+            self._recv = np.zeros((B, N, K, 3))
+            self._delivered = np.ones((B, N, K), dtype=bool)
+        if sens is not None and any(sens.bias):
+            bp, bh = sens.bias
+            self._bias[idx] = self._noise_rng.standard_normal((len(idx), N, 3)) * np.array([bp, bp, bh])
+        self._true_hist[:, idx] = self.s[idx, :, :3]
+        meas = self._sense(self.s[idx, :, :3], idx)
+        self._meas_hist[:, idx] = meas
+        self._recv[idx] = meas[:, self._nbr]
+        self._meas = self._meas_hist[self._head].copy()
+
+    def _sense(self, pose, idx=slice(None)):
+        """The measurement of the (delayed) true ``pose``: bias, noise, quantization."""
+        sens = self._sens
+        if sens is None:
+            return pose.copy()
+        out = pose + self._bias[idx]
+        if any(sens.noise):
+            out += self._noise_rng.standard_normal(out.shape) * np.array([sens.noise[0], sens.noise[0], sens.noise[1]])
+        qp, qh = sens.quantization
+        if qp > 0:
+            out[..., :2] = qp * np.round(out[..., :2] / qp)
+        if qh > 0:
+            out[..., 2] = qh * np.round(out[..., 2] / qh)
+        return out
+
+    def _advance_sensing(self):
+        """After a step: new measurements (delayed, noisy) and the messages delivered over the links."""
+        Ls, Lc = self._true_hist.shape[0], self._meas_hist.shape[0]
+        self._head += 1
+        self._true_hist[self._head % Ls] = self.s[..., :3]
+        delay = self._sens.delay if self._sens is not None else 0
+        self._meas = self._sense(self._true_hist[(self._head - delay) % Ls])
+        self._meas_hist[self._head % Lc] = self._meas
+        if self._comm is None:
+            return
+        c = self._comm
+        tslot = (self._head - self._slot_delay) % Lc  # (N, K)
+        cand = self._meas_hist[tslot[None], np.arange(self.B)[:, None, None], self._nbr[None]]  # (B, N, K, 3)
+        ok = self._active_weights() > 0
+        if c.dropout > 0:
+            ok &= self._noise_rng.random(ok.shape) >= c.dropout
+        self._delivered = ok
+        self._recv = np.where(ok[..., None], cand, self._recv)
+
+    def _active_weights(self) -> np.ndarray:
+        """``(B, N, K)`` slot weights a_ij of the graph active at each formation's time."""
+        w = self._sched_w
+        if w.shape[0] == 1:
+            return np.broadcast_to(w[0], (self.B,) + w.shape[1:])
+        g = np.floor(self.t / self._comm.switch_period + 1e-9).astype(np.int64) % w.shape[0]
+        return w[g]
+
+    def links(self) -> dict:
+        """The communication state of the last step, for message routing that must honour it
+        (:class:`fftenv.observations.LinkMailbox`): ``delivered (B, N, K)`` (slot k of robot i got a
+        fresh message), ``delay (N, K)`` [control steps], ``weights (B, N, K)`` of the active graph,
+        ``slots (N, K)`` sender indices. Ideal links when ``comm`` is None."""
+        mask = self.obs_builder.nbr_mask
+        if self._comm is None:
+            return {"delivered": np.broadcast_to(mask > 0, (self.B,) + mask.shape), "delay": np.zeros(mask.shape, np.int64),
+                    "weights": np.broadcast_to(self._nbr_w, (self.B,) + mask.shape), "slots": self._nbr}
+        return {"delivered": self._delivered, "delay": self._slot_delay, "weights": self._active_weights(),
+                "slots": self._nbr}
 
     # ------------------------------------------------------------------ physics
     def disturbance(self, t: np.ndarray) -> np.ndarray:
@@ -151,6 +247,13 @@ class FormationSim:
         """Advance every formation by one control step under the (held) action ``(B, N, 2)``."""
         u, clipped = self.scale_action(np.asarray(action, dtype=float))
         self.n_clipped += clipped
+        if self._act is not None:  # actuator lag, then rate limit, from the torque applied last step
+            dt, prev = self.cfg.control_dt, self.tau
+            if self._act.lag > 0:
+                u = prev + (1.0 - np.exp(-dt / self._act.lag)) * (u - prev)
+            if self._act.rate_limit is not None:
+                lim = dt * np.asarray(self._act.rate_limit)
+                u = prev + np.clip(u - prev, -lim, lim)
         s_new, lead_new, tau_new = self._integrate(u)
         self.steps += 1
         self.t = self.cfg.control_dt * self.steps  # exact multiples: no drift from repeated sums
@@ -172,6 +275,8 @@ class FormationSim:
                 new = mask & ~self.terminated
                 self.reason[new] = why
                 self.terminated |= mask
+        if self._imperfect:
+            self._advance_sensing()
 
     # ------------------------------------------------------------------ outputs
     def _path_state(self):
@@ -202,13 +307,26 @@ class FormationSim:
         return slot_error(self.s[..., :2], self.p_d, self._path_state()[0])
 
     def measurement(self) -> np.ndarray:
-        """The measured output ``(x, y, theta)`` of each robot, ``(B, N, 3)``."""
-        return self.s[..., :3]
+        """The measured output ``(x, y, theta)`` of each robot, ``(B, N, 3)``: the true pose,
+        or with ``sensing`` its delayed, biased, noisy, quantized measurement."""
+        return self._meas if self._imperfect else self.s[..., :3]
 
     def observe(self, e_p=None) -> np.ndarray:
         e_p = self.formation_error() if e_p is None else e_p
         p_r, tan = self._path_state()
-        return self.obs_builder(self.measurement(), self.s[..., 3:], e_p, p_r, tan, self.lead[:, 1])
+        if not self._imperfect:
+            return self.obs_builder(self.s[..., :3], self.s[..., 3:], e_p, p_r, tan, self.lead[:, 1])
+        # what the robots know: own measurement, neighbours' received (delayed, held) measurements;
+        # e_p of (22) is rebuilt from them over the active graph (the argument is the true one)
+        meas = self._meas
+        nbr = self._recv if self._comm is not None else meas[:, self._nbr]
+        W = self._active_weights() if self._comm is not None else self._nbr_w
+        q_i = meas[..., :2] - self.p_d
+        q_j = nbr[..., :2] - self.p_d[self._nbr]
+        e_obs = ((W.sum(axis=-1) + self.pin)[..., None] * q_i - (W[..., None] * q_j).sum(axis=-2)
+                 - self.pin[:, None] * p_r[:, None, :])
+        return self.obs_builder(meas, self.s[..., 3:], e_obs, p_r, tan, self.lead[:, 1], nbr_pose=nbr,
+                                nbr_mask=(W > 0) if self._comm is not None else None)
 
     def reward_terms(self, e_p=None) -> np.ndarray:
         """Cost terms ``(B, N, len(TERM_NAMES))`` in the order of :data:`fftenv.rewards.TERM_NAMES`."""

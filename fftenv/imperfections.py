@@ -1,0 +1,216 @@
+"""Imperfect sensing, communication, models and actuation: validated once, applied batched.
+
+Each model is a frozen dataclass built from an env keyword argument by ``from_spec`` (which
+raises ``ValueError``/``TypeError`` naming the parameter) and written back by ``to_spec``.
+``None`` (the default of every keyword) means the ideal case of the paper.
+
+* :class:`SensorModel` (``sensing``): the pose measurement ``(x, y, theta)`` that every
+  observation is built from (own pose, ``e_p``, neighbours' relative poses) is
+  ``quantize(pose(t - delay) + bias + noise)``. The baseline controller reads its measurement
+  from the observation, so its observers see the same noisy outputs a real robot's would.
+* :class:`CommModel` (``comm``): neighbour data (the in-neighbours' poses in the observation and
+  the ``e_p`` built from them, and the controller's messages through
+  :class:`fftenv.observations.LinkMailbox`) arrive after a per-edge delay (control steps), are
+  lost with a seeded probability (the receiver keeps the last value it received), and flow only
+  over the edges of the active graph of a switching schedule.
+* :class:`ActuatorModel` (``actuation``): torque rate limits and a first-order actuator lag, at
+  the control rate (torque action mode).
+* :class:`RobotRandomization` (``randomize_robot``): per-robot multiplicative factors on m, I, r, R
+  drawn uniformly at every reset (domain randomization); controllers keep the nominal model.
+
+Seed semantics: every random quantity is drawn from the env's RNG (``reset(seed)``): the
+randomization factors at reset, and a seed for the per-step noise and packet losses (so an
+episode is a function of ``reset(seed)`` and the actions). Nothing is drawn when a model is off,
+so the ideal scenarios keep their random streams.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["SensorModel", "CommModel", "ActuatorModel", "RobotRandomization"]
+
+
+def _nonneg_pair(name, value):
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.size == 1:
+        arr = np.repeat(arr, 2)
+    if arr.shape != (2,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ValueError(f"{name} must be one or two finite values >= 0, got {value!r}")
+    return (float(arr[0]), float(arr[1]))
+
+
+def _check_keys(name, spec, known):
+    if not isinstance(spec, dict):
+        raise TypeError(f"{name}: expected a dict with keys {sorted(known)} (or None), got {type(spec).__name__}")
+    unknown = set(spec) - set(known)
+    if unknown:
+        raise ValueError(f"{name}: unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+
+
+def _steps(name, value):
+    if isinstance(value, bool) or int(value) != value or value < 0:
+        raise ValueError(f"{name} must be an integer number of control steps >= 0, got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    noise: tuple[float, float] = (0.0, 0.0)  # Gaussian std per step: position [m], heading [rad]
+    bias: tuple[float, float] = (0.0, 0.0)  # std of a constant bias drawn per robot at reset
+    quantization: tuple[float, float] = (0.0, 0.0)  # quantum [m], [rad]; 0: none
+    delay: int = 0  # control steps
+
+    KEYS = ("noise", "bias", "quantization", "delay")
+
+    @classmethod
+    def from_spec(cls, spec):
+        if spec is None or isinstance(spec, cls):
+            return spec
+        _check_keys("sensing", spec, cls.KEYS)
+        m = cls(noise=_nonneg_pair("sensing.noise", spec.get("noise", 0.0)),
+                bias=_nonneg_pair("sensing.bias", spec.get("bias", 0.0)),
+                quantization=_nonneg_pair("sensing.quantization", spec.get("quantization", 0.0)),
+                delay=_steps("sensing.delay", spec.get("delay", 0)))
+        return m if m.active else None
+
+    @property
+    def active(self) -> bool:
+        return any(self.noise) or any(self.bias) or any(self.quantization) or self.delay > 0
+
+    @property
+    def random(self) -> bool:
+        return any(self.noise) or any(self.bias)
+
+    def to_spec(self):
+        return {"noise": list(self.noise), "bias": list(self.bias), "quantization": list(self.quantization),
+                "delay": self.delay}
+
+
+@dataclass(frozen=True, eq=False)
+class CommModel:
+    delay: np.ndarray  # (N, N) int, control steps of the message j -> i (used where a_ij > 0)
+    dropout: float = 0.0  # probability that a message is lost, per edge and control step
+    topologies: tuple = ()  # Graphs of a switching schedule (each keeps Assumption 1)
+    switch_period: float = 0.0  # s; graph k is active on [k T, (k+1) T), cyclically
+
+    KEYS = ("delay", "dropout", "topologies", "switch_period")
+
+    @classmethod
+    def from_spec(cls, spec, n_robots, base_graph):
+        from .graph import make_graph
+
+        if spec is None or isinstance(spec, cls):
+            return spec
+        _check_keys("comm", spec, cls.KEYS)
+        d = np.asarray(spec.get("delay", 0))
+        if d.ndim == 0:
+            d = np.full((n_robots, n_robots), _steps("comm.delay", d.item()))
+        elif d.shape != (n_robots, n_robots) or np.any(d < 0) or np.any(d != np.round(d)):
+            raise ValueError(f"comm.delay must be an integer >= 0 or an ({n_robots}, {n_robots}) array of them, got {spec['delay']!r}")
+        d = d.astype(np.int64)
+        d.setflags(write=False)
+        p = float(spec.get("dropout", 0.0))
+        if not (0.0 <= p < 1.0):
+            raise ValueError(f"comm.dropout must be a probability in [0, 1), got {spec.get('dropout')!r}")
+        tops = spec.get("topologies") or ()
+        graphs = []
+        for k, g in enumerate(tops):
+            from .graph import Graph
+
+            try:
+                gr = make_graph(g, n_robots)
+                if isinstance(g, str):  # a named topology takes the base graph's pinning
+                    gr = Graph(gr.adjacency, base_graph.pinning, name=gr.name)
+            except ValueError as exc:  # the documented failure mode: a graph without a spanning tree
+                raise ValueError(f"comm.topologies[{k}]: {exc}") from None
+            if not np.array_equal(gr.pinning, base_graph.pinning):
+                raise ValueError(f"comm.topologies[{k}]: the pinning (who hears the leader) must equal the graph's "
+                                 f"{base_graph.pinning.tolist()}; switching changes robot-to-robot links only")
+            graphs.append(gr)
+        T = float(spec.get("switch_period", 0.0))
+        if graphs and not (np.isfinite(T) and T > 0):
+            raise ValueError(f"comm.switch_period must be > 0 s with topologies, got {spec.get('switch_period')!r}")
+        m = cls(delay=d, dropout=p, topologies=tuple(graphs), switch_period=T)
+        return m if m.active else None
+
+    @property
+    def active(self) -> bool:
+        return bool(np.any(self.delay > 0)) or self.dropout > 0 or bool(self.topologies)
+
+    @property
+    def max_delay(self) -> int:
+        return int(self.delay.max(initial=0))
+
+    def to_spec(self):
+        return {"delay": self.delay.tolist(), "dropout": self.dropout,
+                "topologies": [g.to_dict() for g in self.topologies], "switch_period": self.switch_period}
+
+
+@dataclass(frozen=True)
+class ActuatorModel:
+    rate_limit: tuple[float, float] | None = None  # N m / s on (tau_v, tau_omega)
+    lag: float = 0.0  # s, time constant of tau' = (tau_cmd - tau) / lag
+
+    KEYS = ("rate_limit", "lag")
+
+    @classmethod
+    def from_spec(cls, spec, action_mode):
+        if spec is None or isinstance(spec, cls):
+            return spec
+        _check_keys("actuation", spec, cls.KEYS)
+        rl = spec.get("rate_limit")
+        if rl is not None:
+            rl = _nonneg_pair("actuation.rate_limit", rl)
+            if min(rl) <= 0:
+                raise ValueError(f"actuation.rate_limit must be > 0 N m/s, got {spec['rate_limit']!r}")
+        lag = float(spec.get("lag", 0.0))
+        if not (np.isfinite(lag) and lag >= 0):
+            raise ValueError(f"actuation.lag must be a finite time constant >= 0 s, got {spec.get('lag')!r}")
+        m = cls(rate_limit=rl, lag=lag)
+        if m.active and action_mode != "torque":
+            raise ValueError("actuation: rate limits and lag act on torques; use action_mode='torque'")
+        return m if m.active else None
+
+    @property
+    def active(self) -> bool:
+        return self.rate_limit is not None or self.lag > 0
+
+    def to_spec(self):
+        return {"rate_limit": None if self.rate_limit is None else list(self.rate_limit), "lag": self.lag}
+
+
+@dataclass(frozen=True)
+class RobotRandomization:
+    ranges: tuple  # ((name, lo, hi), ...) multiplicative factors, drawn uniformly per robot at reset
+
+    NAMES = ("m", "I", "r", "R")
+
+    @classmethod
+    def from_spec(cls, spec):
+        if spec is None or isinstance(spec, cls):
+            return spec
+        _check_keys("randomize_robot", spec, cls.NAMES)
+        out = []
+        for k in cls.NAMES:
+            if k in spec:
+                lo, hi = (float(x) for x in np.asarray(spec[k], dtype=float).reshape(2))
+                if not (0 < lo <= hi < np.inf):
+                    raise ValueError(f"randomize_robot.{k} must be factors [lo, hi] with 0 < lo <= hi, got {spec[k]!r}")
+                out.append((k, lo, hi))
+        return cls(tuple(out)) if out else None
+
+    def sample(self, rng, base: dict, n_formations: int) -> dict:
+        """Per-formation parameter arrays ``(n, N)`` (keys of RobotParams.arrays) with the factors applied."""
+        N = base["m"].shape[-1]
+        p = {k: np.broadcast_to(v, (n_formations, N)).copy() for k, v in base.items()}
+        for k, lo, hi in self.ranges:
+            p[k] = p[k] * rng.uniform(lo, hi, size=(n_formations, N))
+        p["a1"] = p["r"] / (2.0 * p["m"])  # (5)
+        p["a2"] = p["r"] / (2.0 * p["I"] * p["R"])  # (6)
+        return p
+
+    def to_spec(self):
+        return {k: [lo, hi] for k, lo, hi in self.ranges}
