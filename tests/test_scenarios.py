@@ -231,3 +231,17 @@ def test_large_teams_with_generated_shapes_and_random_spanning_trees():
     env = fftenv.parallel_env(scenario="team_64", max_cycles=3)
     env.reset(seed=0)
     assert len(env.agents) == 64
+
+
+# ---------------------------------------------------------------- robustness sweep
+def test_sweep_script_smoke(tmp_path):
+    import json
+
+    from baselines import sweep
+
+    sweep.main(["--out", str(tmp_path), "--axes", "dropout", "--levels", "0,0.5", "--seeds", "1", "--horizon", "0.2"])
+    res = json.loads((tmp_path / "sweep.json").read_text())
+    rows = res["axes"]["dropout"]["policies"]["baseline_fftESO"]
+    assert [r["level"] for r in rows] == [0.0, 0.5] and all(np.isfinite(r["mean_formation_error"]) for r in rows)
+    assert (tmp_path / "sweep.png").stat().st_size > 0
+    assert sweep.axis_kwargs("noise", 0.02) == {"sensing": {"noise": [0.02, 0.01]}}
