@@ -82,7 +82,7 @@ def run_sweep(axes=("noise", "delay", "dropout"), levels=None, policies=None, sc
                 T = np.mean([r["t_end"] for r in res["per_seed"]])
                 rows[name].append({"level": level, "t_end": float(T),
                                    "mean_formation_error": s["formation_iae"]["mean"] / max(T, 1e-12),
-                                   "mean_formation_error_ci95": s["formation_iae"]["ci95"] / max(T, 1e-12),
+                                   "mean_formation_error_ci95": (s["formation_iae"]["ci95"] or 0.0) / max(T, 1e-12),
                                    "final_formation_error": s["final_formation_error"]["mean"],
                                    "failure_rate": s["failure"]["mean"], "summary": s})
                 if progress:
@@ -106,7 +106,7 @@ def plot_sweep(result: dict, path: str) -> str:
         for name, rows in a["policies"].items():
             x = [r["level"] for r in rows]
             y = [r["mean_formation_error"] for r in rows]
-            e = [0.0 if not np.isfinite(r["mean_formation_error_ci95"]) else r["mean_formation_error_ci95"] for r in rows]
+            e = [r["mean_formation_error_ci95"] if np.isfinite(r["mean_formation_error_ci95"]) else 0.0 for r in rows]
             ax.errorbar(x, y, yerr=e, marker="o", capsize=3, label=name)
         ax.set_xlabel(a["label"])
         ax.set_ylabel("time-averaged mean ||e_i^p|| [m]")
