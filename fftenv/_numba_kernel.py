@@ -21,13 +21,19 @@ import numpy as np
 from numba import njit, prange
 
 _FM = {"contract"}  # fused multiply-add only: no reassociation, NaN/inf semantics kept
+_TINY = 0.00390625  # 2^-8
 _SMALL = 0.0625  # |d| below this: cos/sin(d) from Taylor polynomials (remainders below 1e-20)
 
 
 @njit(cache=True, inline="always", fastmath=_FM)
 def _rot(c, s, d):
     """``(cos(a + d), sin(a + d))`` from ``c = cos a, s = sin a`` (angle addition)."""
-    if abs(d) < _SMALL:
+    ad = abs(d)
+    if ad < _TINY:  # the usual case (|omega| h / 2 < 4e-3): shorter polynomials, remainders < 1e-20
+        d2 = d * d
+        sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0)))
+        cd = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0)))
+    elif ad < _SMALL:
         d2 = d * d
         sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0) * (1.0 - d2 * (1.0 / 72.0)))))
         cd = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0) * (1.0 - d2 * (1.0 / 90.0)))))
@@ -224,3 +230,64 @@ def control_step_parallel(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar
         SC = np.empty((2, 2, dA.shape[3]))
         for b in range(c * B // n_chunks, (c + 1) * B // n_chunks):
             _formation(b, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out, P, SC)
+
+
+@njit(cache=True, fastmath=_FM)
+def outputs(s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s, tau_ref, full, e_out, obs_out, terms_out):
+    """(22) ``e_p``, the observation (layout of :mod:`fftenv.observations`, ideal sensing) and the
+    reward terms of every robot, in one pass (see ``FormationSim.outputs``)."""
+    B, N = s.shape[0], s.shape[1]
+    K = nbr.shape[1]
+    D = template.shape[1]
+    for b in range(B):
+        prx, pry, tx, ty, om = p_r[b, 0], p_r[b, 1], T[b, 0], T[b, 1], om_s[b]
+        tn = max(math.hypot(tx, ty), 1e-12)
+        for i in range(N):
+            x, y, th, v = s[b, i, 0], s[b, i, 1], s[b, i, 2], s[b, i, 3]
+            qx, qy = x - p_d[i, 0], y - p_d[i, 1]
+            ax, ay = 0.0, 0.0
+            for k in range(K):
+                w = W[i, k]
+                if w != 0.0:
+                    j = nbr[i, k]
+                    ax += w * (s[b, j, 0] - p_d[j, 0])
+                    ay += w * (s[b, j, 1] - p_d[j, 1])
+            ex = deg[i] * qx - ax - pin[i] * prx  # (22)
+            ey = deg[i] * qy - ay - pin[i] * pry
+            e_out[b, i, 0], e_out[b, i, 1] = ex, ey
+            c, sn = math.cos(th), math.sin(th)
+            o = obs_out[b, i]
+            for d in range(D):
+                o[d] = template[i, d]
+            o[0], o[1] = x, y
+            o[2] = (th + math.pi) % (2.0 * math.pi) - math.pi
+            o[3], o[4], o[5], o[6] = c, sn, ex, ey
+            hr = template[i, 7]
+            if hr != 0.0:
+                o[8] = hr * (prx + p_d[i, 0] - x)
+                o[9] = hr * (pry + p_d[i, 1] - y)
+                o[10] = hr * (v_s * tx)
+                o[11] = hr * (v_s * ty)
+                o[12] = hr * om
+            for k in range(K):
+                base = 15 + 7 * k
+                m = template[i, base]
+                if m != 0.0:
+                    j = nbr[i, k]
+                    o[base + 1] = (s[b, j, 0] - x) * m
+                    o[base + 2] = (s[b, j, 1] - y) * m
+                    dth = s[b, j, 2] - th
+                    o[base + 3] = math.cos(dth) * m
+                    o[base + 4] = math.sin(dth) * m
+            if full:
+                o[D - 2], o[D - 1] = v, s[b, i, 4]
+            sx, sy = qx - prx, qy - pry  # slot error
+            tr = terms_out[b, i]
+            tr[0] = math.hypot(ex, ey)
+            tr[1] = math.hypot(sx, sy)
+            tr[2] = abs(om)
+            along = v * (c * tx + sn * ty) / tn
+            tr[3] = abs(along - tn * (v_s - om))
+            a0, a1 = tau[b, i, 0] / tau_ref[0], tau[b, i, 1] / tau_ref[1]
+            tr[4] = a0 * a0 + a1 * a1
+            tr[5] = 1.0 if term[b] else 0.0

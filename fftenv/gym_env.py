@@ -136,9 +136,8 @@ class PathFormationVectorEnv(VectorEnv):
             raise ValueError(f"actions of formations {bad} are not finite")
         sim = self.sim
         sim.step(a.reshape(self.num_envs, self.n, 2))
-        e_p = sim.formation_error()
-        obs = sim.observe(e_p).reshape(self.num_envs, -1).astype(np.float32)
-        terms = sim.reward_terms(e_p)
+        _, obs, terms = sim.outputs()  # formation_error, observe, reward_terms in one call
+        obs = obs.reshape(self.num_envs, -1).astype(np.float32)
         rew = sim.rewards(terms).mean(axis=1)
         term = sim.terminated.copy()
         trunc = ~term & (sim.steps >= self.config.max_cycles)

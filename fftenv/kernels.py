@@ -188,6 +188,15 @@ def step_numba(k, s, lead, t0, u, dist, rot, parallel=False):
     return s_out, lead_out, tau
 
 
+def outputs_numba(s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s, tau_ref, full, e, obs, terms):
+    """The compiled ``FormationSim.outputs`` (writes into ``e, obs, terms``)."""
+    c = np.ascontiguousarray
+    _load_numba().outputs(c(s, dtype=float), c(p_r, dtype=float), c(T, dtype=float), c(om_s, dtype=float),
+                          c(tau, dtype=float), c(term, dtype=np.bool_), c(nbr, dtype=np.int64), c(W, dtype=float),
+                          c(deg, dtype=float), c(pin, dtype=float), c(p_d, dtype=float), c(template, dtype=float),
+                          float(v_s), c(tau_ref, dtype=float), bool(full), e, obs, terms)
+
+
 class KernelConsts:
     """Per-config constants of the integrator, computed once."""
 

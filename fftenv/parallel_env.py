@@ -225,9 +225,8 @@ class PathFormationEnv(ParallelEnv):
 
     def _outputs(self):
         sim = self.sim
-        e_p = sim.formation_error()
-        obs_arr = sim.observe(e_p)[0].astype(np.float32)
-        terms = sim.reward_terms(e_p)
+        e_p, obs_arr, terms = sim.outputs()  # formation_error, observe, reward_terms in one call
+        obs_arr = obs_arr[0].astype(np.float32)
         rew = sim.rewards(terms)[0]
         d = sim.disturbance(sim.t)
         s, sig, d = sim.s[0], sim.lumped_disturbance(d)[0], d[0]

@@ -48,8 +48,9 @@ class FormationSim:
     ``"numpy"`` or ``"numba"`` (an error if it cannot be used).
     """
 
-    #: formations per call above which the numba backend runs its parallel (threaded) kernel
-    PARALLEL_MIN_BATCH = 256
+    #: formations per call from which the numba backend runs its threaded kernel (same numbers);
+    #: off by default: on the shared 2-core machine of benchmarks/README.md it was slower
+    PARALLEL_MIN_BATCH = 10 ** 12
 
     def __init__(self, cfg, batch_size: int = 1, backend: str = "auto"):
         if int(batch_size) != batch_size or batch_size < 1:
@@ -327,6 +328,22 @@ class FormationSim:
                  - self.pin[:, None] * p_r[:, None, :])
         return self.obs_builder(meas, self.s[..., 3:], e_obs, p_r, tan, self.lead[:, 1], nbr_pose=nbr,
                                 nbr_mask=(W > 0) if self._comm is not None else None)
+
+    def outputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(e_p (B, N, 2), observation (B, N, D), reward terms (B, N, 6))`` of the current state:
+        what ``formation_error()``, ``observe(e_p)`` and ``reward_terms(e_p)`` return, in one call
+        (one compiled pass with the numba backend and ideal sensing/links)."""
+        if self.backend != "numba" or self._imperfect:
+            e = self.formation_error()
+            return e, self.observe(e), self.reward_terms(e)
+        p_r, tan = self._path_state()
+        ob = self.obs_builder
+        B, N = self.B, self.N
+        e, obs, terms = np.empty((B, N, 2)), np.empty((B, N, ob.dim)), np.empty((B, N, len(TERM_NAMES)))
+        kernels.outputs_numba(self.s, p_r, tan, self.lead[:, 1], self.tau, self.terminated, self._nbr, self._nbr_w,
+                              self._deg, self.pin, self.p_d, ob._template, self.cfg.leader.v_s, self.tau_ref, ob.full,
+                              e, obs, terms)
+        return e, obs, terms
 
     def reward_terms(self, e_p=None) -> np.ndarray:
         """Cost terms ``(B, N, len(TERM_NAMES))`` in the order of :data:`fftenv.rewards.TERM_NAMES`."""

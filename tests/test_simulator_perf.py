@@ -156,3 +156,20 @@ def test_backend_argument_validated():
     with pytest.raises(ValueError, match="backend"):
         FormationSim(cfg, 1, backend="fortran")
     assert FormationSim(cfg, 1, backend="numpy").backend == "numpy"
+
+
+@pytest.mark.parametrize("kw", [{}, dict(obs_mode="full"), dict(n_robots=20, graph="random_tree"),
+                                dict(graph="complete"), dict(tau_max=None), dict(sensing={"noise": 0.01})])
+def test_outputs_equal_the_separate_methods(kw):
+    """``outputs()`` (one compiled pass) equals formation_error / observe / reward_terms."""
+    cfg = make_config("paper", **kw)
+    sim = FormationSim(cfg, 5)
+    sim.reset(np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        sim.step(rng.uniform(-1, 1, (5, cfg.n_robots, 2)) * (30.0 if cfg.tau_max is None else 1.0))
+    e1, o1, t1 = sim.outputs()
+    e2 = sim.formation_error()
+    np.testing.assert_allclose(e1, e2, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(o1, sim.observe(e2), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(t1, sim.reward_terms(e2), rtol=0, atol=1e-12)
