@@ -245,3 +245,18 @@ def test_sweep_script_smoke(tmp_path):
     assert [r["level"] for r in rows] == [0.0, 0.5] and all(np.isfinite(r["mean_formation_error"]) for r in rows)
     assert (tmp_path / "sweep.png").stat().st_size > 0
     assert sweep.axis_kwargs("noise", 0.02) == {"sensing": {"noise": [0.02, 0.01]}}
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_baseline_and_rl_pipeline_run_on_every_scenario(name):
+    from baselines import PaperController, evaluate_policy
+    from baselines.vec_env import SharedFormationVecEnv
+
+    res = evaluate_policy(dict(scenario=name, max_cycles=5), lambda env: PaperController("fftESO", gains="rl", env=env),
+                          seeds=[0])
+    assert np.isfinite(res["summary"]["formation_iae"]["mean"])
+    venv = SharedFormationVecEnv(scenario=name, n_formations=2, seed=0)
+    obs = venv.reset()
+    for _ in range(3):
+        obs, rew, done, info = venv.step(np.zeros((venv.num_envs, 2), np.float32))
+    assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew))
