@@ -27,6 +27,7 @@ controller unwraps it against its previous value.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
@@ -41,7 +42,32 @@ from .laws import (ControlGains, guidance, heading_and_speed, neighbour_velocity
                    tau_omega_law, tau_v_law)
 from .observers import ExtendedStateObserver, ObserverGains, canonical_observer
 
-__all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "Mailbox", "PaperController"]
+__all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "Mailbox", "PaperController", "BACKENDS", "numba_available"]
+
+#: values of ``PaperController(backend=...)``
+BACKENDS = ("auto", "numpy", "numba")
+_NUMBA = None  # baselines._numba_controller once imported, False if numba is missing or disabled
+
+
+def _load_numba():
+    global _NUMBA
+    if _NUMBA is None:
+        if os.environ.get("FFTENV_DISABLE_NUMBA", "") not in ("", "0"):
+            _NUMBA = False
+        else:
+            try:
+                from . import _numba_controller
+            except ImportError:
+                _NUMBA = False
+            else:
+                _NUMBA = _numba_controller
+    return _NUMBA
+
+
+def numba_available() -> bool:
+    """Whether the controller's compiled step can be used (numba importable, not disabled by
+    ``FFTENV_DISABLE_NUMBA=1``)."""
+    return _load_numba() is not False
 
 
 @dataclass(frozen=True)
@@ -202,6 +228,18 @@ class PaperController:
         ``mailbox(adjacency) -> Mailbox``, to model imperfect links. Default: ideal links, or,
         when the env has a ``comm`` model (delay, dropout, switching) and ``env`` is given,
         :class:`fftenv.observations.LinkMailbox`, which replays the env's link realization.
+    backend : {"auto", "numpy", "numba"}
+        Where the control step runs. ``"numpy"``: the batch-first NumPy functions of
+        :mod:`baselines.observers`, :mod:`baselines.differentiator` and :mod:`baselines.laws` (the
+        reference). ``"numba"``: one compiled call per step (:mod:`baselines._numba_controller`,
+        extra ``fftenv[fast]``) with the same numbers (agreement to 1e-12 is tested; observed: equal
+        to the last bit); an error if numba cannot be used. ``"auto"`` (default): numba when it is
+        importable and ``FFTENV_DISABLE_NUMBA`` is not set, else NumPy. Both paths keep their
+        state in the same objects (``eso``, ``td``), so either may continue the other's run. Any
+        mailbox works with both: the ideal :class:`Mailbox` is routed inside the compiled step;
+        any other (e.g. ``LinkMailbox`` with delays and dropouts) has its ``deliver`` called once
+        per step in Python and the inbox passed to the compiled step. Only
+        ``ExtendedStateObserver.inj`` is built lazily on the compiled path.
 
     Examples
     --------
@@ -215,7 +253,14 @@ class PaperController:
 
     def __init__(self, observer: str = "fftESO", gains="paper", *, env=None, config=None, graph=None,
                  robot: RobotParams | None = None, control_dt: float | None = None,
-                 observer_init: str = "measurement", mailbox=None):
+                 observer_init: str = "measurement", mailbox=None, backend: str = "auto"):
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if backend == "numba" and not numba_available():
+            why = "it is disabled by FFTENV_DISABLE_NUMBA" if os.environ.get("FFTENV_DISABLE_NUMBA", "") not in ("", "0") \
+                else "numba is not installed (pip install fftenv[fast])"
+            raise ValueError(f"backend='numba' cannot be used: {why}")
+        self.backend = "numba" if backend != "numpy" and numba_available() else "numpy"
         cfg = _config_of(env, config)
         if cfg.action_mode != "torque":
             raise ValueError(f"PaperController drives the env's 'torque' action mode, got action_mode={cfg.action_mode!r}")
@@ -247,6 +292,7 @@ class PaperController:
         p = (robot if robot is not None else RobotParams()).arrays(self.N)
         self.a1, self.a2 = p["a1"], p["a2"]  # (N,) nominal model knowledge of (5)-(6)
         self.observer_init = observer_init
+        self._nb = None  # the compiled path's constants (see _numba_consts)
         self.reset()
 
     # ---------------------------------------------------------------- state
@@ -267,7 +313,10 @@ class PaperController:
         self._pending = None
         self._theta_prev = None  # unwrapped measured heading at the last call
         self._theta_id_prev = None
-        self._last: dict[str, np.ndarray] = {}
+        self._last: dict[str, np.ndarray] | None = {}
+        self._rec = None  # the compiled path's record of the last call: (ESO state at t_k, rec array)
+        self._thp = None  # the compiled path's (_theta_prev, _theta_id_prev) stacked (2, B, N), and the two views
+        self._no_fresh = None
 
     # ---------------------------------------------------------------- the control step
     def _field(self, obs, name):
@@ -283,6 +332,12 @@ class PaperController:
         obs = np.asarray(obs, dtype=float)
         if obs.ndim != 3 or obs.shape[1] != self.N:
             raise ValueError(f"act_batch: observations must be (B, {self.N}, D), got {obs.shape}")
+        if self.backend == "numba":
+            return self._act_numba(obs)
+        return self._act_numpy(obs)
+
+    def _act_numpy(self, obs: np.ndarray) -> np.ndarray:
+        """The reference control step (batch-first NumPy)."""
         B = obs.shape[0]
         x, y, th_w = self._field(obs, "x"), self._field(obs, "y"), self._field(obs, "theta")
         e_p, leader_ff = self._field(obs, "e_p"), self._field(obs, "leader_ff")
@@ -349,7 +404,124 @@ class PaperController:
             self.td.initialize(u, None if fresh.all() else fresh)
         self.td.advance(u, self.dt)
         self._theta_id_prev = theta_id
+        self._rec = None
         return action
+
+    # ---------------------------------------------------------------- the compiled control step
+    def _numba_consts(self):
+        """``(fpar, rob, ipar)`` of :mod:`baselines._numba_controller`, rebuilt when an input changed."""
+        nb = self._nb
+        if nb is not None:
+            s = nb[0]
+            if (s[0] is self.gains and s[1] is self.dt and s[2] is self.tau_max and s[3] is self.a1 and s[4] is self.a2
+                    and s[5] is self.a_i0 and s[6] is self.s and s[7] is self.observer_name and s[8] is self.L):
+                return nb[1]
+        src = (self.gains, self.dt, self.tau_max, self.a1, self.a2, self.a_i0, self.s, self.observer_name, self.L)
+        mod = _load_numba()
+        g, og, cg, td = self.gains, self.gains.observer, self.gains.control, self.gains.td
+        lim = self.tau_max is not None
+        tm = self.tau_max if lim else np.ones(2)
+        fpar = np.zeros(mod.N_FPAR)
+        for i, v in ((mod.F_ALPHA, og.alpha), (mod.F_E2, 2.0 * og.alpha - 1.0), (mod.F_E3, 3.0 * og.alpha - 2.0),
+                     (mod.F_B1, og.b1), (mod.F_B2, og.b2), (mod.F_B3, og.b3),
+                     (mod.F_G1, og.gamma1), (mod.F_G2, og.gamma2), (mod.F_G3, og.gamma3),
+                     (mod.F_KP, cg.k_p), (mod.F_BP, cg.beta_p), (mod.F_KV, cg.k_v), (mod.F_BV, cg.beta_v),
+                     (mod.F_KT, cg.k_theta), (mod.F_BT, cg.beta_theta), (mod.F_KW, cg.k_omega), (mod.F_BW, cg.beta_omega),
+                     (mod.F_VEPS, g.v_eps), (mod.F_NRR, -td.R * td.R), (mod.F_R, td.R), (mod.F_TK1, td.k1),
+                     (mod.F_TK2, td.k2), (mod.F_TA1, td.a1), (mod.F_TA2, td.a2), (mod.F_DT, self.dt),
+                     (mod.F_TMV, tm[0]), (mod.F_TMW, tm[1])):
+            fpar[i] = v
+        N = self.N
+        rob = np.empty((N, 4))
+        for c, v in enumerate((self.a_i0, self.s, self.a1, self.a2)):
+            rob[:, c] = np.broadcast_to(np.asarray(v, dtype=float), (N,))
+        L = self.L
+        ipar = np.zeros(mod.N_IPAR, dtype=np.int64)
+        ipar[[mod.I_X, mod.I_Y, mod.I_TH, mod.I_EP, mod.I_FF]] = [L[k].start for k in ("x", "y", "theta", "e_p", "leader_ff")]
+        ipar[mod.I_OBS] = {"fftESO": mod.FFTESO, "ftESO": mod.FTESO, "lESO": mod.LESO}[self.observer_name]
+        ipar[mod.I_LIM] = lim
+        consts = (fpar, rob, ipar, ipar.copy(), np.zeros((1, 1, 1)), np.zeros((1, 1), dtype=np.int64))
+        consts[3][mod.I_ROUTE] = 1  # ipar for the ideal Mailbox, routed inside the kernel
+        self._nb = (src, consts)
+        return consts
+
+    def _act_numba(self, obs: np.ndarray) -> np.ndarray:
+        """The compiled control step: the same numbers as :meth:`_act_numpy`, one kernel call.
+        (Re-)initialisation of the observers uses the NumPy code; the state stays in ``eso``,
+        ``td``, ``_theta_prev`` and ``_theta_id_prev``, as on the NumPy path."""
+        mod = _load_numba()
+        fpar, rob, ipar, ipar_route, dummy3, dummy_slots = self._numba_consts()
+        obs = np.ascontiguousarray(obs)
+        B, N = obs.shape[0], self.N
+        L = self.L
+        fresh = None
+        if self._B is None or B != self._B:
+            self.reset()
+            self._B = B
+            th_w = np.array(obs[..., L["theta"].start])
+            self.eso.initialize(obs[..., L["x"].start], obs[..., L["y"].start], th_w)
+            self.td.z1, self.td.z2 = np.zeros((3, B, N)), np.zeros((3, B, N))
+            self._theta_prev, self._theta_id_prev = th_w, th_w.copy()  # not read: every formation is fresh
+            fresh = np.ones(B, dtype=np.uint8)
+        elif self._pending is not None and self._pending.any():
+            idx = self._pending
+            self.eso.initialize(obs[..., L["x"].start], obs[..., L["y"].start], np.array(obs[..., L["theta"].start]),
+                                index=idx)
+            fresh = idx.astype(np.uint8)
+        self._pending = None
+        if fresh is None:
+            fresh = self._no_fresh
+            if fresh is None or fresh.shape[0] != B:
+                fresh = self._no_fresh = np.zeros(B, dtype=np.uint8)
+        eso, td, mb = self.eso, self.td, self.mailbox
+        c = np.ascontiguousarray
+        z = c(eso.z, dtype=float)
+        thp = self._thp  # (stn, stn[0], stn[1]) of the last call
+        if thp is not None and self._theta_prev is thp[1] and self._theta_id_prev is thp[2]:
+            thp = thp[0]
+        else:  # initialised above, or set from outside
+            thp = np.stack((np.broadcast_to(self._theta_prev, (B, N)), np.broadcast_to(self._theta_id_prev, (B, N)))).astype(float)
+        if type(mb) is Mailbox:  # ideal links: routed in the kernel
+            slots, mask, wts, in_v, in_th, ip = mb.slots, mb.mask, mb.weights[None], dummy3, dummy3, ipar_route
+        else:  # any other mailbox (delays, dropouts, ...): its deliver, once per step, as on the NumPy path
+            inbox = mb.deliver({"v_hat": z[1, 1], "theta_hat": z[0, 0]})
+            in_v, in_th = c(inbox["v_hat"], dtype=float), c(inbox["theta_hat"], dtype=float)
+            wts = c(np.broadcast_to(np.asarray(mb.weights, dtype=float), in_v.shape), dtype=float)
+            slots, mask, ip = dummy_slots, dummy3[0], ipar
+        zn = np.empty((3, 2, B, N))
+        tdn = np.empty((2, 3, B, N))
+        stn = np.empty((2, B, N))
+        rec = np.empty((B, N, mod.N_REC))
+        act = np.empty((B, N, 2))
+        mod.controller_step(obs, z, c(td.z1, dtype=float), c(td.z2, dtype=float), thp, fresh, slots, mask, wts,
+                            in_v, in_th, rob, fpar, ip, zn, tdn, stn, rec, act)
+        eso.z, eso._rates = zn, None
+        eso.inj = lambda: {k: rec[..., mod.R_INJ + n] for n, k in enumerate(
+            ("e_theta", "g1_theta", "g2_theta", "g3_theta", "e_q", "g1_q", "g2_q", "g3_q"))}
+        td.z1, td.z2 = tdn[0], tdn[1]
+        self._theta_prev, self._theta_id_prev = stn[0], stn[1]
+        self._thp = (stn, self._theta_prev, self._theta_id_prev)
+        self._last, self._rec = None, (z, rec)
+        return act
+
+    def _record(self) -> dict:
+        """The last call's record (``commands()``), built on demand on the compiled path."""
+        if self._last is None:
+            mod = _load_numba()
+            z, rec = self._rec
+            self._last = {**self._z_estimates(z),
+                          **{k: rec[..., i:i + w] if w == 2 else rec[..., i] for k, i, w in (
+                              ("vartheta_id", mod.R_VT, 2), ("nbr_sum", mod.R_NBR, 2), ("v_id", mod.R_VID, 1),
+                              ("theta_id", mod.R_THID, 1), ("omega_id", mod.R_OMID, 1), ("v_id_dot", mod.R_DV, 1),
+                              ("theta_id_dot", mod.R_DTH, 1), ("omega_id_dot", mod.R_DOM, 1), ("e_v", mod.R_EV, 1),
+                              ("e_theta", mod.R_ETH, 1), ("e_omega", mod.R_EOM, 1), ("tau_raw", mod.R_TAU_RAW, 2),
+                              ("tau", mod.R_TAU, 2))}}
+        return self._last
+
+    @staticmethod
+    def _z_estimates(z) -> dict:
+        return {"theta_hat": z[0, 0], "omega_hat": z[1, 0], "sigma_omega_hat": z[2, 0],
+                "q_hat": z[0, 1], "v_hat": z[1, 1], "sigma_v_hat": z[2, 1]}
 
     def act(self, observations: dict, infos: dict | None = None) -> dict:
         """``{agent: obs (D,)} -> {agent: action (2,)}`` for a single env. ``infos`` is not used:
@@ -371,15 +543,18 @@ class PaperController:
             return {k: getattr(self.eso, k).copy() for k in keys} if self.eso.initialized else {}
         if which != "last":
             raise ValueError(f"estimates: which must be 'last' or 'current', got {which!r}")
+        if self._last is None:  # compiled path: the ESO state at t_k
+            return self._z_estimates(self._rec[0])
         return {k: self._last[k] for k in keys} if self._last else {}
 
     def commands(self) -> dict[str, np.ndarray]:
         """The virtual commands and tracking errors of the last call: ``vartheta_id (B, N, 2)``,
         ``nbr_sum (B, N, 2)`` (the neighbour term of (24)), ``v_id, theta_id, omega_id``, their
         derivative estimates, ``e_v, e_theta, e_omega``, ``tau_raw`` and ``tau`` ``(B, N, 2)``."""
-        return dict(self._last)
+        return dict(self._record())
 
     def __repr__(self):
         return (f"PaperController(observer={self.observer_name!r}, gains={self.gains.name!r}, N={self.N}, "
-                f"control_dt={self.dt}, tau_max={None if self.tau_max is None else self.tau_max.tolist()})")
+                f"control_dt={self.dt}, tau_max={None if self.tau_max is None else self.tau_max.tolist()}, "
+                f"backend={self.backend!r})")
 

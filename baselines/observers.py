@@ -199,6 +199,17 @@ class ExtendedStateObserver:
     def initialized(self) -> bool:
         return self.z is not None
 
+    @property
+    def inj(self) -> dict[str, np.ndarray]:
+        """The errors and injections of the last :meth:`innovate` (see there)."""
+        if callable(self._inj):  # built on demand (PaperController's compiled path)
+            self._inj = self._inj()
+        return self._inj
+
+    @inj.setter
+    def inj(self, value):
+        self._inj = value
+
     def initialize(self, x, y, theta, index=None):
         """Set the state from the first measurement (all formations, or the boolean ``index (B,)``)."""
         theta = np.asarray(theta, dtype=float)

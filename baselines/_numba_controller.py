@@ -1,0 +1,297 @@
+"""The compiled control step of :class:`baselines.controller.PaperController` (numba); import
+fails without numba, and the controller falls back to its NumPy path, which is the reference.
+
+One call does what :meth:`PaperController._act_numpy` does after the (re-)initialisation of
+the observers: unwrap the measured heading, the injections of the observer (7), (15), the
+tracking differentiators' derivative estimates, the neighbour sum of (24) from the messages,
+guidance (24)-(26) (unwrapped ``theta_id``, held below ``v_eps``), the laws (30), (33), (35),
+the torque clip, and the forward-Euler advance of both ESO channels and the three
+differentiators. Loops run over formations and robots; every scalar operation is the NumPy
+path's, in its order, without ``fastmath`` (no fused multiply-adds, no reassociation), and the
+neighbour sums use NumPy's summation order (sequential below 8 terms, pairwise with 8
+accumulators above), so both paths give the same numbers (equal to the last bit in practice;
+``tests/test_controller_backends.py`` asserts 1e-12).
+
+Messages. With an ideal :class:`~baselines.controller.Mailbox` (``route = 1``) the kernel
+routes ``(v-hat_j, theta-hat_j)`` itself over the mailbox's ``slots``, ``mask`` and
+``weights``. For any other mailbox (``route = 0``, e.g. :class:`fftenv.observations.LinkMailbox`
+with delays and dropouts) the controller calls its ``deliver`` in Python and passes the inbox.
+
+Packed arguments (few arguments keep numba's call overhead low):
+``fpar``: the gains (see ``F_*`` below); ``rob (N, 4)``: ``a_i0, s_i, a1, a2``;
+``ipar``: observation offsets of ``x, y, theta, e_p, leader_ff``, the observer code, ``route``
+and whether the torques are clipped (see ``I_*``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# observer codes
+FFTESO, FTESO, LESO = 0, 1, 2
+
+# fpar layout
+(F_ALPHA, F_E2, F_E3, F_B1, F_B2, F_B3, F_G1, F_G2, F_G3, F_KP, F_BP, F_KV, F_BV, F_KT, F_BT, F_KW, F_BW,
+ F_VEPS, F_NRR, F_R, F_TK1, F_TK2, F_TA1, F_TA2, F_DT, F_TMV, F_TMW) = range(27)
+N_FPAR = 27
+# ipar layout
+I_X, I_Y, I_TH, I_EP, I_FF, I_OBS, I_ROUTE, I_LIM = range(8)
+N_IPAR = 8
+
+# rec (B, N, N_REC) layout: the controller's record of one call
+R_VT, R_NBR, R_VID, R_THID, R_OMID, R_DV, R_DTH, R_DOM, R_EV, R_ETH, R_EOM, R_TAU_RAW, R_TAU = (
+    0, 2, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 15)
+R_INJ = 17  # e_theta, g1_theta, g2_theta, g3_theta, e_q, g1_q, g2_q, g3_q (the observer's own)
+N_REC = 25
+
+_TWO_PI = 2.0 * np.pi
+_PI = np.pi
+
+
+@njit(cache=True, inline="always")
+def _sig(x, a):
+    """``sign(x) |x|^a`` as NumPy computes it (``x ** 0.5`` is ``sqrt`` there)."""
+    r = math.sqrt(abs(x)) if a == 0.5 else abs(x) ** a
+    if x > 0.0:
+        return r
+    if x < 0.0:
+        return -r
+    return x * r  # +-0 or NaN, like np.sign(x) * r
+
+
+@njit(cache=True, inline="always")
+def _wrap(d):
+    return (d + _PI) % _TWO_PI - _PI
+
+
+@njit(cache=True, inline="always")
+def _inject(code, e, alpha, e2, e3):
+    """``(g1, g2, g3)`` of :func:`baselines.observers.injections`."""
+    if code == FFTESO:
+        s_a = _sig(e, alpha)
+        g1 = s_a + e
+        g2 = _sig(e, e2) + 2.0 * s_a + e
+        return g1, g2, g2
+    if code == FTESO:
+        return _sig(e, alpha), _sig(e, e2), _sig(e, e3)
+    return e, e, e
+
+
+@njit(cache=True, inline="always")
+def _pw_block(a, lo, n):
+    """NumPy's pairwise sum of ``a[lo:lo + n]`` for ``8 <= n <= 128``: 8 accumulators."""
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    stop = n - (n % 8)
+    while i < stop:
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit(cache=True)
+def _pairwise(a, n):
+    """NumPy's pairwise sum of ``a[:n]`` (``n >= 8``): blocks of up to 128, halves (rounded to
+    multiples of 8) above. The recursion ``sum(left) + sum(right)`` runs on an explicit stack
+    (numba cannot cache recursive functions: numba issue 6061)."""
+    if n <= 128:
+        return _pw_block(a, 0, n)
+    # frame states: 0 new, 1 awaiting left, 2 left received, 3 awaiting right, 4 right received
+    f_lo = np.empty(64, dtype=np.int64)
+    f_n = np.empty(64, dtype=np.int64)
+    f_st = np.zeros(64, dtype=np.int64)
+    f_left = np.empty(64)
+    f_right = np.empty(64)
+    sp = 0
+    f_lo[0], f_n[0], f_st[0] = 0, n, 0
+    while True:
+        lo, m, st = f_lo[sp], f_n[sp], f_st[sp]
+        n2 = m // 2
+        n2 -= n2 % 8
+        if m <= 128:
+            v = _pw_block(a, lo, m)
+        elif st == 0:
+            f_st[sp] = 1
+            sp += 1
+            f_lo[sp], f_n[sp], f_st[sp] = lo, n2, 0
+            continue
+        elif st == 2:
+            f_st[sp] = 3
+            sp += 1
+            f_lo[sp], f_n[sp], f_st[sp] = lo + n2, m - n2, 0
+            continue
+        else:  # 4
+            v = f_left[sp] + f_right[sp]
+        sp -= 1
+        if sp < 0:
+            return v
+        if f_st[sp] == 1:
+            f_left[sp] = v
+            f_st[sp] = 2
+        else:
+            f_right[sp] = v
+            f_st[sp] = 4
+
+
+@njit(cache=True, inline="always")
+def _np_sum(a, n):
+    """``a[:n].sum()`` in NumPy's order (``0.0 +`` the pairwise sum)."""
+    if n < 8:
+        res = 0.0
+        for k in range(n):
+            res += a[k]
+        return 0.0 + res
+    return 0.0 + _pairwise(a, n)
+
+
+@njit(cache=True)
+def controller_step(obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, in_th, rob, fpar, ipar,
+                    zn, tdn, stn, rec, act):
+    """One control step of B formations.
+
+    Inputs: ``obs (B, N, D)``; ``z (3, 2, B, N)`` the ESO state (already initialised for the
+    ``fresh (B,)`` formations); ``tz1, tz2 (3, B, N)`` the differentiators (ignored for fresh
+    formations); ``thp (2, B, N)`` the previous unwrapped heading and ``theta_id`` (ignored for
+    fresh formations); ``slots, mask (N, K)``, ``wts (Bw, N, K)`` (Bw = 1 or B); ``in_v, in_th
+    (B, N, K)`` the inbox when ``ipar[I_ROUTE] == 0``. Outputs (written): ``zn (3, 2, B, N)``,
+    ``tdn (2, 3, B, N)`` (z1, z2 of the differentiators), ``stn (2, B, N)`` (the new ``thp``),
+    ``rec (B, N, N_REC)``, ``act (B, N, 2)``.
+    """
+    B, N = obs.shape[0], obs.shape[1]
+    K = wts.shape[2]
+    ix, iy, ith, iep, iff = ipar[I_X], ipar[I_Y], ipar[I_TH], ipar[I_EP], ipar[I_FF]
+    code, route, lim = ipar[I_OBS], ipar[I_ROUTE], ipar[I_LIM]
+    alpha, e2, e3 = fpar[F_ALPHA], fpar[F_E2], fpar[F_E3]
+    b1, b2, b3, ga1, ga2, ga3 = fpar[F_B1], fpar[F_B2], fpar[F_B3], fpar[F_G1], fpar[F_G2], fpar[F_G3]
+    nb1, nb2, nb3, nga1, nga2, nga3 = -b1, -b2, -b3, -ga1, -ga2, -ga3
+    nkp, bp, nkv, bv = -fpar[F_KP], fpar[F_BP], -fpar[F_KV], fpar[F_BV]
+    nkt, bt, nkw, bw = -fpar[F_KT], fpar[F_BT], -fpar[F_KW], fpar[F_BW]
+    v_eps, nRR, R, tk1, tk2, ta1, ta2 = fpar[F_VEPS], fpar[F_NRR], fpar[F_R], fpar[F_TK1], fpar[F_TK2], fpar[F_TA1], fpar[F_TA2]
+    dt, tmv, tmw = fpar[F_DT], fpar[F_TMV], fpar[F_TMW]
+    wb_step = 1 if wts.shape[0] > 1 else 0
+    tx = np.empty(max(K, 1))
+    ty = np.empty(max(K, 1))
+    for b in range(B):
+        new = fresh[b] != 0
+        wb = b * wb_step
+        for i in range(N):
+            x, y, th_w = obs[b, i, ix], obs[b, i, iy], obs[b, i, ith]
+            # the measured heading, unwrapped against the previous one
+            if new:
+                theta = th_w
+                thid_prev = th_w  # (25) initial branch: the one nearest theta_i(0)
+            else:
+                tp = thp[0, b, i]
+                theta = tp + _wrap(th_w - tp)
+                thid_prev = thp[1, b, i]
+            stn[0, b, i] = theta
+            # (7), (15) at t_k: errors and injections of both channels
+            c, s = math.cos(theta), math.sin(theta)
+            q = x * c + y * s
+            th_h, om_h, sw_h = z[0, 0, b, i], z[1, 0, b, i], z[2, 0, b, i]
+            q_h, v_h, sv_h = z[0, 1, b, i], z[1, 1, b, i], z[2, 1, b, i]
+            coup = om_h * (y * c - x * s)
+            et = th_h - theta
+            g1t, g2t, g3t = _inject(code, et, alpha, e2, e3)
+            eq = q_h - q
+            g1q, g2q, g3q = _inject(code, eq, alpha, e2, e3)
+            r1t = nb1 * g1t + om_h + 0.0
+            r2t = nb2 * g2t + sw_h + 0.0
+            r3t = nb3 * g3t
+            r1q = nga1 * g1q + v_h + coup
+            r2q = nga2 * g2q + sv_h + 0.0
+            r3q = nga3 * g3q
+            # derivative estimates of v_id, theta_id, omega_id (0 where just initialised)
+            if new:
+                d_v, d_th, d_om = tz2[0, b, i] * 0.0, tz2[1, b, i] * 0.0, tz2[2, b, i] * 0.0
+            else:
+                d_v, d_th, d_om = tz2[0, b, i], tz2[1, b, i], tz2[2, b, i]
+            # (24): sum_j a_ij v-hat_j [cos, sin](theta-hat_j) over the inbox
+            for k in range(K):
+                if route != 0:
+                    j = slots[i, k]
+                    m = mask[i, k]
+                    vj = z[1, 1, b, j] * m
+                    thj = z[0, 0, b, j] * m
+                else:
+                    vj = in_v[b, i, k]
+                    thj = in_th[b, i, k]
+                wv = wts[wb, i, k] * vj
+                tx[k] = wv * math.cos(thj)
+                ty[k] = wv * math.sin(thj)
+            nx, ny = _np_sum(tx, K), _np_sum(ty, K)
+            a_i0, s_i, a1, a2 = rob[i, 0], rob[i, 1], rob[i, 2], rob[i, 3]
+            vtx = (nkp * _sig(obs[b, i, iep], bp) + nx + a_i0 * obs[b, i, iff]) / s_i
+            vty = (nkp * _sig(obs[b, i, iep + 1], bp) + ny + a_i0 * obs[b, i, iff + 1]) / s_i
+            # (25)-(26)
+            v_id = math.hypot(vtx, vty)
+            raw = math.atan2(vty, vtx)
+            th_id = thid_prev + _wrap(raw - thid_prev)
+            if v_id < v_eps:
+                th_id = thid_prev
+            stn[1, b, i] = th_id
+            # (28), (30)
+            e_v = v_h - v_id
+            tau_v = (nkv * _sig(e_v, bv) + ga2 * g2q - sv_h + d_v) / a1
+            # (31), (33), (35)
+            e_th = th_h - th_id
+            om_id = nkt * _sig(e_th, bt) + b1 * g1t + d_th
+            e_om = om_h - om_id
+            tau_w = (nkw * _sig(e_om, bw) + b2 * g2t - sw_h + d_om - e_th) / a2
+            if lim != 0:
+                tv = tau_v
+                if tv < -tmv:
+                    tv = -tmv
+                elif tv > tmv:
+                    tv = tmv
+                tw = tau_w
+                if tw < -tmw:
+                    tw = -tmw
+                elif tw > tmw:
+                    tw = tmw
+                act[b, i, 0], act[b, i, 1] = tv / tmv, tw / tmw
+            else:
+                tv, tw = tau_v, tau_w
+                act[b, i, 0], act[b, i, 1] = tv, tw
+            # the record
+            rec[b, i, R_VT], rec[b, i, R_VT + 1], rec[b, i, R_NBR], rec[b, i, R_NBR + 1] = vtx, vty, nx, ny
+            rec[b, i, R_VID], rec[b, i, R_THID], rec[b, i, R_OMID] = v_id, th_id, om_id
+            rec[b, i, R_DV], rec[b, i, R_DTH], rec[b, i, R_DOM] = d_v, d_th, d_om
+            rec[b, i, R_EV], rec[b, i, R_ETH], rec[b, i, R_EOM] = e_v, e_th, e_om
+            rec[b, i, R_TAU_RAW], rec[b, i, R_TAU_RAW + 1], rec[b, i, R_TAU], rec[b, i, R_TAU + 1] = tau_v, tau_w, tv, tw
+            rec[b, i, R_INJ], rec[b, i, R_INJ + 1], rec[b, i, R_INJ + 2], rec[b, i, R_INJ + 3] = et, g1t, g2t, g3t
+            rec[b, i, R_INJ + 4], rec[b, i, R_INJ + 5], rec[b, i, R_INJ + 6], rec[b, i, R_INJ + 7] = eq, g1q, g2q, g3q
+            # advance the observers over [t_k, t_k + dt) with the applied torque
+            r2t = r2t + a2 * tw
+            r2q = r2q + a1 * tv
+            zn[0, 0, b, i] = th_h + dt * r1t
+            zn[1, 0, b, i] = om_h + dt * r2t
+            zn[2, 0, b, i] = sw_h + dt * r3t
+            zn[0, 1, b, i] = q_h + dt * r1q
+            zn[1, 1, b, i] = v_h + dt * r2q
+            zn[2, 1, b, i] = sv_h + dt * r3q
+            # and the differentiators (z1 = u, z2 = 0 where just initialised)
+            for r in range(3):
+                u = v_id if r == 0 else (th_id if r == 1 else om_id)
+                if new:
+                    z1, z2 = u, 0.0
+                else:
+                    z1, z2 = tz1[r, b, i], tz2[r, b, i]
+                d2 = nRR * (tk1 * _sig(z1 - u, ta1) + tk2 * _sig(z2 / R, ta2))
+                tdn[0, r, b, i] = z1 + dt * z2
+                tdn[1, r, b, i] = z2 + dt * d2
