@@ -24,6 +24,7 @@ import os
 
 import numpy as np
 
+from .numerics import sig
 from .paths import CirclePath, FigureEightPath, LinePath, PaperPath, SinePath
 
 __all__ = ["path_spec", "leader_coupling", "numba_available", "step_numpy", "step_numba", "BACKENDS"]
@@ -58,10 +59,6 @@ def leader_coupling(H: np.ndarray, pinning: np.ndarray, p_d: np.ndarray):
     From (22), ``e = H (p - p_d) - a_0 p_r``: ``cw = a_0^T H``, ``cq = cw^T p_d``, ``pp = a_0^T a_0``."""
     cw = np.asarray(pinning, float) @ np.asarray(H, float)
     return cw, cw @ p_d, float(np.dot(pinning, pinning))
-
-
-def _sig(x, beta):
-    return np.sign(x) * np.sqrt(np.abs(x)) if beta == 0.5 else np.sign(x) * np.abs(x) ** beta
 
 
 # --------------------------------------------------------------------------- NumPy backend
@@ -136,7 +133,7 @@ def _leader_numpy(k, lead, P, path):
     def f(ph, w, Pst):
         T, pr = path.tangent(ph), path.point(ph)
         coup = (T[:, 0] * (Pst[:, 0] - cq[0]) + T[:, 1] * (Pst[:, 1] - cq[1])) - pp * (T[:, 0] * pr[:, 0] + T[:, 1] * pr[:, 1])
-        return v_s - w, -rho1 * (_sig(w, beta) + rho2 * coup)  # phi-dot, (27)
+        return v_s - w, -rho1 * (sig(w, beta) + rho2 * coup)  # phi-dot, (27)
 
     for i in range(n):
         a1, b1 = f(phi, om, P[i, 0])
