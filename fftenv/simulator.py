@@ -80,6 +80,7 @@ class FormationSim:
         self.backend = "numba" if backend != "numpy" and spec is not None and kernels.numba_available() else "numpy"
         self._rot = None  # (w, [cos, sin](w h/2)) of the disturbance sinusoids, for the numba backend
         self._pcache = None  # (phi, p_r, dp_r/dphi)
+        self._chk = None  # the compiled step checks and their constants (numba backend), see _quiet_step
         # (22) over the in-neighbour lists: e_i = s_i q_i - sum_k a_ik q_nbr(i,k) - a_i0 p_r, O(edges)
         self._nbr = self.obs_builder.nbr_idx
         self._nbr_w = np.asarray(cfg.graph.adjacency)[np.arange(cfg.n_robots)[:, None], self._nbr] * self.obs_builder.nbr_mask
@@ -258,6 +259,11 @@ class FormationSim:
         s_new, lead_new, tau_new = self._integrate(u)
         self.steps += 1
         self.t = self.cfg.control_dt * self.steps  # exact multiples: no drift from repeated sums
+        if self.backend == "numba" and self._quiet_step(s_new, lead_new):  # nothing to report (the usual step)
+            self.s, self.lead, self.tau = s_new, lead_new, tau_new
+            if self._imperfect:
+                self._advance_sensing()
+            return
         # non-finite, or so large that float32 observations or squared norms would overflow
         finite = np.abs(s_new).max(axis=(1, 2)) <= STATE_BOUND  # False for NaN too
         finite &= np.abs(lead_new).max(axis=1) <= STATE_BOUND
@@ -278,6 +284,24 @@ class FormationSim:
                 self.terminated |= mask
         if self._imperfect:
             self._advance_sensing()
+
+    def _quiet_step(self, s_new, lead_new) -> bool:
+        """Numba backend: whether every new state is finite, within ``max_speed`` and inside the
+        arena (one compiled call, :mod:`fftenv._numba_checks`, the same tests as :meth:`step`'s
+        NumPy code); if so the path at the new ``phi`` is cached too. False: :meth:`step` decides."""
+        if self._chk is None:
+            from . import _numba_checks
+
+            code, k, prm = kernels.path_spec(self.cfg.path)
+            self._chk = (_numba_checks.step_checks, np.ascontiguousarray(self.p_d, dtype=float), int(code), float(k),
+                         np.ascontiguousarray(prm, dtype=float), float(self.cfg.max_speed),
+                         float(min(self.cfg.arena_radius, 1e150) ** 2), float(STATE_BOUND))
+        f, p_d, code, k, prm, vmax, arena2, bound = self._chk
+        p_r, T = np.empty((self.B, 2)), np.empty((self.B, 2))
+        if f(s_new, lead_new, p_d, code, k, prm, vmax, arena2, bound, p_r, T):
+            return False
+        self._pcache = (lead_new[:, 0].copy(), p_r, T)
+        return True
 
     # ------------------------------------------------------------------ outputs
     def _path_state(self):
