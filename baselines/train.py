@@ -243,6 +243,9 @@ def _callbacks():
         def _on_training_start(self):
             from tqdm.auto import tqdm
 
+            if self.bar is not None:  # a later curriculum stage
+                self._last = self.num_timesteps
+                return
             self.bar = tqdm(total=self.total, initial=self.initial, unit="step", dynamic_ncols=True,
                             disable=not sys.stderr.isatty() and os.environ.get("FFTENV_PROGRESS") != "1")
             self._last = self.num_timesteps
@@ -254,7 +257,7 @@ def _callbacks():
 
         def _on_training_end(self):
             if self.bar is not None:
-                self.bar.close()
+                self.bar.refresh()
 
     class Checkpoint(BaseCallback):
         """Every ``freq`` timesteps: model, VecNormalize (and replay buffer) into
@@ -387,15 +390,15 @@ def _callbacks():
     class EnvStats(BaseCallback):
         """TensorBoard: the episodes' mean cost terms, and the share of time inside the env."""
 
-        def __init__(self, venv_core):
+        def __init__(self, get_core):
             super().__init__()
-            self.core = venv_core
+            self.get_core = get_core
             self._acc = {}
             self._n = 0
 
         def _on_training_start(self):
             self._t0 = time.perf_counter()
-            self._env0 = self.core.env_seconds
+            self._env0 = self.get_core().timers.total.get("env_step", 0.0)
 
         def _on_step(self):
             for info in self.locals.get("infos", ()):
@@ -413,12 +416,37 @@ def _callbacks():
                 self._acc, self._n = {}, 0
             wall = time.perf_counter() - self._t0
             if wall > 0:
-                self.logger.record("time/env_share", (self.core.env_seconds - self._env0) / wall)
+                env = self.get_core().timers.total.get("env_step", 0.0) - self._env0
+                self.logger.record("time/env_share", env / wall)
 
     return ProgressBar, Checkpoint, Evaluate, EnvStats
 
 
 # ------------------------------------------------------------------ training
+#: env arguments a curriculum stage may not change (the policy's interface and rate)
+_FIXED_BY_STAGE = ("n_robots", "graph", "neighbour_slots", "obs_mode", "action_mode", "control_dt", "physics_dt",
+                   "tau_max", "formation")
+
+
+def curriculum_stages(meta: dict) -> list:
+    """``[(until_timesteps, env_kwargs), ...]``: the config's ``curriculum`` stages (each
+    ``{"until": T, "env_kwargs": {...}}`` merged over the run's ``env_kwargs``), then the run's
+    own env up to ``timesteps``. Stages may change the task (e.g. ``leader``, ``disturbance``,
+    ``arena_radius``) but not the policy's interface (:data:`_FIXED_BY_STAGE`)."""
+    out, last = [], 0
+    for st in meta.get("curriculum") or []:
+        until = int(st["until"])
+        bad = set(st.get("env_kwargs", {})) & set(_FIXED_BY_STAGE)
+        if bad:
+            raise ValueError(f"curriculum: a stage may not change {sorted(bad)}")
+        if until <= last:
+            raise ValueError("curriculum: stages must have increasing 'until' timesteps")
+        out.append((until, {**meta["env_kwargs"], **st.get("env_kwargs", {})}))
+        last = until
+    out.append((max(int(meta["timesteps"]), last), dict(meta["env_kwargs"])))
+    return out
+
+
 def _versions() -> dict:
     import gymnasium
     import pettingzoo
@@ -485,17 +513,33 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
             "eval": {"freq": 200_000, "episodes": 2, "seed0": 10_000, "env_kwargs": {}, **cfg.get("eval", {})},
             "checkpoint": {"freq": 200_000, "keep": 3, "replay_buffer": algo != "ppo", **cfg.get("checkpoint", {})},
             "torch_threads": int(cfg.get("torch_threads", 1)),
+            "curriculum": cfg.get("curriculum", []),
             "command": " ".join(sys.argv), "versions": _versions(),
         }
     th.set_num_threads(max(1, int(meta.get("torch_threads", 1))))
     if not resume:
         atomic_json(meta_path, meta)
 
-    core = _make_venv(meta, seed=meta["seed"] if not resume else meta["seed"] + 7919 * (latest["timesteps"] + 1))
-    venv = VecMonitor(core)
+    stages = curriculum_stages(meta)
+    start = None
     norm = meta["normalize"]
     tb_dir = os.path.join(out, "tb")
     Algo = ALGOS[algo]
+    from .vec_env import Timers
+
+    timers = Timers()
+    state = {"core": None, "kwargs": None, "stage": None}
+
+    def build(stage_kwargs, stage_no, seed_offset):
+        m = dict(meta, env_kwargs=stage_kwargs)
+        core = _make_venv(m, seed=meta["seed"] + seed_offset)
+        core.timers = timers  # one set of timers over all stages
+        state.update(core=core, kwargs=stage_kwargs, stage=stage_no)
+        return VecMonitor(core)
+
+    steps0 = latest["timesteps"] if resume else 0
+    k0 = next((k for k, (until, _) in enumerate(stages) if until > steps0), len(stages) - 1)
+    venv = build(stages[k0][1], k0, 0 if not resume else 7919 * (steps0 + 1))
     if resume:
         try:
             venv = VecNormalize.load(latest["paths"]["vecnormalize"], venv)
@@ -521,7 +565,6 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
                      verbose=0, **_algo_kwargs(algo, meta, venv))
 
     ProgressBar, Checkpoint, Evaluate, EnvStats = _callbacks()
-    timers = core.timers
     ev = meta["eval"]
     seeds = [ev["seed0"] + k for k in range(int(ev["episodes"]))]
     prior_wall = 0.0
@@ -534,25 +577,37 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
     cb_eval.verbose = verbose
     ck = meta["checkpoint"]
     cb_ck = Checkpoint(out, ck["freq"], ck["keep"], replay_buffer=ck.get("replay_buffer", False), timers=timers)
-    callbacks = [cb_eval, cb_ck, EnvStats(core)]
+    callbacks = [cb_eval, cb_ck, EnvStats(lambda: state["core"])]
     start = model.num_timesteps
-    remaining = max(0, meta["timesteps"] - start)
     if progress:
         callbacks.insert(0, ProgressBar(meta["timesteps"], start))
+    cb_list = CallbackList(callbacks)
+    core = state["core"]
     if verbose:
         print(f"[train] {algo} {mode}{' residual' if meta['residual'] else ''}: {core.B} formations x "
               f"{core.N} robots = {core.num_envs} slots, obs {core.observation_space.shape}, "
-              f"{remaining} timesteps from {start} -> {out}", flush=True)
+              f"{max(0, meta['timesteps'] - start)} timesteps from {start} -> {out}", flush=True)
     t_learn = time.perf_counter()
-    env0 = core.env_seconds
-    model.learn(total_timesteps=remaining, callback=CallbackList(callbacks), reset_num_timesteps=False,
-                tb_log_name="run", progress_bar=False)
+    for k, (until, stage_kwargs) in enumerate(stages):
+        if model.num_timesteps >= until:
+            continue
+        if stage_kwargs != state["kwargs"]:  # next curriculum stage: new env, same normalization statistics
+            old = model.get_vec_normalize_env()
+            venv = build(stage_kwargs, k, 104729 * (k + 1))
+            venv = VecNormalize(venv, norm_obs=norm["obs"], norm_reward=norm["reward"], clip_obs=norm["clip_obs"],
+                                clip_reward=norm["clip_reward"], gamma=meta["algo_kwargs"].get("gamma", 0.99))
+            venv.obs_rms, venv.ret_rms = copy.deepcopy(old.obs_rms), copy.deepcopy(old.ret_rms)
+            model.set_env(venv)
+        if verbose and len(stages) > 1:
+            print(f"[train] stage {k + 1}/{len(stages)} until {until} timesteps: env_kwargs {stage_kwargs}", flush=True)
+        model.learn(total_timesteps=until - model.num_timesteps, callback=cb_list, reset_num_timesteps=False,
+                    tb_log_name="run", progress_bar=False)
     learn_s = time.perf_counter() - t_learn
     cb_ck.save()
     save_model(model, os.path.join(out, "model.zip"))
     save_vecnormalize(model.get_vec_normalize_env(), os.path.join(out, "vecnormalize.pkl"))
 
-    env_s = core.env_seconds - env0
+    env_s = state["core"].env_seconds  # shared timers: every stage's env time
     eval_s = timers.total.get("evaluation", 0.0)
     ckpt_s = timers.total.get("checkpoint", 0.0)
     wall_total = prior_wall + time.perf_counter() - wall0
@@ -571,7 +626,7 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
         print(f"[train] done: {timing['timesteps']} timesteps, learn {learn_s:.1f} s (eval {eval_s:.1f} s); "
               f"time inside the env: {env_s:.1f} s = {100 * timing['env_share_excluding_eval']:.1f} % of "
               f"training (excluding evaluation), {timing['timesteps_per_s']:.0f} timesteps/s", flush=True)
-    venv.close()
+    model.get_env().close()
     return {"out": out, "timing": timing, "final_eval": final, "meta": meta}
 
 
