@@ -337,6 +337,11 @@ class FormationSim:
         return self._meas if self._imperfect else self.s[..., :3]
 
     def observe(self, e_p=None) -> np.ndarray:
+        """The observation ``(B, N, D)`` of every robot (layout of :mod:`fftenv.observations`);
+        ``e_p`` is the true (22) if already computed (ignored with imperfect sensing or links,
+        where the observation's ``e_p`` is rebuilt from what the robots know)."""
+        if e_p is None and self.backend == "numba" and not self._imperfect:
+            return self.outputs()[1]  # one compiled pass
         e_p = self.formation_error() if e_p is None else e_p
         p_r, tan = self._path_state()
         if not self._imperfect:
