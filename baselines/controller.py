@@ -409,7 +409,9 @@ class PaperController:
 
     # ---------------------------------------------------------------- the compiled control step
     def _numba_consts(self):
-        """``(fpar, rob, ipar)`` of :mod:`baselines._numba_controller`, rebuilt when an input changed."""
+        """The packed arguments of :func:`baselines._numba_controller.controller_step`: ``(fpar, rob,
+        ipar, ipar with route = 1, and two placeholders for unused array arguments)``; rebuilt when
+        one of the attributes they come from was reassigned."""
         nb = self._nb
         if nb is not None:
             s = nb[0]
