@@ -114,7 +114,9 @@ class PathFormationEnv(ParallelEnv):
     (``(d_v, d_omega)``), ``sigma`` (true lumped ``(sigma_v, sigma_omega)`` of (5)-(6)), ``tau``
     (applied torques), ``e_p`` (22), ``slot_error``, ``phi``, ``omega_s``, ``n_clipped``,
     ``reward_terms`` and ``termination_reason``. They are for evaluation and baselines and never
-    enter the observation in ``"output"`` mode.
+    enter the observation in ``"output"`` mode. With a ``comm`` model the link state of the last
+    step (per-slot delivery mask, delays, active-graph weights) is ``env.sim.links()``;
+    ``fftenv.observations.LinkMailbox(env.sim)`` routes a controller's messages over the same links.
 
     ## Arguments
 
