@@ -164,7 +164,11 @@ class FormationSim:
         meas = self._sense(self.s[idx, :, :3], idx)
         self._meas_hist[:, idx] = meas
         self._recv[idx] = meas[:, self._nbr]
-        self._meas = self._meas_hist[self._head].copy()
+        if len(idx) == B:
+            self._meas = meas
+        else:
+            self._meas = self._meas.copy()  # arrays handed out earlier are never changed
+            self._meas[idx] = meas
 
     def _sense(self, pose, idx=slice(None)):
         """The measurement of the (delayed) true ``pose``: bias, noise, quantization."""

@@ -260,3 +260,19 @@ def test_baseline_and_rl_pipeline_run_on_every_scenario(name):
     for _ in range(3):
         obs, rew, done, info = venv.step(np.zeros((venv.num_envs, 2), np.float32))
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew))
+
+
+def test_partial_resets_keep_sensing_and_links_consistent():
+    """The VectorEnv's autoreset resets some formations long after the history buffers wrapped."""
+    kw = dict(sensing={"delay": 2, "noise": 0.01}, comm={"delay": 1, "dropout": 0.2})
+    sim = _sim(B=3, **kw)
+    for _ in range(7):
+        sim.step(_zeros(sim))
+    before = sim.measurement().copy()
+    sim.reset(np.random.default_rng(5), index=[1])
+    m = sim.measurement()
+    np.testing.assert_array_equal(m[[0, 2]], before[[0, 2]])  # untouched formations keep their measurement
+    assert np.max(np.abs(m[1] - sim.s[1, :, :3])) < 0.1  # the reset one measures its new start
+    for _ in range(5):
+        sim.step(_zeros(sim))
+        assert np.all(np.isfinite(sim.observe()))
