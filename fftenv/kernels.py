@@ -19,7 +19,6 @@ control step is linear in N and independent of the graph's edges.
 
 from __future__ import annotations
 
-import math
 import os
 
 import numpy as np
