@@ -5,7 +5,8 @@ with fftenv's fixed-step simulator at 1 kHz vs the same closed loop integrated a
 * fftenv: ``FormationSim`` (control_dt = physics_dt = 1 ms, RK4 plant + leader (27)) driven by
   ``baselines.PaperController.act_batch`` (observers (7), (15) and the tracking differentiators
   advanced by forward Euler, the laws (24)-(35)), zero-order hold: the sampled-data loop a
-  robot would run.
+  robot would run. With numba installed the simulator (integrator, step checks, observation)
+  and the controller (``backend="auto"``) run their compiled paths.
 * solve_ivp: one right-hand side holding the plant (1)-(2), the leader (27), both ESO channels,
   the three tracking differentiators and the laws, built from the same pure functions
   (``baselines.observers.eso_rhs``, ``baselines.differentiator.td_rhs``, ``baselines.laws``,
@@ -14,7 +15,12 @@ with fftenv's fixed-step simulator at 1 kHz vs the same closed loop integrated a
 
 Printed: wall times and their ratio; the final-state difference between the two runs; and the
 error of each against a tight reference (solve_ivp DOP853, rtol 1e-8, atol 1e-9) when
-``--reference`` is given (slow). Target: fftenv at least 20x faster at equal or better accuracy.
+``--reference`` is given (slow). ``--reference`` also separates the fixed-step loop's two error
+sources: its distance to the continuous loop at control_dt = 2 ms ... 1/32 ms (the sampled-data
+controller's discretization: forward-Euler observers and differentiators, held torques; the
+first control_dt at which it is within RK45's error, and that run's wall time, give the speed at
+equal accuracy) and its plant/leader integration error at 1 ms control (physics_dt 1 ms vs 0.1 ms).
+Target: fftenv at least 20x faster at equal or better accuracy.
 """
 
 from __future__ import annotations
@@ -29,18 +35,19 @@ from _common import line, machine, quick
 T_END = 20.0
 
 
-def paper_config(dt=1e-3):
+def paper_config(dt=1e-3, physics_dt=None, t_end=T_END):
     from fftenv.config import make_config
 
-    return make_config("paper", control_dt=dt, physics_dt=dt, tau_max=None, max_cycles=int(round(T_END / dt)) + 10)
+    return make_config("paper", control_dt=dt, physics_dt=dt if physics_dt is None else physics_dt, tau_max=None,
+                       max_cycles=int(round(max(t_end, T_END) / dt)) + 10)
 
 
-def run_fftenv(t_end=T_END, dt=1e-3, B=1):
+def run_fftenv(t_end=T_END, dt=1e-3, B=1, physics_dt=None):
     """Returns the final plant state ``(N, 5)`` and leader ``(2,)`` of the fixed-step loop."""
     from baselines.controller import PaperController
     from fftenv.simulator import FormationSim
 
-    cfg = paper_config(dt)
+    cfg = paper_config(dt, physics_dt, t_end)
     sim = FormationSim(cfg, B)
     sim.reset(np.random.default_rng(0))
     ctrl = PaperController("fftESO", gains="paper", config=cfg)
@@ -199,6 +206,26 @@ def main(reference=False, t_end=None):
               f"error fftenv {e_ours[0]:.2e} m/rad, {e_ours[1]:.2e} vel; RK45 {e_ivp[0]:.2e} m/rad, {e_ivp[1]:.2e} vel")
         out.append(line("final-state error vs reference (pos/heading)", f"fftenv {e_ours[0]:.2e}", f"RK45 {e_ivp[0]:.2e}",
                         e_ivp[0] / max(e_ours[0], 1e-300), "<= RK45's error", e_ours[0] <= e_ivp[0]))
+        # the fixed-step loop's error sources: sampling (control_dt) and integration (physics_dt)
+        dts = 2e-3 / 2.0 ** np.arange(7)  # 2 ms ... 0.03125 ms
+        errs, equal = [], None
+        for dt in dts:
+            t0 = time.perf_counter()
+            e = _err(run_fftenv(t_end, dt), ref)[0]
+            wall = time.perf_counter() - t0
+            errs.append(e)
+            print(f"sampling: control_dt = physics_dt = {dt * 1e3:g} ms: error vs reference {e:.2e} m/rad ({wall:.2f} s)")
+            if equal is None and e <= e_ivp[0]:
+                equal = (dt, e, wall)
+        order = np.log2(errs[0] / errs[-1]) / np.log2(dts[0] / dts[-1])
+        print(f"sampling: observed order in control_dt {order:.2f}")
+        if equal is not None:
+            out.append(line("equal accuracy vs reference (pos/heading)", f"fftenv at control_dt {equal[0] * 1e3:g} ms "
+                            f"{equal[2]:.2f} s ({equal[1]:.2e})", f"RK45 {t_ivp:.2f} s ({e_ivp[0]:.2e})", t_ivp / equal[2]))
+        else:
+            print(f"equal accuracy vs reference: not reached down to control_dt {dts[-1] * 1e3:g} ms")
+        e_int = _err(ours, run_fftenv(t_end, 1e-3, physics_dt=1e-4))[0]
+        print(f"integration: control_dt 1 ms, physics_dt 1 ms vs 0.1 ms: {e_int:.2e} m/rad")
     return out
 
 
