@@ -1,11 +1,18 @@
 """The compiled control step (numba); see :mod:`fftenv.kernels` for the method and the NumPy
 reference it matches. Import fails without numba, and :mod:`fftenv.kernels` falls back.
 
-Each robot is integrated over the whole control step with its state in registers; the leader
-of each formation follows from the robots' stage states (see :mod:`fftenv.kernels`). The
-parallel kernel distributes formations over threads; results do not depend on the number of
-threads. Measured alternatives (a structure-of-arrays layout with one loop per stage, which
-LLVM did not vectorize) were not faster.
+Two kernels, the same numbers (to ~1e-15):
+
+* :func:`control_step_soa`, the fast path for the common case (torque mode, no damping, at most one
+  sinusoid per disturbance channel): the robots of a chunk of formations in 1-D arrays, one
+  branch-free loop per substep that LLVM vectorizes (AVX2: 4 robots per instruction; keep such
+  loops to a dozen arrays, or LLVM's alias checks make it give up). It declines (returns False)
+  when an angle increment leaves its polynomials' range, and the caller runs the general kernel.
+* :func:`control_step` (and its threaded twin): every mode; each robot is integrated over the whole
+  control step with its state in registers.
+
+The leader of each formation follows from the robots' stage states (see :mod:`fftenv.kernels`).
+Tried and measured no faster: the substep loop outside the robot loop, leaders side by side.
 
 Packed arguments (few arguments keep numba's call overhead low):
 ``rob (B, N, 7)`` (per formation: domain randomization): ``r/(2m), r/(2IR), 1/m, 1/I, c_v, c_omega, cw``;
@@ -91,6 +98,36 @@ def _accel(velocity, damped, k_inner, lim_v, lim_w, uv, uw, g0, g1, im, ii, c0, 
     if damped:
         return Fv + im * (dv - c0 * v), Fw + ii * (dw - c1 * w), 0.0, 0.0
     return Fv + im * dv, Fw + ii * dw, 0.0, 0.0
+
+
+@njit(cache=True, fastmath=_FM)
+def _leader_one(b, lead, fpar, ipar, P, lead_out):
+    """RK4 of (27) for formation b from its robots' stage sums ``P (4 n_sub, 2)``."""
+    n_sub, adaptive, code = ipar[0], ipar[2] != 0, ipar[3]
+    h = fpar[3]
+    hh = 0.5 * h
+    h6 = h / 6.0
+    ph, w = lead[b, 0], lead[b, 1]
+    pk, v_s = fpar[11], fpar[4]
+    if adaptive:
+        cu, su = math.cos(pk * ph), math.sin(pk * ph)
+        for sub in range(n_sub):
+            r = 4 * sub
+            a1, b1 = _leader_rhs(code, pk, fpar, ph, cu, su, w, P[r, 0], P[r, 1])
+            cu2, su2 = _rot(cu, su, pk * (a1 * hh))
+            a2, b2 = _leader_rhs(code, pk, fpar, ph + a1 * hh, cu2, su2, w + b1 * hh, P[r + 1, 0], P[r + 1, 1])
+            cu3, su3 = _rot(cu, su, pk * (a2 * hh))
+            a3, b3 = _leader_rhs(code, pk, fpar, ph + a2 * hh, cu3, su3, w + b2 * hh, P[r + 2, 0], P[r + 2, 1])
+            cu4, su4 = _rot(cu, su, pk * (a3 * h))
+            a4, b4 = _leader_rhs(code, pk, fpar, ph + a3 * h, cu4, su4, w + b3 * h, P[r + 3, 0], P[r + 3, 1])
+            dph = h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            ph = ph + dph
+            cu, su = _rot(cu, su, pk * dph)
+            w = w + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+    else:
+        for sub in range(n_sub):
+            ph = ph + h6 * (v_s + 2.0 * v_s + 2.0 * v_s + v_s)
+    lead_out[b, 0], lead_out[b, 1] = ph, w
 
 
 @njit(cache=True, fastmath=_FM)
@@ -189,28 +226,7 @@ def _formation(b, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out,
             tau_out[b, i, 0], tau_out[b, i, 1] = tsv / n_sub, tsw / n_sub
         else:
             tau_out[b, i, 0], tau_out[b, i, 1] = uv, uw
-    # the leader, from the robots' stage states
-    ph, w = lead[b, 0], lead[b, 1]
-    pk, v_s = fpar[11], fpar[4]
-    if adaptive:
-        cu, su = math.cos(pk * ph), math.sin(pk * ph)
-        for sub in range(n_sub):
-            r = 4 * sub
-            a1, b1 = _leader_rhs(code, pk, fpar, ph, cu, su, w, P[r, 0], P[r, 1])
-            cu2, su2 = _rot(cu, su, pk * (a1 * hh))
-            a2, b2 = _leader_rhs(code, pk, fpar, ph + a1 * hh, cu2, su2, w + b1 * hh, P[r + 1, 0], P[r + 1, 1])
-            cu3, su3 = _rot(cu, su, pk * (a2 * hh))
-            a3, b3 = _leader_rhs(code, pk, fpar, ph + a2 * hh, cu3, su3, w + b2 * hh, P[r + 2, 0], P[r + 2, 1])
-            cu4, su4 = _rot(cu, su, pk * (a3 * h))
-            a4, b4 = _leader_rhs(code, pk, fpar, ph + a3 * h, cu4, su4, w + b3 * h, P[r + 3, 0], P[r + 3, 1])
-            dph = h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            ph = ph + dph
-            cu, su = _rot(cu, su, pk * dph)
-            w = w + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-    else:
-        for sub in range(n_sub):
-            ph = ph + h6 * (v_s + 2.0 * v_s + 2.0 * v_s + v_s)
-    lead_out[b, 0], lead_out[b, 1] = ph, w
+    _leader_one(b, lead, fpar, ipar, P, lead_out)
 
 
 @njit(cache=True)
@@ -291,3 +307,142 @@ def outputs(s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s, ta
             a0, a1 = tau[b, i, 0] / tau_ref[0], tau[b, i, 1] / tau_ref[1]
             tr[4] = a0 * a0 + a1 * a1
             tr[5] = 1.0 if term[b] else 0.0
+
+
+# --------------------------------------------------------------------------- vectorized fast path
+# Torque mode, no damping, at most one sinusoid per disturbance channel (the paper's case and the
+# RL default): the robots of a chunk of formations are laid out in 1-D arrays and every loop is
+# branch-free, so LLVM vectorizes it (AVX2: 4 robots per instruction). Angle increments beyond the
+# polynomials' range make it return False, and the caller runs the general kernel instead.
+_SOA_CHUNK = 64  # formations per chunk: the chunk's arrays stay in the L1/L2 caches
+
+
+@njit(cache=True, inline="always", fastmath=_FM)
+def _poly(c, s, d):
+    d2 = d * d
+    sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0) * (1.0 - d2 * (1.0 / 72.0)))))
+    cd = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0) * (1.0 - d2 * (1.0 / 90.0)))))
+    return c * cd - s * sd, s * cd + c * sd
+
+
+@njit(cache=True, fastmath=_FM)
+def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out):
+    N = s.shape[1]
+    K = dA.shape[3]
+    F = b1 - b0
+    R = F * N
+    n_sub, adaptive, code = ipar[0], ipar[2] != 0, ipar[3]
+    h = fpar[3]
+    hh = 0.5 * h
+    h6 = h / 6.0
+    e = np.empty
+    X, Y, TH, V, W, C, S = e(R), e(R), e(R), e(R), e(R), e(R), e(R)
+    FV, FW, IM, II, CW = e(R), e(R), e(R), e(R), e(R)
+    D0V, D0W = e(R), e(R)
+    SNV, CNV, SNW, CNW, RCV, RSV, RCW, RSW, AV, AW, DCV, DCW = (e(R), e(R), e(R), e(R), e(R), e(R), e(R), e(R),
+                                                                e(R), e(R), e(R), e(R))
+    K1V, K1W, K2V, K2W, K4V, K4W = e(R), e(R), e(R), e(R), e(R), e(R)
+    for r in range(R):
+        b, i = b0 + r // N, r % N
+        X[r], Y[r], TH[r], V[r], W[r] = s[b, i, 0], s[b, i, 1], s[b, i, 2], s[b, i, 3], s[b, i, 4]
+        C[r], S[r] = math.cos(TH[r]), math.sin(TH[r])
+        IM[r], II[r], CW[r] = rob[b, i, 2], rob[b, i, 3], rob[b, i, 6]
+        FV[r], FW[r] = rob[b, i, 0] * u[b, i, 0], rob[b, i, 1] * u[b, i, 1]
+        DCV[r], DCW[r] = dc[b, i, 0], dc[b, i, 1]
+        if K == 1:
+            AV[r], AW[r] = dA[b, i, 0, 0], dA[b, i, 1, 0]
+            a = dw[b, i, 0, 0] * t0[b] + dphi[b, i, 0, 0]
+            SNV[r], CNV[r] = math.sin(a), math.cos(a)
+            a = dw[b, i, 1, 0] * t0[b] + dphi[b, i, 1, 0]
+            SNW[r], CNW[r] = math.sin(a), math.cos(a)
+            RCV[r], RSV[r], RCW[r], RSW[r] = rot[0, b, i, 0, 0], rot[1, b, i, 0, 0], rot[0, b, i, 1, 0], rot[1, b, i, 1, 0]
+            D0V[r], D0W[r] = DCV[r] + AV[r] * SNV[r], DCW[r] + AW[r] * SNW[r]
+        else:
+            AV[r], AW[r], SNV[r], CNV[r], SNW[r], CNW[r] = 0.0, 0.0, 0.0, 1.0, 0.0, 1.0
+            RCV[r], RSV[r], RCW[r], RSW[r] = 1.0, 0.0, 1.0, 0.0
+            D0V[r], D0W[r] = DCV[r], DCW[r]
+    PP = np.zeros((F, 4 * n_sub, 2))
+    for sub in range(n_sub):
+        for r in range(R):  # disturbances at the midpoint and the end (one sinusoid per channel)
+            K1V[r], K1W[r] = FV[r] + IM[r] * D0V[r], FW[r] + II[r] * D0W[r]  # (2): state independent
+            sn, cs = SNV[r], CNV[r]
+            sn, cs = sn * RCV[r] + cs * RSV[r], cs * RCV[r] - sn * RSV[r]
+            dmv = DCV[r] + AV[r] * sn
+            sn, cs = sn * RCV[r] + cs * RSV[r], cs * RCV[r] - sn * RSV[r]
+            D0V[r] = DCV[r] + AV[r] * sn  # the end value starts the next substep
+            SNV[r], CNV[r] = sn, cs
+            sn, cs = SNW[r], CNW[r]
+            sn, cs = sn * RCW[r] + cs * RSW[r], cs * RCW[r] - sn * RSW[r]
+            dmw = DCW[r] + AW[r] * sn
+            sn, cs = sn * RCW[r] + cs * RSW[r], cs * RCW[r] - sn * RSW[r]
+            D0W[r] = DCW[r] + AW[r] * sn
+            SNW[r], CNW[r] = sn, cs
+            K2V[r], K2W[r] = FV[r] + IM[r] * dmv, FW[r] + II[r] * dmw
+            K4V[r], K4W[r] = FV[r] + IM[r] * D0V[r], FW[r] + II[r] * D0W[r]
+        if adaptive:  # P = sum_j cw_j p_j at the four stage states (few robots have cw_j != 0)
+            r0 = 4 * sub
+            for f in range(F):
+                for i in range(N):
+                    r = f * N + i
+                    cj = CW[r]
+                    if cj != 0.0:
+                        x, y, v, w, c, s_ = X[r], Y[r], V[r], W[r], C[r], S[r]
+                        c2, s2 = _poly(c, s_, w * hh)
+                        v2, w2 = v + K1V[r] * hh, w + K1W[r] * hh
+                        c3, s3 = _poly(c, s_, w2 * hh)
+                        v3 = v + K2V[r] * hh
+                        PP[f, r0, 0] += cj * x
+                        PP[f, r0, 1] += cj * y
+                        PP[f, r0 + 1, 0] += cj * (x + (v * c) * hh)
+                        PP[f, r0 + 1, 1] += cj * (y + (v * s_) * hh)
+                        PP[f, r0 + 2, 0] += cj * (x + (v2 * c2) * hh)
+                        PP[f, r0 + 2, 1] += cj * (y + (v2 * s2) * hh)
+                        PP[f, r0 + 3, 0] += cj * (x + (v3 * c3) * h)
+                        PP[f, r0 + 3, 1] += cj * (y + (v3 * s3) * h)
+        big = 0
+        for r in range(R):  # (1) at the four stages, then the RK4 combination
+            x, y, v, w, c, s_ = X[r], Y[r], V[r], W[r], C[r], S[r]
+            k1x, k1y, k1t = v * c, v * s_, w
+            v2, w2 = v + K1V[r] * hh, w + K1W[r] * hh
+            d = k1t * hh
+            big += abs(d) >= _SMALL
+            c2, s2 = _poly(c, s_, d)
+            k2x, k2y, k2t = v2 * c2, v2 * s2, w2
+            v3, w3 = v + K2V[r] * hh, w + K2W[r] * hh
+            d = k2t * hh
+            big += abs(d) >= _SMALL
+            c3, s3 = _poly(c, s_, d)
+            k3x, k3y, k3t = v3 * c3, v3 * s3, w3
+            v4, w4 = v + K2V[r] * h, w + K2W[r] * h
+            d = k3t * h
+            big += abs(d) >= _SMALL
+            c4, s4 = _poly(c, s_, d)
+            k4x, k4y, k4t = v4 * c4, v4 * s4, w4
+            X[r] = x + h6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
+            Y[r] = y + h6 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
+            dth = h6 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
+            big += abs(dth) >= _SMALL
+            TH[r] = TH[r] + dth
+            C[r], S[r] = _poly(c, s_, dth)
+            V[r] = v + h6 * (K1V[r] + 2.0 * K2V[r] + 2.0 * K2V[r] + K4V[r])
+            W[r] = w + h6 * (K1W[r] + 2.0 * K2W[r] + 2.0 * K2W[r] + K4W[r])
+        if big:
+            return False
+    for r in range(R):
+        b, i = b0 + r // N, r % N
+        s_out[b, i, 0], s_out[b, i, 1], s_out[b, i, 2], s_out[b, i, 3], s_out[b, i, 4] = X[r], Y[r], TH[r], V[r], W[r]
+        tau_out[b, i, 0], tau_out[b, i, 1] = u[b, i, 0], u[b, i, 1]
+    for f in range(F):  # the leaders (running them side by side measured no faster)
+        _leader_one(b0 + f, lead, fpar, ipar, PP[f], lead_out)
+    return True
+
+
+@njit(cache=True)
+def control_step_soa(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out):
+    """The vectorized fast path (torque mode, no damping, K <= 1); False: use :func:`control_step`."""
+    B = s.shape[0]
+    for b0 in range(0, B, _SOA_CHUNK):
+        if not _soa_chunk(b0, min(B, b0 + _SOA_CHUNK), s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar,
+                          s_out, lead_out, tau_out):
+            return False
+    return True
