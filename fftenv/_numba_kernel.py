@@ -6,8 +6,8 @@ Two kernels, the same numbers (to ~1e-15):
 * :func:`control_step_soa`, the fast path for the common case (torque mode, no damping, at most one
   sinusoid per disturbance channel): the robots of a chunk of formations in 1-D arrays, one
   branch-free loop per substep that LLVM vectorizes (AVX2: 4 robots per instruction; keep such
-  loops to a dozen arrays, or LLVM's alias checks make it give up). It declines (returns False)
-  when an angle increment leaves its polynomials' range, and the caller runs the general kernel.
+  loops to a dozen arrays, or LLVM's alias checks make it give up). A chunk whose angle
+  increments leave the polynomials' range is integrated by the general kernel instead.
 * :func:`control_step` (and its threaded twin): every mode; each robot is integrated over the whole
   control step with its state in registers.
 
@@ -439,10 +439,16 @@ def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s
 
 @njit(cache=True)
 def control_step_soa(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out):
-    """The vectorized fast path (torque mode, no damping, K <= 1); False: use :func:`control_step`."""
+    """The vectorized fast path (torque mode, no damping, K <= 1), chunk by chunk; a chunk it
+    declines runs through the general kernel. Returns the number of declined chunks."""
     B = s.shape[0]
+    P = np.empty((4 * ipar[0], 2))
+    SC = np.empty((2, 2, dA.shape[3]))
+    declined = 0
     for b0 in range(0, B, _SOA_CHUNK):
-        if not _soa_chunk(b0, min(B, b0 + _SOA_CHUNK), s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar,
-                          s_out, lead_out, tau_out):
-            return False
-    return True
+        b1 = min(B, b0 + _SOA_CHUNK)
+        if not _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out):
+            declined += 1
+            for b in range(b0, b1):
+                _formation(b, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out, P, SC)
+    return declined

@@ -177,11 +177,11 @@ def test_outputs_equal_the_separate_methods(kw):
 
 @needs_numba
 def test_vectorized_fast_path_and_its_fallback():
-    """The vectorized kernel serves the paper's case and declines large angle increments; either
-    way the numbers are NumPy's."""
+    """The vectorized kernel serves the paper's case and hands chunks with large angle increments
+    to the general kernel; either way the numbers are NumPy's."""
     cfg = make_config("paper")
     mod = kernels._load_numba()
-    for omega, expect in ((0.5, True), (150.0, False)):  # 150 rad/s x 1 ms > 1/16 rad: declined
+    for omega, expect in ((0.5, 0), (150.0, 1)):  # 150 rad/s x 1 ms > 1/16 rad: the chunk is declined
         sims = {bk: FormationSim(cfg, 3, backend=bk) for bk in ("numpy", "numba")}
         for sim in sims.values():
             sim.reset(np.random.default_rng(0))
@@ -193,7 +193,7 @@ def test_vectorized_fast_path_and_its_fallback():
         out = (np.empty_like(nb.s), np.empty_like(nb.lead), np.empty((3, 4, 2)))
         c = nb.coeffs
         assert mod.control_step_soa(nb.s, nb.lead, nb.t, u, c.c, c.A, c.w, c.phi, nb._rot[1], nb._k.rob,
-                                    nb._k.fpar, nb._k.ipar, *out) is expect
+                                    nb._k.fpar, nb._k.ipar, *out) == expect
         for sim in sims.values():
             sim.step(a)
         np.testing.assert_allclose(sims["numba"].s, sims["numpy"].s, rtol=0, atol=1e-12)
