@@ -319,10 +319,16 @@ _SOA_CHUNK = 64  # formations per chunk: the chunk's arrays stay in the L1/L2 ca
 
 @njit(cache=True, inline="always", fastmath=_FM)
 def _poly(c, s, d):
+    """``(cos(a + d), sin(a + d))`` for ``|d| < _SOA_RANGE``: Taylor to d^13 / d^14, remainders < 1e-20."""
     d2 = d * d
-    sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0) * (1.0 - d2 * (1.0 / 72.0)))))
-    cd = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0) * (1.0 - d2 * (1.0 / 90.0)))))
+    sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0) * (1.0 - d2 * (1.0 / 72.0)
+              * (1.0 - d2 * (1.0 / 110.0) * (1.0 - d2 * (1.0 / 156.0)))))))
+    cd = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0) * (1.0 - d2 * (1.0 / 90.0)
+              * (1.0 - d2 * (1.0 / 132.0) * (1.0 - d2 * (1.0 / 182.0)))))))
     return c * cd - s * sd, s * cd + c * sd
+
+
+_SOA_RANGE = 0.25  # rad: |omega| h up to 0.25 (250 rad/s at h = 1 ms)
 
 
 @njit(cache=True, fastmath=_FM)
@@ -405,23 +411,23 @@ def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s
             k1x, k1y, k1t = v * c, v * s_, w
             v2, w2 = v + K1V[r] * hh, w + K1W[r] * hh
             d = k1t * hh
-            big += abs(d) >= _SMALL
+            big += abs(d) >= _SOA_RANGE
             c2, s2 = _poly(c, s_, d)
             k2x, k2y, k2t = v2 * c2, v2 * s2, w2
             v3, w3 = v + K2V[r] * hh, w + K2W[r] * hh
             d = k2t * hh
-            big += abs(d) >= _SMALL
+            big += abs(d) >= _SOA_RANGE
             c3, s3 = _poly(c, s_, d)
             k3x, k3y, k3t = v3 * c3, v3 * s3, w3
             v4, w4 = v + K2V[r] * h, w + K2W[r] * h
             d = k3t * h
-            big += abs(d) >= _SMALL
+            big += abs(d) >= _SOA_RANGE
             c4, s4 = _poly(c, s_, d)
             k4x, k4y, k4t = v4 * c4, v4 * s4, w4
             X[r] = x + h6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
             Y[r] = y + h6 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
             dth = h6 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
-            big += abs(dth) >= _SMALL
+            big += abs(dth) >= _SOA_RANGE
             TH[r] = TH[r] + dth
             C[r], S[r] = _poly(c, s_, dth)
             V[r] = v + h6 * (K1V[r] + 2.0 * K2V[r] + 2.0 * K2V[r] + K4V[r])

@@ -181,7 +181,7 @@ def test_vectorized_fast_path_and_its_fallback():
     to the general kernel; either way the numbers are NumPy's."""
     cfg = make_config("paper")
     mod = kernels._load_numba()
-    for omega, expect in ((0.5, 0), (150.0, 1)):  # 150 rad/s x 1 ms > 1/16 rad: the chunk is declined
+    for omega, expect in ((0.5, 0), (400.0, 1)):  # 400 rad/s x 1 ms > 0.25 rad: the chunk is declined
         sims = {bk: FormationSim(cfg, 3, backend=bk) for bk in ("numpy", "numba")}
         for sim in sims.values():
             sim.reset(np.random.default_rng(0))
