@@ -500,7 +500,8 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
             cfg.setdefault("eval", {})["episodes"] = int(eval_episodes)
         if checkpoint_freq is not None:
             cfg.setdefault("checkpoint", {})["freq"] = int(checkpoint_freq)
-        norm = {"obs": True, "reward": True, "clip_obs": 10.0, "clip_reward": 10.0, **cfg.get("normalize", {})}
+        norm = {"obs": True, "reward": True, "clip_obs": 10.0, "clip_reward": 10.0, "stage_count": 100_000,
+                **cfg.get("normalize", {})}
         meta = {
             "algo": algo, "mode": mode, "scenario": scenario, "seed": int(seed),
             "timesteps": int(timesteps if timesteps is not None else cfg.get("timesteps", 1_000_000)),
@@ -597,6 +598,10 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
             venv = VecNormalize(venv, norm_obs=norm["obs"], norm_reward=norm["reward"], clip_obs=norm["clip_obs"],
                                 clip_reward=norm["clip_reward"], gamma=meta["algo_kwargs"].get("gamma", 0.99))
             venv.obs_rms, venv.ret_rms = copy.deepcopy(old.obs_rms), copy.deepcopy(old.ret_rms)
+            cap = norm.get("stage_count")
+            if cap:  # let the statistics follow the new stage's distribution within a few rollouts
+                venv.obs_rms.count = min(venv.obs_rms.count, float(cap))
+                venv.ret_rms.count = min(venv.ret_rms.count, float(cap))
             model.set_env(venv)
         if verbose and len(stages) > 1:
             print(f"[train] stage {k + 1}/{len(stages)} until {until} timesteps: env_kwargs {stage_kwargs}", flush=True)

@@ -81,7 +81,7 @@ class FeatureBuilder:
     ============================ ===== ===========================================================
     e_p                          2     formation error (22), body frame
     leader_slot, leader_ff       2+2   vector to own slot and the leader's nominal velocity (a_i0)
-    omega_s, hears_leader        1+1   the leader's path-speed correction (a_i0), a_i0
+    hears_leader                 1     a_i0
     per slot k: mask, rel_pos,   7     neighbour j: mask, p_j - p_i (body), cos/sin(theta_j -
     rel_heading, rel_offset            theta_i), p_jd - p_id (body)
     vel                          2     (p_i(t) - p_i(t - dt)) / dt, body frame (about [v_i, 0])
@@ -93,10 +93,17 @@ class FeatureBuilder:
     d_e_p, d_leader_slot         2+2   finite differences of e_p and leader_slot, body frame
     per slot k: d_rel_pos,       3     finite differences of p_j - p_i (body) and of
     d_rel_heading                      theta_j - theta_i
+    target_vel                   2     the feed-forward of the guidance law (24) from these
+                                       estimates: ``(a_i0 v_slot + sum_k mask_k v_j) / s_i`` with
+                                       ``v_slot = vel + d_leader_slot`` (the own slot's velocity)
+                                       and ``v_j = vel + d_rel_pos_k`` (neighbour j's), body frame
     last_action                  2     the normalized torque applied over the last step
     ============================ ===== ===========================================================
 
-    ``F = 22 + 10 K``. ``last_action`` is what the robot applied (in residual mode: controller
+    ``F = 23 + 10 K``; :attr:`layout` maps each name to its slice. The leader's ``omega_s``
+    is left out: ``target_vel`` already carries the slot's actual velocity, and ``omega_s`` is
+    constant 0 under a ``fixed`` leader (a curriculum stage), where its normalization would
+    degenerate. ``last_action`` is what the robot applied (in residual mode: controller
     plus correction), normalized by the training torque limits ``tau_max``; the torque behind
     ``accel`` is the mean of the last two (the differences are centred one step back). The absolute position and heading are left out (the task is invariant to
     them up to the path); VecNormalize standardizes the scales.
@@ -110,7 +117,8 @@ class FeatureBuilder:
         self.L = layout(self.K, cfg.obs_mode)
         self.D = max(s.stop for s in self.L.values())
         self.dt = float(cfg.control_dt if dt is None else dt)
-        self.dim = self.D + 2 if kind == "raw" else 22 + 10 * self.K
+        self.dim = self.D + 2 if kind == "raw" else 23 + 10 * self.K
+        self.layout = self._layout()
         from fftenv.dynamics import RobotParams
 
         nominal = RobotParams().arrays(self.N)  # the model knowledge of the controller: Table 1
@@ -121,6 +129,22 @@ class FeatureBuilder:
         self._prev_vel = np.zeros((self.B, self.N, 3))
         self._have = np.zeros(self.B, dtype=bool)  # a previous observation exists (same episode)
         self._have_vel = np.zeros(self.B, dtype=bool)
+
+    def _layout(self) -> dict:
+        if self.kind == "raw":
+            return {"raw": slice(0, self.D), "last_action": slice(self.D, self.D + 2)}
+        names = [("e_p", 2), ("leader_slot", 2), ("leader_ff", 2), ("hears_leader", 1)]
+        names += [(f"nbr{k}_{n}", w) for k in range(self.K)
+                  for n, w in (("mask", 1), ("rel_pos", 2), ("rel_heading", 2), ("rel_offset", 2))]
+        names += [("vel", 2), ("omega", 1), ("accel", 3), ("sigma", 2), ("d_e_p", 2), ("d_leader_slot", 2)]
+        names += [(f"nbr{k}_{n}", w) for k in range(self.K) for n, w in (("d_rel_pos", 2), ("d_rel_heading", 1))]
+        names += [("target_vel", 2), ("last_action", 2)]
+        out, i = {}, 0
+        for n, w in names:
+            out[n] = slice(i, i + w)
+            i += w
+        assert i == self.dim
+        return out
 
     def reset(self, index=None) -> None:
         """Forget the history of formations ``index`` (all when None)."""
@@ -146,7 +170,7 @@ class FeatureBuilder:
         have = self._have[:, None, None]
         prev = np.where(have, self._prev, raw)
         cur = [_rot(g("e_p"), c, s), _rot(g("leader_slot"), c, s), _rot(g("leader_ff"), c, s),
-               g("omega_s"), g("hears_leader")]
+               g("hears_leader")]
         for k in range(K):
             cur += [g(f"nbr{k}_mask"), _rot(g(f"nbr{k}_rel_pos"), c, s), g(f"nbr{k}_rel_heading"),
                     _rot(g(f"nbr{k}_rel_offset"), c, s)]
@@ -159,16 +183,25 @@ class FeatureBuilder:
         last_action = np.asarray(last_action, dtype=float)
         applied = 0.5 * (last_action + self._prev_act) * self._gain
         sigma = np.where(hv, np.stack((accel[..., 0], accel[..., 2]), axis=-1) - applied, 0.0)
-        der = [vel, accel, sigma,
-               _rot((g("e_p") - g("e_p", prev)) / dt, c, s),
-               _rot((g("leader_slot") - g("leader_slot", prev)) / dt, c, s)]
+        d_slot = _rot((g("leader_slot") - g("leader_slot", prev)) / dt, c, s)
+        der = [vel, accel, sigma, _rot((g("e_p") - g("e_p", prev)) / dt, c, s), d_slot]
+        hear = g("hears_leader")
+        v_own = vel[..., :2]
+        target = hear * (v_own + d_slot)
+        weight = hear.copy()
+        for k in range(K):
+            d_rel = _rot((g(f"nbr{k}_rel_pos") - g(f"nbr{k}_rel_pos", prev)) / dt, c, s)
+            m = g(f"nbr{k}_mask")
+            target = target + m * (v_own + d_rel)
+            weight = weight + m
+        target = target / np.maximum(weight, 1.0)
         for k in range(K):
             hd = g(f"nbr{k}_rel_heading")
             phd = g(f"nbr{k}_rel_heading", prev)
             dang = np.arctan2(hd[..., 1] * phd[..., 0] - hd[..., 0] * phd[..., 1],
                               hd[..., 0] * phd[..., 0] + hd[..., 1] * phd[..., 1])
             der += [_rot((g(f"nbr{k}_rel_pos") - g(f"nbr{k}_rel_pos", prev)) / dt, c, s), (dang / dt)[..., None]]
-        out = np.concatenate(cur + der + [last_action], axis=-1)
+        out = np.concatenate(cur + der + [target, last_action], axis=-1)
         if update:
             self._have_vel[:] = self._have
             self._prev_vel[:] = vel

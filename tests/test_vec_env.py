@@ -135,13 +135,33 @@ def test_body_features_estimate_velocity():
     v.reset()
     for k in range(10):
         obs, *_ = v.step(np.full((4, 2), 0.2, np.float32))
-    K = fb.K
-    vel = obs[:, 8 + 7 * K: 8 + 7 * K + 3]  # vel (2) and omega (1)
+    L = fb.layout
+    vel = np.concatenate((obs[:, L["vel"]], obs[:, L["omega"]]), axis=1)
     s = v.sim.s[0]
     # a difference over one control step lags the true velocity by about half a step
     assert np.allclose(vel[:, 0], s[:, 3], atol=0.2 * np.abs(s[:, 3]).max() + 0.05)
     assert np.allclose(vel[:, 2], s[:, 4], atol=0.2 * np.abs(s[:, 4]).max() + 0.05)
     assert np.all(np.abs(vel[:, 1]) < 0.2 * np.abs(s[:, 3]) + 0.05)
+
+
+def test_target_velocity_feature():
+    """target_vel is the own slot's velocity for robot 1 and the neighbour's for the others."""
+    v = _venv(B=1, max_cycles=40, env_kwargs={"control_dt": 0.01, "physics_dt": 0.001})
+    L = v.features.layout
+    v.reset()
+    for k in range(20):
+        obs, *_ = v.step(np.full((4, 2), 0.1, np.float32))
+    s = v.sim.s[0]
+    th = s[:, 2]
+    rot = lambda u, t: np.array([np.cos(t) * u[0] + np.sin(t) * u[1], -np.sin(t) * u[0] + np.cos(t) * u[1]])  # noqa: E731
+    for i in (1, 2, 3):  # chain: robot i follows robot i - 1
+        j = i - 1
+        vj = s[j, 3] * np.array([np.cos(th[j]), np.sin(th[j])])
+        np.testing.assert_allclose(obs[i, L["target_vel"]], rot(vj, th[i]), atol=0.05 + 0.05 * abs(s[j, 3]))
+    cfg = v.cfg
+    phi, om = v.sim.lead[0]
+    v_slot = cfg.path.tangent(np.array([phi]))[0] * (cfg.leader.v_s - om)
+    np.testing.assert_allclose(obs[0, L["target_vel"]], rot(v_slot, th[0]), atol=0.05)
 
 
 def test_feature_builder_history_reset():
@@ -151,13 +171,14 @@ def test_feature_builder_history_reset():
     raw[..., 3], raw[..., 4] = np.cos(raw[..., 2]), np.sin(raw[..., 2])
     f0 = fb(raw, np.zeros((2, 4, 2)))
     assert f0.shape == (2, 4, fb.dim)
-    assert fb.dim == 22 + 10 * fb.K
-    assert np.all(f0[..., 15:30] == 0)  # no history: differences are 0
+    assert fb.dim == 23 + 10 * fb.K
+    diff = slice(fb.layout["vel"].start, fb.layout["target_vel"].stop)
+    assert np.all(f0[..., diff] == 0)  # no history: differences are 0
     f1 = fb(raw + 0.1, np.zeros((2, 4, 2)))
-    assert np.any(f1[..., 15:18] != 0)
+    assert np.any(f1[..., fb.layout["vel"]] != 0)
     fb.reset(np.array([True, False]))
     f2 = fb(raw + 0.2, np.zeros((2, 4, 2)))
-    assert np.all(f2[0, :, 15:30] == 0) and np.any(f2[1, :, 15:18] != 0)
+    assert np.all(f2[0, :, diff] == 0) and np.any(f2[1, :, fb.layout["vel"]] != 0)
 
 
 def test_sigma_feature_estimates_the_disturbance():
@@ -169,7 +190,7 @@ def test_sigma_feature_estimates_the_disturbance():
     for k in range(30):
         obs, *_ = v.step(rng.uniform(-0.2, 0.2, (4, 2)).astype(np.float32))
         if k > 3:
-            sig = obs[:, 21:23]
+            sig = obs[:, v.features.layout["sigma"]]
             true = v.sim.lumped_disturbance()[0]
             err.append(np.abs(sig - true).max() / (np.abs(true).max() + 1.0))
     assert np.median(err) < 0.25
