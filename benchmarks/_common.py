@@ -6,7 +6,7 @@ import os
 import platform
 import time
 
-__all__ = ["timeit", "machine", "line", "quick"]
+__all__ = ["timeit", "timeit_interleaved", "machine", "line", "quick"]
 
 
 def quick() -> bool:
@@ -30,6 +30,28 @@ def timeit(fn, min_time=1.0, repeat=3, warmup=1):
             if dt >= min_time:
                 break
         best = min(best, dt / n)
+    return best
+
+
+def timeit_interleaved(fns, min_time=1.0, repeat=5, warmup=1):
+    """Best wall time per call of each ``fn`` in ``fns``, the rounds of the functions alternating
+    (A B C A B C ...) so that a change in the machine's load affects every side alike."""
+    if quick():
+        min_time, repeat = min(min_time, 0.2), 2
+    for fn in fns:
+        for _ in range(warmup):
+            fn()
+    best = [float("inf")] * len(fns)
+    for _ in range(repeat):
+        for k, fn in enumerate(fns):
+            n, t0 = 0, time.perf_counter()
+            while True:
+                fn()
+                n += 1
+                dt = time.perf_counter() - t0
+                if dt >= min_time:
+                    break
+            best[k] = min(best[k], dt / n)
     return best
 
 

@@ -8,7 +8,8 @@ Both sides run on one thread by default (``torch.set_num_threads(1)``, numba's s
 on a shared machine, oversubscribed thread pools make multi-threaded figures meaningless.
 ``--threads 2`` lets torch use 2 threads and fftenv its parallel kernel.
 
-Run: ``python benchmarks/bench_batched.py``. Target: at least VMAS's throughput at every B,
+The three steppers' timing rounds alternate (best of 5 rounds each), so load changes on a shared
+machine hit every side alike. Run: ``python benchmarks/bench_batched.py``. Target: at least VMAS's throughput at every B,
 more at B >= 1024.
 """
 
@@ -16,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from _common import line, machine, quick, timeit
+from _common import line, machine, quick, timeit_interleaved
 
 BATCHES = (1, 32, 1024, 4096)
 
@@ -67,10 +68,9 @@ def main(batches=BATCHES, threads=1):
     for B in batches:
         if quick() and B > 1024:
             continue
-        mt = 1.0 if B < 1024 else 2.0
-        t_vmas = timeit(vmas_stepper(B), min_time=mt)
-        t_ours = timeit(fftenv_stepper(B), min_time=mt)
-        t_one = timeit(fftenv_stepper(B, physics_dt=0.02), min_time=mt)
+        mt = 0.5 if B < 1024 else 1.0
+        t_vmas, t_ours, t_one = timeit_interleaved(
+            [vmas_stepper(B), fftenv_stepper(B), fftenv_stepper(B, physics_dt=0.02)], min_time=mt)
         rs = lambda t: 4 * B / t  # noqa: E731
         ratio = t_vmas / t_ours
         target = "1x" if B < 1024 else ">1x"

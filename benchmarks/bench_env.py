@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from _common import line, machine, timeit
+from _common import line, machine, timeit_interleaved
 
 
 def _stepper(env, seed=0):
@@ -40,8 +40,7 @@ def main():
     for n in (4, 16):
         ours = fftenv.parallel_env(n_robots=n)
         peer = simple_spread_v3.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
-        t_ours = timeit(_stepper(ours), min_time=1.5)
-        t_peer = timeit(_stepper(peer), min_time=1.5)
+        t_ours, t_peer = timeit_interleaved([_stepper(ours), _stepper(peer)], min_time=0.75)
         ratio = t_peer / t_ours
         target = ("2x", ratio >= 2.0) if n == 4 else (None, None)
         out.append(line(f"env steps/s N={n} (ParallelEnv, {ours.config.n_substeps} RK4 substeps/step)",

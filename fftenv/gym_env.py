@@ -148,7 +148,7 @@ class PathFormationVectorEnv(VectorEnv):
             reset = self._pending.copy()
             if reset.any():  # formations that finished at the last step start over; their step is void
                 sim.reset(self._rng, reset)
-                obs[reset] = self._obs()[reset]
+                obs[reset] = sim.outputs(reset)[1].reshape(int(reset.sum()), -1)  # only the reset formations
                 rew[reset] = 0.0
                 terms[reset] = 0.0
                 term[reset] = trunc[reset] = False
@@ -160,5 +160,5 @@ class PathFormationVectorEnv(VectorEnv):
             infos["final_obs"] = obs.copy()
             infos["_final_obs"] = done
             sim.reset(self._rng, done)
-            obs[done] = self._obs()[done]
+            obs[done] = sim.outputs(done)[1].reshape(int(done.sum()), -1)  # only the reset formations
         return obs, rew, term, trunc, infos

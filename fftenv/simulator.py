@@ -362,20 +362,23 @@ class FormationSim:
         return self.obs_builder(meas, self.s[..., 3:], e_obs, p_r, tan, self.lead[:, 1], nbr_pose=nbr,
                                 nbr_mask=(W > 0) if self._comm is not None else None)
 
-    def outputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def outputs(self, index=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(e_p (B, N, 2), observation (B, N, D), reward terms (B, N, 6))`` of the current state:
         what ``formation_error()``, ``observe(e_p)`` and ``reward_terms(e_p)`` return, in one call
-        (one compiled pass with the numba backend and ideal sensing/links)."""
+        (one compiled pass with the numba backend and ideal sensing/links). ``index`` (ints or a
+        boolean mask): only those formations (e.g. the ones just reset)."""
         if self.backend != "numba" or self._imperfect:
             e = self.formation_error()
-            return e, self.observe(e), self.reward_terms(e)
+            out = e, self.observe(e), self.reward_terms(e)
+            return out if index is None else tuple(x[index] for x in out)
         p_r, tan = self._path_state()
+        sel = slice(None) if index is None else np.arange(self.B)[index]
+        s, om, tau, term = self.s[sel], self.lead[sel, 1], self.tau[sel], self.terminated[sel]
         ob = self.obs_builder
-        B, N = self.B, self.N
+        B, N = s.shape[0], self.N
         e, obs, terms = np.empty((B, N, 2)), np.empty((B, N, ob.dim)), np.empty((B, N, len(TERM_NAMES)))
-        kernels.outputs_numba(self.s, p_r, tan, self.lead[:, 1], self.tau, self.terminated, self._nbr, self._nbr_w,
-                              self._deg, self.pin, self.p_d, ob._template, self.cfg.leader.v_s, self.tau_ref, ob.full,
-                              e, obs, terms)
+        kernels.outputs_numba(s, p_r[sel], tan[sel], om, tau, term, self._nbr, self._nbr_w, self._deg, self.pin,
+                              self.p_d, ob._template, self.cfg.leader.v_s, self.tau_ref, ob.full, e, obs, terms)
         return e, obs, terms
 
     def reward_terms(self, e_p=None) -> np.ndarray:

@@ -198,3 +198,15 @@ def test_vectorized_fast_path_and_its_fallback():
             sim.step(a)
         np.testing.assert_allclose(sims["numba"].s, sims["numpy"].s, rtol=0, atol=1e-12)
         np.testing.assert_allclose(sims["numba"].lead, sims["numpy"].lead, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("backend", ["numpy", pytest.param("numba", marks=needs_numba)])
+def test_outputs_of_a_subset(backend):
+    sim = FormationSim(make_config("paper"), 6, backend=backend)
+    sim.reset(np.random.default_rng(0))
+    sim.step(np.random.default_rng(1).uniform(-1, 1, (6, 4, 2)))
+    full = sim.outputs()
+    mask = np.array([True, False, False, True, False, True])
+    for idx in (mask, [1, 4]):
+        for a, b in zip(sim.outputs(idx), full):
+            np.testing.assert_array_equal(a, b[idx])
