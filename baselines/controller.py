@@ -34,7 +34,7 @@ import numpy as np
 
 from fftenv.dynamics import RobotParams
 from fftenv.graph import Graph, make_graph
-from fftenv.numerics import wrap_angle
+from fftenv.numerics import import_compiled, wrap_angle
 from fftenv.observations import layout, neighbour_table
 
 from .differentiator import TDParams, TrackingDifferentiator
@@ -52,15 +52,7 @@ _NUMBA = None  # baselines._numba_controller once imported, False if numba is mi
 def _load_numba():
     global _NUMBA
     if _NUMBA is None:
-        if os.environ.get("FFTENV_DISABLE_NUMBA", "") not in ("", "0"):
-            _NUMBA = False
-        else:
-            try:
-                from . import _numba_controller
-            except ImportError:
-                _NUMBA = False
-            else:
-                _NUMBA = _numba_controller
+        _NUMBA = import_compiled("baselines._numba_controller")
     return _NUMBA
 
 

@@ -19,11 +19,9 @@ control step is linear in N and independent of the graph's edges.
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-from .numerics import sig
+from .numerics import import_compiled, sig
 from .paths import CirclePath, FigureEightPath, LinePath, PaperPath, SinePath
 
 __all__ = ["path_spec", "leader_coupling", "numba_available", "step_numpy", "step_numba", "BACKENDS"]
@@ -157,15 +155,7 @@ def numba_available() -> bool:
 def _load_numba():
     global _NUMBA
     if _NUMBA is None:
-        if os.environ.get("FFTENV_DISABLE_NUMBA", "") not in ("", "0"):
-            _NUMBA = False
-        else:
-            try:
-                from . import _numba_kernel
-            except ImportError:
-                _NUMBA = False
-            else:
-                _NUMBA = _numba_kernel
+        _NUMBA = import_compiled("fftenv._numba_kernel")
     return _NUMBA
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["sig", "wrap_angle"]
+__all__ = ["sig", "wrap_angle", "import_compiled"]
 
 
 def sig(x: np.ndarray, alpha: float) -> np.ndarray:
@@ -15,3 +15,17 @@ def sig(x: np.ndarray, alpha: float) -> np.ndarray:
 def wrap_angle(theta: np.ndarray) -> np.ndarray:
     """Wrap angles to ``[-pi, pi)``."""
     return (theta + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def import_compiled(module: str):
+    """The optional numba-compiled module ``module`` (e.g. ``"fftenv._numba_kernel"``), or
+    ``False`` when numba is missing or ``FFTENV_DISABLE_NUMBA`` is set (the NumPy code runs)."""
+    import importlib
+    import os
+
+    if os.environ.get("FFTENV_DISABLE_NUMBA", "") not in ("", "0"):
+        return False
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        return False
