@@ -14,23 +14,24 @@ def quick() -> bool:
     return os.environ.get("FFTENV_BENCH_QUICK", "") not in ("", "0")
 
 
+def _round(fn, min_time):
+    """Wall time per call of ``fn()`` over one round of at least ``min_time`` s."""
+    n, t0 = 0, time.perf_counter()
+    while True:
+        fn()
+        n += 1
+        dt = time.perf_counter() - t0
+        if dt >= min_time:
+            return dt / n
+
+
 def timeit(fn, min_time=1.0, repeat=3, warmup=1):
     """Best wall time per call of ``fn()`` over ``repeat`` rounds of at least ``min_time`` s each."""
     if quick():
         min_time, repeat = min(min_time, 0.2), 1
     for _ in range(warmup):
         fn()
-    best = float("inf")
-    for _ in range(repeat):
-        n, t0 = 0, time.perf_counter()
-        while True:
-            fn()
-            n += 1
-            dt = time.perf_counter() - t0
-            if dt >= min_time:
-                break
-        best = min(best, dt / n)
-    return best
+    return min(_round(fn, min_time) for _ in range(repeat))
 
 
 def timeit_interleaved(fns, min_time=1.0, repeat=5, warmup=1):
@@ -44,14 +45,7 @@ def timeit_interleaved(fns, min_time=1.0, repeat=5, warmup=1):
     best = [float("inf")] * len(fns)
     for _ in range(repeat):
         for k, fn in enumerate(fns):
-            n, t0 = 0, time.perf_counter()
-            while True:
-                fn()
-                n += 1
-                dt = time.perf_counter() - t0
-                if dt >= min_time:
-                    break
-            best[k] = min(best[k], dt / n)
+            best[k] = min(best[k], _round(fn, min_time))
     return best
 
 
