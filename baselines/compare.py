@@ -8,7 +8,7 @@ Usage::
 Every ``--models`` entry is a training output folder of :mod:`baselines.train`. Every policy is
 scored by the shared evaluator :func:`baselines.metrics.evaluate_policy` on the parallel env,
 with the same seeds (paired): seed k gives every policy the same start poses, disturbances and
-sensor noise. Settings (``--settings``, comma-separated; default all four):
+sensor noise. Settings (``--settings``, comma-separated; default all six):
 
 ================== ==============================================================================
 setting            env
@@ -18,11 +18,12 @@ setting            env
 ``paper_1khz``     ``control_dt = physics_dt = 1e-3`` s, no torque limits (the paper's Section 4).
                    Baseline gains ``"paper"``. RL models act every 20 ms (their training rate),
                    holding the action, scaled by their training torque limits.
-``mismatch_*``     the same two rates with a plant the policies were not designed/trained for:
+``plant_*``        the same two rates with a plant the policies were not designed/trained for:
                    masses x1.3 to 1.6 and inertias x0.6 to 0.8 per robot (the controller keeps
-                   the nominal Table 1 model), the paper's disturbances x1.5, and Gaussian sensor
-                   noise on the measured pose (0.01 m, 0.005 rad), which enters every
-                   observation derived from it (formation error, relative positions).
+                   the nominal Table 1 model), the paper's disturbances x1.5.
+``mismatch_*``     the ``plant_*`` settings plus Gaussian sensor noise on the measured pose
+                   (0.01 m, 0.005 rad), which enters every observation derived from it
+                   (formation error, relative positions).
 ================== ==============================================================================
 
 All settings add the evaluation start-pose noise ``--init-noise`` (default 0.2 m, 0.05 rad) so
@@ -60,9 +61,13 @@ METRICS = {
 
 MISMATCH_ROBOT = {"m": [0.365 * 1.3, 0.365 * 1.6, 0.365 * 1.45, 0.365 * 1.5],
                   "I": [0.3941 * 0.7, 0.3941 * 0.6, 0.3941 * 0.8, 0.3941 * 0.65]}
+_PLANT = {"robot": MISMATCH_ROBOT, "disturbance": {"type": "paper", "scale": 1.5}}
 SETTINGS = {
     "rl_rate": {"env": {"control_dt": 0.02}, "gains": "rl", "sensor_noise": None},
     "paper_1khz": {"env": {"control_dt": 1e-3, "physics_dt": 1e-3, "tau_max": None}, "gains": "paper",
+                   "sensor_noise": None},
+    "plant_rl_rate": {"env": {"control_dt": 0.02, **_PLANT}, "gains": "rl", "sensor_noise": None},
+    "plant_1khz": {"env": {"control_dt": 1e-3, "physics_dt": 1e-3, "tau_max": None, **_PLANT}, "gains": "paper",
                    "sensor_noise": None},
     "mismatch_rl_rate": {"env": {"control_dt": 0.02, "robot": MISMATCH_ROBOT,
                                  "disturbance": {"type": "paper", "scale": 1.5}},

@@ -272,7 +272,8 @@ def _callbacks():
 
         def _on_training_start(self):
             os.makedirs(self.dir, exist_ok=True)
-            self._next = (self.num_timesteps // self.freq + 1) * self.freq
+            # freq <= 0: no periodic checkpoints (the final one is still written)
+            self._next = (self.num_timesteps // self.freq + 1) * self.freq if self.freq > 0 else None
 
         def _on_step(self):
             if self.freq > 0 and self.num_timesteps >= self._next:
@@ -432,7 +433,9 @@ def curriculum_stages(meta: dict) -> list:
     """``[(until_timesteps, env_kwargs), ...]``: the config's ``curriculum`` stages (each
     ``{"until": T, "env_kwargs": {...}}`` merged over the run's ``env_kwargs``), then the run's
     own env up to ``timesteps``. Stages may change the task (e.g. ``leader``, ``disturbance``,
-    ``arena_radius``) but not the policy's interface (:data:`_FIXED_BY_STAGE`)."""
+    ``arena_radius``) but not the policy's interface (:data:`_FIXED_BY_STAGE`). A run shorter
+    than the curriculum ends inside it (the stages are cut at ``timesteps``)."""
+    total = int(meta["timesteps"])
     out, last = [], 0
     for st in meta.get("curriculum") or []:
         until = int(st["until"])
@@ -441,9 +444,12 @@ def curriculum_stages(meta: dict) -> list:
             raise ValueError(f"curriculum: a stage may not change {sorted(bad)}")
         if until <= last:
             raise ValueError("curriculum: stages must have increasing 'until' timesteps")
-        out.append((until, {**meta["env_kwargs"], **st.get("env_kwargs", {})}))
         last = until
-    out.append((max(int(meta["timesteps"]), last), dict(meta["env_kwargs"])))
+        if out and out[-1][0] >= total:
+            continue
+        out.append((min(until, total), {**meta["env_kwargs"], **st.get("env_kwargs", {})}))
+    if not out or out[-1][0] < total:
+        out.append((total, dict(meta["env_kwargs"])))
     return out
 
 
@@ -522,6 +528,9 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
         atomic_json(meta_path, meta)
 
     stages = curriculum_stages(meta)
+    if verbose and meta.get("curriculum") and int(meta["curriculum"][-1]["until"]) >= meta["timesteps"]:
+        print(f"[train] note: {meta['timesteps']} timesteps end inside the curriculum (last stage until "
+              f"{meta['curriculum'][-1]['until']}): the run's own env is never trained on", flush=True)
     start = None
     norm = meta["normalize"]
     tb_dir = os.path.join(out, "tb")

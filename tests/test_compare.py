@@ -60,7 +60,9 @@ def test_sensor_noise_is_paired_and_enters_derived_fields():
 
 
 def test_settings():
-    assert set(SETTINGS) == {"rl_rate", "paper_1khz", "mismatch_rl_rate", "mismatch_1khz"}
+    assert set(SETTINGS) == {"rl_rate", "paper_1khz", "plant_rl_rate", "plant_1khz", "mismatch_rl_rate",
+                             "mismatch_1khz"}
+    assert not SETTINGS["plant_rl_rate"]["sensor_noise"]
     kw = setting_env_kwargs("paper_1khz", horizon=0.5)
     assert kw["control_dt"] == 1e-3 and kw["tau_max"] is None and kw["max_cycles"] == 500
     mm = setting_env_kwargs("mismatch_rl_rate")

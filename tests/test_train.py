@@ -141,11 +141,28 @@ def test_config_files_and_overrides():
         assert cfg["normalize"]["obs"] and "init_pose_noise" in cfg["env_kwargs"]
     cfg = load_config("ppo", mode="central", overrides=["algo_kwargs.learning_rate=1e-4", "n_formations=3"])
     assert cfg["algo_kwargs"]["learning_rate"] == 1e-4 and cfg["n_formations"] == 3
-    assert cfg["algo_kwargs"]["n_steps"] == 256  # the central section
+    assert cfg["algo_kwargs"]["n_steps"] == 512  # the central section
     with pytest.raises(ValueError):
         load_config("a2c")
     with pytest.raises(ValueError):
         load_config("ppo", overrides=["no_equals_sign"])
+
+
+def test_curriculum_switches_stages(tmp_path):
+    from baselines.train import curriculum_stages
+
+    out, res = _train(tmp_path, "ppo", name="cur", timesteps=1536, eval_freq=0, checkpoint_freq=0,
+                      extra=["curriculum=[{until: 512, env_kwargs: {leader: fixed, disturbance: none}}, "
+                             "{until: 1024, env_kwargs: {leader: fixed}}]"])
+    meta = json.load(open(os.path.join(out, "config.json")))
+    st = curriculum_stages(meta)
+    assert [u for u, _ in st] == [512, 1024, 1536]
+    assert st[0][1]["disturbance"] == "none" and "leader" not in st[2][1]
+    assert res["timing"]["timesteps"] >= 1536
+    assert curriculum_stages({**meta, "timesteps": 700}) == [(512, st[0][1]), (700, st[1][1])]
+    assert curriculum_stages({**meta, "timesteps": 300}) == [(300, st[0][1])]
+    with pytest.raises(ValueError, match="may not change"):
+        curriculum_stages({**meta, "curriculum": [{"until": 10, "env_kwargs": {"control_dt": 0.01}}]})
 
 
 @pytest.mark.slow

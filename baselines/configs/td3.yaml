@@ -5,9 +5,15 @@ features: body
 desync: true
 env_kwargs:
   init_pose_noise: [0.2, 0.05]
+  arena_radius: 8.0       # training only (see ppo.yaml); evaluation uses the default 50 m
+curriculum:               # as ppo.yaml
+  - until: 300000
+    env_kwargs: {leader: fixed, disturbance: {type: paper, scale: 0.25}}
+  - until: 600000
+    env_kwargs: {leader: fixed}
 residual_scale: 0.5
 controller_kwargs: {observer: fftESO}
-normalize: {obs: true, reward: true, clip_obs: 10.0, clip_reward: 10.0}
+normalize: {obs: true, reward: true, clip_obs: 10.0, clip_reward: 10.0, stage_count: 100000}
 algo_kwargs:
   buffer_size: 300000
   learning_starts: 5000
@@ -24,7 +30,7 @@ algo_kwargs:
   policy_kwargs:
     net_arch: [256, 256]
     activation_fn: relu
-eval: {freq: 100000, episodes: 2, seed0: 10000}
+eval: {freq: 100000, episodes: 2, seed0: 10000, env_kwargs: {arena_radius: 50.0}}
 checkpoint: {freq: 100000, keep: 2, replay_buffer: true}
 torch_threads: 1
 modes:
