@@ -304,7 +304,8 @@ def _plt():
 
 def plot_learning_curves(models, names, result, path, setting="rl_rate"):
     """Each model's ``evaluations.csv`` (final formation error and return per robot vs
-    timesteps) with the baselines' values in ``setting`` as horizontal lines."""
+    timesteps) with the baselines' values in ``setting`` as horizontal lines, and the first
+    model's curriculum stage ends as dotted vertical lines."""
     import csv
 
     plt = _plt()
@@ -320,6 +321,15 @@ def plot_learning_curves(models, names, result, path, setting="rl_rate"):
         for ax, (k, _) in zip(axes, keys):
             y = np.array([float(r[k]) if r[k] not in ("", "None") else np.nan for r in rows])
             ax.plot(x, y, marker=".", label=names[d])
+        if d == models[0]:  # curriculum stage ends of the first model
+            try:
+                with open(os.path.join(d, "config.json"), encoding="utf-8") as fh:
+                    stages = json.load(fh).get("curriculum") or []
+            except (OSError, ValueError):
+                stages = []
+            for st in stages:
+                for ax in axes:
+                    ax.axvline(float(st["until"]), color="0.6", lw=0.8, ls=":")
     entry = result["settings"].get(setting) or next(iter(result["settings"].values()), None)
     if entry:
         for j, (p, r) in enumerate(entry["policies"].items()):
