@@ -386,12 +386,18 @@ def main(argv=None) -> int:
     p.add_argument("--horizon", type=float, default=None, help="episode length [s] (default: the env's 20 s)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--torch-threads", type=int, default=1,
+                   help="torch threads for the models' forward passes (small MLPs: 1 is fastest on a shared machine)")
     a = p.parse_args(argv)
     settings = [s.strip() for s in a.settings.split(",") if s.strip()]
     for s in settings:
         if s not in SETTINGS:
             p.error(f"unknown setting {s!r}; choose from {list(SETTINGS)}")
     observers = tuple(o.strip() for o in a.observers.split(",") if o.strip())
+    if a.models:
+        import torch
+
+        torch.set_num_threads(max(1, a.torch_threads))
     try:
         res = compare(models=a.models, scenario=a.scenario, episodes=a.episodes, out=a.out, settings=settings,
                       observers=observers, seed0=a.seed0, init_noise=tuple(a.init_noise),
