@@ -75,11 +75,19 @@ def build_config(scenario="paper", env_kwargs=None, num_env_runners: int = 2, nu
 
 
 def train(scenario="paper", env_kwargs=None, num_env_runners: int = 2, iterations: int = 10, address: str | None = None,
-          out: str = "runs/rllib", verbose: bool = True, **kwargs) -> dict:
-    """Build the algorithm, run ``iterations`` training iterations, save; returns the progress."""
+          out: str = "runs/rllib", verbose: bool = True, num_cpus: int | None = None, **kwargs) -> dict:
+    """Build the algorithm, run ``iterations`` training iterations, save; returns the summary.
+
+    Without ``address`` (and no Ray already up in this process) a local Ray cluster is started
+    with ``num_cpus`` logical CPUs (default: enough for every env runner, at least the machine's
+    cores) and shut down at the end; with ``address`` the run joins that cluster and leaves it up.
+    """
+    if not address:
+        _local_on_loopback()
     import ray
 
-    from ray.rllib.utils.metrics import ENV_RUNNER_RESULTS, EPISODE_RETURN_MEAN, NUM_ENV_STEPS_SAMPLED_LIFETIME
+    from ray.rllib.utils.metrics import (ENV_RUNNER_RESULTS, EPISODE_RETURN_MEAN, LEARNER_RESULTS,
+                                         NUM_ENV_STEPS_SAMPLED_LIFETIME)
 
     os.makedirs(out, exist_ok=True)
     started_here = False
@@ -87,35 +95,86 @@ def train(scenario="paper", env_kwargs=None, num_env_runners: int = 2, iteration
         if address:
             ray.init(address=address)
         else:
-            # a local cluster: let every env runner have a (logical) CPU even on a small machine
-            ray.init(num_cpus=max(os.cpu_count() or 1, num_env_runners + 1), include_dashboard=False)
+            if num_cpus is None:
+                # logical CPUs: every env runner gets one even on a small machine (the learner runs in this process)
+                num_cpus = max(os.cpu_count() or 1, num_env_runners)
+            ray.init(num_cpus=int(num_cpus), include_dashboard=False)
         started_here = True
     try:
+        t_setup = time.perf_counter()
         config = build_config(scenario, env_kwargs, num_env_runners=num_env_runners, **kwargs)
         algo = config.build_algo() if hasattr(config, "build_algo") else config.build()
-        rows, t0 = [], time.perf_counter()
+        setup_s = time.perf_counter() - t_setup
+        agents = fftenv_agents(scenario, env_kwargs)
+        agent_to_module = {aid: config.policy_mapping_fn(aid, None) for aid in agents}
+        rows, trained_modules, t0, prev_steps = [], set(), time.perf_counter(), 0
         for it in range(int(iterations)):
+            t_it = time.perf_counter()
             res = algo.train()
+            iter_s = time.perf_counter() - t_it
             er = res.get(ENV_RUNNER_RESULTS, {})
-            row = {"iteration": it + 1,
-                   "env_steps": int(res.get(NUM_ENV_STEPS_SAMPLED_LIFETIME, er.get(NUM_ENV_STEPS_SAMPLED_LIFETIME, 0))),
-                   "episode_return_mean": er.get(EPISODE_RETURN_MEAN), "wall_s": time.perf_counter() - t0}
+            steps = int(float(res.get(NUM_ENV_STEPS_SAMPLED_LIFETIME, er.get(NUM_ENV_STEPS_SAMPLED_LIFETIME, 0))))
+            trained_modules |= {k for k in res.get(LEARNER_RESULTS, {}) if not k.startswith("__")}
+            ret = er.get(EPISODE_RETURN_MEAN)
+            row = {"iteration": it + 1, "env_steps": steps,
+                   "episode_return_mean": None if ret is None else float(ret),
+                   "module_episode_returns_mean": {k: float(v) for k, v in er.get("module_episode_returns_mean", {}).items()},
+                   "agent_episode_returns_mean": {k: float(v) for k, v in er.get("agent_episode_returns_mean", {}).items()},
+                   "episode_len_mean": None if er.get("episode_len_mean") is None else float(er["episode_len_mean"]),
+                   "iter_s": iter_s, "env_steps_per_s": (steps - prev_steps) / iter_s if iter_s > 0 else None,
+                   "wall_s": time.perf_counter() - t0}
+            prev_steps = steps
             rows.append(row)
             if verbose:
-                print(f"[rllib] iter {row['iteration']:>4d}: {row['env_steps']} env steps, episode return "
-                      f"(sum over robots) {row['episode_return_mean']}, {row['wall_s']:.0f} s", flush=True)
+                print(f"[rllib] iter {row['iteration']:>4d}: {steps} env steps ({row['env_steps_per_s']:.0f}/s), "
+                      f"episode return (sum over robots) {row['episode_return_mean']}, {iter_s:.1f} s "
+                      f"(total {row['wall_s']:.0f} s)", flush=True)
             with open(os.path.join(out, "progress.json"), "w", encoding="utf-8") as fh:
                 json.dump(rows, fh, indent=2, default=str)
         ckpt = algo.save_to_path(os.path.abspath(os.path.join(out, "checkpoint")))
         algo.stop()
         summary = {"iterations": rows, "checkpoint": str(ckpt), "num_env_runners": num_env_runners,
-                   "address": address, "scenario": scenario, "env_kwargs": env_kwargs or {}}
+                   "address": address, "scenario": scenario, "env_kwargs": env_kwargs or {},
+                   "policies": sorted(config.policies), "trained_modules": sorted(trained_modules),
+                   "agent_to_module": agent_to_module, "setup_s": setup_s,
+                   "cluster_resources": {k: v for k, v in ray.cluster_resources().items() if k in ("CPU", "GPU")},
+                   "versions": _versions()}
         with open(os.path.join(out, "summary.json"), "w", encoding="utf-8") as fh:
             json.dump(summary, fh, indent=2, default=str)
         return summary
     finally:
         if started_here:
             ray.shutdown()
+
+
+def _local_on_loopback() -> None:
+    """Keep a local Ray cluster on 127.0.0.1 (Ray otherwise binds its processes to the machine's
+    network address); must run before ``ray`` is first imported, a no-op after that."""
+    if "ray" not in sys.modules:
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+
+
+def fftenv_agents(scenario="paper", env_kwargs=None) -> list:
+    """The robot ids of ``fftenv.parallel_env(scenario, **env_kwargs)`` (``possible_agents``)."""
+    import fftenv
+
+    env = fftenv.parallel_env(scenario=scenario, **(env_kwargs or {}))
+    try:
+        return list(env.possible_agents)
+    finally:
+        env.close()
+
+
+def _versions() -> dict:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for name in ("ray", "gymnasium", "pettingzoo", "torch", "numpy"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
 
 
 def main(argv=None) -> int:
@@ -130,9 +189,14 @@ def main(argv=None) -> int:
     p.add_argument("--num-epochs", type=int, default=5)
     p.add_argument("--lr", type=float, default=3e-4)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--address", default=None, help="join an existing Ray cluster (default: start a local one)")
+    p.add_argument("--address", default=None,
+                   help="join an existing Ray cluster: 'auto', HOST:PORT or ray://HOST:10001 (default: start a local one)")
+    p.add_argument("--num-cpus", type=int, default=None,
+                   help="logical CPUs of the local Ray cluster (default: max(cores, env runners)); ignored with --address")
     p.add_argument("--out", default="runs/rllib")
     a = p.parse_args(argv)
+    if not a.address:
+        _local_on_loopback()
     try:
         import ray  # noqa: F401
     except ImportError:
@@ -141,7 +205,7 @@ def main(argv=None) -> int:
     train(scenario=a.scenario, env_kwargs=json.loads(a.env_kwargs), num_env_runners=a.num_env_runners,
           iterations=a.iterations, address=a.address, out=a.out, num_envs_per_env_runner=a.num_envs_per_env_runner,
           train_batch_size=a.train_batch_size, minibatch_size=a.minibatch_size, num_epochs=a.num_epochs, lr=a.lr,
-          seed=a.seed)
+          seed=a.seed, num_cpus=a.num_cpus)
     return 0
 
 

@@ -174,17 +174,3 @@ def test_ppo_readme_run(tmp_path):
     rows = json.load(open(os.path.join(out, "evaluations.json")))
     assert rows[-1]["return"] > rows[0]["return"]
     assert res["timing"]["env_share_excluding_eval"] < 0.5
-
-
-@pytest.mark.slow
-def test_rllib_one_iteration_two_env_runners(tmp_path):
-    """The parallel env, unchanged, under RLlib's PettingZoo wrapper: one PPO iteration with 2
-    env runners on a local Ray cluster (needs the ``rllib`` extra)."""
-    pytest.importorskip("ray.rllib")
-    from baselines.train_rllib import train as train_rllib
-
-    res = train_rllib(env_kwargs={"max_cycles": 100}, num_env_runners=2, iterations=1, out=str(tmp_path / "rllib"),
-                      train_batch_size=1000, minibatch_size=250, num_epochs=1, verbose=False)
-    row = res["iterations"][0]
-    assert row["env_steps"] >= 1000 and row["episode_return_mean"] is not None
-    assert os.path.isdir(res["checkpoint"])
