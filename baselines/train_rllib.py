@@ -7,15 +7,21 @@ Usage::
 
 The env is ``fftenv.parallel_env(...)`` unchanged, wrapped by RLlib's own PettingZoo adapter
 (``ray.rllib.env.wrappers.pettingzoo_env.ParallelPettingZooEnv``); every robot maps to the one
-policy ``"shared"`` (parameter sharing), observations pass through RLlib's ``MeanStdFilter``.
-Without ``--address`` a local Ray cluster is started; with it, the run joins that cluster
-(``ray.init(address=...)``), so the same command scales from a laptop to many machines by
-raising ``--num-env-runners``.
+policy ``"shared"`` (parameter sharing; RLlib's new API stack, one ``MultiRLModule`` holding one
+module), observations pass through RLlib's ``MeanStdFilter`` (running statistics per robot).
+Without ``--address`` a new local Ray cluster is started (on 127.0.0.1, ``--num-cpus`` logical
+CPUs) and shut down at the end; with it, the run joins that cluster (``ray.init(address=...)``)
+and leaves it running, so the same command scales from a laptop to many machines by raising
+``--num-env-runners``. Every node of such a cluster needs ``fftenv`` installed (the env runners
+import it).
 
 Needs the ``rllib`` extra (``ray[rllib]`` with the CPU torch). ``ray[rllib]`` 2.61 pins
-``gymnasium==1.2.2``; install it into its own venv so the main one keeps its gymnasium (see
-docs/rl.md). Writes ``OUT/progress.json`` (per iteration: env steps, mean episode return,
-wall time) and ``OUT/checkpoint/`` (``Algorithm.save_to_path``).
+``gymnasium==1.2.2``; install it into its own venv so the main one keeps its gymnasium:
+``make rllib-deps`` makes ``.venv-rllib``, ``make test-rllib`` runs tests/test_rllib.py.
+Writes ``OUT/progress.json`` (per iteration: env steps, episode returns per module and per robot,
+iteration / sampling / learner time, env steps per second), ``OUT/summary.json`` (also the
+policies, the robot -> module map, cluster CPUs, package versions) and ``OUT/checkpoint/``
+(``Algorithm.save_to_path``).
 """
 
 from __future__ import annotations
@@ -98,7 +104,9 @@ def train(scenario="paper", env_kwargs=None, num_env_runners: int = 2, iteration
             if num_cpus is None:
                 # logical CPUs: every env runner gets one even on a small machine (the learner runs in this process)
                 num_cpus = max(os.cpu_count() or 1, num_env_runners)
-            ray.init(num_cpus=int(num_cpus), include_dashboard=False)
+            # address="local": always a new cluster, never one found through RAY_ADDRESS or a
+            # (possibly stale) /tmp/ray/ray_current_cluster; joining one is --address auto
+            ray.init(address="local", num_cpus=int(num_cpus), include_dashboard=False)
         started_here = True
     try:
         t_setup = time.perf_counter()
@@ -122,13 +130,16 @@ def train(scenario="paper", env_kwargs=None, num_env_runners: int = 2, iteration
                    "agent_episode_returns_mean": {k: float(v) for k, v in er.get("agent_episode_returns_mean", {}).items()},
                    "episode_len_mean": None if er.get("episode_len_mean") is None else float(er["episode_len_mean"]),
                    "iter_s": iter_s, "env_steps_per_s": (steps - prev_steps) / iter_s if iter_s > 0 else None,
+                   "sample_s": _float(res.get("timers", {}).get("env_runner_sampling_timer")),
+                   "learn_s": _float(res.get("timers", {}).get("learner_update_timer")),
                    "wall_s": time.perf_counter() - t0}
             prev_steps = steps
             rows.append(row)
             if verbose:
                 print(f"[rllib] iter {row['iteration']:>4d}: {steps} env steps ({row['env_steps_per_s']:.0f}/s), "
                       f"episode return (sum over robots) {row['episode_return_mean']}, {iter_s:.1f} s "
-                      f"(total {row['wall_s']:.0f} s)", flush=True)
+                      f"(sampling {row['sample_s'] or 0:.1f} s, learner {row['learn_s'] or 0:.1f} s; "
+                      f"total {row['wall_s']:.0f} s)", flush=True)
             with open(os.path.join(out, "progress.json"), "w", encoding="utf-8") as fh:
                 json.dump(rows, fh, indent=2, default=str)
         ckpt = algo.save_to_path(os.path.abspath(os.path.join(out, "checkpoint")))
@@ -165,6 +176,10 @@ def fftenv_agents(scenario="paper", env_kwargs=None) -> list:
         env.close()
 
 
+def _float(x):
+    return None if x is None else float(x)
+
+
 def _versions() -> dict:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -190,7 +205,8 @@ def main(argv=None) -> int:
     p.add_argument("--lr", type=float, default=3e-4)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--address", default=None,
-                   help="join an existing Ray cluster: 'auto', HOST:PORT or ray://HOST:10001 (default: start a local one)")
+                   help="join an existing Ray cluster: HOST:PORT, ray://HOST:10001, or 'auto' (RAY_ADDRESS or the cluster "
+                        "`ray start` left on this machine); default: start a new local one")
     p.add_argument("--num-cpus", type=int, default=None,
                    help="logical CPUs of the local Ray cluster (default: max(cores, env runners)); ignored with --address")
     p.add_argument("--out", default="runs/rllib")

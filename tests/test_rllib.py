@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -69,10 +71,12 @@ def test_rllib_cli_joins_existing_cluster(tmp_path):
     """``--address``: a head node started with ``ray start --head --block`` (ended by its pid),
     the CLI joins it for one iteration and leaves it running."""
     port = _free_port()
+    # its own short temp dir (unix socket paths), so /tmp/ray/ray_current_cluster is not left behind
+    temp_dir = tempfile.mkdtemp(prefix="rayt", dir="/tmp")
     env = dict(os.environ, RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0")
     ray_cli = str(Path(sys.executable).with_name("ray"))
     head = subprocess.Popen([ray_cli, "start", "--head", "--block", "--num-cpus", "2", "--port", str(port),
-                             "--node-ip-address", "127.0.0.1", "--include-dashboard", "false",
+                             "--node-ip-address", "127.0.0.1", "--temp-dir", temp_dir, "--include-dashboard", "false",
                              "--disable-usage-stats"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
@@ -100,3 +104,4 @@ def test_rllib_cli_joins_existing_cluster(tmp_path):
         except subprocess.TimeoutExpired:
             os.killpg(head.pid, signal.SIGKILL)
             head.wait()
+        shutil.rmtree(temp_dir, ignore_errors=True)
