@@ -5,6 +5,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
 .PHONY: reproduce test test-slow bench train-deps train-ppo compare clean
+.PHONY: rllib-deps test-rllib
 
 $(VENV)/.core: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -46,6 +47,23 @@ $(VENV)/.bench: $(VENV)/.train
 
 bench: $(VENV)/.bench
 	$(PY) benchmarks/run_all.py
+
+# Ray RLlib in its own venv: ray[rllib] pins its own gymnasium (2.61: 1.2.2). Torch CPU build first.
+RLLIB_VENV := .venv-rllib
+RLLIB_PY   := $(RLLIB_VENV)/bin/python
+$(RLLIB_VENV)/.rllib: pyproject.toml
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
+	test -x $(RLLIB_PY) || $(PYTHON) -m venv $(RLLIB_VENV)
+	$(RLLIB_PY) -m pip install -q --upgrade pip
+	$(RLLIB_PY) -m pip install -q "torch==2.13.0"
+	$(RLLIB_PY) -m pip install -q -e ".[rllib,test]"
+	touch $@
+
+rllib-deps: $(RLLIB_VENV)/.rllib
+
+# The opt-in RLlib runs: one PPO iteration with 2 env runners, local cluster and --address.
+test-rllib: $(RLLIB_VENV)/.rllib
+	$(RLLIB_PY) -m pytest -q -m slow tests/test_rllib.py
 
 clean:
 	rm -rf $(VENV) results runs
