@@ -3,7 +3,7 @@
 Usage::
 
     python -m baselines.train_rllib --scenario paper --num-env-runners 2 --iterations 50 --out runs/rllib
-    python -m baselines.train_rllib --address ray://head:10001 --num-env-runners 64 --iterations 500 --out runs/rllib
+    python -m baselines.train_rllib --address HEAD_IP:6379 --num-env-runners 64 --iterations 500 --out runs/rllib
 
 The env is ``fftenv.parallel_env(...)`` unchanged, wrapped by RLlib's own PettingZoo adapter
 (``ray.rllib.env.wrappers.pettingzoo_env.ParallelPettingZooEnv``); every robot maps to the one
@@ -19,7 +19,7 @@ Needs the ``rllib`` extra (``ray[rllib]`` with the CPU torch). ``ray[rllib]`` 2.
 ``gymnasium==1.2.2``; install it into its own venv so the main one keeps its gymnasium:
 ``make rllib-deps`` makes ``.venv-rllib``, ``make test-rllib`` runs tests/test_rllib.py.
 Writes ``OUT/progress.json`` (per iteration: env steps, episode returns per module and per robot,
-iteration / sampling / learner time, env steps per second), ``OUT/summary.json`` (also the
+iteration time, RLlib's (smoothed) sampling and learner timers, env steps per second), ``OUT/summary.json`` (also the
 policies, the robot -> module map, cluster CPUs, package versions) and ``OUT/checkpoint/``
 (``Algorithm.save_to_path``).
 """
@@ -205,8 +205,8 @@ def main(argv=None) -> int:
     p.add_argument("--lr", type=float, default=3e-4)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--address", default=None,
-                   help="join an existing Ray cluster: HOST:PORT, ray://HOST:10001, or 'auto' (RAY_ADDRESS or the cluster "
-                        "`ray start` left on this machine); default: start a new local one")
+                   help="join an existing Ray cluster: HOST:PORT (its GCS port, 6379 by default) or 'auto' "
+                        "(RAY_ADDRESS, or the cluster `ray start` left on this machine); default: a new local one")
     p.add_argument("--num-cpus", type=int, default=None,
                    help="logical CPUs of the local Ray cluster (default: max(cores, env runners)); ignored with --address")
     p.add_argument("--out", default="runs/rllib")
