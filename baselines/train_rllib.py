@@ -3,19 +3,25 @@
 Usage::
 
     python -m baselines.train_rllib --scenario paper --num-env-runners 2 --iterations 50 --out runs/rllib
-    python -m baselines.train_rllib --address ray://head:10001 --num-env-runners 64 --iterations 500 --out runs/rllib
+    python -m baselines.train_rllib --address HEAD_IP:6379 --num-env-runners 64 --iterations 500 --out runs/rllib
 
 The env is ``fftenv.parallel_env(...)`` unchanged, wrapped by RLlib's own PettingZoo adapter
 (``ray.rllib.env.wrappers.pettingzoo_env.ParallelPettingZooEnv``); every robot maps to the one
-policy ``"shared"`` (parameter sharing), observations pass through RLlib's ``MeanStdFilter``.
-Without ``--address`` a local Ray cluster is started; with it, the run joins that cluster
-(``ray.init(address=...)``), so the same command scales from a laptop to many machines by
-raising ``--num-env-runners``.
+policy ``"shared"`` (parameter sharing; RLlib's new API stack, one ``MultiRLModule`` holding one
+module), observations pass through RLlib's ``MeanStdFilter`` (running statistics per robot).
+Without ``--address`` a new local Ray cluster is started (on 127.0.0.1, ``--num-cpus`` logical
+CPUs) and shut down at the end; with it, the run joins that cluster (``ray.init(address=...)``)
+and leaves it running, so the same command scales from a laptop to many machines by raising
+``--num-env-runners``. Every node of such a cluster needs ``fftenv`` installed (the env runners
+import it).
 
 Needs the ``rllib`` extra (``ray[rllib]`` with the CPU torch). ``ray[rllib]`` 2.61 pins
-``gymnasium==1.2.2``; install it into its own venv so the main one keeps its gymnasium (see
-docs/rl.md). Writes ``OUT/progress.json`` (per iteration: env steps, mean episode return,
-wall time) and ``OUT/checkpoint/`` (``Algorithm.save_to_path``).
+``gymnasium==1.2.2``; install it into its own venv so the main one keeps its gymnasium:
+``make rllib-deps`` makes ``.venv-rllib``, ``make test-rllib`` runs tests/test_rllib.py.
+Writes ``OUT/progress.json`` (per iteration: env steps, episode returns per module and per robot,
+iteration time, RLlib's (smoothed) sampling and learner timers, env steps per second), ``OUT/summary.json`` (also the
+policies, the robot -> module map, cluster CPUs, package versions) and ``OUT/checkpoint/``
+(``Algorithm.save_to_path``).
 """
 
 from __future__ import annotations
@@ -75,11 +81,19 @@ def build_config(scenario="paper", env_kwargs=None, num_env_runners: int = 2, nu
 
 
 def train(scenario="paper", env_kwargs=None, num_env_runners: int = 2, iterations: int = 10, address: str | None = None,
-          out: str = "runs/rllib", verbose: bool = True, **kwargs) -> dict:
-    """Build the algorithm, run ``iterations`` training iterations, save; returns the progress."""
+          out: str = "runs/rllib", verbose: bool = True, num_cpus: int | None = None, **kwargs) -> dict:
+    """Build the algorithm, run ``iterations`` training iterations, save; returns the summary.
+
+    Without ``address`` (and no Ray already up in this process) a local Ray cluster is started
+    with ``num_cpus`` logical CPUs (default: enough for every env runner, at least the machine's
+    cores) and shut down at the end; with ``address`` the run joins that cluster and leaves it up.
+    """
+    if not address:
+        _local_on_loopback()
     import ray
 
-    from ray.rllib.utils.metrics import ENV_RUNNER_RESULTS, EPISODE_RETURN_MEAN, NUM_ENV_STEPS_SAMPLED_LIFETIME
+    from ray.rllib.utils.metrics import (ENV_RUNNER_RESULTS, EPISODE_RETURN_MEAN, LEARNER_RESULTS,
+                                         NUM_ENV_STEPS_SAMPLED_LIFETIME)
 
     os.makedirs(out, exist_ok=True)
     started_here = False
@@ -87,35 +101,95 @@ def train(scenario="paper", env_kwargs=None, num_env_runners: int = 2, iteration
         if address:
             ray.init(address=address)
         else:
-            # a local cluster: let every env runner have a (logical) CPU even on a small machine
-            ray.init(num_cpus=max(os.cpu_count() or 1, num_env_runners + 1), include_dashboard=False)
+            if num_cpus is None:
+                # logical CPUs: every env runner gets one even on a small machine (the learner runs in this process)
+                num_cpus = max(os.cpu_count() or 1, num_env_runners)
+            # address="local": always a new cluster, never one found through RAY_ADDRESS or a
+            # (possibly stale) /tmp/ray/ray_current_cluster; joining one is --address auto
+            ray.init(address="local", num_cpus=int(num_cpus), include_dashboard=False)
         started_here = True
     try:
+        t_setup = time.perf_counter()
         config = build_config(scenario, env_kwargs, num_env_runners=num_env_runners, **kwargs)
         algo = config.build_algo() if hasattr(config, "build_algo") else config.build()
-        rows, t0 = [], time.perf_counter()
+        setup_s = time.perf_counter() - t_setup
+        agents = fftenv_agents(scenario, env_kwargs)
+        agent_to_module = {aid: config.policy_mapping_fn(aid, None) for aid in agents}
+        rows, trained_modules, t0, prev_steps = [], set(), time.perf_counter(), 0
         for it in range(int(iterations)):
+            t_it = time.perf_counter()
             res = algo.train()
+            iter_s = time.perf_counter() - t_it
             er = res.get(ENV_RUNNER_RESULTS, {})
-            row = {"iteration": it + 1,
-                   "env_steps": int(res.get(NUM_ENV_STEPS_SAMPLED_LIFETIME, er.get(NUM_ENV_STEPS_SAMPLED_LIFETIME, 0))),
-                   "episode_return_mean": er.get(EPISODE_RETURN_MEAN), "wall_s": time.perf_counter() - t0}
+            steps = int(float(res.get(NUM_ENV_STEPS_SAMPLED_LIFETIME, er.get(NUM_ENV_STEPS_SAMPLED_LIFETIME, 0))))
+            trained_modules |= {k for k in res.get(LEARNER_RESULTS, {}) if not k.startswith("__")}
+            ret = er.get(EPISODE_RETURN_MEAN)
+            row = {"iteration": it + 1, "env_steps": steps,
+                   "episode_return_mean": None if ret is None else float(ret),
+                   "module_episode_returns_mean": {k: float(v) for k, v in er.get("module_episode_returns_mean", {}).items()},
+                   "agent_episode_returns_mean": {k: float(v) for k, v in er.get("agent_episode_returns_mean", {}).items()},
+                   "episode_len_mean": None if er.get("episode_len_mean") is None else float(er["episode_len_mean"]),
+                   "iter_s": iter_s, "env_steps_per_s": (steps - prev_steps) / iter_s if iter_s > 0 else None,
+                   "sample_s": _float(res.get("timers", {}).get("env_runner_sampling_timer")),
+                   "learn_s": _float(res.get("timers", {}).get("learner_update_timer")),
+                   "wall_s": time.perf_counter() - t0}
+            prev_steps = steps
             rows.append(row)
             if verbose:
-                print(f"[rllib] iter {row['iteration']:>4d}: {row['env_steps']} env steps, episode return "
-                      f"(sum over robots) {row['episode_return_mean']}, {row['wall_s']:.0f} s", flush=True)
+                print(f"[rllib] iter {row['iteration']:>4d}: {steps} env steps ({row['env_steps_per_s']:.0f}/s), "
+                      f"episode return (sum over robots) {row['episode_return_mean']}, {iter_s:.1f} s "
+                      f"(sampling {row['sample_s'] or 0:.1f} s, learner {row['learn_s'] or 0:.1f} s; "
+                      f"total {row['wall_s']:.0f} s)", flush=True)
             with open(os.path.join(out, "progress.json"), "w", encoding="utf-8") as fh:
                 json.dump(rows, fh, indent=2, default=str)
         ckpt = algo.save_to_path(os.path.abspath(os.path.join(out, "checkpoint")))
         algo.stop()
         summary = {"iterations": rows, "checkpoint": str(ckpt), "num_env_runners": num_env_runners,
-                   "address": address, "scenario": scenario, "env_kwargs": env_kwargs or {}}
+                   "address": address, "scenario": scenario, "env_kwargs": env_kwargs or {},
+                   "policies": sorted(config.policies), "trained_modules": sorted(trained_modules),
+                   "agent_to_module": agent_to_module, "setup_s": setup_s,
+                   "cluster_resources": {k: v for k, v in ray.cluster_resources().items() if k in ("CPU", "GPU")},
+                   "versions": _versions()}
         with open(os.path.join(out, "summary.json"), "w", encoding="utf-8") as fh:
             json.dump(summary, fh, indent=2, default=str)
         return summary
     finally:
         if started_here:
             ray.shutdown()
+
+
+def _local_on_loopback() -> None:
+    """Keep a local Ray cluster on 127.0.0.1 (Ray otherwise binds its processes to the machine's
+    network address); must run before ``ray`` is first imported, a no-op after that."""
+    if "ray" not in sys.modules:
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+
+
+def fftenv_agents(scenario="paper", env_kwargs=None) -> list:
+    """The robot ids of ``fftenv.parallel_env(scenario, **env_kwargs)`` (``possible_agents``)."""
+    import fftenv
+
+    env = fftenv.parallel_env(scenario=scenario, **(env_kwargs or {}))
+    try:
+        return list(env.possible_agents)
+    finally:
+        env.close()
+
+
+def _float(x):
+    return None if x is None else float(x)
+
+
+def _versions() -> dict:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for name in ("ray", "gymnasium", "pettingzoo", "torch", "numpy"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
 
 
 def main(argv=None) -> int:
@@ -130,9 +204,15 @@ def main(argv=None) -> int:
     p.add_argument("--num-epochs", type=int, default=5)
     p.add_argument("--lr", type=float, default=3e-4)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--address", default=None, help="join an existing Ray cluster (default: start a local one)")
+    p.add_argument("--address", default=None,
+                   help="join an existing Ray cluster: HOST:PORT (its GCS port, 6379 by default) or 'auto' "
+                        "(RAY_ADDRESS, or the cluster `ray start` left on this machine); default: a new local one")
+    p.add_argument("--num-cpus", type=int, default=None,
+                   help="logical CPUs of the local Ray cluster (default: max(cores, env runners)); ignored with --address")
     p.add_argument("--out", default="runs/rllib")
     a = p.parse_args(argv)
+    if not a.address:
+        _local_on_loopback()
     try:
         import ray  # noqa: F401
     except ImportError:
@@ -141,7 +221,7 @@ def main(argv=None) -> int:
     train(scenario=a.scenario, env_kwargs=json.loads(a.env_kwargs), num_env_runners=a.num_env_runners,
           iterations=a.iterations, address=a.address, out=a.out, num_envs_per_env_runner=a.num_envs_per_env_runner,
           train_batch_size=a.train_batch_size, minibatch_size=a.minibatch_size, num_epochs=a.num_epochs, lr=a.lr,
-          seed=a.seed)
+          seed=a.seed, num_cpus=a.num_cpus)
     return 0
 
 
