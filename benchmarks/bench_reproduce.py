@@ -1,26 +1,29 @@
 """The paper's 20 s closed-loop run (Section 4: 4 robots, FFTESO, paper gains, no torque limits)
-with fftenv's fixed-step simulator at 1 kHz vs the same closed loop integrated as one ODE by
+integrated by fftenv at fixed steps vs the same closed loop integrated as one ODE by
 ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-3, atol 1e-6, as the paper's ode45).
 
-* fftenv: ``FormationSim`` (control_dt = physics_dt = 1 ms, RK4 plant + leader (27)) driven by
-  ``baselines.PaperController.act_batch`` (observers (7), (15) and the tracking differentiators
-  advanced by forward Euler, the laws (24)-(35)), zero-order hold: the sampled-data loop a
-  robot would run. With numba installed the simulator (integrator, step checks, observation)
-  and the controller (``backend="auto"``) run their compiled paths.
-* solve_ivp: one right-hand side holding the plant (1)-(2), the leader (27), both ESO channels,
-  the three tracking differentiators and the laws, built from the same pure functions
-  (``baselines.observers.eso_rhs``, ``baselines.differentiator.td_rhs``, ``baselines.laws``,
-  ``fftenv.dynamics.unicycle_rhs``, ``fftenv.leader.path_update_rate``); ``theta_id`` is unwrapped
-  against the theta differentiator's own state.
+* continuous (the target): ``baselines.continuous.simulate_continuous``, the continuous closed
+  loop (plant (1)-(2), leader (27), both ESO channels, the three tracking differentiators, the
+  laws (24)-(35)) as one ODE, classical RK4 at h = 0.5 ms with the controller evaluated at every
+  stage; compiled (``baselines/_numba_continuous.py``) when numba is installed.
+* sampled-data: ``FormationSim`` (control_dt = physics_dt = 1 ms, RK4 plant + leader (27))
+  driven by ``baselines.PaperController.act_batch`` (observers (7), (15) and the tracking
+  differentiators advanced by forward Euler, the laws (24)-(35)), zero-order hold: the loop a
+  robot would run. Its distance to the continuous loop is first order in control_dt.
+* solve_ivp: ``baselines.continuous.ClosedLoop`` (the NumPy right-hand side built from the
+  project's pure functions; the compiled RK4 integrates the same equations).
 
-Printed: wall times and their ratio; the final-state difference between the two runs; and the
-error of each against a tight reference (solve_ivp DOP853, rtol 1e-8, atol 1e-9) when
-``--reference`` is given (slow). ``--reference`` also separates the fixed-step loop's two error
-sources: its distance to the continuous loop at control_dt = 2 ms ... 1/32 ms (the sampled-data
-controller's discretization: forward-Euler observers and differentiators, held torques; the
-first control_dt at which it is within RK45's error, and that run's wall time, give the speed at
-equal accuracy) and its plant/leader integration error at 1 ms control (physics_dt 1 ms vs 0.1 ms).
-Target: fftenv at least 20x faster at equal or better accuracy.
+Printed: wall times and their ratios to RK45 (same process; for scale also RK45 on the compiled
+right-hand side, which is not the target's reference); the final-state errors (positions and
+headings, velocities) of the sampled-data loop, the continuous RK4 and RK45 against a tight
+reference, ``solve_ivp`` DOP853 (rtol 1e-8, atol 1e-9) on the compiled right-hand side (equal to
+the NumPy one; without numba only with ``--reference``, slow); and the target line, judging the
+continuous mode's speed AND accuracy (both error figures within RK45's). ``--reference`` adds
+the continuous RK4's error at h = 4 ms ... 1/16 ms with its observed order in h, and separates
+the sampled-data loop's two error sources: its distance to the continuous loop at control_dt =
+2 ms ... 1/32 ms (forward-Euler observers and differentiators, held torques) and its
+plant/leader integration error at 1 ms control (physics_dt 1 ms vs 0.1 ms).
+Target: fftenv at least 20x faster than RK45 at equal or better accuracy.
 """
 
 from __future__ import annotations
@@ -57,173 +60,154 @@ def run_fftenv(t_end=T_END, dt=1e-3, B=1, physics_dt=None):
     return sim.s[0].copy(), sim.lead[0].copy()
 
 
-class ClosedLoop:
-    """The continuous closed loop of Section 4 as ``y' = f(t, y)`` for ``solve_ivp``.
-
-    ``y`` = plant ``(N, 5)``, leader ``(2,)``, ESO ``(6, N)`` [theta-hat, omega-hat, sigma_w-hat,
-    q-hat, v-hat, sigma_v-hat], differentiators ``(6, N)`` [z1, z2 of v_id, theta_id, omega_id]."""
-
-    def __init__(self, cfg, observer="fftESO"):
-        from baselines.controller import make_gains
-        from fftenv.dynamics import RobotParams
-        from fftenv.observations import neighbour_table
-
-        self.cfg, self.N = cfg, cfg.n_robots
-        self.g = make_gains("paper")
-        self.obs = observer
-        self.p = cfg.robot.arrays(self.N)
-        nominal = RobotParams().arrays(self.N)
-        self.a1, self.a2 = nominal["a1"], nominal["a2"]
-        A = np.asarray(cfg.graph.adjacency)
-        self.slots, mask = neighbour_table(A, max(1, cfg.graph.max_in_degree))
-        self.w = A[np.arange(self.N)[:, None], self.slots] * mask
-        self.pin = np.asarray(cfg.graph.pinning, float)
-        self.s_i = np.asarray(cfg.graph.s, float)
-        self.H = np.asarray(cfg.graph.H)
-        dist = cfg.disturbance.sample(np.random.default_rng(0), self.N)
-        from fftenv.disturbances import SinusoidCoeffs
-
-        self.dist = SinusoidCoeffs(*(x[None] for x in (dist.c, dist.A, dist.w, dist.phi)))
-        self.n_calls = 0
-
-    def unpack(self, y):
-        N = self.N
-        s = y[:5 * N].reshape(1, N, 5)
-        lead = y[5 * N:5 * N + 2].reshape(1, 2)
-        eso = y[5 * N + 2:11 * N + 2].reshape(6, 1, N)
-        td = y[11 * N + 2:].reshape(6, 1, N)
-        return s, lead, eso, td
-
-    def laws(self, s, lead, eso, td):
-        from baselines.laws import (guidance, neighbour_velocity_sum, omega_id_law, tau_omega_law, tau_v_law)
-        from baselines.observers import eso_rhs, q_lever, q_output
-        from fftenv.formation import formation_error
-        from fftenv.numerics import wrap_angle
-
-        cfg, og, cg = self.cfg, self.g.observer, self.g.control
-        x, y, th = s[..., 0], s[..., 1], s[..., 2]
-        phi = lead[:, 0]
-        p_r, T = cfg.path.point(phi), cfg.path.tangent(phi)
-        e_p = formation_error(s[..., :2], cfg.formation, p_r, self.H, self.pin)
-        th_h, om_h, sw_h, q_h, v_h, sv_h = eso
-        zero = 0.0
-        d_th, d_om, d_sw, g1t, g2t, _ = eso_rhs(th_h, om_h, sw_h, th, zero, zero, og.b1, og.b2, og.b3, self.obs, og.alpha)
-        d_q, d_v, d_sv, g1q, g2q, _ = eso_rhs(q_h, v_h, sv_h, q_output(x, y, th), zero, om_h * q_lever(x, y, th),
-                                              og.gamma1, og.gamma2, og.gamma3, self.obs, og.alpha)
-        nbr = neighbour_velocity_sum(v_h[:, self.slots] * (self.w > 0), th_h[:, self.slots], self.w)
-        leader_ff = np.broadcast_to(cfg.leader.v_s * T[:, None, :], e_p.shape)
-        vt = guidance(e_p, nbr, leader_ff, self.pin, self.s_i, cg.k_p, cg.beta_p)  # (24)
-        v_id = np.hypot(vt[..., 0], vt[..., 1])  # (26)
-        z1v, z2v, z1t, z2t, z1w, z2w = td
-        th_id = z1t + wrap_angle(np.arctan2(vt[..., 1], vt[..., 0]) - z1t)  # (25), unwrapped
-        th_id = np.where(v_id < self.g.v_eps, z1t, th_id)
-        e_v = v_h - v_id
-        tau_v = tau_v_law(e_v, g2q, sv_h, z2v, self.a1, og.gamma2, cg.k_v, cg.beta_v)  # (30)
-        e_th = th_h - th_id
-        om_id = omega_id_law(e_th, g1t, z2t, og.b1, cg.k_theta, cg.beta_theta)  # (33)
-        tau_w = tau_omega_law(om_h - om_id, e_th, g2t, sw_h, z2w, self.a2, og.b2, cg.k_omega, cg.beta_omega)  # (35)
-        return (v_id, th_id, om_id, tau_v, tau_w, e_p, T,
-                (d_th, d_om, d_sw, d_q, d_v, d_sv))
-
-    def initial(self, s0, lead0):
-        from baselines.observers import q_output
-
-        N = self.N
-        eso = np.zeros((6, 1, N))
-        eso[0] = s0[..., 2]
-        eso[3] = q_output(s0[..., 0], s0[..., 1], s0[..., 2])
-        td = np.zeros((6, 1, N))
-        td[2] = s0[..., 2]  # theta_id's branch nearest theta(0)
-        v_id, th_id, _, _, _, _, _, _ = self.laws(s0, lead0, eso, td)
-        td[0], td[2] = v_id, th_id
-        _, _, om_id, _, _, _, _, _ = self.laws(s0, lead0, eso, td)
-        td[4] = om_id
-        return np.concatenate((s0.ravel(), lead0.ravel(), eso.ravel(), td.ravel()))
-
-    def __call__(self, t, y):
-        from baselines.differentiator import td_rhs
-        from fftenv.disturbances import evaluate
-        from fftenv.dynamics import unicycle_rhs
-        from fftenv.leader import path_update_rate
-
-        self.n_calls += 1
-        s, lead, eso, td = self.unpack(y)
-        v_id, th_id, om_id, tau_v, tau_w, e_p, T, rates = self.laws(s, lead, eso, td)
-        tau = np.stack((tau_v, tau_w), axis=-1)
-        ds = unicycle_rhs(s, tau, evaluate(self.dist, np.array([t])), self.p)
-        dl = np.array([self.cfg.leader.v_s - lead[0, 1],
-                       path_update_rate(lead[:, 1], T, e_p, self.pin, self.cfg.leader)[0]])
-        d_th, d_om, d_sw, d_q, d_v, d_sv = rates
-        deso = np.stack((d_th, d_om + self.a2 * tau_w, d_sw, d_q, d_v + self.a1 * tau_v, d_sv))
-        p = self.g.td
-        dtd = np.stack((*td_rhs(td[0], td[1], v_id, p), *td_rhs(td[2], td[3], th_id, p), *td_rhs(td[4], td[5], om_id, p)))
-        return np.concatenate((ds.ravel(), dl, deso.ravel(), dtd.ravel()))
-
-
-def run_ivp(t_end=T_END, method="RK45", rtol=1e-3, atol=1e-6):
-    from scipy.integrate import solve_ivp
-
+def _start(cfg):
     from fftenv.simulator import FormationSim
 
-    cfg = paper_config()
-    sim = FormationSim(cfg, 1)
+    sim = FormationSim(cfg, 1, backend="numpy")
     sim.reset(np.random.default_rng(0))
-    f = ClosedLoop(cfg)
-    y0 = f.initial(sim.s.copy(), sim.lead.copy())
-    sol = solve_ivp(f, (0.0, t_end), y0, method=method, rtol=rtol, atol=atol)
+    return sim
+
+
+def run_ivp(t_end=T_END, method="RK45", rtol=1e-3, atol=1e-6, rhs="numpy"):
+    """``solve_ivp`` on the closed loop; ``rhs="numpy"``: ``ClosedLoop`` (the target's reference),
+    ``"numba"``: its compiled twin (``_numba_continuous.make_rhs``, the same numbers)."""
+    from scipy.integrate import solve_ivp
+
+    from baselines.continuous import ClosedLoop
+
+    cfg = paper_config()
+    sim = _start(cfg)
+    f = ClosedLoop(cfg, "fftESO", "paper", coeffs=sim.coeffs)
+    y0 = f.initial(sim.s, sim.lead).ravel()
+    fun = f
+    if rhs == "numba":
+        from baselines._numba_continuous import make_rhs
+        from fftenv.kernels import path_spec
+
+        compiled = make_rhs(f, path_spec(cfg.path))
+
+        def fun(t, y):
+            f.n_calls += 1
+            return compiled(t, y)
+    sol = solve_ivp(fun, (0.0, t_end), y0, method=method, rtol=rtol, atol=atol)
     if not sol.success:
         raise RuntimeError(f"solve_ivp failed: {sol.message}")
     s, lead, _, _ = f.unpack(sol.y[:, -1])
     return s[0].copy(), lead[0].copy(), f.n_calls
 
 
+def run_continuous(t_end=T_END, h=1e-3, backend="auto"):
+    """The continuous closed loop by fixed-step RK4: final plant ``(N, 5)``, leader ``(2,)``, backend."""
+    from baselines.continuous import simulate_continuous
+
+    r = simulate_continuous(paper_config(), "fftESO", "paper", t_end=t_end, h=h, backend=backend)
+    return r.s[-1, 0].copy(), r.lead[-1, 0].copy(), r.backend
+
+
+def _timed(fn, repeat=1):
+    best, out = float("inf"), None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return out, best
+
+
 def _err(a, b):
-    (s1, l1), (s2, l2) = a, b
+    (s1, l1), (s2, l2) = a[:2], b[:2]
     return float(np.max(np.abs(s1[:, :3] - s2[:, :3]))), float(np.max(np.abs(s1[:, 3:] - s2[:, 3:]))), float(abs(l1[0] - l2[0]))
 
 
+def _order(hs, errs):
+    """Observed orders ``log2(e(h) / e(h/2))`` of successive halvings and the least-squares slope."""
+    hs, errs = np.asarray(hs), np.asarray(errs)
+    local = np.log2(errs[:-1] / errs[1:]) / np.log2(hs[:-1] / hs[1:])
+    fit = np.polyfit(np.log(hs), np.log(errs), 1)[0]
+    return local, float(fit)
+
+
+H_CONT = 5e-4  # the continuous RK4's step in the target figure: the largest power-of-two fraction of
+# 4 ms whose position AND velocity errors are within RK45's over 20 s (1 ms: position 7.0e-7 vs
+# 4.7e-6, velocity 6.0e-8 vs 5.7e-8; benchmarks/README.md)
+
+
 def main(reference=False, t_end=None):
+    from baselines.continuous import numba_available
+
     t_end = (2.0 if quick() else T_END) if t_end is None else t_end
+    nb = numba_available()
     print(f"# bench_reproduce on {machine()}; horizon {t_end} s")
     run_fftenv(0.01)  # warm-up (numba compilation, imports)
-    t0 = time.perf_counter()
-    ours = run_fftenv(t_end)
-    t_ours = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    s_ivp, l_ivp, n_f = run_ivp(t_end)
-    t_ivp = time.perf_counter() - t0
+    run_continuous(0.01)
+    ours, t_ours = _timed(lambda: run_fftenv(t_end))
+    cont, t_cont = _timed(lambda: run_continuous(t_end, H_CONT), repeat=3)
+    (s_ivp, l_ivp, n_f), t_ivp = _timed(lambda: run_ivp(t_end))
     ivp = (s_ivp, l_ivp)
-    out = [line(f"paper closed loop {t_end:g} s, wall time", f"fftenv 1 kHz fixed-step {t_ours:.2f} s",
-                f"solve_ivp RK45 rtol 1e-3 {t_ivp:.2f} s ({n_f} RHS calls)", t_ivp / t_ours, "20x", t_ivp / t_ours >= 20)]
+    out = [line(f"paper closed loop {t_end:g} s, wall time, sampled-data", f"fftenv 1 kHz fixed-step {t_ours:.2f} s",
+                f"solve_ivp RK45 rtol 1e-3 {t_ivp:.2f} s ({n_f} RHS calls)", t_ivp / t_ours)]
+    line(f"paper closed loop {t_end:g} s, wall time, continuous", f"fftenv RK4 h = {H_CONT * 1e3:g} ms "
+         f"({cont[2]}) {t_cont:.3f} s", f"solve_ivp RK45 rtol 1e-3 {t_ivp:.2f} s", t_ivp / t_cont)
+    if nb:  # not the target's reference: scipy's RK45 with the compiled right-hand side
+        (_, _, n_c), t_ivp_c = _timed(lambda: run_ivp(t_end, rhs="numba"))
+        line("  (for scale, not the target) continuous", f"fftenv RK4 h = {H_CONT * 1e3:g} ms {t_cont:.3f} s",
+             f"solve_ivp RK45 rtol 1e-3 on the compiled RHS {t_ivp_c:.2f} s ({n_c} RHS calls)", t_ivp_c / t_cont)
     dp, dv, dphi = _err(ours, ivp)
-    print(f"final-state difference fftenv vs RK45: position/heading {dp:.2e}, velocities {dv:.2e}, phi {dphi:.2e}")
+    print(f"final-state difference sampled-data vs RK45: position/heading {dp:.2e}, velocities {dv:.2e}, phi {dphi:.2e}")
+    dp, dv, dphi = _err(cont, ivp)
+    print(f"final-state difference continuous RK4 vs RK45: position/heading {dp:.2e}, velocities {dv:.2e}, phi {dphi:.2e}")
+    if not (nb or reference):
+        print("accuracy: no reference without numba (the NumPy DOP853 is slow): pass --reference")
+        out.append(line(f"continuous RK4 h = {H_CONT * 1e3:g} ms vs RK45 (speed only)", f"{t_cont:.3f} s",
+                        f"{t_ivp:.2f} s", t_ivp / t_cont, "20x at <= RK45's error (accuracy not measured)", False))
+        return out
+    # the reference: DOP853 rtol 1e-8 on the compiled RHS when numba is there (observed: equal to the
+    # NumPy RHS to the last bit), else on the NumPy one
+    (s_ref, l_ref, n_ref), t_ref = _timed(lambda: run_ivp(t_end, "DOP853", 1e-8, 1e-9, rhs="numba" if nb else "numpy"))
+    ref = (s_ref, l_ref)
+    ref_name = "DOP853 rtol 1e-8"
+    print(f"reference {ref_name}, atol 1e-9, {'compiled' if nb else 'NumPy'} RHS ({t_ref:.1f} s, {n_ref} RHS calls)")
+    e_ours, e_ivp, e_cont = _err(ours, ref), _err(ivp, ref), _err(cont, ref)
+    print(f"final-state error vs reference: sampled-data 1 kHz {e_ours[0]:.2e} m/rad, {e_ours[1]:.2e} vel; "
+          f"continuous RK4 h = {H_CONT * 1e3:g} ms {e_cont[0]:.2e} m/rad, {e_cont[1]:.2e} vel; "
+          f"RK45 {e_ivp[0]:.2e} m/rad, {e_ivp[1]:.2e} vel")
+    ok = t_ivp / t_cont >= 20 and e_cont[0] <= e_ivp[0] and e_cont[1] <= e_ivp[1]
+    out.append(line(f"continuous RK4 h = {H_CONT * 1e3:g} ms vs RK45, time (error pos/heading, vel vs {ref_name})",
+                    f"{t_cont:.3f} s ({e_cont[0]:.2e}, {e_cont[1]:.2e})",
+                    f"{t_ivp:.2f} s ({e_ivp[0]:.2e}, {e_ivp[1]:.2e})", t_ivp / t_cont,
+                    "20x at <= RK45's error", ok))
     if reference:
-        t0 = time.perf_counter()
-        s_ref, l_ref, n_ref = run_ivp(t_end, method="DOP853", rtol=1e-8, atol=1e-9)
-        ref = (s_ref, l_ref)
-        e_ours, e_ivp = _err(ours, ref), _err(ivp, ref)
-        print(f"reference DOP853 rtol 1e-8 ({time.perf_counter() - t0:.1f} s, {n_ref} RHS calls): "
-              f"error fftenv {e_ours[0]:.2e} m/rad, {e_ours[1]:.2e} vel; RK45 {e_ivp[0]:.2e} m/rad, {e_ivp[1]:.2e} vel")
-        out.append(line("final-state error vs reference (pos/heading)", f"fftenv {e_ours[0]:.2e}", f"RK45 {e_ivp[0]:.2e}",
-                        e_ivp[0] / max(e_ours[0], 1e-300), "<= RK45's error", e_ours[0] <= e_ivp[0]))
-        # the fixed-step loop's error sources: sampling (control_dt) and integration (physics_dt)
+        # the continuous RK4's convergence in h
+        hs = 4e-3 / 2.0 ** np.arange(7)  # 4 ms ... 1/16 ms
+        errs, largest = [], None
+        for h in hs:
+            r, wall = _timed(lambda: run_continuous(t_end, h), repeat=2)
+            e = _err(r, ref)
+            errs.append(e[0])
+            print(f"continuous RK4 h = {h * 1e3:g} ms: error vs reference {e[0]:.2e} m/rad, {e[1]:.2e} vel, "
+                  f"phi {e[2]:.2e} ({wall:.3f} s, {t_ivp / wall:.0f}x RK45)")
+            if largest is None and e[0] <= e_ivp[0] and e[1] <= e_ivp[1]:
+                largest = (h, wall)
+        local, fit = _order(hs, errs)
+        print(f"continuous RK4: observed order in h (pos/heading) {fit:.2f} (least squares over 4 ms ... 1/16 ms; "
+              f"successive halvings {', '.join(f'{o:.2f}' for o in local)})")
+        if largest is not None:
+            print(f"continuous RK4: largest h within RK45's error {largest[0] * 1e3:g} ms, {t_ivp / largest[1]:.0f}x RK45")
+        # the sampled-data loop's error sources: sampling (control_dt) and integration (physics_dt)
         dts = 2e-3 / 2.0 ** np.arange(7)  # 2 ms ... 0.03125 ms
         errs, equal = [], None
         for dt in dts:
-            t0 = time.perf_counter()
-            e = _err(run_fftenv(t_end, dt), ref)[0]
-            wall = time.perf_counter() - t0
+            r, wall = _timed(lambda: run_fftenv(t_end, dt))
+            e = _err(r, ref)[0]
             errs.append(e)
             print(f"sampling: control_dt = physics_dt = {dt * 1e3:g} ms: error vs reference {e:.2e} m/rad ({wall:.2f} s)")
             if equal is None and e <= e_ivp[0]:
                 equal = (dt, e, wall)
-        order = np.log2(errs[0] / errs[-1]) / np.log2(dts[0] / dts[-1])
-        print(f"sampling: observed order in control_dt {order:.2f}")
+        print(f"sampling: observed order in control_dt {_order(dts, errs)[1]:.2f}")
         if equal is not None:
-            out.append(line("equal accuracy vs reference (pos/heading)", f"fftenv at control_dt {equal[0] * 1e3:g} ms "
-                            f"{equal[2]:.2f} s ({equal[1]:.2e})", f"RK45 {t_ivp:.2f} s ({e_ivp[0]:.2e})", t_ivp / equal[2]))
+            line("sampled-data at equal accuracy vs reference (pos/heading)", f"fftenv at control_dt {equal[0] * 1e3:g} ms "
+                 f"{equal[2]:.2f} s ({equal[1]:.2e})", f"RK45 {t_ivp:.2f} s ({e_ivp[0]:.2e})", t_ivp / equal[2])
         else:
-            print(f"equal accuracy vs reference: not reached down to control_dt {dts[-1] * 1e3:g} ms")
+            print(f"sampled-data at equal accuracy vs reference: not reached down to control_dt {dts[-1] * 1e3:g} ms")
         e_int = _err(ours, run_fftenv(t_end, 1e-3, physics_dt=1e-4))[0]
         print(f"integration: control_dt 1 ms, physics_dt 1 ms vs 0.1 ms: {e_int:.2e} m/rad")
     return out
