@@ -270,6 +270,12 @@ def simulate_continuous(config=None, observer="fftESO", gains="paper", t_end=20.
     only ``0`` and ``t_end``). ``backend``: ``"numba"`` (compiled, built-in paths), ``"numpy"``
     (the reference) or ``"auto"`` (numba when usable). Bad values raise ``ValueError`` naming the
     parameter.
+
+    Accuracy: the right-hand side is not smooth where a ``sig^a`` argument crosses 0, and the
+    leader's ``sig^(1/2)(omega_s)`` of (27) is not Lipschitz at ``omega_s = 0`` (where it starts
+    and, in finite time, ends), so RK4's observed order for the final positions is about 1.5,
+    not 4 (velocities: 2-4). Paper run, 20 s: h = 0.5 ms is within RK45 rtol 1e-3's error in
+    positions and velocities (benchmarks/bench_reproduce.py).
     """
     from baselines.observers import canonical_observer
     from fftenv.kernels import path_spec
