@@ -38,8 +38,10 @@ CMP_OUT   ?= results/compare
 train-ppo: $(VENV)/.train
 	nice -n 10 $(PY) -m baselines.train --algo ppo --scenario paper --timesteps $(PPO_STEPS) --seed 0 --out $(PPO_OUT)
 
+# every model of docs/rl.md's tables that has been trained (the shared one at least)
+CMP_MODELS ?= $(PPO_OUT) $(filter-out $(PPO_OUT),$(wildcard runs/ppo_residual runs/ppo_central))
 compare: $(VENV)/.train
-	nice -n 10 $(PY) -m baselines.compare --scenario paper --models $(PPO_OUT) --episodes 10 --out $(CMP_OUT)
+	nice -n 10 $(PY) -m baselines.compare --scenario paper --models $(CMP_MODELS) --episodes 10 --out $(CMP_OUT)
 
 $(VENV)/.bench: $(VENV)/.train
 	$(PY) -m pip install -q -e ".[bench]"
