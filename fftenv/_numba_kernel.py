@@ -4,15 +4,19 @@ reference it matches. Import fails without numba, and :mod:`fftenv.kernels` fall
 Two kernels, the same numbers (to ~1e-15):
 
 * :func:`control_step_soa`, the fast path for the common case (torque mode, no damping, at most one
-  sinusoid per disturbance channel): the robots of a chunk of formations in 1-D arrays, one
-  branch-free loop per substep that LLVM vectorizes (AVX2: 4 robots per instruction; keep such
-  loops to a dozen arrays, or LLVM's alias checks make it give up). A chunk whose angle
-  increments leave the polynomials' range is integrated by the general kernel instead.
+  sinusoid per disturbance channel): the robots of a chunk of formations in 1-D arrays (robot-major),
+  a few branch-free loops per substep that LLVM vectorizes (AVX2: 4 robots per instruction; keep
+  such loops to a dozen arrays and hoist every parameter out of them, or LLVM's alias checks make it
+  give up): each disturbance channel, the pinned robots' sums for (27), the chunk's leaders side by
+  side (one loop per RK4 stage), the robots. A chunk whose angle increments leave the polynomials'
+  range is integrated by the general kernel instead. :func:`control_step_soa_parallel` runs the same
+  chunks on numba's threads.
 * :func:`control_step` (and its threaded twin): every mode; each robot is integrated over the whole
   control step with its state in registers.
 
 The leader of each formation follows from the robots' stage states (see :mod:`fftenv.kernels`).
-Tried and measured no faster: the substep loop outside the robot loop, leaders side by side.
+Tried and measured no faster: the substep loop outside the robot loop (general kernel), scalar
+leaders side by side; chunks of 16 or 32 formations (64 is fastest, 128 no better).
 
 Packed arguments (few arguments keep numba's call overhead low):
 ``rob (B, N, 7)`` (per formation: domain randomization): ``r/(2m), r/(2IR), 1/m, 1/I, c_v, c_omega, cw``;
@@ -312,19 +316,23 @@ def outputs(s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s, ta
 # --------------------------------------------------------------------------- vectorized fast path
 # Torque mode, no damping, at most one sinusoid per disturbance channel (the paper's case and the
 # RL default): the robots of a chunk of formations are laid out in 1-D arrays and every loop is
-# branch-free, so LLVM vectorizes it (AVX2: 4 robots per instruction). Angle increments beyond the
-# polynomials' range make it return False, and the caller runs the general kernel instead.
+# branch-free, so LLVM vectorizes it (AVX2: 4 robots or leaders per instruction). Angle increments
+# beyond the polynomials' range make it return False, and the caller runs the general kernel instead.
 _SOA_CHUNK = 64  # formations per chunk: the chunk's arrays stay in the L1/L2 caches
+
+
+# Taylor coefficients of sin and cos (Horner in d^2: one fused multiply-add per term)
+_S1, _S2, _S3, _S4, _S5, _S6 = -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362880.0, -1.0 / 39916800.0, 1.0 / 6227020800.0
+_C1, _C2, _C3, _C4, _C5, _C6, _C7 = (-0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0, -1.0 / 3628800.0, 1.0 / 479001600.0,
+                                     -1.0 / 87178291200.0)
 
 
 @njit(cache=True, inline="always", fastmath=_FM)
 def _poly(c, s, d):
     """``(cos(a + d), sin(a + d))`` for ``|d| < _SOA_RANGE``: Taylor to d^13 / d^14, remainders < 1e-20."""
     d2 = d * d
-    sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0) * (1.0 - d2 * (1.0 / 72.0)
-              * (1.0 - d2 * (1.0 / 110.0) * (1.0 - d2 * (1.0 / 156.0)))))))
-    cd = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0) * (1.0 - d2 * (1.0 / 90.0)
-              * (1.0 - d2 * (1.0 / 132.0) * (1.0 - d2 * (1.0 / 182.0)))))))
+    sd = d + (d * d2) * (_S1 + d2 * (_S2 + d2 * (_S3 + d2 * (_S4 + d2 * (_S5 + d2 * _S6)))))
+    cd = 1.0 + d2 * (_C1 + d2 * (_C2 + d2 * (_C3 + d2 * (_C4 + d2 * (_C5 + d2 * (_C6 + d2 * _C7))))))
     return c * cd - s * sd, s * cd + c * sd
 
 
@@ -332,129 +340,277 @@ _SOA_RANGE = 0.25  # rad: |omega| h up to 0.25 (250 rad/s at h = 1 ms)
 
 
 @njit(cache=True, fastmath=_FM)
+def _soa_disturbance(R, F, IM, D0, SN, CN, RC, RS, A, DC, K1, K2, K4):
+    """One channel of (2) over a substep (state independent in torque mode without damping):
+    ``K1, K2 (= K3), K4`` at the start, midpoint and end; the sinusoid is rotated by ``w h / 2`` twice."""
+    for r in range(R):
+        K1[r] = F[r] + IM[r] * D0[r]
+        sn, cs = SN[r], CN[r]
+        sn, cs = sn * RC[r] + cs * RS[r], cs * RC[r] - sn * RS[r]
+        dm = DC[r] + A[r] * sn
+        sn, cs = sn * RC[r] + cs * RS[r], cs * RC[r] - sn * RS[r]
+        D0[r] = DC[r] + A[r] * sn  # the end value starts the next substep
+        SN[r], CN[r] = sn, cs
+        K2[r] = F[r] + IM[r] * dm
+        K4[r] = F[r] + IM[r] * D0[r]
+
+
+@njit(cache=True, fastmath=_FM)
+def _soa_robots(R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W):
+    """(1) at the four stages, then the RK4 combination; the number of angle increments out of range."""
+    hh = 0.5 * h
+    h6 = h / 6.0
+    big = 0
+    for r in range(R):
+        x, y, v, w, c, s_ = X[r], Y[r], V[r], W[r], C[r], S[r]
+        k1x, k1y, k1t = v * c, v * s_, w
+        v2, w2 = v + K1V[r] * hh, w + K1W[r] * hh
+        d = k1t * hh
+        big += abs(d) >= _SOA_RANGE
+        c2, s2 = _poly(c, s_, d)
+        k2x, k2y, k2t = v2 * c2, v2 * s2, w2
+        v3, w3 = v + K2V[r] * hh, w + K2W[r] * hh
+        d = k2t * hh
+        big += abs(d) >= _SOA_RANGE
+        c3, s3 = _poly(c, s_, d)
+        k3x, k3y, k3t = v3 * c3, v3 * s3, w3
+        v4, w4 = v + K2V[r] * h, w + K2W[r] * h
+        d = k3t * h
+        big += abs(d) >= _SOA_RANGE
+        c4, s4 = _poly(c, s_, d)
+        k4x, k4y, k4t = v4 * c4, v4 * s4, w4
+        X[r] = x + h6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
+        Y[r] = y + h6 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
+        dth = h6 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
+        big += abs(dth) >= _SOA_RANGE
+        TH[r] = TH[r] + dth
+        C[r], S[r] = _poly(c, s_, dth)
+        V[r] = v + h6 * (K1V[r] + 2.0 * K2V[r] + 2.0 * K2V[r] + K4V[r])
+        W[r] = w + h6 * (K1W[r] + 2.0 * K2W[r] + 2.0 * K2W[r] + K4W[r])
+    return big
+
+
+@njit(cache=True, fastmath=_FM)
+def _soa_pinned(o, F, first, h, cw, X, Y, V, W, C, S, K1V, K1W, K2V, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y):
+    """Add robot ``rows o..o+F`` to ``P = sum_j cw_j p_j`` at the four stage states (``first``: set)."""
+    hh = 0.5 * h
+    z = 0.0 if first else 1.0
+    for f in range(F):
+        r = o + f
+        cj = cw[r]
+        x, y, v, w, c, s_ = X[r], Y[r], V[r], W[r], C[r], S[r]
+        P1X[f] = z * P1X[f] + cj * x
+        P1Y[f] = z * P1Y[f] + cj * y
+        P2X[f] = z * P2X[f] + cj * (x + (v * c) * hh)
+        P2Y[f] = z * P2Y[f] + cj * (y + (v * s_) * hh)
+    for f in range(F):
+        r = o + f
+        cj = cw[r]
+        x, y, v, w, c, s_ = X[r], Y[r], V[r], W[r], C[r], S[r]
+        c2, s2 = _poly(c, s_, w * hh)
+        v2, w2 = v + K1V[r] * hh, w + K1W[r] * hh
+        c3, s3 = _poly(c, s_, w2 * hh)
+        v3 = v + K2V[r] * hh
+        P3X[f] = z * P3X[f] + cj * (x + (v2 * c2) * hh)
+        P3Y[f] = z * P3Y[f] + cj * (y + (v2 * s2) * hh)
+        P4X[f] = z * P4X[f] + cj * (x + (v3 * c3) * h)
+        P4Y[f] = z * P4Y[f] + cj * (y + (v3 * s3) * h)
+
+
+@njit(cache=True, inline="always", fastmath=_FM)
+def _lpath(code, k, q, phi, cu, su):
+    """:func:`_path` with the parameters in a tuple (loop invariants, no array loads in the loop)."""
+    if code == 1:
+        Rk = q[0] * k
+        return q[0] * su, q[0] * cu, Rk * cu, -(Rk * su)
+    if code == 2:
+        Rk = q[0] * k
+        return q[1] + q[0] * cu, q[2] + q[0] * su, Rk * (-su), Rk * cu
+    if code == 3:
+        ak = q[0] * k
+        return q[1] + q[0] * su, q[2] + q[0] * (su * cu), ak * cu, ak * (cu * cu - su * su)
+    if code == 4:
+        return q[2] + q[0] * phi, q[3] + q[1] * su, q[0], (q[1] * k) * cu
+    return q[0] + phi * q[2], q[1] + phi * q[3], q[2], q[3]
+
+
+@njit(cache=True, inline="always", fastmath=_FM)
+def _lrhs(code, half, k, q, ph, cu, su, w, Px, Py):
+    """(27) as :func:`_leader_rhs`; ``q = (path params (4), cq_x, cq_y, pp, v_s, rho1, rho2, beta_s)``."""
+    px, py, tx, ty = _lpath(code, k, q, ph, cu, su)
+    coup = (tx * (Px - q[4]) + ty * (Py - q[5])) - q[6] * (tx * px + ty * py)
+    r = math.sqrt(abs(w)) if half else abs(w) ** q[10]
+    sg = r if w > 0 else (-r if w < 0 else 0.0 * r)
+    return q[7] - w, -q[8] * (sg + q[9] * coup)
+
+
+@njit(cache=True, inline="always", fastmath=_FM)
+def _leader_sub(code, half, F, k, h, q, L, PP, T):
+    """One RK4 substep of (27) for the F leaders side by side, a loop per stage (each vectorized;
+    the stages of one leader are a chain, the leaders are independent). ``L (4, F)``: phi, omega_s,
+    cos and sin of k phi; ``PP (8, F)``: P at the four stages; ``T (6, F)`` scratch. Returns the
+    number of angle increments out of range."""
+    LP, LW, LC, LS = L[0], L[1], L[2], L[3]
+    P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y = PP[0], PP[1], PP[2], PP[3], PP[4], PP[5], PP[6], PP[7]
+    A, Q, SA, SQ, CU, SU = T[0], T[1], T[2], T[3], T[4], T[5]
+    hh = 0.5 * h
+    h6 = h / 6.0
+    big = 0
+    for f in range(F):  # stage 1
+        a, b = _lrhs(code, half, k, q, LP[f], LC[f], LS[f], LW[f], P1X[f], P1Y[f])
+        d = k * (a * hh)
+        big += abs(d) >= _SOA_RANGE
+        CU[f], SU[f] = _poly(LC[f], LS[f], d)
+        A[f], Q[f], SA[f], SQ[f] = a, b, a, b
+    for f in range(F):  # stage 2
+        a, b = _lrhs(code, half, k, q, LP[f] + A[f] * hh, CU[f], SU[f], LW[f] + Q[f] * hh, P2X[f], P2Y[f])
+        d = k * (a * hh)
+        big += abs(d) >= _SOA_RANGE
+        CU[f], SU[f] = _poly(LC[f], LS[f], d)
+        A[f], Q[f] = a, b
+        SA[f] += 2.0 * a
+        SQ[f] += 2.0 * b
+    for f in range(F):  # stage 3
+        a, b = _lrhs(code, half, k, q, LP[f] + A[f] * hh, CU[f], SU[f], LW[f] + Q[f] * hh, P3X[f], P3Y[f])
+        d = k * (a * h)
+        big += abs(d) >= _SOA_RANGE
+        CU[f], SU[f] = _poly(LC[f], LS[f], d)
+        A[f], Q[f] = a, b
+        SA[f] += 2.0 * a
+        SQ[f] += 2.0 * b
+    for f in range(F):  # stage 4 and the combination
+        ph, w = LP[f], LW[f]
+        a, b = _lrhs(code, half, k, q, ph + A[f] * h, CU[f], SU[f], w + Q[f] * h, P4X[f], P4Y[f])
+        dph = h6 * (SA[f] + a)
+        big += abs(k * dph) >= _SOA_RANGE
+        LP[f] = ph + dph
+        LC[f], LS[f] = _poly(LC[f], LS[f], k * dph)
+        LW[f] = w + h6 * (SQ[f] + b)
+    return big
+
+
+@njit(cache=True, fastmath=_FM)
+def _soa_leaders(code, F, k, h, q, L, PP, T):
+    """:func:`_leader_sub` with the loop-invariant branches (path code, beta_s = 1/2) taken outside the loops."""
+    if q[10] == 0.5:
+        if code == 1:
+            return _leader_sub(1, True, F, k, h, q, L, PP, T)
+        return _leader_sub(code, True, F, k, h, q, L, PP, T)
+    if code == 1:
+        return _leader_sub(1, False, F, k, h, q, L, PP, T)
+    return _leader_sub(code, False, F, k, h, q, L, PP, T)
+
+
+@njit(cache=True, fastmath=_FM)
 def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out):
+    """Formations ``b0..b1`` on the vectorized path: robot-major rows ``r = i F + f``; False (nothing
+    written) if an angle increment leaves the polynomials' range."""
     N = s.shape[1]
     K = dA.shape[3]
     F = b1 - b0
     R = F * N
     n_sub, adaptive, code = ipar[0], ipar[2] != 0, ipar[3]
     h = fpar[3]
-    hh = 0.5 * h
     h6 = h / 6.0
-    e = np.empty
-    X, Y, TH, V, W, C, S = e(R), e(R), e(R), e(R), e(R), e(R), e(R)
-    FV, FW, IM, II, CW = e(R), e(R), e(R), e(R), e(R)
-    D0V, D0W = e(R), e(R)
-    SNV, CNV, SNW, CNW, RCV, RSV, RCW, RSW, AV, AW, DCV, DCW = (e(R), e(R), e(R), e(R), e(R), e(R), e(R), e(R),
-                                                                e(R), e(R), e(R), e(R))
-    K1V, K1W, K2V, K2W, K4V, K4W = e(R), e(R), e(R), e(R), e(R), e(R)
-    for r in range(R):
-        b, i = b0 + r // N, r % N
-        X[r], Y[r], TH[r], V[r], W[r] = s[b, i, 0], s[b, i, 1], s[b, i, 2], s[b, i, 3], s[b, i, 4]
-        C[r], S[r] = math.cos(TH[r]), math.sin(TH[r])
-        IM[r], II[r], CW[r] = rob[b, i, 2], rob[b, i, 3], rob[b, i, 6]
-        FV[r], FW[r] = rob[b, i, 0] * u[b, i, 0], rob[b, i, 1] * u[b, i, 1]
-        DCV[r], DCW[r] = dc[b, i, 0], dc[b, i, 1]
-        if K == 1:
-            AV[r], AW[r] = dA[b, i, 0, 0], dA[b, i, 1, 0]
-            a = dw[b, i, 0, 0] * t0[b] + dphi[b, i, 0, 0]
-            SNV[r], CNV[r] = math.sin(a), math.cos(a)
-            a = dw[b, i, 1, 0] * t0[b] + dphi[b, i, 1, 0]
-            SNW[r], CNW[r] = math.sin(a), math.cos(a)
-            RCV[r], RSV[r], RCW[r], RSW[r] = rot[0, b, i, 0, 0], rot[1, b, i, 0, 0], rot[0, b, i, 1, 0], rot[1, b, i, 1, 0]
-            D0V[r], D0W[r] = DCV[r] + AV[r] * SNV[r], DCW[r] + AW[r] * SNW[r]
-        else:
-            AV[r], AW[r], SNV[r], CNV[r], SNW[r], CNW[r] = 0.0, 0.0, 0.0, 1.0, 0.0, 1.0
-            RCV[r], RSV[r], RCW[r], RSW[r] = 1.0, 0.0, 1.0, 0.0
-            D0V[r], D0W[r] = DCV[r], DCW[r]
-    PP = np.zeros((F, 4 * n_sub, 2))
+    pk, v_s = fpar[11], fpar[4]
+    q = (fpar[12], fpar[13], fpar[14], fpar[15], fpar[8], fpar[9], fpar[10], v_s, fpar[5], fpar[6], fpar[7])
+    Z = np.empty((27, R))
+    X, Y, TH, V, W, C, S = Z[0], Z[1], Z[2], Z[3], Z[4], Z[5], Z[6]
+    FV, FW, IM, II, CW, D0V, D0W = Z[7], Z[8], Z[9], Z[10], Z[11], Z[12], Z[13]
+    SNV, CNV, SNW, CNW, RCV, RSV, RCW, RSW, AV, AW, DCV, DCW = (Z[14], Z[15], Z[16], Z[17], Z[18], Z[19], Z[20],
+                                                                Z[21], Z[22], Z[23], Z[24], Z[25])
+    KK = np.empty((6, R))
+    K1V, K1W, K2V, K2W, K4V, K4W = KK[0], KK[1], KK[2], KK[3], KK[4], KK[5]
+    pinned = np.zeros(N, np.bool_)
+    for i in range(N):
+        for f in range(F):
+            r = i * F + f
+            b = b0 + f
+            X[r], Y[r], TH[r], V[r], W[r] = s[b, i, 0], s[b, i, 1], s[b, i, 2], s[b, i, 3], s[b, i, 4]
+            C[r], S[r] = math.cos(TH[r]), math.sin(TH[r])
+            IM[r], II[r], CW[r] = rob[b, i, 2], rob[b, i, 3], rob[b, i, 6]
+            if CW[r] != 0.0:
+                pinned[i] = True
+            FV[r], FW[r] = rob[b, i, 0] * u[b, i, 0], rob[b, i, 1] * u[b, i, 1]
+            DCV[r], DCW[r] = dc[b, i, 0], dc[b, i, 1]
+            if K == 1:
+                AV[r], AW[r] = dA[b, i, 0, 0], dA[b, i, 1, 0]
+                a = dw[b, i, 0, 0] * t0[b] + dphi[b, i, 0, 0]
+                SNV[r], CNV[r] = math.sin(a), math.cos(a)
+                a = dw[b, i, 1, 0] * t0[b] + dphi[b, i, 1, 0]
+                SNW[r], CNW[r] = math.sin(a), math.cos(a)
+                RCV[r], RSV[r], RCW[r], RSW[r] = rot[0, b, i, 0, 0], rot[1, b, i, 0, 0], rot[0, b, i, 1, 0], rot[1, b, i, 1, 0]
+                D0V[r], D0W[r] = DCV[r] + AV[r] * SNV[r], DCW[r] + AW[r] * SNW[r]
+            else:
+                AV[r], AW[r], SNV[r], CNV[r], SNW[r], CNW[r] = 0.0, 0.0, 0.0, 1.0, 0.0, 1.0
+                RCV[r], RSV[r], RCW[r], RSW[r] = 1.0, 0.0, 1.0, 0.0
+                D0V[r], D0W[r] = DCV[r], DCW[r]
+    L = np.empty((4, F))  # the leaders: phi, omega_s, cos and sin of k phi
+    PP = np.zeros((8, F))  # P at the four stages (x, y)
+    T = np.empty((6, F))
+    for f in range(F):
+        L[0, f], L[1, f] = lead[b0 + f, 0], lead[b0 + f, 1]
+        L[2, f], L[3, f] = math.cos(pk * L[0, f]), math.sin(pk * L[0, f])
     for sub in range(n_sub):
-        for r in range(R):  # disturbances at the midpoint and the end (one sinusoid per channel)
-            K1V[r], K1W[r] = FV[r] + IM[r] * D0V[r], FW[r] + II[r] * D0W[r]  # (2): state independent
-            sn, cs = SNV[r], CNV[r]
-            sn, cs = sn * RCV[r] + cs * RSV[r], cs * RCV[r] - sn * RSV[r]
-            dmv = DCV[r] + AV[r] * sn
-            sn, cs = sn * RCV[r] + cs * RSV[r], cs * RCV[r] - sn * RSV[r]
-            D0V[r] = DCV[r] + AV[r] * sn  # the end value starts the next substep
-            SNV[r], CNV[r] = sn, cs
-            sn, cs = SNW[r], CNW[r]
-            sn, cs = sn * RCW[r] + cs * RSW[r], cs * RCW[r] - sn * RSW[r]
-            dmw = DCW[r] + AW[r] * sn
-            sn, cs = sn * RCW[r] + cs * RSW[r], cs * RCW[r] - sn * RSW[r]
-            D0W[r] = DCW[r] + AW[r] * sn
-            SNW[r], CNW[r] = sn, cs
-            K2V[r], K2W[r] = FV[r] + IM[r] * dmv, FW[r] + II[r] * dmw
-            K4V[r], K4W[r] = FV[r] + IM[r] * D0V[r], FW[r] + II[r] * D0W[r]
-        if adaptive:  # P = sum_j cw_j p_j at the four stage states (few robots have cw_j != 0)
-            r0 = 4 * sub
-            for f in range(F):
-                for i in range(N):
-                    r = f * N + i
-                    cj = CW[r]
-                    if cj != 0.0:
-                        x, y, v, w, c, s_ = X[r], Y[r], V[r], W[r], C[r], S[r]
-                        c2, s2 = _poly(c, s_, w * hh)
-                        v2, w2 = v + K1V[r] * hh, w + K1W[r] * hh
-                        c3, s3 = _poly(c, s_, w2 * hh)
-                        v3 = v + K2V[r] * hh
-                        PP[f, r0, 0] += cj * x
-                        PP[f, r0, 1] += cj * y
-                        PP[f, r0 + 1, 0] += cj * (x + (v * c) * hh)
-                        PP[f, r0 + 1, 1] += cj * (y + (v * s_) * hh)
-                        PP[f, r0 + 2, 0] += cj * (x + (v2 * c2) * hh)
-                        PP[f, r0 + 2, 1] += cj * (y + (v2 * s2) * hh)
-                        PP[f, r0 + 3, 0] += cj * (x + (v3 * c3) * h)
-                        PP[f, r0 + 3, 1] += cj * (y + (v3 * s3) * h)
+        _soa_disturbance(R, FV, IM, D0V, SNV, CNV, RCV, RSV, AV, DCV, K1V, K2V, K4V)
+        _soa_disturbance(R, FW, II, D0W, SNW, CNW, RCW, RSW, AW, DCW, K1W, K2W, K4W)
         big = 0
-        for r in range(R):  # (1) at the four stages, then the RK4 combination
-            x, y, v, w, c, s_ = X[r], Y[r], V[r], W[r], C[r], S[r]
-            k1x, k1y, k1t = v * c, v * s_, w
-            v2, w2 = v + K1V[r] * hh, w + K1W[r] * hh
-            d = k1t * hh
-            big += abs(d) >= _SOA_RANGE
-            c2, s2 = _poly(c, s_, d)
-            k2x, k2y, k2t = v2 * c2, v2 * s2, w2
-            v3, w3 = v + K2V[r] * hh, w + K2W[r] * hh
-            d = k2t * hh
-            big += abs(d) >= _SOA_RANGE
-            c3, s3 = _poly(c, s_, d)
-            k3x, k3y, k3t = v3 * c3, v3 * s3, w3
-            v4, w4 = v + K2V[r] * h, w + K2W[r] * h
-            d = k3t * h
-            big += abs(d) >= _SOA_RANGE
-            c4, s4 = _poly(c, s_, d)
-            k4x, k4y, k4t = v4 * c4, v4 * s4, w4
-            X[r] = x + h6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
-            Y[r] = y + h6 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
-            dth = h6 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
-            big += abs(dth) >= _SOA_RANGE
-            TH[r] = TH[r] + dth
-            C[r], S[r] = _poly(c, s_, dth)
-            V[r] = v + h6 * (K1V[r] + 2.0 * K2V[r] + 2.0 * K2V[r] + K4V[r])
-            W[r] = w + h6 * (K1W[r] + 2.0 * K2W[r] + 2.0 * K2W[r] + K4W[r])
+        if adaptive:  # the robots' stage states enter (27) through P = sum_j cw_j p_j
+            first = True
+            for i in range(N):
+                if pinned[i]:
+                    _soa_pinned(i * F, F, first, h, CW, X, Y, V, W, C, S, K1V, K1W, K2V,
+                                PP[0], PP[1], PP[2], PP[3], PP[4], PP[5], PP[6], PP[7])
+                    first = False
+            big += _soa_leaders(code, F, pk, h, q, L, PP, T)
+        else:
+            for f in range(F):
+                L[0, f] = L[0, f] + h6 * (v_s + 2.0 * v_s + 2.0 * v_s + v_s)
+        big += _soa_robots(R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W)
         if big:
             return False
-    for r in range(R):
-        b, i = b0 + r // N, r % N
-        s_out[b, i, 0], s_out[b, i, 1], s_out[b, i, 2], s_out[b, i, 3], s_out[b, i, 4] = X[r], Y[r], TH[r], V[r], W[r]
-        tau_out[b, i, 0], tau_out[b, i, 1] = u[b, i, 0], u[b, i, 1]
-    for f in range(F):  # the leaders (running them side by side measured no faster)
-        _leader_one(b0 + f, lead, fpar, ipar, PP[f], lead_out)
+    for i in range(N):
+        for f in range(F):
+            r = i * F + f
+            b = b0 + f
+            s_out[b, i, 0], s_out[b, i, 1], s_out[b, i, 2], s_out[b, i, 3], s_out[b, i, 4] = X[r], Y[r], TH[r], V[r], W[r]
+            tau_out[b, i, 0], tau_out[b, i, 1] = u[b, i, 0], u[b, i, 1]
+    for f in range(F):
+        lead_out[b0 + f, 0], lead_out[b0 + f, 1] = L[0, f], L[1, f]
     return True
+
+
+@njit(cache=True)
+def _soa_block(c, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out):
+    """Chunk ``c`` (formations ``c _SOA_CHUNK ..``): the vectorized path, or the general kernel if it
+    declines; returns 1 if declined. The chunks are the same serial or threaded: the same numbers."""
+    B = s.shape[0]
+    b0 = c * _SOA_CHUNK
+    b1 = min(B, b0 + _SOA_CHUNK)
+    if _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out):
+        return 0
+    P = np.empty((4 * ipar[0], 2))
+    SC = np.empty((2, 2, dA.shape[3]))
+    for b in range(b0, b1):
+        _formation(b, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out, P, SC)
+    return 1
 
 
 @njit(cache=True)
 def control_step_soa(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out):
     """The vectorized fast path (torque mode, no damping, K <= 1), chunk by chunk; a chunk it
     declines runs through the general kernel. Returns the number of declined chunks."""
-    B = s.shape[0]
-    P = np.empty((4 * ipar[0], 2))
-    SC = np.empty((2, 2, dA.shape[3]))
     declined = 0
-    for b0 in range(0, B, _SOA_CHUNK):
-        b1 = min(B, b0 + _SOA_CHUNK)
-        if not _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out):
-            declined += 1
-            for b in range(b0, b1):
-                _formation(b, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out, P, SC)
+    for c in range((s.shape[0] + _SOA_CHUNK - 1) // _SOA_CHUNK):
+        declined += _soa_block(c, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out)
     return declined
+
+
+@njit(cache=True, parallel=True)
+def control_step_soa_parallel(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out):
+    """:func:`control_step_soa` with the chunks on numba's threads (identical numbers)."""
+    n = (s.shape[0] + _SOA_CHUNK - 1) // _SOA_CHUNK
+    declined = np.zeros(n, np.int64)
+    for c in prange(n):
+        declined[c] = _soa_block(c, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s_out, lead_out, tau_out)
+    return declined.sum()

@@ -170,14 +170,12 @@ def step_numba(k, s, lead, t0, u, dist, rot, parallel=False):
     tau = np.empty(u.shape)
     args = (s, lead, t0, u, c(dist.c, dtype=float), c(dist.A, dtype=float), c(dist.w, dtype=float),
             c(dist.phi, dtype=float), rot, k.rob, k.fpar, k.ipar, s_out, lead_out, tau)
-    # the vectorized fast path (torque mode, no damping, at most one sinusoid per channel) unless
-    # threads are asked for
-    if parallel:
-        mod.control_step_parallel(*args)
-    elif k.velocity or k.damped or dist.A.shape[-1] > 1:
-        mod.control_step(*args)
+    # the vectorized fast path (torque mode, no damping, at most one sinusoid per channel), else the
+    # general kernel; either on numba's threads if asked (the same numbers)
+    if k.velocity or k.damped or dist.A.shape[-1] > 1:
+        (mod.control_step_parallel if parallel else mod.control_step)(*args)
     else:
-        mod.control_step_soa(*args)
+        (mod.control_step_soa_parallel if parallel else mod.control_step_soa)(*args)
     return s_out, lead_out, tau
 
 

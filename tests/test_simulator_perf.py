@@ -28,6 +28,9 @@ CASES = {
     "sine_damped": dict(path="sine", robot={"c_v": 0.3, "c_omega": 0.1}),
     "line_constant": dict(path="line", disturbance="constant", n_robots=6, graph="random_tree"),
     "circle_unsaturated": dict(path="circle", tau_max=None, n_robots=5, graph="tree"),
+    # the vectorized path's leaders for the other path codes and beta_s != 1/2
+    "figure_eight_beta": dict(path="figure_eight", leader={"beta_s": 0.7}),
+    "sine_undamped": dict(path="sine", n_robots=5, graph="tree"),
 }
 
 
@@ -58,14 +61,39 @@ def test_numba_matches_numpy(case):
 
 
 @needs_numba
-def test_numba_parallel_kernel_matches_serial(monkeypatch):
-    cfg = make_config("paper", disturbance="random")
-    _, serial = _rollout(cfg, 40, 5, "numba")
+@pytest.mark.parametrize("kw, B", [(dict(disturbance="random"), 40), ({}, 150)])
+def test_numba_parallel_kernel_matches_serial(monkeypatch, kw, B):
+    """Threaded and serial kernels give identical numbers: the general kernel (random disturbances)
+    and the vectorized one (paper; 150 formations: three chunks, the last partial)."""
+    cfg = make_config("paper", **kw)
+    monkeypatch.setattr(FormationSim, "PARALLEL_MIN_BATCH", 10 ** 12)
+    _, serial = _rollout(cfg, B, 5, "numba")
     monkeypatch.setattr(FormationSim, "PARALLEL_MIN_BATCH", 1)
-    _, par = _rollout(cfg, 40, 5, "numba")
+    _, par = _rollout(cfg, B, 5, "numba")
     for x, y in zip(serial, par):
         for u, v in zip(x, y):
             np.testing.assert_array_equal(u, v)
+
+
+@needs_numba
+def test_parallel_vectorized_kernel_with_a_declined_chunk():
+    """The threaded vectorized kernel hands the same chunk to the general kernel as the serial one."""
+    cfg = make_config("paper")
+    mod = kernels._load_numba()
+    sim = FormationSim(cfg, 150)
+    sim.reset(np.random.default_rng(0))
+    sim.s[70, 2, 4] = 400.0  # 400 rad/s x 1 ms > 0.25 rad: the second chunk is declined
+    u = np.random.default_rng(1).uniform(-1, 1, (150, 4, 2)) * np.array(cfg.tau_max)
+    sim._integrate(u)  # sets the rotation table
+    c = sim.coeffs
+    res = []
+    for fn in (mod.control_step_soa, mod.control_step_soa_parallel):
+        out = (np.empty_like(sim.s), np.empty_like(sim.lead), np.empty((150, 4, 2)))
+        assert fn(sim.s, sim.lead, sim.t, u, c.c, c.A, c.w, c.phi, sim._rot[1], sim._k.rob, sim._k.fpar,
+                  sim._k.ipar, *out) == 1
+        res.append(out)
+    for a, b in zip(*res):
+        np.testing.assert_array_equal(a, b)
 
 
 def _reference_step(cfg, s, lead, t, u):
