@@ -253,13 +253,12 @@ def control_step_parallel(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar
 
 
 @njit(cache=True, fastmath=_FM)
-def outputs(s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s, tau_ref, full, e_out, obs_out, terms_out):
-    """(22) ``e_p``, the observation (layout of :mod:`fftenv.observations`, ideal sensing) and the
-    reward terms of every robot, in one pass (see ``FormationSim.outputs``)."""
-    B, N = s.shape[0], s.shape[1]
+def _outputs_range(b0, b1, s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s, tau_ref, full, e_out,
+                   obs_out, terms_out):
+    N = s.shape[1]
     K = nbr.shape[1]
     D = template.shape[1]
-    for b in range(B):
+    for b in range(b0, b1):
         prx, pry, tx, ty, om = p_r[b, 0], p_r[b, 1], T[b, 0], T[b, 1], om_s[b]
         tn = max(math.hypot(tx, ty), 1e-12)
         for i in range(N):
@@ -311,6 +310,25 @@ def outputs(s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s, ta
             a0, a1 = tau[b, i, 0] / tau_ref[0], tau[b, i, 1] / tau_ref[1]
             tr[4] = a0 * a0 + a1 * a1
             tr[5] = 1.0 if term[b] else 0.0
+
+
+@njit(cache=True)
+def outputs(s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s, tau_ref, full, e_out, obs_out, terms_out):
+    """(22) ``e_p``, the observation (layout of :mod:`fftenv.observations`, ideal sensing) and the
+    reward terms of every robot, in one pass (see ``FormationSim.outputs``)."""
+    _outputs_range(0, s.shape[0], s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s, tau_ref, full,
+                   e_out, obs_out, terms_out)
+
+
+@njit(cache=True, parallel=True)
+def outputs_parallel(s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s, tau_ref, full, e_out, obs_out,
+                     terms_out):
+    """:func:`outputs` on numba's threads (identical numbers)."""
+    B = s.shape[0]
+    n = min(B, 64)
+    for c in prange(n):
+        _outputs_range(c * B // n, (c + 1) * B // n, s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s,
+                       tau_ref, full, e_out, obs_out, terms_out)
 
 
 # --------------------------------------------------------------------------- vectorized fast path

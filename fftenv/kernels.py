@@ -159,6 +159,15 @@ def _load_numba():
     return _NUMBA
 
 
+def numba_threads() -> int:
+    """numba's current thread count (``numba.set_num_threads``; 1 without numba)."""
+    if _load_numba() is False:
+        return 1
+    import numba
+
+    return numba.get_num_threads()
+
+
 def step_numba(k, s, lead, t0, u, dist, rot, parallel=False):
     """As :func:`step_numpy`, compiled (built-in paths only); ``rot (2, B, N, 2, K)``: ``cos, sin``
     of ``w h / 2`` for every disturbance sinusoid."""
@@ -179,13 +188,16 @@ def step_numba(k, s, lead, t0, u, dist, rot, parallel=False):
     return s_out, lead_out, tau
 
 
-def outputs_numba(s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s, tau_ref, full, e, obs, terms):
-    """The compiled ``FormationSim.outputs`` (writes into ``e, obs, terms``)."""
+def outputs_numba(s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s, tau_ref, full, e, obs, terms,
+                  parallel=False):
+    """The compiled ``FormationSim.outputs`` (writes into ``e, obs, terms``); on numba's threads if
+    ``parallel`` (the same numbers)."""
     c = np.ascontiguousarray
-    _load_numba().outputs(c(s, dtype=float), c(p_r, dtype=float), c(T, dtype=float), c(om_s, dtype=float),
-                          c(tau, dtype=float), c(term, dtype=np.bool_), c(nbr, dtype=np.int64), c(W, dtype=float),
-                          c(deg, dtype=float), c(pin, dtype=float), c(p_d, dtype=float), c(template, dtype=float),
-                          float(v_s), c(tau_ref, dtype=float), bool(full), e, obs, terms)
+    mod = _load_numba()
+    fn = mod.outputs_parallel if parallel else mod.outputs
+    fn(c(s, dtype=float), c(p_r, dtype=float), c(T, dtype=float), c(om_s, dtype=float), c(tau, dtype=float),
+       c(term, dtype=np.bool_), c(nbr, dtype=np.int64), c(W, dtype=float), c(deg, dtype=float), c(pin, dtype=float),
+       c(p_d, dtype=float), c(template, dtype=float), float(v_s), c(tau_ref, dtype=float), bool(full), e, obs, terms)
 
 
 class KernelConsts:

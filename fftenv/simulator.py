@@ -239,7 +239,11 @@ class FormationSim:
             a = (0.5 * self.h) * w
             self._rot = (w.copy(), np.ascontiguousarray(np.stack((np.cos(a), np.sin(a)))))
         return kernels.step_numba(self._k, self.s, self.lead, self.t, u, self.coeffs, self._rot[1],
-                                  parallel=self.B >= self.PARALLEL_MIN_BATCH)
+                                  parallel=self._threaded(self.B))
+
+    def _threaded(self, B) -> bool:
+        """Whether a compiled call over ``B`` formations runs on numba's threads."""
+        return B >= self.PARALLEL_MIN_BATCH and kernels.numba_threads() > 1
 
     def scale_action(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Clip normalized actions to [-1, 1] (no clipping when ``tau_max is None``) and scale
@@ -378,7 +382,8 @@ class FormationSim:
         B, N = s.shape[0], self.N
         e, obs, terms = np.empty((B, N, 2)), np.empty((B, N, ob.dim)), np.empty((B, N, len(TERM_NAMES)))
         kernels.outputs_numba(s, p_r[sel], tan[sel], om, tau, term, self._nbr, self._nbr_w, self._deg, self.pin,
-                              self.p_d, ob._template, self.cfg.leader.v_s, self.tau_ref, ob.full, e, obs, terms)
+                              self.p_d, ob._template, self.cfg.leader.v_s, self.tau_ref, ob.full, e, obs, terms,
+                              parallel=self._threaded(B))
         return e, obs, terms
 
     def reward_terms(self, e_p=None) -> np.ndarray:
