@@ -354,7 +354,7 @@ def _poly(c, s, d):
     return c * cd - s * sd, s * cd + c * sd
 
 
-_SOA_RANGE = 0.25  # rad: |omega| h up to 0.25 (250 rad/s at h = 1 ms)
+_SOA_RANGE = 0.25  # rad: |omega| h / 2 up to 0.25 (500 rad/s at h = 1 ms)
 
 
 @njit(cache=True, fastmath=_FM)
@@ -373,11 +373,30 @@ def _soa_disturbance(R, F, IM, D0, SN, CN, RC, RS, A, DC, K1, K2, K4):
         K4[r] = F[r] + IM[r] * D0[r]
 
 
+@njit(cache=True, inline="always", fastmath=_FM)
+def _rot_tiny(c, s, e):
+    """``(cos(a + e), sin(a + e))`` for ``|e| < _TINY_RANGE``: Taylor to e^3 / e^4, remainders < 1e-17 e."""
+    e2 = e * e
+    se = e - e * (e2 * (1.0 / 6.0))
+    ce = 1.0 - e2 * (0.5 - e2 * (1.0 / 24.0))
+    return c * ce - s * se, s * ce + c * se
+
+
+_TINY_RANGE = 0.0009765625  # rad (2^-10)
+
+
 @njit(cache=True, fastmath=_FM)
 def _soa_robots(R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W):
-    """(1) at the four stages, then the RK4 combination; the number of angle increments out of range."""
+    """(1) at the four stages, then the RK4 combination; the number of angle increments out of range.
+
+    One polynomial per robot and substep: the stage headings are ``theta + d`` (stage 2) and
+    ``theta + 2 d`` (from the same increment), each turned by a tiny angle of order
+    ``h^2 omega-dot``: ``theta + d + e3`` (stage 3), ``theta + 2 d + e4`` (stage 4),
+    ``theta + 2 d + e5`` (the new heading); ``d = omega h / 2``."""
     hh = 0.5 * h
     h6 = h / 6.0
+    hhh = hh * hh
+    hhf = hh * h
     big = 0
     for r in range(R):
         x, y, v, w, c, s_ = X[r], Y[r], V[r], W[r], C[r], S[r]
@@ -385,24 +404,29 @@ def _soa_robots(R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W):
         v2, w2 = v + K1V[r] * hh, w + K1W[r] * hh
         d = k1t * hh
         big += abs(d) >= _SOA_RANGE
-        c2, s2 = _poly(c, s_, d)
+        d2 = d * d
+        sd = d + (d * d2) * (_S1 + d2 * (_S2 + d2 * (_S3 + d2 * (_S4 + d2 * (_S5 + d2 * _S6)))))
+        cd = 1.0 + d2 * (_C1 + d2 * (_C2 + d2 * (_C3 + d2 * (_C4 + d2 * (_C5 + d2 * (_C6 + d2 * _C7))))))
+        c2, s2 = c * cd - s_ * sd, s_ * cd + c * sd  # theta + d
+        cq, sq = c2 * cd - s2 * sd, s2 * cd + c2 * sd  # theta + 2 d
         k2x, k2y, k2t = v2 * c2, v2 * s2, w2
         v3, w3 = v + K2V[r] * hh, w + K2W[r] * hh
-        d = k2t * hh
-        big += abs(d) >= _SOA_RANGE
-        c3, s3 = _poly(c, s_, d)
+        e = K1W[r] * hhh  # k2t hh - d
+        big += abs(e) >= _TINY_RANGE
+        c3, s3 = _rot_tiny(c2, s2, e)
         k3x, k3y, k3t = v3 * c3, v3 * s3, w3
         v4, w4 = v + K2V[r] * h, w + K2W[r] * h
-        d = k3t * h
-        big += abs(d) >= _SOA_RANGE
-        c4, s4 = _poly(c, s_, d)
+        e = K2W[r] * hhf  # k3t h - 2 d
+        big += abs(e) >= _TINY_RANGE
+        c4, s4 = _rot_tiny(cq, sq, e)
         k4x, k4y, k4t = v4 * c4, v4 * s4, w4
         X[r] = x + h6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
         Y[r] = y + h6 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
         dth = h6 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
-        big += abs(dth) >= _SOA_RANGE
         TH[r] = TH[r] + dth
-        C[r], S[r] = _poly(c, s_, dth)
+        e = dth - 2.0 * d
+        big += abs(e) >= _TINY_RANGE
+        C[r], S[r] = _rot_tiny(cq, sq, e)
         V[r] = v + h6 * (K1V[r] + 2.0 * K2V[r] + 2.0 * K2V[r] + K4V[r])
         W[r] = w + h6 * (K1W[r] + 2.0 * K2W[r] + 2.0 * K2W[r] + K4W[r])
     return big

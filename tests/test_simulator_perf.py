@@ -82,7 +82,7 @@ def test_parallel_vectorized_kernel_with_a_declined_chunk():
     mod = kernels._load_numba()
     sim = FormationSim(cfg, 150)
     sim.reset(np.random.default_rng(0))
-    sim.s[70, 2, 4] = 400.0  # 400 rad/s x 1 ms > 0.25 rad: the second chunk is declined
+    sim.s[70, 2, 4] = 600.0  # 600 rad/s x 0.5 ms > 0.25 rad: the second chunk is declined
     u = np.random.default_rng(1).uniform(-1, 1, (150, 4, 2)) * np.array(cfg.tau_max)
     sim._integrate(u)  # sets the rotation table
     c = sim.coeffs
@@ -209,7 +209,7 @@ def test_vectorized_fast_path_and_its_fallback():
     to the general kernel; either way the numbers are NumPy's."""
     cfg = make_config("paper")
     mod = kernels._load_numba()
-    for omega, expect in ((0.5, 0), (400.0, 1)):  # 400 rad/s x 1 ms > 0.25 rad: the chunk is declined
+    for omega, expect in ((0.5, 0), (400.0, 0), (600.0, 1)):  # 600 rad/s x 0.5 ms > 0.25 rad: declined
         sims = {bk: FormationSim(cfg, 3, backend=bk) for bk in ("numpy", "numba")}
         for sim in sims.values():
             sim.reset(np.random.default_rng(0))
