@@ -357,6 +357,41 @@ def _poly(c, s, d):
 _SOA_RANGE = 0.25  # rad: |omega| h / 2 up to 0.25 (500 rad/s at h = 1 ms)
 
 
+# sin and cos of whole arrays in a loop LLVM vectorizes (the chunk's start: headings, disturbance phases)
+_2_PI = 0.6366197723675814  # 2 / pi
+_PIO2_1, _PIO2_2, _PIO2_3 = 1.5707963267341256, 6.077100506303966e-11, 2.0222662487959506e-21  # pi/2: 33 + 33 + 53 bits
+_SINCOS_MAX = 524288.0  # 2^19: n pi/2 with n < 2^19 (n _PIO2_1 and n _PIO2_2 exact); beyond: math.sin/cos
+
+
+@njit(cache=True, fastmath=_FM)
+def _sincos(X, SN, CN):
+    """``SN, CN = sin X, cos X`` (three distinct arrays): Cody-Waite reduction by pi/2, Taylor to r^17 / r^18 on
+    ``|r| <= pi/4`` (remainders < 1e-19), within 2 ulp of libm."""
+    far = 0
+    for r in range(X.shape[0]):
+        x = X[r]
+        far += not abs(x) < _SINCOS_MAX  # NaN too
+        n = math.floor(x * _2_PI + 0.5)
+        y = ((x - n * _PIO2_1) - n * _PIO2_2) - n * _PIO2_3
+        y2 = y * y
+        sy = y + (y * y2) * (-1.0 / 6.0 + y2 * (1.0 / 120.0 + y2 * (-1.0 / 5040.0 + y2 * (1.0 / 362880.0 + y2 * (
+            -1.0 / 39916800.0 + y2 * (1.0 / 6227020800.0 + y2 * (-1.0 / 1307674368000.0 + y2 * (1.0 / 355687428096000.0))))))))
+        cy = 1.0 + y2 * (-0.5 + y2 * (1.0 / 24.0 + y2 * (-1.0 / 720.0 + y2 * (1.0 / 40320.0 + y2 * (-1.0 / 3628800.0 + y2 * (
+            1.0 / 479001600.0 + y2 * (-1.0 / 87178291200.0 + y2 * (1.0 / 20922789888000.0 + y2 * (-1.0 / 6402373705728000.0)))))))))
+        q = np.int64(min(max(n, -1e9), 1e9)) & 3
+        swap = (q & 1) != 0
+        ss = 1.0 - 2.0 * ((q >> 1) & 1)
+        sc = 1.0 - 2.0 * (((q + 1) >> 1) & 1)
+        SN[r] = ss * (cy if swap else sy)
+        CN[r] = sc * (sy if swap else cy)
+    if far:
+        for r in range(X.shape[0]):
+            x = X[r]
+            if not abs(x) < _SINCOS_MAX:
+                SN[r], CN[r] = math.sin(x), math.cos(x)
+    return far
+
+
 @njit(cache=True, fastmath=_FM)
 def _soa_disturbance(R, F, IM, D0, SN, CN, RC, RS, A, DC, K1, K2, K4):
     """One channel of (2) over a substep (state independent in torque mode without damping):
@@ -569,7 +604,6 @@ def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s
             r = i * F + f
             b = b0 + f
             X[r], Y[r], TH[r], V[r], W[r] = s[b, i, 0], s[b, i, 1], s[b, i, 2], s[b, i, 3], s[b, i, 4]
-            C[r], S[r] = math.cos(TH[r]), math.sin(TH[r])
             IM[r], II[r], CW[r] = rob[b, i, 2], rob[b, i, 3], rob[b, i, 6]
             if CW[r] != 0.0:
                 pinned[i] = True
@@ -577,16 +611,18 @@ def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s
             DCV[r], DCW[r] = dc[b, i, 0], dc[b, i, 1]
             if K == 1:
                 AV[r], AW[r] = dA[b, i, 0, 0], dA[b, i, 1, 0]
-                a = dw[b, i, 0, 0] * t0[b] + dphi[b, i, 0, 0]
-                SNV[r], CNV[r] = math.sin(a), math.cos(a)
-                a = dw[b, i, 1, 0] * t0[b] + dphi[b, i, 1, 0]
-                SNW[r], CNW[r] = math.sin(a), math.cos(a)
+                K1V[r] = dw[b, i, 0, 0] * t0[b] + dphi[b, i, 0, 0]  # the phases (K1, K2 are free until the first substep)
+                K1W[r] = dw[b, i, 1, 0] * t0[b] + dphi[b, i, 1, 0]
                 RCV[r], RSV[r], RCW[r], RSW[r] = rot[0, b, i, 0, 0], rot[1, b, i, 0, 0], rot[0, b, i, 1, 0], rot[1, b, i, 1, 0]
-                D0V[r], D0W[r] = DCV[r] + AV[r] * SNV[r], DCW[r] + AW[r] * SNW[r]
             else:
                 AV[r], AW[r], SNV[r], CNV[r], SNW[r], CNW[r] = 0.0, 0.0, 0.0, 1.0, 0.0, 1.0
                 RCV[r], RSV[r], RCW[r], RSW[r] = 1.0, 0.0, 1.0, 0.0
-                D0V[r], D0W[r] = DCV[r], DCW[r]
+    _sincos(TH, S, C)
+    if K == 1:
+        _sincos(K1V, SNV, CNV)
+        _sincos(K1W, SNW, CNW)
+    for r in range(R):
+        D0V[r], D0W[r] = DCV[r] + AV[r] * SNV[r], DCW[r] + AW[r] * SNW[r]
     L = np.empty((4, F))  # the leaders: phi, omega_s, cos and sin of k phi
     PP = np.zeros((8, F))  # P at the four stages (x, y)
     T = np.empty((6, F))

@@ -238,3 +238,18 @@ def test_outputs_of_a_subset(backend):
     for idx in (mask, [1, 4]):
         for a, b in zip(sim.outputs(idx), full):
             np.testing.assert_array_equal(a, b[idx])
+
+
+@needs_numba
+def test_vectorized_sincos_matches_libm():
+    """The vectorized kernel's sin/cos (chunk start: headings, disturbance phases) are libm's to
+    ~1 ulp; beyond its reduction range and for non-finite input it is libm's."""
+    mod = kernels._load_numba()
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.uniform(-a, a, 20000) for a in (1.0, 10.0, 1e3, 5e5)]
+                       + [np.array([0.0, -0.0, np.pi / 4, np.pi / 2, -np.pi, 1e7, -3e6, np.inf, np.nan])])
+    s, c = np.empty_like(x), np.empty_like(x)
+    assert mod._sincos(x, s, c) == 4
+    with np.errstate(invalid="ignore"):
+        np.testing.assert_allclose(s, np.sin(x), rtol=0, atol=2.3e-16)
+        np.testing.assert_allclose(c, np.cos(x), rtol=0, atol=2.3e-16)
