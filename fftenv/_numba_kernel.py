@@ -258,9 +258,16 @@ def _outputs_range(b0, b1, s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, te
     N = s.shape[1]
     K = nbr.shape[1]
     D = template.shape[1]
+    TH = np.empty((b1 - b0) * N)
+    for b in range(b0, b1):
+        for i in range(N):
+            TH[(b - b0) * N + i] = s[b, i, 2]
+    SN, CS = np.empty_like(TH), np.empty_like(TH)
+    _sincos(TH, SN, CS)  # the neighbours' relative headings by angle subtraction
     for b in range(b0, b1):
         prx, pry, tx, ty, om = p_r[b, 0], p_r[b, 1], T[b, 0], T[b, 1], om_s[b]
         tn = max(math.hypot(tx, ty), 1e-12)
+        o0 = (b - b0) * N
         for i in range(N):
             x, y, th, v = s[b, i, 0], s[b, i, 1], s[b, i, 2], s[b, i, 3]
             qx, qy = x - p_d[i, 0], y - p_d[i, 1]
@@ -274,7 +281,7 @@ def _outputs_range(b0, b1, s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, te
             ex = deg[i] * qx - ax - pin[i] * prx  # (22)
             ey = deg[i] * qy - ay - pin[i] * pry
             e_out[b, i, 0], e_out[b, i, 1] = ex, ey
-            c, sn = math.cos(th), math.sin(th)
+            c, sn = CS[o0 + i], SN[o0 + i]
             o = obs_out[b, i]
             for d in range(D):
                 o[d] = template[i, d]
@@ -295,15 +302,15 @@ def _outputs_range(b0, b1, s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, te
                     j = nbr[i, k]
                     o[base + 1] = (s[b, j, 0] - x) * m
                     o[base + 2] = (s[b, j, 1] - y) * m
-                    dth = s[b, j, 2] - th
-                    o[base + 3] = math.cos(dth) * m
-                    o[base + 4] = math.sin(dth) * m
+                    cj, sj = CS[o0 + j], SN[o0 + j]
+                    o[base + 3] = (cj * c + sj * sn) * m
+                    o[base + 4] = (sj * c - cj * sn) * m
             if full:
                 o[D - 2], o[D - 1] = v, s[b, i, 4]
             sx, sy = qx - prx, qy - pry  # slot error
             tr = terms_out[b, i]
-            tr[0] = math.hypot(ex, ey)
-            tr[1] = math.hypot(sx, sy)
+            tr[0] = math.sqrt(ex * ex + ey * ey)  # states are within STATE_BOUND: no overflow
+            tr[1] = math.sqrt(sx * sx + sy * sy)
             tr[2] = abs(om)
             along = v * (c * tx + sn * ty) / tn
             tr[3] = abs(along - tn * (v_s - om))
