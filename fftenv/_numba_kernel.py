@@ -8,7 +8,7 @@ Two kernels, the same numbers (to ~1e-15):
   a few branch-free loops per substep that LLVM vectorizes (AVX2: 4 robots per instruction; keep
   such loops to a dozen arrays and hoist every parameter out of them, or LLVM's alias checks make it
   give up): each disturbance channel, the pinned robots' sums for (27), the chunk's leaders side by
-  side (one loop per RK4 stage), the robots. A chunk whose angle increments leave the polynomials'
+  side, the robots. A chunk whose angle increments leave the polynomials'
   range is integrated by the general kernel instead. :func:`control_step_soa_parallel` runs the same
   chunks on numba's threads.
 * :func:`control_step` (and its threaded twin): every mode; each robot is integrated over the whole
@@ -16,7 +16,8 @@ Two kernels, the same numbers (to ~1e-15):
 
 The leader of each formation follows from the robots' stage states (see :mod:`fftenv.kernels`).
 Tried and measured no faster: the substep loop outside the robot loop (general kernel), scalar
-leaders side by side; chunks of 16 or 32 formations (64 is fastest, 128 no better).
+leaders side by side, the leaders' four RK4 stages in four loops (29 ns per leader and substep
+against 20 for one loop); chunks of 16 or 32 formations (64 is fastest, 128 no better).
 
 Packed arguments (few arguments keep numba's call overhead low):
 ``rob (B, N, 7)`` (per formation: domain randomization): ``r/(2m), r/(2IR), 1/m, 1/I, c_v, c_omega, cw``;
@@ -529,60 +530,62 @@ def _lrhs(code, half, k, q, ph, cu, su, w, Px, Py):
 
 
 @njit(cache=True, inline="always", fastmath=_FM)
-def _leader_sub(code, half, F, k, h, q, L, PP, T):
-    """One RK4 substep of (27) for the F leaders side by side, a loop per stage (each vectorized;
-    the stages of one leader are a chain, the leaders are independent). ``L (4, F)``: phi, omega_s,
-    cos and sin of k phi; ``PP (8, F)``: P at the four stages; ``T (6, F)`` scratch. Returns the
-    number of angle increments out of range."""
-    LP, LW, LC, LS = L[0], L[1], L[2], L[3]
-    P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y = PP[0], PP[1], PP[2], PP[3], PP[4], PP[5], PP[6], PP[7]
-    A, Q, SA, SQ, CU, SU = T[0], T[1], T[2], T[3], T[4], T[5]
+def _poly_lead(c, s, d):
+    """:func:`_poly` for ``|d| < _LEAD_RANGE`` (the leaders' path angle ``k phi``): Taylor to d^7 / d^8,
+    remainders < 1e-21."""
+    d2 = d * d
+    sd = d + (d * d2) * (_S1 + d2 * (_S2 + d2 * _S3))
+    cd = 1.0 + d2 * (_C1 + d2 * (_C2 + d2 * (_C3 + d2 * _C4)))
+    return c * cd - s * sd, s * cd + c * sd
+
+
+_LEAD_RANGE = 0.015625  # rad (2^-6): k |v_s - omega_s| h up to 1/64
+
+
+@njit(cache=True, inline="always", fastmath=_FM)
+def _leader_sub(code, half, F, k, h, L, PP, q):
+    """One RK4 substep of (27) for the F leaders side by side (one loop LLVM vectorizes: the
+    stages of one leader are a chain, the leaders are independent). ``L (4, F)``: phi, omega_s,
+    cos and sin of k phi; ``PP (8, F)``: P at the four stages. Returns the number of angle
+    increments out of range."""
     hh = 0.5 * h
     h6 = h / 6.0
     big = 0
-    for f in range(F):  # stage 1
-        a, b = _lrhs(code, half, k, q, LP[f], LC[f], LS[f], LW[f], P1X[f], P1Y[f])
-        d = k * (a * hh)
-        big += abs(d) >= _SOA_RANGE
-        CU[f], SU[f] = _poly(LC[f], LS[f], d)
-        A[f], Q[f], SA[f], SQ[f] = a, b, a, b
-    for f in range(F):  # stage 2
-        a, b = _lrhs(code, half, k, q, LP[f] + A[f] * hh, CU[f], SU[f], LW[f] + Q[f] * hh, P2X[f], P2Y[f])
-        d = k * (a * hh)
-        big += abs(d) >= _SOA_RANGE
-        CU[f], SU[f] = _poly(LC[f], LS[f], d)
-        A[f], Q[f] = a, b
-        SA[f] += 2.0 * a
-        SQ[f] += 2.0 * b
-    for f in range(F):  # stage 3
-        a, b = _lrhs(code, half, k, q, LP[f] + A[f] * hh, CU[f], SU[f], LW[f] + Q[f] * hh, P3X[f], P3Y[f])
-        d = k * (a * h)
-        big += abs(d) >= _SOA_RANGE
-        CU[f], SU[f] = _poly(LC[f], LS[f], d)
-        A[f], Q[f] = a, b
-        SA[f] += 2.0 * a
-        SQ[f] += 2.0 * b
-    for f in range(F):  # stage 4 and the combination
-        ph, w = LP[f], LW[f]
-        a, b = _lrhs(code, half, k, q, ph + A[f] * h, CU[f], SU[f], w + Q[f] * h, P4X[f], P4Y[f])
-        dph = h6 * (SA[f] + a)
-        big += abs(k * dph) >= _SOA_RANGE
+    LP, LW, LC, LS = L[0], L[1], L[2], L[3]
+    P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y = PP[0], PP[1], PP[2], PP[3], PP[4], PP[5], PP[6], PP[7]
+    for f in range(F):
+        ph, w, cu, su = LP[f], LW[f], LC[f], LS[f]
+        a1, b1 = _lrhs(code, half, k, q, ph, cu, su, w, P1X[f], P1Y[f])
+        d = k * (a1 * hh)
+        big += abs(d) >= _LEAD_RANGE
+        cu2, su2 = _poly_lead(cu, su, d)
+        a2, b2 = _lrhs(code, half, k, q, ph + a1 * hh, cu2, su2, w + b1 * hh, P2X[f], P2Y[f])
+        d = k * (a2 * hh)
+        big += abs(d) >= _LEAD_RANGE
+        cu3, su3 = _poly_lead(cu, su, d)
+        a3, b3 = _lrhs(code, half, k, q, ph + a2 * hh, cu3, su3, w + b2 * hh, P3X[f], P3Y[f])
+        d = k * (a3 * h)
+        big += abs(d) >= _LEAD_RANGE
+        cu4, su4 = _poly_lead(cu, su, d)
+        a4, b4 = _lrhs(code, half, k, q, ph + a3 * h, cu4, su4, w + b3 * h, P4X[f], P4Y[f])
+        dph = h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        big += abs(k * dph) >= _LEAD_RANGE
         LP[f] = ph + dph
-        LC[f], LS[f] = _poly(LC[f], LS[f], k * dph)
-        LW[f] = w + h6 * (SQ[f] + b)
+        LC[f], LS[f] = _poly_lead(cu, su, k * dph)
+        LW[f] = w + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
     return big
 
 
 @njit(cache=True, fastmath=_FM)
-def _soa_leaders(code, F, k, h, q, L, PP, T):
-    """:func:`_leader_sub` with the loop-invariant branches (path code, beta_s = 1/2) taken outside the loops."""
+def _soa_leaders(code, F, k, h, q, L, PP):
+    """:func:`_leader_sub` with the loop-invariant branches (path code, beta_s = 1/2) taken outside the loop."""
     if q[10] == 0.5:
         if code == 1:
-            return _leader_sub(1, True, F, k, h, q, L, PP, T)
-        return _leader_sub(code, True, F, k, h, q, L, PP, T)
+            return _leader_sub(1, True, F, k, h, L, PP, q)
+        return _leader_sub(code, True, F, k, h, L, PP, q)
     if code == 1:
-        return _leader_sub(1, False, F, k, h, q, L, PP, T)
-    return _leader_sub(code, False, F, k, h, q, L, PP, T)
+        return _leader_sub(1, False, F, k, h, L, PP, q)
+    return _leader_sub(code, False, F, k, h, L, PP, q)
 
 
 @njit(cache=True, fastmath=_FM)
@@ -632,7 +635,6 @@ def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s
         D0V[r], D0W[r] = DCV[r] + AV[r] * SNV[r], DCW[r] + AW[r] * SNW[r]
     L = np.empty((4, F))  # the leaders: phi, omega_s, cos and sin of k phi
     PP = np.zeros((8, F))  # P at the four stages (x, y)
-    T = np.empty((6, F))
     for f in range(F):
         L[0, f], L[1, f] = lead[b0 + f, 0], lead[b0 + f, 1]
         L[2, f], L[3, f] = math.cos(pk * L[0, f]), math.sin(pk * L[0, f])
@@ -647,7 +649,7 @@ def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s
                     _soa_pinned(i * F, F, first, h, CW, X, Y, V, W, C, S, K1V, K1W, K2V,
                                 PP[0], PP[1], PP[2], PP[3], PP[4], PP[5], PP[6], PP[7])
                     first = False
-            big += _soa_leaders(code, F, pk, h, q, L, PP, T)
+            big += _soa_leaders(code, F, pk, h, q, L, PP)
         else:
             for f in range(F):
                 L[0, f] = L[0, f] + h6 * (v_s + 2.0 * v_s + 2.0 * v_s + v_s)

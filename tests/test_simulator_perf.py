@@ -253,3 +253,27 @@ def test_vectorized_sincos_matches_libm():
     with np.errstate(invalid="ignore"):
         np.testing.assert_allclose(s, np.sin(x), rtol=0, atol=2.3e-16)
         np.testing.assert_allclose(c, np.cos(x), rtol=0, atol=2.3e-16)
+
+
+@needs_numba
+def test_vectorized_path_declines_a_fast_leader():
+    """A leader whose path angle moves more than the short polynomial covers (k |v_s - omega_s| h
+    >= 1/64) sends its chunk to the general kernel; the numbers stay NumPy's."""
+    cfg = make_config("paper")
+    mod = kernels._load_numba()
+    sims = {bk: FormationSim(cfg, 3, backend=bk) for bk in ("numpy", "numba")}
+    for sim in sims.values():
+        sim.reset(np.random.default_rng(0))
+        sim.lead[1, 1] = 60.0  # 0.5 x 59.5 x 1 ms = 0.03 > 1/64
+    a = np.random.default_rng(1).uniform(-1, 1, (3, 4, 2))
+    nb = sims["numba"]
+    u = a * np.array(cfg.tau_max)
+    nb._integrate(u)
+    out = (np.empty_like(nb.s), np.empty_like(nb.lead), np.empty((3, 4, 2)))
+    c = nb.coeffs
+    assert mod.control_step_soa(nb.s, nb.lead, nb.t, u, c.c, c.A, c.w, c.phi, nb._rot[1], nb._k.rob,
+                                nb._k.fpar, nb._k.ipar, *out) == 1
+    for sim in sims.values():
+        sim.step(a)
+    np.testing.assert_allclose(sims["numba"].s, sims["numpy"].s, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sims["numba"].lead, sims["numpy"].lead, rtol=0, atol=1e-12)
