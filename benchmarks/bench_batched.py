@@ -6,7 +6,8 @@ Two fftenv lines per B: the default physics (20 RK4 substeps of 1 ms per 20 ms s
 RK4 step per env step (``physics_dt = control_dt``; VMAS's own default is one Euler substep).
 Both sides run on one thread by default (``torch.set_num_threads(1)``, numba's serial kernel):
 on a shared machine, oversubscribed thread pools make multi-threaded figures meaningless.
-``--threads 2`` lets torch use 2 threads and fftenv its parallel kernel.
+``--threads 2`` lets torch use 2 threads and fftenv its threaded kernels (``numba.set_num_threads(2)``,
+``FormationSim.PARALLEL_MIN_BATCH = 256``).
 
 The three steppers' timing rounds alternate (best of 5 rounds each), so load changes on a shared
 machine hit every side alike. Run: ``python benchmarks/bench_batched.py``. Target: at least VMAS's throughput at every B,
@@ -62,8 +63,16 @@ def main(batches=BATCHES, threads=1):
     from fftenv.simulator import FormationSim
 
     torch.set_num_threads(threads)
+    try:  # the same thread budget on both sides
+        import numba
+
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        nb = numba.get_num_threads()
+    except ImportError:
+        nb = 1
     FormationSim.PARALLEL_MIN_BATCH = 256 if threads > 1 else 10**12
-    print(f"# bench_batched on {machine()}, torch {torch.__version__} ({torch.get_num_threads()} threads)")
+    print(f"# bench_batched on {machine()}, torch {torch.__version__} ({torch.get_num_threads()} threads), "
+          f"fftenv's numba kernels on {nb} thread(s)")
     out = []
     for B in batches:
         if quick() and B > 1024:

@@ -543,31 +543,47 @@ _LEAD_RANGE = 0.015625  # rad (2^-6): k |v_s - omega_s| h up to 1/64
 
 
 @njit(cache=True, inline="always", fastmath=_FM)
-def _leader_sub(code, half, F, k, h, L, PP, q):
+def _leader_sub(code, half, one, F, k, h, L, PP, q, o, CW, X, Y, V, W, C, S, K1V, K1W, K2V):
     """One RK4 substep of (27) for the F leaders side by side (one loop LLVM vectorizes: the
     stages of one leader are a chain, the leaders are independent). ``L (4, F)``: phi, omega_s,
-    cos and sin of k phi; ``PP (8, F)``: P at the four stages. Returns the number of angle
-    increments out of range."""
+    cos and sin of k phi; ``PP (8, F)``: P at the four stages, or if ``one`` (a single pinned robot,
+    rows ``o..o+F``) P from that robot's stage states, as :func:`_soa_pinned` would add them.
+    Returns the number of angle increments out of range."""
     hh = 0.5 * h
     h6 = h / 6.0
     big = 0
     LP, LW, LC, LS = L[0], L[1], L[2], L[3]
     P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y = PP[0], PP[1], PP[2], PP[3], PP[4], PP[5], PP[6], PP[7]
     for f in range(F):
+        if one:
+            r = o + f
+            cj = CW[r]
+            x, y, v, w_, c, s_ = X[r], Y[r], V[r], W[r], C[r], S[r]
+            c2, s2 = _poly(c, s_, w_ * hh)
+            v2, w2 = v + K1V[r] * hh, w_ + K1W[r] * hh
+            c3, s3 = _poly(c, s_, w2 * hh)
+            v3 = v + K2V[r] * hh
+            p1x, p1y = cj * x, cj * y
+            p2x, p2y = cj * (x + (v * c) * hh), cj * (y + (v * s_) * hh)
+            p3x, p3y = cj * (x + (v2 * c2) * hh), cj * (y + (v2 * s2) * hh)
+            p4x, p4y = cj * (x + (v3 * c3) * h), cj * (y + (v3 * s3) * h)
+        else:
+            p1x, p1y, p2x, p2y = P1X[f], P1Y[f], P2X[f], P2Y[f]
+            p3x, p3y, p4x, p4y = P3X[f], P3Y[f], P4X[f], P4Y[f]
         ph, w, cu, su = LP[f], LW[f], LC[f], LS[f]
-        a1, b1 = _lrhs(code, half, k, q, ph, cu, su, w, P1X[f], P1Y[f])
+        a1, b1 = _lrhs(code, half, k, q, ph, cu, su, w, p1x, p1y)
         d = k * (a1 * hh)
         big += abs(d) >= _LEAD_RANGE
         cu2, su2 = _poly_lead(cu, su, d)
-        a2, b2 = _lrhs(code, half, k, q, ph + a1 * hh, cu2, su2, w + b1 * hh, P2X[f], P2Y[f])
+        a2, b2 = _lrhs(code, half, k, q, ph + a1 * hh, cu2, su2, w + b1 * hh, p2x, p2y)
         d = k * (a2 * hh)
         big += abs(d) >= _LEAD_RANGE
         cu3, su3 = _poly_lead(cu, su, d)
-        a3, b3 = _lrhs(code, half, k, q, ph + a2 * hh, cu3, su3, w + b2 * hh, P3X[f], P3Y[f])
+        a3, b3 = _lrhs(code, half, k, q, ph + a2 * hh, cu3, su3, w + b2 * hh, p3x, p3y)
         d = k * (a3 * h)
         big += abs(d) >= _LEAD_RANGE
         cu4, su4 = _poly_lead(cu, su, d)
-        a4, b4 = _lrhs(code, half, k, q, ph + a3 * h, cu4, su4, w + b3 * h, P4X[f], P4Y[f])
+        a4, b4 = _lrhs(code, half, k, q, ph + a3 * h, cu4, su4, w + b3 * h, p4x, p4y)
         dph = h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         big += abs(k * dph) >= _LEAD_RANGE
         LP[f] = ph + dph
@@ -577,15 +593,18 @@ def _leader_sub(code, half, F, k, h, L, PP, q):
 
 
 @njit(cache=True, fastmath=_FM)
-def _soa_leaders(code, F, k, h, q, L, PP):
-    """:func:`_leader_sub` with the loop-invariant branches (path code, beta_s = 1/2) taken outside the loop."""
+def _soa_leaders(code, one, F, k, h, q, L, PP, o, CW, X, Y, V, W, C, S, K1V, K1W, K2V):
+    """:func:`_leader_sub` with the loop-invariant branches (path code, beta_s = 1/2, one pinned
+    robot) taken outside the loop."""
+    if one:
+        if q[10] == 0.5:
+            if code == 1:
+                return _leader_sub(1, True, True, F, k, h, L, PP, q, o, CW, X, Y, V, W, C, S, K1V, K1W, K2V)
+            return _leader_sub(code, True, True, F, k, h, L, PP, q, o, CW, X, Y, V, W, C, S, K1V, K1W, K2V)
+        return _leader_sub(code, False, True, F, k, h, L, PP, q, o, CW, X, Y, V, W, C, S, K1V, K1W, K2V)
     if q[10] == 0.5:
-        if code == 1:
-            return _leader_sub(1, True, F, k, h, L, PP, q)
-        return _leader_sub(code, True, F, k, h, L, PP, q)
-    if code == 1:
-        return _leader_sub(1, False, F, k, h, L, PP, q)
-    return _leader_sub(code, False, F, k, h, L, PP, q)
+        return _leader_sub(code, True, False, F, k, h, L, PP, q, o, CW, X, Y, V, W, C, S, K1V, K1W, K2V)
+    return _leader_sub(code, False, False, F, k, h, L, PP, q, o, CW, X, Y, V, W, C, S, K1V, K1W, K2V)
 
 
 @njit(cache=True, fastmath=_FM)
@@ -633,6 +652,11 @@ def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s
         _sincos(K1W, SNW, CNW)
     for r in range(R):
         D0V[r], D0W[r] = DCV[r] + AV[r] * SNV[r], DCW[r] + AW[r] * SNW[r]
+    n_pin, i_pin = 0, 0  # one pinned robot (the usual case): the leaders' loop takes its stage states
+    for i in range(N):
+        if pinned[i]:
+            n_pin += 1
+            i_pin = i
     L = np.empty((4, F))  # the leaders: phi, omega_s, cos and sin of k phi
     PP = np.zeros((8, F))  # P at the four stages (x, y)
     for f in range(F):
@@ -643,13 +667,14 @@ def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s
         _soa_disturbance(R, FW, II, D0W, SNW, CNW, RCW, RSW, AW, DCW, K1W, K2W, K4W)
         big = 0
         if adaptive:  # the robots' stage states enter (27) through P = sum_j cw_j p_j
-            first = True
-            for i in range(N):
-                if pinned[i]:
-                    _soa_pinned(i * F, F, first, h, CW, X, Y, V, W, C, S, K1V, K1W, K2V,
-                                PP[0], PP[1], PP[2], PP[3], PP[4], PP[5], PP[6], PP[7])
-                    first = False
-            big += _soa_leaders(code, F, pk, h, q, L, PP)
+            if n_pin != 1:
+                first = True
+                for i in range(N):
+                    if pinned[i]:
+                        _soa_pinned(i * F, F, first, h, CW, X, Y, V, W, C, S, K1V, K1W, K2V,
+                                    PP[0], PP[1], PP[2], PP[3], PP[4], PP[5], PP[6], PP[7])
+                        first = False
+            big += _soa_leaders(code, n_pin == 1, F, pk, h, q, L, PP, i_pin * F, CW, X, Y, V, W, C, S, K1V, K1W, K2V)
         else:
             for f in range(F):
                 L[0, f] = L[0, f] + h6 * (v_s + 2.0 * v_s + 2.0 * v_s + v_s)

@@ -31,6 +31,7 @@ CASES = {
     # the vectorized path's leaders for the other path codes and beta_s != 1/2
     "figure_eight_beta": dict(path="figure_eight", leader={"beta_s": 0.7}),
     "sine_undamped": dict(path="sine", n_robots=5, graph="tree"),
+    "several_cw": dict(pinned=[1, 3]),  # cw = a_0^T H with three nonzero entries (else one)
 }
 
 
