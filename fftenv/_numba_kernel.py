@@ -401,19 +401,19 @@ def _sincos(X, SN, CN):
 
 
 @njit(cache=True, fastmath=_FM)
-def _soa_disturbance(R, F, IM, D0, SN, CN, RC, RS, A, DC, K1, K2, K4):
+def _soa_disturbance(R, F, IM, SN, CN, RC, RS, A, DC, K2, K4):
     """One channel of (2) over a substep (state independent in torque mode without damping):
-    ``K1, K2 (= K3), K4`` at the start, midpoint and end; the sinusoid is rotated by ``w h / 2`` twice."""
+    ``K2 (= K3), K4`` at the midpoint and end (``K1`` is the last substep's ``K4``); the sinusoid is
+    rotated by ``w h / 2`` twice."""
     for r in range(R):
-        K1[r] = F[r] + IM[r] * D0[r]
         sn, cs = SN[r], CN[r]
         sn, cs = sn * RC[r] + cs * RS[r], cs * RC[r] - sn * RS[r]
         dm = DC[r] + A[r] * sn
         sn, cs = sn * RC[r] + cs * RS[r], cs * RC[r] - sn * RS[r]
-        D0[r] = DC[r] + A[r] * sn  # the end value starts the next substep
+        de = DC[r] + A[r] * sn
         SN[r], CN[r] = sn, cs
         K2[r] = F[r] + IM[r] * dm
-        K4[r] = F[r] + IM[r] * D0[r]
+        K4[r] = F[r] + IM[r] * de
 
 
 @njit(cache=True, inline="always", fastmath=_FM)
@@ -620,11 +620,11 @@ def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s
     h6 = h / 6.0
     pk, v_s = fpar[11], fpar[4]
     q = (fpar[12], fpar[13], fpar[14], fpar[15], fpar[8], fpar[9], fpar[10], v_s, fpar[5], fpar[6], fpar[7])
-    Z = np.empty((27, R))
+    Z = np.empty((24, R))
     X, Y, TH, V, W, C, S = Z[0], Z[1], Z[2], Z[3], Z[4], Z[5], Z[6]
-    FV, FW, IM, II, CW, D0V, D0W = Z[7], Z[8], Z[9], Z[10], Z[11], Z[12], Z[13]
-    SNV, CNV, SNW, CNW, RCV, RSV, RCW, RSW, AV, AW, DCV, DCW = (Z[14], Z[15], Z[16], Z[17], Z[18], Z[19], Z[20],
-                                                                Z[21], Z[22], Z[23], Z[24], Z[25])
+    FV, FW, IM, II, CW = Z[7], Z[8], Z[9], Z[10], Z[11]
+    SNV, CNV, SNW, CNW, RCV, RSV, RCW, RSW, AV, AW, DCV, DCW = (Z[12], Z[13], Z[14], Z[15], Z[16], Z[17], Z[18],
+                                                                Z[19], Z[20], Z[21], Z[22], Z[23])
     KK = np.empty((6, R))
     K1V, K1W, K2V, K2W, K4V, K4W = KK[0], KK[1], KK[2], KK[3], KK[4], KK[5]
     pinned = np.zeros(N, np.bool_)
@@ -650,8 +650,9 @@ def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s
     if K == 1:
         _sincos(K1V, SNV, CNV)
         _sincos(K1W, SNW, CNW)
-    for r in range(R):
-        D0V[r], D0W[r] = DCV[r] + AV[r] * SNV[r], DCW[r] + AW[r] * SNW[r]
+    for r in range(R):  # (2) at the start (K4 is swapped into K1 by the first substep)
+        K4V[r] = FV[r] + IM[r] * (DCV[r] + AV[r] * SNV[r])
+        K4W[r] = FW[r] + II[r] * (DCW[r] + AW[r] * SNW[r])
     n_pin, i_pin = 0, 0  # one pinned robot (the usual case): the leaders' loop takes its stage states
     for i in range(N):
         if pinned[i]:
@@ -663,8 +664,9 @@ def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s
         L[0, f], L[1, f] = lead[b0 + f, 0], lead[b0 + f, 1]
         L[2, f], L[3, f] = math.cos(pk * L[0, f]), math.sin(pk * L[0, f])
     for sub in range(n_sub):
-        _soa_disturbance(R, FV, IM, D0V, SNV, CNV, RCV, RSV, AV, DCV, K1V, K2V, K4V)
-        _soa_disturbance(R, FW, II, D0W, SNW, CNW, RCW, RSW, AW, DCW, K1W, K2W, K4W)
+        K1V, K4V, K1W, K4W = K4V, K1V, K4W, K1W  # K1: the last substep's end
+        _soa_disturbance(R, FV, IM, SNV, CNV, RCV, RSV, AV, DCV, K2V, K4V)
+        _soa_disturbance(R, FW, II, SNW, CNW, RCW, RSW, AW, DCW, K2W, K4W)
         big = 0
         if adaptive:  # the robots' stage states enter (27) through P = sum_j cw_j p_j
             if n_pin != 1:
