@@ -430,7 +430,8 @@ _TINY_RANGE = 0.0009765625  # rad (2^-10)
 
 @njit(cache=True, fastmath=_FM)
 def _soa_robots(R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W):
-    """(1) at the four stages, then the RK4 combination; the number of angle increments out of range.
+    """(1) at the four stages, then the RK4 combination (every angle increment is in range: checked
+    by :func:`_soa_chunk` for the whole step).
 
     One polynomial per robot and substep: the stage headings are ``theta + d`` (stage 2) and
     ``theta + 2 d`` (from the same increment), each turned by a tiny angle of order
@@ -440,13 +441,11 @@ def _soa_robots(R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W):
     h6 = h / 6.0
     hhh = hh * hh
     hhf = hh * h
-    big = 0
     for r in range(R):
         x, y, v, w, c, s_ = X[r], Y[r], V[r], W[r], C[r], S[r]
         k1x, k1y, k1t = v * c, v * s_, w
         v2, w2 = v + K1V[r] * hh, w + K1W[r] * hh
         d = k1t * hh
-        big += abs(d) >= _SOA_RANGE
         d2 = d * d
         sd = d + (d * d2) * (_S1 + d2 * (_S2 + d2 * (_S3 + d2 * (_S4 + d2 * (_S5 + d2 * _S6)))))
         cd = 1.0 + d2 * (_C1 + d2 * (_C2 + d2 * (_C3 + d2 * (_C4 + d2 * (_C5 + d2 * (_C6 + d2 * _C7))))))
@@ -455,12 +454,10 @@ def _soa_robots(R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W):
         k2x, k2y, k2t = v2 * c2, v2 * s2, w2
         v3, w3 = v + K2V[r] * hh, w + K2W[r] * hh
         e = K1W[r] * hhh  # k2t hh - d
-        big += abs(e) >= _TINY_RANGE
         c3, s3 = _rot_tiny(c2, s2, e)
         k3x, k3y, k3t = v3 * c3, v3 * s3, w3
         v4, w4 = v + K2V[r] * h, w + K2W[r] * h
         e = K2W[r] * hhf  # k3t h - 2 d
-        big += abs(e) >= _TINY_RANGE
         c4, s4 = _rot_tiny(cq, sq, e)
         k4x, k4y, k4t = v4 * c4, v4 * s4, w4
         X[r] = x + h6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
@@ -468,11 +465,9 @@ def _soa_robots(R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W):
         dth = h6 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
         TH[r] = TH[r] + dth
         e = dth - 2.0 * d
-        big += abs(e) >= _TINY_RANGE
         C[r], S[r] = _rot_tiny(cq, sq, e)
         V[r] = v + h6 * (K1V[r] + 2.0 * K2V[r] + 2.0 * K2V[r] + K4V[r])
         W[r] = w + h6 * (K1W[r] + 2.0 * K2W[r] + 2.0 * K2W[r] + K4W[r])
-    return big
 
 
 @njit(cache=True, fastmath=_FM)
@@ -650,9 +645,16 @@ def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s
     if K == 1:
         _sincos(K1V, SNV, CNV)
         _sincos(K1W, SNW, CNW)
+    wmax, kmax = 0.0, 0.0
     for r in range(R):  # (2) at the start (K4 is swapped into K1 by the first substep)
         K4V[r] = FV[r] + IM[r] * (DCV[r] + AV[r] * SNV[r])
         K4W[r] = FW[r] + II[r] * (DCW[r] + AW[r] * SNW[r])
+        wmax = max(wmax, abs(W[r]))
+        kmax = max(kmax, abs(FW[r]) + abs(II[r]) * (abs(DCW[r]) + abs(AW[r])))  # |omega-dot| in the step
+    # the robots' angle increments over the whole step: d = omega h / 2 within the polynomial's range,
+    # the tiny turns (|e| <= |omega-dot| h^2 / 2) within theirs; else the general kernel
+    if not ((wmax + kmax * (h * n_sub)) * (0.5 * h) < _SOA_RANGE and kmax * (0.5 * h * h) < _TINY_RANGE):
+        return False
     n_pin, i_pin = 0, 0  # one pinned robot (the usual case): the leaders' loop takes its stage states
     for i in range(N):
         if pinned[i]:
@@ -680,7 +682,7 @@ def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s
         else:
             for f in range(F):
                 L[0, f] = L[0, f] + h6 * (v_s + 2.0 * v_s + 2.0 * v_s + v_s)
-        big += _soa_robots(R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W)
+        _soa_robots(R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W)
         if big:
             return False
     for i in range(N):
