@@ -48,8 +48,10 @@ class FormationSim:
     ``"numpy"`` or ``"numba"`` (an error if it cannot be used).
     """
 
-    #: formations per call from which the numba backend runs its threaded kernel (same numbers);
-    #: off by default: on the shared 2-core machine of benchmarks/README.md it was slower
+    #: formations per call from which the numba backend runs its threaded kernels (integrator and
+    #: outputs; the same numbers), if numba has more than one thread. Off by default: on an idle
+    #: 2-core machine 128 (two chunks of the vectorized kernel) gives 1.6-1.75x per call, but with
+    #: one core taken by another process the threaded calls were 3-7x slower (benchmarks/README.md)
     PARALLEL_MIN_BATCH = 10 ** 12
 
     def __init__(self, cfg, batch_size: int = 1, backend: str = "auto"):
