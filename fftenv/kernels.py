@@ -159,6 +159,11 @@ def _load_numba():
     return _NUMBA
 
 
+#: formations per call from which the compiled backend takes its vectorized kernel (measured per
+#: control step: B = 1: 7 us general, 16 us vectorized; B = 4: 22 / 24 us; B = 8: 41 / 35 us)
+SOA_MIN_BATCH = 8
+
+
 def numba_threads() -> int:
     """numba's current thread count (``numba.set_num_threads``; 1 without numba)."""
     if _load_numba() is False:
@@ -179,9 +184,10 @@ def step_numba(k, s, lead, t0, u, dist, rot, parallel=False):
     tau = np.empty(u.shape)
     args = (s, lead, t0, u, c(dist.c, dtype=float), c(dist.A, dtype=float), c(dist.w, dtype=float),
             c(dist.phi, dtype=float), rot, k.rob, k.fpar, k.ipar, s_out, lead_out, tau)
-    # the vectorized fast path (torque mode, no damping, at most one sinusoid per channel), else the
-    # general kernel; either on numba's threads if asked (the same numbers)
-    if k.velocity or k.damped or dist.A.shape[-1] > 1:
+    # the vectorized fast path (torque mode, no damping, at most one sinusoid per channel, from
+    # SOA_MIN_BATCH formations: below, its per-call setup costs more than it saves), else the general
+    # kernel; either on numba's threads if asked (the same numbers)
+    if k.velocity or k.damped or dist.A.shape[-1] > 1 or s.shape[0] < SOA_MIN_BATCH:
         (mod.control_step_parallel if parallel else mod.control_step)(*args)
     else:
         (mod.control_step_soa_parallel if parallel else mod.control_step_soa)(*args)

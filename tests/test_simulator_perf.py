@@ -51,8 +51,9 @@ def _rollout(cfg, B, n, backend, seed=0, scale=1.0):
 def test_numba_matches_numpy(case):
     cfg = make_config("paper", control_dt=0.02, **CASES[case])
     scale = 20.0 if cfg.tau_max is None else 1.0
-    a, ra = _rollout(cfg, 3, 25, "numpy", scale=scale)
-    b, rb = _rollout(cfg, 3, 25, "numba", scale=scale)
+    B = kernels.SOA_MIN_BATCH  # the vectorized kernel where it applies (the general one below this)
+    a, ra = _rollout(cfg, B, 25, "numpy", scale=scale)
+    b, rb = _rollout(cfg, B, 25, "numba", scale=scale)
     assert a.backend == "numpy" and b.backend == "numba"
     for (s1, l1, t1), (s2, l2, t2) in zip(ra, rb):
         np.testing.assert_allclose(s2, s1, rtol=0, atol=1e-12)
@@ -210,23 +211,26 @@ def test_vectorized_fast_path_and_its_fallback():
     to the general kernel; either way the numbers are NumPy's."""
     cfg = make_config("paper")
     mod = kernels._load_numba()
+    B = kernels.SOA_MIN_BATCH
     for omega, expect in ((0.5, 0), (400.0, 0), (600.0, 1)):  # 600 rad/s x 0.5 ms > 0.25 rad: declined
-        sims = {bk: FormationSim(cfg, 3, backend=bk) for bk in ("numpy", "numba")}
+        sims = {bk: FormationSim(cfg, B, backend=bk) for bk in ("numpy", "numba")}
         for sim in sims.values():
             sim.reset(np.random.default_rng(0))
             sim.s[..., 4] = omega
-        a = np.random.default_rng(1).uniform(-1, 1, (3, 4, 2))
+        a = np.random.default_rng(1).uniform(-1, 1, (B, 4, 2))
         nb = sims["numba"]
         u = a * np.array(cfg.tau_max)
         nb._integrate(u)  # sets the rotation table
-        out = (np.empty_like(nb.s), np.empty_like(nb.lead), np.empty((3, 4, 2)))
+        out = (np.empty_like(nb.s), np.empty_like(nb.lead), np.empty((B, 4, 2)))
         c = nb.coeffs
         assert mod.control_step_soa(nb.s, nb.lead, nb.t, u, c.c, c.A, c.w, c.phi, nb._rot[1], nb._k.rob,
                                     nb._k.fpar, nb._k.ipar, *out) == expect
         for sim in sims.values():
             sim.step(a)
-        np.testing.assert_allclose(sims["numba"].s, sims["numpy"].s, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(sims["numba"].lead, sims["numpy"].lead, rtol=0, atol=1e-12)
+        for s_nb in (out[0], sims["numba"].s):
+            np.testing.assert_allclose(s_nb, sims["numpy"].s, rtol=0, atol=1e-12)
+        for l_nb in (out[1], sims["numba"].lead):
+            np.testing.assert_allclose(l_nb, sims["numpy"].lead, rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("backend", ["numpy", pytest.param("numba", marks=needs_numba)])
@@ -262,19 +266,22 @@ def test_vectorized_path_declines_a_fast_leader():
     >= 1/64) sends its chunk to the general kernel; the numbers stay NumPy's."""
     cfg = make_config("paper")
     mod = kernels._load_numba()
-    sims = {bk: FormationSim(cfg, 3, backend=bk) for bk in ("numpy", "numba")}
+    B = kernels.SOA_MIN_BATCH
+    sims = {bk: FormationSim(cfg, B, backend=bk) for bk in ("numpy", "numba")}
     for sim in sims.values():
         sim.reset(np.random.default_rng(0))
         sim.lead[1, 1] = 60.0  # 0.5 x 59.5 x 1 ms = 0.03 > 1/64
-    a = np.random.default_rng(1).uniform(-1, 1, (3, 4, 2))
+    a = np.random.default_rng(1).uniform(-1, 1, (B, 4, 2))
     nb = sims["numba"]
     u = a * np.array(cfg.tau_max)
     nb._integrate(u)
-    out = (np.empty_like(nb.s), np.empty_like(nb.lead), np.empty((3, 4, 2)))
+    out = (np.empty_like(nb.s), np.empty_like(nb.lead), np.empty((B, 4, 2)))
     c = nb.coeffs
     assert mod.control_step_soa(nb.s, nb.lead, nb.t, u, c.c, c.A, c.w, c.phi, nb._rot[1], nb._k.rob,
                                 nb._k.fpar, nb._k.ipar, *out) == 1
     for sim in sims.values():
         sim.step(a)
-    np.testing.assert_allclose(sims["numba"].s, sims["numpy"].s, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(sims["numba"].lead, sims["numpy"].lead, rtol=0, atol=1e-12)
+    for s_nb in (out[0], sims["numba"].s):
+        np.testing.assert_allclose(s_nb, sims["numpy"].s, rtol=0, atol=1e-12)
+    for l_nb in (out[1], sims["numba"].lead):
+        np.testing.assert_allclose(l_nb, sims["numpy"].lead, rtol=0, atol=1e-12)
