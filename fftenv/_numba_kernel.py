@@ -555,8 +555,8 @@ def _leader_sub(code, half, one, F, k, h, L, PP, q, o, CW, X, Y, V, W, C, S, K1V
             cj = CW[r]
             x, y, v, w_, c, s_ = X[r], Y[r], V[r], W[r], C[r], S[r]
             c2, s2 = _poly(c, s_, w_ * hh)
-            v2, w2 = v + K1V[r] * hh, w_ + K1W[r] * hh
-            c3, s3 = _poly(c, s_, w2 * hh)
+            v2 = v + K1V[r] * hh
+            c3, s3 = _rot_tiny(c2, s2, K1W[r] * (hh * hh))  # as in _soa_robots
             v3 = v + K2V[r] * hh
             p1x, p1y = cj * x, cj * y
             p2x, p2y = cj * (x + (v * c) * hh), cj * (y + (v * s_) * hh)
