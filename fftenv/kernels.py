@@ -159,6 +159,20 @@ def _load_numba():
     return _NUMBA
 
 
+#: formations per call from which the compiled backend takes its vectorized kernel (measured per
+#: control step: B = 1: 7 us general, 16 us vectorized; B = 4: 22 / 24 us; B = 8: 41 / 35 us)
+SOA_MIN_BATCH = 8
+
+
+def numba_threads() -> int:
+    """numba's current thread count (``numba.set_num_threads``; 1 without numba)."""
+    if _load_numba() is False:
+        return 1
+    import numba
+
+    return numba.get_num_threads()
+
+
 def step_numba(k, s, lead, t0, u, dist, rot, parallel=False):
     """As :func:`step_numpy`, compiled (built-in paths only); ``rot (2, B, N, 2, K)``: ``cos, sin``
     of ``w h / 2`` for every disturbance sinusoid."""
@@ -170,24 +184,26 @@ def step_numba(k, s, lead, t0, u, dist, rot, parallel=False):
     tau = np.empty(u.shape)
     args = (s, lead, t0, u, c(dist.c, dtype=float), c(dist.A, dtype=float), c(dist.w, dtype=float),
             c(dist.phi, dtype=float), rot, k.rob, k.fpar, k.ipar, s_out, lead_out, tau)
-    # the vectorized fast path (torque mode, no damping, at most one sinusoid per channel) unless
-    # threads are asked for
-    if parallel:
-        mod.control_step_parallel(*args)
-    elif k.velocity or k.damped or dist.A.shape[-1] > 1:
-        mod.control_step(*args)
+    # the vectorized fast path (torque mode, no damping, at most one sinusoid per channel, from
+    # SOA_MIN_BATCH formations: below, its per-call setup costs more than it saves), else the general
+    # kernel; either on numba's threads if asked (the same numbers)
+    if k.velocity or k.damped or dist.A.shape[-1] > 1 or s.shape[0] < SOA_MIN_BATCH:
+        (mod.control_step_parallel if parallel else mod.control_step)(*args)
     else:
-        mod.control_step_soa(*args)
+        (mod.control_step_soa_parallel if parallel else mod.control_step_soa)(*args)
     return s_out, lead_out, tau
 
 
-def outputs_numba(s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s, tau_ref, full, e, obs, terms):
-    """The compiled ``FormationSim.outputs`` (writes into ``e, obs, terms``)."""
+def outputs_numba(s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s, tau_ref, full, e, obs, terms,
+                  parallel=False):
+    """The compiled ``FormationSim.outputs`` (writes into ``e, obs, terms``); on numba's threads if
+    ``parallel`` (the same numbers)."""
     c = np.ascontiguousarray
-    _load_numba().outputs(c(s, dtype=float), c(p_r, dtype=float), c(T, dtype=float), c(om_s, dtype=float),
-                          c(tau, dtype=float), c(term, dtype=np.bool_), c(nbr, dtype=np.int64), c(W, dtype=float),
-                          c(deg, dtype=float), c(pin, dtype=float), c(p_d, dtype=float), c(template, dtype=float),
-                          float(v_s), c(tau_ref, dtype=float), bool(full), e, obs, terms)
+    mod = _load_numba()
+    fn = mod.outputs_parallel if parallel else mod.outputs
+    fn(c(s, dtype=float), c(p_r, dtype=float), c(T, dtype=float), c(om_s, dtype=float), c(tau, dtype=float),
+       c(term, dtype=np.bool_), c(nbr, dtype=np.int64), c(W, dtype=float), c(deg, dtype=float), c(pin, dtype=float),
+       c(p_d, dtype=float), c(template, dtype=float), float(v_s), c(tau_ref, dtype=float), bool(full), e, obs, terms)
 
 
 class KernelConsts:

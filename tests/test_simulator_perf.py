@@ -28,6 +28,10 @@ CASES = {
     "sine_damped": dict(path="sine", robot={"c_v": 0.3, "c_omega": 0.1}),
     "line_constant": dict(path="line", disturbance="constant", n_robots=6, graph="random_tree"),
     "circle_unsaturated": dict(path="circle", tau_max=None, n_robots=5, graph="tree"),
+    # the vectorized path's leaders for the other path codes and beta_s != 1/2
+    "figure_eight_beta": dict(path="figure_eight", leader={"beta_s": 0.7}),
+    "sine_undamped": dict(path="sine", n_robots=5, graph="tree"),
+    "several_cw": dict(pinned=[1, 3]),  # cw = a_0^T H with three nonzero entries (else one)
 }
 
 
@@ -47,8 +51,9 @@ def _rollout(cfg, B, n, backend, seed=0, scale=1.0):
 def test_numba_matches_numpy(case):
     cfg = make_config("paper", control_dt=0.02, **CASES[case])
     scale = 20.0 if cfg.tau_max is None else 1.0
-    a, ra = _rollout(cfg, 3, 25, "numpy", scale=scale)
-    b, rb = _rollout(cfg, 3, 25, "numba", scale=scale)
+    B = kernels.SOA_MIN_BATCH  # the vectorized kernel where it applies (the general one below this)
+    a, ra = _rollout(cfg, B, 25, "numpy", scale=scale)
+    b, rb = _rollout(cfg, B, 25, "numba", scale=scale)
     assert a.backend == "numpy" and b.backend == "numba"
     for (s1, l1, t1), (s2, l2, t2) in zip(ra, rb):
         np.testing.assert_allclose(s2, s1, rtol=0, atol=1e-12)
@@ -58,14 +63,39 @@ def test_numba_matches_numpy(case):
 
 
 @needs_numba
-def test_numba_parallel_kernel_matches_serial(monkeypatch):
-    cfg = make_config("paper", disturbance="random")
-    _, serial = _rollout(cfg, 40, 5, "numba")
+@pytest.mark.parametrize("kw, B", [(dict(disturbance="random"), 40), ({}, 150)])
+def test_numba_parallel_kernel_matches_serial(monkeypatch, kw, B):
+    """Threaded and serial kernels give identical numbers: the general kernel (random disturbances)
+    and the vectorized one (paper; 150 formations: three chunks, the last partial)."""
+    cfg = make_config("paper", **kw)
+    monkeypatch.setattr(FormationSim, "PARALLEL_MIN_BATCH", 10 ** 12)
+    _, serial = _rollout(cfg, B, 5, "numba")
     monkeypatch.setattr(FormationSim, "PARALLEL_MIN_BATCH", 1)
-    _, par = _rollout(cfg, 40, 5, "numba")
+    _, par = _rollout(cfg, B, 5, "numba")
     for x, y in zip(serial, par):
         for u, v in zip(x, y):
             np.testing.assert_array_equal(u, v)
+
+
+@needs_numba
+def test_parallel_vectorized_kernel_with_a_declined_chunk():
+    """The threaded vectorized kernel hands the same chunk to the general kernel as the serial one."""
+    cfg = make_config("paper")
+    mod = kernels._load_numba()
+    sim = FormationSim(cfg, 150)
+    sim.reset(np.random.default_rng(0))
+    sim.s[70, 2, 4] = 600.0  # 600 rad/s x 0.5 ms > 0.25 rad: the second chunk is declined
+    u = np.random.default_rng(1).uniform(-1, 1, (150, 4, 2)) * np.array(cfg.tau_max)
+    sim._integrate(u)  # sets the rotation table
+    c = sim.coeffs
+    res = []
+    for fn in (mod.control_step_soa, mod.control_step_soa_parallel):
+        out = (np.empty_like(sim.s), np.empty_like(sim.lead), np.empty((150, 4, 2)))
+        assert fn(sim.s, sim.lead, sim.t, u, c.c, c.A, c.w, c.phi, sim._rot[1], sim._k.rob, sim._k.fpar,
+                  sim._k.ipar, *out) == 1
+        res.append(out)
+    for a, b in zip(*res):
+        np.testing.assert_array_equal(a, b)
 
 
 def _reference_step(cfg, s, lead, t, u):
@@ -181,23 +211,26 @@ def test_vectorized_fast_path_and_its_fallback():
     to the general kernel; either way the numbers are NumPy's."""
     cfg = make_config("paper")
     mod = kernels._load_numba()
-    for omega, expect in ((0.5, 0), (400.0, 1)):  # 400 rad/s x 1 ms > 0.25 rad: the chunk is declined
-        sims = {bk: FormationSim(cfg, 3, backend=bk) for bk in ("numpy", "numba")}
+    B = kernels.SOA_MIN_BATCH
+    for omega, expect in ((0.5, 0), (400.0, 0), (600.0, 1)):  # 600 rad/s x 0.5 ms > 0.25 rad: declined
+        sims = {bk: FormationSim(cfg, B, backend=bk) for bk in ("numpy", "numba")}
         for sim in sims.values():
             sim.reset(np.random.default_rng(0))
             sim.s[..., 4] = omega
-        a = np.random.default_rng(1).uniform(-1, 1, (3, 4, 2))
+        a = np.random.default_rng(1).uniform(-1, 1, (B, 4, 2))
         nb = sims["numba"]
         u = a * np.array(cfg.tau_max)
         nb._integrate(u)  # sets the rotation table
-        out = (np.empty_like(nb.s), np.empty_like(nb.lead), np.empty((3, 4, 2)))
+        out = (np.empty_like(nb.s), np.empty_like(nb.lead), np.empty((B, 4, 2)))
         c = nb.coeffs
         assert mod.control_step_soa(nb.s, nb.lead, nb.t, u, c.c, c.A, c.w, c.phi, nb._rot[1], nb._k.rob,
                                     nb._k.fpar, nb._k.ipar, *out) == expect
         for sim in sims.values():
             sim.step(a)
-        np.testing.assert_allclose(sims["numba"].s, sims["numpy"].s, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(sims["numba"].lead, sims["numpy"].lead, rtol=0, atol=1e-12)
+        for s_nb in (out[0], sims["numba"].s):
+            np.testing.assert_allclose(s_nb, sims["numpy"].s, rtol=0, atol=1e-12)
+        for l_nb in (out[1], sims["numba"].lead):
+            np.testing.assert_allclose(l_nb, sims["numpy"].lead, rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("backend", ["numpy", pytest.param("numba", marks=needs_numba)])
@@ -210,3 +243,45 @@ def test_outputs_of_a_subset(backend):
     for idx in (mask, [1, 4]):
         for a, b in zip(sim.outputs(idx), full):
             np.testing.assert_array_equal(a, b[idx])
+
+
+@needs_numba
+def test_vectorized_sincos_matches_libm():
+    """The vectorized kernel's sin/cos (chunk start: headings, disturbance phases) are libm's to
+    ~1 ulp; beyond its reduction range and for non-finite input it is libm's."""
+    mod = kernels._load_numba()
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.uniform(-a, a, 20000) for a in (1.0, 10.0, 1e3, 5e5)]
+                       + [np.array([0.0, -0.0, np.pi / 4, np.pi / 2, -np.pi, 1e7, -3e6, np.inf, np.nan])])
+    s, c = np.empty_like(x), np.empty_like(x)
+    assert mod._sincos(x, s, c) == 4
+    with np.errstate(invalid="ignore"):
+        np.testing.assert_allclose(s, np.sin(x), rtol=0, atol=2.3e-16)
+        np.testing.assert_allclose(c, np.cos(x), rtol=0, atol=2.3e-16)
+
+
+@needs_numba
+def test_vectorized_path_declines_a_fast_leader():
+    """A leader whose path angle moves more than the short polynomial covers (k |v_s - omega_s| h
+    >= 1/64) sends its chunk to the general kernel; the numbers stay NumPy's."""
+    cfg = make_config("paper")
+    mod = kernels._load_numba()
+    B = kernels.SOA_MIN_BATCH
+    sims = {bk: FormationSim(cfg, B, backend=bk) for bk in ("numpy", "numba")}
+    for sim in sims.values():
+        sim.reset(np.random.default_rng(0))
+        sim.lead[1, 1] = 60.0  # 0.5 x 59.5 x 1 ms = 0.03 > 1/64
+    a = np.random.default_rng(1).uniform(-1, 1, (B, 4, 2))
+    nb = sims["numba"]
+    u = a * np.array(cfg.tau_max)
+    nb._integrate(u)
+    out = (np.empty_like(nb.s), np.empty_like(nb.lead), np.empty((B, 4, 2)))
+    c = nb.coeffs
+    assert mod.control_step_soa(nb.s, nb.lead, nb.t, u, c.c, c.A, c.w, c.phi, nb._rot[1], nb._k.rob,
+                                nb._k.fpar, nb._k.ipar, *out) == 1
+    for sim in sims.values():
+        sim.step(a)
+    for s_nb in (out[0], sims["numba"].s):
+        np.testing.assert_allclose(s_nb, sims["numpy"].s, rtol=0, atol=1e-12)
+    for l_nb in (out[1], sims["numba"].lead):
+        np.testing.assert_allclose(l_nb, sims["numpy"].lead, rtol=0, atol=1e-12)
