@@ -1,10 +1,12 @@
 """The compiled checks after a control step (numba), used by :meth:`fftenv.simulator.FormationSim.step`
 with the numba backend; import fails without numba (the NumPy backend never imports it).
 
-:func:`step_checks` answers one question in one call: is every new state finite (within
-``STATE_BOUND``), every speed within ``max_speed`` and every robot within ``arena_radius`` of its
-slot? If so (return 0) the step needs nothing else; otherwise (return 1) the simulator runs its
-NumPy code, which decides per formation what happened. It also evaluates the built-in path at the
+:func:`step_checks` answers, in one call and per formation, whether every new state is finite
+(within ``STATE_BOUND``), every speed within ``max_speed`` and every robot within ``arena_radius``
+of its slot; it writes the answer as bit flags (``NON_FINITE | SPEED | FAR``, 0: nothing to report)
+and returns how many formations have one. With none the step needs nothing else; with speed or
+arena events only, the simulator reads the flags; with a non-finite state it runs its NumPy code
+(which also keeps the last finite state). It also evaluates the built-in path at the
 new ``phi`` (the simulator caches it for the observations and rewards), with the operations of
 :mod:`fftenv.paths` in their order and no ``fastmath``, so the values are NumPy's to the last bit.
 Path codes and parameters are those of :func:`fftenv.kernels.path_spec`.
@@ -17,18 +19,21 @@ import math
 from numba import njit
 
 _LINE, _PAPER, _CIRCLE, _EIGHT, _SINE = 0, 1, 2, 3, 4
+NON_FINITE, SPEED, FAR = 1, 2, 4
 
 
 @njit(cache=True)
-def step_checks(s, lead, p_d, code, k, prm, max_speed, arena2, bound, p_r, T):
+def step_checks(s, lead, p_d, code, k, prm, max_speed, arena2, bound, p_r, T, flags):
     """``s (B, N, 5)``, ``lead (B, 2)`` the new state; writes ``p_r, T (B, 2)`` (point and
-    tangent of the path at ``lead[:, 0]``); returns 0 if nothing is to be reported, else 1."""
+    tangent of the path at ``lead[:, 0]``) and ``flags (B,)`` (int8: ``NON_FINITE | SPEED | FAR``);
+    returns the number of formations with a flag."""
     B, N = s.shape[0], s.shape[1]
-    event = 0
+    n_event = 0
     for b in range(B):
+        event = 0
         for c in range(2):
             if not abs(lead[b, c]) <= bound:  # NaN fails too
-                event = 1
+                event |= NON_FINITE
         phi = lead[b, 0]
         if code == _PAPER:  # R [sin, cos](k phi); (R k) [cos, -sin](k phi)
             a = k * phi
@@ -60,11 +65,13 @@ def step_checks(s, lead, p_d, code, k, prm, max_speed, arena2, bound, p_r, T):
         for i in range(N):
             for c in range(5):
                 if not abs(s[b, i, c]) <= bound:
-                    event = 1
+                    event |= NON_FINITE
             if abs(s[b, i, 3]) > max_speed or abs(s[b, i, 4]) > max_speed:
-                event = 1
+                event |= SPEED
             sx = (s[b, i, 0] - p_d[i, 0]) - p_r[b, 0]
             sy = (s[b, i, 1] - p_d[i, 1]) - p_r[b, 1]
             if sx * sx + sy * sy > arena2:
-                event = 1
-    return event
+                event |= FAR
+        flags[b] = event
+        n_event += event != 0
+    return n_event

@@ -12,7 +12,9 @@ from gymnasium.vector.utils import batch_space
 
 from .parallel_env import PathFormationEnv
 from .rewards import TERM_NAMES
-from .simulator import FormationSim
+from .simulator import TERMINATION_REASONS, FormationSim
+
+_REASON_DTYPE = f"<U{max(map(len, TERMINATION_REASONS))}"
 
 __all__ = ["PathFormationGymEnv", "PathFormationVectorEnv"]
 
@@ -141,7 +143,10 @@ class PathFormationVectorEnv(VectorEnv):
         rew = sim.rewards(terms).mean(axis=1)
         term = sim.terminated.copy()
         trunc = ~term & (sim.steps >= self.config.max_cycles)
-        infos = {"termination_reason": sim.reason.astype(str), "reward_terms": terms,
+        reason = np.full(self.num_envs, "", dtype=_REASON_DTYPE)  # non-empty only where terminated
+        if term.any():
+            reason[term] = sim.reason[term].astype(str)
+        infos = {"termination_reason": reason, "reward_terms": terms,
                  "n_clipped": sim.n_clipped.copy()}
         done = term | trunc
         if self.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP:

@@ -26,6 +26,7 @@ from .rewards import TERM_NAMES
 __all__ = ["FormationSim", "rk4_step"]
 
 TERMINATION_REASONS = ("non_finite_state", "speed_limit", "left_arena")
+_NON_FINITE, _SPEED, _FAR = 1, 2, 4  # the flags of fftenv._numba_checks.step_checks
 #: a state entry beyond this magnitude counts as non-finite (a numerical blow-up)
 STATE_BOUND = 1e12
 
@@ -269,11 +270,18 @@ class FormationSim:
         s_new, lead_new, tau_new = self._integrate(u)
         self.steps += 1
         self.t = self.cfg.control_dt * self.steps  # exact multiples: no drift from repeated sums
-        if self.backend == "numba" and self._quiet_step(s_new, lead_new):  # nothing to report (the usual step)
-            self.s, self.lead, self.tau = s_new, lead_new, tau_new
-            if self._imperfect:
-                self._advance_sensing()
-            return
+        if self.backend == "numba":
+            flags = self._step_flags(s_new, lead_new)
+            if flags is not None:  # no non-finite state: the compiled flags are step()'s NumPy tests
+                self.s, self.lead, self.tau = s_new, lead_new, tau_new
+                if flags is not True:  # speed or arena events in some formations
+                    for bit, why in ((_SPEED, "speed_limit"), (_FAR, "left_arena")):
+                        mask = (flags & bit) != 0
+                        self.reason[mask & ~self.terminated] = why
+                        self.terminated |= mask
+                if self._imperfect:
+                    self._advance_sensing()
+                return
         # non-finite, or so large that float32 observations or squared norms would overflow
         finite = np.abs(s_new).max(axis=(1, 2)) <= STATE_BOUND  # False for NaN too
         finite &= np.abs(lead_new).max(axis=1) <= STATE_BOUND
@@ -297,8 +305,15 @@ class FormationSim:
 
     def _quiet_step(self, s_new, lead_new) -> bool:
         """Numba backend: whether every new state is finite, within ``max_speed`` and inside the
-        arena (one compiled call, :mod:`fftenv._numba_checks`, the same tests as :meth:`step`'s
-        NumPy code); if so the path at the new ``phi`` is cached too. False: :meth:`step` decides."""
+        arena (see :meth:`_step_flags`)."""
+        return self._step_flags(s_new, lead_new) is True
+
+    def _step_flags(self, s_new, lead_new):
+        """Numba backend: one compiled call (:mod:`fftenv._numba_checks`, the same tests as
+        :meth:`step`'s NumPy code) over the new states. ``True``: nothing to report; an int8 array
+        ``(B,)`` of speed/arena flags: events, but every state finite; ``None``: a non-finite
+        state, :meth:`step`'s NumPy code decides. Unless ``None``, the path at the new ``phi`` is
+        cached too."""
         if self._chk is None:
             from . import _numba_checks
 
@@ -308,10 +323,12 @@ class FormationSim:
                          float(min(self.cfg.arena_radius, 1e150) ** 2), float(STATE_BOUND))
         f, p_d, code, k, prm, vmax, arena2, bound = self._chk
         p_r, T = np.empty((self.B, 2)), np.empty((self.B, 2))
-        if f(s_new, lead_new, p_d, code, k, prm, vmax, arena2, bound, p_r, T):
-            return False
+        flags = np.empty(self.B, dtype=np.int8)
+        n_event = f(s_new, lead_new, p_d, code, k, prm, vmax, arena2, bound, p_r, T, flags)
+        if n_event and (flags & _NON_FINITE).any():
+            return None
         self._pcache = (lead_new[:, 0].copy(), p_r, T)
-        return True
+        return True if n_event == 0 else flags
 
     # ------------------------------------------------------------------ outputs
     def _path_state(self):

@@ -26,7 +26,7 @@ PATHS = ["paper", "line", "circle", "figure_eight", "sine"]
 def _run(cfg, B, n, backend="numba", numpy_checks=False, scale=1.0, seed=0):
     sim = FormationSim(cfg, B, backend=backend)
     if numpy_checks:
-        sim._quiet_step = lambda s_new, lead_new: False  # step()'s NumPy code decides every step
+        sim._step_flags = lambda s_new, lead_new: None  # step()'s NumPy code decides every step
     sim.reset(np.random.default_rng(seed))
     rng = np.random.default_rng(seed + 1)
     out = []
@@ -106,10 +106,13 @@ def test_checks_decide_as_numpy_at_the_thresholds(path):
             speed = np.abs(s[..., 3:]).max(axis=(1, 2)) > cfg.max_speed
             slot = s[..., :2] - cfg.formation - cfg.path.point(lead[:, 0])[:, None, :]
             far = (slot[..., 0] ** 2 + slot[..., 1] ** 2).max(axis=1) > min(cfg.arena_radius, 1e150) ** 2
-        out_p, out_t = np.empty((1, 2)), np.empty((1, 2))
-        event = step_checks(s, lead, p_d, code, k, prm, vmax, arena2, bound, out_p, out_t)
+        out_p, out_t, flags = np.empty((1, 2)), np.empty((1, 2)), np.empty(1, dtype=np.int8)
+        event = step_checks(s, lead, p_d, code, k, prm, vmax, arena2, bound, out_p, out_t, flags)
         expect = bool(~finite[0] | speed[0] | far[0])
         assert event == expect, (trial, finite, speed, far)
+        assert bool(flags[0] & 1) == (not finite[0]), (trial, flags, finite)
+        if finite[0]:  # (the NumPy code tests speed and arena on the last finite state instead)
+            assert bool(flags[0] & 2) == speed[0] and bool(flags[0] & 4) == far[0], (trial, flags, speed, far)
         seen.add((bool(finite[0]), bool(speed[0]), bool(far[0])))
     for j in range(3):  # every test came out both ways
         assert {t[j] for t in seen} == {True, False}
@@ -127,3 +130,17 @@ def test_one_formation_of_a_batch_faults_alone():
     assert list(sim.terminated) == [False, True, False] and sim.reason[1] == "non_finite_state"
     np.testing.assert_array_equal(sim.s[1], s0[1])  # the blown-up formation keeps its last finite state
     assert np.isfinite(sim.s).all()
+
+
+@needs_numba
+def test_mixed_events_in_one_batch_read_from_the_compiled_flags():
+    """Speed and arena events in different formations of a batch (no non-finite state, so step()
+    takes the reasons from the compiled flags): the same states, terminations and reasons, step by
+    step, as step()'s NumPy checks and as the NumPy backend."""
+    cfg = make_config("paper", control_dt=0.02, max_speed=0.6, arena_radius=1.2)
+    sim, fast = _run(cfg, 8, 40)
+    _, ref = _run(cfg, 8, 40, numpy_checks=True)
+    _equal(fast, ref)
+    assert {"speed_limit", "left_arena"} <= set(sim.reason)
+    ref_np, _ = _run(cfg, 8, 40, backend="numpy")
+    np.testing.assert_array_equal(sim.reason, ref_np.reason)
