@@ -21,44 +21,15 @@ import math
 import numpy as np
 from numba import njit
 
-FFTESO, FTESO, LESO = 0, 1, 2
+# the controller's compiled scalar pieces (sig, angle wrap, ESO injections) and observer codes
+from baselines._numba_controller import FFTESO, FTESO, LESO, _inject, _sig, _wrap
+
 _OBS_CODE = {"fftESO": FFTESO, "ftESO": FTESO, "lESO": LESO}
 
 (F_ALPHA, F_E2, F_E3, F_B1, F_B2, F_B3, F_G1, F_G2, F_G3, F_KP, F_BP, F_KV, F_BV, F_KT, F_BT, F_KW, F_BW,
  F_VEPS, F_R, F_TK1, F_TK2, F_TA1, F_TA2, F_VS, F_RHO1, F_RHO2, F_BS, F_TMV, F_TMW, F_PK, F_PP) = range(31)
 N_FPAR = F_PP + 8  # path params (8)
 I_OBS, I_ADAPT, I_PATH, I_LIM = range(4)
-
-_TWO_PI = 2.0 * np.pi
-_PI = np.pi
-
-
-@njit(cache=True, inline="always")
-def _sig(x, a):
-    """``sign(x) |x|^a`` as NumPy computes it (``x ** 0.5`` is ``sqrt`` there)."""
-    r = math.sqrt(abs(x)) if a == 0.5 else abs(x) ** a
-    if x > 0.0:
-        return r
-    if x < 0.0:
-        return -r
-    return x * r
-
-
-@njit(cache=True, inline="always")
-def _wrap(d):
-    return (d + _PI) % _TWO_PI - _PI
-
-
-@njit(cache=True, inline="always")
-def _inject(code, e, alpha, e2, e3):
-    """``(g1, g2, g3)`` of :func:`baselines.observers.injections`."""
-    if code == FFTESO:
-        s_a = _sig(e, alpha)
-        g2 = _sig(e, e2) + 2.0 * s_a + e
-        return s_a + e, g2, g2
-    if code == FTESO:
-        return _sig(e, alpha), _sig(e, e2), _sig(e, e3)
-    return e, e, e
 
 
 @njit(cache=True, inline="always")

@@ -83,7 +83,7 @@ class FormationSim:
         self.backend = "numba" if backend != "numpy" and spec is not None and kernels.numba_available() else "numpy"
         self._rot = None  # (w, [cos, sin](w h/2)) of the disturbance sinusoids, for the numba backend
         self._pcache = None  # (phi, p_r, dp_r/dphi)
-        self._chk = None  # the compiled step checks and their constants (numba backend), see _quiet_step
+        self._chk = None  # the compiled step checks and their constants (numba backend), see _step_flags
         # (22) over the in-neighbour lists: e_i = s_i q_i - sum_k a_ik q_nbr(i,k) - a_i0 p_r, O(edges)
         self._nbr = self.obs_builder.nbr_idx
         self._nbr_w = np.asarray(cfg.graph.adjacency)[np.arange(cfg.n_robots)[:, None], self._nbr] * self.obs_builder.nbr_mask
@@ -302,11 +302,6 @@ class FormationSim:
                 self.terminated |= mask
         if self._imperfect:
             self._advance_sensing()
-
-    def _quiet_step(self, s_new, lead_new) -> bool:
-        """Numba backend: whether every new state is finite, within ``max_speed`` and inside the
-        arena (see :meth:`_step_flags`)."""
-        return self._step_flags(s_new, lead_new) is True
 
     def _step_flags(self, s_new, lead_new):
         """Numba backend: one compiled call (:mod:`fftenv._numba_checks`, the same tests as

@@ -84,7 +84,7 @@ def test_checks_decide_as_numpy_at_the_thresholds(path):
     cfg = make_config("paper", control_dt=0.02, path=path, init_pose=None, max_speed=2.0, arena_radius=3.0)
     sim = FormationSim(cfg, 1, backend="numba")
     sim.reset(np.random.default_rng(0))
-    sim._quiet_step(sim.s, sim.lead)  # builds sim._chk
+    sim._step_flags(sim.s, sim.lead)  # builds sim._chk
     _, p_d, code, k, prm, vmax, arena2, bound = sim._chk
     rng = np.random.default_rng(1)
     seen = set()

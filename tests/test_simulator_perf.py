@@ -205,32 +205,40 @@ def test_outputs_equal_the_separate_methods(kw):
     np.testing.assert_allclose(t1, sim.reward_terms(e2), rtol=0, atol=1e-12)
 
 
+def _soa_step_against_numpy(cfg, B, prepare, expect):
+    """One control step of B formations (``prepare(sim)`` edits each fresh sim): the vectorized
+    kernel returns ``expect`` (0: served, 1: declined to the general kernel), and both its direct
+    output and ``FormationSim.step`` are NumPy's to 1e-12."""
+    mod = kernels._load_numba()
+    sims = {bk: FormationSim(cfg, B, backend=bk) for bk in ("numpy", "numba")}
+    for sim in sims.values():
+        sim.reset(np.random.default_rng(0))
+        prepare(sim)
+    a = np.random.default_rng(1).uniform(-1, 1, (B, 4, 2))
+    nb = sims["numba"]
+    u = a * np.array(cfg.tau_max)
+    nb._integrate(u)  # sets the rotation table
+    out = (np.empty_like(nb.s), np.empty_like(nb.lead), np.empty((B, 4, 2)))
+    c = nb.coeffs
+    assert mod.control_step_soa(nb.s, nb.lead, nb.t, u, c.c, c.A, c.w, c.phi, nb._rot[1], nb._k.rob,
+                                nb._k.fpar, nb._k.ipar, *out) == expect
+    for sim in sims.values():
+        sim.step(a)
+    for s_nb in (out[0], sims["numba"].s):
+        np.testing.assert_allclose(s_nb, sims["numpy"].s, rtol=0, atol=1e-12)
+    for l_nb in (out[1], sims["numba"].lead):
+        np.testing.assert_allclose(l_nb, sims["numpy"].lead, rtol=0, atol=1e-12)
+
+
 @needs_numba
 def test_vectorized_fast_path_and_its_fallback():
     """The vectorized kernel serves the paper's case and hands chunks with large angle increments
     to the general kernel; either way the numbers are NumPy's."""
-    cfg = make_config("paper")
-    mod = kernels._load_numba()
-    B = kernels.SOA_MIN_BATCH
     for omega, expect in ((0.5, 0), (400.0, 0), (600.0, 1)):  # 600 rad/s x 0.5 ms > 0.25 rad: declined
-        sims = {bk: FormationSim(cfg, B, backend=bk) for bk in ("numpy", "numba")}
-        for sim in sims.values():
-            sim.reset(np.random.default_rng(0))
+        def spin(sim, omega=omega):
             sim.s[..., 4] = omega
-        a = np.random.default_rng(1).uniform(-1, 1, (B, 4, 2))
-        nb = sims["numba"]
-        u = a * np.array(cfg.tau_max)
-        nb._integrate(u)  # sets the rotation table
-        out = (np.empty_like(nb.s), np.empty_like(nb.lead), np.empty((B, 4, 2)))
-        c = nb.coeffs
-        assert mod.control_step_soa(nb.s, nb.lead, nb.t, u, c.c, c.A, c.w, c.phi, nb._rot[1], nb._k.rob,
-                                    nb._k.fpar, nb._k.ipar, *out) == expect
-        for sim in sims.values():
-            sim.step(a)
-        for s_nb in (out[0], sims["numba"].s):
-            np.testing.assert_allclose(s_nb, sims["numpy"].s, rtol=0, atol=1e-12)
-        for l_nb in (out[1], sims["numba"].lead):
-            np.testing.assert_allclose(l_nb, sims["numpy"].lead, rtol=0, atol=1e-12)
+
+        _soa_step_against_numpy(make_config("paper"), kernels.SOA_MIN_BATCH, spin, expect)
 
 
 @pytest.mark.parametrize("backend", ["numpy", pytest.param("numba", marks=needs_numba)])
@@ -264,24 +272,7 @@ def test_vectorized_sincos_matches_libm():
 def test_vectorized_path_declines_a_fast_leader():
     """A leader whose path angle moves more than the short polynomial covers (k |v_s - omega_s| h
     >= 1/64) sends its chunk to the general kernel; the numbers stay NumPy's."""
-    cfg = make_config("paper")
-    mod = kernels._load_numba()
-    B = kernels.SOA_MIN_BATCH
-    sims = {bk: FormationSim(cfg, B, backend=bk) for bk in ("numpy", "numba")}
-    for sim in sims.values():
-        sim.reset(np.random.default_rng(0))
+    def fast_leader(sim):
         sim.lead[1, 1] = 60.0  # 0.5 x 59.5 x 1 ms = 0.03 > 1/64
-    a = np.random.default_rng(1).uniform(-1, 1, (B, 4, 2))
-    nb = sims["numba"]
-    u = a * np.array(cfg.tau_max)
-    nb._integrate(u)
-    out = (np.empty_like(nb.s), np.empty_like(nb.lead), np.empty((B, 4, 2)))
-    c = nb.coeffs
-    assert mod.control_step_soa(nb.s, nb.lead, nb.t, u, c.c, c.A, c.w, c.phi, nb._rot[1], nb._k.rob,
-                                nb._k.fpar, nb._k.ipar, *out) == 1
-    for sim in sims.values():
-        sim.step(a)
-    for s_nb in (out[0], sims["numba"].s):
-        np.testing.assert_allclose(s_nb, sims["numpy"].s, rtol=0, atol=1e-12)
-    for l_nb in (out[1], sims["numba"].lead):
-        np.testing.assert_allclose(l_nb, sims["numpy"].lead, rtol=0, atol=1e-12)
+
+    _soa_step_against_numpy(make_config("paper"), kernels.SOA_MIN_BATCH, fast_leader, 1)
