@@ -259,6 +259,7 @@ def _outputs_range(b0, b1, s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, te
     N = s.shape[1]
     K = nbr.shape[1]
     D = template.shape[1]
+    itr0, itr1 = 1.0 / tau_ref[0], 1.0 / tau_ref[1]
     TH = np.empty((b1 - b0) * N)
     for b in range(b0, b1):
         for i in range(N):
@@ -268,6 +269,7 @@ def _outputs_range(b0, b1, s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, te
     for b in range(b0, b1):
         prx, pry, tx, ty, om = p_r[b, 0], p_r[b, 1], T[b, 0], T[b, 1], om_s[b]
         tn = max(math.hypot(tx, ty), 1e-12)
+        itn = 1.0 / tn
         o0 = (b - b0) * N
         for i in range(N):
             x, y, th, v = s[b, i, 0], s[b, i, 1], s[b, i, 2], s[b, i, 3]
@@ -283,41 +285,39 @@ def _outputs_range(b0, b1, s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, te
             ey = deg[i] * qy - ay - pin[i] * pry
             e_out[b, i, 0], e_out[b, i, 1] = ex, ey
             c, sn = CS[o0 + i], SN[o0 + i]
-            o = obs_out[b, i]
             for d in range(D):
-                o[d] = template[i, d]
-            o[0], o[1] = x, y
-            o[2] = (th + math.pi) % (2.0 * math.pi) - math.pi
-            o[3], o[4], o[5], o[6] = c, sn, ex, ey
+                obs_out[b, i, d] = template[i, d]
+            obs_out[b, i, 0], obs_out[b, i, 1] = x, y
+            obs_out[b, i, 2] = th if -math.pi <= th < math.pi else (th + math.pi) % (2.0 * math.pi) - math.pi  # wrap_angle
+            obs_out[b, i, 3], obs_out[b, i, 4], obs_out[b, i, 5], obs_out[b, i, 6] = c, sn, ex, ey
             hr = template[i, 7]
             if hr != 0.0:
-                o[8] = hr * (prx + p_d[i, 0] - x)
-                o[9] = hr * (pry + p_d[i, 1] - y)
-                o[10] = hr * (v_s * tx)
-                o[11] = hr * (v_s * ty)
-                o[12] = hr * om
+                obs_out[b, i, 8] = hr * (prx + p_d[i, 0] - x)
+                obs_out[b, i, 9] = hr * (pry + p_d[i, 1] - y)
+                obs_out[b, i, 10] = hr * (v_s * tx)
+                obs_out[b, i, 11] = hr * (v_s * ty)
+                obs_out[b, i, 12] = hr * om
             for k in range(K):
                 base = 15 + 7 * k
                 m = template[i, base]
                 if m != 0.0:
                     j = nbr[i, k]
-                    o[base + 1] = (s[b, j, 0] - x) * m
-                    o[base + 2] = (s[b, j, 1] - y) * m
+                    obs_out[b, i, base + 1] = (s[b, j, 0] - x) * m
+                    obs_out[b, i, base + 2] = (s[b, j, 1] - y) * m
                     cj, sj = CS[o0 + j], SN[o0 + j]
-                    o[base + 3] = (cj * c + sj * sn) * m
-                    o[base + 4] = (sj * c - cj * sn) * m
+                    obs_out[b, i, base + 3] = (cj * c + sj * sn) * m
+                    obs_out[b, i, base + 4] = (sj * c - cj * sn) * m
             if full:
-                o[D - 2], o[D - 1] = v, s[b, i, 4]
+                obs_out[b, i, D - 2], obs_out[b, i, D - 1] = v, s[b, i, 4]
             sx, sy = qx - prx, qy - pry  # slot error
-            tr = terms_out[b, i]
-            tr[0] = math.sqrt(ex * ex + ey * ey)  # states are within STATE_BOUND: no overflow
-            tr[1] = math.sqrt(sx * sx + sy * sy)
-            tr[2] = abs(om)
-            along = v * (c * tx + sn * ty) / tn
-            tr[3] = abs(along - tn * (v_s - om))
-            a0, a1 = tau[b, i, 0] / tau_ref[0], tau[b, i, 1] / tau_ref[1]
-            tr[4] = a0 * a0 + a1 * a1
-            tr[5] = 1.0 if term[b] else 0.0
+            terms_out[b, i, 0] = math.sqrt(ex * ex + ey * ey)  # states are within STATE_BOUND: no overflow
+            terms_out[b, i, 1] = math.sqrt(sx * sx + sy * sy)
+            terms_out[b, i, 2] = abs(om)
+            along = v * (c * tx + sn * ty) * itn
+            terms_out[b, i, 3] = abs(along - tn * (v_s - om))
+            a0, a1 = tau[b, i, 0] * itr0, tau[b, i, 1] * itr1
+            terms_out[b, i, 4] = a0 * a0 + a1 * a1
+            terms_out[b, i, 5] = 1.0 if term[b] else 0.0
 
 
 @njit(cache=True)

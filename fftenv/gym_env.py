@@ -127,7 +127,7 @@ class PathFormationVectorEnv(VectorEnv):
         return self._obs(), {}
 
     def _obs(self):
-        return self.sim.observe().reshape(self.num_envs, -1).astype(np.float32)
+        return self.sim.outputs(obs_dtype=np.float32)[1].reshape(self.num_envs, -1)
 
     def step(self, actions):
         a = np.asarray(actions, dtype=float)
@@ -138,8 +138,8 @@ class PathFormationVectorEnv(VectorEnv):
             raise ValueError(f"actions of formations {bad} are not finite")
         sim = self.sim
         sim.step(a.reshape(self.num_envs, self.n, 2))
-        _, obs, terms = sim.outputs()  # formation_error, observe, reward_terms in one call
-        obs = obs.reshape(self.num_envs, -1).astype(np.float32)
+        _, obs, terms = sim.outputs(obs_dtype=np.float32)  # formation_error, observe, reward_terms in one call
+        obs = obs.reshape(self.num_envs, -1)
         rew = sim.rewards(terms).mean(axis=1)
         term = sim.terminated.copy()
         trunc = ~term & (sim.steps >= self.config.max_cycles)
@@ -153,7 +153,7 @@ class PathFormationVectorEnv(VectorEnv):
             reset = self._pending.copy()
             if reset.any():  # formations that finished at the last step start over; their step is void
                 sim.reset(self._rng, reset)
-                obs[reset] = sim.outputs(reset)[1].reshape(int(reset.sum()), -1)  # only the reset formations
+                obs[reset] = sim.outputs(reset, np.float32)[1].reshape(int(reset.sum()), -1)  # only the reset formations
                 rew[reset] = 0.0
                 terms[reset] = 0.0
                 term[reset] = trunc[reset] = False
@@ -165,5 +165,5 @@ class PathFormationVectorEnv(VectorEnv):
             infos["final_obs"] = obs.copy()
             infos["_final_obs"] = done
             sim.reset(self._rng, done)
-            obs[done] = sim.outputs(done)[1].reshape(int(done.sum()), -1)  # only the reset formations
+            obs[done] = sim.outputs(done, np.float32)[1].reshape(int(done.sum()), -1)  # only the reset formations
         return obs, rew, term, trunc, infos

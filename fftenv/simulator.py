@@ -83,6 +83,7 @@ class FormationSim:
         self.backend = "numba" if backend != "numpy" and spec is not None and kernels.numba_available() else "numpy"
         self._rot = None  # (w, [cos, sin](w h/2)) of the disturbance sinusoids, for the numba backend
         self._pcache = None  # (phi, p_r, dp_r/dphi)
+        self._p0 = None  # (init_phi, p_r, dp_r/dphi) at the start of an episode
         self._chk = None  # the compiled step checks and their constants (numba backend), see _step_flags
         # (22) over the in-neighbour lists: e_i = s_i q_i - sum_k a_ik q_nbr(i,k) - a_i0 p_r, O(edges)
         self._nbr = self.obs_builder.nbr_idx
@@ -115,20 +116,18 @@ class FormationSim:
         """Reset all formations, or those in ``index`` (ints or a boolean mask), drawing from ``rng``."""
         idx = np.arange(self.B) if index is None else np.atleast_1d(np.arange(self.B)[index])
         cfg = self.cfg
-        for b in idx:  # loop over formations being reset only; draws stay in a fixed order per formation
-            pose = np.array(cfg.init_pose, dtype=float)
-            sp, sh = cfg.init_pose_noise
+        pose = np.broadcast_to(np.asarray(cfg.init_pose, dtype=float), (len(idx), self.N, 3)).copy()
+        sp, sh = cfg.init_pose_noise
+        drawn = []
+        for j in range(len(idx)):  # the draws only, in a fixed order per formation
             if sp > 0 or sh > 0:
-                pose[:, :2] += sp * rng.standard_normal((self.N, 2))
-                pose[:, 2] += sh * rng.standard_normal(self.N)
-            self.s[b, :, :3] = pose
-            self.s[b, :, 3:] = 0.0  # v(0) = omega(0) = 0 (not given in the paper)
-            c = cfg.disturbance.sample(rng, self.N)
-            if self.coeffs is None or self.coeffs.A.shape[-1] != c.A.shape[-1]:
-                K = c.A.shape[-1]
-                self.coeffs = SinusoidCoeffs(np.zeros((self.B, self.N, 2)), np.zeros((self.B, self.N, 2, K)),
-                                             np.zeros((self.B, self.N, 2, K)), np.zeros((self.B, self.N, 2, K)))
-            self.coeffs.c[b], self.coeffs.A[b], self.coeffs.w[b], self.coeffs.phi[b] = c.c, c.A, c.w, c.phi
+                pose[j, :, :2] += sp * rng.standard_normal((self.N, 2))
+                pose[j, :, 2] += sh * rng.standard_normal(self.N)
+            drawn.append(cfg.disturbance.sample(rng, self.N))
+        self.s[idx, :, :3] = pose
+        self.s[idx, :, 3:] = 0.0  # v(0) = omega(0) = 0 (not given in the paper)
+        if drawn:
+            self._set_coeffs(idx, drawn)
         self.lead[idx] = (cfg.init_phi, 0.0)
         self.t[idx] = 0.0
         self.steps[idx] = 0
@@ -136,7 +135,14 @@ class FormationSim:
         self.tau[idx] = 0.0
         self.terminated[idx] = False
         self.reason[idx] = ""
-        self._pcache = None
+        c = self._pcache
+        if c is not None and len(idx) < self.B:  # patch the path cache: every reset formation starts at init_phi
+            if self._p0 is None:
+                phi0 = np.array([float(cfg.init_phi)])
+                self._p0 = (phi0, cfg.path.point(phi0)[0], cfg.path.tangent(phi0)[0])
+            c[0][idx], c[1][idx], c[2][idx] = self._p0
+        else:
+            self._pcache = None
         if self._rand is not None:  # domain randomization: per-robot parameters of each formation
             base = cfg.robot.arrays(self.N)
             p = self._rand.sample(rng, base, len(idx))
@@ -147,6 +153,29 @@ class FormationSim:
             self._k.set_robot(p, idx)
         if self._imperfect:
             self._reset_sensing(rng, idx)
+
+    def _set_coeffs(self, idx, drawn):
+        """The sinusoid coefficients of formations ``idx``; a formation with fewer sinusoids than
+        the others gets zero-amplitude ones (the arrays grow, zero-padded, when one has more)."""
+        K = max(c.A.shape[-1] for c in drawn)
+        co = self.coeffs
+        if co is None:
+            shape = (self.B, self.N, 2, K)
+            co = self.coeffs = SinusoidCoeffs(np.zeros(shape[:3]), np.zeros(shape), np.zeros(shape), np.zeros(shape))
+        elif co.A.shape[-1] < K:
+            pad = ((0, 0),) * 3 + ((0, K - co.A.shape[-1]),)
+            co = self.coeffs = SinusoidCoeffs(co.c, np.pad(co.A, pad), np.pad(co.w, pad), np.pad(co.phi, pad))
+        co.c[idx] = np.stack([c.c for c in drawn])
+        K = co.A.shape[-1]
+        for name in ("A", "w", "phi"):
+            arr = getattr(co, name)
+            if all(c.A.shape[-1] == K for c in drawn):  # the usual case: one assignment
+                arr[idx] = np.stack([getattr(c, name) for c in drawn])
+                continue
+            for b, c in zip(idx, drawn):
+                v = getattr(c, name)
+                arr[b] = 0.0
+                arr[b, ..., :v.shape[-1]] = v
 
     # ------------------------------------------------------------------ sensing and links
     def _reset_sensing(self, rng, idx):
@@ -253,8 +282,10 @@ class FormationSim:
         them to torques or velocity commands. Returns ``(u, clipped_mask (B, N))``."""
         if self.tau_max is None:
             return a, np.zeros(a.shape[:2], dtype=bool)
-        clipped = np.any(np.abs(a) > 1.0, axis=-1)
-        return np.clip(a, -1.0, 1.0) * self._act_scale, clipped
+        u = np.clip(a, -1.0, 1.0)
+        ne = (u != a) & (a == a)  # a NaN is not counted as clipped (it is reported by step's checks)
+        u *= self._act_scale
+        return u, ne[..., 0] | ne[..., 1]  # faster than any(axis=-1) over the pair
 
     def step(self, action: np.ndarray) -> None:
         """Advance every formation by one control step under the (held) action ``(B, N, 2)``."""
@@ -380,21 +411,22 @@ class FormationSim:
         return self.obs_builder(meas, self.s[..., 3:], e_obs, p_r, tan, self.lead[:, 1], nbr_pose=nbr,
                                 nbr_mask=(W > 0) if self._comm is not None else None)
 
-    def outputs(self, index=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def outputs(self, index=None, obs_dtype=np.float64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(e_p (B, N, 2), observation (B, N, D), reward terms (B, N, 6))`` of the current state:
         what ``formation_error()``, ``observe(e_p)`` and ``reward_terms(e_p)`` return, in one call
         (one compiled pass with the numba backend and ideal sensing/links). ``index`` (ints or a
-        boolean mask): only those formations (e.g. the ones just reset)."""
+        boolean mask): only those formations (e.g. the ones just reset). ``obs_dtype``: the
+        observation's dtype (``np.float32`` is written directly, as ``astype`` would round)."""
         if self.backend != "numba" or self._imperfect:
             e = self.formation_error()
-            out = e, self.observe(e), self.reward_terms(e)
+            out = e, self.observe(e).astype(obs_dtype, copy=False), self.reward_terms(e)
             return out if index is None else tuple(x[index] for x in out)
         p_r, tan = self._path_state()
         sel = slice(None) if index is None else np.arange(self.B)[index]
         s, om, tau, term = self.s[sel], self.lead[sel, 1], self.tau[sel], self.terminated[sel]
         ob = self.obs_builder
         B, N = s.shape[0], self.N
-        e, obs, terms = np.empty((B, N, 2)), np.empty((B, N, ob.dim)), np.empty((B, N, len(TERM_NAMES)))
+        e, obs, terms = np.empty((B, N, 2)), np.empty((B, N, ob.dim), obs_dtype), np.empty((B, N, len(TERM_NAMES)))
         kernels.outputs_numba(s, p_r[sel], tan[sel], om, tau, term, self._nbr, self._nbr_w, self._deg, self.pin,
                               self.p_d, ob._template, self.cfg.leader.v_s, self.tau_ref, ob.full, e, obs, terms,
                               parallel=self._threaded(B))
@@ -421,7 +453,8 @@ class FormationSim:
     def rewards(self, terms: np.ndarray) -> np.ndarray:
         """``-control_dt * sum_k w_k term_k`` plus ``-w_failure`` on a fault, ``(B, N)``."""
         w = self.w
-        return -self.cfg.control_dt * (terms[..., :5] @ w[:5]) - w[5] * terms[..., 5]
+        c = np.append(-self.cfg.control_dt * w[:5], -w[5])  # one 2-D product: NumPy's stacked one is 6x slower
+        return (np.ascontiguousarray(terms).reshape(-1, c.size) @ c).reshape(terms.shape[:-1])
 
     def lumped_disturbance(self, d=None) -> np.ndarray:
         """True ``(sigma_v, sigma_omega)`` of (5)-(6) at the current time, ``(B, N, 2)``

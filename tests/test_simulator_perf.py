@@ -253,6 +253,79 @@ def test_outputs_of_a_subset(backend):
             np.testing.assert_array_equal(a, b[idx])
 
 
+@pytest.mark.parametrize("backend", ["numpy", pytest.param("numba", marks=needs_numba)])
+def test_float32_observations_are_the_rounded_float64_ones(backend):
+    """``outputs(obs_dtype=np.float32)`` (written directly by the compiled pass) is exactly
+    ``astype(np.float32)`` of the float64 observation; e_p and the terms are unchanged."""
+    sim = FormationSim(make_config("paper", obs_mode="full"), 9, backend=backend)
+    sim.reset(np.random.default_rng(0))
+    sim.step(np.random.default_rng(1).uniform(-1, 1, (9, 4, 2)))
+    e64, o64, t64 = sim.outputs()
+    for idx in (None, [2, 7]):
+        e32, o32, t32 = sim.outputs(idx, obs_dtype=np.float32)
+        sel = slice(None) if idx is None else idx
+        assert o32.dtype == np.float32
+        np.testing.assert_array_equal(o32, o64[sel].astype(np.float32))
+        np.testing.assert_array_equal(e32, e64[sel])
+        np.testing.assert_array_equal(t32, t64[sel])
+
+
+@pytest.mark.parametrize("disturbance", ["paper", "random"])
+def test_partial_reset_equals_a_fresh_formation(disturbance):
+    """Resetting some formations (one assignment for all, the path cache patched at init_phi) gives
+    each the state, coefficients, path point and outputs a fresh reset gives; the others keep theirs."""
+    cfg = make_config("paper", disturbance=disturbance, init_pose_noise=(0.1, 0.05))
+    sim = FormationSim(cfg, 6)
+    sim.reset(np.random.default_rng(0))
+    sim.step(np.random.default_rng(1).uniform(-1, 1, (6, 4, 2)))
+    kept = sim.s.copy()
+    p_kept = sim.path_point()
+    mask = np.array([False, True, False, False, True, True])
+    sim.reset(np.random.default_rng(5), mask)
+    # a fresh sim drawing the same numbers in the same order (one formation after another)
+    ref = FormationSim(cfg, 3)
+    ref.reset(np.random.default_rng(5))
+    np.testing.assert_array_equal(sim.s[mask], ref.s)
+    np.testing.assert_array_equal(sim.s[~mask], kept[~mask])
+    for name in ("c", "A", "w", "phi"):
+        np.testing.assert_array_equal(getattr(sim.coeffs, name)[mask], getattr(ref.coeffs, name))
+    p = sim.path_point()
+    np.testing.assert_array_equal(p[~mask], p_kept[~mask])
+    np.testing.assert_allclose(p[mask], ref.path_point(), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(p, cfg.path.point(sim.lead[:, 0]), rtol=0, atol=1e-15)
+    for a, b in zip(sim.outputs(mask), ref.outputs()):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+
+
+def test_formations_with_different_numbers_of_sinusoids():
+    """A disturbance model whose draws have different K: the others' coefficients are kept and a
+    formation with fewer sinusoids gets zero-amplitude ones (the same disturbance)."""
+    from fftenv.disturbances import Disturbance, SinusoidCoeffs, evaluate
+
+    class Growing(Disturbance):
+        name = "growing"
+        k = 0
+
+        def sample(self, rng, n_robots):
+            self.k += 1
+            ones = np.ones((n_robots, 2, self.k))
+            return SinusoidCoeffs(np.full((n_robots, 2), float(self.k)), ones, ones * self.k, ones * 0.1)
+
+    cfg = make_config("paper", disturbance=Growing())
+    cfg.disturbance.k = 0  # make_config made a dry draw
+    sim = FormationSim(cfg, 3)
+    sim.reset(np.random.default_rng(0))  # K = 1, 2, 3
+    assert sim.coeffs.A.shape == (3, 4, 2, 3)
+    t = np.array([0.7, 0.7, 0.7])
+    before = evaluate(sim.coeffs, t)
+    sim.reset(np.random.default_rng(0), [1])  # K = 4: the arrays grow, zero-padded
+    assert sim.coeffs.A.shape == (3, 4, 2, 4)
+    after = evaluate(sim.coeffs, t)
+    np.testing.assert_allclose(after[[0, 2]], before[[0, 2]], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(after[0], 1.0 + np.sin(0.7 + 0.1), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(after[1], 4.0 + 4 * np.sin(4 * 0.7 + 0.1), rtol=0, atol=1e-14)
+
+
 @needs_numba
 def test_vectorized_sincos_matches_libm():
     """The vectorized kernel's sin/cos (chunk start: headings, disturbance phases) are libm's to
