@@ -86,6 +86,29 @@ def _sig(x, beta):
     return 0.0 * r
 
 
+_TWO_PI = 2.0 * math.pi
+_TWO_PI_HI, _TWO_PI_LO = 6.283185243606567, 6.357301884918343e-08  # hi + lo = _TWO_PI exactly; hi has 26 bits
+
+
+@njit(cache=True, inline="always", fastmath=_FM)
+def _wrap_angle(th):
+    """:func:`fftenv.numerics.wrap_angle` bit for bit without fmod (a libm call, slow for spinning
+    robots): ``x - n 2 pi`` with ``n hi`` and ``n lo`` exact (Cody-Waite), then rounded once, as
+    fmod and NumPy's sign adjustment round it; beyond ``|n| = 2^26`` (and for NaN) the ``%`` itself."""
+    x = th + math.pi
+    n = np.floor(x * (1.0 / _TWO_PI))  # a float (math.floor gives an int64)
+    if not abs(n) < 67108864.0:
+        return x % _TWO_PI - math.pi if abs(x) < math.inf else math.nan  # NumPy: NaN for +-inf
+    r = (x - n * _TWO_PI_HI) - n * _TWO_PI_LO
+    if r < 0.0:  # the quotient's rounding: n one too large or small
+        n -= 1.0
+        r = (x - n * _TWO_PI_HI) - n * _TWO_PI_LO
+    elif r >= _TWO_PI:
+        n += 1.0
+        r = (x - n * _TWO_PI_HI) - n * _TWO_PI_LO
+    return r - math.pi
+
+
 @njit(cache=True, inline="always", fastmath=_FM)
 def _leader_rhs(code, k, fpar, ph, cu, su, w, Px, Py):
     px, py, tx, ty = _path(code, k, fpar, ph, cu, su)
@@ -288,7 +311,7 @@ def _outputs_range(b0, b1, s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, te
             for d in range(D):
                 obs_out[b, i, d] = template[i, d]
             obs_out[b, i, 0], obs_out[b, i, 1] = x, y
-            obs_out[b, i, 2] = th if -math.pi <= th < math.pi else (th + math.pi) % (2.0 * math.pi) - math.pi  # wrap_angle
+            obs_out[b, i, 2] = _wrap_angle(th)
             obs_out[b, i, 3], obs_out[b, i, 4], obs_out[b, i, 5], obs_out[b, i, 6] = c, sn, ex, ey
             hr = template[i, 7]
             if hr != 0.0:
@@ -354,11 +377,35 @@ _C1, _C2, _C3, _C4, _C5, _C6, _C7 = (-0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320
 
 
 @njit(cache=True, inline="always", fastmath=_FM)
-def _poly(c, s, d):
-    """``(cos(a + d), sin(a + d))`` for ``|d| < _SOA_RANGE``: Taylor to d^13 / d^14, remainders < 1e-20."""
+def _cs(d):
+    """``(cos d, sin d)`` for ``|d| < _SOA_RANGE``: Taylor to d^14 / d^13, remainders < 1e-20."""
     d2 = d * d
     sd = d + (d * d2) * (_S1 + d2 * (_S2 + d2 * (_S3 + d2 * (_S4 + d2 * (_S5 + d2 * _S6)))))
     cd = 1.0 + d2 * (_C1 + d2 * (_C2 + d2 * (_C3 + d2 * (_C4 + d2 * (_C5 + d2 * (_C6 + d2 * _C7))))))
+    return cd, sd
+
+
+@njit(cache=True, inline="always", fastmath=_FM)
+def _cs_short(d):
+    """``(cos d, sin d)`` for ``|d| < _TINY``: Taylor to d^6 / d^5, remainders < 3e-21."""
+    d2 = d * d
+    return 1.0 + d2 * (_C1 + d2 * (_C2 + d2 * _C3)), d + (d * d2) * (_S1 + d2 * _S2)
+
+
+@njit(cache=True, inline="always", fastmath=_FM)
+def _cs_mid(d):
+    """``(cos d, sin d)`` for ``|d| < _MID``: Taylor to d^10 / d^9, remainders < 2e-21."""
+    d2 = d * d
+    return (1.0 + d2 * (_C1 + d2 * (_C2 + d2 * (_C3 + d2 * (_C4 + d2 * _C5))))), d + (d * d2) * (_S1 + d2 * (_S2 + d2 * (_S3 + d2 * _S4)))
+
+
+_MID = 0.0625  # rad (2^-4)
+
+
+@njit(cache=True, inline="always", fastmath=_FM)
+def _poly(c, s, d):
+    """``(cos(a + d), sin(a + d))`` for ``|d| < _SOA_RANGE``."""
+    cd, sd = _cs(d)
     return c * cd - s * sd, s * cd + c * sd
 
 
@@ -429,9 +476,11 @@ _TINY_RANGE = 0.0009765625  # rad (2^-10)
 
 
 @njit(cache=True, fastmath=_FM)
-def _soa_robots(R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W):
+def _soa_robots(deg, R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W):
     """(1) at the four stages, then the RK4 combination (every angle increment is in range: checked
-    by :func:`_soa_chunk` for the whole step).
+    by :func:`_soa_chunk` for the whole step). ``deg``: the polynomial the bound on ``|omega| h / 2``
+    allows (0: :func:`_cs_short`, 1: :func:`_cs_mid`, 2: :func:`_cs`); the branch is loop invariant,
+    LLVM makes one vectorized loop of each.
 
     One polynomial per robot and substep: the stage headings are ``theta + d`` (stage 2) and
     ``theta + 2 d`` (from the same increment), each turned by a tiny angle of order
@@ -446,9 +495,7 @@ def _soa_robots(R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W):
         k1x, k1y, k1t = v * c, v * s_, w
         v2, w2 = v + K1V[r] * hh, w + K1W[r] * hh
         d = k1t * hh
-        d2 = d * d
-        sd = d + (d * d2) * (_S1 + d2 * (_S2 + d2 * (_S3 + d2 * (_S4 + d2 * (_S5 + d2 * _S6)))))
-        cd = 1.0 + d2 * (_C1 + d2 * (_C2 + d2 * (_C3 + d2 * (_C4 + d2 * (_C5 + d2 * (_C6 + d2 * _C7))))))
+        cd, sd = _cs_short(d) if deg == 0 else (_cs_mid(d) if deg == 1 else _cs(d))
         c2, s2 = c * cd - s_ * sd, s_ * cd + c * sd  # theta + d
         cq, sq = c2 * cd - s2 * sd, s2 * cd + c2 * sd  # theta + 2 d
         k2x, k2y, k2t = v2 * c2, v2 * s2, w2
@@ -466,8 +513,8 @@ def _soa_robots(R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W):
         TH[r] = TH[r] + dth
         e = dth - 2.0 * d
         C[r], S[r] = _rot_tiny(cq, sq, e)
-        V[r] = v + h6 * (K1V[r] + 2.0 * K2V[r] + 2.0 * K2V[r] + K4V[r])
-        W[r] = w + h6 * (K1W[r] + 2.0 * K2W[r] + 2.0 * K2W[r] + K4W[r])
+        V[r] = v + h6 * ((K1V[r] + K4V[r]) + 4.0 * K2V[r])  # K3 = K2 (state-independent)
+        W[r] = w + h6 * ((K1W[r] + K4W[r]) + 4.0 * K2W[r])
 
 
 @njit(cache=True, fastmath=_FM)
@@ -653,8 +700,10 @@ def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s
         kmax = max(kmax, abs(FW[r]) + abs(II[r]) * (abs(DCW[r]) + abs(AW[r])))  # |omega-dot| in the step
     # the robots' angle increments over the whole step: d = omega h / 2 within the polynomial's range,
     # the tiny turns (|e| <= |omega-dot| h^2 / 2) within theirs; else the general kernel
-    if not ((wmax + kmax * (h * n_sub)) * (0.5 * h) < _SOA_RANGE and kmax * (0.5 * h * h) < _TINY_RANGE):
+    dmax = (wmax + kmax * (h * n_sub)) * (0.5 * h)
+    if not (dmax < _SOA_RANGE and kmax * (0.5 * h * h) < _TINY_RANGE):
         return False
+    deg = 0 if dmax < _TINY else (1 if dmax < _MID else 2)  # the shortest polynomial in range
     n_pin, i_pin = 0, 0  # one pinned robot (the usual case): the leaders' loop takes its stage states
     for i in range(N):
         if pinned[i]:
@@ -682,7 +731,7 @@ def _soa_chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, fpar, ipar, s
         else:
             for f in range(F):
                 L[0, f] = L[0, f] + h6 * (v_s + 2.0 * v_s + 2.0 * v_s + v_s)
-        _soa_robots(R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W)
+        _soa_robots(deg, R, h, X, Y, TH, V, W, C, S, K1V, K1W, K2V, K2W, K4V, K4W)
         if big:
             return False
     for i in range(N):

@@ -234,7 +234,8 @@ def _soa_step_against_numpy(cfg, B, prepare, expect):
 def test_vectorized_fast_path_and_its_fallback():
     """The vectorized kernel serves the paper's case and hands chunks with large angle increments
     to the general kernel; either way the numbers are NumPy's."""
-    for omega, expect in ((0.5, 0), (400.0, 0), (600.0, 1)):  # 600 rad/s x 0.5 ms > 0.25 rad: declined
+    # |omega| h / 2 within each polynomial's range (_TINY, _MID, _SOA_RANGE); 600 rad/s x 0.5 ms > 0.25 rad: declined
+    for omega, expect in ((0.5, 0), (60.0, 0), (400.0, 0), (600.0, 1)):
         def spin(sim, omega=omega):
             sim.s[..., 4] = omega
 
@@ -324,6 +325,31 @@ def test_formations_with_different_numbers_of_sinusoids():
     np.testing.assert_allclose(after[[0, 2]], before[[0, 2]], rtol=0, atol=1e-14)
     np.testing.assert_allclose(after[0], 1.0 + np.sin(0.7 + 0.1), rtol=0, atol=1e-14)
     np.testing.assert_allclose(after[1], 4.0 + 4 * np.sin(4 * 0.7 + 0.1), rtol=0, atol=1e-14)
+
+
+@needs_numba
+def test_compiled_wrap_angle_is_numpys_bit_for_bit():
+    """The outputs pass wraps headings without fmod; the result is ``wrap_angle``'s exactly, for
+    spinning robots (|theta| up to 1e9 rad, beyond the Cody-Waite range too) and at the cut."""
+    import numba
+
+    from fftenv.numerics import wrap_angle
+
+    mod = kernels._load_numba()
+
+    @numba.njit
+    def wrap(a, out):
+        for i in range(a.size):
+            out[i] = mod._wrap_angle(a[i])
+
+    rng = np.random.default_rng(0)
+    k = np.arange(-10 ** 4, 10 ** 4) * (2 * np.pi)
+    for a in (rng.uniform(-10, 10, 10 ** 5), rng.uniform(-1e4, 1e4, 10 ** 5), rng.uniform(-1e9, 1e9, 10 ** 4),
+              k, k - np.pi, np.nextafter(k - np.pi, 0), np.nextafter(k + np.pi, 0),
+              np.array([0.0, -0.0, np.pi, -np.pi, 1e-300, -1e-300, 3 * np.pi, -3 * np.pi])):
+        out = np.empty_like(a)
+        wrap(a, out)
+        np.testing.assert_array_equal(out, wrap_angle(a))
 
 
 @needs_numba
