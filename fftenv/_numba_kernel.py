@@ -396,7 +396,8 @@ def _cs_short(d):
 def _cs_mid(d):
     """``(cos d, sin d)`` for ``|d| < _MID``: Taylor to d^10 / d^9, remainders < 2e-21."""
     d2 = d * d
-    return (1.0 + d2 * (_C1 + d2 * (_C2 + d2 * (_C3 + d2 * (_C4 + d2 * _C5))))), d + (d * d2) * (_S1 + d2 * (_S2 + d2 * (_S3 + d2 * _S4)))
+    cd = 1.0 + d2 * (_C1 + d2 * (_C2 + d2 * (_C3 + d2 * (_C4 + d2 * _C5))))
+    return cd, d + (d * d2) * (_S1 + d2 * (_S2 + d2 * (_S3 + d2 * _S4)))
 
 
 _MID = 0.0625  # rad (2^-4)
