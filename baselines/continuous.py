@@ -16,7 +16,7 @@ functions (``baselines.observers.eso_rhs``, ``baselines.differentiator.td_rhs``,
 ``baselines.laws``, ``fftenv.dynamics.unicycle_rhs``, ``fftenv.leader.path_update_rate``): the
 NumPy reference, also what ``benchmarks/bench_reproduce.py`` hands to ``scipy.integrate.solve_ivp``.
 :func:`simulate_continuous` integrates it with the classical RK4 at a fixed step ``h``, in
-NumPy or, when numba is importable (``fftenv.numerics.import_compiled``), in one compiled call
+NumPy or, when numba is importable (``fftenv.numerics.compiled_loader``), in one compiled call
 (:mod:`baselines._numba_continuous`, the same numbers to about 1e-14).
 
 State of one formation (``M = 17 N + 2`` entries): plant ``(N, 5)`` ``[x, y, theta, v, omega]``,
@@ -39,19 +39,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fftenv.numerics import import_compiled
+from fftenv.numerics import compiled_loader
 
 __all__ = ["ClosedLoop", "ContinuousRun", "simulate_continuous", "numba_available", "BACKENDS"]
 
 BACKENDS = ("auto", "numpy", "numba")
-_NUMBA = None  # baselines._numba_continuous once imported, False if numba is missing or disabled
 
 
-def _load_numba():
-    global _NUMBA
-    if _NUMBA is None:
-        _NUMBA = import_compiled("baselines._numba_continuous")
-    return _NUMBA
+
+_load_numba = compiled_loader("baselines._numba_continuous")  # the module, or False without numba
 
 
 def numba_available() -> bool:

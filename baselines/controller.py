@@ -34,7 +34,7 @@ import numpy as np
 
 from fftenv.dynamics import RobotParams
 from fftenv.graph import Graph, make_graph
-from fftenv.numerics import import_compiled, wrap_angle
+from fftenv.numerics import compiled_loader, wrap_angle
 from fftenv.observations import layout, neighbour_table
 
 from .differentiator import TDParams, TrackingDifferentiator
@@ -46,14 +46,10 @@ __all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "Mailbox", "PaperControll
 
 #: values of ``PaperController(backend=...)``
 BACKENDS = ("auto", "numpy", "numba")
-_NUMBA = None  # baselines._numba_controller once imported, False if numba is missing or disabled
 
 
-def _load_numba():
-    global _NUMBA
-    if _NUMBA is None:
-        _NUMBA = import_compiled("baselines._numba_controller")
-    return _NUMBA
+
+_load_numba = compiled_loader("baselines._numba_controller")  # the module, or False without numba
 
 
 def numba_available() -> bool:

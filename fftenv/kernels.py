@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .numerics import import_compiled, sig
+from .numerics import compiled_loader, sig
 from .paths import CirclePath, FigureEightPath, LinePath, PaperPath, SinePath
 
 __all__ = ["path_spec", "leader_coupling", "numba_available", "step_numpy", "step_numba", "BACKENDS"]
@@ -143,7 +143,9 @@ def _leader_numpy(k, lead, P, path):
 
 
 # --------------------------------------------------------------------------- numba backend
-_NUMBA = None  # (serial kernel, parallel kernel) once compiled, False if numba is missing
+
+
+_load_numba = compiled_loader("fftenv._numba_kernel")  # the module, or False without numba
 
 
 def numba_available() -> bool:
@@ -151,12 +153,6 @@ def numba_available() -> bool:
     ``FFTENV_DISABLE_NUMBA=1``)."""
     return _load_numba() is not False
 
-
-def _load_numba():
-    global _NUMBA
-    if _NUMBA is None:
-        _NUMBA = import_compiled("fftenv._numba_kernel")
-    return _NUMBA
 
 
 #: formations per call from which the compiled backend takes its vectorized kernel (measured per

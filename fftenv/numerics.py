@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["sig", "wrap_angle", "import_compiled"]
+__all__ = ["sig", "wrap_angle", "import_compiled", "compiled_loader"]
 
 
 def sig(x: np.ndarray, alpha: float) -> np.ndarray:
@@ -29,3 +29,11 @@ def import_compiled(module: str):
         return importlib.import_module(module)
     except ImportError:
         return False
+
+
+def compiled_loader(module: str):
+    """A loader of :func:`import_compiled` ``(module)`` that imports once and then returns the
+    same module (or ``False``); ``.cache_clear()`` makes the next call re-read the switch."""
+    import functools
+
+    return functools.cache(functools.partial(import_compiled, module))

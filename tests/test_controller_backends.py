@@ -23,6 +23,7 @@ import pytest
 import fftenv
 from baselines import controller as controller_mod
 from baselines.controller import Mailbox, PaperController, numba_available
+from fftenv.numerics import compiled_loader
 from fftenv.simulator import FormationSim
 
 needs_numba = pytest.mark.skipif(not numba_available(), reason="numba not installed (extra 'fast')")
@@ -271,13 +272,13 @@ def test_backend_selection(monkeypatch):
     assert PaperController(env=env).backend == ("numba" if numba_available() else "numpy")
     assert "backend=" in repr(PaperController(env=env))
     monkeypatch.setenv("FFTENV_DISABLE_NUMBA", "1")
-    monkeypatch.setattr(controller_mod, "_NUMBA", None)  # re-read the switch
+    # a fresh loader re-reads the switch (monkeypatch puts the module's own back afterwards)
+    monkeypatch.setattr(controller_mod, "_load_numba", compiled_loader("baselines._numba_controller"))
     assert not numba_available()
     assert PaperController(env=env).backend == "numpy"
     with pytest.raises(ValueError, match="backend='numba' cannot be used.*FFTENV_DISABLE_NUMBA"):
         PaperController(env=env, backend="numba")
     monkeypatch.delenv("FFTENV_DISABLE_NUMBA")
-    monkeypatch.setattr(controller_mod, "_NUMBA", None)
 
 
 @needs_numba
