@@ -71,6 +71,7 @@ class FormationSim:
         self.adaptive = cfg.leader.mode == "adaptive"
         self.obs_builder = ObservationBuilder(cfg)
         self.w = cfg.reward_weights.vector()
+        self._rw = np.append(-cfg.control_dt * self.w[:5], -self.w[5])  # rewards = terms @ _rw
         self.tau_ref = np.asarray(cfg.tau_ref)
         self.tau_max = None if cfg.tau_max is None else np.asarray(cfg.tau_max)
         self._act_scale = self.tau_max if cfg.action_mode == "torque" else np.asarray(cfg.velocity_limits, float)
@@ -83,7 +84,8 @@ class FormationSim:
         self.backend = "numba" if backend != "numpy" and spec is not None and kernels.numba_available() else "numpy"
         self._rot = None  # (w, [cos, sin](w h/2)) of the disturbance sinusoids, for the numba backend
         self._pcache = None  # (phi, p_r, dp_r/dphi)
-        self._p0 = None  # (init_phi, p_r, dp_r/dphi) at the start of an episode
+        phi0 = np.array([float(cfg.init_phi)])  # every episode starts here: (phi, p_r, dp_r/dphi) there
+        self._p0 = (phi0[0], cfg.path.point(phi0)[0], cfg.path.tangent(phi0)[0])
         self._chk = None  # the compiled step checks and their constants (numba backend), see _step_flags
         # (22) over the in-neighbour lists: e_i = s_i q_i - sum_k a_ik q_nbr(i,k) - a_i0 p_r, O(edges)
         self._nbr = self.obs_builder.nbr_idx
@@ -137,9 +139,6 @@ class FormationSim:
         self.reason[idx] = ""
         c = self._pcache
         if c is not None and len(idx) < self.B:  # patch the path cache: every reset formation starts at init_phi
-            if self._p0 is None:
-                phi0 = np.array([float(cfg.init_phi)])
-                self._p0 = (phi0, cfg.path.point(phi0)[0], cfg.path.tangent(phi0)[0])
             c[0][idx], c[1][idx], c[2][idx] = self._p0
         else:
             self._pcache = None
@@ -452,8 +451,7 @@ class FormationSim:
 
     def rewards(self, terms: np.ndarray) -> np.ndarray:
         """``-control_dt * sum_k w_k term_k`` plus ``-w_failure`` on a fault, ``(B, N)``."""
-        w = self.w
-        c = np.append(-self.cfg.control_dt * w[:5], -w[5])  # one 2-D product: NumPy's stacked one is 6x slower
+        c = self._rw  # one 2-D product: NumPy's stacked (B, N, 6) @ (6,) is 6x slower
         return (np.ascontiguousarray(terms).reshape(-1, c.size) @ c).reshape(terms.shape[:-1])
 
     def lumped_disturbance(self, d=None) -> np.ndarray:
