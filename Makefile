@@ -23,8 +23,14 @@ $(VENV)/.train: $(VENV)/.core
 reproduce: $(VENV)/.core
 	$(PY) -m baselines.evaluate --scenario paper --out $(OUT)
 
+# The numerical tests run a second time with NumPy's AVX-512 kernels switched off, so that one
+# machine checks both the SIMD and the libm numbers (on an AVX2 machine the switch does nothing).
+NUMERIC_TESTS := tests/test_controller_backends.py tests/test_continuous.py tests/test_dynamics.py \
+                 tests/test_simulator_perf.py tests/test_laws.py tests/test_observers.py
+NO_AVX512     := NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR"
 test: $(VENV)/.train
 	$(PY) -m pytest -q
+	$(NO_AVX512) $(PY) -m pytest -q -p no:cacheprovider $(NUMERIC_TESTS)
 
 test-slow: $(VENV)/.train
 	$(PY) -m pytest -q -m slow

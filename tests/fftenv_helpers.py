@@ -62,3 +62,64 @@ def strict_warnings(allow_infinite_bounds=True):
             for msg in INFINITE_BOUND_WARNINGS:
                 warnings.filterwarnings("ignore", message=msg)
         yield
+
+
+# ------------------------------------------------------------------ tolerances from the numerics
+#: How many times the reference's own 1-ulp divergence two implementations may differ by. Two
+#: implementations of one equation differ by a few ulps in each elementary function (NumPy's SIMD
+#: exp/power/sin on AVX-512 against libm's: up to 4 ulp), at every step instead of once at the
+#: start; in the stable closed loops tested here that sums to a small multiple of the divergence
+#: of one perturbed start (measured on AVX-512: 0.9-1.6x, benchmarks/README.md). 16 leaves room
+#: for the other kind of CPU without hiding a real error, which shows as O(1) differences.
+ULP_FACTOR = 16.0
+
+
+def nudge(a, direction):
+    """``a`` with its finite entries moved by one ulp towards ``direction * inf`` (a new float
+    array; ``direction`` 0 copies). Infinities and NaN stay as they are."""
+    a = np.asarray(a, dtype=float)
+    if not direction:
+        return a.copy()
+    return np.where(np.isfinite(a), np.nextafter(a, np.copysign(np.inf, direction)), a)
+
+
+def ulp_tolerances(run, factor=ULP_FACTOR, time_major=("actions",)):
+    """Absolute tolerances for comparing another implementation with the reference ``run``.
+
+    ``run(direction)`` runs the reference with its inputs nudged by one ulp (``direction`` 0, +1
+    or -1, see :func:`nudge`) and returns a dict of arrays. The tolerance of each key is
+    ``factor`` times the largest divergence of the nudged runs from the plain one, plus 8 ulp of
+    the key's scale (so a quantity the nudge does not reach still gets rounding room). Keys in
+    ``time_major`` (step on axis 0) get a tolerance per step, the divergence so far (its running
+    maximum): a late event, such as a float32 observation rounding the other way, does not loosen
+    the early steps. Returns ``(reference, tolerances)``."""
+    ref = {k: np.asarray(v, float) for k, v in run(0).items()}
+    div = {k: np.zeros(v.shape[:1]) if k in time_major else np.zeros(()) for k, v in ref.items()}
+    for d in (+1, -1):
+        other = run(d)
+        for k, v in ref.items():
+            with np.errstate(invalid="ignore"):
+                gap = np.abs(np.asarray(other[k], float) - v)
+            gap = np.where(np.isnan(gap), 0.0, gap)
+            div[k] = np.maximum(div[k], gap.reshape(len(v), -1).max(1) if k in time_major else gap.max(initial=0.0))
+    tol = {}
+    for k, v in ref.items():
+        scale = float(np.max(np.abs(v[np.isfinite(v)]), initial=0.0))
+        t = factor * (np.maximum.accumulate(div[k]) if k in time_major else div[k])
+        tol[k] = (t + 8.0 * np.finfo(float).eps * scale).reshape(t.shape + (1,) * (v.ndim - t.ndim))
+    return ref, tol
+
+
+def assert_close_within(ref, got, tol):
+    """Every key of ``got`` within its (broadcast) tolerance of ``ref``; NaN where NaN."""
+    assert set(ref) == set(got), (sorted(ref), sorted(got))
+    for k in ref:
+        a, b = np.asarray(got[k], float), np.asarray(ref[k], float)
+        assert a.shape == b.shape, (k, a.shape, b.shape)
+        with np.errstate(invalid="ignore"):
+            bad = ~((np.abs(a - b) <= tol[k]) | (np.isnan(a) & np.isnan(b)) | (a == b))
+        if bad.any():
+            i = np.argwhere(bad)[0]
+            raise AssertionError(f"{k}: {int(bad.sum())} of {a.size} entries beyond the 1-ulp-derived tolerance; "
+                                 f"first at {tuple(i)}: got {a[tuple(i)]!r}, reference {b[tuple(i)]!r}, "
+                                 f"tolerance {np.broadcast_to(tol[k], a.shape)[tuple(i)]:.3g}")

@@ -1,8 +1,10 @@
 """The continuous closed loop (baselines/continuous.py): the paper's closed loop as one ODE,
 integrated by a fixed-step RK4 with the controller evaluated at every stage.
 
-* the compiled integrator (baselines/_numba_continuous.py) gives the NumPy path's numbers to
-  1e-12 (observed: equal to the last bit), for every observer, batches and non-default configs;
+* the compiled integrator (baselines/_numba_continuous.py) agrees with the NumPy path, for every
+  observer, batches and non-default configs, within 16 times the NumPy path's own divergence
+  when its initial state is nudged by one ulp (``fftenv_helpers.ulp_tolerances``; the two
+  differ in the last bits of exp/power/sin, most on AVX-512, and the closed loop amplifies it);
 * it agrees with ``solve_ivp`` DOP853 (tight) on a short horizon, to what RK4 at h gives there;
 * convergence in h: the observed order is about 1.5 for positions and headings (the leader's
   ``sig^(1/2)`` of (27) is not Lipschitz at omega_s = 0), higher for the velocities;
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from fftenv_helpers import assert_close_within, nudge, ulp_tolerances
 
 from baselines.continuous import ClosedLoop, numba_available, simulate_continuous
 from fftenv.config import make_config
@@ -45,31 +48,39 @@ def _errs(f, y, y_ref):
 
 
 # ------------------------------------------------------------------ compiled == NumPy
+def _backends_agree(cfg, batch_size=1, seed=0, **kw):
+    """The compiled run within the 1-ulp sensitivity of the NumPy one (initial state nudged)."""
+    sim = FormationSim(cfg, batch_size, backend="numpy")
+    sim.reset(np.random.default_rng(seed))  # the initial state simulate_continuous starts from
+    args = dict(batch_size=batch_size, seed=seed, **kw)
+
+    def run(backend, d):
+        return simulate_continuous(cfg, backend=backend, s0=nudge(sim.s, d), **args)
+
+    ref, tol = ulp_tolerances(lambda d: {"y": run("numpy", d).y}, time_major=("y",))
+    got = run("numba", 0)
+    assert got.backend == "numba"
+    assert_close_within(ref, {"y": got.y}, tol)
+    return ref["y"]
+
+
 @needs_numba
 @pytest.mark.parametrize("observer,t_end", [("fftESO", 0.5), ("ftESO", 0.1), ("lESO", 0.1)])
-def test_compiled_equals_numpy(paper, observer, t_end):
-    kw = dict(observer=observer, t_end=t_end, h=1e-3, record_every=25)
-    a = simulate_continuous(paper, backend="numpy", **kw)
-    b = simulate_continuous(paper, backend="numba", **kw)
-    assert (a.backend, b.backend) == ("numpy", "numba")
-    np.testing.assert_array_equal(a.t, b.t)
-    assert a.y.shape == b.y.shape == (1 + int(round(t_end / 1e-3)) // 25, 1, 17 * 4 + 2)
-    np.testing.assert_allclose(b.y, a.y, rtol=1e-12, atol=1e-12)
+def test_compiled_agrees_with_numpy(paper, observer, t_end):
+    y = _backends_agree(paper, observer=observer, t_end=t_end, h=1e-3, record_every=25)
+    assert y.shape == (1 + int(round(t_end / 1e-3)) // 25, 1, 17 * 4 + 2)
 
 
 @needs_numba
-def test_compiled_equals_numpy_on_batches_and_other_configs():
+def test_compiled_agrees_with_numpy_on_batches_and_other_configs():
     # 2 formations, circle path, fixed leader, torque limits, damping, random multi-sinusoid
     # disturbances, noisy initial poses, 5 robots on a complete graph
     cfg = make_config("paper", n_robots=5, graph="complete", formation="circle", path="circle",
                       leader={"mode": "fixed"}, tau_max=(200.0, 100.0), robot={"c_v": 0.3, "c_omega": 0.1},
                       disturbance="random", init_pose_noise=(0.3, 0.2))
-    kw = dict(t_end=0.1, h=1e-3, batch_size=2, seed=3, record_every=10)
-    a = simulate_continuous(cfg, backend="numpy", **kw)
-    b = simulate_continuous(cfg, backend="numba", **kw)
-    assert a.s.shape == (11, 2, 5, 5)
-    assert not np.allclose(a.s[-1, 0], a.s[-1, 1])  # the formations differ
-    np.testing.assert_allclose(b.y, a.y, rtol=1e-12, atol=1e-12)
+    y = _backends_agree(cfg, batch_size=2, seed=3, t_end=0.1, h=1e-3, record_every=10)
+    assert y.shape == (11, 2, 5 * 17 + 2)
+    assert not np.allclose(y[-1, 0], y[-1, 1])  # the formations differ
 
 
 @needs_numba
