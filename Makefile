@@ -29,6 +29,7 @@ NUMERIC_TESTS := tests/test_controller_backends.py tests/test_continuous.py test
                  tests/test_simulator_perf.py tests/test_laws.py tests/test_observers.py
 NO_AVX512     := NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR"
 test: $(VENV)/.train
+	$(VENV)/bin/lint-imports --no-cache
 	$(PY) -m pytest -q
 	$(NO_AVX512) $(PY) -m pytest -q -p no:cacheprovider $(NUMERIC_TESTS)
 
