@@ -453,6 +453,21 @@ def curriculum_stages(meta: dict) -> list:
     return out
 
 
+def stage_learning_rates(meta: dict, stages: list) -> list:
+    """The learning rate of each stage of :func:`curriculum_stages`: a stage's own
+    ``learning_rate`` (e.g. a lower one once the task is the run's own), else the previous
+    stage's, starting from ``algo_kwargs.learning_rate``."""
+    lr = meta.get("algo_kwargs", {}).get("learning_rate")
+    given = [st.get("learning_rate") for st in meta.get("curriculum") or []]
+    given += [meta.get("final_learning_rate")]  # the run's own env, after the curriculum
+    out = []
+    for k in range(len(stages)):
+        if k < len(given) and given[k] is not None:
+            lr = float(given[k])
+        out.append(lr)
+    return out
+
+
 def _versions() -> dict:
     import gymnasium
     import pettingzoo
@@ -521,6 +536,7 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
             "checkpoint": {"freq": 200_000, "keep": 3, "replay_buffer": algo != "ppo", **cfg.get("checkpoint", {})},
             "torch_threads": int(cfg.get("torch_threads", 1)),
             "curriculum": cfg.get("curriculum", []),
+            "final_learning_rate": cfg.get("final_learning_rate"),
             "command": " ".join(sys.argv), "versions": _versions(),
         }
     th.set_num_threads(max(1, int(meta.get("torch_threads", 1))))
@@ -528,6 +544,7 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
         atomic_json(meta_path, meta)
 
     stages = curriculum_stages(meta)
+    stage_lr = stage_learning_rates(meta, stages)
     if verbose and meta.get("curriculum") and int(meta["curriculum"][-1]["until"]) >= meta["timesteps"]:
         print(f"[train] note: {meta['timesteps']} timesteps end inside the curriculum (last stage until "
               f"{meta['curriculum'][-1]['until']}): the run's own env is never trained on", flush=True)
@@ -612,8 +629,14 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
                 venv.obs_rms.count = min(venv.obs_rms.count, float(cap))
                 venv.ret_rms.count = min(venv.ret_rms.count, float(cap))
             model.set_env(venv)
+        if stage_lr[k] is not None and stage_lr[k] != model.learning_rate:
+            from stable_baselines3.common.utils import get_schedule_fn
+
+            model.learning_rate = stage_lr[k]
+            model.lr_schedule = get_schedule_fn(stage_lr[k])
         if verbose and len(stages) > 1:
-            print(f"[train] stage {k + 1}/{len(stages)} until {until} timesteps: env_kwargs {stage_kwargs}", flush=True)
+            print(f"[train] stage {k + 1}/{len(stages)} until {until} timesteps: env_kwargs {stage_kwargs}, "
+                  f"learning rate {model.learning_rate}", flush=True)
         model.learn(total_timesteps=until - model.num_timesteps, callback=cb_list, reset_num_timesteps=False,
                     tb_log_name="run", progress_bar=False)
     learn_s = time.perf_counter() - t_learn

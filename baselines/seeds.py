@@ -1,0 +1,215 @@
+"""Across training seeds: is a training recipe's result a property of the recipe or of one seed?
+
+    python -m baselines.seeds --runs runs/ppo_s0 runs/ppo_s1 runs/ppo_s2 --episodes 10 --out results/seeds
+
+For every run folder (one training seed of one config): its learning curve (``evaluations.json``,
+the shared evaluator during training) and its final model scored by the shared evaluator on
+``--episodes`` paired episodes (randomized starts, and random disturbance draws with
+``--random-disturbance``), against the baseline on the same episodes. Across the training seeds:
+mean and 95 % confidence interval (Student t, over seeds: each seed's mean over episodes is one
+sample), median, interquartile mean with a stratified-bootstrap 95 % interval (rliable, when
+installed), and the seeds whose final formation error is more than twice the median.
+
+Writes ``seeds.json``, ``seeds.md`` and ``learning_curves.png`` (one line per seed, the
+curriculum's stage ends dotted) into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+
+import numpy as np
+
+from baselines.metrics import evaluate_policy, mean_ci
+
+__all__ = ["summarize_runs", "across_seeds", "main"]
+
+#: the metrics compared across seeds (lower is better for all but the return)
+METRICS = ("final_formation_error", "formation_iae", "path_speed_error", "return_per_agent", "failure")
+
+
+def _read_json(path: str):
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except FileNotFoundError:
+        raise ValueError(f"{path}: missing (is this a training run folder?)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc})") from None
+
+
+def iqm(values) -> dict:
+    """Interquartile mean of ``values`` and its stratified-bootstrap 95 % interval (rliable);
+    ``{"iqm", "lo", "hi"}``, the interval ``None`` without rliable or with fewer than 4 values."""
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float)
+    if v.size == 0:
+        return {"iqm": None, "lo": None, "hi": None}
+    from scipy.stats import trim_mean
+
+    out = {"iqm": float(trim_mean(v, 0.25)), "lo": None, "hi": None}
+    if v.size >= 4:
+        try:
+            from rliable import library as rly
+            from rliable import metrics as rm
+        except ImportError:  # the train extra installs it; the point estimate needs only scipy
+            return out
+        est, ci = rly.get_interval_estimates({"x": v[:, None]}, lambda s: np.array([rm.aggregate_iqm(s)]),
+                                             reps=5000, random_state=np.random.RandomState(0))
+        out["lo"], out["hi"] = float(ci["x"][0, 0]), float(ci["x"][1, 0])
+    return out
+
+
+def across_seeds(per_seed: dict) -> dict:
+    """``{metric: {"mean", "ci95", "median", "iqm", ..., "outliers"}}`` over training seeds from
+    ``per_seed = {run: {metric: value}}``; ``outliers``: runs whose final formation error is more
+    than twice the median (only for that metric)."""
+    out = {}
+    for m in METRICS:
+        vals = {r: s[m] for r, s in per_seed.items() if s.get(m) is not None}
+        v = np.asarray(list(vals.values()), float)
+        row = {**mean_ci(v), "median": float(np.median(v)) if v.size else None,
+               "min": float(v.min()) if v.size else None, "max": float(v.max()) if v.size else None, **iqm(v)}
+        if m == "final_formation_error" and v.size:
+            row["outliers"] = sorted(r for r, x in vals.items() if x > 2.0 * row["median"])
+        out[m] = row
+    return out
+
+
+def _stage_ends(config: dict) -> list:
+    return [int(st["until"]) for st in config.get("curriculum") or [] if int(st["until"]) < int(config["timesteps"])]
+
+
+def summarize_runs(runs, episodes: int = 10, seed0: int = 20_000, random_disturbance: bool = False,
+                   baseline_gains: str | None = "rl", init_noise=(0.2, 0.05), progress: bool = True) -> dict:
+    """Score each run's final model and the baseline on the same ``episodes`` seeds (from
+    ``seed0``), and aggregate across runs (see the module docstring)."""
+    from baselines.controller import PaperController
+    from baselines.policies import SB3Policy
+
+    runs = list(runs)
+    if not runs:
+        raise ValueError("--runs: give at least one training run folder")
+    configs = {r: _read_json(os.path.join(r, "config.json")) for r in runs}
+    curves = {r: _read_json(os.path.join(r, "evaluations.json")) for r in runs}
+    scen = {c["scenario"] for c in configs.values()}
+    if len(scen) != 1:
+        raise ValueError(f"--runs: the runs were trained on different scenarios {sorted(scen)}")
+    env_kwargs = {"scenario": scen.pop(), "init_pose_noise": tuple(init_noise)}
+    if random_disturbance:
+        env_kwargs["disturbance"] = "random"
+    seeds = list(range(seed0, seed0 + int(episodes)))
+    per_seed, episodes_out = {}, {}
+    for k, r in enumerate(runs):
+        if progress:
+            print(f"[seeds] {k + 1}/{len(runs)} {r}: {len(seeds)} episodes", flush=True)
+        res = evaluate_policy(env_kwargs, lambda env, r=r: SB3Policy(r, env=env), seeds=seeds)
+        per_seed[r] = {m: res["summary"][m]["mean"] for m in METRICS}
+        episodes_out[r] = res["per_seed"]
+    out = {"runs": runs, "env_kwargs": env_kwargs, "seeds": seeds,
+           "train_seeds": {r: configs[r]["seed"] for r in runs}, "per_run": per_seed,
+           "across_seeds": across_seeds(per_seed), "curves": curves,
+           "stage_ends": _stage_ends(configs[runs[0]]), "episodes": episodes_out}
+    if baseline_gains:
+        res = evaluate_policy(env_kwargs, lambda env: PaperController("fftESO", gains=baseline_gains, env=env),
+                              seeds=seeds)
+        out["baseline"] = {"gains": baseline_gains, **{m: res["summary"][m] for m in METRICS}}
+    return out
+
+
+def _fmt(x, digits=3):
+    if x is None:
+        return "-"
+    return f"{x:.{digits}g}"
+
+
+def write_markdown(res: dict) -> str:
+    lines = [f"# Across training seeds ({len(res['runs'])} runs, {len(res['seeds'])} episodes each)", "",
+             f"Evaluation env: `{res['env_kwargs']}`, episode seeds {res['seeds'][0]}-{res['seeds'][-1]}.", "",
+             "| run | train seed | " + " | ".join(METRICS) + " |", "|---|---|" + "---|" * len(METRICS)]
+    for r in res["runs"]:
+        row = res["per_run"][r]
+        lines.append(f"| {r} | {res['train_seeds'][r]} | " + " | ".join(_fmt(row[m]) for m in METRICS) + " |")
+    lines += ["", "| across seeds | " + " | ".join(METRICS) + " |", "|---|" + "---|" * len(METRICS)]
+    agg = res["across_seeds"]
+    lines.append("| mean ± 95 % CI | " + " | ".join(f"{_fmt(agg[m]['mean'])} ± {_fmt(agg[m]['ci95'], 2)}"
+                                                    for m in METRICS) + " |")
+    lines.append("| median | " + " | ".join(_fmt(agg[m]["median"]) for m in METRICS) + " |")
+    lines.append("| IQM [95 % bootstrap] | " + " | ".join(
+        f"{_fmt(agg[m]['iqm'])} [{_fmt(agg[m]['lo'], 2)}, {_fmt(agg[m]['hi'], 2)}]" for m in METRICS) + " |")
+    if "baseline" in res:
+        b = res["baseline"]
+        lines.append(f"| baseline (gains {b['gains']!r}), mean ± 95 % CI over episodes | " + " | ".join(
+            f"{_fmt(b[m]['mean'])} ± {_fmt(b[m]['ci95'], 2)}" for m in METRICS) + " |")
+    out = agg["final_formation_error"].get("outliers") or []
+    lines += ["", f"Runs whose final formation error is more than twice the median: {out or 'none'}."]
+    return "\n".join(lines) + "\n"
+
+
+def plot_curves(res: dict, path: str) -> None:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.0, 3.2), dpi=120)
+    ax = fig.add_subplot(1, 1, 1)
+    for r in res["runs"]:
+        c = res["curves"][r]
+        t = np.array([e["timesteps"] for e in c]) / 1e6
+        y = np.array([e["final_formation_error"] for e in c])
+        ax.plot(t, y, marker="o", ms=3, lw=1.2, label=f"seed {res['train_seeds'][r]}")
+    for s in res["stage_ends"]:
+        ax.axvline(s / 1e6, color="0.5", ls=":", lw=1)
+    if "baseline" in res:
+        ax.axhline(res["baseline"]["final_formation_error"]["mean"], color="k", ls="--", lw=1,
+                   label=f"baseline ({res['baseline']['gains']})")
+    ax.set_yscale("log")
+    ax.set_xlabel("robot transitions [millions]")
+    ax.set_ylabel(r"final $\|e_i^p\|$, mean over robots [m]")
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m baselines.seeds", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--runs", nargs="+", required=True, help="training run folders (one per training seed)")
+    p.add_argument("--episodes", type=int, default=10, help="evaluation episodes per run (paired across runs)")
+    p.add_argument("--seed0", type=int, default=20_000, help="first episode seed (held out from training)")
+    p.add_argument("--random-disturbance", action="store_true",
+                   help="evaluate with random disturbance draws instead of the scenario's own")
+    p.add_argument("--baseline-gains", default="rl", help="PaperController gain set scored on the same episodes "
+                   "('' for none)")
+    p.add_argument("--out", default="results/seeds", help="output folder")
+    a = p.parse_args(argv)
+    try:
+        os.makedirs(a.out, exist_ok=True)
+        probe = os.path.join(a.out, ".write_test")
+        with open(probe, "w"):
+            pass
+        os.remove(probe)
+    except OSError as exc:
+        print(f"error: --out {a.out!r} cannot be written ({exc.strerror})", file=sys.stderr)
+        return 2
+    try:
+        res = summarize_runs(a.runs, episodes=a.episodes, seed0=a.seed0, random_disturbance=a.random_disturbance,
+                             baseline_gains=a.baseline_gains or None)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    with open(os.path.join(a.out, "seeds.json"), "w", encoding="utf-8") as fh:
+        json.dump(res, fh, indent=1, default=lambda o: None if isinstance(o, float) and math.isnan(o) else str(o))
+    md = write_markdown(res)
+    with open(os.path.join(a.out, "seeds.md"), "w", encoding="utf-8") as fh:
+        fh.write(md)
+    plot_curves(res, os.path.join(a.out, "learning_curves.png"))
+    print(md)
+    print(f"[seeds] wrote {a.out}/seeds.json, seeds.md, learning_curves.png")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
