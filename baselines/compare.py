@@ -47,6 +47,8 @@ import time
 
 import numpy as np
 
+from fftenv.rendering import PATH_STYLE, new_figure, observer_style, paper_rc
+
 __all__ = ["SETTINGS", "NoisySensors", "setting_env_kwargs", "compare", "main", "METRICS"]
 
 #: the scores compared (keys of :func:`baselines.metrics.episode_summary`) and their labels
@@ -237,11 +239,15 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
                     for ob in observers]
         policies += [(names[d], (lambda env, d=d: SB3Policy(d, env=env))) for d in models]
         trajectories[sname] = {}
+        if plot:  # the episode figure draws the setting's reference path
+            probe = make()
+            path_cfg = getattr(getattr(probe, "unwrapped", probe), "config", None)
+            probe.close()
         for pname, factory in policies:
             t0 = time.perf_counter()
             res = evaluate_policy(make, factory, seeds=seeds, progress=progress, return_trajectories=plot)
             if plot:
-                trajectories[sname][pname] = res.pop("trajectories")[0]
+                trajectories[sname][pname] = {**res.pop("trajectories")[0], "config": path_cfg}
             res["wall_s"] = time.perf_counter() - t0
             entry["policies"][pname] = res
             if verbose:
@@ -293,84 +299,87 @@ def render_markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def plot_learning_curves(models, names, result, path, setting="rl_rate"):
     """Each model's ``evaluations.csv`` (final formation error and return per robot vs
     timesteps) with the baselines' values in ``setting`` as horizontal lines, and the first
     model's curriculum stage ends as dotted vertical lines."""
     import csv
 
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2), dpi=90)
-    keys = (("final_formation_error", "final formation error [m]"), ("return_per_agent", "return / robot"))
-    for d in models:
-        p = os.path.join(d, "evaluations.csv")
-        if not os.path.exists(p):
-            continue
-        with open(p, encoding="utf-8") as fh:
-            rows = list(csv.DictReader(fh))
-        x = np.array([float(r["timesteps"]) for r in rows])
-        for ax, (k, _) in zip(axes, keys):
-            y = np.array([float(r[k]) if r[k] not in ("", "None") else np.nan for r in rows])
-            ax.plot(x, y, marker=".", label=names[d])
-        if d == models[0]:  # curriculum stage ends of the first model
-            try:
-                with open(os.path.join(d, "config.json"), encoding="utf-8") as fh:
-                    stages = json.load(fh).get("curriculum") or []
-            except (OSError, ValueError):
-                stages = []
-            for st in stages:
-                for ax in axes:
-                    ax.axvline(float(st["until"]), color="0.6", lw=0.8, ls=":")
-    entry = result["settings"].get(setting) or next(iter(result["settings"].values()), None)
-    if entry:
-        for j, (p, r) in enumerate(entry["policies"].items()):
-            if p.startswith("baseline_"):
-                for ax, (k, _) in zip(axes, keys):
-                    m = r["summary"][k]["mean"]
-                    if m is not None:
-                        ax.axhline(m, ls="--", lw=1, color=f"C{7 + j % 3}", label=p)
-    for ax, (k, lab) in zip(axes, keys):
-        ax.set_xlabel("timesteps")
-        ax.set_ylabel(lab)
-        ax.grid(alpha=0.3)
-    axes[0].set_yscale("log")
-    axes[1].set_yscale("symlog")
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    import matplotlib
+
+    with matplotlib.rc_context(paper_rc()):
+        fig = new_figure((7.16, 2.8))
+        axes = fig.subplots(1, 2)
+        keys = (("final_formation_error", "final formation error [m]"), ("return_per_agent", "return per robot [-]"))
+        for k_m, d in enumerate(models):
+            p = os.path.join(d, "evaluations.csv")
+            if not os.path.exists(p):
+                continue
+            with open(p, encoding="utf-8") as fh:
+                rows = list(csv.DictReader(fh))
+            x = np.array([float(r["timesteps"]) for r in rows])
+            st = observer_style(names[d], k_m)
+            for ax, (k, _) in zip(axes, keys):
+                y = np.array([float(r[k]) if r[k] not in ("", "None") else np.nan for r in rows])
+                ax.plot(x, y, marker="o", ms=3, color=st["color"], label=st["label"])
+            if d == models[0]:  # curriculum stage ends of the first model
+                try:
+                    with open(os.path.join(d, "config.json"), encoding="utf-8") as fh:
+                        stages = json.load(fh).get("curriculum") or []
+                except (OSError, ValueError):
+                    stages = []
+                for stg in stages:
+                    for ax in axes:
+                        ax.axvline(float(stg["until"]), color="0.6", lw=0.8, ls=":")
+        entry = result["settings"].get(setting) or next(iter(result["settings"].values()), None)
+        if entry:
+            for j, (p, r) in enumerate(entry["policies"].items()):
+                if p.startswith("baseline_"):
+                    st = observer_style(p, j)
+                    for ax, (k, _) in zip(axes, keys):
+                        m = r["summary"][k]["mean"]
+                        if m is not None:
+                            ax.axhline(m, lw=1, **st)
+        for ax, (k, lab) in zip(axes, keys):
+            ax.set_xlabel("timesteps [robot transitions]")
+            ax.set_ylabel(lab)
+        axes[0].set_yscale("log")
+        axes[1].set_yscale("symlog")
+        axes[0].legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(path, dpi=130)
 
 
 def plot_episode(trajs: dict, path, title=""):
     """One episode per policy: the robots' paths (left) and mean ||e_i^p|| over time (right)."""
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), dpi=90)
-    for j, (p, tr) in enumerate(trajs.items()):
-        s = tr["state"]
-        for i in range(s.shape[1]):
-            axes[0].plot(s[:, i, 0], s[:, i, 1], color=f"C{j}", lw=0.8, label=p if i == 0 else None)
-        e = np.linalg.norm(tr["e_p"], axis=-1).mean(axis=1)
-        axes[1].semilogy(tr["t"], np.maximum(e, 1e-6), color=f"C{j}", lw=1, label=p)
-    axes[0].set_aspect("equal", adjustable="datalim")
-    axes[0].set_xlabel("x [m]")
-    axes[0].set_ylabel("y [m]")
-    axes[1].set_xlabel("t [s]")
-    axes[1].set_ylabel("mean ||e_i^p|| [m]")
-    axes[1].grid(alpha=0.3)
-    axes[1].legend(fontsize=7)
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    import matplotlib
+
+    with matplotlib.rc_context(paper_rc()):
+        fig = new_figure((7.16, 3.0))
+        axes = fig.subplots(1, 2)
+        for j, (p, tr) in enumerate(trajs.items()):
+            s = tr["state"]
+            st = observer_style(p, j)
+            for i in range(s.shape[1]):
+                axes[0].plot(s[:, i, 0], s[:, i, 1], color=st["color"], ls=st["ls"], lw=0.8,
+                             label=st["label"] if i == 0 else None)
+            e = np.linalg.norm(tr["e_p"], axis=-1).mean(axis=1)
+            axes[1].semilogy(tr["t"], np.maximum(e, 1e-6), lw=1, **st)
+        first = next(iter(trajs.values()))
+        if first.get("config") is not None:
+            phi = first["phi"]
+            pr = first["config"].path.point(np.linspace(phi[0], phi[-1], 400))
+            axes[0].plot(pr[:, 0], pr[:, 1], **PATH_STYLE)
+        axes[0].set_aspect("equal", adjustable="datalim")
+        axes[0].set_xlabel("$x$ [m]")
+        axes[0].set_ylabel("$y$ [m]")
+        axes[1].set_xlabel("$t$ [s]")
+        axes[1].set_ylabel(r"$\frac{1}{N}\sum_i \|e_i^p\|$ [m]")
+        axes[1].legend(fontsize=7)
+        if title:
+            fig.suptitle(title, fontsize=9)
+        fig.tight_layout()
+        fig.savefig(path, dpi=130)
 
 
 def main(argv=None) -> int:

@@ -36,11 +36,13 @@ import time
 
 import numpy as np
 
+from fftenv.rendering import PATH_STYLE, display_name, new_figure, observer_style, paper_rc, robot_plot, robot_style
+
 from .controller import PaperController, make_gains
 from .metrics import INDICES, episode_metrics, rollout, summarize_trees
 from .observers import OBSERVERS, canonical_observer
 
-__all__ = ["PAPER_TABLES", "main", "run_policy", "run_evaluation", "write_tables", "make_figures", "dt_sweep"]
+__all__ = ["PAPER_TABLES", "main", "run_policy", "run_evaluation", "write_tables", "make_figures", "plot_trajectories", "dt_sweep"]
 
 #: The paper's Tables 2-5 (robot 1): {signal: {observer: (IAE, ISE, ITAE, ITSE)}}, unscaled
 #: (Table 3 prints IAE x 1e-2, ISE x 1e-3, ITSE x 1e-3).
@@ -232,134 +234,236 @@ def write_tables(metrics: dict, path: str, run: dict) -> str:
 
 
 # ------------------------------------------------------------------ figures
-def make_figures(trajs: dict, out: str) -> list[str]:
-    """The paper's figures from the first seed of each policy; returns the written paths."""
-    import matplotlib
+FIG_WIDTH = 7.16  # inches: a two-column journal figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def _zoom_inset(ax, zoom, place, curves, width=(0.3, 0.97)):
+    """A zoomed inset of ``ax`` on the x window ``zoom`` where the curves overlap, put in the
+    empty band (above or below the curves) over the x window ``place``; the main y range grows
+    when the band is too thin. ``curves``: (x, y, style) triples drawn again in the inset."""
+    def band(x0, x1):
+        ys = [y[(x >= x0) & (x <= x1)] for x, y, _ in curves]
+        ys = np.concatenate([y[np.isfinite(y)] for y in ys if y.size])
+        return float(ys.min()), float(ys.max())
+
+    Y0, Y1 = ax.get_ylim()
+    lo, hi = band(*place)
+    above, below = (Y1 - hi) / (Y1 - Y0), (lo - Y0) / (Y1 - Y0)
+    need = 0.5
+    if max(above, below) < need:  # make room on the emptier side
+        if above >= below:
+            Y1 = hi + (need * (hi - Y0)) / (1 - need)
+        else:
+            Y0 = lo - (need * (Y1 - lo)) / (1 - need)
+        ax.set_ylim(Y0, Y1)
+        above, below = (Y1 - hi) / (Y1 - Y0), (lo - Y0) / (Y1 - Y0)
+    lab = 0.1  # room for the inset's tick labels (below it), clear of the curves or the axis' labels
+    h = min(0.42, max(above, below) - 0.04 - lab)
+    y_ax = 1 - h - 0.03 if above >= below else lab
+    axins = ax.inset_axes((width[0], y_ax, width[1] - width[0], h))
+    for x, y, st in curves:
+        axins.plot(x, y, **{k: v for k, v in st.items() if k != "label"})
+    zlo, zhi = band(*zoom)
+    pad = 0.08 * (zhi - zlo) + 1e-12
+    axins.set_xlim(*zoom)
+    axins.set_ylim(zlo - pad, zhi + pad)
+    axins.tick_params(labelsize=6.5)
+    axins.grid(alpha=0.3, lw=0.4)
+    ax.indicate_inset_zoom(axins, edgecolor="0.35", lw=0.6)
+    return axins
+
+
+def _snapshot_order(n):
+    return [0, 1, 3, 2, 0] if n == 4 else list(range(n)) + [0]
+
+
+def plot_trajectories(ax, tr, snapshots=(5.0, 15.0)):
+    """Path, trajectories, start poses and formation snapshots of one run on ``ax`` (Fig. 5a)."""
+    cfg, t, s = tr["config"], tr["t"], tr["state"]
+    n = s.shape[1]
+    for i in range(n):
+        st = robot_style(i)
+        robot_plot(ax, s[:, i, 0], s[:, i, 1], i, n_markers=6, n_robots=n, zorder=3)
+        ax.plot(s[0, i, 0], s[0, i, 1], "*", color=st["color"], mec="k", mew=0.5, ms=10, zorder=8)
+    phis = np.linspace(min(0.0, tr["phi"][0]), max(tr["phi"][-1], 1e-3), 600)
+    pr = cfg.path.point(phis)
+    centre = pr.mean(0)
+    for ts in snapshots:
+        if t[-1] >= ts:
+            k = int(np.argmin(np.abs(t - ts)))
+            order = _snapshot_order(n)
+            ax.plot(s[k, order, 0], s[k, order, 1], "-", color="0.35", lw=0.7, zorder=7)
+            for i in range(n):
+                st = robot_style(i)
+                ax.plot(s[k, i, 0], s[k, i, 1], st["marker"], color=st["color"], mec="k", mew=0.6, ms=6.5, zorder=9)
+            lead = cfg.path.point(tr["phi"][k])
+            ax.plot(*lead, "o", color="k", mfc="none", ms=4.5, mew=0.9, zorder=9)
+            c = s[k, :, :2].mean(0)
+            off = (c - centre) / (np.linalg.norm(c - centre) + 1e-9) * 4.5  # outwards, off the curves
+            ax.annotate(f"$t$ = {ts:g} s", c, xytext=c + off, ha="center", va="center", fontsize=7.5,
+                        arrowprops=dict(arrowstyle="-", color="0.4", lw=0.5, shrinkB=4), zorder=11)
+            ax.update_datalim([c + 1.4 * off])  # keep the label inside the axes
+    ax.plot(pr[:, 0], pr[:, 1], **PATH_STYLE)
+    ax.autoscale_view()
+    ax.set_aspect("equal", adjustable="box")  # "box": the panels share their axes
+    ax.set_xlabel("$x$ [m]")
+    ax.set_ylabel("$y$ [m]")
+
+
+def _trajectory_legend(n):
+    from matplotlib.lines import Line2D
+
+    h = [Line2D([], [], color=robot_style(i)["color"], marker=robot_style(i)["marker"], mfc="white", ms=4.5,
+                label=robot_style(i)["label"]) for i in range(min(n, 8))]
+    h += [Line2D([], [], **{k: v for k, v in PATH_STYLE.items() if k != "zorder"}),
+          Line2D([], [], color="0.3", marker="*", ls="none", ms=8, label="start"),
+          Line2D([], [], color="0.35", lw=0.7, marker="s", mec="k", mfc="0.7", ms=5, label="formation at $t$ = 5, 15 s"),
+          Line2D([], [], color="k", marker="o", mfc="none", ls="none", ms=4.5, label=r"leader $p_r(\varphi(t))$")]
+    return h
+
+
+def make_figures(trajs: dict, out: str) -> list[str]:
+    """The paper's figures from the first seed of each policy; returns the written paths.
+    Robots keep one colour and marker (:func:`fftenv.rendering.robot_style`), observers one
+    colour and dash pattern (:func:`fftenv.rendering.observer_style`) through every figure."""
+    import matplotlib
 
     first = {n: tr[0] for n, tr in trajs.items()}
     names = list(first)
     written = []
 
-    def save(fig, fname):
+    def save(fig, fname, rect=None):
         p = os.path.join(out, fname)
-        fig.tight_layout()
-        fig.savefig(p, dpi=110, bbox_inches="tight")
-        plt.close(fig)
+        fig.tight_layout(rect=rect)
+        fig.savefig(p, dpi=150)
         written.append(p)
 
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    with matplotlib.rc_context(paper_rc()):
+        _figures(first, names, save)
+    return written
+
+
+def _figures(first, names, save):
+    n_r = first[names[0]]["state"].shape[1]
+    ncol = len(names)
     # trajectories with the path and formation snapshots (paper Fig. 5a)
-    fig, axes = plt.subplots(1, len(names), figsize=(5.2 * len(names), 5), squeeze=False)
-    for ax, n in zip(axes[0], names):
-        tr = first[n]
-        cfg = tr["config"]
-        t, s = tr["t"], tr["state"]
-        phis = np.linspace(0.0, max(tr["phi"][-1], 1e-3), 400)
-        pr = cfg.path.point(phis)
-        ax.plot(pr[:, 0], pr[:, 1], "k--", lw=1, label="path $p_r(\\varphi)$")
-        for i in range(s.shape[1]):
-            ax.plot(s[:, i, 0], s[:, i, 1], color=colors[i % len(colors)], lw=1.2, label=f"robot {i + 1}")
-            ax.plot(s[0, i, 0], s[0, i, 1], "*", color=colors[i % len(colors)], ms=10)
-        for ts in (5.0, 15.0):
-            if t[-1] >= ts:
-                k = int(np.argmin(np.abs(t - ts)))
-                ax.plot(s[k, :, 0], s[k, :, 1], "^", color="k", ms=6)
-                order = [0, 1, 3, 2, 0] if s.shape[1] == 4 else list(range(s.shape[1])) + [0]
-                ax.plot(s[k, order, 0], s[k, order, 1], "k-", lw=0.6, alpha=0.6)
-                lead = cfg.path.point(tr["phi"][k])
-                ax.plot(*lead, "ko", ms=4, mfc="none")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_title(f"{n}: * start, ^ t = 5 s, 15 s")
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=7, loc="best")
-    save(fig, "trajectories.png")
+    fig = new_figure((FIG_WIDTH, 3.1 if ncol > 1 else 4.0))
+    axes = np.atleast_1d(fig.subplots(1, ncol, sharex=True, sharey=True))
+    for ax, n in zip(axes, names):
+        plot_trajectories(ax, first[n])
+        ax.set_title(display_name(n))
+    for ax in axes[1:]:
+        ax.set_ylabel("")
+    fig.legend(handles=_trajectory_legend(n_r), loc="lower center", ncol=4, frameon=False,
+               handlelength=2.2, columnspacing=1.2)
+    save(fig, "trajectories.png", rect=(0, 0.13, 1, 1))
 
     # formation errors and path speed (Fig. 5b, 6)
-    fig, axes = plt.subplots(2, len(names), figsize=(5.2 * len(names), 6.5), squeeze=False, sharex=True)
+    fig = new_figure((FIG_WIDTH, 4.0))
+    axes = np.atleast_2d(fig.subplots(2, ncol, sharex=True, sharey="row", squeeze=False))
     for j, n in enumerate(names):
         tr = first[n]
         t, e = tr["t"], np.linalg.norm(tr["e_p"], axis=-1)
         for i in range(e.shape[1]):
-            axes[0][j].semilogy(t, np.maximum(e[:, i], 1e-6), lw=1, label=f"robot {i + 1}")
-        axes[0][j].set_title(f"{n}: $\\|e_i^p\\|$ [m]")
-        axes[0][j].grid(alpha=0.3, which="both")
-        axes[1][j].semilogy(t, np.maximum(np.abs(tr["omega_s"]), 1e-9), "k", lw=1)
-        axes[1][j].set_title("$|\\dot\\varphi - v_s| = |\\omega_s|$")
-        axes[1][j].set_xlabel("t [s]")
-        axes[1][j].grid(alpha=0.3, which="both")
-    axes[0][0].legend(fontsize=7)
-    save(fig, "formation_errors.png")
+            robot_plot(axes[0][j], t, np.maximum(e[:, i], 1e-6), i, n_robots=n_r)
+        axes[0][j].set_yscale("log")
+        axes[0][j].set_title(display_name(n))
+        st = observer_style(n, j)
+        axes[1][j].semilogy(t, np.maximum(np.abs(tr["omega_s"]), 1e-9), color=st["color"], ls=st["ls"], lw=1.0)
+        axes[1][j].set_xlabel("$t$ [s]")
+        axes[0][j].grid(alpha=0.3, which="major")
+        axes[1][j].grid(alpha=0.3, which="major")
+    axes[0][0].set_ylabel(r"$\|e_i^p\|$ [m]")
+    axes[1][0].set_ylabel(r"$|\dot\varphi - v_s|$ [1/s]")
+    h, lab = axes[0][0].get_legend_handles_labels()
+    fig.legend(h[:8], lab[:8], loc="upper center", ncol=min(8, n_r), frameon=False)
+    save(fig, "formation_errors.png", rect=(0, 0, 1, 0.94))
 
     est_names = [n for n in names if first[n]["estimates"]]
     if est_names:
         t0 = first[est_names[0]]
-        specs = {"estimates_velocity.png": (("v_hat", "state", 3, "$v_1$ [m/s]"), ("omega_hat", "state", 4, "$\\omega_1$ [rad/s]")),
-                 "estimates_disturbance.png": (("sigma_v_hat", "sigma", 0, "$\\sigma_1^v$ [m/s$^2$]"),
-                                               ("sigma_omega_hat", "sigma", 1, "$\\sigma_1^\\omega$ [rad/s$^2$]"))}
+        # zoom windows: the velocity estimates lie on the truth after the transient, the
+        # disturbance estimates differ most in the transient
+        zooms = {"estimates_velocity.png": lambda T: (2.0, T), "estimates_disturbance.png": lambda T: (0.0, 1.0)}
+        specs = {"estimates_velocity.png": (("v_hat", "state", 3, "v_1", "m/s"), ("omega_hat", "state", 4, "\\omega_1", "rad/s")),
+                 "estimates_disturbance.png": (("sigma_v_hat", "sigma", 0, "\\sigma_1^v", "m/s$^2$"),
+                                               ("sigma_omega_hat", "sigma", 1, "\\sigma_1^\\omega", "rad/s$^2$"))}
+        truth_style = {"color": "k", "lw": 1.6, "label": "true value"}
         for fname, rows in specs.items():
-            fig, axes = plt.subplots(len(rows), 1, figsize=(9, 3.2 * len(rows)), sharex=True)
-            for ax, (ek, src, col, lab) in zip(axes, rows):
-                ax.plot(t0["t"], t0[src][:, 0, col], "k", lw=1.5, label="truth")
-                for n in est_names:
-                    ax.plot(first[n]["t"], first[n]["estimates"][ek][:, 0], lw=0.9, label=n)
+            fig = new_figure((FIG_WIDTH, 4.4))
+            axes = fig.subplots(len(rows), 1, sharex=True)
+            for ax, (ek, src, col, sym, unit) in zip(axes, rows):
                 truth = t0[src][:, 0, col]
+                curves = [(t0["t"], truth, truth_style)]
+                curves += [(first[n]["t"], first[n]["estimates"][ek][:, 0], {**observer_style(n, k), "lw": 1.0})
+                           for k, n in enumerate(est_names)]
+                for x, y, st in curves:
+                    ax.plot(x, y, **st)
                 pad = 0.5 * (np.nanmax(truth) - np.nanmin(truth)) + 1e-3
                 ax.set_ylim(np.nanmin(truth) - pad, np.nanmax(truth) + pad)
-                ax.set_ylabel(lab)
-                ax.grid(alpha=0.3)
-            axes[0].legend(fontsize=8, ncol=4)
-            axes[-1].set_xlabel("t [s]")
-            axes[0].set_title("robot 1: estimates vs truth")
+                ax.set_ylabel(f"${sym}$, $\\hat{{{sym}}}$ [{unit}]")
+                T = float(t0["t"][-1])
+                if T > 3.0:
+                    _zoom_inset(ax, zooms[fname](T), (0.3 * T, T), curves)
+            axes[0].legend(ncol=len(est_names) + 1, loc="lower left", bbox_to_anchor=(0.0, 1.0), frameon=False)
+            axes[-1].set_xlabel("$t$ [s]")
             save(fig, fname)
         # estimation errors over [0, 5] s (the paper's Fig. 4)
-        fig, axes = plt.subplots(2, 2, figsize=(11, 6.5))
-        for ax, (ek, src, col, lab) in zip(axes.ravel(), specs["estimates_velocity.png"] + specs["estimates_disturbance.png"]):
-            for n in est_names:
+        fig = new_figure((FIG_WIDTH, 4.6))
+        axes = fig.subplots(2, 2, sharex=True)
+        for ax, (ek, src, col, sym, unit) in zip(axes.ravel(), specs["estimates_velocity.png"] + specs["estimates_disturbance.png"]):
+            curves = []
+            for k, n in enumerate(est_names):
                 tr = first[n]
                 m = tr["t"] <= 5.0
-                ax.plot(tr["t"][m], tr["estimates"][ek][m, 0] - tr[src][m, 0, col], lw=0.9, label=n)
-            ax.set_title("error of " + lab.split(" ")[0])
-            ax.grid(alpha=0.3)
-            ax.set_xlabel("t [s]")
-        axes[0][0].legend(fontsize=8)
-        save(fig, "estimation_errors.png")
+                curves.append((tr["t"][m], tr["estimates"][ek][m, 0] - tr[src][m, 0, col], {**observer_style(n, k), "lw": 1.0}))
+            for x, y, st in curves:
+                ax.plot(x, y, **st)
+            ax.set_ylabel(f"$\\tilde{{{sym}}} = \\hat{{{sym}}} - {sym}$ [{unit}]")
+            t_end = min(5.0, float(curves[0][0][-1]))
+            if t_end > 1.5:
+                _zoom_inset(ax, (1.0, t_end), (1.0, t_end), curves)
+        for ax in axes[-1]:
+            ax.set_xlabel("$t$ [s]")
+        h, lab = axes[0][0].get_legend_handles_labels()
+        fig.legend(h, lab, loc="upper center", ncol=len(est_names), frameon=False)
+        save(fig, "estimation_errors.png", rect=(0, 0, 1, 0.95))
 
     # states (Fig. 6) and torques (Fig. 7) of the first policy
     n0 = names[0]
     tr = first[n0]
-    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    for i in range(tr["state"].shape[1]):
-        for ax, col in zip(axes, (2, 3, 4)):
-            ax.plot(tr["t"], tr["state"][:, i, col], lw=1, label=f"robot {i + 1}")
-    for ax, lab in zip(axes, ("$\\theta_i$ [rad]", "$v_i$ [m/s]", "$\\omega_i$ [rad/s]")):
+    fig = new_figure((FIG_WIDTH, 5.2))
+    axes = fig.subplots(3, 1, sharex=True)
+    for ax, col, lab in zip(axes, (2, 3, 4), ("$\\theta_i$ [rad]", "$v_i$ [m/s]", "$\\omega_i$ [rad/s]")):
+        for i in range(n_r):
+            robot_plot(ax, tr["t"], tr["state"][:, i, col], i, n_robots=n_r)
         ax.set_ylabel(lab)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, ncol=4)
-    axes[0].set_title(f"{n0}: states")
-    axes[-1].set_xlabel("t [s]")
-    save(fig, "states.png")
-    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex="col")
-    for i in range(tr["tau"].shape[1]):
-        for r, col in enumerate((0, 1)):
-            axes[r][0].plot(tr["t"][1:], tr["tau"][1:, i, col], lw=0.8, label=f"robot {i + 1}")
-            m = tr["t"][1:] >= 1.0
-            axes[r][1].plot(tr["t"][1:][m], tr["tau"][1:, i, col][m], lw=0.8)
+        T = float(tr["t"][-1])
+        if col != 2 and T > 3.0:  # the speeds overlap at the scale of the transient: zoom in after it
+            curves = [(tr["t"], tr["state"][:, i, col], {"color": robot_style(i)["color"], "lw": 0.9})
+                      for i in range(n_r)]
+            _zoom_inset(ax, (2.0, T), (0.3 * T, T), curves)
+    axes[0].set_title(f"{display_name(n0)}: states")
+    axes[-1].set_xlabel("$t$ [s]")
+    h, lab = axes[0].get_legend_handles_labels()
+    fig.legend(h[:8], lab[:8], loc="upper center", ncol=min(8, n_r), frameon=False)
+    save(fig, "states.png", rect=(0, 0, 1, 0.95))
+    fig = new_figure((FIG_WIDTH, 4.4))
+    axes = fig.subplots(2, 2, sharex="col")
+    t1 = tr["t"][1:]
+    m = t1 >= 1.0
     for r, lab in enumerate(("$\\tau_i^v$ [N m]", "$\\tau_i^\\omega$ [N m]")):
+        for i in range(n_r):
+            robot_plot(axes[r][0], t1, tr["tau"][1:, i, r], i, n_robots=n_r)
+            robot_plot(axes[r][1], t1[m], tr["tau"][1:, i, r][m], i, n_robots=n_r)
         axes[r][0].set_ylabel(lab)
-        for c in range(2):
-            axes[r][c].grid(alpha=0.3)
-    axes[0][0].set_title(f"{n0}: torques (whole run)")
-    axes[0][1].set_title("t >= 1 s")
-    axes[0][0].legend(fontsize=8, ncol=2)
-    axes[1][0].set_xlabel("t [s]")
-    axes[1][1].set_xlabel("t [s]")
-    save(fig, "torques.png")
-    return written
+    axes[0][0].set_title(f"{display_name(n0)}: torques, whole run")
+    axes[0][1].set_title("$t \\geq 1$ s")
+    for ax in axes[1]:
+        ax.set_xlabel("$t$ [s]")
+    h, lab = axes[0][0].get_legend_handles_labels()
+    fig.legend(h[:8], lab[:8], loc="upper center", ncol=min(8, n_r), frameon=False)
+    save(fig, "torques.png", rect=(0, 0, 1, 0.94))
 
 
 # ------------------------------------------------------------------ control_dt sweep

@@ -26,6 +26,8 @@ import os
 
 import numpy as np
 
+from fftenv.rendering import ROBOT_MARKERS, new_figure, observer_style, paper_rc
+
 DEFAULT_LEVELS = {
     "noise": (0.0, 0.005, 0.01, 0.02, 0.05),
     "delay": (0, 1, 2, 4, 8),
@@ -96,27 +98,26 @@ def run_sweep(axes=("noise", "delay", "dropout"), levels=None, policies=None, sc
 def plot_sweep(result: dict, path: str) -> str:
     import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     axes = list(result["axes"])
-    fig, axs = plt.subplots(1, len(axes), figsize=(4.5 * len(axes), 3.6), squeeze=False)
-    for ax, axis in zip(axs[0], axes):
-        a = result["axes"][axis]
-        for name, rows in a["policies"].items():
-            x = [r["level"] for r in rows]
-            y = [r["mean_formation_error"] for r in rows]
-            e = [r["mean_formation_error_ci95"] if np.isfinite(r["mean_formation_error_ci95"]) else 0.0 for r in rows]
-            ax.errorbar(x, y, yerr=e, marker="o", capsize=3, label=name)
-        ax.set_xlabel(a["label"])
-        ax.set_ylabel("time-averaged mean ||e_i^p|| [m]")
-        ax.set_yscale("log")
-        ax.grid(alpha=0.3)
-    axs[0][0].legend(fontsize=8)
-    fig.suptitle(f"robustness on scenario {result['scenario']!r} ({len(result['seeds'])} seeds)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    with matplotlib.rc_context(paper_rc()):
+        fig = new_figure((max(3.5, min(7.16, 2.6 * len(axes))), 2.9))
+        axs = np.atleast_1d(fig.subplots(1, len(axes), squeeze=False)[0])
+        for ax, axis in zip(axs, axes):
+            a = result["axes"][axis]
+            for k, (name, rows) in enumerate(a["policies"].items()):
+                x = [r["level"] for r in rows]
+                y = [r["mean_formation_error"] for r in rows]
+                e = [r["mean_formation_error_ci95"] if np.isfinite(r["mean_formation_error_ci95"]) else 0.0 for r in rows]
+                st = observer_style(name, k)
+                ax.errorbar(x, y, yerr=e, marker=ROBOT_MARKERS[k % len(ROBOT_MARKERS)], ms=4, capsize=3,
+                            color=st["color"], ls=st["ls"], label=st["label"])
+            ax.set_xlabel(a["label"])
+            ax.set_yscale("log")
+        axs[0].set_ylabel(r"time-averaged mean $\|e_i^p\|$ [m]")
+        axs[0].legend(fontsize=7)
+        fig.suptitle(f"robustness on scenario {result['scenario']!r} ({len(result['seeds'])} seeds)", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(path, dpi=130)
     return path
 
 
