@@ -42,7 +42,7 @@ from .controller import PaperController, make_gains
 from .metrics import INDICES, episode_metrics, rollout, summarize_trees
 from .observers import OBSERVERS, canonical_observer
 
-__all__ = ["PAPER_TABLES", "main", "run_policy", "run_evaluation", "write_tables", "make_figures", "plot_trajectories", "dt_sweep"]
+__all__ = ["PAPER_TABLES", "ClockAfterFirstUpdate", "main", "run_policy", "run_evaluation", "write_tables", "make_figures", "plot_trajectories", "dt_sweep"]
 
 #: The paper's Tables 2-5 (robot 1): {signal: {observer: (IAE, ISE, ITAE, ITSE)}}, unscaled
 #: (Table 3 prints IAE x 1e-2, ISE x 1e-3, ITSE x 1e-3).
@@ -68,6 +68,34 @@ RANKING_TOLERANCE = 0.10
 
 
 # ------------------------------------------------------------------ running
+class ClockAfterFirstUpdate:
+    """A tqdm bar (on stderr) that appears at its first ``update``, so its rate and ETA start
+    after the first steps: those carry the one-time numba compilation (tens of seconds for 100
+    steps), after which tqdm's ETA read hours. :func:`fftenv.numerics.import_compiled` prints a
+    notice during that compilation instead."""
+
+    def __init__(self, **kw):
+        self.kw = {"mininterval": 0.5, "file": sys.stderr, **kw}
+        self.bar = None
+
+    def set_description(self, desc):
+        self.kw["desc"] = desc
+        if self.bar is not None:
+            self.bar.set_description(desc)
+
+    def update(self, n=1):
+        if self.bar is None:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(initial=n, **self.kw)  # tqdm's rate counts from `initial`
+        else:
+            self.bar.update(n)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
 def _physics_dt(control_dt: float, requested: float | None) -> float:
     if requested is not None:
         return requested
@@ -114,11 +142,7 @@ def run_evaluation(policies: dict, env_kwargs: dict, seeds=(0,), windows=((0.0, 
     list of per-seed trajectories."""
     seeds = list(seeds)
     n_steps = env_kwargs["max_cycles"] * len(seeds) * len(policies)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=n_steps, unit="step", desc="evaluate", mininterval=0.5, file=sys.stderr)
+    bar = ClockAfterFirstUpdate(total=n_steps, unit="step", desc="evaluate") if progress else None
     metrics, trajs = {}, {}
     for name, make_policy in policies.items():
         per_seed, trajs[name] = [], []
@@ -483,11 +507,7 @@ def dt_sweep(observers, dts, gains="paper", scenario="paper", horizon=20.0, tau_
     converged (:func:`classify` with ``converged_tol``)."""
     out = {}
     total = sum(int(round(horizon / dt)) for dt in dts) * len(observers)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=total, unit="step", desc="dt sweep", mininterval=0.5, file=sys.stderr)
+    bar = ClockAfterFirstUpdate(total=total, unit="step", desc="dt sweep") if progress else None
     for o in observers:
         out[o] = {}
         for dt in dts:

@@ -1,0 +1,101 @@
+"""The one-time compilation notice: numba's cache is read correctly (cold, stale, warm), the
+notice appears only on a cold cache, every numba function is cached, and the progress bar's
+clock starts after the compiling first steps."""
+
+import importlib
+import pathlib
+import pickle
+import re
+import sys
+import time
+
+import pytest
+
+from baselines import evaluate
+from fftenv import numerics
+
+numba = pytest.importorskip("numba")
+REPO = pathlib.Path(__file__).resolve().parents[1]
+SRC = "from numba import njit\n\n@njit(cache=True)\ndef f(x):\n    return 2 * x + {k}\n"
+
+
+def _module(tmp_path, name, k=1):
+    (tmp_path / f"{name}.py").write_text(SRC.format(k=k))
+    sys.path.insert(0, str(tmp_path))
+    try:
+        sys.modules.pop(name, None)
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(str(tmp_path))
+
+
+def test_cache_state_follows_numba_cold_warm_stale(tmp_path, monkeypatch):
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    mod = _module(tmp_path, "nc_cold_warm")
+    assert not numerics.numba_cache_is_warm(mod.__file__)  # nothing compiled yet
+    assert mod.f(1) == 3  # numba compiles and writes its cache beside the file
+    assert list((tmp_path / "__pycache__").glob("nc_cold_warm.f-*.nbi"))
+    assert numerics.numba_cache_is_warm(mod.__file__)
+    assert not numerics.numba_cache_is_warm(mod.__file__, numba_version="0.0.0")  # another numba
+    time.sleep(0.01)
+    (tmp_path / "nc_cold_warm.py").write_text(SRC.format(k=2))  # edited source: the cache is stale
+    assert not numerics.numba_cache_is_warm(mod.__file__)
+
+
+def test_cache_dirs_follow_numba_cache_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "c"))
+    (d,) = numerics.numba_cache_dirs(str(tmp_path / "m.py"))
+    assert d.startswith(str(tmp_path / "c")) and pathlib.Path(d).name.startswith(tmp_path.name + "_")
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    assert numerics.numba_cache_dirs(str(tmp_path / "m.py"))[0] == str(tmp_path / "__pycache__")
+
+
+def test_an_index_without_signatures_is_cold(tmp_path):
+    src = tmp_path / "m.py"
+    src.write_text("x = 1\n")
+    stamp = numerics._source_stamps(str(src))[0]
+    idx = tmp_path / "m.f-1.py311.nbi"
+    for overloads, warm in (({}, False), ({"sig": "m.f-1.py311.1.nbc"}, True)):
+        with open(idx, "wb") as fh:
+            pickle.dump(numba.__version__, fh)
+            fh.write(pickle.dumps((stamp, overloads)))
+        assert numerics.numba_cache_is_warm(str(src), cache_dirs=[str(tmp_path)]) is warm
+
+
+def test_notice_only_on_a_cold_cache(tmp_path, monkeypatch, capsys):
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setitem(numerics.COMPILE_NOTICE, "nc_notice", ("the test module", "1-2"))
+    sys.path.insert(0, str(tmp_path))
+    try:
+        (tmp_path / "nc_notice.py").write_text(SRC.format(k=3))
+        sys.modules.pop("nc_notice", None)
+        mod = numerics.import_compiled("nc_notice")
+        err = capsys.readouterr().err
+        assert "fftenv: compiling the test module with numba (one time, about 1-2 s; cached afterwards)" in err
+        mod.f(1)
+        sys.modules.pop("nc_notice", None)
+        numerics.import_compiled("nc_notice")
+        assert capsys.readouterr().err == ""
+    finally:
+        sys.path.remove(str(tmp_path))
+
+
+def test_every_numba_function_is_cached():
+    decorators = 0
+    for path in list((REPO / "fftenv").glob("*.py")) + list((REPO / "baselines").glob("*.py")):
+        for m in re.finditer(r"@(?:numba\.)?(njit|jit|vectorize|guvectorize|stencil)\b(\([^)]*\))?", path.read_text()):
+            decorators += 1
+            assert m.group(2) and "cache=True" in m.group(2), f"{path.name}: {m.group(0)} without cache=True"
+    assert decorators > 20
+
+
+def test_progress_clock_starts_after_the_first_update(capsys):
+    bar = evaluate.ClockAfterFirstUpdate(total=1000, unit="step", desc="x")
+    bar.set_description("first")
+    time.sleep(0.3)  # stands for the compiling first steps
+    assert bar.bar is None
+    bar.update(100)
+    assert bar.bar.n == 100 and bar.bar.desc.startswith("first")
+    bar.update(100)
+    assert bar.bar.format_dict["elapsed"] < 0.3  # the wait before the first update is not in the rate
+    bar.close()
