@@ -17,10 +17,13 @@ key is ``f"{t0:g}-{t1:g}"`` with the nominal bounds (e.g. ``"0-5"``, ``"0-20"``)
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
-__all__ = ["ESTIMATION_SIGNALS", "INDICES", "rollout", "integral_indices", "settling_time", "window_key",
+from fftenv import disturbances as _disturbances
+
+__all__ = ["ESTIMATION_SIGNALS", "INDICES", "random_sources", "rollout", "integral_indices", "settling_time", "window_key",
            "estimation_metrics", "formation_metrics", "episode_metrics", "mean_ci", "summarize_trees",
            "evaluate_policy", "episode_summary"]
 
@@ -319,6 +322,26 @@ def _make_env(env_fn_or_kwargs):
     return fftenv.parallel_env(**kw)
 
 
+def random_sources(cfg) -> list[str]:
+    """What a scenario draws from the seed (``reset(seed)``): a subset of ``"init_pose_noise"``,
+    ``"disturbance"``, ``"sensing"`` (noise or bias), ``"comm.dropout"``, ``"randomize_robot"``.
+    Empty: every seed gives the same episode under a deterministic policy. A disturbance class
+    from outside :mod:`fftenv.disturbances` counts as random (it may draw at ``sample``)."""
+    out = []
+    if any(float(x) > 0 for x in cfg.init_pose_noise):
+        out.append("init_pose_noise")
+    d = cfg.disturbance
+    if getattr(d, "random", False) or type(d).__module__ != _disturbances.__name__:
+        out.append("disturbance")
+    if cfg.sensing is not None and cfg.sensing.random:
+        out.append("sensing")
+    if cfg.comm is not None and cfg.comm.dropout > 0:
+        out.append("comm.dropout")
+    if cfg.randomize_robot is not None:
+        out.append("randomize_robot")
+    return out
+
+
 def evaluate_policy(env_fn_or_kwargs, policy, seeds=(0,), max_steps: int | None = None,
                     progress: bool = False, return_trajectories: bool = False) -> dict:
     """Score a policy on the same seeds as any other: the common evaluator of baselines and RL.
@@ -352,6 +375,8 @@ def evaluate_policy(env_fn_or_kwargs, policy, seeds=(0,), max_steps: int | None 
                        "termination_reason": str | None}, ...],
          "summary": {metric: {"mean", "ci95", "std", "n", "n_missing"}},  # ci95: Student-t half-width
          "seeds": [...],
+         "deterministic": bool,       # the scenario draws nothing from the seed (random_sources empty)
+         "random_sources": [...],
          "trajectories": [...]}   # only with return_trajectories=True (see :func:`rollout`)
     """
     seeds = list(seeds)
@@ -374,7 +399,21 @@ def evaluate_policy(env_fn_or_kwargs, policy, seeds=(0,), max_steps: int | None 
     if bar is not None:
         bar.close()
     keys = [k for k in per_seed[0] if k not in ("seed", "termination_reason")]
-    out = {"per_seed": per_seed, "summary": {k: mean_ci([r[k] for r in per_seed]) for k in keys}, "seeds": seeds}
+    summary = {k: mean_ci([r[k] for r in per_seed]) for k in keys}
+    cfg = getattr(getattr(env, "unwrapped", env), "config", None)
+    sources = random_sources(cfg) if cfg is not None else None
+    deterministic = sources == []
+    if deterministic and len(seeds) > 1:
+        same = [k for k in keys if len({repr(r[k]) for r in per_seed}) == 1]
+        for k in same:  # n copies of one episode: no spread to estimate, not a spread of 0
+            summary[k]["ci95"] = summary[k]["std"] = None
+        warnings.warn(f"evaluate_policy: scenario {getattr(cfg, 'scenario', '?')!r} is deterministic (no initial-pose "
+                      f"noise, random disturbance, sensor noise, dropout or robot randomization), so the {len(seeds)} "
+                      f"seeds {'gave identical episodes' if len(same) == len(keys) else 'differ only by the policy'}; "
+                      "ci95 is None where the values are identical. Set init_pose_noise (or another random source) "
+                      "for a spread over seeds.", stacklevel=2)
+    out = {"per_seed": per_seed, "summary": summary, "seeds": seeds, "deterministic": deterministic,
+           "random_sources": sources}
     if return_trajectories:
         out["trajectories"] = trajs
     return out
