@@ -42,7 +42,7 @@ from .controller import PaperController, make_gains
 from .metrics import INDICES, episode_metrics, rollout, summarize_trees
 from .observers import OBSERVERS, canonical_observer
 
-__all__ = ["PAPER_TABLES", "ClockAfterFirstUpdate", "main", "run_policy", "run_evaluation", "write_tables", "make_figures", "plot_trajectories", "dt_sweep"]
+__all__ = ["PAPER_TABLES", "ClockAfterFirstUpdate", "main", "run_policy", "run_evaluation", "write_tables", "make_figures", "plot_trajectories", "trajectory_legend", "dt_sweep"]
 
 #: The paper's Tables 2-5 (robot 1): {signal: {observer: (IAE, ISE, ITAE, ITSE)}}, unscaled
 #: (Table 3 prints IAE x 1e-2, ISE x 1e-3, ITSE x 1e-3).
@@ -324,7 +324,9 @@ def plot_trajectories(ax, tr, snapshots=(5.0, 15.0)):
             ax.plot(*lead, "o", color="k", mfc="none", ms=4.5, mew=0.9, zorder=9)
             c = s[k, :, :2].mean(0)
             off = (c - centre) / (np.linalg.norm(c - centre) + 1e-9) * 4.5  # outwards, off the curves
-            ax.annotate(f"$t$ = {ts:g} s", c, xytext=c + off, ha="center", va="center", fontsize=7.5,
+            u = off[0] / np.linalg.norm(off)
+            ha = "left" if u > 0.4 else "right" if u < -0.4 else "center"  # the text grows away from the curves
+            ax.annotate(f"$t$ = {ts:g} s", c, xytext=c + off, ha=ha, va="center", fontsize=7.5,
                         arrowprops=dict(arrowstyle="-", color="0.4", lw=0.5, shrinkB=4), zorder=11)
             ax.update_datalim([c + 1.4 * off])  # keep the label inside the axes
     ax.plot(pr[:, 0], pr[:, 1], **PATH_STYLE)
@@ -334,7 +336,8 @@ def plot_trajectories(ax, tr, snapshots=(5.0, 15.0)):
     ax.set_ylabel("$y$ [m]")
 
 
-def _trajectory_legend(n):
+def trajectory_legend(n):
+    """Legend handles of :func:`plot_trajectories` for ``n`` robots."""
     from matplotlib.lines import Line2D
 
     h = [Line2D([], [], color=robot_style(i)["color"], marker=robot_style(i)["marker"], mfc="white", ms=4.5,
@@ -378,7 +381,7 @@ def _figures(first, names, save):
         ax.set_title(display_name(n))
     for ax in axes[1:]:
         ax.set_ylabel("")
-    fig.legend(handles=_trajectory_legend(n_r), loc="lower center", ncol=4, frameon=False,
+    fig.legend(handles=trajectory_legend(n_r), loc="lower center", ncol=4, frameon=False,
                handlelength=2.2, columnspacing=1.2)
     save(fig, "trajectories.png", rect=(0, 0.13, 1, 1))
 

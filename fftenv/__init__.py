@@ -13,9 +13,10 @@ import gymnasium
 from . import path_formation_v0
 from .config import EnvConfig, make_config
 from .path_formation_v0 import env, parallel_env, raw_env
+from .rendering import Renderer, save_animation
 
 __all__ = ["parallel_env", "env", "raw_env", "path_formation_v0", "make_config", "EnvConfig",
-           "record_episode", "__version__"]
+           "record_episode", "Episode", "__version__"]
 __version__ = "0.1.0"
 
 if "fftenv/PathFormation-v0" not in gymnasium.registry:
@@ -35,11 +36,46 @@ except Exception:  # pragma: no cover - older PettingZoo
     pass
 
 
+class Episode(dict):
+    """The time series of :func:`record_episode` (a dict of arrays) that can also animate itself:
+    ``record_episode(env, policy).save("episode.gif")`` (or ``.mp4`` with ffmpeg)."""
+
+    def __init__(self, data, config):
+        super().__init__(data)
+        self.config = config
+
+    def frames(self, every: int = 1, size=(6.0, 6.0), dpi=80, show_disturbance=True) -> list:
+        """Every ``every``-th recorded step drawn as the env renders it (``(H, W, 3)`` uint8)."""
+        import numpy as np
+
+        r = Renderer(self.config, size=size, dpi=dpi, show_disturbance=show_disturbance)
+        T, every = len(self["t"]), max(1, int(every))
+        rows = list(range(0, T, every)) + ([T - 1] if (T - 1) % every else [])  # always end on the last state
+        out = []
+        for k in rows:  # the trail: every recorded step, not only the drawn ones
+            d = self["disturbance"][k] if show_disturbance else None
+            trail = self["state"][max(0, k + 1 - self.config.render_trail * every):k + 1, :, :2]
+            out.append(r.frame_rgb(self["state"][k], self["phi"][k], self["t"][k], d, trail))
+        r.close()
+        return [np.asarray(f) for f in out]
+
+    def save(self, path: str, fps: int = 10, speed: float = 1.0, every: int | None = None, size=(6.0, 6.0),
+             dpi=80, show_disturbance=True) -> str:
+        """Write the episode as an animation: ``.gif`` (pillow, which matplotlib brings) or
+        ``.mp4`` (needs ``ffmpeg`` on PATH). It plays at ``speed`` times real time with ``fps``
+        frames per second (``every``: draw every that many steps instead). Returns ``path``."""
+        if every is None:
+            dt = float(self["t"][1] - self["t"][0]) if len(self["t"]) > 1 else 1.0
+            every = max(1, int(round(speed / (fps * dt))))
+        return save_animation(self.frames(every, size, dpi, show_disturbance), path, fps=fps)
+
+
 def record_episode(env, policy, seed=None, max_steps=None):
     """Run one episode of a parallel env under ``policy(observations, infos) -> actions`` and
     return the time series as arrays: ``t``, ``state``, ``e_p``, ``slot_error``, ``tau``,
     ``disturbance``, ``sigma``, ``phi``, ``omega_s``, ``reward`` ``(T, N)``, plus
-    ``termination_reason``. Row 0 is the state after ``reset``."""
+    ``termination_reason``. Row 0 is the state after ``reset``. The result is an
+    :class:`Episode`: ``.save("episode.gif")`` animates it."""
     import numpy as np
 
     obs, infos = env.reset(seed=seed)
@@ -66,4 +102,4 @@ def record_episode(env, policy, seed=None, max_steps=None):
         reason = infos[agents[0]]["termination_reason"]
     out = {k: np.asarray(v) for k, v in hist.items()}
     out["termination_reason"] = reason
-    return out
+    return Episode(out, getattr(env, "unwrapped", env).config)

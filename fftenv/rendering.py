@@ -122,12 +122,15 @@ class Renderer:
                 self.fig = plt.figure(figsize=self.size, dpi=self.dpi)
             else:
                 self.fig = new_figure(self.size, self.dpi)
-            self.ax = self.fig.add_axes((0.1, 0.17, 0.86, 0.77))
+            w, h = self.size  # fixed margins in inches: legend and x label below, title above
+            left, bottom, top = 0.6 / w, 1.0 / h, 0.35 / h
+            self.ax = self.fig.add_axes((left, bottom, 1 - left - 0.25 / w, 1 - bottom - top))
         return self.ax
 
-    def draw_frame(self, state, phi, t, disturbance=None):
-        """Draw one frame from arrays: ``state (N, 5)``, the path parameter ``phi``, the time ``t``
-        and the disturbance ``(N, 2)`` (arrows; None: none)."""
+    def draw_frame(self, state, phi, t, disturbance=None, trail=None):
+        """Draw one frame from arrays: ``state (N, 5)``, the path parameter ``phi``, the time ``t``,
+        the disturbance ``(N, 2)`` (arrows; None: none) and the trail ``(K, N, 2)`` (None: the
+        positions of the frames drawn so far)."""
         from matplotlib.lines import Line2D
         from matplotlib.patches import Circle, Polygon
 
@@ -139,18 +142,21 @@ class Renderer:
         self.trail.append(p.copy())
         self.trail = self.trail[-cfg.render_trail:]
         self._path_range(float(phi) + 2.0)
-        ax.plot(self.path_xy[:, 0], self.path_xy[:, 1], **{**PATH_STYLE, "lw": 1.0})
+        # the path above the trails (robot 1's runs along it), the bodies above both
+        ax.plot(self.path_xy[:, 0], self.path_xy[:, 1], **{**PATH_STYLE, "lw": 1.0, "zorder": 2.5})
         p_r = cfg.path.point(phi)
-        ax.plot(*p_r, marker="*", color="k", ms=11, ls="none", zorder=12)
+        ax.plot(*p_r, marker="*", color="k", ms=10, ls="none", zorder=4.5)
         slots = p_r + cfg.formation
-        trail = np.array(self.trail)
+        trail = np.array(self.trail) if trail is None else np.asarray(trail)
         A = cfg.graph.adjacency
         for i, j in zip(*np.nonzero(A)):  # edge j -> i: i hears j
             ax.annotate("", xy=p[i], xytext=p[j],
                         arrowprops=dict(arrowstyle="-|>", color="0.45", lw=0.8, shrinkA=6, shrinkB=6), zorder=3)
         for i in np.flatnonzero(cfg.graph.pinning):
             ax.plot([p_r[0], p[i, 0]], [p_r[1], p[i, 1]], ls=":", color="k", lw=0.9, zorder=3)
-        scale = 0.6
+        lo = np.minimum(self.path_xy.min(0), p.min(0)) - 1.5
+        hi = np.maximum(self.path_xy.max(0), p.max(0)) + 1.5
+        scale = max(0.6, 0.04 * float((hi - lo).max()))  # bodies stay visible in a wide view
         body = np.array([[1.0, 0.0], [-0.6, 0.5], [-0.6, -0.5]]) * scale
         for i in range(cfg.n_robots):
             st = robot_style(i)
@@ -160,13 +166,11 @@ class Renderer:
             rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
             ax.add_patch(Polygon(p[i] + body @ rot.T, closed=True, fc=c, ec="k", lw=0.5, zorder=5))
             ax.plot(*p[i], marker=st["marker"], ms=3.0, color="white", mec="white", ls="none", zorder=6)
-            ax.add_patch(Circle(slots[i], 0.3, fill=False, ls="--", lw=0.9, ec=c, zorder=4))
+            ax.add_patch(Circle(slots[i], 0.5 * scale, fill=False, ls="--", lw=0.9, ec=c, zorder=4))
             if disturbance is not None:
                 dv = disturbance[i][0] / 5.0
                 ax.arrow(p[i, 0], p[i, 1], dv * np.cos(th), dv * np.sin(th), color="#C1272D", width=0.02,
                          head_width=0.15, length_includes_head=True, alpha=0.7, zorder=7)
-        lo = np.minimum(self.path_xy.min(0), p.min(0)) - 1.5
-        hi = np.maximum(self.path_xy.max(0), p.max(0)) + 1.5
         mid, half = (lo + hi) / 2, (hi - lo).max() / 2  # a square view: equal aspect with fixed limits
         ax.set_xlim(mid[0] - half, mid[0] + half)
         ax.set_ylim(mid[1] - half, mid[1] + half)
@@ -206,9 +210,9 @@ class Renderer:
         buf = np.asarray(self.fig.canvas.buffer_rgba())
         return buf[..., :3].copy()
 
-    def frame_rgb(self, state, phi, t, disturbance=None) -> np.ndarray:
+    def frame_rgb(self, state, phi, t, disturbance=None, trail=None) -> np.ndarray:
         """``draw_frame`` and return the picture as an ``(H, W, 3)`` uint8 array."""
-        self.draw_frame(state, phi, t, disturbance)
+        self.draw_frame(state, phi, t, disturbance, trail)
         self._clear_legends()
         self.fig.canvas.draw()
         return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
@@ -233,8 +237,13 @@ def save_animation(frames, path: str, fps: int = 10) -> str:
         from PIL import Image
 
         imgs = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
-        # one shared adaptive palette keeps the file small and the colours steady between frames
-        pal = imgs[0].quantize(colors=128, method=Image.Quantize.MEDIANCUT)
+        # one adaptive palette shared by all frames (keeps the file small and the colours steady),
+        # taken from the first, middle and last frames so colours drawn later are in it too
+        picks = [imgs[0], imgs[len(imgs) // 2], imgs[-1]]
+        sample = Image.new("RGB", (picks[0].width, picks[0].height * len(picks)))
+        for k, im in enumerate(picks):
+            sample.paste(im, (0, k * im.height))
+        pal = sample.quantize(colors=255, method=Image.Quantize.MEDIANCUT)
         q = [im.quantize(palette=pal, dither=Image.Dither.NONE) for im in imgs]
         q[0].save(path, save_all=True, append_images=q[1:], duration=int(round(1000 / fps)), loop=0,
                   optimize=True)
