@@ -301,5 +301,5 @@ def plot_timeseries(history: dict, path=None):
             ax.set_xlabel("$t$ [s]")
         fig.tight_layout(rect=(0, 0, 1, 0.95))
         if path is not None:
-            fig.savefig(path, dpi=130)
+            fig.savefig(path, dpi=110)
     return fig
