@@ -16,7 +16,7 @@ from .path_formation_v0 import env, parallel_env, raw_env
 from .rendering import Renderer, save_animation
 
 __all__ = ["parallel_env", "env", "raw_env", "path_formation_v0", "make_config", "EnvConfig",
-           "record_episode", "Episode", "__version__"]
+           "record_episode", "Episode", "save_animation", "__version__"]
 __version__ = "0.1.0"
 
 if "fftenv/PathFormation-v0" not in gymnasium.registry:
