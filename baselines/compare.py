@@ -374,7 +374,7 @@ def plot_episode(trajs: dict, path, title=""):
         axes[0].set_xlabel("$x$ [m]")
         axes[0].set_ylabel("$y$ [m]")
         axes[1].set_xlabel("$t$ [s]")
-        axes[1].set_ylabel(r"$\frac{1}{N}\sum_i \|e_i^p\|$ [m]")
+        axes[1].set_ylabel(r"mean over robots of $\|e_i^p\|$ [m]")
         axes[1].legend(fontsize=7)
         if title:
             fig.suptitle(title, fontsize=9)
