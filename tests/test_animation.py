@@ -54,3 +54,55 @@ def test_mp4_needs_ffmpeg_and_unknown_formats_fail(tmp_path, monkeypatch):
         rendering.save_animation(frames, str(tmp_path / "x.avi"))
     with pytest.raises(ValueError, match="no frames"):
         rendering.save_animation([], str(tmp_path / "x.gif"))
+
+
+def test_frames_of_the_gymnasium_view_save_as_a_gif(tmp_path):
+    import gymnasium as gym
+
+    genv = gym.make("fftenv/PathFormation-v0", max_cycles=5, render_mode="rgb_array")
+    genv.reset(seed=0)
+    frames = [genv.render()]
+    for _ in range(2):
+        genv.step(genv.action_space.sample())
+        frames.append(genv.render())
+    genv.close()
+    p = fftenv.save_animation(frames, str(tmp_path / "g.gif"), fps=5)
+    with Image.open(p) as im:
+        assert im.n_frames == 3 and im.size == frames[0].shape[1::-1] and im.info["duration"] == 200
+
+
+def test_gymnasium_record_video_drives_the_env(tmp_path, monkeypatch):
+    """RecordVideo (which writes through moviepy, not installed here: a stand-in receives what
+    it would encode) records one rgb frame per reset and step at the env's render_fps."""
+    import sys
+    import types
+
+    import gymnasium as gym
+    from gymnasium.wrappers import RecordVideo
+
+    got = {}
+
+    class Clip:
+        def __init__(self, frames, fps):
+            got["frames"], got["fps"] = list(frames), fps
+
+        def write_videofile(self, path, logger=None):
+            got["path"] = path
+
+    fake = types.ModuleType("moviepy")
+    clip_mod = types.ModuleType("moviepy.video.io.ImageSequenceClip")
+    clip_mod.ImageSequenceClip = Clip
+    for name, mod in (("moviepy", fake), ("moviepy.video", types.ModuleType("moviepy.video")),
+                      ("moviepy.video.io", types.ModuleType("moviepy.video.io")),
+                      ("moviepy.video.io.ImageSequenceClip", clip_mod)):
+        monkeypatch.setitem(sys.modules, name, mod)
+    env = RecordVideo(gym.make("fftenv/PathFormation-v0", max_cycles=4, render_mode="rgb_array"), str(tmp_path / "v"),
+                      episode_trigger=lambda k: True)
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, term, trunc, _ = env.step(env.action_space.sample())
+        done = term or trunc
+    env.close()
+    assert len(got["frames"]) == 5 and got["fps"] == 25 and got["path"].endswith(".mp4")
+    assert got["frames"][0].shape == (480, 480, 3) and got["frames"][0].dtype == np.uint8
