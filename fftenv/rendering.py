@@ -104,6 +104,13 @@ class Renderer:
         self._path_to = -np.inf
         self._path_range(cfg.init_phi + 1.2 * cfg.leader.v_s * cfg.horizon + 1e-6)
 
+    def __getstate__(self):
+        # a pickled Figure comes back without its Agg canvas: copies draw on a new one
+        state = self.__dict__.copy()
+        state["fig"] = None
+        state.pop("ax", None)
+        return state
+
     def _path_range(self, phi_to):
         # extended when the leader runs past the drawn part (a cut path looks like a gap ahead of it)
         if phi_to > self._path_to:
