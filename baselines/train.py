@@ -521,7 +521,7 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
             cfg.setdefault("eval", {})["episodes"] = int(eval_episodes)
         if checkpoint_freq is not None:
             cfg.setdefault("checkpoint", {})["freq"] = int(checkpoint_freq)
-        norm = {"obs": True, "reward": True, "clip_obs": 10.0, "clip_reward": 10.0, "stage_count": 100_000,
+        norm = {"obs": True, "reward": True, "clip_obs": 10.0, "clip_reward": 10.0, "stage_count": None,
                 **cfg.get("normalize", {})}
         meta = {
             "algo": algo, "mode": mode, "scenario": scenario, "seed": int(seed),

@@ -22,7 +22,11 @@ curriculum:
     env_kwargs: {leader: fixed}
 residual_scale: 0.5       # --residual: a = clip(a_ctrl + residual_scale * a_policy)
 controller_kwargs: {observer: fftESO}
-normalize: {obs: true, reward: true, clip_obs: 10.0, clip_reward: 10.0, stage_count: 100000}
+# stage_count: null carries VecNormalize's statistics into the next stage with their full weight.
+# Re-weighting them at a stage switch (stage_count: 100000, the earlier default) let them jump to the
+# adaptive leader's distribution within a few rollouts; the critic's targets moved with them and the
+# policy collapsed there (seed 0: 0.157 m at 2.0M steps, 5.7 m at 2.25M; docs/rl.md "Across seeds").
+normalize: {obs: true, reward: true, clip_obs: 10.0, clip_reward: 10.0, stage_count: null}
 algo_kwargs:
   n_steps: 128            # x 128 slots = 16384 transitions per rollout
   batch_size: 4096

@@ -13,7 +13,7 @@ curriculum:               # as ppo.yaml
     env_kwargs: {leader: fixed}
 residual_scale: 0.5
 controller_kwargs: {observer: fftESO}
-normalize: {obs: true, reward: true, clip_obs: 10.0, clip_reward: 10.0, stage_count: 100000}
+normalize: {obs: true, reward: true, clip_obs: 10.0, clip_reward: 10.0, stage_count: null}  # as ppo.yaml
 algo_kwargs:
   buffer_size: 300000
   learning_starts: 5000
