@@ -6,6 +6,13 @@ Usage::
     python -m baselines.train --algo sac --mode central --timesteps 500000 --out runs/sac_central
     python -m baselines.train --algo ppo --residual --out runs/ppo_residual   # correction on the paper's controller
     python -m baselines.train --resume --out runs/ppo                         # continue from the last checkpoint
+    python -m baselines.train --overwrite --out runs/ppo                      # replace the run held there
+
+A run folder belongs to one run: ``train`` refuses a folder that already holds one (unless
+``--resume`` continues it or ``--overwrite`` replaces it), and ``DIR/.lock`` keeps a second
+process out while one trains there (a lock left by a killed process is taken over, and said so).
+Resuming a run that already reached ``--timesteps`` says so and exits 0. Wall time adds up over
+resumes (it is stored with every checkpoint, so a ``kill -9`` loses only the time since the last).
 
 ``--timesteps`` counts SB3 timesteps: robot transitions in ``shared`` mode (one env step of B
 formations of N robots is ``B * N`` timesteps), formation transitions in ``central`` mode.
@@ -30,7 +37,8 @@ Output folder ``--out DIR``::
     DIR/tb/                  TensorBoard logs
     DIR/evaluations.csv|json the learning curve: the shared evaluator (baselines.metrics.
                              evaluate_policy) on the parallel env every ``eval.freq`` timesteps
-    DIR/timing.json          wall time and the share spent inside the env
+    DIR/timing.json          wall time (over every resume) and the share spent inside the env
+    DIR/.lock                the pid of the process training there (empty when none)
 """
 
 from __future__ import annotations
@@ -42,13 +50,17 @@ import json
 import os
 import pickle
 import platform
+import shutil
 import sys
 import time
 
 import numpy as np
 import yaml
 
-__all__ = ["ALGOS", "load_config", "train", "main", "CheckpointError", "read_latest_checkpoint"]
+from .cli import CLIError, RunLock, check_writable_dir, duration_text, make_parser, read_json, run_main
+
+__all__ = ["ALGOS", "load_config", "train", "main", "CheckpointError", "RunFolderError", "read_latest_checkpoint",
+           "RUN_FILES"]
 
 CONFIG_DIR = os.path.join(os.path.dirname(__file__), "configs")
 EVAL_KEYS = ("return", "return_per_agent", "formation_iae", "final_formation_error", "path_speed_error",
@@ -77,6 +89,18 @@ class CheckpointError(RuntimeError):
     """A checkpoint to resume from is missing or cannot be read."""
 
 
+class RunFolderError(ValueError):
+    """``--out`` already holds a run and neither ``--resume`` nor ``--overwrite`` was given."""
+
+
+#: what a run writes into its folder (``--overwrite`` removes exactly these)
+RUN_FILES = ("config.json", "model.zip", "vecnormalize.pkl", "checkpoints", "tb", "evaluations.csv",
+             "evaluations.json", "timing.json")
+#: PPO (shared, 16 formations) measured 3.0 M timesteps in 447 s on 2 shared cores (README): the
+#: rate behind the expected duration printed at the start
+PPO_TIMESTEPS_PER_S = 6700.0
+
+
 # ------------------------------------------------------------------ configuration
 def _deep_update(base: dict, upd: dict) -> dict:
     out = copy.deepcopy(base)
@@ -89,8 +113,14 @@ def _deep_update(base: dict, upd: dict) -> dict:
 
 
 def _read_mapping(path: str) -> dict:
-    with open(path, encoding="utf-8") as fh:
-        data = json.load(fh) if path.endswith(".json") else yaml.safe_load(fh)
+    if path.endswith(".json"):
+        data = read_json(path, "config")
+    else:
+        with open(path, encoding="utf-8") as fh:
+            try:
+                data = yaml.safe_load(fh)
+            except yaml.YAMLError as exc:
+                raise ValueError(f"config {path} is not valid YAML ({' '.join(str(exc).split())})") from exc
     if not isinstance(data, dict):
         raise ValueError(f"config {path}: expected a mapping")
     return data
@@ -263,11 +293,13 @@ def _callbacks():
         """Every ``freq`` timesteps: model, VecNormalize (and replay buffer) into
         ``checkpoints/`` through temp files, then ``latest.json``; keeps the ``keep`` newest."""
 
-        def __init__(self, run_dir: str, freq: int, keep: int = 3, replay_buffer: bool = False, timers=None):
+        def __init__(self, run_dir: str, freq: int, keep: int = 3, replay_buffer: bool = False, timers=None,
+                     wall=None):
             super().__init__()
             self.dir = os.path.join(run_dir, "checkpoints")
             self.freq, self.keep, self.replay = int(freq), int(keep), replay_buffer
             self.timers = timers
+            self.wall = wall  # () -> wall seconds of the run so far (every segment): kept with the checkpoint
             self._next = None
 
         def _on_training_start(self):
@@ -289,6 +321,8 @@ def _callbacks():
             vn = self.model.get_vec_normalize_env()
             save_vecnormalize(vn, os.path.join(self.dir, vn_f))
             latest = {"timesteps": int(n), "model": model_f, "vecnormalize": vn_f, "time": time.time()}
+            if self.wall is not None:
+                latest["wall_s"] = float(self.wall())
             if self.replay and hasattr(self.model, "replay_buffer") and self.model.replay_buffer is not None:
                 rb_f = "replay_buffer.pkl"  # only the newest (it can be large)
                 atomic_write(os.path.join(self.dir, rb_f), self.model.save_replay_buffer)
@@ -328,8 +362,11 @@ def _callbacks():
 
         def _on_training_start(self):
             if os.path.exists(self.json_path):
-                with open(self.json_path, encoding="utf-8") as fh:
-                    self.rows = [r for r in json.load(fh) if r["timesteps"] <= self.num_timesteps]
+                rows = read_json(self.json_path, "learning curve")
+                if not isinstance(rows, list) or not all(isinstance(r, dict) and "timesteps" in r for r in rows):
+                    raise ValueError(f"learning curve {self.json_path} is corrupt (expected a list of rows with "
+                                     "'timesteps'); restore it or start afresh")
+                self.rows = [r for r in rows if r["timesteps"] <= self.num_timesteps]
             self._t_start = time.perf_counter()
             self._next = (self.num_timesteps // self.freq + 1) * self.freq if self.freq > 0 else None
             if self.seeds and self.freq > 0 and not self.rows:
@@ -473,29 +510,101 @@ def _make_venv(meta: dict, seed):
                         seed=seed, desync=meta["desync"])
 
 
+def _held_run(out: str) -> list:
+    """The files of a run already in ``out`` (empty: the folder holds none)."""
+    return [f for f in ("config.json", "model.zip", os.path.join("checkpoints", "latest.json"))
+            if os.path.exists(os.path.join(out, f))]
+
+
+def _claim_folder(out: str, resume: bool, overwrite: bool, verbose) -> None:
+    """One run per folder: refuse a folder holding a run unless resuming it or replacing it."""
+    if resume and overwrite:
+        raise CLIError("--resume and --overwrite exclude each other (continue the run, or replace it)")
+    held = _held_run(out)
+    if resume or not held:
+        return
+    if not overwrite:
+        raise RunFolderError(f"--out {out} already holds a run ({', '.join(held)}); add --resume to continue it, "
+                             "--overwrite to replace it, or choose another folder")
+    for f in RUN_FILES:
+        p = os.path.join(out, f)
+        if os.path.isdir(p):
+            shutil.rmtree(p)
+        elif os.path.exists(p):
+            os.remove(p)
+    if verbose:
+        print(f"[train] --overwrite: removed the previous run's files from {out}", flush=True)
+
+
 def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", timesteps: int | None = None,
           seed: int = 0, out: str = "runs/ppo", config: str | None = None, overrides=(), residual: bool = False,
           resume: bool = False, eval_freq: int | None = None, eval_episodes: int | None = None,
           checkpoint_freq: int | None = None, n_formations: int | None = None, progress: bool = True,
-          verbose: int = 1) -> dict:
-    """Train and return the run's summary (timing, final evaluation). See the module docstring."""
+          verbose: int = 1, overwrite: bool = False) -> dict:
+    """Train and return the run's summary (timing, final evaluation). See the module docstring.
+
+    ``out`` must not hold another run (:class:`RunFolderError`) unless ``resume`` (continue it)
+    or ``overwrite`` (delete its files first); ``out/.lock`` keeps other processes out meanwhile
+    (:class:`baselines.cli.RunLockedError`). A resume that has nothing left to train returns
+    ``{"status": "nothing to do", ...}`` without touching the folder."""
+    check_writable_dir(out)
+    lock = RunLock(out).acquire()
+    try:
+        if lock.stale and verbose:
+            print(f"[train] {out}: took over the lock left by process {lock.stale}, which is gone "
+                  "(killed or crashed)", flush=True)
+        _claim_folder(out, resume, overwrite, verbose)
+        return _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residual, resume, eval_freq,
+                      eval_episodes, checkpoint_freq, n_formations, progress, verbose)
+    finally:
+        lock.release()
+
+
+def _rounded_total(algo: str, model, num_envs: int, start: int, stages) -> tuple[int, int]:
+    """The timesteps SB3 will actually reach (it trains whole rollouts / whole env steps) and
+    the granularity: PPO ``n_steps * num_envs``, SAC/TD3 ``train_freq * num_envs``."""
+    if algo == "ppo":
+        chunk = int(model.n_steps) * num_envs
+    else:
+        tf = getattr(model, "train_freq", None)
+        freq = getattr(tf, "frequency", 1) if getattr(getattr(tf, "unit", None), "value", "step") == "step" else 1
+        chunk = int(freq) * num_envs
+    t = start
+    for until, _ in stages:
+        if t < until:
+            t += -(-(until - t) // chunk) * chunk
+    return t, chunk
+
+
+def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residual, resume, eval_freq,
+           eval_episodes, checkpoint_freq, n_formations, progress, verbose) -> dict:
     import torch as th
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     wall0 = time.perf_counter()
-    os.makedirs(out, exist_ok=True)
     meta_path = os.path.join(out, "config.json")
+    timing_path = os.path.join(out, "timing.json")
     latest = None
     if resume:
         if not os.path.exists(meta_path):
             raise CheckpointError(f"cannot resume: {meta_path} does not exist")
-        with open(meta_path, encoding="utf-8") as fh:
-            meta = json.load(fh)
+        meta = read_json(meta_path, "run config")
+        if not isinstance(meta, dict) or not {"algo", "mode", "timesteps"} <= set(meta):
+            raise CheckpointError(f"cannot resume: run config {meta_path} is corrupt (no algo/mode/timesteps)")
         latest = read_latest_checkpoint(out)
         if timesteps is not None:
             meta["timesteps"] = int(timesteps)
         algo, mode = meta["algo"], meta["mode"]
+        done = int(latest["timesteps"])
+        if done >= int(meta["timesteps"]):
+            why = (f"--timesteps {timesteps}" if timesteps is not None else f"its target {meta['timesteps']}")
+            if verbose:
+                print(f"[train] {out}: nothing to do, the run already has {done} timesteps >= {why}; "
+                      f"pass a larger --timesteps to continue it", flush=True)
+            timing = read_json(timing_path, "timing") if os.path.exists(timing_path) else None
+            return {"out": out, "status": "nothing to do", "timesteps": done, "timing": timing,
+                    "final_eval": None, "meta": meta}
     else:
         cfg = load_config(algo, config, mode, overrides)
         if n_formations is not None:
@@ -524,6 +633,17 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
             "command": " ".join(sys.argv), "versions": _versions(),
         }
     th.set_num_threads(max(1, int(meta.get("torch_threads", 1))))
+    prior_wall = 0.0
+    if resume:  # the checkpoint's wall time survives a kill -9; timing.json only a finished segment
+        if "wall_s" in latest:
+            prior_wall = float(latest["wall_s"])
+        elif os.path.exists(timing_path):
+            t = read_json(timing_path, "timing")
+            try:
+                prior_wall = float(t.get("wall_total_s", 0.0))
+            except (AttributeError, TypeError, ValueError) as exc:
+                raise ValueError(f"timing {timing_path} is corrupt (no number 'wall_total_s'); restore it or "
+                                 "delete it") from exc
     if not resume:
         atomic_json(meta_path, meta)
 
@@ -577,16 +697,12 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
     ProgressBar, Checkpoint, Evaluate, EnvStats = _callbacks()
     ev = meta["eval"]
     seeds = [ev["seed0"] + k for k in range(int(ev["episodes"]))]
-    prior_wall = 0.0
-    timing_path = os.path.join(out, "timing.json")
-    if resume and os.path.exists(timing_path):
-        with open(timing_path, encoding="utf-8") as fh:
-            prior_wall = float(json.load(fh).get("wall_total_s", 0.0))
     cb_eval = Evaluate(out, meta, ev["freq"], seeds, {**meta["env_kwargs"], **ev.get("env_kwargs", {})},
                        timers=timers, start_wall=prior_wall)
     cb_eval.verbose = verbose
     ck = meta["checkpoint"]
-    cb_ck = Checkpoint(out, ck["freq"], ck["keep"], replay_buffer=ck.get("replay_buffer", False), timers=timers)
+    cb_ck = Checkpoint(out, ck["freq"], ck["keep"], replay_buffer=ck.get("replay_buffer", False), timers=timers,
+                       wall=lambda: prior_wall + time.perf_counter() - wall0)
     callbacks = [cb_eval, cb_ck, EnvStats(lambda: state["core"])]
     start = model.num_timesteps
     if progress:
@@ -597,6 +713,16 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
         print(f"[train] {algo} {mode}{' residual' if meta['residual'] else ''}: {core.B} formations x "
               f"{core.N} robots = {core.num_envs} slots, obs {core.observation_space.shape}, "
               f"{max(0, meta['timesteps'] - start)} timesteps from {start} -> {out}", flush=True)
+        reach, chunk = _rounded_total(algo, model, core.num_envs, start, stages)
+        if reach != meta["timesteps"]:
+            unit = "rollouts" if algo == "ppo" else "env steps"
+            print(f"[train] note: --timesteps {meta['timesteps']} rounds up to {reach}: SB3 trains whole {unit} "
+                  f"of {chunk} timesteps ({core.num_envs} slots{' x n_steps ' + str(model.n_steps) if algo == 'ppo' else ''})",
+                  flush=True)
+        eta = max(0, reach - start) / PPO_TIMESTEPS_PER_S
+        slower = "" if algo == "ppo" else " (SAC/TD3 take several times longer)"
+        print(f"[train] expected duration: about {duration_text(eta)} at PPO's ~{PPO_TIMESTEPS_PER_S:.0f} "
+              f"timesteps/s measured on 2 cores{slower}, plus evaluations", flush=True)
     t_learn = time.perf_counter()
     for k, (until, stage_kwargs) in enumerate(stages):
         if model.num_timesteps >= until:
@@ -641,39 +767,54 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
               f"time inside the env: {env_s:.1f} s = {100 * timing['env_share_excluding_eval']:.1f} % of "
               f"training (excluding evaluation), {timing['timesteps_per_s']:.0f} timesteps/s", flush=True)
     model.get_env().close()
-    return {"out": out, "timing": timing, "final_eval": final, "meta": meta}
+    if verbose:
+        print(f"[train] wrote {os.path.join(out, 'model.zip')}, vecnormalize.pkl, evaluations.csv/json, timing.json "
+              f"and checkpoints/ in {os.path.abspath(out)}", flush=True)
+    return {"out": out, "status": "trained", "timing": timing, "final_eval": final, "meta": meta}
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m baselines.train", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--algo", choices=ALGO_NAMES, default="ppo")
+def build_parser():
+    p = make_parser("train", __doc__.split("\n\n")[0])
+    p.add_argument("--algo", choices=ALGO_NAMES, default="ppo", help="SB3 algorithm")
     p.add_argument("--mode", choices=("shared", "central"), default="shared",
                    help="shared: one policy for every robot (parameter sharing); central: fftenv/PathFormation-v0")
     p.add_argument("--scenario", default="paper", help="fftenv scenario name or file")
-    p.add_argument("--timesteps", type=int, default=None, help="total SB3 timesteps (default: the config's)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--timesteps", type=int, default=None,
+                   help="total SB3 timesteps, rounded up to whole rollouts (default: the config's)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the env, the policy and SB3")
+    p.add_argument("--out", required=True, help="output folder (one run per folder)")
     p.add_argument("--config", default=None, help="YAML/JSON config (default: baselines/configs/<algo>.yaml)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config entry, e.g. algo_kwargs.learning_rate=1e-4 (repeatable)")
+                   help="override a config entry, e.g. algo_kwargs.learning_rate=1e-4 (repeatable; default: none)")
     p.add_argument("--residual", action="store_true", help="learn a correction added to PaperController's torques")
-    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
-    p.add_argument("--n-formations", type=int, default=None, help="formations stepped side by side")
-    p.add_argument("--eval-freq", type=int, default=None, help="evaluate every K timesteps (0: only at the end)")
-    p.add_argument("--eval-episodes", type=int, default=None)
-    p.add_argument("--checkpoint-freq", type=int, default=None)
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--overwrite", action="store_true", help="delete the run held in --out and start afresh")
+    p.add_argument("--n-formations", type=int, default=None, help="formations stepped side by side (default: the config's)")
+    p.add_argument("--eval-freq", type=int, default=None,
+                   help="evaluate every K timesteps, 0: only at the end (default: the config's)")
+    p.add_argument("--eval-episodes", type=int, default=None, help="episodes per evaluation (default: the config's)")
+    p.add_argument("--checkpoint-freq", type=int, default=None,
+                   help="checkpoint every K timesteps, 0: only at the end (default: the config's)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def main(argv=None) -> int:
+    p = build_parser()
     a = p.parse_args(argv)
-    try:
+
+    def body():
+        for name, v, lo in (("--timesteps", a.timesteps, 1), ("--n-formations", a.n_formations, 1),
+                            ("--eval-freq", a.eval_freq, 0), ("--eval-episodes", a.eval_episodes, 0),
+                            ("--checkpoint-freq", a.checkpoint_freq, 0)):
+            if v is not None and v < lo:
+                raise CLIError(f"{name} must be >= {lo}, got {v}")
         train(algo=a.algo, mode=a.mode, scenario=a.scenario, timesteps=a.timesteps, seed=a.seed, out=a.out,
-              config=a.config, overrides=a.overrides, residual=a.residual, resume=a.resume,
+              config=a.config, overrides=a.overrides, residual=a.residual, resume=a.resume, overwrite=a.overwrite,
               eval_freq=a.eval_freq, eval_episodes=a.eval_episodes, checkpoint_freq=a.checkpoint_freq,
               n_formations=a.n_formations, progress=not a.no_progress)
-    except CheckpointError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return 0
+
+    return run_main(p.prog, body, argv)
 
 
 if __name__ == "__main__":
