@@ -34,11 +34,15 @@ episodic return, formation IAE, final formation error, path-speed error, control
 rate; paired differences against the FFTESO baseline), ``OUT/comparison.md`` (tables),
 ``OUT/learning_curves.png`` (each model's ``evaluations.csv`` against the baseline) and
 ``OUT/episode_<setting>.png`` (one seed, every policy side by side).
+
+``--out`` is checked for writing and every ``--models`` folder is loaded and checked against
+every setting's env (team size, neighbour slots, observation mode, rate) before anything runs.
+Each finished (setting, policy) is kept in ``OUT/parts/`` at once: a crash loses only the one
+in progress, and a rerun with the same arguments skips the finished ones (``--fresh``: recompute).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -46,6 +50,13 @@ import sys
 import time
 
 import numpy as np
+
+import fftenv
+
+from .cli import (ResultParts, atomic_write_bytes, check_writable_dir, duration_text, make_parser, read_json,
+                  run_main)
+from .observers import canonical_observer
+from .policies import SB3Policy, check_model_fits, read_run_config
 
 __all__ = ["SETTINGS", "NoisySensors", "setting_env_kwargs", "compare", "main", "METRICS"]
 
@@ -203,21 +214,52 @@ def _fmt(s: dict, digits=3) -> str:
     return f(m) if ci is None else f"{f(m)} ± {f(ci)}"
 
 
+#: env steps per second and policy on the shared 2-core machine, for the expected duration
+#: printed at the start (the 1 kHz settings dominate: 20 000 steps per episode)
+STEPS_PER_S = 1500.0
+
+
 def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/compare", settings=None,
             observers=("fftESO", "ftESO", "lESO"), seed0: int = 0, init_noise=(0.2, 0.05), progress: bool = True,
-            plot: bool = True, verbose: bool = True, horizon: float | None = None) -> dict:
-    """Run the comparison and write the reports; returns the ``comparison.json`` tree."""
+            plot: bool = True, verbose: bool = True, horizon: float | None = None, resume: bool = True) -> dict:
+    """Run the comparison and write the reports; returns the ``comparison.json`` tree.
+
+    Before any episode: ``out`` must be writable, and each model is loaded and must fit every
+    setting's env (``ValueError`` naming the folder, the trained and the requested values).
+    Each finished (setting, policy) is stored in ``out/parts/``; with ``resume`` a stored one
+    with the same arguments is reused instead of run again."""
     from .controller import PaperController
     from .metrics import evaluate_policy
-    from .policies import SB3Policy
 
-    os.makedirs(out, exist_ok=True)
+    check_writable_dir(out, "--out")
     settings = list(settings or SETTINGS)
+    for sname in settings:
+        if sname not in SETTINGS:
+            raise ValueError(f"--settings: unknown setting {sname!r}; choose from {list(SETTINGS)}")
+    if int(episodes) < 1:
+        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    for ob in observers:
+        canonical_observer(ob)
     seeds = [seed0 + k for k in range(int(episodes))]
+    kws = {sname: setting_env_kwargs(sname, scenario, init_noise, horizon=horizon) for sname in settings}
+    cfgs = {sname: fftenv.make_config(**kw) for sname, kw in kws.items()}  # bad scenario: fails here
+    loaded = {}
     for d in models:
         for f in ("config.json", "model.zip"):
             if not os.path.exists(os.path.join(d, f)):
                 raise FileNotFoundError(f"--models {d}: {f} not found (not a baselines.train output folder?)")
+        meta = read_run_config(d)
+        train_cfg = fftenv.make_config(meta["scenario"], **meta.get("env_kwargs", {}))
+        for sname, cfg in cfgs.items():
+            try:
+                check_model_fits(d, train_cfg, cfg)
+            except ValueError as exc:
+                raise ValueError(f"--models {d}, setting {sname}: {exc}") from None
+        first = SB3Policy(d, config=next(iter(cfgs.values())))  # loads model.zip and the statistics once
+        loaded[d] = (first.model, first.vecnorm)
+        if os.path.exists(os.path.join(d, "evaluations.json")):
+            read_json(os.path.join(d, "evaluations.json"), "learning curve")
+    parts = ResultParts(out, enabled=True)
     names = {}
     for d in models:
         base = os.path.basename(os.path.normpath(d))
@@ -227,22 +269,41 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
               "settings": {}, "models": {names[d]: d for d in models}}
     trajectories = {}
     t_all = time.perf_counter()
+    if verbose:
+        n = sum(kw.get("max_cycles", int(round(20.0 / kw.get("control_dt", 0.02)))) for kw in kws.values())
+        n *= len(seeds) * (len(observers) + len(models))
+        print(f"[compare] {len(settings)} settings x {len(observers) + len(models)} policies x {len(seeds)} seeds = "
+              f"{n} env steps: expected about {duration_text(n / STEPS_PER_S)} (~{STEPS_PER_S:.0f} steps/s on 2 "
+              f"cores) -> {os.path.abspath(out)}", flush=True)
     for sname in settings:
         spec = SETTINGS[sname]
-        kw = setting_env_kwargs(sname, scenario, init_noise, horizon=horizon)
+        kw = kws[sname]
         make = _env_factory(kw, spec["sensor_noise"])
         entry = {"env_kwargs": kw, "sensor_noise": spec["sensor_noise"], "baseline_gains": spec["gains"],
                  "policies": {}}
         policies = [(f"baseline_{ob}", (lambda env, ob=ob: PaperController(ob, gains=spec["gains"], env=env)))
                     for ob in observers]
-        policies += [(names[d], (lambda env, d=d: SB3Policy(d, env=env))) for d in models]
+        policies += [(names[d], (lambda env, d=d: SB3Policy(d, env=env, model=loaded[d][0], vecnorm=loaded[d][1])))
+                     for d in models]
         trajectories[sname] = {}
         for pname, factory in policies:
-            t0 = time.perf_counter()
-            res = evaluate_policy(make, factory, seeds=seeds, progress=progress, return_trajectories=plot)
+            key = {"setting": sname, "env_kwargs": kw, "sensor_noise": spec["sensor_noise"], "seeds": seeds,
+                   "policy": pname, "model": next((os.path.abspath(d) for d in models if names[d] == pname), None),
+                   "model_mtime": next((os.path.getmtime(os.path.join(d, "model.zip")) for d in models
+                                        if names[d] == pname), None), "plot": plot}
+            stored = parts.get(f"compare_{sname}__{pname}", key) if resume else None
+            if stored is not None:
+                res, traj = stored
+                if verbose:
+                    print(f"[compare] {sname:>16s} {pname:>22s}: reused the finished part in {parts.dir}", flush=True)
+            else:
+                t0 = time.perf_counter()
+                res = evaluate_policy(make, factory, seeds=seeds, progress=progress, return_trajectories=plot)
+                traj = res.pop("trajectories")[0] if plot else None
+                res["wall_s"] = time.perf_counter() - t0
+                parts.put(f"compare_{sname}__{pname}", key, (res, traj))
             if plot:
-                trajectories[sname][pname] = res.pop("trajectories")[0]
-            res["wall_s"] = time.perf_counter() - t0
+                trajectories[sname][pname] = traj
             entry["policies"][pname] = res
             if verbose:
                 s = res["summary"]
@@ -256,10 +317,9 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
                 for p, r in entry["policies"].items() if p != ref}
         result["settings"][sname] = entry
     result["wall_s"] = time.perf_counter() - t_all
-    with open(os.path.join(out, "comparison.json"), "w", encoding="utf-8") as fh:
-        json.dump(result, fh, indent=2, default=lambda o: o.tolist() if isinstance(o, np.ndarray) else str(o))
-    with open(os.path.join(out, "comparison.md"), "w", encoding="utf-8") as fh:
-        fh.write(render_markdown(result))
+    text = json.dumps(result, indent=2, default=lambda o: o.tolist() if isinstance(o, np.ndarray) else str(o))
+    atomic_write_bytes(os.path.join(out, "comparison.json"), text.encode())
+    atomic_write_bytes(os.path.join(out, "comparison.md"), render_markdown(result).encode())
     if plot:
         plot_learning_curves(models, names, result, os.path.join(out, "learning_curves.png"))
         for sname, trajs in trajectories.items():
@@ -373,40 +433,50 @@ def plot_episode(trajs: dict, path, title=""):
     plt.close(fig)
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m baselines.compare", description=__doc__.split("\n\n")[0])
-    p.add_argument("--scenario", default="paper")
+def build_parser():
+    p = make_parser("compare", __doc__.split("\n\n")[0])
+    p.add_argument("--scenario", default="paper", help="fftenv scenario name or file")
     p.add_argument("--models", nargs="*", default=[], help="training output folders (baselines.train --out)")
     p.add_argument("--episodes", type=int, default=5, help="paired seeds per policy and setting")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--settings", default=",".join(SETTINGS), help=f"comma-separated, from {list(SETTINGS)}")
     p.add_argument("--observers", default="fftESO,ftESO,lESO", help="baseline observers (comma-separated)")
-    p.add_argument("--seed0", type=int, default=0)
-    p.add_argument("--init-noise", type=float, nargs=2, default=(0.2, 0.05), metavar=("POS_M", "HEADING_RAD"))
+    p.add_argument("--seed0", type=int, default=0, help="first seed")
+    p.add_argument("--init-noise", type=float, nargs=2, default=(0.2, 0.05), metavar=("POS_M", "HEADING_RAD"),
+                   help="start-pose noise std [m, rad]")
     p.add_argument("--horizon", type=float, default=None, help="episode length [s] (default: the env's 20 s)")
-    p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="no figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--fresh", action="store_true", help="recompute every part, ignoring OUT/parts/")
     p.add_argument("--torch-threads", type=int, default=1,
                    help="torch threads for the models' forward passes (small MLPs: 1 is fastest on a shared machine)")
-    a = p.parse_args(argv)
-    settings = [s.strip() for s in a.settings.split(",") if s.strip()]
-    for s in settings:
-        if s not in SETTINGS:
-            p.error(f"unknown setting {s!r}; choose from {list(SETTINGS)}")
-    observers = tuple(o.strip() for o in a.observers.split(",") if o.strip())
-    if a.models:
-        import torch
+    return p
 
-        torch.set_num_threads(max(1, a.torch_threads))
-    try:
+
+def main(argv=None) -> int:
+    p = build_parser()
+    a = p.parse_args(argv)
+
+    def body():
+        settings = [s.strip() for s in a.settings.split(",") if s.strip()]
+        for s in settings:
+            if s not in SETTINGS:
+                p.error(f"--settings: unknown setting {s!r}; choose from {list(SETTINGS)}")
+        if a.horizon is not None and not (np.isfinite(a.horizon) and a.horizon > 0):
+            raise ValueError(f"--horizon must be finite and > 0 s, got {a.horizon}")
+        if not all(np.isfinite(x) and x >= 0 for x in a.init_noise):
+            raise ValueError(f"--init-noise must be two finite values >= 0, got {list(a.init_noise)}")
+        observers = tuple(o.strip() for o in a.observers.split(",") if o.strip())
+        if a.models:
+            import torch
+
+            torch.set_num_threads(max(1, a.torch_threads))
         res = compare(models=a.models, scenario=a.scenario, episodes=a.episodes, out=a.out, settings=settings,
                       observers=observers, seed0=a.seed0, init_noise=tuple(a.init_noise),
-                      progress=not a.no_progress, plot=not a.no_plots, horizon=a.horizon)
-    except FileNotFoundError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(f"[compare] wrote {os.path.join(a.out, 'comparison.md')} and comparison.json ({res['wall_s']:.0f} s)")
-    return 0
+                      progress=not a.no_progress, plot=not a.no_plots, horizon=a.horizon, resume=not a.fresh)
+        print(f"[compare] wrote {os.path.join(a.out, 'comparison.md')} and comparison.json ({res['wall_s']:.0f} s)")
+
+    return run_main(p.prog, body, argv)
 
 
 if __name__ == "__main__":

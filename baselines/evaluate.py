@@ -23,12 +23,14 @@ Other uses: ``--policy pkg.module:factory`` scores any policy with the ``act(obs
 infos)`` interface (``factory(env) -> policy``) with the same code; ``--scenario`` and
 ``--env-kwargs`` select any scenario of the env; ``--sweep-control-dt 0.001,0.002,...`` measures
 the coarsest stable control period per observer (writes ``dt_sweep.json`` and ``dt_sweep.md``).
+
+``--out`` is checked for writing before anything runs. Each finished policy (and each sweep
+run) is kept in ``OUT/parts/`` at once, so a crash loses only the policy in progress and a rerun
+with the same settings skips what is done (``--fresh`` recomputes everything).
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib
 import json
 import os
 import sys
@@ -36,6 +38,10 @@ import time
 
 import numpy as np
 
+import fftenv
+
+from .cli import (ResultParts, atomic_write_bytes, atomic_write_json, check_writable_dir, duration_text, json_arg,
+                  load_factory, make_parser, run_main)
 from .controller import PaperController, make_gains
 from .metrics import INDICES, episode_metrics, rollout, summarize_trees
 from .observers import OBSERVERS, canonical_observer
@@ -98,18 +104,22 @@ def run_policy(env_kwargs: dict, make_policy, seed=0, progress=None) -> dict:
     return traj
 
 
+#: env steps per second of the 1 kHz reproduction on the shared 2-core machine (README: 3 x 20 000
+#: steps in 30-50 s): the rate behind the expected duration printed at the start
+STEPS_PER_S = 1500.0
+
+
 def _load_factory(spec: str):
-    mod, _, attr = spec.partition(":")
-    if not attr:
-        raise SystemExit(f"--policy must be 'package.module:factory', got {spec!r}")
-    return getattr(importlib.import_module(mod), attr)
+    return load_factory(spec, "--policy")
 
 
 def run_evaluation(policies: dict, env_kwargs: dict, seeds=(0,), windows=((0.0, 5.0), (0.0, 20.0)),
-                   after=5.0, settle_tol=0.05, progress=True) -> tuple[dict, dict]:
+                   after=5.0, settle_tol=0.05, progress=True, parts: ResultParts | None = None,
+                   part_key=None, keep_trajectories: bool = True) -> tuple[dict, dict]:
     """Run every ``{name: make_policy(env)}`` on every seed; returns ``(metrics, trajectories)``
     with ``metrics[name]`` as described in the module docstring and ``trajectories[name]`` the
-    list of per-seed trajectories."""
+    list of per-seed trajectories. With ``parts``, each finished policy is stored at once and
+    one stored under the same settings (``part_key`` plus the arguments) is not run again."""
     seeds = list(seeds)
     n_steps = env_kwargs["max_cycles"] * len(seeds) * len(policies)
     bar = None
@@ -119,6 +129,16 @@ def run_evaluation(policies: dict, env_kwargs: dict, seeds=(0,), windows=((0.0, 
         bar = tqdm(total=n_steps, unit="step", desc="evaluate", mininterval=0.5, file=sys.stderr)
     metrics, trajs = {}, {}
     for name, make_policy in policies.items():
+        key = {"policy": name, "extra": part_key, "env_kwargs": env_kwargs, "seeds": seeds,
+               "windows": [list(w) for w in windows], "after": after, "settle_tol": settle_tol,
+               "trajectories": keep_trajectories}
+        done = parts.get(f"evaluate_{name}", key) if parts is not None else None
+        if done is not None:
+            metrics[name], trajs[name] = done
+            if bar is not None:
+                bar.update(env_kwargs["max_cycles"] * len(seeds))
+                bar.write(f"[evaluate] {name}: reused the finished part in {parts.dir}")
+            continue
         per_seed, trajs[name] = [], []
         for seed in seeds:
             if bar is not None:
@@ -131,6 +151,10 @@ def run_evaluation(policies: dict, env_kwargs: dict, seeds=(0,), windows=((0.0, 
         else:
             mean, ci = summarize_trees(per_seed)
             metrics[name] = {**mean, "ci95": ci, "per_seed": per_seed}
+        if not keep_trajectories:  # only the first seed's config is needed afterwards
+            trajs[name] = [{"config": trajs[name][0]["config"]}]
+        if parts is not None:
+            parts.put(f"evaluate_{name}", key, (metrics[name], trajs[name]))
     if bar is not None:
         bar.close()
     return metrics, trajs
@@ -226,8 +250,7 @@ def write_tables(metrics: dict, path: str, run: dict) -> str:
         L.append(f"| {n} | {_fmt(ld['final_path_speed_error'])} | {_fmt(ld['max_path_speed_error_after'])} | "
                  f"{_fmt(ld['max_path_speed_error'])} | {_fmt(ld['final_phi'])} | {ep['failed']} |")
     text = "\n".join(L) + "\n"
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write(text)
+    atomic_write_bytes(path, text.encode())
     return text
 
 
@@ -373,7 +396,7 @@ def classify(m: dict, converged_tol=0.1) -> str:
 
 
 def dt_sweep(observers, dts, gains="paper", scenario="paper", horizon=20.0, tau_max=None, extra=None,
-             progress=True, converged_tol=0.1) -> dict:
+             progress=True, converged_tol=0.1, parts: ResultParts | None = None) -> dict:
     """Run each observer at each control period; returns ``{observer: {dt: summary}}`` plus
     ``"coarsest_stable_control_dt"``: the largest dt such that it and every finer dt tried
     converged (:func:`classify` with ``converged_tol``)."""
@@ -388,6 +411,13 @@ def dt_sweep(observers, dts, gains="paper", scenario="paper", horizon=20.0, tau_
         out[o] = {}
         for dt in dts:
             kw = env_kwargs_for(scenario, dt, None, horizon, tau_max, extra)
+            key = {"observer": o, "gains": gains, "env_kwargs": kw, "converged_tol": converged_tol}
+            stored = parts.get(f"dt_sweep_{o}_{dt:g}", key) if parts is not None else None
+            if stored is not None:
+                out[o][f"{dt:g}"] = stored
+                if bar is not None:
+                    bar.update(int(round(horizon / dt)))
+                continue
             if bar is not None:
                 bar.set_description(f"{o} dt={dt:g}")
             traj = run_policy(kw, lambda env, o=o: PaperController(o, gains, env=env), progress=bar)
@@ -400,6 +430,8 @@ def dt_sweep(observers, dts, gains="paper", scenario="paper", horizon=20.0, tau_
                 "max_abs_omega_after_5s": (float(np.max(np.abs(traj["state"][traj["t"] >= 5.0, :, 4])))
                                            if traj["t"][-1] > 5.0 else None),
             }
+            if parts is not None:
+                parts.put(f"dt_sweep_{o}_{dt:g}", key, out[o][f"{dt:g}"])
     if bar is not None:
         bar.close()
     for o in out:
@@ -416,8 +448,7 @@ def dt_sweep(observers, dts, gains="paper", scenario="paper", horizon=20.0, tau_
 
 
 def _write_sweep(res: dict, out: str, gains: str, converged_tol: float = 0.1) -> str:
-    with open(os.path.join(out, "dt_sweep.json"), "w", encoding="utf-8") as fh:
-        json.dump(res, fh, indent=2)
+    atomic_write_json(os.path.join(out, "dt_sweep.json"), res)
     L = [f"# control_dt stability sweep (gains `{gains}`)", "",
          "Each run: the scenario's 20 s (or --horizon), physics at <= 1 ms, observers and differentiators advanced by "
          "forward Euler at control_dt. final ‖e^p‖: at the end of the run (at the termination for diverged runs). "
@@ -437,8 +468,7 @@ def _write_sweep(res: dict, out: str, gains: str, converged_tol: float = 0.1) ->
     L += ["", "| Observer | coarsest stable control_dt [s] |", "|---|---|"]
     L += [f"| {o} | {rows['coarsest_stable_control_dt']} |" for o, rows in res.items()]
     text = "\n".join(L) + "\n"
-    with open(os.path.join(out, "dt_sweep.md"), "w", encoding="utf-8") as fh:
-        fh.write(text)
+    atomic_write_bytes(os.path.join(out, "dt_sweep.md"), text.encode())
     return text
 
 
@@ -466,13 +496,24 @@ def _parse_tau_max(s: str | None, gains: str):
         return None
     if s.lower() == "env":
         return "env"
-    vals = [float(v) for v in s.split(",")]
+    vals = _floats(s, "--tau-max")
+    if len(vals) not in (1, 2):
+        raise ValueError(f"--tau-max must be none, env, one or two numbers 'tv,tw', got {s!r}")
     return tuple(vals) if len(vals) == 2 else (vals[0], vals[0])
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m baselines.evaluate", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def _floats(text: str, arg: str) -> list:
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"{arg} must be comma-separated numbers, got {text!r}") from None
+    if not vals:
+        raise ValueError(f"{arg} must list at least one number, got {text!r}")
+    return vals
+
+
+def build_parser():
+    p = make_parser("evaluate", __doc__.split("\n\n")[0])
     p.add_argument("--scenario", default="paper", help="env scenario name or YAML/JSON/TOML file (default: paper)")
     p.add_argument("--out", default="results/paper", help="output directory (default: results/paper)")
     p.add_argument("--observers", default=",".join(OBSERVERS),
@@ -497,32 +538,50 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--settle-tol", type=float, default=0.05, help="settling threshold on ||e_i^p|| [m] (default 0.05)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--fresh", action="store_true", help="recompute every policy, ignoring the finished parts in OUT/parts/")
     return p
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    out = args.out
-    os.makedirs(out, exist_ok=True)
+    p = build_parser()
+    args = p.parse_args(argv)
+    return run_main(p.prog, lambda: _main(args, argv), argv)
+
+
+def _main(args, argv) -> int:
+    out = check_writable_dir(args.out, "--out")
+    for name in ("horizon", "seeds", "control_dt", "physics_dt", "settle_tol", "converged_tol"):
+        v = getattr(args, name)
+        if v is not None and not (np.isfinite(v) and v > 0):
+            raise ValueError(f"--{name.replace('_', '-')} must be finite and > 0, got {v}")
     gains_name = args.gains
     gains = make_gains(gains_name)
     control_dt = args.control_dt if args.control_dt is not None else (1e-3 if gains_name == "paper" else 0.02)
     tau_max = _parse_tau_max(args.tau_max, gains_name)
-    extra = json.loads(args.env_kwargs) if args.env_kwargs else {}
+    extra = json_arg(args.env_kwargs, "--env-kwargs")
     observers = [canonical_observer(o) for o in args.observers.split(",") if o.strip()]
     progress = not args.no_progress
+    parts = ResultParts(out)
+    if args.fresh:
+        parts.enabled = False
     t_start = time.perf_counter()
 
     if args.sweep_control_dt:
-        dts = [float(v) for v in args.sweep_control_dt.split(",")]
+        dts = _floats(args.sweep_control_dt, "--sweep-control-dt")
+        for dt in dts:  # every env of the sweep is validated before the first one runs
+            fftenv.make_config(**env_kwargs_for(args.scenario, dt, None, args.horizon, tau_max, extra))
+        n = sum(int(round(args.horizon / dt)) for dt in dts) * len(observers)
+        print(f"[evaluate] {n} env steps: expected about {duration_text(n / STEPS_PER_S)} "
+              f"(~{STEPS_PER_S:.0f} steps/s on 2 cores) -> {os.path.abspath(out)}", flush=True)
         res = dt_sweep(observers, dts, gains_name, args.scenario, args.horizon, tau_max, extra, progress,
-                       args.converged_tol)
+                       args.converged_tol, parts=parts)
         text = _write_sweep(res, out, gains_name, args.converged_tol)
         print(text)
         print(f"control_dt sweep written to {os.path.abspath(out)}/dt_sweep.md and dt_sweep.json")
         return 0
 
     kw = env_kwargs_for(args.scenario, control_dt, args.physics_dt, args.horizon, tau_max, extra)
+    fftenv.make_config(**kw)  # a bad scenario or --env-kwargs fails here, before any run
     if args.policy:
         factory = _load_factory(args.policy)
         policies = {args.policy.rpartition(":")[2]: factory}
@@ -531,8 +590,14 @@ def main(argv=None) -> int:
                     for o in observers}
     seeds = list(range(max(1, args.seeds)))
     windows = _windows(args.horizon)
+    n = kw["max_cycles"] * len(seeds) * len(policies)
+    print(f"[evaluate] {len(policies)} policies x {len(seeds)} seeds = {n} env steps: expected about "
+          f"{duration_text(n / STEPS_PER_S)} (~{STEPS_PER_S:.0f} steps/s on 2 cores; a fresh install adds ~45 s of "
+          f"numba compilation) -> {os.path.abspath(out)}", flush=True)
+    part_key = {"policy_spec": args.policy, "gains": gains.to_dict(), "observer_init": args.observer_init}
     metrics, trajs = run_evaluation(policies, kw, seeds=seeds, windows=windows, settle_tol=args.settle_tol,
-                                    progress=progress)
+                                    progress=progress, parts=parts, part_key=part_key,
+                                    keep_trajectories=not args.no_figures)
     cfg = next(iter(trajs.values()))[0]["config"]
     checks = ranking_checks(metrics)
     run = {
@@ -556,8 +621,7 @@ def main(argv=None) -> int:
     write_tables(metrics, os.path.join(out, "tables.md"), run)
     figs = [] if args.no_figures else make_figures(trajs, out)
     run["wall_time_s"] = round(time.perf_counter() - t_start, 2)
-    with open(os.path.join(out, "metrics.json"), "w", encoding="utf-8") as fh:
-        json.dump(_jsonable(doc), fh, indent=2)
+    atomic_write_json(os.path.join(out, "metrics.json"), _jsonable(doc))
     print(f"\nResults written to {os.path.abspath(out)}:")
     for f in ["metrics.json", "tables.md"] + [os.path.basename(p) for p in figs]:
         print(f"  {os.path.join(out, f)}")

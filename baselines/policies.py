@@ -22,13 +22,15 @@ residual mode of the vector envs: ``act(raw_obs (B, N, D)) -> (B, N, 2)`` normal
 
 from __future__ import annotations
 
-import json
 import os
 import pickle
 
 import numpy as np
 
-__all__ = ["BatchedResidualController", "SB3Policy", "load_policy", "default_gains"]
+from .cli import read_json
+
+__all__ = ["BatchedResidualController", "SB3Policy", "load_policy", "default_gains", "check_model_fits",
+           "read_run_config"]
 
 
 def default_gains(control_dt: float) -> str:
@@ -95,8 +97,38 @@ class BatchedResidualController:
 
 
 def _load_json(path):
-    with open(path, encoding="utf-8") as fh:
-        return json.load(fh)
+    return read_json(path)
+
+
+def read_run_config(run_dir: str) -> dict:
+    """``run_dir/config.json`` of a training run; a missing, corrupt or incomplete file is named."""
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"model folder {run_dir}: config.json not found (not a baselines.train output folder?)")
+    meta = read_json(path, "run config")
+    missing = [k for k in ("algo", "mode", "scenario") if not isinstance(meta, dict) or k not in meta]
+    if missing:
+        raise ValueError(f"run config {path} is corrupt: missing {missing}")
+    return meta
+
+
+#: what the trained network's input and rate depend on: the env must match the training env here
+FIT_FIELDS = ("n_robots", "neighbour_slots", "obs_mode")
+
+
+def check_model_fits(run_dir: str, train_cfg, config) -> None:
+    """Raise ``ValueError`` naming the model folder, the trained and the requested values if a
+    model trained on ``train_cfg`` cannot act in an env of ``config`` (team size, neighbour
+    slots, observation mode, or a control period it cannot hold its action over)."""
+    bad = [f for f in FIT_FIELDS if getattr(config, f) != getattr(train_cfg, f)]
+    ratio = float(train_cfg.control_dt) / float(config.control_dt)
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+        bad.append("control_dt")
+    if bad:
+        trained = ", ".join(f"{f}={getattr(train_cfg, f)}" for f in bad)
+        wanted = ", ".join(f"{f}={getattr(config, f)}" for f in bad)
+        rule = " (the training control_dt must be a whole multiple of the env's)" if "control_dt" in bad else ""
+        raise ValueError(f"model {run_dir} does not fit the env: trained with {trained}, the env has {wanted}{rule}")
 
 
 def load_vecnormalize(path):
@@ -140,7 +172,7 @@ class SB3Policy:
         from .vec_env import FeatureBuilder
 
         self.run_dir = run_dir
-        self.meta = _load_json(os.path.join(run_dir, "config.json"))
+        self.meta = read_run_config(run_dir)
         m = self.meta
         self.train_cfg = make_config(m["scenario"], **m.get("env_kwargs", {}))
         if config is None:
@@ -150,9 +182,7 @@ class SB3Policy:
                 base = getattr(env, "unwrapped", env)
                 config = getattr(env, "config", None) or getattr(base, "config")
         self.config = config
-        if config.n_robots != self.train_cfg.n_robots or config.neighbour_slots != self.train_cfg.neighbour_slots \
-                or config.obs_mode != self.train_cfg.obs_mode:
-            raise ValueError("SB3Policy: the env's robots, neighbour slots or obs_mode differ from the training env's")
+        check_model_fits(run_dir, self.train_cfg, config)
         self.N = config.n_robots
         self.agents = [f"robot_{i + 1}" for i in range(self.N)]
         if env is not None and getattr(env, "possible_agents", None):
@@ -160,9 +190,6 @@ class SB3Policy:
         self.central = m["mode"] == "central"
         self.policy_dt = float(self.train_cfg.control_dt)
         ratio = self.policy_dt / config.control_dt
-        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-            raise ValueError(f"SB3Policy: the training control_dt {self.policy_dt} must be a whole multiple "
-                             f"of the env's control_dt {config.control_dt}")
         self.hold = int(round(ratio))
         self.features_kind = m.get("features", "body")
         self.residual = bool(m.get("residual", False))
@@ -195,7 +222,10 @@ class SB3Policy:
         algo = self.meta["algo"]
         if not os.path.exists(path):
             raise FileNotFoundError(f"model not found: {path}")
-        return ALGOS[algo].load(path, device="cpu")
+        try:
+            return ALGOS[algo].load(path, device="cpu")
+        except Exception as exc:  # noqa: BLE001 - a torn or foreign zip: name the file
+            raise ValueError(f"model {path} cannot be loaded ({type(exc).__name__}: {exc})") from exc
 
     def reset(self, seed=None, index=None) -> None:
         """Start new episodes (all formations, or those in the boolean ``index``)."""
