@@ -16,15 +16,29 @@ Every policy is scored by :func:`baselines.metrics.evaluate_policy` on the same 
 common evaluator). Writes ``sweep.json`` (per axis, level and policy: the summary of the
 evaluator) and ``sweep.png`` (time-averaged formation error ``formation_iae / T`` with 95 %
 intervals, one panel per axis).
+
+``--out`` is checked for writing, and every env of the sweep is built once, before the first run.
+Each finished (axis, level, policy) is kept in ``OUT/parts/`` at once: a crash loses only the one
+in progress, and a rerun with the same arguments skips the finished ones (``--fresh``: recompute).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
+import sys
 
 import numpy as np
+
+import fftenv
+
+from .cli import (CLIError, ResultParts, atomic_write_json, check_writable_dir, duration_text, make_parser,
+                  run_main)
+from .controller import PaperController
+from .policies import check_model_fits, read_run_config
+
+#: env steps per second and policy at the RL rate on the shared 2-core machine (for the
+#: expected duration printed at the start)
+STEPS_PER_S = 1500.0
 
 DEFAULT_LEVELS = {
     "noise": (0.0, 0.005, 0.01, 0.02, 0.05),
@@ -58,8 +72,22 @@ def model_factory(run_dir):
     return lambda env: SB3Policy(run_dir, env=env)
 
 
+def sweep_env_kwargs(axis, level, scenario="paper", horizon=None, init_noise=(0.2, 0.05), env_kwargs=None) -> dict:
+    """The ``fftenv.parallel_env`` arguments of one level of one axis."""
+    kw = {"scenario": scenario, **(env_kwargs or {}), **axis_kwargs(axis, level)}
+    if init_noise is not None:
+        kw["init_pose_noise"] = list(init_noise)
+    if horizon is not None:
+        dt = fftenv.make_config(**kw).control_dt
+        kw["max_cycles"] = max(1, int(round(horizon / dt)))
+    return kw
+
+
 def run_sweep(axes=("noise", "delay", "dropout"), levels=None, policies=None, scenario="paper", seeds=(0, 1, 2),
-              horizon=None, init_noise=(0.2, 0.05), env_kwargs=None, progress=True) -> dict:
+              horizon=None, init_noise=(0.2, 0.05), env_kwargs=None, progress=True, parts: ResultParts | None = None,
+              part_key=None) -> dict:
+    """Score every policy at every level of every axis; with ``parts``, each finished
+    (axis, level, policy) is stored at once and reused by a rerun with the same settings."""
     from baselines.metrics import evaluate_policy
 
     policies = policies or {"baseline_fftESO": baseline_factory()}
@@ -68,15 +96,16 @@ def run_sweep(axes=("noise", "delay", "dropout"), levels=None, policies=None, sc
         lv = list(levels if levels is not None else DEFAULT_LEVELS[axis])
         rows = {name: [] for name in policies}
         for level in lv:
-            kw = {"scenario": scenario, **(env_kwargs or {}), **axis_kwargs(axis, level)}
-            if init_noise is not None:
-                kw["init_pose_noise"] = list(init_noise)
-            if horizon is not None:
-                import fftenv
-
-                dt = fftenv.make_config(**{k: v for k, v in kw.items()}).control_dt
-                kw["max_cycles"] = int(round(horizon / dt))
+            kw = sweep_env_kwargs(axis, level, scenario, horizon, init_noise, env_kwargs)
             for name, factory in policies.items():
+                key = {"env_kwargs": kw, "seeds": list(seeds), "policy": name, "extra": part_key}
+                pname = f"sweep_{axis}={level}__{name}"
+                stored = parts.get(pname, key) if parts is not None else None
+                if stored is not None:
+                    rows[name].append(stored)
+                    if progress:
+                        print(f"[sweep] {axis}={level}: {name} reused the finished part in {parts.dir}", flush=True)
+                    continue
                 res = evaluate_policy(kw, factory, seeds=seeds)
                 s = res["summary"]
                 T = np.mean([r["t_end"] for r in res["per_seed"]])
@@ -85,6 +114,8 @@ def run_sweep(axes=("noise", "delay", "dropout"), levels=None, policies=None, sc
                                    "mean_formation_error_ci95": (s["formation_iae"]["ci95"] or 0.0) / max(T, 1e-12),
                                    "final_formation_error": s["final_formation_error"]["mean"],
                                    "failure_rate": s["failure"]["mean"], "summary": s})
+                if parts is not None:
+                    parts.put(pname, key, rows[name][-1])
                 if progress:
                     print(f"[sweep] {axis}={level}: {name} mean ||e_p|| {rows[name][-1]['mean_formation_error']:.3g} m, "
                           f"final {rows[name][-1]['final_formation_error']:.3g} m, failures {rows[name][-1]['failure_rate']:.2f}",
@@ -120,37 +151,71 @@ def plot_sweep(result: dict, path: str) -> str:
     return path
 
 
-def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--out", required=True)
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--axes", default="noise,delay,dropout")
-    p.add_argument("--levels", default=None, help="comma-separated levels (with a single axis)")
-    p.add_argument("--seeds", type=int, default=3)
+def build_parser():
+    p = make_parser("sweep", __doc__.split("\n")[0])
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--scenario", default="paper", help="fftenv scenario name or file")
+    p.add_argument("--axes", default="noise,delay,dropout", help=f"comma-separated, from {sorted(DEFAULT_LEVELS)}")
+    p.add_argument("--levels", default=None, help="comma-separated levels (with a single axis; default: the axis's own)")
+    p.add_argument("--seeds", type=int, default=3, help="seeds 0..K-1 per level and policy")
     p.add_argument("--horizon", type=float, default=None, help="simulated seconds (default: the env's)")
-    p.add_argument("--observer", default="fftESO")
-    p.add_argument("--gains", default="rl")
+    p.add_argument("--observer", default="fftESO", help="the baseline's observer")
+    p.add_argument("--gains", default="rl", help="the baseline's gain set")
     p.add_argument("--models", nargs="*", default=[], help="training output folders (baselines.train --out)")
-    p.add_argument("--no-plot", action="store_true")
+    p.add_argument("--no-plot", action="store_true", help="no figure")
+    p.add_argument("--fresh", action="store_true", help="recompute every part, ignoring OUT/parts/")
+    return p
+
+
+def main(argv=None):
+    p = build_parser()
     a = p.parse_args(argv)
+    return run_main(p.prog, lambda: _main(a), argv)
+
+
+def _main(a) -> int:
+    out = check_writable_dir(a.out, "--out")
     axes = [x for x in a.axes.split(",") if x]
+    for x in axes:
+        if x not in DEFAULT_LEVELS:
+            raise CLIError(f"--axes: unknown axis {x!r}; choose from {sorted(DEFAULT_LEVELS)}")
+    if a.seeds < 1:
+        raise CLIError(f"--seeds must be >= 1, got {a.seeds}")
+    if a.horizon is not None and not (np.isfinite(a.horizon) and a.horizon > 0):
+        raise CLIError(f"--horizon must be finite and > 0 s, got {a.horizon}")
     levels = None
     if a.levels is not None:
         if len(axes) != 1:
-            raise SystemExit("--levels needs exactly one --axes")
-        levels = [float(x) for x in a.levels.split(",")]
+            raise CLIError("--levels needs exactly one --axes")
+        try:
+            levels = [float(x) for x in a.levels.split(",")]
+        except ValueError:
+            raise CLIError(f"--levels must be comma-separated numbers, got {a.levels!r}") from None
+    PaperController(a.observer, gains=a.gains, config=fftenv.make_config(a.scenario))  # bad observer/gains: now
+    # every env of the sweep, and every model against it, before the first run
+    kws = [sweep_env_kwargs(x, lv, a.scenario, a.horizon) for x in axes
+           for lv in (levels if levels is not None else DEFAULT_LEVELS[x])]
+    cfgs = [fftenv.make_config(**kw) for kw in kws]
     policies = {f"baseline_{a.observer}": baseline_factory(a.observer, a.gains)}
     for m in a.models:
+        meta = read_run_config(m)
+        train_cfg = fftenv.make_config(meta["scenario"], **meta.get("env_kwargs", {}))
+        for cfg in cfgs:
+            check_model_fits(m, train_cfg, cfg)
         policies[os.path.basename(os.path.normpath(m))] = model_factory(m)
-    res = run_sweep(axes, levels, policies, a.scenario, seeds=range(a.seeds), horizon=a.horizon)
-    os.makedirs(a.out, exist_ok=True)
-    with open(os.path.join(a.out, "sweep.json"), "w", encoding="utf-8") as fh:
-        json.dump(res, fh, indent=1, default=float)
-    print(f"[sweep] wrote {os.path.join(a.out, 'sweep.json')}")
+    n = sum(c.max_cycles for c in cfgs) * a.seeds * len(policies)
+    print(f"[sweep] {len(cfgs)} levels x {len(policies)} policies x {a.seeds} seeds = {n} env steps: expected about "
+          f"{duration_text(n / STEPS_PER_S)} (~{STEPS_PER_S:.0f} steps/s on 2 cores) -> {os.path.abspath(out)}",
+          flush=True)
+    parts = ResultParts(out, enabled=not a.fresh)
+    res = run_sweep(axes, levels, policies, a.scenario, seeds=range(a.seeds), horizon=a.horizon, parts=parts,
+                    part_key={"observer": a.observer, "gains": a.gains, "models": [os.path.abspath(m) for m in a.models]})
+    atomic_write_json(os.path.join(out, "sweep.json"), res, indent=1, default=float)
+    print(f"[sweep] wrote {os.path.join(out, 'sweep.json')}")
     if not a.no_plot:
-        print(f"[sweep] wrote {plot_sweep(res, os.path.join(a.out, 'sweep.png'))}")
-    return res
+        print(f"[sweep] wrote {plot_sweep(res, os.path.join(out, 'sweep.png'))}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

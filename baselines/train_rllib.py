@@ -26,21 +26,26 @@ policies, the robot -> module map, cluster CPUs, package versions) and ``OUT/che
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import sys
 import time
 
+import fftenv
+
+from .cli import CLIError, atomic_write_json, check_writable_dir, duration_text, json_arg, make_parser, run_main
+
 __all__ = ["build_config", "train", "main", "ENV_NAME"]
 
 ENV_NAME = "fftenv_parallel"
+#: env steps per second measured with 2 env runners on 2 shared cores (docs/rl.md: 127-157): the
+#: rate behind the expected duration printed at the start
+ENV_STEPS_PER_S = 140.0
+RLLIB_HINT = ("Ray RLlib is not installed in this Python: run `make rllib-deps` (its own venv .venv-rllib, "
+              "since ray pins its gymnasium) and then `.venv-rllib/bin/python -m baselines.train_rllib ...`")
 
 
 def _env_creator(env_config: dict):
     from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
-
-    import fftenv
 
     cfg = dict(env_config)
     return ParallelPettingZooEnv(fftenv.parallel_env(**cfg))
@@ -140,8 +145,7 @@ def train(scenario="paper", env_kwargs=None, num_env_runners: int = 2, iteration
                       f"episode return (sum over robots) {row['episode_return_mean']}, {iter_s:.1f} s "
                       f"(sampling {row['sample_s'] or 0:.1f} s, learner {row['learn_s'] or 0:.1f} s; "
                       f"total {row['wall_s']:.0f} s)", flush=True)
-            with open(os.path.join(out, "progress.json"), "w", encoding="utf-8") as fh:
-                json.dump(rows, fh, indent=2, default=str)
+            atomic_write_json(os.path.join(out, "progress.json"), rows, default=str)
         ckpt = algo.save_to_path(os.path.abspath(os.path.join(out, "checkpoint")))
         algo.stop()
         summary = {"iterations": rows, "checkpoint": str(ckpt), "num_env_runners": num_env_runners,
@@ -150,8 +154,9 @@ def train(scenario="paper", env_kwargs=None, num_env_runners: int = 2, iteration
                    "agent_to_module": agent_to_module, "setup_s": setup_s,
                    "cluster_resources": {k: v for k, v in ray.cluster_resources().items() if k in ("CPU", "GPU")},
                    "versions": _versions()}
-        with open(os.path.join(out, "summary.json"), "w", encoding="utf-8") as fh:
-            json.dump(summary, fh, indent=2, default=str)
+        atomic_write_json(os.path.join(out, "summary.json"), summary, default=str)
+        if verbose:
+            print(f"[rllib] wrote {os.path.join(out, 'progress.json')}, summary.json and the checkpoint {ckpt}", flush=True)
         return summary
     finally:
         if started_here:
@@ -167,8 +172,6 @@ def _local_on_loopback() -> None:
 
 def fftenv_agents(scenario="paper", env_kwargs=None) -> list:
     """The robot ids of ``fftenv.parallel_env(scenario, **env_kwargs)`` (``possible_agents``)."""
-    import fftenv
-
     env = fftenv.parallel_env(scenario=scenario, **(env_kwargs or {}))
     try:
         return list(env.possible_agents)
@@ -192,33 +195,55 @@ def _versions() -> dict:
     return out
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m baselines.train_rllib", description=__doc__.split("\n\n")[0])
-    p.add_argument("--scenario", default="paper")
+def build_parser():
+    p = make_parser("train_rllib", __doc__.split("\n\n")[0])
+    p.add_argument("--scenario", default="paper", help="fftenv scenario name or file")
     p.add_argument("--env-kwargs", default="{}", help='JSON of fftenv.parallel_env arguments, e.g. \'{"max_cycles": 500}\'')
-    p.add_argument("--num-env-runners", type=int, default=2)
-    p.add_argument("--num-envs-per-env-runner", type=int, default=1)
-    p.add_argument("--iterations", type=int, default=10)
+    p.add_argument("--num-env-runners", type=int, default=2, help="RLlib env runners (one CPU each)")
+    p.add_argument("--num-envs-per-env-runner", type=int, default=1, help="envs stepped by each env runner")
+    p.add_argument("--iterations", type=int, default=10, help="training iterations")
     p.add_argument("--train-batch-size", type=int, default=8000, help="env steps per iteration (each holds N robot transitions)")
-    p.add_argument("--minibatch-size", type=int, default=1000)
-    p.add_argument("--num-epochs", type=int, default=5)
-    p.add_argument("--lr", type=float, default=3e-4)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--minibatch-size", type=int, default=1000, help="SGD minibatch (env steps)")
+    p.add_argument("--num-epochs", type=int, default=5, help="SGD epochs per iteration")
+    p.add_argument("--lr", type=float, default=3e-4, help="learning rate")
+    p.add_argument("--seed", type=int, default=0, help="RLlib seed")
     p.add_argument("--address", default=None,
                    help="join an existing Ray cluster: HOST:PORT (its GCS port, 6379 by default) or 'auto' "
                         "(RAY_ADDRESS, or the cluster `ray start` left on this machine); default: a new local one")
     p.add_argument("--num-cpus", type=int, default=None,
                    help="logical CPUs of the local Ray cluster (default: max(cores, env runners)); ignored with --address")
-    p.add_argument("--out", default="runs/rllib")
+    p.add_argument("--out", default="runs/rllib", help="output folder")
+    return p
+
+
+def main(argv=None) -> int:
+    p = build_parser()
     a = p.parse_args(argv)
+    return run_main(p.prog, lambda: _main(a), argv)
+
+
+def _main(a) -> int:
+    env_kwargs = json_arg(a.env_kwargs, "--env-kwargs")
+    for name in ("num_env_runners", "num_envs_per_env_runner", "iterations", "train_batch_size", "minibatch_size",
+                 "num_epochs"):
+        lo = 0 if name == "num_env_runners" else 1
+        if getattr(a, name) < lo:
+            raise CLIError(f"--{name.replace('_', '-')} must be >= {lo}, got {getattr(a, name)}")
+    if not (a.lr > 0):
+        raise CLIError(f"--lr must be > 0, got {a.lr}")
+    fftenv.make_config(a.scenario, **env_kwargs)  # a bad scenario or --env-kwargs fails before Ray starts
+    check_writable_dir(a.out, "--out")
     if not a.address:
         _local_on_loopback()
     try:
         import ray  # noqa: F401
     except ImportError:
-        print("error: Ray RLlib is not installed: pip install 'fftenv[rllib]' (see docs/rl.md)", file=sys.stderr)
-        return 2
-    train(scenario=a.scenario, env_kwargs=json.loads(a.env_kwargs), num_env_runners=a.num_env_runners,
+        raise ImportError(RLLIB_HINT) from None
+    steps = a.iterations * a.train_batch_size
+    print(f"[rllib] {a.iterations} iterations x {a.train_batch_size} env steps: expected about "
+          f"{duration_text(steps / ENV_STEPS_PER_S * 2 / max(1, a.num_env_runners))} (~{ENV_STEPS_PER_S:.0f} env "
+          f"steps/s with 2 env runners on 2 cores, plus the cluster's start) -> {os.path.abspath(a.out)}", flush=True)
+    train(scenario=a.scenario, env_kwargs=env_kwargs, num_env_runners=a.num_env_runners,
           iterations=a.iterations, address=a.address, out=a.out, num_envs_per_env_runner=a.num_envs_per_env_runner,
           train_batch_size=a.train_batch_size, minibatch_size=a.minibatch_size, num_epochs=a.num_epochs, lr=a.lr,
           seed=a.seed, num_cpus=a.num_cpus)
