@@ -18,15 +18,25 @@ from .disturbances import Disturbance, make_disturbance
 from .dynamics import RobotParams
 from .formation import formation_offsets
 from .graph import Graph, make_graph
-from .imperfections import ActuatorModel, CommModel, RobotRandomization, SensorModel
+from .imperfections import MAX_DELAY_STEPS, ActuatorModel, CommModel, RobotRandomization, SensorModel
 from .leader import LeaderParams
 from .paths import Path, make_path
 from .rewards import RewardWeights
 
-__all__ = ["EnvConfig", "make_config", "ENV_KWARGS"]
+__all__ = ["EnvConfig", "make_config", "ENV_KWARGS", "MAX_ROBOTS", "MAX_NEIGHBOUR_SLOTS", "MAX_DELAY_STEPS",
+           "MAX_COORDINATE", "MAX_GRAPH_WEIGHT"]
 
 ACTION_MODES = ("torque", "velocity")
 OBS_MODES = ("output", "full")
+#: Documented size limits, checked before anything is allocated (a team of MAX_ROBOTS with
+#: MAX_NEIGHBOUR_SLOTS slots has observations of ~20 MB per formation; larger is a typo, not a study).
+MAX_ROBOTS = 1024
+MAX_NEIGHBOUR_SLOTS = 1024
+#: Magnitude limits of positions [m] / headings [rad] (init_pose, formation offsets, init_phi,
+#: init_pose_noise) and of graph weights: observations are float32 and hold sums of weights times
+#: position differences; these bounds keep them finite (far beyond any physical arena).
+MAX_COORDINATE = 1e6
+MAX_GRAPH_WEIGHT = 1e6
 
 
 @dataclass(frozen=True, eq=False)
@@ -189,6 +199,12 @@ def _pair(name, value, allow_none=False):
     return (float(arr[0]), float(arr[1]))
 
 
+def _bounded(name, value) -> None:
+    m = float(np.max(np.abs(value), initial=0.0))
+    if m > MAX_COORDINATE:
+        raise ValueError(f"{name} must be within +-{MAX_COORDINATE:g} (float32 observations), got a magnitude of {m:g}")
+
+
 def default_start_poses(path: Path, offsets: np.ndarray, phi0: float, behind: float = 1.0) -> np.ndarray:
     """Start poses ``behind`` metres behind each robot's slot along the path, heading along it."""
     p0, t0 = path.point(phi0), path.tangent(phi0)
@@ -219,8 +235,10 @@ def _make_config(scenario="paper", **kwargs) -> EnvConfig:
         raise TypeError(f"unexpected keyword argument(s) {sorted(unknown)}; accepted: {list(ENV_KWARGS)}")
     name, base = load_scenario(scenario)
     spec = {**base, **kwargs}
-    n_default = int(base.get("n_robots", 4))
+    n_default = _pos("n_robots", base.get("n_robots", 4), integer=True)
     n = _pos("n_robots", spec.get("n_robots", n_default), integer=True)
+    if n > MAX_ROBOTS:
+        raise ValueError(f"n_robots must be at most {MAX_ROBOTS} (the documented limit), got {n}")
     size_changed = n != n_default
     # For another N the scenario keeps its path and disturbance family but generates a grid
     # formation, a chain graph and start poses behind the path's start (documented in the env).
@@ -253,11 +271,15 @@ def _make_config(scenario="paper", **kwargs) -> EnvConfig:
         pin = np.zeros(n)
         pin[idx - 1] = 1.0
         graph = Graph(graph.adjacency, pin, name=graph.name)  # raises unless Assumption 1 still holds
+    w = max(float(np.abs(graph.adjacency).max(initial=0.0)), float(np.abs(graph.pinning).max(initial=0.0)))
+    if w > MAX_GRAPH_WEIGHT:
+        raise ValueError(f"graph: weights must be at most {MAX_GRAPH_WEIGHT:g} (float32 observations), got {w:g}")
     comm = CommModel.from_spec(spec.get("comm"), n, graph)
     sensing = SensorModel.from_spec(spec.get("sensing"))
     randomize_robot = RobotRandomization.from_spec(spec.get("randomize_robot"))
     path = make_path(spec.get("path", "paper"))
     offsets = formation_offsets(spec.get("formation", "square"), n)
+    _bounded("formation", offsets)
     offsets.setflags(write=False)
     disturbance = make_disturbance(spec.get("disturbance", "paper"))
     disturbance.sample(np.random.default_rng(0), n)  # a dry draw: per-robot shapes fail here, not at reset
@@ -278,16 +300,19 @@ def _make_config(scenario="paper", **kwargs) -> EnvConfig:
     init_phi = _num("init_phi", spec.get("init_phi", 0.0))
     if not np.isfinite(init_phi):
         raise ValueError(f"init_phi must be finite, got {init_phi!r}")
+    _bounded("init_phi", init_phi)
     init_pose = spec.get("init_pose")
     if init_pose is None:
         init_pose = default_start_poses(path, offsets, init_phi)
     init_pose = _array("init_pose", init_pose)
     if init_pose.shape != (n, 3) or not np.all(np.isfinite(init_pose)):
         raise ValueError(f"init_pose must be a finite ({n}, 3) array of [x, y, theta], got shape {init_pose.shape}")
+    _bounded("init_pose", init_pose)
     init_pose.setflags(write=False)
     noise = _array("init_pose_noise", spec.get("init_pose_noise", (0.0, 0.0))).reshape(-1)
     if noise.shape != (2,) or np.any(noise < 0) or not np.all(np.isfinite(noise)):
         raise ValueError(f"init_pose_noise must be two values >= 0 (position m, heading rad), got {noise.tolist()}")
+    _bounded("init_pose_noise", noise)
 
     physics_dt = _pos("physics_dt", spec.get("physics_dt", 1e-3))
     control_dt = _pos("control_dt", spec.get("control_dt", 0.02))
@@ -312,6 +337,8 @@ def _make_config(scenario="paper", **kwargs) -> EnvConfig:
         union = np.maximum.reduce([graph.adjacency, *(g.adjacency for g in comm.topologies)])
         max_in = int((union > 0).sum(axis=1).max(initial=0))
     k_slots = max(1, max_in) if k_slots is None else _pos("neighbour_slots", k_slots, integer=True)
+    if k_slots > MAX_NEIGHBOUR_SLOTS:
+        raise ValueError(f"neighbour_slots must be at most {MAX_NEIGHBOUR_SLOTS} (the documented limit), got {k_slots}")
     if k_slots < max_in:
         where = " (over its switching schedule)" if comm is not None and comm.topologies else ""
         raise ValueError(f"neighbour_slots={k_slots} is less than the graph's largest in-degree {max_in}{where}")

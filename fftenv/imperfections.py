@@ -30,11 +30,34 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SensorModel", "CommModel", "ActuatorModel", "RobotRandomization"]
+__all__ = ["SensorModel", "CommModel", "ActuatorModel", "RobotRandomization", "MAX_DELAY_STEPS"]
+
+#: the largest sensing or communication delay [control steps]; the history buffers hold
+#: ``delay + 1`` poses per robot, so the limit is checked before they are allocated
+MAX_DELAY_STEPS = 10_000
+
+
+def _floats(name, value) -> np.ndarray:
+    """``value`` as a float array; a non-numeric or ragged value names the parameter."""
+    if isinstance(value, (str, bytes)) or value is None:
+        raise TypeError(f"{name} must be numeric, got {value!r}")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be numeric (a number or a regular array of numbers), got {value!r}") from None
+
+
+def _float(name, value) -> float:
+    if isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be a number, got {value!r}")
+    arr = _floats(name, value)
+    if arr.ndim != 0:
+        raise TypeError(f"{name} must be a single number, got {value!r}")
+    return float(arr)
 
 
 def _nonneg_pair(name, value):
-    arr = np.asarray(value, dtype=float).reshape(-1)
+    arr = _floats(name, value).reshape(-1)
     if arr.size == 1:
         arr = np.repeat(arr, 2)
     if arr.shape != (2,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
@@ -51,9 +74,12 @@ def _check_keys(name, spec, known):
 
 
 def _steps(name, value):
-    if isinstance(value, bool) or int(value) != value or value < 0:
+    v = _float(name, value)
+    if not np.isfinite(v) or v != int(v) or v < 0:
         raise ValueError(f"{name} must be an integer number of control steps >= 0, got {value!r}")
-    return int(value)
+    if v > MAX_DELAY_STEPS:
+        raise ValueError(f"{name} must be at most {MAX_DELAY_STEPS} control steps (the documented limit), got {value!r}")
+    return int(v)
 
 
 @dataclass(frozen=True)
@@ -105,17 +131,25 @@ class CommModel:
         if spec is None or isinstance(spec, cls):
             return spec
         _check_keys("comm", spec, cls.KEYS)
-        d = np.asarray(spec.get("delay", 0))
+        raw = spec.get("delay", 0)
+        if isinstance(raw, (bool, np.bool_)):
+            raise TypeError(f"comm.delay must be a number of control steps, got {raw!r}")
+        d = _floats("comm.delay", raw)
         if d.ndim == 0:
             d = np.full((n_robots, n_robots), _steps("comm.delay", d.item()))
-        elif d.shape != (n_robots, n_robots) or np.any(d < 0) or np.any(d != np.round(d)):
-            raise ValueError(f"comm.delay must be an integer >= 0 or an ({n_robots}, {n_robots}) array of them, got {spec['delay']!r}")
+        elif d.shape != (n_robots, n_robots) or not np.all(np.isfinite(d)) or np.any(d < 0) or np.any(d != np.round(d)):
+            raise ValueError(f"comm.delay must be an integer >= 0 or an ({n_robots}, {n_robots}) array of them, got {raw!r}")
+        elif d.max(initial=0) > MAX_DELAY_STEPS:
+            raise ValueError(f"comm.delay must be at most {MAX_DELAY_STEPS} control steps (the documented limit), "
+                             f"got {d.max():g}")
         d = d.astype(np.int64)
         d.setflags(write=False)
-        p = float(spec.get("dropout", 0.0))
+        p = _float("comm.dropout", spec.get("dropout", 0.0))
         if not (0.0 <= p < 1.0):
             raise ValueError(f"comm.dropout must be a probability in [0, 1), got {spec.get('dropout')!r}")
         tops = spec.get("topologies") or ()
+        if isinstance(tops, (str, dict)) or not hasattr(tops, "__iter__"):
+            raise TypeError(f"comm.topologies must be a list of graphs, got {tops!r}")
         graphs = []
         for k, g in enumerate(tops):
             from .graph import Graph
@@ -126,11 +160,13 @@ class CommModel:
                     gr = Graph(gr.adjacency, base_graph.pinning, name=gr.name)
             except ValueError as exc:  # the documented failure mode: a graph without a spanning tree
                 raise ValueError(f"comm.topologies[{k}]: {exc}") from None
+            except TypeError as exc:
+                raise TypeError(f"comm.topologies[{k}]: {exc}") from None
             if not np.array_equal(gr.pinning, base_graph.pinning):
                 raise ValueError(f"comm.topologies[{k}]: the pinning (who hears the leader) must equal the graph's "
                                  f"{base_graph.pinning.tolist()}; switching changes robot-to-robot links only")
             graphs.append(gr)
-        T = float(spec.get("switch_period", 0.0))
+        T = _float("comm.switch_period", spec.get("switch_period", 0.0))
         if graphs and not (np.isfinite(T) and T > 0):
             raise ValueError(f"comm.switch_period must be > 0 s with topologies, got {spec.get('switch_period')!r}")
         m = cls(delay=d, dropout=p, topologies=tuple(graphs), switch_period=T)
@@ -166,7 +202,7 @@ class ActuatorModel:
             rl = _nonneg_pair("actuation.rate_limit", rl)
             if min(rl) <= 0:
                 raise ValueError(f"actuation.rate_limit must be > 0 N m/s, got {spec['rate_limit']!r}")
-        lag = float(spec.get("lag", 0.0))
+        lag = _float("actuation.lag", spec.get("lag", 0.0))
         if not (np.isfinite(lag) and lag >= 0):
             raise ValueError(f"actuation.lag must be a finite time constant >= 0 s, got {spec.get('lag')!r}")
         m = cls(rate_limit=rl, lag=lag)
@@ -196,7 +232,10 @@ class RobotRandomization:
         out = []
         for k in cls.NAMES:
             if k in spec:
-                lo, hi = (float(x) for x in np.asarray(spec[k], dtype=float).reshape(2))
+                arr = _floats(f"randomize_robot.{k}", spec[k]).reshape(-1)
+                if arr.shape != (2,):
+                    raise ValueError(f"randomize_robot.{k} must be two factors [lo, hi], got {spec[k]!r}")
+                lo, hi = float(arr[0]), float(arr[1])
                 if not (0 < lo <= hi < np.inf):
                     raise ValueError(f"randomize_robot.{k} must be factors [lo, hi] with 0 < lo <= hi, got {spec[k]!r}")
                 out.append((k, lo, hi))

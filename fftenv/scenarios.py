@@ -4,6 +4,15 @@ A scenario fixes the defaults; keyword arguments given to the env override them.
 Seed semantics: everything random in a scenario (disturbance draws, start-pose noise) is drawn
 from the env's RNG at ``reset(seed)``; the graph of ``random_tree`` is drawn once from
 ``seed_graph`` when the env is built.
+
+Scenario files (``.yaml``/``.yml``, ``.json``, ``.toml``) hold a mapping of env keyword arguments,
+optionally ``base: NAME_OR_FILE`` (a relative file is resolved against the folder of the file
+that names it; a cycle of bases is an error naming the cycle) and ``name:``. A derived scenario
+that changes ``n_robots`` without giving ``formation``, ``graph`` or ``init_pose`` gets the
+generated ones for the new size (a grid, a chain, start poses behind the path), exactly as
+``parallel_env(scenario=base, n_robots=...)``. An empty file (nothing but white space or
+comments) is an error in every format; a file over :data:`MAX_SCENARIO_BYTES` is refused before
+it is parsed.
 """
 
 from __future__ import annotations
@@ -11,7 +20,16 @@ from __future__ import annotations
 import json
 import os
 
-__all__ = ["SCENARIOS", "load_scenario", "register_scenario", "save_scenario"]
+import yaml
+
+__all__ = ["SCENARIOS", "load_scenario", "register_scenario", "save_scenario", "MAX_SCENARIO_BYTES"]
+
+#: scenario files larger than this are refused before parsing (a scenario is a few kB; even a
+#: 1024-robot team with explicit graph and poses is well under 1 MB)
+MAX_SCENARIO_BYTES = 1 << 20
+#: the keys whose defaults depend on the team size (regenerated when a derived scenario
+#: changes ``n_robots``)
+SIZE_DEPENDENT = ("formation", "graph", "init_pose")
 
 #: Section 4 of the paper: 4 robots, chain graph with robot 1 pinned, the circle path,
 #: the square formation, the four disturbance functions, adaptive leader with v_s = 0.5.
@@ -66,18 +84,30 @@ def _read_file(path: str) -> dict:
     if not path.endswith((".yaml", ".yml", ".json", ".toml")):
         raise ValueError(f"scenario: {path}: unknown file type (use .yaml, .json or .toml)")
     try:
+        size = os.path.getsize(path)
+    except OSError as exc:
+        raise ValueError(f"scenario: {path}: cannot be read: {type(exc).__name__}: {exc}") from exc
+    if size > MAX_SCENARIO_BYTES:
+        raise ValueError(f"scenario: {path}: {size} bytes is over the limit of {MAX_SCENARIO_BYTES} bytes for a "
+                         "scenario file (fftenv.scenarios.MAX_SCENARIO_BYTES)")
+    try:
         with open(path, encoding="utf-8") as fh:
             text = fh.read()
+        if not _has_content(text, path):
+            raise ValueError(f"scenario: {path}: the file is empty (write the env keyword arguments, or "
+                             "'{}' in YAML/JSON for the defaults)")
         if path.endswith((".yaml", ".yml")):
-            import yaml
-
             data = yaml.safe_load(text)
         elif path.endswith(".json"):
             data = json.loads(text)
         else:
-            import tomllib
+            import tomllib  # Python >= 3.11 (the package supports 3.10 without TOML files)
 
             data = tomllib.loads(text)
+    except ValueError as exc:
+        if str(exc).startswith(f"scenario: {path}:"):
+            raise
+        raise ValueError(f"scenario: {path}: cannot be read: {type(exc).__name__}: {exc}") from exc
     except Exception as exc:  # a parse error of any of the three libraries, or an unreadable file
         raise ValueError(f"scenario: {path}: cannot be read: {type(exc).__name__}: {exc}") from exc
     if not isinstance(data, dict):
@@ -85,17 +115,37 @@ def _read_file(path: str) -> dict:
     return data
 
 
-def load_scenario(spec) -> tuple[str, dict]:
-    """Return ``(name, kwargs)`` for a scenario name, a dict, or a YAML/JSON/TOML file path."""
+def _has_content(text: str, path: str) -> bool:
+    """Anything but white space and comments (``#`` in YAML and TOML)."""
+    if path.endswith(".json"):
+        return bool(text.strip())
+    return any(line.strip() and not line.strip().startswith("#") for line in text.splitlines())
+
+
+def _is_file_spec(spec) -> bool:
+    return isinstance(spec, (str, os.PathLike)) and bool(os.path.splitext(str(spec))[1]) and \
+        not (isinstance(spec, str) and spec in SCENARIOS)
+
+
+def load_scenario(spec, _chain=(), _dir=None) -> tuple[str, dict]:
+    """Return ``(name, kwargs)`` for a scenario name, a dict, or a YAML/JSON/TOML file path.
+    (``_chain`` and ``_dir``: the bases being resolved and the folder of the including file.)"""
     from .config import ENV_KWARGS
 
+    if _is_file_spec(spec) and _dir is not None and not os.path.isabs(os.fspath(spec)):
+        spec = os.path.join(_dir, os.fspath(spec))  # a relative base: next to the file naming it
+    ident = os.path.realpath(os.fspath(spec)) if _is_file_spec(spec) else (spec if isinstance(spec, str) else None)
+    if ident is not None and ident in [c for c, _ in _chain]:
+        names = [label for _, label in _chain] + [str(spec)]
+        raise ValueError(f"scenario: base cycle {' -> '.join(names)}")
     if isinstance(spec, dict):
         name, data = spec.get("name", "custom"), dict(spec)
     elif isinstance(spec, str) and spec in SCENARIOS:
         name, data = spec, dict(SCENARIOS[spec])
-    elif isinstance(spec, (str, os.PathLike)) and os.path.splitext(str(spec))[1]:
+    elif _is_file_spec(spec):
         if not os.path.exists(spec):
-            raise ValueError(f"scenario: file {spec} does not exist")
+            where = f" (named as base: in {_chain[-1][1]})" if _chain else ""
+            raise ValueError(f"scenario: file {spec} does not exist{where}")
         name, data = os.path.splitext(os.path.basename(str(spec)))[0], _read_file(str(spec))
         data.setdefault("name", name)
     else:
@@ -103,7 +153,18 @@ def load_scenario(spec) -> tuple[str, dict]:
     data.pop("name", None)
     base = data.pop("base", None)
     if base is not None:
-        _, base_data = load_scenario(base)
+        if not isinstance(base, (str, os.PathLike, dict)):
+            raise TypeError(f"scenario: {spec if not isinstance(spec, dict) else name}: base must be a scenario "
+                            f"name or file, got {base!r}")
+        here = os.path.dirname(os.path.abspath(os.fspath(spec))) if _is_file_spec(spec) else _dir
+        chain = _chain + (((ident, str(spec)),) if ident is not None else ())
+        _, base_data = load_scenario(base, chain, here)
+        if "n_robots" in data and "n_robots" in base_data and data["n_robots"] != base_data["n_robots"]:
+            # the base's layout was for its own team size: regenerate it, as make_config does for
+            # an n_robots keyword (an explicit entry of the derived scenario still wins)
+            base_data = {k: v for k, v in base_data.items() if k not in SIZE_DEPENDENT}
+            base_data.setdefault("formation", "grid")
+            base_data.setdefault("graph", "chain")
         data = {**base_data, **data}
     unknown = set(data) - set(ENV_KWARGS)
     if unknown:
@@ -124,8 +185,6 @@ def save_scenario(cfg, path) -> None:
     data = cfg.to_kwargs() if hasattr(cfg, "to_kwargs") else dict(cfg)
     path = os.fspath(path)
     if path.endswith((".yaml", ".yml")):
-        import yaml
-
         text = yaml.safe_dump(data, sort_keys=False)
     elif path.endswith(".json"):
         text = json.dumps(data, indent=2)
