@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
-.PHONY: reproduce test test-slow bench train-deps train-ppo compare clean
+.PHONY: reproduce test test-slow test-faults bench train-deps train-ppo compare clean
 .PHONY: rllib-deps test-rllib
 
 $(VENV)/.core: pyproject.toml
@@ -29,14 +29,21 @@ test: $(VENV)/.train
 test-slow: $(VENV)/.train
 	$(PY) -m pytest -q -m slow
 
+# The fault tier (tests/test_fault_tier.py): kill -9 and resume, concurrent runs, bad --out, corrupt files.
+test-faults: $(VENV)/.train
+	$(PY) -m pytest -q -m faults
+
 train-deps: $(VENV)/.train
 
 # The measured PPO run of docs/rl.md (2 CPU cores), then the comparison against the baseline.
 PPO_STEPS ?= 3000000
 PPO_OUT   ?= runs/ppo_shared
+# a second `make train-ppo` refuses the folder that holds the first run: PPO_FLAGS=--resume continues
+# it (with a larger PPO_STEPS), PPO_FLAGS=--overwrite replaces it
+PPO_FLAGS ?=
 CMP_OUT   ?= results/compare
 train-ppo: $(VENV)/.train
-	nice -n 10 $(PY) -m baselines.train --algo ppo --scenario paper --timesteps $(PPO_STEPS) --seed 0 --out $(PPO_OUT)
+	nice -n 10 $(PY) -m baselines.train --algo ppo --scenario paper --timesteps $(PPO_STEPS) --seed 0 --out $(PPO_OUT) $(PPO_FLAGS)
 
 # every model of docs/rl.md's tables that has been trained (the shared one at least)
 CMP_MODELS ?= $(PPO_OUT) $(filter-out $(PPO_OUT),$(wildcard runs/ppo_residual runs/ppo_central))

@@ -31,15 +31,32 @@ def _stepper(env, seed=0):
     return step
 
 
+def newest_simple_spread():
+    """The newest ``mpe2.simple_spread_v*`` module present (mpe2 1.0/1.1 ship v3, 1.2 ships v4 only),
+    and its name."""
+    import importlib
+    import pkgutil
+    import re
+
+    import mpe2
+
+    found = [(int(m.group(1)), mod.name) for mod in pkgutil.iter_modules(mpe2.__path__)
+             if (m := re.fullmatch(r"simple_spread_v(\d+)", mod.name))]
+    if not found:
+        raise ImportError(f"mpe2 {getattr(mpe2, '__version__', '?')} has no simple_spread_v* module")
+    name = max(found)[1]
+    return importlib.import_module(f"mpe2.{name}"), name
+
+
 def main():
     import fftenv
-    from mpe2 import simple_spread_v3
 
-    print(f"# bench_env on {machine()}")
+    simple_spread, spread_name = newest_simple_spread()
+    print(f"# bench_env on {machine()} (peer: mpe2.{spread_name})")
     out = []
     for n in (4, 16):
         ours = fftenv.parallel_env(n_robots=n)
-        peer = simple_spread_v3.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
+        peer = simple_spread.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
         t_ours, t_peer = timeit_interleaved([_stepper(ours), _stepper(peer)], min_time=0.75)
         ratio = t_peer / t_ours
         target = ("2x", ratio >= 2.0) if n == 4 else (None, None)
