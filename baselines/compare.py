@@ -249,6 +249,8 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
             if not os.path.exists(os.path.join(d, f)):
                 raise FileNotFoundError(f"--models {d}: {f} not found (not a baselines.train output folder?)")
         meta = read_run_config(d)
+        if os.path.exists(os.path.join(d, "evaluations.json")):  # read for the learning-curve figure
+            read_json(os.path.join(d, "evaluations.json"), "learning curve")
         train_cfg = fftenv.make_config(meta["scenario"], **meta.get("env_kwargs", {}))
         for sname, cfg in cfgs.items():
             try:
@@ -257,8 +259,6 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
                 raise ValueError(f"--models {d}, setting {sname}: {exc}") from None
         first = SB3Policy(d, config=next(iter(cfgs.values())))  # loads model.zip and the statistics once
         loaded[d] = (first.model, first.vecnorm)
-        if os.path.exists(os.path.join(d, "evaluations.json")):
-            read_json(os.path.join(d, "evaluations.json"), "learning curve")
     parts = ResultParts(out, enabled=True)
     names = {}
     for d in models:

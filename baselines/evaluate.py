@@ -135,9 +135,12 @@ def run_evaluation(policies: dict, env_kwargs: dict, seeds=(0,), windows=((0.0, 
         done = parts.get(f"evaluate_{name}", key) if parts is not None else None
         if done is not None:
             metrics[name], trajs[name] = done
+            note = f"[evaluate] {name}: reused the finished part in {parts.dir}"
             if bar is not None:
                 bar.update(env_kwargs["max_cycles"] * len(seeds))
-                bar.write(f"[evaluate] {name}: reused the finished part in {parts.dir}")
+                bar.write(note, file=sys.stderr)
+            else:
+                print(note, file=sys.stderr, flush=True)
             continue
         per_seed, trajs[name] = [], []
         for seed in seeds:

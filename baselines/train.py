@@ -258,6 +258,15 @@ def read_latest_checkpoint(run_dir: str) -> dict:
     return latest
 
 
+def read_curve(path: str) -> list:
+    """A run's ``evaluations.json`` rows; a corrupt file raises ``ValueError`` naming it."""
+    rows = read_json(path, "learning curve")
+    if not isinstance(rows, list) or not all(isinstance(r, dict) and "timesteps" in r for r in rows):
+        raise ValueError(f"learning curve {path} is corrupt (expected a list of rows with 'timesteps'); "
+                         "restore it or start afresh")
+    return rows
+
+
 # ------------------------------------------------------------------ callbacks
 def _callbacks():
     from stable_baselines3.common.callbacks import BaseCallback
@@ -362,11 +371,7 @@ def _callbacks():
 
         def _on_training_start(self):
             if os.path.exists(self.json_path):
-                rows = read_json(self.json_path, "learning curve")
-                if not isinstance(rows, list) or not all(isinstance(r, dict) and "timesteps" in r for r in rows):
-                    raise ValueError(f"learning curve {self.json_path} is corrupt (expected a list of rows with "
-                                     "'timesteps'); restore it or start afresh")
-                self.rows = [r for r in rows if r["timesteps"] <= self.num_timesteps]
+                self.rows = [r for r in read_curve(self.json_path) if r["timesteps"] <= self.num_timesteps]
             self._t_start = time.perf_counter()
             self._next = (self.num_timesteps // self.freq + 1) * self.freq if self.freq > 0 else None
             if self.seeds and self.freq > 0 and not self.rows:
@@ -593,6 +598,8 @@ def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residu
         if not isinstance(meta, dict) or not {"algo", "mode", "timesteps"} <= set(meta):
             raise CheckpointError(f"cannot resume: run config {meta_path} is corrupt (no algo/mode/timesteps)")
         latest = read_latest_checkpoint(out)
+        if os.path.exists(os.path.join(out, "evaluations.json")):  # checked before SB3 writes anything
+            read_curve(os.path.join(out, "evaluations.json"))
         if timesteps is not None:
             meta["timesteps"] = int(timesteps)
         algo, mode = meta["algo"], meta["mode"]
@@ -644,8 +651,6 @@ def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residu
             except (AttributeError, TypeError, ValueError) as exc:
                 raise ValueError(f"timing {timing_path} is corrupt (no number 'wall_total_s'); restore it or "
                                  "delete it") from exc
-    if not resume:
-        atomic_json(meta_path, meta)
 
     stages = curriculum_stages(meta)
     if verbose and meta.get("curriculum") and int(meta["curriculum"][-1]["until"]) >= meta["timesteps"]:
@@ -693,6 +698,9 @@ def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residu
         venv.seed(meta["seed"])
         model = Algo("MlpPolicy", venv, seed=meta["seed"], device="cpu", tensorboard_log=tb_dir,
                      verbose=0, **_algo_kwargs(algo, meta, venv))
+        # written once env and model are built: a bad scenario or hyper-parameter leaves no
+        # half-made run that the next `train` would refuse as "already holds a run"
+        atomic_json(meta_path, meta)
 
     ProgressBar, Checkpoint, Evaluate, EnvStats = _callbacks()
     ev = meta["eval"]
