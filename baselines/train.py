@@ -565,6 +565,21 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
         lock.release()
 
 
+def _check_checkpoint_files(algo: str, latest: dict) -> None:
+    """The checkpoint's model and statistics load (without building an env)."""
+    path = latest["paths"]["model"]
+    try:
+        ALGOS[algo].load(path, device="cpu")
+    except Exception as exc:  # noqa: BLE001 - SB3 raises many types for a torn zip
+        raise CheckpointError(f"cannot resume: {path} is corrupt ({exc})") from exc
+    path = latest["paths"]["vecnormalize"]
+    try:
+        with open(path, "rb") as fh:
+            pickle.load(fh)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure means a torn or foreign file
+        raise CheckpointError(f"cannot resume: {path} is corrupt ({exc})") from exc
+
+
 def _rounded_total(algo: str, model, num_envs: int, start: int, stages) -> tuple[int, int]:
     """The timesteps SB3 will actually reach (it trains whole rollouts / whole env steps) and
     the granularity: PPO ``n_steps * num_envs``, SAC/TD3 ``train_freq * num_envs``."""
@@ -605,6 +620,7 @@ def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residu
         algo, mode = meta["algo"], meta["mode"]
         done = int(latest["timesteps"])
         if done >= int(meta["timesteps"]):
+            _check_checkpoint_files(algo, latest)  # "nothing to do" must not hide a broken checkpoint
             why = (f"--timesteps {timesteps}" if timesteps is not None else f"its target {meta['timesteps']}")
             if verbose:
                 print(f"[train] {out}: nothing to do, the run already has {done} timesteps >= {why}; "
