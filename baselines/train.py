@@ -50,6 +50,7 @@ import json
 import os
 import pickle
 import platform
+import re
 import shutil
 import sys
 import time
@@ -521,11 +522,23 @@ def _held_run(out: str) -> list:
             if os.path.exists(os.path.join(out, f))]
 
 
+def _remove_torn_temp_files(out: str) -> None:
+    """Temp files of atomic writes cut short by a kill (``*.tmp<pid>``); we hold the lock, so no
+    live writer owns them. The files they were replacing are intact."""
+    for d in (out, os.path.join(out, "checkpoints")):
+        if os.path.isdir(d):
+            for f in os.listdir(d):
+                if re.search(r"\.tmp\d+$", f):
+                    os.remove(os.path.join(d, f))
+
+
 def _claim_folder(out: str, resume: bool, overwrite: bool, verbose) -> None:
     """One run per folder: refuse a folder holding a run unless resuming it or replacing it."""
     if resume and overwrite:
         raise CLIError("--resume and --overwrite exclude each other (continue the run, or replace it)")
     held = _held_run(out)
+    if resume:
+        _remove_torn_temp_files(out)
     if resume or not held:
         return
     if not overwrite:
@@ -563,6 +576,18 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
                       eval_episodes, checkpoint_freq, n_formations, progress, verbose)
     finally:
         lock.release()
+
+
+def _finish_from_checkpoint(out: str, latest: dict, timing_path: str) -> dict:
+    """The final files of a run from its last checkpoint (a kill between the two)."""
+    for src, dst in ((latest["paths"]["model"], "model.zip"), (latest["paths"]["vecnormalize"], "vecnormalize.pkl")):
+        with open(src, "rb") as fh:
+            data = fh.read()
+        atomic_write(os.path.join(out, dst), lambda f, d=data: f.write(d))
+    timing = {"timesteps": int(latest["timesteps"]), "wall_total_s": float(latest.get("wall_s", 0.0)),
+              "completed_from_checkpoint": True}
+    atomic_json(timing_path, timing)
+    return timing
 
 
 def _check_checkpoint_files(algo: str, latest: dict) -> None:
@@ -622,10 +647,17 @@ def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residu
         if done >= int(meta["timesteps"]):
             _check_checkpoint_files(algo, latest)  # "nothing to do" must not hide a broken checkpoint
             why = (f"--timesteps {timesteps}" if timesteps is not None else f"its target {meta['timesteps']}")
+            timing = read_json(timing_path, "timing") if os.path.exists(timing_path) else None
+            if not os.path.exists(os.path.join(out, "model.zip")) or not isinstance(timing, dict) \
+                    or int(timing.get("timesteps", -1)) < done:
+                timing = _finish_from_checkpoint(out, latest, timing_path)
+                if verbose:
+                    print(f"[train] {out}: the last process stopped after its final checkpoint ({done} timesteps) "
+                          "but before the final files: model.zip, vecnormalize.pkl and timing.json written from it",
+                          flush=True)
             if verbose:
                 print(f"[train] {out}: nothing to do, the run already has {done} timesteps >= {why}; "
                       f"pass a larger --timesteps to continue it", flush=True)
-            timing = read_json(timing_path, "timing") if os.path.exists(timing_path) else None
             return {"out": out, "status": "nothing to do", "timesteps": done, "timing": timing,
                     "final_eval": None, "meta": meta}
     else:

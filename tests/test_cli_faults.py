@@ -377,3 +377,20 @@ def test_every_option_has_help_with_its_default_and_the_usage_is_python_m(mod):
         assert action.help, f"{name} {action.option_strings} has no help"
         shown = fmt._get_help_string(action)
         assert action.required or "default" in shown.lower(), f"{name} {action.option_strings}: no default shown"
+
+
+def test_a_kill_between_the_final_checkpoint_and_the_final_files_loses_nothing(run, capsys):
+    """Found by the fault tier: killed after its last checkpoint, before model.zip/timing.json."""
+    latest = json.load(open(os.path.join(run, "checkpoints", "latest.json")))
+    for f in ("model.zip", "vecnormalize.pkl", "timing.json"):
+        os.remove(os.path.join(run, f))
+    assert train.main(["--out", run, "--resume"]) == 0
+    assert "written from it" in capsys.readouterr().out
+    timing = json.load(open(os.path.join(run, "timing.json")))
+    assert timing["timesteps"] == latest["timesteps"] and timing["wall_total_s"] == latest["wall_s"]
+    SB3Policy(run)  # the final model and statistics are the checkpoint's
+    # a kill -9 can leave the temp file of an interrupted atomic write: a resume removes it
+    torn = os.path.join(run, "checkpoints", "latest.json.tmp4194303")
+    with open(torn, "w") as fh:
+        fh.write('{"timesteps": 99')
+    assert train.main(["--out", run, "--resume"]) == 0 and not os.path.exists(torn)
