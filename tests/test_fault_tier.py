@@ -102,6 +102,7 @@ def test_kill_9_at_random_points_then_resume(tmp_path):
         SB3Policy(out, model_path=os.path.join(out, "checkpoints", latest["model"]),
                   vecnormalize_path=os.path.join(out, "checkpoints", latest["vecnormalize"]))
     assert kills >= 1
+    print(f"[fault tier] {kills} kill -9 at steps {[s['timesteps'] for s in saved]}")
     p = subprocess.run(cmd + ["--resume"], env=ENV, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     if kills == len(after_kill) + 1:  # the last kill's successor is this process
