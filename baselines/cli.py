@@ -211,7 +211,20 @@ class ResultParts:
 
     def put(self, name: str, key, value) -> None:
         if self.enabled:
+            os.makedirs(self.dir, exist_ok=True)  # a concurrent run may have cleaned up meanwhile
             atomic_write_bytes(self._path(name), pickle.dumps({"key": self._digest(key), "value": value}))
+
+    def discard(self, names) -> None:
+        """Remove these parts (once the complete result is written) and the folder if empty."""
+        for name in names:
+            try:
+                os.remove(self._path(name))
+            except FileNotFoundError:
+                pass
+        try:
+            os.rmdir(self.dir)
+        except OSError:  # not empty (another run's parts) or gone
+            pass
 
 
 class RunLock:

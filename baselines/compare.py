@@ -299,7 +299,7 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
             else:
                 t0 = time.perf_counter()
                 res = evaluate_policy(make, factory, seeds=seeds, progress=progress, return_trajectories=plot)
-                traj = res.pop("trajectories")[0] if plot else None
+                traj = _for_plot(res.pop("trajectories")[0]) if plot else None
                 res["wall_s"] = time.perf_counter() - t0
                 parts.put(f"compare_{sname}__{pname}", key, (res, traj))
             if plot:
@@ -325,6 +325,13 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
         for sname, trajs in trajectories.items():
             plot_episode(trajs, os.path.join(out, f"episode_{sname}.png"), title=f"{sname}, seed {seeds[0]}")
     return result
+
+
+def _for_plot(traj: dict) -> dict:
+    """What :func:`plot_episode` draws (positions, formation errors, time) in float32: a 1 kHz
+    episode's part stays ~1.4 MB instead of ~13 MB for the whole trajectory."""
+    return {"t": np.asarray(traj["t"]), "state": np.asarray(traj["state"])[..., :2].astype(np.float32),
+            "e_p": np.asarray(traj["e_p"]).astype(np.float32)}
 
 
 def render_markdown(result: dict) -> str:

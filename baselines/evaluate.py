@@ -26,7 +26,9 @@ the coarsest stable control period per observer (writes ``dt_sweep.json`` and ``
 
 ``--out`` is checked for writing before anything runs. Each finished policy (and each sweep
 run) is kept in ``OUT/parts/`` at once, so a crash loses only the policy in progress and a rerun
-with the same settings skips what is done (``--fresh`` recomputes everything).
+with the same settings skips what is done (``--fresh`` recomputes everything). The parts hold the
+trajectories for the figures (~13 MB per policy for the paper's 20 s at 1 kHz), so they are
+removed once ``metrics.json`` and the figures are written.
 """
 
 from __future__ import annotations
@@ -564,9 +566,7 @@ def _main(args, argv) -> int:
     extra = json_arg(args.env_kwargs, "--env-kwargs")
     observers = [canonical_observer(o) for o in args.observers.split(",") if o.strip()]
     progress = not args.no_progress
-    parts = ResultParts(out)
-    if args.fresh:
-        parts.enabled = False
+    parts = ResultParts(out, enabled=not args.fresh)
     t_start = time.perf_counter()
 
     if args.sweep_control_dt:
@@ -579,6 +579,7 @@ def _main(args, argv) -> int:
         res = dt_sweep(observers, dts, gains_name, args.scenario, args.horizon, tau_max, extra, progress,
                        args.converged_tol, parts=parts)
         text = _write_sweep(res, out, gains_name, args.converged_tol)
+        parts.discard(f"dt_sweep_{o}_{dt:g}" for o in observers for dt in dts)
         print(text)
         print(f"control_dt sweep written to {os.path.abspath(out)}/dt_sweep.md and dt_sweep.json")
         return 0
@@ -625,6 +626,7 @@ def _main(args, argv) -> int:
     figs = [] if args.no_figures else make_figures(trajs, out)
     run["wall_time_s"] = round(time.perf_counter() - t_start, 2)
     atomic_write_json(os.path.join(out, "metrics.json"), _jsonable(doc))
+    parts.discard(f"evaluate_{name}" for name in policies)  # the complete result is written
     print(f"\nResults written to {os.path.abspath(out)}:")
     for f in ["metrics.json", "tables.md"] + [os.path.basename(p) for p in figs]:
         print(f"  {os.path.join(out, f)}")

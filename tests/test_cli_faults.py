@@ -230,9 +230,10 @@ def test_evaluate_keeps_finished_policies_and_a_rerun_skips_them(tmp_path, monke
     assert "reused the finished part" in capsys.readouterr().err
     first = json.load(open(os.path.join(out, "metrics.json")))
     assert {"fftESO", "ftESO", "lESO"} <= set(first)
+    assert not os.path.exists(os.path.join(out, "parts"))  # the complete result is written: parts removed
     assert evaluate.main(argv + ["--fresh"]) == 0 and calls["n"] == 5
     again = json.load(open(os.path.join(out, "metrics.json")))
-    assert again["fftESO"] == first["fftESO"]  # the reused part is the same result
+    assert again["fftESO"] == first["fftESO"]  # the reused part gave the same result as a fresh run
 
 
 def test_compare_keeps_finished_parts_and_a_rerun_skips_them(tmp_path, monkeypatch):

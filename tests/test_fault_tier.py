@@ -235,6 +235,8 @@ def test_concurrent_evaluations_into_one_out(tmp_path):
     s = json.load(open(os.path.join(out, "sweep.json")))
     assert [r["level"] for r in s["axes"]["dropout"]["policies"]["baseline_fftESO"]] == [0.0, 0.3]
     assert not glob.glob(os.path.join(out, "**", "*.tmp*"), recursive=True)
-    # every part is whole and reusable: a rerun computes nothing
-    p = subprocess.run(cmds[0], env=ENV, capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0 and p.stderr.count("reused the finished part") == 3
+    # every sweep part is whole and reusable: a rerun computes nothing (evaluate removes its own
+    # parts once metrics.json is written)
+    p = subprocess.run(cmds[3], env=ENV, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0 and p.stdout.count("reused the finished part") == 2
+    assert not glob.glob(os.path.join(out, "parts", "evaluate_*"))
