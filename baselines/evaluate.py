@@ -33,7 +33,6 @@ removed once ``metrics.json`` and the figures are written.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time

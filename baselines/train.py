@@ -43,7 +43,6 @@ Output folder ``--out DIR``::
 
 from __future__ import annotations
 
-import argparse
 import copy
 import csv
 import json

@@ -201,6 +201,10 @@ def test_unwritable_out_fails_before_any_work(tool, tmp_path, monkeypatch, capsy
     assert mains[tool](["--out", bad]) == 2
     line = _err_line(capsys)
     assert "--out" in line and bad in line and "cannot write" in line
+    a_file = os.path.dirname(bad)  # --out naming a regular file (was a raw FileExistsError)
+    assert mains[tool](["--out", a_file]) == 2
+    line = _err_line(capsys)
+    assert f"--out {a_file}: exists and is not a folder" in line
 
 
 def _crash_on(n_calls, real):
