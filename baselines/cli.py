@@ -244,7 +244,7 @@ class RunLock:
         fh = open(self.path, "a+", encoding="utf-8")
         try:
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        except BlockingIOError:  # held by a live process (other failures propagate, naming the file)
             fh.seek(0)
             holder = fh.read().strip() or "another process"
             fh.close()
