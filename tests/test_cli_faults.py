@@ -17,6 +17,8 @@ import sys
 
 import pytest
 
+import fftenv
+
 pytest.importorskip("stable_baselines3")
 
 from baselines import cli, compare, evaluate, metrics, sweep, train, train_rllib  # noqa: E402
@@ -331,8 +333,6 @@ def test_bad_input_is_one_named_line_with_status_2(tool, args, named, tmp_path, 
 
 
 def test_a_model_that_does_not_fit_is_named_before_any_baseline_runs(run, tmp_path, monkeypatch, capsys):
-    import fftenv
-
     monkeypatch.setattr(metrics, "evaluate_policy", _forbid)
     rc = compare.main(["--models", run, "--scenario", "large_team", "--settings", "rl_rate", "--out",
                        str(tmp_path / "c"), "--episodes", "1"])
