@@ -43,6 +43,7 @@ in progress, and a rerun with the same arguments skips the finished ones (``--fr
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
@@ -249,8 +250,10 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
             if not os.path.exists(os.path.join(d, f)):
                 raise FileNotFoundError(f"--models {d}: {f} not found (not a baselines.train output folder?)")
         meta = read_run_config(d)
-        if os.path.exists(os.path.join(d, "evaluations.json")):  # read for the learning-curve figure
+        if os.path.exists(os.path.join(d, "evaluations.json")):
             read_json(os.path.join(d, "evaluations.json"), "learning curve")
+        if plot and os.path.exists(os.path.join(d, "evaluations.csv")):  # the learning-curve figure reads it
+            read_curve_csv(os.path.join(d, "evaluations.csv"))
         train_cfg = fftenv.make_config(meta["scenario"], **meta.get("env_kwargs", {}))
         for sname, cfg in cfgs.items():
             try:
@@ -369,12 +372,22 @@ def _plt():
     return plt
 
 
+def read_curve_csv(path, keys=("final_formation_error", "return_per_agent")):
+    """``evaluations.csv`` of a run: timesteps and one column per key; a corrupt file is named."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+        x = np.array([float(r["timesteps"]) for r in rows])
+        ys = [np.array([float(r[k]) if r[k] not in ("", "None") else np.nan for r in rows]) for k in keys]
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"learning curve {path} is corrupt ({type(exc).__name__}: {exc})") from exc
+    return x, ys
+
+
 def plot_learning_curves(models, names, result, path, setting="rl_rate"):
     """Each model's ``evaluations.csv`` (final formation error and return per robot vs
     timesteps) with the baselines' values in ``setting`` as horizontal lines, and the first
     model's curriculum stage ends as dotted vertical lines."""
-    import csv
-
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.2), dpi=90)
     keys = (("final_formation_error", "final formation error [m]"), ("return_per_agent", "return / robot"))
@@ -382,11 +395,8 @@ def plot_learning_curves(models, names, result, path, setting="rl_rate"):
         p = os.path.join(d, "evaluations.csv")
         if not os.path.exists(p):
             continue
-        with open(p, encoding="utf-8") as fh:
-            rows = list(csv.DictReader(fh))
-        x = np.array([float(r["timesteps"]) for r in rows])
-        for ax, (k, _) in zip(axes, keys):
-            y = np.array([float(r[k]) if r[k] not in ("", "None") else np.nan for r in rows])
+        x, ys = read_curve_csv(p, [k for k, _ in keys])
+        for ax, y in zip(axes, ys):
             ax.plot(x, y, marker=".", label=names[d])
         if d == models[0]:  # curriculum stage ends of the first model
             try:

@@ -142,11 +142,12 @@ def test_corrupt_side_files_are_named(run, capsys, name, garbage):
 
 
 def test_compare_names_a_corrupt_model_folder_file(run, tmp_path, capsys):
-    for name, garbage in (("evaluations.json", "{not json"), ("config.json", "[1, 2")):
+    for name, garbage in (("evaluations.csv", "timesteps,return\n0,x\n"), ("evaluations.json", "{not json"),
+                          ("config.json", "[1, 2")):
         with open(os.path.join(run, name), "w") as fh:
             fh.write(garbage)
         rc = compare.main(["--models", run, "--out", str(tmp_path / "c"), "--settings", "rl_rate", "--episodes", "1",
-                           "--horizon", "0.1", "--no-plots", "--no-progress"])
+                           "--horizon", "0.1", "--no-progress"] + ([] if name.endswith(".csv") else ["--no-plots"]))
         assert rc == 2
         line = _err_line(capsys)
         assert os.path.join(run, name) in line and "corrupt" in line
