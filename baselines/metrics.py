@@ -20,6 +20,8 @@ import math
 
 import numpy as np
 
+from fftenv.infos import termination_reason
+
 __all__ = ["ESTIMATION_SIGNALS", "INDICES", "rollout", "integral_indices", "settling_time", "window_key",
            "estimation_metrics", "formation_metrics", "episode_metrics", "mean_ci", "summarize_trees",
            "evaluate_policy", "episode_summary"]
@@ -61,7 +63,7 @@ def rollout(env, policy, seed=None, max_steps: int | None = None, progress=None)
         rows["omega_s"].append(first["omega_s"])
         for k in ("state", "sigma", "tau", "e_p", "slot_error"):
             rows[k].append(np.stack([infos[a][k] for a in agents]))
-        rows["along_speed"].append([infos[a]["reward_terms"]["along_speed"] for a in agents])
+        rows["along_speed"].append([infos[a]["reward_along_speed"] for a in agents])
         rows["reward"].append([rew.get(a, 0.0) for a in agents])
 
     push(infos, {})
@@ -76,7 +78,7 @@ def rollout(env, policy, seed=None, max_steps: int | None = None, progress=None)
         obs, rew, term, trunc, infos = env.step(actions)
         push(infos, rew)
         steps += 1
-        reason = infos[agents[0]]["termination_reason"]
+        reason = termination_reason(infos[agents[0]]["termination_code"])
         pending += 1
         if progress is not None and pending >= 100:
             progress.update(pending)

@@ -48,7 +48,9 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from fftenv.config import make_config
 from fftenv.observations import layout
 from fftenv.rewards import TERM_NAMES
-from fftenv.simulator import FormationSim
+from fftenv.simulator import TERMINATION_REASONS, FormationSim
+
+_REASON_NAMES = np.array(("", *TERMINATION_REASONS), dtype=object)  # by fftenv.TerminationCode
 
 __all__ = ["FeatureBuilder", "SharedFormationVecEnv", "CentralFormationVecEnv", "make_vec_env", "Timers"]
 
@@ -580,9 +582,15 @@ class CentralFormationVecEnv(_FormationVecEnvBase):
         sim = self.sim
         steps = sim.steps + 1  # the vector env may reset a formation inside step
         obs, rew, term, trunc, info = self.gym_vec.step(a.reshape(self.B, 2 * self.N).astype(np.float32))
-        reason = np.asarray(info["termination_reason"], dtype=object)
+        terms = np.stack([info[f"reward_{k}"] for k in TERM_NAMES], axis=-1)  # (B, N, 6)
+        code = info["termination_code"][:, 0]
+        if "final_info" in info:  # SAME_STEP: the finished formations' last-step infos
+            m, fin = np.asarray(info["_final_info"], dtype=bool), info["final_info"]
+            terms[m] = np.stack([fin[f"reward_{k}"][m] for k in TERM_NAMES], axis=-1)
+            code = np.where(m, fin["termination_code"][:, 0], code)
+        reason = _REASON_NAMES[code]
         shape = (self.B, self.N, self._D)
-        out = {"terms": info["reward_terms"], "term": np.asarray(term, dtype=bool), "steps": steps,
+        out = {"terms": terms, "term": np.asarray(term, dtype=bool), "steps": steps,
                "reason": reason}
         out["rew"] = sim.rewards(out["terms"])
         if "final_obs" in info:  # SAME_STEP autoreset: final_obs is the last obs, obs the new one

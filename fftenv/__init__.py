@@ -12,10 +12,11 @@ import gymnasium
 
 from . import path_formation_v0
 from .config import EnvConfig, make_config
+from .infos import TERMINATION_REASONS, TerminationCode, termination_reason
 from .path_formation_v0 import env, parallel_env, raw_env
 
 __all__ = ["parallel_env", "env", "raw_env", "path_formation_v0", "make_config", "EnvConfig",
-           "record_episode", "__version__"]
+           "TerminationCode", "TERMINATION_REASONS", "termination_reason", "record_episode", "__version__"]
 __version__ = "0.1.0"
 
 if "fftenv/PathFormation-v0" not in gymnasium.registry:
@@ -39,7 +40,7 @@ def record_episode(env, policy, seed=None, max_steps=None):
     """Run one episode of a parallel env under ``policy(observations, infos) -> actions`` and
     return the time series as arrays: ``t``, ``state``, ``e_p``, ``slot_error``, ``tau``,
     ``disturbance``, ``sigma``, ``phi``, ``omega_s``, ``reward`` ``(T, N)``, plus
-    ``termination_reason``. Row 0 is the state after ``reset``."""
+    ``termination_reason`` (``None`` if not terminated). Row 0 is the state after ``reset``."""
     import numpy as np
 
     obs, infos = env.reset(seed=seed)
@@ -57,13 +58,13 @@ def record_episode(env, policy, seed=None, max_steps=None):
             hist[k].append(np.stack([infos[a][k] for a in agents]))
 
     push(infos, {})
-    reason, steps = None, 0
+    steps, code = 0, 0
     while env.agents and (max_steps is None or steps < max_steps):
         actions = policy(obs, infos)
         obs, rew, term, trunc, infos = env.step(actions)
         push(infos, rew)
         steps += 1
-        reason = infos[agents[0]]["termination_reason"]
+        code = infos[agents[0]]["termination_code"]
     out = {k: np.asarray(v) for k, v in hist.items()}
-    out["termination_reason"] = reason
+    out["termination_reason"] = termination_reason(code)
     return out

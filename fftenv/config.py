@@ -213,10 +213,9 @@ def make_config(scenario="paper", **kwargs) -> EnvConfig:
 
 def _make_config(scenario="paper", **kwargs) -> EnvConfig:
     from .scenarios import load_scenario
+    from .validation import check_kwargs
 
-    unknown = set(kwargs) - set(ENV_KWARGS)
-    if unknown:
-        raise TypeError(f"unexpected keyword argument(s) {sorted(unknown)}; accepted: {list(ENV_KWARGS)}")
+    check_kwargs("make_config", kwargs, ENV_KWARGS)
     name, base = load_scenario(scenario)
     spec = {**base, **kwargs}
     n_default = int(base.get("n_robots", 4))

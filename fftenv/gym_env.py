@@ -10,11 +10,13 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from .config import ENV_KWARGS
+from .infos import info_arrays, termination_reason
 from .parallel_env import PathFormationEnv
-from .rewards import TERM_NAMES
-from .simulator import TERMINATION_REASONS, FormationSim
+from .simulator import FormationSim
+from .validation import as_real_array, check_kwargs, check_seed
 
-_REASON_DTYPE = f"<U{max(map(len, TERMINATION_REASONS))}"
+_KWARGS = ("scenario", *ENV_KWARGS)
 
 __all__ = ["PathFormationGymEnv", "PathFormationVectorEnv"]
 
@@ -35,42 +37,54 @@ class PathFormationGymEnv(gym.Env):
     Observation: the robots' observations concatenated, ``Box((N * D,), float32)`` (robot 1
     first). Action: the robots' actions concatenated, ``Box((N * 2,), float32)``. Reward: the
     mean of the robots' rewards. Termination and truncation as in the parallel env (truncation
-    after ``max_cycles`` steps is done by the env itself). ``info`` holds the robots' infos
-    under ``info["robots"]`` and the mean cost terms under ``info["reward_terms"]``. Takes the
-    parallel env's arguments.
+    after ``max_cycles`` steps is done by the env itself). ``info`` has the parallel env's keys
+    (``fftenv.infos.INFO_FIELDS``), each stacked over the robots: ``info[k][i]`` is
+    ``infos[f"robot_{i + 1}"][k]`` (e.g. ``info["reward_formation"]: (N,)``,
+    ``info["termination_code"]: (N,)``, all equal), numeric only. The readable termination
+    reason is ``env.unwrapped.termination_reason``. Takes the parallel env's arguments; seeds,
+    actions and call order are checked as there (``ValueError``/``TypeError``, ``RuntimeError``).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
 
     def __init__(self, render_mode=None, **kwargs):
+        check_kwargs(f"{type(self).__name__}.__init__", kwargs, _KWARGS)
         self.par = PathFormationEnv(render_mode=render_mode, **kwargs)
         self.render_mode = render_mode
         self.config = self.par.config
         self.observation_space, self.action_space = _central_spaces(self.par)
         self._agents = list(self.par.possible_agents)
 
-    def _pack(self, obs, infos):
+    def _pack(self, obs):
         o = np.concatenate([obs[a] for a in self._agents]).astype(np.float32)
-        terms = {k: float(np.mean([infos[a]["reward_terms"][k] for a in self._agents])) for k in TERM_NAMES}
-        return o, {"robots": infos, "reward_terms": terms,
-                   "termination_reason": infos[self._agents[0]]["termination_reason"]}
+        return o, {k: v.copy() for k, v in self.par._info_arrays.items()}  # (N, ...), not shared with par's infos
+
+    @property
+    def termination_reason(self) -> str | None:
+        """Why the last episode terminated (``None`` if running or truncated)."""
+        return self.par.termination_reason
+
+    def state(self) -> np.ndarray:
+        """The parallel env's global state (``env.par.state_space``)."""
+        return self.par.state()
 
     def reset(self, *, seed=None, options=None):
+        seed = check_seed(seed)
         super().reset(seed=seed)
         if seed is not None or not hasattr(self, "_seeded"):
             # one RNG: the parallel env's, seeded from Gymnasium's
             self.par.np_random = self.np_random
             self._seeded = True
-        obs, infos = self.par.reset(options=options)
-        return self._pack(obs, infos)
+        obs, _ = self.par.reset(options=options)
+        return self._pack(obs)
 
     def step(self, action):
-        a = np.asarray(action)
-        if a.shape != (len(self._agents) * 2,):
-            raise ValueError(f"action must have shape ({len(self._agents) * 2},), got {a.shape}")
+        if self.par._needs_reset or not self.par.agents:
+            raise RuntimeError("step() called on an env that is not running; call reset() first")
+        a = as_real_array(action, (len(self._agents) * 2,), "action", rows=self._agents)
         acts = {ag: a[2 * i:2 * i + 2] for i, ag in enumerate(self._agents)}
-        obs, rew, term, trunc, infos = self.par.step(acts)
-        o, info = self._pack(obs, infos)
+        obs, rew, term, trunc, _ = self.par.step(acts)
+        o, info = self._pack(obs)
         r = float(np.mean([rew[ag] for ag in self._agents]))
         return o, r, bool(term[self._agents[0]]), bool(trunc[self._agents[0]]), info
 
@@ -82,22 +96,35 @@ class PathFormationGymEnv(gym.Env):
 
 
 class PathFormationVectorEnv(VectorEnv):
-    """``num_envs`` independent formations stepped in one call of the batched simulator.
+    """``num_envs`` independent formations stepped in one call of the batched simulator,
+    following Gymnasium 1.x's ``VectorEnv`` contract.
 
-    Spaces are the centralized ones of :class:`PathFormationGymEnv`, batched. Autoreset mode
-    (``autoreset_mode``, an :class:`~gymnasium.vector.AutoresetMode` or its value):
-    ``SAME_STEP`` (default): a finished formation is reset inside ``step`` and its last
-    observation is in ``infos["final_obs"]`` (with ``infos["_final_obs"]`` the mask);
-    ``NEXT_STEP`` (what Gymnasium's vector observation wrappers need): the ``step`` after a
-    formation finished resets it, ignores its action and returns its first observation with
-    reward 0. ``infos`` also holds ``termination_reason`` (``""`` when none), the per-robot
-    cost terms ``reward_terms: (num_envs, N, 6)`` and the per-robot clipped-action counts
-    ``n_clipped: (num_envs, N)``. Reward: the mean over robots.
+    Spaces are the centralized ones of :class:`PathFormationGymEnv`, batched. Reward: the mean
+    over robots. ``infos`` (at ``reset`` and every ``step``) hold the Gymnasium env's keys
+    batched, ``infos[k]: (num_envs, N, ...)`` (``fftenv.infos.INFO_FIELDS``: e.g.
+    ``reward_formation: (num_envs, N)``, ``termination_code: (num_envs, N)`` int64), each with
+    its boolean mask ``infos["_" + k]: (num_envs,)``. Autoreset mode
+    (``metadata["autoreset_mode"]``; argument ``autoreset_mode``, an
+    :class:`~gymnasium.vector.AutoresetMode` or its value):
+
+    * ``SAME_STEP`` (default): a finished formation is reset inside ``step``; ``obs`` and
+      ``infos`` are its first ones, its last observation is ``infos["final_obs"]`` and its last
+      infos ``infos["final_info"]`` (same keys and masks), with the masks ``infos["_final_obs"]``
+      and ``infos["_final_info"]``.
+    * ``NEXT_STEP`` (what Gymnasium's vector observation wrappers need): the ``step`` after a
+      formation finished resets it, ignores its action and returns its first observation and
+      infos with reward 0.
+
+    Seeds: ``None`` or one integer >= 0 (one generator for all formations). Actions: a real
+    ``(num_envs, 2 N)`` array, clipped as in the parallel env; other dtypes or shapes and
+    NaN/inf raise ``ValueError``, ``step()`` before ``reset()`` ``RuntimeError``.
+    ``env.termination_reasons`` names the last step's terminations (``""`` for none).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, num_envs: int = 1, autoreset_mode=AutoresetMode.SAME_STEP, **kwargs):
+        check_kwargs(f"{type(self).__name__}.__init__", kwargs, (*_KWARGS, "render_mode"))
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         try:
@@ -118,52 +145,67 @@ class PathFormationVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.n = self.config.n_robots
         self._rng = np.random.default_rng()
+        self._needs_reset = True
+        self._last_codes = np.zeros(self.num_envs, dtype=np.int64)
+
+    @property
+    def termination_reasons(self) -> np.ndarray:
+        """``(num_envs,)`` names of the last step's terminations (``""`` for none)."""
+        return np.array([termination_reason(c) or "" for c in self._last_codes])
+
+    def _infos(self, e_p, terms) -> dict:
+        infos = info_arrays(self.sim, e_p, terms)
+        for k in list(infos):
+            infos["_" + k] = np.ones(self.num_envs, dtype=bool)
+        return infos
 
     def reset(self, *, seed=None, options=None):
+        seed = check_seed(seed)
         if seed is not None:
             self._rng = np.random.default_rng(seed)
+            self._np_random, self._np_random_seed = self._rng, seed
         self.sim.reset(self._rng)
         self._pending[:] = False
-        return self._obs(), {}
+        self._needs_reset = False
+        self._last_codes[:] = 0
+        e, obs, terms = self.sim.outputs(obs_dtype=np.float32)
+        return obs.reshape(self.num_envs, -1), self._infos(e, terms)
 
-    def _obs(self):
-        return self.sim.outputs(obs_dtype=np.float32)[1].reshape(self.num_envs, -1)
+    def _reset_rows(self, mask, obs, infos):
+        """Reset the formations of ``mask``; write their first observation and infos in place."""
+        sim = self.sim
+        sim.reset(self._rng, mask)
+        e, o, terms = sim.outputs(mask, np.float32)  # only the reset formations
+        obs[mask] = o.reshape(int(mask.sum()), -1)
+        for k, v in info_arrays(sim, e, terms, mask).items():
+            infos[k][mask] = v
 
     def step(self, actions):
-        a = np.asarray(actions, dtype=float)
-        if a.shape != (self.num_envs, 2 * self.n):
-            raise ValueError(f"actions must have shape ({self.num_envs}, {2 * self.n}), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1)).tolist()
-            raise ValueError(f"actions of formations {bad} are not finite")
+        if self._needs_reset:
+            raise RuntimeError("step() called before reset(); call reset() first")
+        a = as_real_array(actions, (self.num_envs, 2 * self.n), "actions", rows="formations")
         sim = self.sim
         sim.step(a.reshape(self.num_envs, self.n, 2))
-        _, obs, terms = sim.outputs(obs_dtype=np.float32)  # formation_error, observe, reward_terms in one call
+        e_p, obs, terms = sim.outputs(obs_dtype=np.float32)  # formation_error, observe, reward_terms in one call
         obs = obs.reshape(self.num_envs, -1)
         rew = sim.rewards(terms).mean(axis=1)
         term = sim.terminated.copy()
         trunc = ~term & (sim.steps >= self.config.max_cycles)
-        reason = np.full(self.num_envs, "", dtype=_REASON_DTYPE)  # non-empty only where terminated
-        if term.any():
-            reason[term] = sim.reason[term].astype(str)
-        infos = {"termination_reason": reason, "reward_terms": terms,
-                 "n_clipped": sim.n_clipped.copy()}
+        self._last_codes = sim.code.copy()
+        infos = self._infos(e_p, terms)
         done = term | trunc
         if self.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP:
             reset = self._pending.copy()
             if reset.any():  # formations that finished at the last step start over; their step is void
-                sim.reset(self._rng, reset)
-                obs[reset] = sim.outputs(reset, np.float32)[1].reshape(int(reset.sum()), -1)  # only the reset formations
+                self._reset_rows(reset, obs, infos)
                 rew[reset] = 0.0
-                terms[reset] = 0.0
                 term[reset] = trunc[reset] = False
-                infos["termination_reason"][reset] = ""
-                infos["n_clipped"][reset] = 0
+                self._last_codes[reset] = 0
             self._pending = (term | trunc) & ~reset
             return obs, rew, term, trunc, infos
         if done.any():
-            infos["final_obs"] = obs.copy()
-            infos["_final_obs"] = done
-            sim.reset(self._rng, done)
-            obs[done] = sim.outputs(done, np.float32)[1].reshape(int(done.sum()), -1)  # only the reset formations
+            final = {k: v.copy() if k[0] != "_" else done.copy() for k, v in infos.items()}
+            final_obs = obs.copy()
+            self._reset_rows(done, obs, infos)
+            infos.update(final_obs=final_obs, _final_obs=done, final_info=final, _final_info=done.copy())
         return obs, rew, term, trunc, infos

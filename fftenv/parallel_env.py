@@ -7,10 +7,12 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from .config import make_config
+from .config import ENV_KWARGS, make_config
+from .infos import INFO_FIELDS, STATE_GLOBAL_FIELDS, STATE_ROBOT_FIELDS, info_arrays, global_state, state_bounds, \
+    state_layout, termination_reason
 from .observations import OWN_FIELDS, SLOT_FIELDS, layout
-from .rewards import TERM_NAMES
 from .simulator import FormationSim
+from .validation import as_real_array, check_kwargs, check_seed
 
 __all__ = ["PathFormationEnv", "check_actions"]
 
@@ -23,17 +25,8 @@ def check_actions(actions, agents, out: np.ndarray) -> np.ndarray:
     extra = [a for a in actions if a not in agents]
     if missing or extra:
         raise ValueError(f"actions: missing agents {missing}, unknown or finished agents {extra}; live agents: {agents}")
-    for i, a in enumerate(agents):
-        x = actions[a]
-        try:
-            arr = np.asarray(x)
-        except (TypeError, ValueError) as exc:  # ragged nesting and the like
-            raise ValueError(f"actions[{a!r}] must be a real array of shape (2,), got {x!r} ({exc})") from None
-        if arr.dtype.kind not in "fiu" or arr.shape != (2,):
-            raise ValueError(f"actions[{a!r}] must be a real array of shape (2,), got dtype {arr.dtype} shape {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"actions[{a!r}] is not finite: {arr.tolist()}")
-        out[i] = arr
+    checked = [as_real_array(actions[a], (2,), f"actions[{a!r}]") for a in agents]  # all, before any write
+    out[:len(agents)] = checked
     return out
 
 
@@ -85,7 +78,7 @@ class PathFormationEnv(ParallelEnv):
     ## Rewards
 
     Per robot, ``r_i = -control_dt * sum_k w_k c_k - w_failure * [fault]`` with the cost terms
-    (each also in ``infos[agent]["reward_terms"]``):
+    (each also in ``infos[agent]["reward_<term>"]``, e.g. ``"reward_formation"``):
     ``formation = ||e_i^p||`` (22); ``slot = ||p_i - p_r - p_id||``;
     ``path_speed = |phi' - v_s| = |omega_s|`` (the leader's); ``along_speed = |t . p_i' - |dp_r/dphi| phi'|``
     (t the unit tangent: the robot's own along-path speed error); ``effort = ||tau / tau_ref||^2``;
@@ -104,19 +97,44 @@ class PathFormationEnv(ParallelEnv):
     * Termination: a robot's state stops being finite or exceeds ``1e12`` in magnitude
       (``"non_finite_state"``; the last finite state is returned, and that step's torques are
       discarded), a speed exceeds ``max_speed`` (``"speed_limit"``), or a robot is
-      farther than ``arena_radius`` from its slot (``"left_arena"``); the reason is in
-      ``infos[agent]["termination_reason"]`` (``None`` otherwise). All robots end together.
+      farther than ``arena_radius`` from its slot (``"left_arena"``); the reason is
+      ``infos[agent]["termination_code"]``, a :class:`fftenv.TerminationCode`:
+
+      | code | name |
+      |------|------|
+      | 0 | none (running or truncated) |
+      | 1 | non_finite_state |
+      | 2 | speed_limit |
+      | 3 | left_arena |
+
+      ``fftenv.termination_reason(code)`` and ``env.termination_reason`` give the name
+      (``None`` for 0). All robots end together.
     * Truncation: after ``max_cycles`` steps (default: 20 s of simulated time, as in the paper).
 
     ## Info
 
-    ``infos[agent]`` holds ``t``, ``state`` (true ``[x, y, theta, v, omega]``), ``disturbance``
-    (``(d_v, d_omega)``), ``sigma`` (true lumped ``(sigma_v, sigma_omega)`` of (5)-(6)), ``tau``
-    (applied torques), ``e_p`` (22), ``slot_error``, ``phi``, ``omega_s``, ``n_clipped``,
-    ``reward_terms`` and ``termination_reason``. They are for evaluation and baselines and never
-    enter the observation in ``"output"`` mode. With a ``comm`` model the link state of the last
+    Every value of ``infos[agent]`` is a number or a fixed-shape numeric array (float64, the
+    counts int64), the same keys at ``reset`` and ``step`` (``fftenv.infos.INFO_FIELDS``):
+
+    | key | shape | content |
+    |-----|-------|---------|
+    {info_rows}
+
+    The Gymnasium env stacks each key over the robots (``(N, ...)``), the vector env over
+    formations and robots (``(num_envs, N, ...)``). They are for evaluation, baselines and
+    critics, and never enter the observation in ``"output"`` mode. With a ``comm`` model the link state of the last
     step (per-slot delivery mask, delays, active-graph weights) is ``env.sim.links()``;
     ``fftenv.observations.LinkMailbox(env.sim)`` routes a controller's messages over the same links.
+
+    ## State
+
+    ``env.state()`` is the global state for a centralised critic (MAPPO and the like):
+    ``env.state_space = Box((10 N + 3,), float32)``, from the true state, robot 1 first, then
+    the leader (``env.state_layout`` maps ``robot{i}_{name}`` and the leader's names to slices):
+
+    | Num | Name | State |
+    |-----|------|-------|
+    {state_rows}
 
     ## Arguments
 
@@ -152,7 +170,10 @@ class PathFormationEnv(ParallelEnv):
     | randomize_robot | dict | None | per-robot factors drawn at reset: {"m": [lo, hi], "I": ..., "r": ..., "R": ...} |
     | render_mode | str | None | "human" or "rgb_array" |
 
-    Unknown arguments raise ``TypeError``; bad values raise ``ValueError`` naming the parameter.
+    Unknown arguments raise Python's ``TypeError`` (``PathFormationEnv.__init__() got an
+    unexpected keyword argument 'x'``); bad values raise ``ValueError`` or ``TypeError`` naming
+    the parameter. ``reset(seed)`` takes ``None`` or an integer >= 0; ``step()`` before
+    ``reset()`` or after the episode ended raises ``RuntimeError`` (the same in every view).
     The imperfections (``sensing``, ``comm``, ``actuation``, ``randomize_robot``; see
     :mod:`fftenv.imperfections` and docs/scenarios.md) change what the robots observe and how
     they actuate; ``infos`` and the rewards keep the true state and the true ``e_p``. Named
@@ -161,12 +182,16 @@ class PathFormationEnv(ParallelEnv):
     ## Version History
 
     * v0: Initial version.
+    * v0 (fftenv 0.1, clients): infos are numeric only: ``reward_terms`` became the flat
+      ``reward_<term>`` keys, ``termination_reason`` the ``termination_code``; ``state()`` and
+      ``state_space`` added. Observations, actions, rewards and dynamics are unchanged.
     """
 
     metadata = {"name": "path_formation_v0", "render_modes": ["human", "rgb_array"], "render_fps": 25,
                 "is_parallelizable": True}
 
     def __init__(self, scenario="paper", render_mode=None, **kwargs):
+        check_kwargs(f"{type(self).__name__}.__init__", kwargs, ENV_KWARGS)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.config = make_config(scenario, **kwargs)
@@ -185,6 +210,19 @@ class PathFormationEnv(ParallelEnv):
         self.np_random, self._np_random_seed = seeding.np_random(None)
         self._renderer = None
         self._needs_reset = True
+        self.state_layout = state_layout(n)
+        self.state_space = spaces.Box(*state_bounds(n), dtype=np.float32)
+
+    def state(self) -> np.ndarray:
+        """The global state ``(10 N + 3,)`` float32 (layout: ``env.state_layout``)."""
+        if self._needs_reset:
+            raise RuntimeError("state() called before reset()")
+        return global_state(self.sim, self.config.max_cycles)[0]
+
+    @property
+    def termination_reason(self) -> str | None:
+        """Why the last episode terminated (``None`` if running or truncated); not in infos."""
+        return termination_reason(self.sim.code[0])
 
     def _make_obs_space(self) -> spaces.Box:
         L = self.obs_layout
@@ -213,6 +251,7 @@ class PathFormationEnv(ParallelEnv):
         return self.sim.s[0].copy()
 
     def reset(self, seed=None, options=None):
+        seed = check_seed(seed)
         if seed is not None:
             self.np_random, self._np_random_seed = seeding.np_random(seed)
         self.sim.reset(self.np_random)
@@ -230,21 +269,12 @@ class PathFormationEnv(ParallelEnv):
         e_p, obs_arr, terms = sim.outputs()  # formation_error, observe, reward_terms in one call
         obs_arr = obs_arr[0].astype(np.float32)
         rew = sim.rewards(terms)[0]
-        d = sim.disturbance(sim.t)
-        s, sig, d = sim.s[0], sim.lumped_disturbance(d)[0], d[0]
-        slot, tau = sim.slot_error()[0], sim.tau[0]
-        phi, om, t = float(sim.lead[0, 0]), float(sim.lead[0, 1]), float(sim.t[0])
-        reason = sim.reason[0] or None
+        arrs = {k: v[0] for k, v in info_arrays(sim, e_p, terms).items()}  # (N, ...) fresh arrays
+        self._info_arrays = arrs  # the Gymnasium view stacks nothing: it copies these
         obs, infos = {}, {}
         for i, a in enumerate(self.agents):
             obs[a] = obs_arr[i]
-            infos[a] = {
-                "t": t, "state": s[i].copy(), "disturbance": d[i], "sigma": sig[i], "tau": tau[i].copy(),
-                "e_p": e_p[0, i], "slot_error": slot[i], "phi": phi, "omega_s": om,
-                "n_clipped": int(sim.n_clipped[0, i]),
-                "reward_terms": dict(zip(TERM_NAMES, terms[0, i].tolist())),
-                "termination_reason": reason,
-            }
+            infos[a] = {k: v[i] for k, v in arrs.items()}  # scalars are np.float64 / np.int64
         return obs, infos, rew
 
     def step(self, actions):
@@ -291,5 +321,13 @@ def _table_rows(fields, start=0, prefix=""):
     return "\n    ".join(rows)
 
 
-PathFormationEnv.__doc__ = PathFormationEnv.__doc__.replace("{own_rows}", _table_rows(OWN_FIELDS)).replace(
-    "{slot_rows}", _table_rows(SLOT_FIELDS, prefix="15 + 7k + "))
+def _info_rows():
+    return "\n    ".join(f"| {k} | {shape or '()'} {dt.name} | {meaning} |" for k, shape, dt, meaning in INFO_FIELDS)
+
+
+PathFormationEnv.__doc__ = (
+    PathFormationEnv.__doc__.replace("{own_rows}", _table_rows(OWN_FIELDS))
+    .replace("{slot_rows}", _table_rows(SLOT_FIELDS, prefix="15 + 7k + "))
+    .replace("{info_rows}", _info_rows())
+    .replace("{state_rows}", _table_rows(STATE_ROBOT_FIELDS, prefix="10 (i-1) + ") + "\n    "
+             + _table_rows(STATE_GLOBAL_FIELDS, prefix="10 N + ")))

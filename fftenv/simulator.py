@@ -26,6 +26,7 @@ from .rewards import TERM_NAMES
 __all__ = ["FormationSim", "rk4_step"]
 
 TERMINATION_REASONS = ("non_finite_state", "speed_limit", "left_arena")
+_CODE = {why: i + 1 for i, why in enumerate(TERMINATION_REASONS)}
 _NON_FINITE, _SPEED, _FAR = 1, 2, 4  # the flags of fftenv._numba_checks.step_checks
 #: a state entry beyond this magnitude counts as non-finite (a numerical blow-up)
 STATE_BOUND = 1e12
@@ -112,6 +113,7 @@ class FormationSim:
         self.coeffs: SinusoidCoeffs | None = None
         self.terminated = np.zeros(B, dtype=bool)
         self.reason = np.full(B, "", dtype=object)
+        self.code = np.zeros(B, dtype=np.int64)  # fftenv.infos.TerminationCode: 0 = none, else 1 + TERMINATION_REASONS.index
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator, index=None) -> None:
@@ -137,6 +139,7 @@ class FormationSim:
         self.tau[idx] = 0.0
         self.terminated[idx] = False
         self.reason[idx] = ""
+        self.code[idx] = 0
         c = self._pcache
         if c is not None and len(idx) < self.B:  # patch the path cache: every reset formation starts at init_phi
             c[0][idx], c[1][idx], c[2][idx] = self._p0
@@ -308,6 +311,7 @@ class FormationSim:
                     for bit, why in ((_SPEED, "speed_limit"), (_FAR, "left_arena")):
                         mask = (flags & bit) != 0
                         self.reason[mask & ~self.terminated] = why
+                        self.code[mask & ~self.terminated] = _CODE[why]
                         self.terminated |= mask
                 if self._imperfect:
                     self._advance_sensing()
@@ -329,6 +333,7 @@ class FormationSim:
             for mask, why in ((~finite, "non_finite_state"), (speed, "speed_limit"), (far, "left_arena")):
                 new = mask & ~self.terminated
                 self.reason[new] = why
+                self.code[new] = _CODE[why]
                 self.terminated |= mask
         if self._imperfect:
             self._advance_sensing()

@@ -1,7 +1,7 @@
 """Bad input fails loudly and early: unknown keywords, bad values (the error names the
 parameter and the value), bad actions (the error names the agent), scenario files (the error
 names the file and the key), config round trips, and numerical faults (the episode ends with
-a ``termination_reason`` and everything handed back stays finite, without warnings)."""
+a ``termination_code`` and everything handed back stays finite, without warnings)."""
 
 from __future__ import annotations
 
@@ -23,12 +23,17 @@ from fftenv_helpers import FAST, assert_outputs_equal, run_episode, strict_warni
 # ----------------------------------------------------------------------------- keywords
 
 
-@pytest.mark.parametrize("factory", [
-    fftenv.parallel_env, fftenv.env, make_config, PathFormationGymEnv, PathFormationVectorEnv,
-    lambda **kw: gym.make("fftenv/PathFormation-v0", **kw),
-], ids=["parallel_env", "aec_env", "make_config", "gym_env", "vector_env", "gym.make"])
-def test_unknown_keyword_is_a_type_error(factory):
-    with pytest.raises(TypeError, match=r"unexpected keyword argument\(s\) \['contrl_dt'\]"):
+@pytest.mark.parametrize("factory, owner", [
+    (fftenv.parallel_env, "PathFormationEnv.__init__"), (fftenv.env, "PathFormationEnv.__init__"),
+    (make_config, "make_config"), (PathFormationGymEnv, "PathFormationGymEnv.__init__"),
+    (PathFormationVectorEnv, "PathFormationVectorEnv.__init__"),
+    (lambda **kw: gym.make("fftenv/PathFormation-v0", **kw), "PathFormationGymEnv.__init__"),
+    (lambda **kw: gym.make_vec("fftenv/PathFormation-v0", num_envs=2, vectorization_mode="vector_entry_point", **kw),
+     "PathFormationVectorEnv.__init__"),
+], ids=["parallel_env", "aec_env", "make_config", "gym_env", "vector_env", "gym.make", "gym.make_vec"])
+def test_unknown_keyword_is_a_type_error(factory, owner):
+    """Python's own wording, which TorchRL's GymEnv parses to drop keywords an env does not take."""
+    with pytest.raises(TypeError, match=rf"^{owner}\(\) got an unexpected keyword argument 'contrl_dt'\. Did you mean 'control_dt'\?"):
         factory(contrl_dt=0.05)
 
 
@@ -207,7 +212,7 @@ def test_integer_and_list_actions_are_accepted(live_env):
 def test_vector_env_action_shapes(act):
     vec = PathFormationVectorEnv(num_envs=2, **FAST)
     vec.reset(seed=0)
-    with pytest.raises(ValueError, match=r"actions must have shape \(2, 8\)"):
+    with pytest.raises(ValueError, match=r"actions must be a real array of shape \(2, 8\)"):
         vec.step(act)
 
 
@@ -308,7 +313,7 @@ def assert_finite_outputs(out):
     for a, info in infos.items():
         for k in ("state", "disturbance", "sigma", "tau", "e_p", "slot_error"):
             assert np.all(np.isfinite(info[k])), (a, k)
-        assert all(np.isfinite(v) for v in info["reward_terms"].values())
+        assert all(np.isfinite(v) for k, v in info.items() if k.startswith("reward_"))
 
 
 @pytest.mark.parametrize("kwargs, action, reason", [
@@ -335,12 +340,13 @@ def test_faults_end_the_episode_cleanly(kwargs, action, reason):
         out = env.step({a: np.full(2, action) for a in env.agents})
     obs, rew, term, trunc, infos = out
     assert all(term.values()) and not any(trunc.values())
-    assert {i["termination_reason"] for i in infos.values()} == {reason}
+    assert {int(i["termination_code"]) for i in infos.values()} == {fftenv.TerminationCode[reason.upper()]}
+    assert env.termination_reason == reason
     assert_finite_outputs(out)
     assert env.agents == []
     # the episode is over, not broken: a reset starts a clean one
     obs, infos = env.reset(seed=0)
-    assert all(i["termination_reason"] is None for i in infos.values())
+    assert all(i["termination_code"] == 0 for i in infos.values()) and env.termination_reason is None
 
 
 @pytest.mark.parametrize("mode", ["torque", "velocity"])
@@ -365,4 +371,6 @@ def test_vector_env_faults_stay_finite():
         obs, rew, term, trunc, info = vec.step(acts)
     assert term.tolist() == [True, False, True]
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew)) and np.all(np.isfinite(info["final_obs"]))
-    assert np.all(np.isfinite(info["reward_terms"]))
+    for k in ("final_info", None):
+        src = info[k] if k else info
+        assert all(np.all(np.isfinite(src[f])) for f in src if not f.startswith("_") and f != "final_info"), k

@@ -154,7 +154,8 @@ def test_truncation_at_max_cycles(par_env):
         assert not any(term.values()) and not any(trunc.values())
     _, rew, term, trunc, infos = out[-1]
     assert all(trunc.values()) and not any(term.values())
-    assert all(i["termination_reason"] is None for i in infos.values())
+    assert all(i["termination_code"] == 0 for i in infos.values())
+    assert par_env.termination_reason is None
     assert infos["robot_1"]["t"] == pytest.approx(20 * 0.05)
     assert par_env.agents == []
     with pytest.raises(RuntimeError, match="call reset"):
@@ -175,9 +176,10 @@ def test_termination_reasons(kwargs, reason):
     env.reset(seed=0)
     obs, rew, term, trunc, infos = env.step({a: np.ones(2) for a in env.agents})
     assert all(term.values()) and not any(trunc.values())
-    assert {i["termination_reason"] for i in infos.values()} == {reason}
+    assert {int(i["termination_code"]) for i in infos.values()} == {fftenv.TerminationCode[reason.upper()]}
+    assert env.termination_reason == reason == fftenv.termination_reason(infos["robot_1"]["termination_code"])
     assert all(r <= -env.config.reward_weights.failure for r in rew.values())
-    assert all(i["reward_terms"]["failure"] == 1.0 for i in infos.values())
+    assert all(i["reward_failure"] == 1.0 for i in infos.values())
     assert env.agents == []
     assert all(np.all(np.isfinite(o)) for o in obs.values())
 
@@ -209,12 +211,13 @@ def test_raw_torques_are_not_clipped():
 def test_infos_and_reward_terms(par_env):
     obs, infos = par_env.reset(seed=0)
     keys = {"t", "state", "disturbance", "sigma", "tau", "e_p", "slot_error", "phi", "omega_s",
-            "n_clipped", "reward_terms", "termination_reason"}
+            "n_clipped", "reward_formation", "reward_slot", "reward_path_speed", "reward_along_speed",
+            "reward_effort", "reward_failure", "termination_code"}
     assert set(infos["robot_1"]) == keys
     _, rew, _, _, infos = par_env.step({a: np.full(2, 0.5) for a in par_env.agents})
     w = par_env.config.reward_weights
     for a, info in infos.items():
-        c = info["reward_terms"]
+        c = {k[7:]: v for k, v in info.items() if k.startswith("reward_")}
         expect = -0.05 * (w.formation * c["formation"] + w.slot * c["slot"] + w.path_speed * c["path_speed"]
                           + w.along_speed * c["along_speed"] + w.effort * c["effort"])
         assert rew[a] == pytest.approx(expect, rel=1e-12)

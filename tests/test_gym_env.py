@@ -67,9 +67,10 @@ def test_centralized_view_matches_the_parallel_env():
     po, prew, *_ , pinfos = penv.step({ag: a[2 * i:2 * i + 2] for i, ag in enumerate(penv.possible_agents)})
     np.testing.assert_array_equal(o, np.concatenate([po[ag] for ag in penv.possible_agents]))
     assert r == pytest.approx(np.mean(list(prew.values())), rel=1e-12)
-    assert set(info) == {"robots", "reward_terms", "termination_reason"}
-    assert info["robots"]["robot_3"]["n_clipped"] == 0
-    assert info["reward_terms"]["formation"] == pytest.approx(np.mean([i["reward_terms"]["formation"] for i in pinfos.values()]))
+    assert set(info) == set(pinfos["robot_1"])  # the parallel env's keys, stacked over the robots
+    for k in info:
+        np.testing.assert_array_equal(info[k], np.stack([pinfos[ag][k] for ag in penv.possible_agents]))
+    assert info["n_clipped"][2] == 0
 
 
 def test_gym_episode_reproducible_and_truncates():
@@ -92,7 +93,7 @@ def test_gym_episode_reproducible_and_truncates():
 def test_gym_action_shape_is_checked():
     env = PathFormationGymEnv(**KW)
     env.reset(seed=0)
-    with pytest.raises(ValueError, match=r"action must have shape \(8,\)"):
+    with pytest.raises(ValueError, match=r"action must be a real array of shape \(8,\)"):
         env.step(np.zeros(6))
     with pytest.raises(ValueError, match="robot_2"):
         env.step(np.array([0, 0, np.nan, 0, 0, 0, 0, 0]))
@@ -163,7 +164,10 @@ def test_vector_env_terminated_formation_resets_alone():
     acts[1] = 1e20  # formation 1 blows up, formation 0 rests
     obs, rew, term, trunc, info = vec.step(acts)
     assert term.tolist() == [False, True]
-    assert info["termination_reason"].tolist() == ["", "non_finite_state"]
+    assert info["final_info"]["termination_code"][:, 0].tolist()[1] == fftenv.TerminationCode.NON_FINITE_STATE
+    assert info["_final_info"].tolist() == [False, True]
+    assert info["termination_code"][:, 0].tolist() == [0, 0]  # formation 1's first infos after its reset
+    assert vec.termination_reasons.tolist() == ["", "non_finite_state"]
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew)) and np.all(np.isfinite(info["final_obs"]))
     assert vec.sim.steps.tolist() == [1, 0]
 
@@ -186,11 +190,11 @@ def test_vector_env_seeding():
 def test_vector_env_rejects_bad_actions():
     vec = PathFormationVectorEnv(num_envs=2, **KW)
     vec.reset(seed=0)
-    with pytest.raises(ValueError, match=r"actions must have shape \(2, 8\)"):
+    with pytest.raises(ValueError, match=r"actions must be a real array of shape \(2, 8\)"):
         vec.step(np.zeros((2, 6)))
     bad = np.zeros((2, 8))
     bad[1, 3] = np.inf
-    with pytest.raises(ValueError, match=r"formations \[1\] are not finite"):
+    with pytest.raises(ValueError, match=r"actions is not finite for formations \[1\]"):
         vec.step(bad)
 
 

@@ -1,0 +1,139 @@
+"""The info contract shared by the four views, the termination codes and the global state.
+
+Every per-agent info value is a number or a fixed-shape numeric array (what TorchRL, BenchMARL
+and Tianshou stack into tensors). One rule links the views: for a per-agent key ``k`` of shape
+``S`` (:data:`INFO_FIELDS`), the parallel and AEC envs give ``infos[agent][k]`` of shape ``S``,
+the Gymnasium env ``info[k]`` of shape ``(N, *S)`` (robot 1 first) and the vector env
+``infos[k]`` of shape ``(num_envs, N, *S)``, all with the same dtype.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+import numpy as np
+
+from .rewards import TERM_NAMES
+from .simulator import TERMINATION_REASONS
+
+__all__ = ["TerminationCode", "TERMINATION_REASONS", "termination_reason", "INFO_FIELDS", "INFO_KEYS",
+           "info_arrays", "STATE_ROBOT_FIELDS", "STATE_GLOBAL_FIELDS", "state_layout", "state_bounds", "global_state"]
+
+
+class TerminationCode(IntEnum):
+    """``infos[agent]["termination_code"]``: why the episode terminated (0: it did not)."""
+
+    NONE = 0
+    NON_FINITE_STATE = 1  # a state stopped being finite or exceeded 1e12 in magnitude
+    SPEED_LIMIT = 2  # |v| or |omega| above max_speed
+    LEFT_ARENA = 3  # a robot farther than arena_radius from its slot
+
+
+assert tuple(c.name.lower() for c in TerminationCode)[1:] == TERMINATION_REASONS
+
+
+def termination_reason(code) -> str | None:
+    """The readable name of a termination code (``None`` for 0): ``termination_reason(3) == "left_arena"``."""
+    code = int(code)
+    return None if code == 0 else TERMINATION_REASONS[code - 1]
+
+
+_F, _I = np.dtype(np.float64), np.dtype(np.int64)
+#: (key, per-agent shape, dtype, meaning), in the order the infos hold them
+INFO_FIELDS = (
+    ("t", (), _F, "simulated time [s]"),
+    ("state", (5,), _F, "true [x, y, theta, v, omega]"),
+    ("disturbance", (2,), _F, "(d_v, d_omega) at t"),
+    ("sigma", (2,), _F, "true lumped disturbance (sigma_v, sigma_omega) of (5)-(6)"),
+    ("tau", (2,), _F, "applied torques over the last step [N m]"),
+    ("e_p", (2,), _F, "formation error (22), from true positions [m]"),
+    ("slot_error", (2,), _F, "p_i - p_r - p_id [m]"),
+    ("phi", (), _F, "the leader's path parameter"),
+    ("omega_s", (), _F, "the leader's path-speed correction of (27) [1/s]"),
+    ("n_clipped", (), _I, "actions of this agent clipped so far in the episode"),
+    *((f"reward_{k}", (), _F, f"cost term c_{k} of the reward (unweighted)") for k in TERM_NAMES),
+    ("termination_code", (), _I, "TerminationCode: 0 none, 1 non_finite_state, 2 speed_limit, 3 left_arena"),
+)
+INFO_KEYS = tuple(k for k, *_ in INFO_FIELDS)
+
+
+def info_arrays(sim, e_p, terms, index=None) -> dict[str, np.ndarray]:
+    """The infos of the formations of ``sim`` as fresh arrays ``(B, N, *shape)`` of
+    :data:`INFO_FIELDS`, from the ``e_p`` and ``terms`` that ``sim.outputs(index)`` returned;
+    ``index`` (a boolean mask): only those formations."""
+    N = sim.N
+    sel = slice(None) if index is None else np.flatnonzero(index)
+    d = sim.disturbance(sim.t)
+    out = {
+        "t": np.repeat(sim.t[sel, None], N, axis=1),
+        "state": sim.s[sel].copy(),
+        "disturbance": d[sel],
+        "sigma": sim.lumped_disturbance(d)[sel],
+        "tau": sim.tau[sel].copy(),
+        "e_p": np.array(e_p, dtype=float),
+        "slot_error": sim.slot_error()[sel],
+        "phi": np.repeat(sim.lead[sel, :1], N, axis=1),
+        "omega_s": np.repeat(sim.lead[sel, 1:], N, axis=1),
+        "n_clipped": sim.n_clipped[sel].copy(),
+    }
+    terms = np.asarray(terms, dtype=float)
+    for j, k in enumerate(TERM_NAMES):
+        out[f"reward_{k}"] = terms[..., j].copy()
+    out["termination_code"] = np.repeat(sim.code[sel, None], N, axis=1)
+    return out
+
+
+# ------------------------------------------------------------------ global state
+#: (name, width, meaning) of each robot's block of ``state()``, robot 1 first
+STATE_ROBOT_FIELDS = (
+    ("x", 1, "true x_i [m]"),
+    ("y", 1, "true y_i [m]"),
+    ("cos_theta", 1, "cos(theta_i)"),
+    ("sin_theta", 1, "sin(theta_i)"),
+    ("v", 1, "true linear velocity v_i [m/s]"),
+    ("omega", 1, "true angular velocity omega_i [rad/s]"),
+    ("e_p", 2, "formation error e_i^p of (22) [m]"),
+    ("slot_error", 2, "p_i - p_r - p_id [m]"),
+)
+#: (name, width, meaning) of the block after the N robot blocks
+STATE_GLOBAL_FIELDS = (
+    ("phi", 1, "the leader's path parameter"),
+    ("omega_s", 1, "the leader's path-speed correction of (27) [1/s]"),
+    ("time_fraction", 1, "steps / max_cycles, in [0, 1] (the time left before truncation)"),
+)
+STATE_ROBOT_DIM = sum(w for _, w, _ in STATE_ROBOT_FIELDS)
+
+
+def state_layout(n_robots: int) -> dict[str, slice]:
+    """``{name: slice}`` of ``state()``: ``robot{i}_{field}`` for i = 1..N, then the global fields."""
+    out, i = {}, 0
+    for r in range(1, n_robots + 1):
+        for name, w, _ in STATE_ROBOT_FIELDS:
+            out[f"robot{r}_{name}"] = slice(i, i + w)
+            i += w
+    for name, w, _ in STATE_GLOBAL_FIELDS:
+        out[name] = slice(i, i + w)
+        i += w
+    return out
+
+
+def state_bounds(n_robots: int) -> tuple[np.ndarray, np.ndarray]:
+    L = state_layout(n_robots)
+    dim = max(s.stop for s in L.values())
+    low, high = np.full(dim, -np.inf, np.float32), np.full(dim, np.inf, np.float32)
+    for name, sl in L.items():
+        if name.endswith(("cos_theta", "sin_theta")):
+            low[sl], high[sl] = -1.0, 1.0
+        elif name == "time_fraction":
+            low[sl], high[sl] = 0.0, 1.0
+    return low, high
+
+
+def global_state(sim, max_cycles: int) -> np.ndarray:
+    """``(B, 10 N + 3)`` float32: the layout of :func:`state_layout` for every formation."""
+    s = sim.s
+    th = s[..., 2]
+    per = np.concatenate([s[..., :2], np.cos(th)[..., None], np.sin(th)[..., None], s[..., 3:5],
+                          sim.formation_error(), sim.slot_error()], axis=-1)
+    tail = np.column_stack([sim.lead, np.minimum(sim.steps / max_cycles, 1.0)])
+    return np.concatenate([per.reshape(sim.B, -1), tail], axis=1).astype(np.float32)

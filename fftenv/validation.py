@@ -1,0 +1,61 @@
+"""The argument checks every view shares (parallel, AEC, Gymnasium, vector), so that they accept
+and reject the same seeds, actions and keywords with the same exception types: ``TypeError``
+or ``ValueError`` for bad values, ``RuntimeError`` (raised by the envs) for a wrong call order."""
+
+from __future__ import annotations
+
+import difflib
+
+import numpy as np
+
+__all__ = ["check_seed", "check_kwargs", "as_real_array"]
+
+
+def check_seed(seed, name: str = "seed"):
+    """``None`` or an integer >= 0 (Python or NumPy int, not bool), returned as ``int``."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"{name} must be None or an integer >= 0, got {type(seed).__name__} {seed!r}")
+    if seed < 0:
+        raise ValueError(f"{name} must be None or an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
+def check_kwargs(owner: str, kwargs, accepted) -> None:
+    """Python's own text for an unknown keyword (``X.__init__() got an unexpected keyword
+    argument 'frameskip'``, which TorchRL's ``GymEnv`` parses), then the accepted names."""
+    unknown = [k for k in kwargs if k not in accepted]
+    if unknown:
+        name = unknown[0]
+        close = difflib.get_close_matches(str(name), list(accepted), n=1)
+        hint = f" Did you mean {close[0]!r}?" if close else ""
+        more = f" (also unknown: {unknown[1:]})" if len(unknown) > 1 else ""
+        raise TypeError(f"{owner}() got an unexpected keyword argument {name!r}.{hint}{more} "
+                        f"Accepted: {list(accepted)}")
+
+
+def as_real_array(x, shape: tuple, name: str, rows=None) -> np.ndarray:
+    """``x`` as a finite float64 array of ``shape``. Bool, complex, string and object dtypes,
+    ragged nesting, another shape and NaN/inf raise ``ValueError`` naming ``name``; for NaN/inf
+    also the offending rows: ``rows`` is a label (``"formations"``: indices along axis 0) or
+    one name per equal block of the flattened array (``["robot_1", ...]``)."""
+    shape = tuple(shape)
+    try:
+        arr = np.asarray(x)
+    except (TypeError, ValueError) as exc:  # ragged nesting and the like
+        raise ValueError(f"{name} must be a real array of shape {shape}, got {x!r} ({exc})") from None
+    if arr.dtype.kind not in "fiu" or arr.shape != shape:
+        raise ValueError(f"{name} must be a real array of shape {shape} (float or integer dtype), "
+                         f"got dtype {arr.dtype} shape {arr.shape}")
+    arr = arr.astype(np.float64, copy=False)
+    finite = np.isfinite(arr)
+    if not finite.all():
+        if isinstance(rows, str):
+            bad = np.flatnonzero(~finite.reshape(arr.shape[0], -1).all(axis=1)).tolist()
+            raise ValueError(f"{name} is not finite for {rows} {bad}")
+        if rows is not None:
+            bad = [rows[i] for i in np.flatnonzero(~finite.reshape(len(rows), -1).all(axis=1))]
+            raise ValueError(f"{name} is not finite for {bad}")
+        raise ValueError(f"{name} is not finite: {arr.tolist()}")
+    return arr
