@@ -51,6 +51,7 @@ from fftenv.rewards import TERM_NAMES
 from fftenv.simulator import TERMINATION_REASONS, FormationSim
 
 _REASON_NAMES = np.array(("", *TERMINATION_REASONS), dtype=object)  # by fftenv.TerminationCode
+_INFO_KEYS = (*(f"reward_{k}" for k in TERM_NAMES), "termination_code")  # all the vector env's infos this adapter reads
 
 __all__ = ["FeatureBuilder", "SharedFormationVecEnv", "CentralFormationVecEnv", "make_vec_env", "Timers"]
 
@@ -555,7 +556,8 @@ class CentralFormationVecEnv(_FormationVecEnvBase):
 
         kw = dict(self.env_kwargs)
         self.gym_vec = gym.make_vec("fftenv/PathFormation-v0", num_envs=self.B,
-                                    vectorization_mode="vector_entry_point", scenario=self.scenario, **kw)
+                                    vectorization_mode="vector_entry_point", scenario=self.scenario,
+                                    info_keys=_INFO_KEYS, **kw)
         self.sim = self.gym_vec.unwrapped.sim
         self._D = self.gym_vec.unwrapped.single_observation_space.shape[0] // self.sim.N
 

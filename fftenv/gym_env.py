@@ -11,7 +11,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .config import ENV_KWARGS
-from .infos import info_arrays, termination_reason
+from .infos import INFO_KEYS, info_arrays, termination_reason
 from .parallel_env import PathFormationEnv
 from .simulator import FormationSim
 from .validation import as_real_array, check_kwargs, check_seed
@@ -115,6 +115,11 @@ class PathFormationVectorEnv(VectorEnv):
       formation finished resets it, ignores its action and returns its first observation and
       infos with reward 0.
 
+    ``info_keys``: a subset of the keys to report (default: all). The physics diagnostics
+    ``disturbance``, ``sigma`` and ``slot_error`` cost about a tenth of a step at
+    ``num_envs=4096``; a learner that reads only the reward terms and the termination code can
+    leave them out.
+
     Seeds: ``None`` or one integer >= 0 (one generator for all formations). Actions: a real
     ``(num_envs, 2 N)`` array, clipped as in the parallel env; other dtypes or shapes and
     NaN/inf raise ``ValueError``, ``step()`` before ``reset()`` ``RuntimeError``.
@@ -123,7 +128,7 @@ class PathFormationVectorEnv(VectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}
 
-    def __init__(self, num_envs: int = 1, autoreset_mode=AutoresetMode.SAME_STEP, **kwargs):
+    def __init__(self, num_envs: int = 1, autoreset_mode=AutoresetMode.SAME_STEP, info_keys=INFO_KEYS, **kwargs):
         check_kwargs(f"{type(self).__name__}.__init__", kwargs, (*_KWARGS, "render_mode"))
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
@@ -134,6 +139,9 @@ class PathFormationVectorEnv(VectorEnv):
         if mode not in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
             raise ValueError(f"autoreset_mode must be AutoresetMode.SAME_STEP or NEXT_STEP, got {autoreset_mode!r}")
         self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        if isinstance(info_keys, str) or not all(isinstance(k, str) and k in INFO_KEYS for k in info_keys):
+            raise ValueError(f"info_keys must be a collection of keys of {list(INFO_KEYS)}, got {info_keys!r}")
+        self.info_keys = tuple(k for k in INFO_KEYS if k in set(info_keys))
         kwargs.pop("render_mode", None)
         proto = PathFormationEnv(**kwargs)
         self.config = proto.config
@@ -154,7 +162,7 @@ class PathFormationVectorEnv(VectorEnv):
         return np.array([termination_reason(c) or "" for c in self._last_codes])
 
     def _infos(self, e_p, terms) -> dict:
-        infos = info_arrays(self.sim, e_p, terms)
+        infos = info_arrays(self.sim, e_p, terms, keys=self.info_keys)
         for k in list(infos):
             infos["_" + k] = np.ones(self.num_envs, dtype=bool)
         return infos
@@ -177,7 +185,7 @@ class PathFormationVectorEnv(VectorEnv):
         sim.reset(self._rng, mask)
         e, o, terms = sim.outputs(mask, np.float32)  # only the reset formations
         obs[mask] = o.reshape(int(mask.sum()), -1)
-        for k, v in info_arrays(sim, e, terms, mask).items():
+        for k, v in info_arrays(sim, e, terms, mask, self.info_keys).items():
             infos[k][mask] = v
 
     def step(self, actions):

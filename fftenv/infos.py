@@ -57,30 +57,33 @@ INFO_FIELDS = (
 INFO_KEYS = tuple(k for k, *_ in INFO_FIELDS)
 
 
-def info_arrays(sim, e_p, terms, index=None) -> dict[str, np.ndarray]:
+def info_arrays(sim, e_p, terms, index=None, keys=INFO_KEYS) -> dict[str, np.ndarray]:
     """The infos of the formations of ``sim`` as fresh arrays ``(B, N, *shape)`` of
     :data:`INFO_FIELDS`, from the ``e_p`` and ``terms`` that ``sim.outputs(index)`` returned;
-    ``index`` (a boolean mask): only those formations."""
+    ``index`` (a boolean mask): only those formations; ``keys``: only those infos (in
+    :data:`INFO_KEYS` order; ``disturbance``, ``sigma`` and ``slot_error`` cost the most)."""
     N = sim.N
     sel = slice(None) if index is None else np.flatnonzero(index)
-    d = sim.disturbance(sim.t)
-    out = {
-        "t": np.repeat(sim.t[sel, None], N, axis=1),
-        "state": sim.s[sel].copy(),
-        "disturbance": d[sel],
-        "sigma": sim.lumped_disturbance(d)[sel],
-        "tau": sim.tau[sel].copy(),
-        "e_p": np.array(e_p, dtype=float),
-        "slot_error": sim.slot_error()[sel],
-        "phi": np.repeat(sim.lead[sel, :1], N, axis=1),
-        "omega_s": np.repeat(sim.lead[sel, 1:], N, axis=1),
-        "n_clipped": sim.n_clipped[sel].copy(),
-    }
-    terms = np.asarray(terms, dtype=float)
+    lead = sim.lead[sel]
+    scal = np.empty((3, lead.shape[0], N))  # t, phi, omega_s: one fresh buffer, broadcast per robot
+    scal[0] = sim.t[sel, None]
+    scal[1:] = lead.T[:, :, None]
+    rew = np.asarray(terms, dtype=float).transpose(2, 0, 1).copy()  # (6, B, N), one copy (moveaxis costs 4 us more)
+    fresh = index is not None  # fancy indexing copies; plain slicing gives views of what the simulator keeps
+    out = {"t": scal[0], "phi": scal[1], "omega_s": scal[2],
+           "state": sim.s[sel] if fresh else sim.s.copy(),
+           "tau": sim.tau[sel] if fresh else sim.tau.copy(),
+           "n_clipped": sim.n_clipped[sel] if fresh else sim.n_clipped.copy(),
+           "e_p": np.array(e_p, dtype=float),
+           "termination_code": np.repeat(sim.code[sel, None], N, axis=1)}
     for j, k in enumerate(TERM_NAMES):
-        out[f"reward_{k}"] = terms[..., j].copy()
-    out["termination_code"] = np.repeat(sim.code[sel, None], N, axis=1)
-    return out
+        out[f"reward_{k}"] = rew[j]
+    if "disturbance" in keys or "sigma" in keys:
+        d = sim.disturbance(sim.t)
+        out["disturbance"], out["sigma"] = d[sel], sim.lumped_disturbance(d)[sel]
+    if "slot_error" in keys:
+        out["slot_error"] = sim.slot_error()[sel]
+    return {k: out[k] for k in keys}
 
 
 # ------------------------------------------------------------------ global state

@@ -271,10 +271,10 @@ class PathFormationEnv(ParallelEnv):
         rew = sim.rewards(terms)[0]
         arrs = {k: v[0] for k, v in info_arrays(sim, e_p, terms).items()}  # (N, ...) fresh arrays
         self._info_arrays = arrs  # the Gymnasium view stacks nothing: it copies these
-        obs, infos = {}, {}
-        for i, a in enumerate(self.agents):
-            obs[a] = obs_arr[i]
-            infos[a] = {k: v[i] for k, v in arrs.items()}  # scalars are np.float64 / np.int64
+        # per robot: Python numbers for the scalar keys (tolist is the cheapest split), row views for the others
+        keys, rows = list(arrs), zip(*[v.tolist() if v.ndim == 1 else list(v) for v in arrs.values()])
+        obs = dict(zip(self.agents, obs_arr))
+        infos = {a: dict(zip(keys, row)) for a, row in zip(self.agents, rows)}
         return obs, infos, rew
 
     def step(self, actions):
