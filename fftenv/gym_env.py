@@ -139,6 +139,7 @@ class PathFormationVectorEnv(VectorEnv):
         if mode not in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
             raise ValueError(f"autoreset_mode must be AutoresetMode.SAME_STEP or NEXT_STEP, got {autoreset_mode!r}")
         self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        self.autoreset_mode = mode  # as Gymnasium's own vector envs (TorchRL's GymWrapper reads it)
         if isinstance(info_keys, str) or not all(isinstance(k, str) and k in INFO_KEYS for k in info_keys):
             raise ValueError(f"info_keys must be a collection of keys of {list(INFO_KEYS)}, got {info_keys!r}")
         self.info_keys = tuple(k for k in INFO_KEYS if k in set(info_keys))
