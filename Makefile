@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
 .PHONY: reproduce test test-slow bench train-deps train-ppo compare clean
-.PHONY: rllib-deps test-rllib
+.PHONY: rllib-deps test-rllib clients-deps test-clients
 
 $(VENV)/.core: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -66,6 +66,24 @@ rllib-deps: $(RLLIB_VENV)/.rllib
 # The opt-in RLlib runs: one PPO iteration with 2 env runners, local cluster and --address.
 test-rllib: $(RLLIB_VENV)/.rllib
 	$(RLLIB_PY) -m pytest -q -m slow tests/test_rllib.py
+
+# TorchRL, BenchMARL and Tianshou in their own venv (torchrl pulls its own tensordict; torch CPU build first,
+# then the libraries constrained to it, so no CUDA build of a newer torch comes in).
+CLIENTS_VENV := .venv-clients
+CLIENTS_PY   := $(CLIENTS_VENV)/bin/python
+$(CLIENTS_VENV)/.clients: pyproject.toml
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
+	test -x $(CLIENTS_PY) || $(PYTHON) -m venv $(CLIENTS_VENV)
+	$(CLIENTS_PY) -m pip install -q --upgrade pip
+	$(CLIENTS_PY) -m pip install -q "torch==2.13.0"
+	$(CLIENTS_PY) -m pip install -q -e ".[clients,test]"
+	touch $@
+
+clients-deps: $(CLIENTS_VENV)/.clients
+
+# The opt-in client runs (about 4 min on 2 cores; docs/clients.md).
+test-clients: $(CLIENTS_VENV)/.clients
+	$(CLIENTS_PY) -m pytest -q -m clients tests/test_clients.py
 
 clean:
 	rm -rf $(VENV) results runs
