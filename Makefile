@@ -81,7 +81,7 @@ $(CLIENTS_VENV)/.clients: pyproject.toml
 
 clients-deps: $(CLIENTS_VENV)/.clients
 
-# The opt-in client runs (about 4 min on 2 cores; docs/clients.md).
+# The opt-in client runs (about 2 min on 2 cores; docs/clients.md).
 test-clients: $(CLIENTS_VENV)/.clients
 	$(CLIENTS_PY) -m pytest -q -m clients tests/test_clients.py
 
