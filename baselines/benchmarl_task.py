@@ -100,7 +100,9 @@ def main(argv=None) -> None:
     cfg.max_n_frames = a.frames
     cfg.loggers = ["csv"]
     cfg.render = False
-    cfg.evaluation_interval = max(cfg.on_policy_collected_frames_per_batch, a.frames // 5)
+    batch = cfg.on_policy_collected_frames_per_batch if names[a.algo] in ("MappoConfig", "IppoConfig") \
+        else cfg.off_policy_collected_frames_per_batch
+    cfg.evaluation_interval = batch * max(1, a.frames // (5 * batch))  # BenchMARL: a multiple of the batch
     Path(a.out).mkdir(parents=True, exist_ok=True)
     cfg.save_folder = a.out
     exp = Experiment(task=FFTEnvTask.PATH_FORMATION.get_from_yaml(a.task_yaml),
