@@ -11,12 +11,13 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .config import ENV_KWARGS
-from .infos import INFO_KEYS, info_arrays, termination_reason
+from .infos import INFO_KEYS, TERMINATION_REASONS, info_arrays
 from .parallel_env import PathFormationEnv
 from .simulator import FormationSim
 from .validation import as_real_array, check_kwargs, check_seed
 
 _KWARGS = ("scenario", *ENV_KWARGS)
+_REASON_NAMES = np.array(["", *TERMINATION_REASONS])  # indexed by fftenv.TerminationCode
 
 __all__ = ["PathFormationGymEnv", "PathFormationVectorEnv"]
 
@@ -160,7 +161,7 @@ class PathFormationVectorEnv(VectorEnv):
     @property
     def termination_reasons(self) -> np.ndarray:
         """``(num_envs,)`` names of the last step's terminations (``""`` for none)."""
-        return np.array([termination_reason(c) or "" for c in self._last_codes])
+        return _REASON_NAMES[self._last_codes]
 
     def _infos(self, e_p, terms) -> dict:
         infos = info_arrays(self.sim, e_p, terms, keys=self.info_keys)
