@@ -13,6 +13,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from .numerics import compiled_loader
 from .rewards import TERM_NAMES
 from .simulator import TERMINATION_REASONS
 
@@ -38,6 +39,7 @@ def termination_reason(code) -> str | None:
     return None if code == 0 else TERMINATION_REASONS[code - 1]
 
 
+_load_numba = compiled_loader("fftenv._numba_infos")  # the module, or False without numba
 _F, _I = np.dtype(np.float64), np.dtype(np.int64)
 #: (key, per-agent shape, dtype, meaning), in the order the infos hold them
 INFO_FIELDS = (
@@ -59,7 +61,8 @@ INFO_KEYS = tuple(k for k, *_ in INFO_FIELDS)
 
 def info_arrays(sim, e_p, terms, index=None, keys=INFO_KEYS) -> dict[str, np.ndarray]:
     """The infos of the formations of ``sim`` as fresh arrays ``(B, N, *shape)`` of
-    :data:`INFO_FIELDS`, from the ``e_p`` and ``terms`` that ``sim.outputs(index)`` returned;
+    :data:`INFO_FIELDS`, from the ``e_p`` and ``terms`` that ``sim.outputs(index)`` returned (fresh arrays,
+    handed out without a copy);
     ``index`` (a boolean mask): only those formations; ``keys``: only those infos (in
     :data:`INFO_KEYS` order; ``disturbance``, ``sigma`` and ``slot_error`` cost the most)."""
     N = sim.N
@@ -68,22 +71,34 @@ def info_arrays(sim, e_p, terms, index=None, keys=INFO_KEYS) -> dict[str, np.nda
     scal = np.empty((3, lead.shape[0], N))  # t, phi, omega_s: one fresh buffer, broadcast per robot
     scal[0] = sim.t[sel, None]
     scal[1:] = lead.T[:, :, None]
-    rew = np.asarray(terms, dtype=float).transpose(2, 0, 1).copy()  # (6, B, N), one copy (moveaxis costs 4 us more)
+    terms = np.asarray(terms, dtype=float)  # fresh from sim.outputs(): its slices are handed out, not copied
     fresh = index is not None  # fancy indexing copies; plain slicing gives views of what the simulator keeps
     out = {"t": scal[0], "phi": scal[1], "omega_s": scal[2],
            "state": sim.s[sel] if fresh else sim.s.copy(),
            "tau": sim.tau[sel] if fresh else sim.tau.copy(),
            "n_clipped": sim.n_clipped[sel] if fresh else sim.n_clipped.copy(),
-           "e_p": np.array(e_p, dtype=float),
+           "e_p": np.asarray(e_p, dtype=float),  # fresh from sim.outputs()
            "termination_code": np.repeat(sim.code[sel, None], N, axis=1)}
     for j, k in enumerate(TERM_NAMES):
-        out[f"reward_{k}"] = rew[j]
-    if "disturbance" in keys or "sigma" in keys:
-        d = sim.disturbance(sim.t)
-        out["disturbance"], out["sigma"] = d[sel], sim.lumped_disturbance(d)[sel]
-    if "slot_error" in keys:
-        out["slot_error"] = sim.slot_error()[sel]
+        out[f"reward_{k}"] = terms[..., j]
+    if "disturbance" in keys or "sigma" in keys or "slot_error" in keys:
+        out["disturbance"], out["sigma"], out["slot_error"] = (x[sel] for x in _diagnostics(sim))
     return {k: out[k] for k in keys}
+
+
+def _diagnostics(sim):
+    """``(disturbance, sigma, slot_error)``, each ``(B, N, 2)``: one compiled pass, or NumPy."""
+    nb = _load_numba() if sim.coeffs is not None and sim.B >= 16 else False  # below, the call costs more than NumPy
+    if not nb:
+        d = sim.disturbance(sim.t)
+        return d, sim.lumped_disturbance(d), sim.slot_error()
+    B, N, co, p = sim.B, sim.N, sim.coeffs, sim.p
+    d, sig, slot = np.empty((B, N, 2)), np.empty((B, N, 2)), np.empty((B, N, 2))
+    par = [np.broadcast_to(p[k], (B, N)) for k in ("m", "I", "c_v", "c_omega")]
+    coef = [np.broadcast_to(x, (B, *np.shape(x)[-3:])) for x in (co.A, co.w, co.phi)]
+    nb.diagnostics(sim.s, np.asarray(sim.t, float), np.broadcast_to(co.c, (B, N, 2)), *coef,
+                   np.asarray(sim.p_d, float), sim._path_state()[0], *par, d, sig, slot)
+    return d, sig, slot
 
 
 # ------------------------------------------------------------------ global state

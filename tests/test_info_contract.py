@@ -344,3 +344,21 @@ def test_out_of_range_actions_are_clipped_and_counted(view):
 def test_step_before_reset_is_a_runtime_error(view):
     with pytest.raises(RuntimeError, match="reset"):
         View(view).step(np.zeros((N, 2)))
+
+
+@pytest.mark.parametrize("kw", [dict(), dict(disturbance="random", randomize_robot={"m": [0.8, 1.2]}, robot={"c_v": 0.1}),
+                                dict(disturbance="none"), dict(disturbance="sinusoid", n_robots=6)])
+def test_compiled_diagnostics_equal_numpys(kw):
+    """``disturbance``, ``sigma``, ``slot_error`` of the vector env (one compiled pass for
+    num_envs >= 16) are the simulator's NumPy ones."""
+    from fftenv import infos
+
+    pytest.importorskip("numba")
+    v = PathFormationVectorEnv(num_envs=17, **dict(KW, max_cycles=50), **kw)
+    v.reset(seed=1)
+    for _ in range(4):
+        v.step(np.random.default_rng(0).uniform(-1, 1, v.action_space.shape).astype(np.float32))
+    sim = v.sim
+    d = sim.disturbance(sim.t)
+    for got, want in zip(infos._diagnostics(sim), (d, sim.lumped_disturbance(d), sim.slot_error())):
+        np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13)
