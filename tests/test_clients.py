@@ -55,7 +55,7 @@ def test_torchrl_mappo_collection():
     pytest.importorskip("torchrl")
     from tensordict.nn import NormalParamExtractor, TensorDictModule
     from torch import nn
-    from torchrl.collectors import SyncDataCollector
+    from torchrl.collectors import Collector  # SyncDataCollector before TorchRL 0.11, removed in 0.13
     from torchrl.envs.libs.pettingzoo import PettingZooWrapper
     from torchrl.modules import MLP, MultiAgentMLP, ProbabilisticActor, TanhNormal
     from torchrl.objectives import ClipPPOLoss, ValueEstimators
@@ -86,7 +86,7 @@ def test_torchrl_mappo_collection():
     loss.make_value_estimator(ValueEstimators.GAE, gamma=0.99, lmbda=0.95)
     opt = torch.optim.Adam(loss.parameters(), 1e-3)
     before = [p.detach().clone() for p in loss.parameters()]
-    collector = SyncDataCollector(env, policy, frames_per_batch=100, total_frames=200)
+    collector = Collector(env, policy, frames_per_batch=100, total_frames=200)
     n_batches = 0
     for data in collector:
         assert data["next", g, "reward"].shape == (100, n, 1)
