@@ -113,8 +113,9 @@ class PathFormationEnv(ParallelEnv):
 
     ## Info
 
-    Every value of ``infos[agent]`` is a number or a fixed-shape numeric array (float64, the
-    counts int64), the same keys at ``reset`` and ``step`` (``fftenv.infos.INFO_FIELDS``):
+    Every value of ``infos[agent]`` is a number or a fixed-shape numeric array, the same keys at
+    ``reset`` and ``step`` (``fftenv.infos.INFO_FIELDS``; scalars are Python numbers, whose
+    ``np.asarray`` has the dtype below):
 
     | key | shape | content |
     |-----|-------|---------|
@@ -182,9 +183,11 @@ class PathFormationEnv(ParallelEnv):
     ## Version History
 
     * v0: Initial version.
-    * v0 (fftenv 0.1, clients): infos are numeric only: ``reward_terms`` became the flat
-      ``reward_<term>`` keys, ``termination_reason`` the ``termination_code``; ``state()`` and
-      ``state_space`` added. Observations, actions, rewards and dynamics are unchanged.
+    * v0, infos revision (issue 17): infos are numeric only: ``reward_terms`` became the flat
+      ``reward_<term>`` keys, ``termination_reason`` the ``termination_code`` (the name is
+      ``env.termination_reason``); ``state()`` and ``state_space`` added; one set of checks for
+      seeds, actions and call order in every view. Observations, actions, rewards and dynamics
+      are unchanged, so the id stays ``-v0``.
     """
 
     metadata = {"name": "path_formation_v0", "render_modes": ["human", "rgb_array"], "render_fps": 25,
