@@ -2,7 +2,7 @@
 short real run each. TorchRL: ``PettingZooWrapper`` over the parallel and the AEC env with
 ``check_env_specs`` and a MAPPO-style collection (centralised critic on ``state()``);
 ``GymEnv("fftenv/PathFormation-v0")`` and ``GymWrapper`` over ``gym.make_vec``. BenchMARL:
-MAPPO on the task of :mod:`baselines.benchmarl_task`. Tianshou: PPO on the Gymnasium id and a
+MAPPO (3000 frames), IPPO and MASAC (1000 each) on the task of :mod:`baselines.benchmarl_task`. Tianshou: PPO on the Gymnasium id and a
 PettingZoo collector.
 
 Opt-in (marker ``clients``, deselected by default): ``make test-clients`` builds
@@ -212,3 +212,28 @@ def test_tianshou_pettingzoo_collector():
     assert stats.n_collected_episodes == 4 and stats.n_collected_steps == 480
     assert stats.returns.shape == (4, 4) and np.isfinite(stats.returns).all()
     assert set(INFO_KEYS) <= set(c.buffer.info.keys())
+
+
+@pytest.mark.parametrize("algo", ["IppoConfig", "MasacConfig"])
+def test_benchmarl_ippo_and_masac(algo, tmp_path):
+    """The other algorithms docs/clients.md shows: two short iterations each (on- and off-policy)."""
+    pytest.importorskip("benchmarl")
+    from benchmarl import algorithms
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models.mlp import MlpConfig
+
+    from baselines.benchmarl_task import FFTEnvTask
+
+    cfg = ExperimentConfig.get_from_yaml()
+    cfg.max_n_frames = 1000
+    cfg.on_policy_collected_frames_per_batch = cfg.off_policy_collected_frames_per_batch = 500
+    cfg.on_policy_n_envs_per_worker = cfg.off_policy_n_envs_per_worker = 1
+    cfg.on_policy_n_minibatch_iters, cfg.on_policy_minibatch_size = 1, 250
+    cfg.off_policy_n_optimizer_steps, cfg.off_policy_train_batch_size = 5, 64
+    cfg.loggers, cfg.render, cfg.evaluation, cfg.create_json, cfg.checkpoint_at_end = [], False, False, False, False
+    cfg.save_folder = str(tmp_path)
+    exp = Experiment(task=FFTEnvTask.PATH_FORMATION.get_task(config=dict(KW, max_cycles=100)),
+                     algorithm_config=getattr(algorithms, algo).get_from_yaml(), model_config=MlpConfig.get_from_yaml(),
+                     critic_model_config=MlpConfig.get_from_yaml(), seed=0, config=cfg)
+    exp.run()
+    assert exp.total_frames == 1000 and exp.n_iters_performed == 2
