@@ -116,10 +116,10 @@ class PathFormationVectorEnv(VectorEnv):
       formation finished resets it, ignores its action and returns its first observation and
       infos with reward 0.
 
-    ``info_keys``: a subset of the keys to report (default: all). The physics diagnostics
-    ``disturbance``, ``sigma`` and ``slot_error`` cost about a tenth of a step at
-    ``num_envs=4096``; a learner that reads only the reward terms and the termination code can
-    leave them out.
+    ``info_keys``: a subset of the keys to report (default: all). At ``num_envs=4096`` all the
+    infos cost about 0.9 ms a step (10-15 % of it; ``disturbance``, ``sigma`` and ``slot_error``
+    most), the reward terms and the termination code alone 0.2 ms: a learner that reads only
+    those can ask for them.
 
     Seeds: ``None`` or one integer >= 0 (one generator for all formations). Actions: a real
     ``(num_envs, 2 N)`` array, clipped as in the parallel env; other dtypes or shapes and
