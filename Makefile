@@ -4,8 +4,8 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
-.PHONY: reproduce test test-slow bench train-deps train-ppo compare clean
-.PHONY: rllib-deps test-rllib
+.PHONY: reproduce test test-slow test-faults bench train-deps train-ppo compare clean
+.PHONY: rllib-deps test-rllib clients-deps test-clients
 
 $(VENV)/.core: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -36,14 +36,21 @@ test: $(VENV)/.train
 test-slow: $(VENV)/.train
 	$(PY) -m pytest -q -m slow
 
+# The fault tier (tests/test_fault_tier.py): kill -9 and resume, concurrent runs, bad --out, corrupt files.
+test-faults: $(VENV)/.train
+	$(PY) -m pytest -q -m faults
+
 train-deps: $(VENV)/.train
 
 # The measured PPO run of docs/rl.md (2 CPU cores), then the comparison against the baseline.
 PPO_STEPS ?= 3000000
 PPO_OUT   ?= runs/ppo_shared
+# a second `make train-ppo` refuses the folder that holds the first run: PPO_FLAGS=--resume continues
+# it (with a larger PPO_STEPS), PPO_FLAGS=--overwrite replaces it
+PPO_FLAGS ?=
 CMP_OUT   ?= results/compare
 train-ppo: $(VENV)/.train
-	nice -n 10 $(PY) -m baselines.train --algo ppo --scenario paper --timesteps $(PPO_STEPS) --seed 0 --out $(PPO_OUT)
+	nice -n 10 $(PY) -m baselines.train --algo ppo --scenario paper --timesteps $(PPO_STEPS) --seed 0 --out $(PPO_OUT) $(PPO_FLAGS)
 
 # every model of docs/rl.md's tables that has been trained (the shared one at least)
 CMP_MODELS ?= $(PPO_OUT) $(filter-out $(PPO_OUT),$(wildcard runs/ppo_residual runs/ppo_central))
@@ -73,6 +80,24 @@ rllib-deps: $(RLLIB_VENV)/.rllib
 # The opt-in RLlib runs: one PPO iteration with 2 env runners, local cluster and --address.
 test-rllib: $(RLLIB_VENV)/.rllib
 	$(RLLIB_PY) -m pytest -q -m slow tests/test_rllib.py
+
+# TorchRL, BenchMARL and Tianshou in their own venv (torchrl pulls its own tensordict; torch CPU build first,
+# then the libraries constrained to it, so no CUDA build of a newer torch comes in).
+CLIENTS_VENV := .venv-clients
+CLIENTS_PY   := $(CLIENTS_VENV)/bin/python
+$(CLIENTS_VENV)/.clients: pyproject.toml
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
+	test -x $(CLIENTS_PY) || $(PYTHON) -m venv $(CLIENTS_VENV)
+	$(CLIENTS_PY) -m pip install -q --upgrade pip
+	$(CLIENTS_PY) -m pip install -q "torch==2.13.0"
+	$(CLIENTS_PY) -m pip install -q -e ".[clients,test]"
+	touch $@
+
+clients-deps: $(CLIENTS_VENV)/.clients
+
+# The opt-in client runs (about 2 min on 2 cores; docs/clients.md).
+test-clients: $(CLIENTS_VENV)/.clients
+	$(CLIENTS_PY) -m pytest -q -m clients tests/test_clients.py
 
 clean:
 	rm -rf $(VENV) results runs

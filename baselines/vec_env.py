@@ -48,7 +48,10 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from fftenv.config import make_config
 from fftenv.observations import layout
 from fftenv.rewards import TERM_NAMES
-from fftenv.simulator import FormationSim
+from fftenv.simulator import TERMINATION_REASONS, FormationSim
+
+_REASON_NAMES = np.array(("", *TERMINATION_REASONS), dtype=object)  # by fftenv.TerminationCode
+_INFO_KEYS = (*(f"reward_{k}" for k in TERM_NAMES), "termination_code")  # all the vector env's infos this adapter reads
 
 __all__ = ["FeatureBuilder", "SharedFormationVecEnv", "CentralFormationVecEnv", "make_vec_env", "Timers"]
 
@@ -553,7 +556,8 @@ class CentralFormationVecEnv(_FormationVecEnvBase):
 
         kw = dict(self.env_kwargs)
         self.gym_vec = gym.make_vec("fftenv/PathFormation-v0", num_envs=self.B,
-                                    vectorization_mode="vector_entry_point", scenario=self.scenario, **kw)
+                                    vectorization_mode="vector_entry_point", scenario=self.scenario,
+                                    info_keys=_INFO_KEYS, **kw)
         self.sim = self.gym_vec.unwrapped.sim
         self._D = self.gym_vec.unwrapped.single_observation_space.shape[0] // self.sim.N
 
@@ -580,9 +584,15 @@ class CentralFormationVecEnv(_FormationVecEnvBase):
         sim = self.sim
         steps = sim.steps + 1  # the vector env may reset a formation inside step
         obs, rew, term, trunc, info = self.gym_vec.step(a.reshape(self.B, 2 * self.N).astype(np.float32))
-        reason = np.asarray(info["termination_reason"], dtype=object)
+        terms = np.stack([info[f"reward_{k}"] for k in TERM_NAMES], axis=-1)  # (B, N, 6)
+        code = info["termination_code"][:, 0]
+        if "final_info" in info:  # SAME_STEP: the finished formations' last-step infos
+            m, fin = np.asarray(info["_final_info"], dtype=bool), info["final_info"]
+            terms[m] = np.stack([fin[f"reward_{k}"][m] for k in TERM_NAMES], axis=-1)
+            code = np.where(m, fin["termination_code"][:, 0], code)
+        reason = _REASON_NAMES[code]
         shape = (self.B, self.N, self._D)
-        out = {"terms": info["reward_terms"], "term": np.asarray(term, dtype=bool), "steps": steps,
+        out = {"terms": terms, "term": np.asarray(term, dtype=bool), "steps": steps,
                "reason": reason}
         out["rew"] = sim.rewards(out["terms"])
         if "final_obs" in info:  # SAME_STEP autoreset: final_obs is the last obs, obs the new one
