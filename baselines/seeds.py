@@ -5,7 +5,7 @@
 For every run folder (one training seed of one config): its learning curve (``evaluations.json``,
 the shared evaluator during training) and its final model scored by the shared evaluator on
 ``--episodes`` paired episodes (randomized starts, and random disturbance draws with
-``--random-disturbance``), against the baseline on the same episodes. Across the training seeds:
+``--random-disturbance``), against the baseline (each ``--baseline-gains`` set) on the same episodes. Across the training seeds:
 mean and 95 % confidence interval (Student t, over seeds: each seed's mean over episodes is one
 sample), median, interquartile mean with a stratified-bootstrap 95 % interval (rliable, when
 installed), and the seeds whose final formation error is more than twice the median.
@@ -16,30 +16,19 @@ curriculum's stage ends dotted) into ``--out``.
 
 from __future__ import annotations
 
-import argparse
-import json
-import math
 import os
-import sys
 
 import numpy as np
 
-from baselines.metrics import evaluate_policy, mean_ci
+from .cli import CLIError, atomic_write_bytes, atomic_write_json, check_writable_dir, make_parser, read_json, run_main
+from .controller import PaperController
+from .metrics import evaluate_policy, mean_ci
+from .policies import SB3Policy
 
 __all__ = ["summarize_runs", "across_seeds", "main"]
 
 #: the metrics compared across seeds (lower is better for all but the return)
 METRICS = ("final_formation_error", "formation_iae", "path_speed_error", "return_per_agent", "failure")
-
-
-def _read_json(path: str):
-    try:
-        with open(path, encoding="utf-8") as fh:
-            return json.load(fh)
-    except FileNotFoundError:
-        raise ValueError(f"{path}: missing (is this a training run folder?)") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from None
 
 
 def iqm(values) -> dict:
@@ -84,20 +73,17 @@ def _stage_ends(config: dict) -> list:
 
 
 def summarize_runs(runs, episodes: int = 10, seed0: int = 20_000, random_disturbance: bool = False,
-                   baseline_gains: str | None = "rl", init_noise=(0.2, 0.05), progress: bool = True) -> dict:
+                   baseline_gains=("auto", "rl"), init_noise=(0.2, 0.05), progress: bool = True) -> dict:
     """Score each run's final model and the baseline on the same ``episodes`` seeds (from
     ``seed0``), and aggregate across runs (see the module docstring)."""
-    from baselines.controller import PaperController
-    from baselines.policies import SB3Policy
-
     runs = list(runs)
     if not runs:
-        raise ValueError("--runs: give at least one training run folder")
-    configs = {r: _read_json(os.path.join(r, "config.json")) for r in runs}
-    curves = {r: _read_json(os.path.join(r, "evaluations.json")) for r in runs}
+        raise CLIError("--runs: give at least one training run folder")
+    configs = {r: read_json(os.path.join(r, "config.json"), "run config") for r in runs}
+    curves = {r: read_json(os.path.join(r, "evaluations.json"), "learning curve") for r in runs}
     scen = {c["scenario"] for c in configs.values()}
     if len(scen) != 1:
-        raise ValueError(f"--runs: the runs were trained on different scenarios {sorted(scen)}")
+        raise CLIError(f"--runs: the runs were trained on different scenarios {sorted(scen)}")
     env_kwargs = {"scenario": scen.pop(), "init_pose_noise": tuple(init_noise)}
     if random_disturbance:
         env_kwargs["disturbance"] = "random"
@@ -113,10 +99,10 @@ def summarize_runs(runs, episodes: int = 10, seed0: int = 20_000, random_disturb
            "train_seeds": {r: configs[r]["seed"] for r in runs}, "per_run": per_seed,
            "across_seeds": across_seeds(per_seed), "curves": curves,
            "stage_ends": _stage_ends(configs[runs[0]]), "episodes": episodes_out}
-    if baseline_gains:
-        res = evaluate_policy(env_kwargs, lambda env: PaperController("fftESO", gains=baseline_gains, env=env),
-                              seeds=seeds)
-        out["baseline"] = {"gains": baseline_gains, **{m: res["summary"][m] for m in METRICS}}
+    out["baselines"] = {}
+    for g in baseline_gains or ():
+        res = evaluate_policy(env_kwargs, lambda env, g=g: PaperController("fftESO", gains=g, env=env), seeds=seeds)
+        out["baselines"][g] = {m: res["summary"][m] for m in METRICS}
     return out
 
 
@@ -140,9 +126,8 @@ def write_markdown(res: dict) -> str:
     lines.append("| median | " + " | ".join(_fmt(agg[m]["median"]) for m in METRICS) + " |")
     lines.append("| IQM [95 % bootstrap] | " + " | ".join(
         f"{_fmt(agg[m]['iqm'])} [{_fmt(agg[m]['lo'], 2)}, {_fmt(agg[m]['hi'], 2)}]" for m in METRICS) + " |")
-    if "baseline" in res:
-        b = res["baseline"]
-        lines.append(f"| baseline (gains {b['gains']!r}), mean ± 95 % CI over episodes | " + " | ".join(
+    for g, b in res["baselines"].items():
+        lines.append(f"| baseline FFTESO (gains {g!r}), mean ± 95 % CI over episodes | " + " | ".join(
             f"{_fmt(b[m]['mean'])} ± {_fmt(b[m]['ci95'], 2)}" for m in METRICS) + " |")
     out = agg["final_formation_error"].get("outliers") or []
     lines += ["", f"Runs whose final formation error is more than twice the median: {out or 'none'}."]
@@ -161,9 +146,8 @@ def plot_curves(res: dict, path: str) -> None:
         ax.plot(t, y, marker="o", ms=3, lw=1.2, label=f"seed {res['train_seeds'][r]}")
     for s in res["stage_ends"]:
         ax.axvline(s / 1e6, color="0.5", ls=":", lw=1)
-    if "baseline" in res:
-        ax.axhline(res["baseline"]["final_formation_error"]["mean"], color="k", ls="--", lw=1,
-                   label=f"baseline ({res['baseline']['gains']})")
+    for (g, b), ls in zip(res["baselines"].items(), ("--", "-.", ":")):
+        ax.axhline(b["final_formation_error"]["mean"], color="k", ls=ls, lw=1, label=f"baseline FFTESO ({g})")
     ax.set_yscale("log")
     ax.set_xlabel("robot transitions [millions]")
     ax.set_ylabel(r"final $\|e_i^p\|$, mean over robots [m]")
@@ -173,41 +157,39 @@ def plot_curves(res: dict, path: str) -> None:
     fig.savefig(path)
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m baselines.seeds", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+def build_parser():
+    p = make_parser("seeds", __doc__.split("\n\n")[0])
     p.add_argument("--runs", nargs="+", required=True, help="training run folders (one per training seed)")
     p.add_argument("--episodes", type=int, default=10, help="evaluation episodes per run (paired across runs)")
     p.add_argument("--seed0", type=int, default=20_000, help="first episode seed (held out from training)")
     p.add_argument("--random-disturbance", action="store_true",
                    help="evaluate with random disturbance draws instead of the scenario's own")
-    p.add_argument("--baseline-gains", default="rl", help="PaperController gain set scored on the same episodes "
-                   "('' for none)")
+    p.add_argument("--baseline-gains", default="auto,rl", help="comma-separated PaperController gain sets scored "
+                   "on the same episodes ('' for none)")
     p.add_argument("--out", default="results/seeds", help="output folder")
+    return p
+
+
+def main(argv=None) -> int:
+    p = build_parser()
     a = p.parse_args(argv)
-    try:
-        os.makedirs(a.out, exist_ok=True)
-        probe = os.path.join(a.out, ".write_test")
-        with open(probe, "w"):
-            pass
-        os.remove(probe)
-    except OSError as exc:
-        print(f"error: --out {a.out!r} cannot be written ({exc.strerror})", file=sys.stderr)
-        return 2
-    try:
-        res = summarize_runs(a.runs, episodes=a.episodes, seed0=a.seed0, random_disturbance=a.random_disturbance,
-                             baseline_gains=a.baseline_gains or None)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    with open(os.path.join(a.out, "seeds.json"), "w", encoding="utf-8") as fh:
-        json.dump(res, fh, indent=1, default=lambda o: None if isinstance(o, float) and math.isnan(o) else str(o))
+    return run_main(p.prog, lambda: _main(a), argv)
+
+
+def _main(a) -> int:
+    out = check_writable_dir(a.out, "--out")
+    if a.episodes < 1:
+        raise CLIError(f"--episodes must be >= 1, got {a.episodes}")
+    print(f"[seeds] {len(a.runs)} runs x {a.episodes} episodes, plus the baseline: about "
+          f"{(len(a.runs) + 1) * a.episodes * 3} s on 2 cores", flush=True)
+    res = summarize_runs(a.runs, episodes=a.episodes, seed0=a.seed0, random_disturbance=a.random_disturbance,
+                         baseline_gains=[g for g in a.baseline_gains.split(",") if g])
+    atomic_write_json(os.path.join(out, "seeds.json"), res, indent=1, default=str)
     md = write_markdown(res)
-    with open(os.path.join(a.out, "seeds.md"), "w", encoding="utf-8") as fh:
-        fh.write(md)
-    plot_curves(res, os.path.join(a.out, "learning_curves.png"))
+    atomic_write_bytes(os.path.join(out, "seeds.md"), md.encode())
+    plot_curves(res, os.path.join(out, "learning_curves.png"))
     print(md)
-    print(f"[seeds] wrote {a.out}/seeds.json, seeds.md, learning_curves.png")
+    print(f"[seeds] wrote {out}/seeds.json, seeds.md, learning_curves.png")
     return 0
 
 
