@@ -7,8 +7,8 @@ the shared evaluator during training) and its final model scored by the shared e
 ``--episodes`` paired episodes (randomized starts, and random disturbance draws with
 ``--random-disturbance``), against the baseline (each ``--baseline-gains`` set) on the same episodes. Across the training seeds:
 mean and 95 % confidence interval (Student t, over seeds: each seed's mean over episodes is one
-sample), median, interquartile mean with a stratified-bootstrap 95 % interval (rliable, when
-installed), and the seeds whose final formation error is more than twice the median.
+sample), median, interquartile mean with a bootstrap 95 % interval (rliable's IQM, computed
+with scipy), and the seeds whose final formation error is more than twice the median.
 
 Writes ``seeds.json``, ``seeds.md`` and ``learning_curves.png`` (one line per seed, the
 curriculum's stage ends dotted) into ``--out``.
@@ -32,23 +32,20 @@ METRICS = ("final_formation_error", "formation_iae", "path_speed_error", "return
 
 
 def iqm(values) -> dict:
-    """Interquartile mean of ``values`` and its stratified-bootstrap 95 % interval (rliable);
-    ``{"iqm", "lo", "hi"}``, the interval ``None`` without rliable or with fewer than 4 values."""
+    """Interquartile mean of ``values`` (rliable's IQM: the 25 %-trimmed mean) and its bootstrap
+    95 % percentile interval over the runs (``scipy.stats.bootstrap``; with one task, rliable's
+    stratified bootstrap is this one). ``{"iqm", "lo", "hi"}``, the interval ``None`` below 4 values.
+    rliable itself is not used: its 1.2.0 pins arch < 8, which fails to import with pandas 3."""
+    from scipy.stats import bootstrap, trim_mean
+
     v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float)
     if v.size == 0:
         return {"iqm": None, "lo": None, "hi": None}
-    from scipy.stats import trim_mean
-
     out = {"iqm": float(trim_mean(v, 0.25)), "lo": None, "hi": None}
-    if v.size >= 4:
-        try:
-            from rliable import library as rly
-            from rliable import metrics as rm
-        except ImportError:  # the train extra installs it; the point estimate needs only scipy
-            return out
-        est, ci = rly.get_interval_estimates({"x": v[:, None]}, lambda s: np.array([rm.aggregate_iqm(s)]),
-                                             reps=5000, random_state=np.random.RandomState(0))
-        out["lo"], out["hi"] = float(ci["x"][0, 0]), float(ci["x"][1, 0])
+    if v.size >= 4 and np.ptp(v) > 0:
+        ci = bootstrap((v,), lambda x, axis: trim_mean(x, 0.25, axis=axis), confidence_level=0.95,
+                       n_resamples=5000, method="percentile", random_state=np.random.default_rng(0)).confidence_interval
+        out["lo"], out["hi"] = float(ci.low), float(ci.high)
     return out
 
 

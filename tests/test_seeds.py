@@ -34,7 +34,6 @@ def test_no_outliers_within_twice_the_median():
 
 
 def test_iqm_interval_brackets_the_estimate():
-    pytest.importorskip("rliable")  # a third-party extra (train); the point estimate needs only scipy
     v = np.array([0.1, 0.12, 0.11, 0.3, 0.09, 0.13])
     r = seeds.iqm(v)
     assert r["lo"] <= r["iqm"] <= r["hi"]

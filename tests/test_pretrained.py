@@ -1,0 +1,67 @@
+"""The shipped models (baselines/pretrained/) load and score as recorded in scores.json.
+
+The recorded scores come from the training machine. Another CPU gives other last bits (torch's
+float32 matrix products, NumPy's SIMD functions), so the tolerance is derived here: the episode is
+run three times, with every observation the policy sees as given and nudged by one float32 ulp
+either way, and the recorded score must lie within ``ULP_FACTOR`` times that divergence
+(``fftenv_helpers.ulp_tolerances``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+from fftenv_helpers import assert_close_within, ulp_tolerances
+
+pytest.importorskip("stable_baselines3")  # the train extra (make test installs it)
+
+from baselines.metrics import evaluate_policy  # noqa: E402
+from baselines.policies import SB3Policy  # noqa: E402
+
+PRETRAINED = os.path.join(os.path.dirname(__file__), os.pardir, "baselines", "pretrained")
+with open(os.path.join(PRETRAINED, "scores.json"), encoding="utf-8") as fh:
+    SCORES = json.load(fh)
+KEYS = ("final_formation_error", "formation_iae", "path_speed_error", "return_per_agent")
+
+
+class _Nudged:
+    """The policy, fed observations moved by one float32 ulp towards ``direction * inf``."""
+
+    def __init__(self, policy, direction):
+        self.policy, self.direction = policy, direction
+
+    def reset(self, seed=None):
+        self.policy.reset(seed=seed)
+
+    def act(self, observations, infos=None):
+        if self.direction:
+            to = np.float32(np.copysign(np.inf, self.direction))
+            observations = {a: np.nextafter(np.asarray(o, np.float32), to) for a, o in observations.items()}
+        return self.policy.act(observations, infos)
+
+
+def test_every_shipped_model_has_a_recorded_score():
+    folders = sorted(d for d in os.listdir(PRETRAINED) if os.path.isdir(os.path.join(PRETRAINED, d)))
+    assert folders and folders == sorted(SCORES["models"])
+    for d in folders:
+        for f in ("model.zip", "vecnormalize.pkl", "config.json"):
+            assert os.path.getsize(os.path.join(PRETRAINED, d, f)) > 0, (d, f)
+
+
+@pytest.mark.parametrize("name", sorted(SCORES["models"]))
+def test_shipped_model_scores_as_recorded(name):
+    rec = SCORES["models"][name]["first_episode"]
+    env_kwargs = dict(SCORES["evaluation"]["env_kwargs"])
+    run_dir = os.path.join(PRETRAINED, name)
+
+    def run(direction):
+        res = evaluate_policy(env_kwargs, lambda env: _Nudged(SB3Policy(run_dir, env=env), direction),
+                              seeds=[rec["seed"]])
+        return {k: res["per_seed"][0][k] for k in KEYS}
+
+    ref, tol = ulp_tolerances(run)
+    assert ref["final_formation_error"] < 0.5  # the formation holds (the baseline: 0.105 m)
+    assert_close_within(ref, {k: rec[k] for k in KEYS}, tol)
