@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
-.PHONY: reproduce test test-slow test-faults bench train-deps train-ppo compare clean
+.PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds seeds compare clean
 .PHONY: rllib-deps test-rllib clients-deps test-clients
 
 $(VENV)/.core: pyproject.toml
@@ -52,10 +52,22 @@ CMP_OUT   ?= results/compare
 train-ppo: $(VENV)/.train
 	nice -n 10 $(PY) -m baselines.train --algo ppo --scenario paper --timesteps $(PPO_STEPS) --seed 0 --out $(PPO_OUT) $(PPO_FLAGS)
 
-# every model of docs/rl.md's tables that has been trained (the shared one at least)
-CMP_MODELS ?= $(PPO_OUT) $(filter-out $(PPO_OUT),$(wildcard runs/ppo_residual runs/ppo_central))
+# every model of docs/rl.md's tables that has been trained; without a shared run of your own, the
+# shipped median seed of the recipe (baselines/pretrained/, docs/rl.md)
+CMP_MODELS ?= $(if $(wildcard $(PPO_OUT)/model.zip),$(PPO_OUT),baselines/pretrained/ppo_shared_s2) \
+              $(wildcard runs/ppo_residual runs/ppo_central)
 compare: $(VENV)/.train
 	nice -n 10 $(PY) -m baselines.compare --scenario paper --models $(CMP_MODELS) --episodes 10 --out $(CMP_OUT)
+
+# The recipe across training seeds (docs/rl.md "Across seeds"): five PPO-shared runs (about 6 min each
+# on 2 idle cores, 20 min when shared), then their scores on paired held-out episodes.
+PPO_SEEDS ?= 0 1 2 3 4
+train-ppo-seeds: $(VENV)/.train
+	for s in $(PPO_SEEDS); do nice -n 10 $(PY) -m baselines.train --algo ppo --scenario paper --timesteps $(PPO_STEPS) \
+	    --seed $$s --out runs/ppo_shared_s$$s $(PPO_FLAGS) || exit 1; done
+SEED_RUNS ?= $(or $(wildcard runs/ppo_shared_s*),$(wildcard baselines/pretrained/ppo_shared_s*))
+seeds: $(VENV)/.train
+	$(PY) -m baselines.seeds --runs $(SEED_RUNS) --episodes 10 --out results/seeds
 
 $(VENV)/.bench: $(VENV)/.train
 	$(PY) -m pip install -q -e ".[bench]"
