@@ -4,7 +4,7 @@ fails without numba, and the controller falls back to its NumPy path, which is t
 One call does what :meth:`PaperController._act_numpy` does after the (re-)initialisation of
 the observers: unwrap the measured heading, the injections of the observer (7), (15), the
 tracking differentiators' derivative estimates, the neighbour sum of (24) from the messages,
-guidance (24)-(26) (unwrapped ``theta_id``, held below ``v_eps``), the laws (30), (33), (35),
+guidance (24)-(26) (optionally speed-limited, B20; unwrapped ``theta_id``, held below ``v_eps``), the laws (30), (33), (35),
 the torque clip, and the forward-Euler advance of both ESO channels and the three
 differentiators. Loops run over formations and robots; every scalar operation is the NumPy
 path's, in its order, without ``fastmath`` (no fused multiply-adds, no reassociation), and the
@@ -35,8 +35,8 @@ FFTESO, FTESO, LESO = 0, 1, 2
 
 # fpar layout
 (F_ALPHA, F_E2, F_E3, F_B1, F_B2, F_B3, F_G1, F_G2, F_G3, F_KP, F_BP, F_KV, F_BV, F_KT, F_BT, F_KW, F_BW,
- F_VEPS, F_NRR, F_R, F_TK1, F_TK2, F_TA1, F_TA2, F_DT, F_TMV, F_TMW) = range(27)
-N_FPAR = 27
+ F_VEPS, F_NRR, F_R, F_TK1, F_TK2, F_TA1, F_TA2, F_DT, F_TMV, F_TMW, F_VMAX, F_WMAX) = range(29)
+N_FPAR = 29
 # ipar layout
 I_X, I_Y, I_TH, I_EP, I_FF, I_OBS, I_ROUTE, I_LIM = range(8)
 N_IPAR = 8
@@ -182,7 +182,7 @@ def controller_step(obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, in_th,
     nkp, bp, nkv, bv = -fpar[F_KP], fpar[F_BP], -fpar[F_KV], fpar[F_BV]
     nkt, bt, nkw, bw = -fpar[F_KT], fpar[F_BT], -fpar[F_KW], fpar[F_BW]
     v_eps, nRR, R, tk1, tk2, ta1, ta2 = fpar[F_VEPS], fpar[F_NRR], fpar[F_R], fpar[F_TK1], fpar[F_TK2], fpar[F_TA1], fpar[F_TA2]
-    dt, tmv, tmw = fpar[F_DT], fpar[F_TMV], fpar[F_TMW]
+    dt, tmv, tmw, vmax, wmax = fpar[F_DT], fpar[F_TMV], fpar[F_TMW], fpar[F_VMAX], fpar[F_WMAX]
     wb_step = 1 if wts.shape[0] > 1 else 0
     tx = np.empty(max(K, 1))
     ty = np.empty(max(K, 1))
@@ -238,6 +238,11 @@ def controller_step(obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, in_th,
             a_i0, s_i, a1, a2 = rob[i, 0], rob[i, 1], rob[i, 2], rob[i, 3]
             vtx = (nkp * _sig(obs[b, i, iep], bp) + nx + a_i0 * obs[b, i, iff]) / s_i
             vty = (nkp * _sig(obs[b, i, iep + 1], bp) + ny + a_i0 * obs[b, i, iff + 1]) / s_i
+            # B20: command saturation ||vartheta_id|| <= v_max (laws.limit_speed; v_max = inf: off)
+            nv = math.hypot(vtx, vty)
+            if nv > vmax:
+                sc = vmax / nv
+                vtx, vty = vtx * sc, vty * sc
             # (25)-(26)
             v_id = math.hypot(vtx, vty)
             raw = math.atan2(vty, vtx)
@@ -251,6 +256,10 @@ def controller_step(obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, in_th,
             # (31), (33), (35)
             e_th = th_h - th_id
             om_id = nkt * _sig(e_th, bt) + b1 * g1t + d_th
+            if om_id > wmax:  # B20: |omega_id| <= omega_max (inf: off)
+                om_id = wmax
+            elif om_id < -wmax:
+                om_id = -wmax
             e_om = om_h - om_id
             tau_w = (nkw * _sig(e_om, bw) + b2 * g2t - sw_h + d_om - e_th) / a2
             if lim != 0:

@@ -85,6 +85,9 @@ class ClosedLoop:
         self.obs = canonical_observer(observer)
         self.g = make_gains(gains)
         self.g.observer.check(self.obs)
+        if self.g.v_max is not None:
+            raise ValueError("simulate_continuous: the guidance speed limit v_max (B20) is a sampled-data option; "
+                             "use a gain set with v_max=None")
         self.p = cfg.robot.arrays(self.N)
         nominal = RobotParams().arrays(self.N)
         self.a1, self.a2 = nominal["a1"], nominal["a2"]  # the controller's model knowledge (5)-(6)

@@ -38,11 +38,11 @@ from fftenv.numerics import compiled_loader, wrap_angle
 from fftenv.observations import layout, neighbour_table
 
 from .differentiator import TDParams, TrackingDifferentiator
-from .laws import (ControlGains, guidance, heading_and_speed, neighbour_velocity_sum, omega_id_law,
+from .laws import (ControlGains, guidance, heading_and_speed, limit_speed, neighbour_velocity_sum, omega_id_law,
                    tau_omega_law, tau_v_law)
 from .observers import ExtendedStateObserver, ObserverGains, canonical_observer
 
-__all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "Mailbox", "PaperController", "BACKENDS", "numba_available"]
+__all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "auto_gains", "leader_speed", "PAPER_DT_MAX", "V_MAX_FACTOR", "OMEGA_MAX", "Mailbox", "PaperController", "BACKENDS", "numba_available"]
 
 #: values of ``PaperController(backend=...)``
 BACKENDS = ("auto", "numpy", "numba")
@@ -61,21 +61,29 @@ def numba_available() -> bool:
 @dataclass(frozen=True)
 class BaselineGains:
     """One complete gain set: observers (7), (15); control laws (24), (30), (33), (35); the
-    tracking differentiator (Remark 2); the heading guard ``v_eps`` [m/s] of (25)."""
+    tracking differentiator (Remark 2); the heading guard ``v_eps`` [m/s] of (25); the guidance
+    speed limit ``v_max`` [m/s] and the turn-rate command limit ``omega_max`` [rad/s] on (33)
+    (``None``: off, as in the paper; docs/paper-notes.md B20)."""
 
     name: str = "custom"
     observer: ObserverGains = field(default_factory=ObserverGains)
     control: ControlGains = field(default_factory=ControlGains)
     td: TDParams = field(default_factory=TDParams)
     v_eps: float = 1e-3
+    v_max: float | None = None
+    omega_max: float | None = None
     note: str = ""
 
     def __post_init__(self):
         if not (np.isfinite(self.v_eps) and self.v_eps > 0):
             raise ValueError(f"gains: v_eps > 0 violated (v_eps = {self.v_eps!r})")
+        if self.v_max is not None and not (np.isfinite(self.v_max) and self.v_max > self.v_eps):
+            raise ValueError(f"gains: v_max > v_eps violated (v_max = {self.v_max!r}, v_eps = {self.v_eps!r})")
+        if self.omega_max is not None and not (np.isfinite(self.omega_max) and self.omega_max > 0):
+            raise ValueError(f"gains: omega_max > 0 violated (omega_max = {self.omega_max!r})")
 
     def to_dict(self) -> dict:
-        out = {"name": self.name, "v_eps": self.v_eps}
+        out = {"name": self.name, "v_eps": self.v_eps, "v_max": self.v_max, "omega_max": self.omega_max}
         for part in ("observer", "control", "td"):
             obj = getattr(self, part)
             out[part] = {f.name: getattr(obj, f.name) for f in fields(obj)}
@@ -135,8 +143,8 @@ def make_gains(spec="paper") -> BaselineGains:
         upd = {part: {} for part in _PARTS}
         top = {}
         for k, v in spec.items():
-            if k in ("v_eps", "name", "note"):
-                top[k] = _gain(k, v) if k == "v_eps" else v
+            if k in ("v_eps", "v_max", "omega_max", "name", "note"):
+                top[k] = v if k in ("name", "note") or v is None else _gain(k, v)
             elif k.startswith("td_") and k[3:] in {f.name for f in fields(TDParams)}:
                 upd["td"][k[3:]] = _gain(k, v)
             else:
@@ -148,6 +156,45 @@ def make_gains(spec="paper") -> BaselineGains:
         return replace(base, **parts, name=top.get("name", f"{base.name}+custom"),
                        **{k: v for k, v in top.items() if k != "name"})
     raise TypeError(f"gains: expected a name, a dict or BaselineGains, got {type(spec).__name__}")
+
+
+#: the coarsest control period [s] at which the ``"paper"`` set holds the formation, per observer
+#: (docs/paper-notes.md, "control_dt stability")
+PAPER_DT_MAX = {"fftESO": 0.005, "ftESO": 0.003, "lESO": 0.003}
+#: ``gains="auto"`` under torque limits: the guidance speed limit ``v_max`` (B20) is this factor
+#: times the leader's nominal speed
+V_MAX_FACTOR = 1.6
+#: ``gains="auto"`` under torque limits: the turn-rate command limit ``omega_max`` [rad/s] (B20)
+OMEGA_MAX = 6.0
+#: ``gains="auto"`` above ``PAPER_DT_MAX``: the set for coarse control periods
+COARSE_SET = "rl"
+
+
+def leader_speed(config) -> float:
+    """The leader's nominal speed ``v_s ||dp_r/dphi||`` [m/s], maximised over the path segment
+    one episode travels at ``v_s`` (from ``init_phi``, 200 samples)."""
+    lp = config.leader
+    phi = config.init_phi + np.linspace(0.0, 1.0, 200) * abs(lp.v_s) * config.horizon
+    return float(abs(lp.v_s) * np.linalg.norm(np.asarray(config.path.tangent(phi), dtype=float), axis=-1).max())
+
+
+def auto_gains(config, observer="fftESO") -> BaselineGains:
+    """``gains="auto"``: the gain set for the env's ``control_dt`` and ``tau_max`` (and the observer).
+
+    * ``control_dt <= PAPER_DT_MAX[observer]`` (5 ms FFTESO, 3 ms FTESO/LESO): ``"paper"``;
+      otherwise :data:`COARSE_SET`.
+    * with torque limits, the command saturation of B20: ``v_max = V_MAX_FACTOR * leader_speed``
+      (4 m/s on the paper's path) and ``omega_max = OMEGA_MAX``; without limits exactly the named set (so the paper's reproduction, 1 ms and
+      ``tau_max=None``, runs ``"paper"`` itself).
+    """
+    base = GAIN_SETS["paper" if config.control_dt <= PAPER_DT_MAX[canonical_observer(observer)] + 1e-12
+                     else COARSE_SET]
+    if config.tau_max is None:
+        return base
+    v_max = round(max(V_MAX_FACTOR * leader_speed(config), 1.0), 3)
+    return replace(base, name=f"auto:{base.name}", v_max=v_max, omega_max=OMEGA_MAX,
+                   note=f"{base.name} for control_dt = {config.control_dt:g} s, tau_max = {tuple(config.tau_max)}; "
+                        f"command saturation v_max = {v_max:g} m/s, omega_max = {OMEGA_MAX:g} rad/s")
 
 
 class Mailbox:
@@ -199,8 +246,10 @@ class PaperController:
         The ESO of both channels: the paper's FFTESO (7), (15), the FTESO of ref. [26] or the
         LESO of ref. [29] (see :mod:`baselines.observers`).
     gains : str, dict or BaselineGains
-        ``"paper"`` (Section 4), ``"rl"`` (for control_dt = 0.02 s with torque limits) or
-        overrides (see :func:`make_gains`).
+        ``"auto"`` (default): chosen from the env's ``control_dt``, ``tau_max`` and the leader's
+        speed (:func:`auto_gains`; ``"paper"`` itself for the paper's 1 ms, unlimited run);
+        ``"paper"`` (Section 4), ``"rl"`` (for control_dt = 0.02 s with torque limits), another
+        name in :data:`GAIN_SETS`, or overrides (see :func:`make_gains`).
     env, config
         The fftenv env (or its ``EnvConfig``): the graph, the observation layout, ``control_dt``
         and ``tau_max`` are read from it. The env must be in ``action_mode="torque"``.
@@ -239,7 +288,7 @@ class PaperController:
     >>> obs, rew, term, trunc, infos = env.step(ctrl.act(obs, infos))
     """
 
-    def __init__(self, observer: str = "fftESO", gains="paper", *, env=None, config=None, graph=None,
+    def __init__(self, observer: str = "fftESO", gains="auto", *, env=None, config=None, graph=None,
                  robot: RobotParams | None = None, control_dt: float | None = None,
                  observer_init: str = "measurement", mailbox=None, backend: str = "auto"):
         if backend not in BACKENDS:
@@ -254,7 +303,8 @@ class PaperController:
             raise ValueError(f"PaperController drives the env's 'torque' action mode, got action_mode={cfg.action_mode!r}")
         self.config = cfg
         self.observer_name = canonical_observer(observer)
-        self.gains = make_gains(gains)
+        self.gains = auto_gains(cfg, self.observer_name) if isinstance(gains, str) and gains == "auto" \
+            else make_gains(gains)
         self.gains.observer.check(self.observer_name)
         self.N = cfg.n_robots
         self.agents = [f"robot_{i + 1}" for i in range(self.N)]
@@ -360,12 +410,16 @@ class PaperController:
         inbox = self.mailbox.deliver({"v_hat": eso.v_hat, "theta_hat": eso.theta_hat})
         nbr = neighbour_velocity_sum(inbox["v_hat"], inbox["theta_hat"], self.mailbox.weights)
         vartheta_id = guidance(e_p, nbr, leader_ff, self.a_i0, self.s, cg.k_p, cg.beta_p)  # (24)
+        if g.v_max is not None:
+            vartheta_id = limit_speed(vartheta_id, g.v_max)  # B20: command saturation
         v_id, theta_id = heading_and_speed(vartheta_id, self._theta_id_prev, g.v_eps)  # (25)-(26)
         e_v = eso.v_hat - v_id  # (28)
         tau_v = tau_v_law(e_v, inj["g2_q"], eso.sigma_v_hat, d_v, self.a1, g.observer.gamma2,
                           cg.k_v, cg.beta_v)  # (30)
         e_theta = eso.theta_hat - theta_id  # (31)
         omega_id = omega_id_law(e_theta, inj["g1_theta"], d_theta, g.observer.b1, cg.k_theta, cg.beta_theta)  # (33)
+        if g.omega_max is not None:
+            omega_id = np.clip(omega_id, -g.omega_max, g.omega_max)  # B20: command saturation
         e_omega = eso.omega_hat - omega_id
         tau_w = tau_omega_law(e_omega, e_theta, inj["g2_theta"], eso.sigma_omega_hat, d_omega, self.a2,
                               g.observer.b2, cg.k_omega, cg.beta_omega)  # (35)
@@ -419,7 +473,9 @@ class PaperController:
                      (mod.F_KT, cg.k_theta), (mod.F_BT, cg.beta_theta), (mod.F_KW, cg.k_omega), (mod.F_BW, cg.beta_omega),
                      (mod.F_VEPS, g.v_eps), (mod.F_NRR, -td.R * td.R), (mod.F_R, td.R), (mod.F_TK1, td.k1),
                      (mod.F_TK2, td.k2), (mod.F_TA1, td.a1), (mod.F_TA2, td.a2), (mod.F_DT, self.dt),
-                     (mod.F_TMV, tm[0]), (mod.F_TMW, tm[1])):
+                     (mod.F_TMV, tm[0]), (mod.F_TMW, tm[1]),
+                     (mod.F_VMAX, np.inf if g.v_max is None else g.v_max),
+                     (mod.F_WMAX, np.inf if g.omega_max is None else g.omega_max)):
             fpar[i] = v
         N = self.N
         rob = np.empty((N, 4))

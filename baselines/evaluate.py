@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from .controller import PaperController, make_gains
+from .controller import PaperController, auto_gains, make_gains
 from .metrics import INDICES, episode_metrics, rollout, summarize_trees
 from .observers import OBSERVERS, canonical_observer
 
@@ -477,7 +477,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results/paper", help="output directory (default: results/paper)")
     p.add_argument("--observers", default=",".join(OBSERVERS),
                    help="comma-separated observers of the PaperController (default: fftESO,ftESO,lESO)")
-    p.add_argument("--gains", default="paper", help="gain set of the PaperController: paper | rl (default: paper)")
+    p.add_argument("--gains", default="paper", help="gain set of the PaperController: paper | rl | auto | tuned_20ms (default: paper)")
     p.add_argument("--horizon", type=float, default=20.0, help="simulated seconds per run (default: 20)")
     p.add_argument("--control-dt", type=float, default=None,
                    help="control period [s] (default: 1e-3 with --gains paper, else 0.02)")
@@ -505,7 +505,7 @@ def main(argv=None) -> int:
     out = args.out
     os.makedirs(out, exist_ok=True)
     gains_name = args.gains
-    gains = make_gains(gains_name)
+    gains = "auto" if gains_name == "auto" else make_gains(gains_name)
     control_dt = args.control_dt if args.control_dt is not None else (1e-3 if gains_name == "paper" else 0.02)
     tau_max = _parse_tau_max(args.tau_max, gains_name)
     extra = json.loads(args.env_kwargs) if args.env_kwargs else {}
@@ -534,6 +534,8 @@ def main(argv=None) -> int:
     metrics, trajs = run_evaluation(policies, kw, seeds=seeds, windows=windows, settle_tol=args.settle_tol,
                                     progress=progress)
     cfg = next(iter(trajs.values()))[0]["config"]
+    if gains == "auto":  # what "auto" resolved to (for the first observer)
+        gains = auto_gains(cfg, observers[0])
     checks = ranking_checks(metrics)
     run = {
         "command": "python -m baselines.evaluate " + " ".join(argv if argv is not None else sys.argv[1:]),

@@ -26,7 +26,7 @@ from fftenv.leader import LeaderParams
 from fftenv.leader import path_update_rate as _env_path_update_rate
 from fftenv.numerics import sig, wrap_angle
 
-__all__ = ["ControlGains", "neighbour_velocity_sum", "guidance", "heading_and_speed", "path_update_rate",
+__all__ = ["ControlGains", "neighbour_velocity_sum", "guidance", "limit_speed", "heading_and_speed", "path_update_rate",
            "tau_v_law", "omega_id_law", "tau_omega_law"]
 
 
@@ -79,6 +79,16 @@ def guidance(e_p, nbr_sum, leader_ff, a_i0, s, k_p, beta_p):
     ``s_i = sum_j a_ij + a_i0``. ``sig`` acts elementwise (Notation).
     """
     return (-k_p * sig(e_p, beta_p) + nbr_sum + a_i0[:, None] * leader_ff) / s[:, None]
+
+
+def limit_speed(vartheta_id, v_max):
+    """Command saturation of the guidance vector (24) (docs/paper-notes.md, B20): scale
+    ``vartheta_id (B, N, 2)`` to norm ``<= v_max`` [m/s], keeping its direction. Bounds ``v_id`` (26)
+    to a speed the torque-limited robots can follow, so the chain's feed-forward of the
+    neighbours' velocities cannot wind up while the torques saturate."""
+    n = np.hypot(vartheta_id[..., 0], vartheta_id[..., 1])
+    scale = np.where(n > v_max, v_max / np.where(n > v_max, n, 1.0), 1.0)
+    return vartheta_id * scale[..., None]
 
 
 def heading_and_speed(vartheta_id, theta_id_prev, v_eps: float = 1e-3):
