@@ -85,9 +85,9 @@ class ClosedLoop:
         self.obs = canonical_observer(observer)
         self.g = make_gains(gains)
         self.g.observer.check(self.obs)
-        if self.g.v_max is not None:
-            raise ValueError("simulate_continuous: the guidance speed limit v_max (B20) is a sampled-data option; "
-                             "use a gain set with v_max=None")
+        if self.g.v_max is not None or self.g.omega_max is not None or self.g.q_anchor:
+            raise ValueError("simulate_continuous: the command saturation (v_max, omega_max, B20) and q_anchor (B21) "
+                             "are sampled-data options; use a gain set without them (e.g. 'paper')")
         self.p = cfg.robot.arrays(self.N)
         nominal = RobotParams().arrays(self.N)
         self.a1, self.a2 = nominal["a1"], nominal["a2"]  # the controller's model knowledge (5)-(6)

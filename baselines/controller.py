@@ -63,7 +63,9 @@ class BaselineGains:
     """One complete gain set: observers (7), (15); control laws (24), (30), (33), (35); the
     tracking differentiator (Remark 2); the heading guard ``v_eps`` [m/s] of (25); the guidance
     speed limit ``v_max`` [m/s] and the turn-rate command limit ``omega_max`` [rad/s] on (33)
-    (``None``: off, as in the paper; docs/paper-notes.md B20)."""
+    (``None``: off, as in the paper; docs/paper-notes.md B20); ``q_anchor``: the q channel (15) in
+    a frame anchored at the robot's last measured position (B21; ``False``: the paper's global
+    frame)."""
 
     name: str = "custom"
     observer: ObserverGains = field(default_factory=ObserverGains)
@@ -72,6 +74,7 @@ class BaselineGains:
     v_eps: float = 1e-3
     v_max: float | None = None
     omega_max: float | None = None
+    q_anchor: bool = False
     note: str = ""
 
     def __post_init__(self):
@@ -83,7 +86,8 @@ class BaselineGains:
             raise ValueError(f"gains: omega_max > 0 violated (omega_max = {self.omega_max!r})")
 
     def to_dict(self) -> dict:
-        out = {"name": self.name, "v_eps": self.v_eps, "v_max": self.v_max, "omega_max": self.omega_max}
+        out = {"name": self.name, "v_eps": self.v_eps, "v_max": self.v_max, "omega_max": self.omega_max,
+               "q_anchor": self.q_anchor}
         for part in ("observer", "control", "td"):
             obj = getattr(self, part)
             out[part] = {f.name: getattr(obj, f.name) for f in fields(obj)}
@@ -95,6 +99,11 @@ class BaselineGains:
 #: ``"paper"``: Section 4 (b = gamma = (90, 2700, 27000), alpha = 0.95, k_p = k_v = 15, k_theta = 5,
 #: k_omega = 10, all betas 0.95) with the differentiator at R = 100 (design notes section 7). Needs a
 #: control period of a few ms (see docs/paper-notes.md, "control_dt stability").
+#:
+#: ``"noisy"``: for pose noise (``paper_noisy``: 1 cm, 0.005 rad): ``"rl"`` with the observers' bandwidths
+#: scaled (each triple ``(3 w, 3 w^2, w^3)``-like scaled by ``(c, c^2, c^3)``): ``c = 0.3`` for the theta
+#: channel (7), ``c = 0.6`` for the q channel (15), ``k_p = 1``, and the anchored q channel (B21). B22 has
+#: the measurements.
 #:
 #: ``"rl"``: for the env's default RL rate (control_dt = 0.02 s) with its torque limits (200, 100) N m.
 #: At 50 Hz the paper's observer (w0 = 30 rad/s) and differentiator (R = 100) are unstable under
@@ -114,6 +123,15 @@ GAIN_SETS: dict[str, BaselineGains] = {
         control=ControlGains(k_p=2.0, k_v=10.0, k_theta=3.0, k_omega=6.0),
         td=TDParams(R=15.0),
         note="RL-rate set: control_dt = 0.02 s, tau_max = (200, 100) N m; b = gamma = (40, 540, 5400), TD R = 15",
+    ),
+    "noisy": BaselineGains(
+        name="noisy",
+        observer=ObserverGains(b1=12.0, b2=48.6, b3=145.8, gamma1=24.0, gamma2=194.4, gamma3=1166.4, alpha=0.95),
+        control=ControlGains(k_p=1.0, k_v=10.0, k_theta=3.0, k_omega=6.0),
+        td=TDParams(R=15.0),
+        q_anchor=True,
+        note="pose noise about 1 cm / 0.005 rad (paper_noisy), control_dt 5-20 ms: the \"rl\" set with the theta "
+             "channel's bandwidth x 0.3 and the q channel's x 0.6, k_p = 1, anchored q channel (B21, B22)",
     ),
 }
 
@@ -143,8 +161,8 @@ def make_gains(spec="paper") -> BaselineGains:
         upd = {part: {} for part in _PARTS}
         top = {}
         for k, v in spec.items():
-            if k in ("v_eps", "v_max", "omega_max", "name", "note"):
-                top[k] = v if k in ("name", "note") or v is None else _gain(k, v)
+            if k in ("v_eps", "v_max", "omega_max", "q_anchor", "name", "note"):
+                top[k] = v if k in ("name", "note") or v is None else bool(v) if k == "q_anchor" else _gain(k, v)
             elif k.startswith("td_") and k[3:] in {f.name for f in fields(TDParams)}:
                 upd["td"][k[3:]] = _gain(k, v)
             else:
@@ -181,20 +199,32 @@ def leader_speed(config) -> float:
 def auto_gains(config, observer="fftESO") -> BaselineGains:
     """``gains="auto"``: the gain set for the env's ``control_dt`` and ``tau_max`` (and the observer).
 
-    * ``control_dt <= PAPER_DT_MAX[observer]`` (5 ms FFTESO, 3 ms FTESO/LESO): ``"paper"``;
+    * with pose noise (``config.sensing.noise``, the sensor's data sheet): ``"noisy"`` (B22);
+      else ``control_dt <= PAPER_DT_MAX[observer]`` (5 ms FFTESO, 3 ms FTESO/LESO): ``"paper"``;
       otherwise :data:`COARSE_SET`.
     * with torque limits, the command saturation of B20: ``v_max = V_MAX_FACTOR * leader_speed``
-      (4 m/s on the paper's path) and ``omega_max = OMEGA_MAX``; without limits exactly the named set (so the paper's reproduction, 1 ms and
+      (4 m/s on the paper's path) and ``omega_max = OMEGA_MAX``, and the anchored q channel
+      (B21, ``q_anchor=True``; also with pose noise); without limits and noise exactly the named set (so the paper's reproduction, 1 ms and
       ``tau_max=None``, runs ``"paper"`` itself).
     """
-    base = GAIN_SETS["paper" if config.control_dt <= PAPER_DT_MAX[canonical_observer(observer)] + 1e-12
-                     else COARSE_SET]
-    if config.tau_max is None:
+    sensing = getattr(config, "sensing", None)
+    noisy = sensing is not None and any(float(v) > 0 for v in sensing.noise)
+    if noisy:
+        base = GAIN_SETS["noisy"]
+    else:
+        base = GAIN_SETS["paper" if config.control_dt <= PAPER_DT_MAX[canonical_observer(observer)] + 1e-12
+                         else COARSE_SET]
+    limited = config.tau_max is not None
+    if not limited and not noisy:
         return base
-    v_max = round(max(V_MAX_FACTOR * leader_speed(config), 1.0), 3)
-    return replace(base, name=f"auto:{base.name}", v_max=v_max, omega_max=OMEGA_MAX,
-                   note=f"{base.name} for control_dt = {config.control_dt:g} s, tau_max = {tuple(config.tau_max)}; "
-                        f"command saturation v_max = {v_max:g} m/s, omega_max = {OMEGA_MAX:g} rad/s")
+    sat = {}
+    if limited:
+        sat = {"v_max": round(max(V_MAX_FACTOR * leader_speed(config), 1.0), 3), "omega_max": OMEGA_MAX}
+    what = "; ".join(x for x in (f"command saturation v_max = {sat['v_max']:g} m/s, omega_max = {OMEGA_MAX:g} rad/s"
+                                 if limited else "", "anchored q channel") if x)
+    return replace(base, name=f"auto:{base.name}", q_anchor=True, **sat,
+                   note=f"{base.name} for control_dt = {config.control_dt:g} s, tau_max = "
+                        f"{None if not limited else tuple(config.tau_max)}, pose noise {noisy}; {what}")
 
 
 class Mailbox:
@@ -370,9 +400,35 @@ class PaperController:
         obs = np.asarray(obs, dtype=float)
         if obs.ndim != 3 or obs.shape[1] != self.N:
             raise ValueError(f"act_batch: observations must be (B, {self.N}, D), got {obs.shape}")
+        if self.gains.q_anchor:
+            obs = self._anchor_q(obs)
         if self.backend == "numba":
             return self._act_numba(obs)
         return self._act_numpy(obs)
+
+    def _anchor_q(self, obs: np.ndarray) -> np.ndarray:
+        """B21: the q channel (15) in a frame anchored at the last measured position ``a_i``.
+
+        ``q_i = (p_i - a_i) . [cos theta_i, sin theta_i]``. Each step the anchor moves to the new
+        measurement ``p_i(t_k)`` and ``q-hat`` is shifted by ``-(p_i(t_k) - a_i) . [cos, sin](theta-hat_i)``
+        (the filtered heading), so the observers see ``x = y = 0``: the measured ``q`` is 0 and
+        the lever ``-x sin(theta) + y cos(theta)`` of (15) vanishes. The heading noise then enters
+        ``q`` scaled by one step's travel instead of by the distance to the origin (about 10 m on
+        the paper's path), and forward Euler no longer integrates the lever term
+        ``omega-hat (-x sin + y cos)``. Shared by both backends (it only rewrites their inputs)."""
+        ix, iy = self.L["x"].start, self.L["y"].start
+        p = obs[..., [ix, iy]]
+        if getattr(self, "_anchor", None) is not None and self._B == obs.shape[0] and self.eso.initialized:
+            d = p - self._anchor
+            th = self.eso.z[0, 0]
+            z = self.eso.z.copy()
+            z[0, 1] -= d[..., 0] * np.cos(th) + d[..., 1] * np.sin(th)  # (15) q-hat in the new frame
+            self.eso.z = z  # re-initialised formations (reset(index=...)) start at q-hat = 0 anyway
+        self._anchor = p
+        obs = obs.copy()
+        obs[..., ix] = 0.0
+        obs[..., iy] = 0.0
+        return obs
 
     def _act_numpy(self, obs: np.ndarray) -> np.ndarray:
         """The reference control step (batch-first NumPy)."""

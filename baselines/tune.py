@@ -13,7 +13,8 @@ Search space (every sampled set satisfies the theorems' premises by construction
 * laws (24), (30), (33), (35): ``k_p, k_v, k_theta, k_omega > 0`` log-uniform, one ``beta`` for
   all four in ``[0.6, 0.99]`` (``0 < beta < 1``);
 * the tracking differentiator's ``R`` (Remark 2) with ``R control_dt <= 0.8``;
-* the command saturation of B20 (``v_max``, ``omega_max``) when the env has torque limits.
+* the command saturation of B20 (``v_max``, ``omega_max``) when the env has torque limits;
+  ``q_anchor`` (B21) is on (``--no-q-anchor``: the paper's global q frame).
 
 Objective (maximised): the mean over the training seeds of the env's reward per robot
 (``return_per_agent`` of :func:`baselines.metrics.evaluate_policy`, the number the RL agents
@@ -66,7 +67,7 @@ def env_kwargs(scenario="paper", control_dt=0.02, horizon=None, init_pose_noise=
     return kw
 
 
-def suggest_gains(trial, control_dt: float, limited: bool, observer: str = "fftESO") -> BaselineGains:
+def suggest_gains(trial, control_dt: float, limited: bool, observer: str = "fftESO", q_anchor: bool = True) -> BaselineGains:
     """One gain set from an Optuna trial, valid by construction (module docstring)."""
     f = trial.suggest_float
     b1, b2 = f("b1", 5.0, 150.0, log=True), f("b2", 20.0, 4000.0, log=True)
@@ -81,7 +82,7 @@ def suggest_gains(trial, control_dt: float, limited: bool, observer: str = "fftE
                        k_omega=f("k_omega", 1.0, 40.0, log=True), beta_omega=beta)
     td = TDParams(R=f("td_R", 3.0, min(150.0, 0.8 / control_dt), log=True))
     sat = {"v_max": f("v_max", 2.6, 8.0), "omega_max": f("omega_max", 1.0, 15.0)} if limited else {}
-    return BaselineGains(name=f"trial_{trial.number}", observer=obs, control=ctl, td=td, **sat)
+    return BaselineGains(name=f"trial_{trial.number}", observer=obs, control=ctl, td=td, q_anchor=q_anchor, **sat)
 
 
 def flat_gains(g: BaselineGains) -> dict:
@@ -91,6 +92,7 @@ def flat_gains(g: BaselineGains) -> dict:
     for k in ("v_max", "omega_max"):
         if d[k] is not None:
             out[k] = d[k]
+    out["q_anchor"] = d["q_anchor"]
     return out
 
 
@@ -123,7 +125,7 @@ def _paired(a_rows, b_rows, key) -> dict:
 
 def run_study(scenario="paper", control_dt=0.02, trials=50, seeds=(0, 1, 2), heldout_seeds=tuple(range(100, 120)),
               observer="fftESO", horizon=None, init_pose_noise=(0.3, 0.1), disturbance="random", extra=None,
-              references=("rl", "auto"), sampler_seed=0, timeout=None, progress=True) -> dict:
+              references=("rl", "auto"), sampler_seed=0, timeout=None, q_anchor=True, progress=True) -> dict:
     """Run the Optuna study and score the best set against ``references`` on the held-out seeds."""
     import optuna
 
@@ -142,7 +144,7 @@ def run_study(scenario="paper", control_dt=0.02, trials=50, seeds=(0, 1, 2), hel
 
     def objective(trial):
         try:
-            g = suggest_gains(trial, control_dt, limited, observer)
+            g = suggest_gains(trial, control_dt, limited, observer, q_anchor)
         except ValueError as err:  # outside the theorems' premises: never run
             trial.set_user_attr("invalid", str(err))
             raise optuna.TrialPruned(str(err)) from None
@@ -178,9 +180,10 @@ def run_study(scenario="paper", control_dt=0.02, trials=50, seeds=(0, 1, 2), hel
     if not done:
         raise RuntimeError("tune: no trial completed")
     best = suggest_gains(optuna.trial.FixedTrial(study.best_params, number=study.best_trial.number), control_dt,
-                         limited, observer)
+                         limited, observer, q_anchor)
     best_name = f"tuned_{control_dt * 1e3:g}ms"
-    best = BaselineGains(**{**{f: getattr(best, f) for f in ("observer", "control", "td", "v_eps", "v_max", "omega_max")},
+    best = BaselineGains(**{**{f: getattr(best, f) for f in ("observer", "control", "td", "v_eps", "v_max", "omega_max",
+                                                              "q_anchor")},
                             "name": best_name,
                             "note": f"Optuna ({budget['trials']} trials) on {scenario!r} at control_dt = {control_dt:g} s"})
     # held-out seeds: the best set against the references
@@ -258,13 +261,14 @@ def main(argv=None) -> dict:
     p.add_argument("--reference", default="rl,auto", help="gain sets scored beside the best one")
     p.add_argument("--timeout", type=float, default=None, help="wall-time limit of the search [s]")
     p.add_argument("--sampler-seed", type=int, default=0)
+    p.add_argument("--no-q-anchor", action="store_true", help="search with the paper's global q frame (B21 off)")
     p.add_argument("--out", required=True)
     a = p.parse_args(argv)
     noise = None if a.init_pose_noise.lower() == "none" else [float(x) for x in a.init_pose_noise.split(",")]
     res = run_study(a.scenario, a.control_dt, a.trials, _seeds(a.seeds), _seeds(a.heldout_seeds), a.observer, a.horizon,
                     noise, None if a.disturbance == "scenario" else a.disturbance,
                     json.loads(a.env_kwargs) if a.env_kwargs else None,
-                    [r for r in a.reference.split(",") if r], a.sampler_seed, a.timeout)
+                    [r for r in a.reference.split(",") if r], a.sampler_seed, a.timeout, not a.no_q_anchor)
     print(write_study(res, a.out))
     print(f"[tune] wrote {os.path.join(a.out, 'study.json')}, study.md, gains.json")
     return res
