@@ -245,6 +245,8 @@ def controller_step(obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, in_th,
                 vtx, vty = vtx * sc, vty * sc
             # (25)-(26)
             v_id = math.hypot(vtx, vty)
+            if nv > vmax:
+                v_id = vmax
             raw = math.atan2(vty, vtx)
             th_id = thid_prev + _wrap(raw - thid_prev)
             if v_id < v_eps:

@@ -466,9 +466,12 @@ class PaperController:
         inbox = self.mailbox.deliver({"v_hat": eso.v_hat, "theta_hat": eso.theta_hat})
         nbr = neighbour_velocity_sum(inbox["v_hat"], inbox["theta_hat"], self.mailbox.weights)
         vartheta_id = guidance(e_p, nbr, leader_ff, self.a_i0, self.s, cg.k_p, cg.beta_p)  # (24)
-        if g.v_max is not None:
-            vartheta_id = limit_speed(vartheta_id, g.v_max)  # B20: command saturation
+        if g.v_max is not None:  # B20: command saturation
+            n_vt = np.hypot(vartheta_id[..., 0], vartheta_id[..., 1])
+            vartheta_id = limit_speed(vartheta_id, g.v_max)
         v_id, theta_id = heading_and_speed(vartheta_id, self._theta_id_prev, g.v_eps)  # (25)-(26)
+        if g.v_max is not None:  # exactly v_max where capped (the differentiator's sig^a1 is steep at 0)
+            v_id = np.where(n_vt > g.v_max, g.v_max, v_id)
         e_v = eso.v_hat - v_id  # (28)
         tau_v = tau_v_law(e_v, inj["g2_q"], eso.sigma_v_hat, d_v, self.a1, g.observer.gamma2,
                           cg.k_v, cg.beta_v)  # (30)

@@ -12,6 +12,10 @@ start-pose noise 0.2 m, 0.05 rad so seeds differ) and keeps the others ideal:
 * ``delay``: ``comm.delay = level`` control steps (neighbour data and messages);
 * ``dropout``: ``comm.dropout = level`` (per edge and step).
 
+On the noise axis the baseline also runs with ``gains="auto"`` (:data:`NOISE_FILTER_POLICY`),
+which under pose noise picks the low-bandwidth ``"noisy"`` set with the anchored q channel
+(docs/paper-notes.md B21, B22): the before/after curve of the noise option.
+
 Every policy is scored by :func:`baselines.metrics.evaluate_policy` on the same seeds (the
 common evaluator). Writes ``sweep.json`` (per axis, level and policy: the summary of the
 evaluator) and ``sweep.png`` (time-averaged formation error ``formation_iae / T`` with 95 %
@@ -52,6 +56,16 @@ def baseline_factory(observer="fftESO", gains="rl"):
     return lambda env: PaperController(observer, gains=gains, env=env)
 
 
+#: the noise axis's "after" curve: the baseline with gains="auto" (B21 anchored q channel, B22 "noisy" set)
+NOISE_FILTER_POLICY = "baseline_fftESO_auto (noise option)"
+
+
+def noise_filter_policies(policies: dict, observer: str = "fftESO") -> dict:
+    """``policies`` plus the noise option's baseline (:data:`NOISE_FILTER_POLICY`), for the noise axis."""
+    return {**policies, NOISE_FILTER_POLICY: baseline_factory(observer, "auto")} if NOISE_FILTER_POLICY not in policies \
+        else dict(policies)
+
+
 def model_factory(run_dir):
     from baselines.policies import SB3Policy
 
@@ -59,14 +73,15 @@ def model_factory(run_dir):
 
 
 def run_sweep(axes=("noise", "delay", "dropout"), levels=None, policies=None, scenario="paper", seeds=(0, 1, 2),
-              horizon=None, init_noise=(0.2, 0.05), env_kwargs=None, progress=True) -> dict:
+              horizon=None, init_noise=(0.2, 0.05), env_kwargs=None, progress=True, noise_filter=True) -> dict:
     from baselines.metrics import evaluate_policy
 
     policies = policies or {"baseline_fftESO": baseline_factory()}
     out = {"scenario": scenario, "seeds": list(seeds), "axes": {}}
     for axis in axes:
         lv = list(levels if levels is not None else DEFAULT_LEVELS[axis])
-        rows = {name: [] for name in policies}
+        pols = noise_filter_policies(policies) if noise_filter and axis == "noise" else policies
+        rows = {name: [] for name in pols}
         for level in lv:
             kw = {"scenario": scenario, **(env_kwargs or {}), **axis_kwargs(axis, level)}
             if init_noise is not None:
@@ -76,7 +91,7 @@ def run_sweep(axes=("noise", "delay", "dropout"), levels=None, policies=None, sc
 
                 dt = fftenv.make_config(**{k: v for k, v in kw.items()}).control_dt
                 kw["max_cycles"] = int(round(horizon / dt))
-            for name, factory in policies.items():
+            for name, factory in pols.items():
                 res = evaluate_policy(kw, factory, seeds=seeds)
                 s = res["summary"]
                 T = np.mean([r["t_end"] for r in res["per_seed"]])
