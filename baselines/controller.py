@@ -27,6 +27,7 @@ controller unwraps it against its previous value.
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass, field, fields, replace
 
@@ -196,32 +197,55 @@ def leader_speed(config) -> float:
     return float(abs(lp.v_s) * np.linalg.norm(np.asarray(config.path.tangent(phi), dtype=float), axis=-1).max())
 
 
+_CONFIGS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "configs")
+
+
+def _study_gains(name: str) -> BaselineGains:
+    """A gain set shipped as the result of a tuning study: ``baselines/configs/<name>.json``
+    (written by :mod:`baselines.tune`; the study summary is ``<name>.md`` beside it)."""
+    with open(os.path.join(_CONFIGS, f"{name}.json"), encoding="utf-8") as fh:
+        study = json.load(fh)
+    b = study["budget"]
+    return make_gains({"base": "paper", **study["best_gains_flat"], "name": name,
+                       "note": f"Optuna, {b['trials']} trials on {study['scenario']!r} at control_dt = "
+                               f"{study['control_dt']:g} s (baselines/configs/{name}.md)"})
+
+
+#: ``"tuned_20ms"``: Optuna's best set for the RL rate (20 ms, the env's torque limits, FFTESO; B23),
+#: with its own command saturation (v_max, omega_max) and the anchored q channel
+GAIN_SETS["tuned_20ms"] = _study_gains("tuned_20ms")
+
+
 def auto_gains(config, observer="fftESO") -> BaselineGains:
     """``gains="auto"``: the gain set for the env's ``control_dt`` and ``tau_max`` (and the observer).
 
     * with pose noise (``config.sensing.noise``, the sensor's data sheet): ``"noisy"`` (B22);
       else ``control_dt <= PAPER_DT_MAX[observer]`` (5 ms FFTESO, 3 ms FTESO/LESO): ``"paper"``;
-      otherwise :data:`COARSE_SET`.
-    * with torque limits, the command saturation of B20: ``v_max = V_MAX_FACTOR * leader_speed``
-      (4 m/s on the paper's path) and ``omega_max = OMEGA_MAX``, and the anchored q channel
-      (B21, ``q_anchor=True``; also with pose noise); without limits and noise exactly the named set (so the paper's reproduction, 1 ms and
-      ``tau_max=None``, runs ``"paper"`` itself).
+      otherwise ``"tuned_20ms"`` for the FFTESO with torque limits (B23; the FTESO and LESO
+      diverge with it), else :data:`COARSE_SET`.
+    * with torque limits, the command saturation of B20 (unless the set has its own):
+      ``v_max = V_MAX_FACTOR * leader_speed`` (4 m/s on the paper's path) and
+      ``omega_max = OMEGA_MAX``; with torque limits or pose noise the anchored q channel (B21,
+      ``q_anchor=True``). Without limits and noise: exactly the named set (so the paper's
+      reproduction, 1 ms and ``tau_max=None``, runs ``"paper"`` itself).
     """
+    obs = canonical_observer(observer)
     sensing = getattr(config, "sensing", None)
     noisy = sensing is not None and any(float(v) > 0 for v in sensing.noise)
+    limited = config.tau_max is not None
     if noisy:
         base = GAIN_SETS["noisy"]
+    elif config.control_dt <= PAPER_DT_MAX[obs] + 1e-12:
+        base = GAIN_SETS["paper"]
     else:
-        base = GAIN_SETS["paper" if config.control_dt <= PAPER_DT_MAX[canonical_observer(observer)] + 1e-12
-                         else COARSE_SET]
-    limited = config.tau_max is not None
+        base = GAIN_SETS["tuned_20ms" if limited and obs == "fftESO" else COARSE_SET]
     if not limited and not noisy:
         return base
     sat = {}
-    if limited:
+    if limited and base.v_max is None:
         sat = {"v_max": round(max(V_MAX_FACTOR * leader_speed(config), 1.0), 3), "omega_max": OMEGA_MAX}
     what = "; ".join(x for x in (f"command saturation v_max = {sat['v_max']:g} m/s, omega_max = {OMEGA_MAX:g} rad/s"
-                                 if limited else "", "anchored q channel") if x)
+                                 if sat else "", "anchored q channel") if x)
     return replace(base, name=f"auto:{base.name}", q_anchor=True, **sat,
                    note=f"{base.name} for control_dt = {config.control_dt:g} s, tau_max = "
                         f"{None if not limited else tuple(config.tau_max)}, pose noise {noisy}; {what}")
