@@ -125,7 +125,7 @@ def _paired(a_rows, b_rows, key) -> dict:
 
 def run_study(scenario="paper", control_dt=0.02, trials=50, seeds=(0, 1, 2), heldout_seeds=tuple(range(100, 120)),
               observer="fftESO", horizon=None, init_pose_noise=(0.3, 0.1), disturbance="random", extra=None,
-              references=("rl", "auto"), sampler_seed=0, timeout=None, q_anchor=True, progress=True) -> dict:
+              references=("rl", "auto"), sampler_seed=0, timeout=None, q_anchor=True, start="rl", progress=True) -> dict:
     """Run the Optuna study and score the best set against ``references`` on the held-out seeds."""
     import optuna
 
@@ -162,16 +162,16 @@ def run_study(scenario="paper", control_dt=0.02, trials=50, seeds=(0, 1, 2), hel
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(direction="maximize", sampler=optuna.samplers.TPESampler(seed=sampler_seed))
-    # the reference set the search starts from (enqueued parameters of "rl", where the space has them)
-    rl = GAIN_SETS["rl"]
-    start = {"b1": rl.observer.b1, "b2": rl.observer.b2, "r_b": rl.observer.b3 / (rl.observer.b1 * rl.observer.b2),
+    # the set the search starts from (its parameters enqueued as trial 0, where the space has them)
+    rl = GAIN_SETS[start]
+    first = {"b1": rl.observer.b1, "b2": rl.observer.b2, "r_b": rl.observer.b3 / (rl.observer.b1 * rl.observer.b2),
              "gamma1": rl.observer.gamma1, "gamma2": rl.observer.gamma2,
              "r_g": rl.observer.gamma3 / (rl.observer.gamma1 * rl.observer.gamma2), "alpha": rl.observer.alpha,
              "beta": rl.control.beta_p, "k_p": rl.control.k_p, "k_v": rl.control.k_v, "k_theta": rl.control.k_theta,
              "k_omega": rl.control.k_omega, "td_R": min(rl.td.R, 0.8 / control_dt)}
     if limited:
-        start.update(v_max=4.0, omega_max=6.0)
-    study.enqueue_trial(start)
+        first.update(v_max=rl.v_max or 4.0, omega_max=rl.omega_max or 6.0)
+    study.enqueue_trial(first)
     study.optimize(objective, n_trials=int(trials), timeout=timeout)
     done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     budget["trials"] = len(study.trials)
@@ -262,13 +262,14 @@ def main(argv=None) -> dict:
     p.add_argument("--timeout", type=float, default=None, help="wall-time limit of the search [s]")
     p.add_argument("--sampler-seed", type=int, default=0)
     p.add_argument("--no-q-anchor", action="store_true", help="search with the paper's global q frame (B21 off)")
+    p.add_argument("--start", default="rl", help="gain set enqueued as the first trial (default: rl)")
     p.add_argument("--out", required=True)
     a = p.parse_args(argv)
     noise = None if a.init_pose_noise.lower() == "none" else [float(x) for x in a.init_pose_noise.split(",")]
     res = run_study(a.scenario, a.control_dt, a.trials, _seeds(a.seeds), _seeds(a.heldout_seeds), a.observer, a.horizon,
                     noise, None if a.disturbance == "scenario" else a.disturbance,
                     json.loads(a.env_kwargs) if a.env_kwargs else None,
-                    [r for r in a.reference.split(",") if r], a.sampler_seed, a.timeout, not a.no_q_anchor)
+                    [r for r in a.reference.split(",") if r], a.sampler_seed, a.timeout, not a.no_q_anchor, a.start)
     print(write_study(res, a.out))
     print(f"[tune] wrote {os.path.join(a.out, 'study.json')}, study.md, gains.json")
     return res
