@@ -17,7 +17,7 @@ $(VENV)/.core: pyproject.toml
 # Torch CPU build first (the local wheel), so stable-baselines3 does not pull a CUDA build.
 $(VENV)/.train: $(VENV)/.core
 	$(PY) -m pip install -q "torch==2.13.0"
-	$(PY) -m pip install -q -e ".[test,train]"
+	$(PY) -m pip install -q -e ".[test,train,tune]"
 	touch $@
 
 reproduce: $(VENV)/.core

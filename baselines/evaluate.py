@@ -44,7 +44,7 @@ from fftenv.rendering import PATH_STYLE, display_name, new_figure, observer_styl
 
 from .cli import (ResultParts, atomic_write_bytes, atomic_write_json, check_writable_dir, duration_text, json_arg,
                   load_factory, make_parser, run_main)
-from .controller import PaperController, make_gains
+from .controller import PaperController, auto_gains, make_gains
 from .metrics import INDICES, episode_metrics, rollout, summarize_trees
 from .observers import OBSERVERS, canonical_observer
 
@@ -648,7 +648,7 @@ def build_parser():
     p.add_argument("--out", default="results/paper", help="output directory (default: results/paper)")
     p.add_argument("--observers", default=",".join(OBSERVERS),
                    help="comma-separated observers of the PaperController (default: fftESO,ftESO,lESO)")
-    p.add_argument("--gains", default="paper", help="gain set of the PaperController: paper | rl (default: paper)")
+    p.add_argument("--gains", default="paper", help="gain set of the PaperController: paper | rl | auto | tuned_20ms (default: paper)")
     p.add_argument("--horizon", type=float, default=20.0, help="simulated seconds per run (default: 20)")
     p.add_argument("--control-dt", type=float, default=None,
                    help="control period [s] (default: 1e-3 with --gains paper, else 0.02)")
@@ -685,7 +685,7 @@ def _main(args, argv) -> int:
         if v is not None and not (np.isfinite(v) and v > 0):
             raise ValueError(f"--{name.replace('_', '-')} must be finite and > 0, got {v}")
     gains_name = args.gains
-    gains = make_gains(gains_name)
+    gains = "auto" if gains_name == "auto" else make_gains(gains_name)
     control_dt = args.control_dt if args.control_dt is not None else (1e-3 if gains_name == "paper" else 0.02)
     tau_max = _parse_tau_max(args.tau_max, gains_name)
     extra = json_arg(args.env_kwargs, "--env-kwargs")
@@ -728,6 +728,8 @@ def _main(args, argv) -> int:
                                     progress=progress, parts=parts, part_key=part_key,
                                     keep_trajectories=not args.no_figures)
     cfg = next(iter(trajs.values()))[0]["config"]
+    if gains == "auto":  # what "auto" resolved to (for the first observer)
+        gains = auto_gains(cfg, observers[0])
     checks = ranking_checks(metrics)
     run = {
         "command": "python -m baselines.evaluate " + " ".join(argv if argv is not None else sys.argv[1:]),

@@ -12,6 +12,10 @@ start-pose noise 0.2 m, 0.05 rad so seeds differ) and keeps the others ideal:
 * ``delay``: ``comm.delay = level`` control steps (neighbour data and messages);
 * ``dropout``: ``comm.dropout = level`` (per edge and step).
 
+On the noise axis the baseline also runs with ``gains="auto"`` (:data:`NOISE_FILTER_POLICY`),
+which under pose noise picks the low-bandwidth ``"noisy"`` set with the anchored q channel
+(docs/paper-notes.md B21, B22): the before/after curve of the noise option.
+
 Every policy is scored by :func:`baselines.metrics.evaluate_policy` on the same seeds (the
 common evaluator). Writes ``sweep.json`` (per axis, level and policy: the summary of the
 evaluator) and ``sweep.png`` (time-averaged formation error ``formation_iae / T`` with 95 %
@@ -67,6 +71,16 @@ def baseline_factory(observer="fftESO", gains="rl"):
     return lambda env: PaperController(observer, gains=gains, env=env)
 
 
+#: the noise axis's "after" curve: the baseline with gains="auto" (B21 anchored q channel, B22 "noisy" set)
+NOISE_FILTER_POLICY = "baseline_fftESO_auto (noise option)"
+
+
+def noise_filter_policies(policies: dict, observer: str = "fftESO") -> dict:
+    """``policies`` plus the noise option's baseline (:data:`NOISE_FILTER_POLICY`), for the noise axis."""
+    return {**policies, NOISE_FILTER_POLICY: baseline_factory(observer, "auto")} if NOISE_FILTER_POLICY not in policies \
+        else dict(policies)
+
+
 def model_factory(run_dir):
     from baselines.policies import SB3Policy
 
@@ -85,20 +99,22 @@ def sweep_env_kwargs(axis, level, scenario="paper", horizon=None, init_noise=(0.
 
 
 def run_sweep(axes=("noise", "delay", "dropout"), levels=None, policies=None, scenario="paper", seeds=(0, 1, 2),
-              horizon=None, init_noise=(0.2, 0.05), env_kwargs=None, progress=True, parts: ResultParts | None = None,
-              part_key=None) -> dict:
-    """Score every policy at every level of every axis; with ``parts``, each finished
-    (axis, level, policy) is stored at once and reused by a rerun with the same settings."""
+              horizon=None, init_noise=(0.2, 0.05), env_kwargs=None, progress=True, noise_filter=True,
+              parts: ResultParts | None = None, part_key=None) -> dict:
+    """Score every policy at every level of every axis (the noise axis also the noise option's
+    baseline, with ``noise_filter``); with ``parts``, each finished (axis, level, policy) is stored
+    at once and reused by a rerun with the same settings."""
     from baselines.metrics import evaluate_policy
 
     policies = policies or {"baseline_fftESO": baseline_factory()}
     out = {"scenario": scenario, "seeds": list(seeds), "axes": {}}
     for axis in axes:
         lv = list(levels if levels is not None else DEFAULT_LEVELS[axis])
-        rows = {name: [] for name in policies}
+        pols = noise_filter_policies(policies) if noise_filter and axis == "noise" else policies
+        rows = {name: [] for name in pols}
         for level in lv:
             kw = sweep_env_kwargs(axis, level, scenario, horizon, init_noise, env_kwargs)
-            for name, factory in policies.items():
+            for name, factory in pols.items():
                 key = {"env_kwargs": kw, "seeds": list(seeds), "policy": name, "extra": part_key}
                 pname = f"sweep_{axis}={level}__{name}"
                 stored = parts.get(pname, key) if parts is not None else None
