@@ -14,16 +14,17 @@ sensor noise. Settings (``--settings``, comma-separated; default all six):
 setting            env
 ================== ==============================================================================
 ``rl_rate``        ``control_dt = 0.02`` s with torque limits ``(200, 100)`` N m: the RL rate.
-                   Baseline gains ``"rl"`` (the paper's gains diverge above 2 ms).
+                   Baseline gains ``"auto"`` = ``"tuned_20ms"`` (docs/paper-notes.md B23).
 ``paper_1khz``     ``control_dt = physics_dt = 1e-3`` s, no torque limits (the paper's Section 4).
-                   Baseline gains ``"paper"``. RL models act every 20 ms (their training rate),
+                   Baseline gains ``"auto"`` = ``"paper"``. RL models act every 20 ms (their training rate),
                    holding the action, scaled by their training torque limits.
 ``plant_*``        the same two rates with a plant the policies were not designed/trained for:
                    masses x1.3 to 1.6 and inertias x0.6 to 0.8 per robot (the controller keeps
                    the nominal Table 1 model), the paper's disturbances x1.5.
 ``mismatch_*``     the ``plant_*`` settings plus Gaussian sensor noise on the measured pose
-                   (0.01 m, 0.005 rad), which enters every observation derived from it
-                   (formation error, relative positions).
+                   (0.01 m, 0.005 rad; the env's ``sensing``), which enters every observation
+                   derived from it (formation error, relative positions). Baseline ``"auto"`` =
+                   ``"noisy"`` (B22).
 ================== ==============================================================================
 
 All settings add the evaluation start-pose noise ``--init-noise`` (default 0.2 m, 0.05 rad) so
@@ -60,7 +61,7 @@ from .cli import (ResultParts, atomic_write_bytes, check_writable_dir, duration_
 from .observers import canonical_observer
 from .policies import SB3Policy, check_model_fits, read_run_config
 
-__all__ = ["SETTINGS", "NoisySensors", "setting_env_kwargs", "compare", "main", "METRICS"]
+__all__ = ["SETTINGS", "setting_env_kwargs", "compare", "main", "METRICS"]
 
 #: the scores compared (keys of :func:`baselines.metrics.episode_summary`) and their labels
 METRICS = {
@@ -75,19 +76,17 @@ METRICS = {
 MISMATCH_ROBOT = {"m": [0.365 * 1.3, 0.365 * 1.6, 0.365 * 1.45, 0.365 * 1.5],
                   "I": [0.3941 * 0.7, 0.3941 * 0.6, 0.3941 * 0.8, 0.3941 * 0.65]}
 _PLANT = {"robot": MISMATCH_ROBOT, "disturbance": {"type": "paper", "scale": 1.5}}
+_NOISE = {"sensing": {"noise": [0.01, 0.005]}}  # m, rad: the env's own sensor model (fftenv.imperfections)
+# Baselines run gains="auto": the controller picks its set from the env it drives (docs/paper-notes.md
+# B20-B23: "paper" at 1 kHz without limits, "tuned_20ms" at the RL rate, "noisy" under pose noise).
 SETTINGS = {
-    "rl_rate": {"env": {"control_dt": 0.02}, "gains": "rl", "sensor_noise": None},
-    "paper_1khz": {"env": {"control_dt": 1e-3, "physics_dt": 1e-3, "tau_max": None}, "gains": "paper",
-                   "sensor_noise": None},
-    "plant_rl_rate": {"env": {"control_dt": 0.02, **_PLANT}, "gains": "rl", "sensor_noise": None},
-    "plant_1khz": {"env": {"control_dt": 1e-3, "physics_dt": 1e-3, "tau_max": None, **_PLANT}, "gains": "paper",
-                   "sensor_noise": None},
-    "mismatch_rl_rate": {"env": {"control_dt": 0.02, "robot": MISMATCH_ROBOT,
-                                 "disturbance": {"type": "paper", "scale": 1.5}},
-                         "gains": "rl", "sensor_noise": (0.01, 0.005)},
-    "mismatch_1khz": {"env": {"control_dt": 1e-3, "physics_dt": 1e-3, "tau_max": None, "robot": MISMATCH_ROBOT,
-                              "disturbance": {"type": "paper", "scale": 1.5}},
-                      "gains": "paper", "sensor_noise": (0.01, 0.005)},
+    "rl_rate": {"env": {"control_dt": 0.02}, "gains": "auto"},
+    "paper_1khz": {"env": {"control_dt": 1e-3, "physics_dt": 1e-3, "tau_max": None}, "gains": "auto"},
+    "plant_rl_rate": {"env": {"control_dt": 0.02, **_PLANT}, "gains": "auto"},
+    "plant_1khz": {"env": {"control_dt": 1e-3, "physics_dt": 1e-3, "tau_max": None, **_PLANT}, "gains": "auto"},
+    "mismatch_rl_rate": {"env": {"control_dt": 0.02, **_PLANT, **_NOISE}, "gains": "auto"},
+    "mismatch_1khz": {"env": {"control_dt": 1e-3, "physics_dt": 1e-3, "tau_max": None, **_PLANT, **_NOISE},
+                      "gains": "auto"},
 }
 
 
@@ -108,87 +107,8 @@ def setting_env_kwargs(name: str, scenario="paper", init_noise=(0.2, 0.05), n_ro
     return kw
 
 
-class NoisySensors:
-    """A parallel env whose robots measure their pose with Gaussian noise.
-
-    Robot i's measurement is ``(x_i, y_i, theta_i) + n_i``, ``n ~ N(0, diag(pos, pos, heading)^2)``,
-    drawn each step from an RNG seeded by ``reset(seed)`` (paired seeds see the same noise).
-    Every observation entry derived from measured poses is rebuilt from the noisy ones with the
-    env's own :class:`fftenv.observations.ObservationBuilder`: own pose, the formation error (22),
-    the vector to the own slot, the neighbours' relative poses. Leader data (the path point,
-    its feed-forward and omega_s) stay exact. ``infos`` keep the truth, for scoring.
-    """
-
-    def __init__(self, env, pos_std: float, heading_std: float):
-        from fftenv.observations import ObservationBuilder
-
-        self.env = env
-        self.pos_std, self.heading_std = float(pos_std), float(heading_std)
-        self.config = env.config
-        self.possible_agents = env.possible_agents
-        self.metadata = env.metadata
-        self._builder = ObservationBuilder(env.config)
-        self._rng = np.random.default_rng()
-        cfg = env.config
-        self._H, self._pin = np.asarray(cfg.graph.H), np.asarray(cfg.graph.pinning)
-
-    @property
-    def agents(self):
-        return self.env.agents
-
-    @property
-    def unwrapped(self):
-        return self.env
-
-    def observation_space(self, agent):
-        return self.env.observation_space(agent)
-
-    def action_space(self, agent):
-        return self.env.action_space(agent)
-
-    def _noisy(self, obs, infos):
-        from fftenv.formation import formation_error
-
-        agents = [a for a in self.possible_agents if a in infos]
-        if not agents:
-            return obs
-        cfg = self.config
-        s = np.stack([infos[a]["state"] for a in agents])[None]  # (1, N, 5)
-        n = len(agents)
-        pose = s[..., :3].copy()
-        pose[..., :2] += self.pos_std * self._rng.standard_normal((1, n, 2))
-        pose[..., 2] += self.heading_std * self._rng.standard_normal((1, n))
-        phi = np.array([infos[agents[0]]["phi"]])
-        om = np.array([infos[agents[0]]["omega_s"]])
-        p_r, tan = cfg.path.point(phi), cfg.path.tangent(phi)
-        e_p = formation_error(pose[..., :2], cfg.formation, p_r, self._H, self._pin)
-        o = self._builder(pose, s[..., 3:], e_p, p_r, tan, om)[0].astype(np.float32)
-        return {a: o[i] for i, a in enumerate(agents)}
-
-    def reset(self, seed=None, options=None):
-        self._rng = np.random.default_rng(None if seed is None else [int(seed), 7])
-        obs, infos = self.env.reset(seed=seed, options=options)
-        return self._noisy(obs, infos), infos
-
-    def step(self, actions):
-        obs, rew, term, trunc, infos = self.env.step(actions)
-        return self._noisy(obs, infos), rew, term, trunc, infos
-
-    def render(self):
-        return self.env.render()
-
-    def close(self):
-        self.env.close()
-
-
-def _env_factory(kw: dict, sensor_noise):
-    import fftenv
-
-    def make():
-        env = fftenv.parallel_env(**kw)
-        return NoisySensors(env, *sensor_noise) if sensor_noise else env
-
-    return make
+def _env_factory(kw: dict):
+    return lambda: fftenv.parallel_env(**kw)
 
 
 def _paired(a: list, b: list, key: str) -> dict:
@@ -282,8 +202,9 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
     for sname in settings:
         spec = SETTINGS[sname]
         kw = kws[sname]
-        make = _env_factory(kw, spec["sensor_noise"])
-        entry = {"env_kwargs": kw, "sensor_noise": spec["sensor_noise"], "baseline_gains": spec["gains"],
+        make = _env_factory(kw)
+        noise = (kw.get("sensing") or {}).get("noise")
+        entry = {"env_kwargs": kw, "sensor_noise": noise, "baseline_gains": spec["gains"],
                  "policies": {}}
         policies = [(f"baseline_{ob}", (lambda env, ob=ob: PaperController(ob, gains=spec["gains"], env=env)))
                     for ob in observers]
@@ -295,7 +216,7 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
             path_cfg = getattr(getattr(probe, "unwrapped", probe), "config", None)
             probe.close()
         for pname, factory in policies:
-            key = {"setting": sname, "env_kwargs": kw, "sensor_noise": spec["sensor_noise"], "seeds": seeds,
+            key = {"setting": sname, "env_kwargs": kw, "seeds": seeds,
                    "policy": pname, "model": next((os.path.abspath(d) for d in models if names[d] == pname), None),
                    "model_mtime": next((os.path.getmtime(os.path.join(d, "model.zip")) for d in models
                                         if names[d] == pname), None), "plot": plot}

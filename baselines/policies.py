@@ -34,9 +34,11 @@ __all__ = ["BatchedResidualController", "SB3Policy", "load_policy", "default_gai
 
 
 def default_gains(control_dt: float) -> str:
-    """The controller's gain set for a control period: ``"paper"`` up to 2 ms (the paper's gains
-    need it, docs/paper-notes.md section 10), ``"rl"`` above."""
-    return "paper" if control_dt <= 2e-3 + 1e-12 else "rl"
+    """The controller's gain set under a residual policy: ``"auto"``, which
+    :class:`~baselines.controller.PaperController` resolves from the env it drives (``"paper"`` at
+    the paper's 1 ms without limits, ``"tuned_20ms"`` at the RL rate; docs/paper-notes.md B23), for
+    every ``control_dt``."""
+    return "auto"
 
 
 class BatchedResidualController:

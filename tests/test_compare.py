@@ -11,7 +11,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import fftenv  # noqa: E402
-from baselines.compare import METRICS, SETTINGS, NoisySensors, compare, main, setting_env_kwargs  # noqa: E402
+from baselines.compare import METRICS, SETTINGS, compare, main, setting_env_kwargs  # noqa: E402
 
 pytestmark = pytest.mark.train
 
@@ -27,24 +27,13 @@ def tiny_model(tmp_path_factory):
     return out
 
 
-def test_noise_free_wrapper_rebuilds_the_env_observation():
-    env = NoisySensors(fftenv.parallel_env(control_dt=0.05, physics_dt=0.01), 0.0, 0.0)
-    obs, infos = env.reset(seed=3)
-    ref = fftenv.parallel_env(control_dt=0.05, physics_dt=0.01)
-    obs_r, _ = ref.reset(seed=3)
-    act = {a: np.full(2, 0.3, np.float32) for a in env.possible_agents}
-    for _ in range(3):
-        for a in env.possible_agents:
-            np.testing.assert_allclose(obs[a], obs_r[a], rtol=1e-5, atol=1e-5)
-        obs, *_ = env.step(act)
-        obs_r, *_ = ref.step(act)
-
-
-def test_sensor_noise_is_paired_and_enters_derived_fields():
-    kw = dict(control_dt=0.05, physics_dt=0.01)
-    a = NoisySensors(fftenv.parallel_env(**kw), 0.05, 0.01)
-    b = NoisySensors(fftenv.parallel_env(**kw), 0.05, 0.01)
-    clean = fftenv.parallel_env(**kw)
+def test_sensor_noise_settings_use_the_envs_sensor_model():
+    """The mismatch settings' pose noise is the env's own ``sensing`` (so ``gains="auto"`` sees it):
+    paired seeds see the same noise, it enters the derived fields, infos keep the truth."""
+    kw = setting_env_kwargs("mismatch_rl_rate", horizon=0.2)
+    assert kw["sensing"] == {"noise": [0.01, 0.005]}
+    a, b = fftenv.parallel_env(**kw), fftenv.parallel_env(**kw)
+    clean = fftenv.parallel_env(**{k: v for k, v in kw.items() if k != "sensing"})
     oa, ia = a.reset(seed=1)
     ob, _ = b.reset(seed=1)
     oc, _ = clean.reset(seed=1)
@@ -52,8 +41,7 @@ def test_sensor_noise_is_paired_and_enters_derived_fields():
     for ag in a.possible_agents:
         np.testing.assert_array_equal(oa[ag], ob[ag])  # same seed, same noise
         d = oa[ag] - oc[ag]
-        assert 0 < np.abs(d[L["x"]]).max() < 0.5 and np.abs(d[L["e_p"]]).max() > 0
-        np.testing.assert_array_equal(oa[ag][L["offset"]], oc[ag][L["offset"]])
+        assert 0 < np.abs(d[L["x"]]).max() < 0.1 and np.abs(d[L["e_p"]]).max() > 0
     np.testing.assert_array_equal(ia["robot_1"]["state"], clean.sim.s[0, 0])  # infos keep the truth
     oa2, _ = a.reset(seed=2)
     assert not np.array_equal(oa2["robot_1"], oa["robot_1"])
@@ -62,13 +50,14 @@ def test_sensor_noise_is_paired_and_enters_derived_fields():
 def test_settings():
     assert set(SETTINGS) == {"rl_rate", "paper_1khz", "plant_rl_rate", "plant_1khz", "mismatch_rl_rate",
                              "mismatch_1khz"}
-    assert not SETTINGS["plant_rl_rate"]["sensor_noise"]
+    assert "sensing" not in SETTINGS["plant_rl_rate"]["env"]
+    assert all(spec["gains"] == "auto" for spec in SETTINGS.values())
     kw = setting_env_kwargs("paper_1khz", horizon=0.5)
     assert kw["control_dt"] == 1e-3 and kw["tau_max"] is None and kw["max_cycles"] == 500
     mm = setting_env_kwargs("mismatch_rl_rate")
     env = fftenv.parallel_env(**mm)
     assert env.config.robot.m != fftenv.make_config("paper").robot.m
-    assert SETTINGS["mismatch_rl_rate"]["sensor_noise"]
+    assert SETTINGS["mismatch_rl_rate"]["env"]["sensing"]["noise"] == [0.01, 0.005]
     with pytest.raises(ValueError):
         setting_env_kwargs("nope")
 
@@ -96,7 +85,7 @@ def test_compare_writes_reports(tmp_path, tiny_model):
     assert pols["ppo_tiny"]["per_seed"][0]["t_end"] == pytest.approx(0.3)
     md = open(os.path.join(out, "comparison.md")).read()
     assert "## rl_rate" in md and "## mismatch_1khz" in md and "ppo_tiny" in md and "±" in md
-    assert res["settings"]["rl_rate"]["baseline_gains"] == "rl"
+    assert res["settings"]["rl_rate"]["baseline_gains"] == "auto"
 
 
 def test_cli_rejects_bad_input(tmp_path):
