@@ -178,7 +178,7 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
         train_cfg = fftenv.make_config(meta["scenario"], **meta.get("env_kwargs", {}))
         for sname, cfg in cfgs.items():
             try:
-                check_model_fits(d, train_cfg, cfg)
+                check_model_fits(d, train_cfg, cfg, meta.get("mode", "central"))
             except ValueError as exc:
                 raise ValueError(f"--models {d}, setting {sname}: {exc}") from None
         first = SB3Policy(d, config=next(iter(cfgs.values())))  # loads model.zip and the statistics once

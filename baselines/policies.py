@@ -115,14 +115,17 @@ def read_run_config(run_dir: str) -> dict:
 
 
 #: what the trained network's input and rate depend on: the env must match the training env here
+#: (a parameter-shared policy acts per robot: any team size with the same neighbour slots)
 FIT_FIELDS = ("n_robots", "neighbour_slots", "obs_mode")
 
 
-def check_model_fits(run_dir: str, train_cfg, config) -> None:
+def check_model_fits(run_dir: str, train_cfg, config, mode: str = "central") -> None:
     """Raise ``ValueError`` naming the model folder, the trained and the requested values if a
-    model trained on ``train_cfg`` cannot act in an env of ``config`` (team size, neighbour
-    slots, observation mode, or a control period it cannot hold its action over)."""
-    bad = [f for f in FIT_FIELDS if getattr(config, f) != getattr(train_cfg, f)]
+    model trained on ``train_cfg`` (in ``mode``, the run's ``config.json``) cannot act in an env of
+    ``config`` (team size unless shared, neighbour slots, observation mode, or a control period it
+    cannot hold its action over)."""
+    fields = [f for f in FIT_FIELDS if not (mode == "shared" and f == "n_robots")]
+    bad = [f for f in fields if getattr(config, f) != getattr(train_cfg, f)]
     ratio = float(train_cfg.control_dt) / float(config.control_dt)
     if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
         bad.append("control_dt")
@@ -184,7 +187,7 @@ class SB3Policy:
                 base = getattr(env, "unwrapped", env)
                 config = getattr(env, "config", None) or getattr(base, "config")
         self.config = config
-        check_model_fits(run_dir, self.train_cfg, config)
+        check_model_fits(run_dir, self.train_cfg, config, m.get("mode", "central"))
         self.N = config.n_robots
         self.agents = [f"robot_{i + 1}" for i in range(self.N)]
         if env is not None and getattr(env, "possible_agents", None):

@@ -217,7 +217,7 @@ def _main(a) -> int:
         meta = read_run_config(m)
         train_cfg = fftenv.make_config(meta["scenario"], **meta.get("env_kwargs", {}))
         for cfg in cfgs:
-            check_model_fits(m, train_cfg, cfg)
+            check_model_fits(m, train_cfg, cfg, meta.get("mode", "central"))
         policies[os.path.basename(os.path.normpath(m))] = model_factory(m)
     n = sum(c.max_cycles for c in cfgs) * a.seeds * len(policies)
     print(f"[sweep] {len(cfgs)} levels x {len(policies)} policies x {a.seeds} seeds = {n} env steps: expected about "

@@ -21,7 +21,7 @@ import fftenv
 
 pytest.importorskip("stable_baselines3")
 
-from baselines import cli, compare, evaluate, metrics, sweep, train, train_rllib  # noqa: E402
+from baselines import cli, compare, evaluate, metrics, policies, sweep, train, train_rllib  # noqa: E402
 from baselines.cli import RunLock, RunLockedError  # noqa: E402
 from baselines.policies import SB3Policy  # noqa: E402
 
@@ -334,17 +334,29 @@ def test_bad_input_is_one_named_line_with_status_2(tool, args, named, tmp_path, 
 
 
 def test_a_model_that_does_not_fit_is_named_before_any_baseline_runs(run, tmp_path, monkeypatch, capsys):
+    """A parameter-shared policy acts per robot: a 16-robot team with the same neighbour slots fits
+    (issue 16's transfer setting); two slots per robot (``switching``) do not, named before any run."""
     monkeypatch.setattr(metrics, "evaluate_policy", _forbid)
-    rc = compare.main(["--models", run, "--scenario", "large_team", "--settings", "rl_rate", "--out",
+    rc = compare.main(["--models", run, "--scenario", "switching", "--settings", "rl_rate", "--out",
                        str(tmp_path / "c"), "--episodes", "1"])
     assert rc == 2
     line = _err_line(capsys)
-    assert run in line and "n_robots=4" in line and "n_robots=16" in line
-    rc = sweep.main(["--models", run, "--scenario", "large_team", "--axes", "dropout", "--levels", "0", "--out",
+    assert run in line and "neighbour_slots=1" in line and "neighbour_slots=2" in line
+    rc = sweep.main(["--models", run, "--scenario", "switching", "--axes", "noise", "--levels", "0", "--out",
                      str(tmp_path / "s")])
-    assert rc == 2 and "n_robots=16" in _err_line(capsys)
-    with pytest.raises(ValueError, match=r"trained with n_robots=4.*the env has n_robots=6"):
-        SB3Policy(run, env=fftenv.parallel_env(n_robots=6))
+    assert rc == 2 and "neighbour_slots=2" in _err_line(capsys)
+    with pytest.raises(ValueError, match=r"trained with neighbour_slots=1.*the env has neighbour_slots=2"):
+        SB3Policy(run, env=fftenv.parallel_env(scenario="switching"))
+    policy = SB3Policy(run, env=fftenv.parallel_env(scenario="large_team"))  # shared: 16 robots fit
+    assert policy.N == 16
+
+
+def test_a_central_model_must_match_the_team_size(tmp_path):
+    from fftenv.config import make_config
+
+    with pytest.raises(ValueError, match=r"model m does not fit the env: trained with n_robots=4.*n_robots=16"):
+        policies.check_model_fits("m", make_config("paper"), make_config("large_team"), "central")
+    policies.check_model_fits("m", make_config("paper"), make_config("large_team"), "shared")
 
 
 def test_real_processes_print_one_line_and_debug_shows_the_traceback(tmp_path):
