@@ -21,6 +21,7 @@ import os
 import numpy as np
 
 from .cli import CLIError, atomic_write_bytes, atomic_write_json, check_writable_dir, make_parser, read_json, run_main
+from .compare import SETTINGS, setting_env_kwargs
 from .controller import PaperController
 from .metrics import evaluate_policy, mean_ci
 from .policies import SB3Policy
@@ -70,9 +71,12 @@ def _stage_ends(config: dict) -> list:
 
 
 def summarize_runs(runs, episodes: int = 10, seed0: int = 20_000, random_disturbance: bool = False,
-                   baseline_gains=("auto", "rl"), init_noise=(0.2, 0.05), progress: bool = True) -> dict:
+                   baseline_gains=("auto", "rl"), init_noise=(0.2, 0.05), progress: bool = True,
+                   scenario: str | None = None, setting: str | None = None) -> dict:
     """Score each run's final model and the baseline on the same ``episodes`` seeds (from
-    ``seed0``), and aggregate across runs (see the module docstring)."""
+    ``seed0``), and aggregate across runs (see the module docstring). ``scenario``: the env's
+    scenario (default: the runs' training scenario); ``setting``: one of
+    :data:`baselines.compare.SETTINGS` on top of it (rate, plant mismatch, pose noise)."""
     runs = list(runs)
     if not runs:
         raise CLIError("--runs: give at least one training run folder")
@@ -81,7 +85,13 @@ def summarize_runs(runs, episodes: int = 10, seed0: int = 20_000, random_disturb
     scen = {c["scenario"] for c in configs.values()}
     if len(scen) != 1:
         raise CLIError(f"--runs: the runs were trained on different scenarios {sorted(scen)}")
-    env_kwargs = {"scenario": scen.pop(), "init_pose_noise": tuple(init_noise)}
+    scenario = scenario or scen.pop()
+    if setting is not None:
+        if setting not in SETTINGS:
+            raise CLIError(f"--setting: unknown setting {setting!r}; choose from {sorted(SETTINGS)}")
+        env_kwargs = setting_env_kwargs(setting, scenario=scenario, init_noise=init_noise)
+    else:
+        env_kwargs = {"scenario": scenario, "init_pose_noise": tuple(init_noise)}
     if random_disturbance:
         env_kwargs["disturbance"] = "random"
     seeds = list(range(seed0, seed0 + int(episodes)))
@@ -161,6 +171,10 @@ def build_parser():
     p.add_argument("--seed0", type=int, default=20_000, help="first episode seed (held out from training)")
     p.add_argument("--random-disturbance", action="store_true",
                    help="evaluate with random disturbance draws instead of the scenario's own")
+    p.add_argument("--scenario", default=None, help="evaluation scenario (default: the runs' training scenario), "
+                   "e.g. large_team (16 robots), comm_delay, dropout")
+    p.add_argument("--setting", default=None, help="a baselines.compare setting on top of the scenario, e.g. "
+                   "plant_rl_rate (model mismatch) or mismatch_rl_rate (mismatch and pose noise)")
     p.add_argument("--baseline-gains", default="auto,rl", help="comma-separated PaperController gain sets scored "
                    "on the same episodes ('' for none)")
     p.add_argument("--out", default="results/seeds", help="output folder")
@@ -180,7 +194,8 @@ def _main(a) -> int:
     print(f"[seeds] {len(a.runs)} runs x {a.episodes} episodes, plus the baseline: about "
           f"{(len(a.runs) + 1) * a.episodes * 3} s on 2 cores", flush=True)
     res = summarize_runs(a.runs, episodes=a.episodes, seed0=a.seed0, random_disturbance=a.random_disturbance,
-                         baseline_gains=[g for g in a.baseline_gains.split(",") if g])
+                         baseline_gains=[g for g in a.baseline_gains.split(",") if g], scenario=a.scenario,
+                         setting=a.setting)
     atomic_write_json(os.path.join(out, "seeds.json"), res, indent=1, default=str)
     md = write_markdown(res)
     atomic_write_bytes(os.path.join(out, "seeds.md"), md.encode())
