@@ -214,12 +214,15 @@ def _study_gains(name: str) -> BaselineGains:
 #: ``"tuned_20ms"``: Optuna's best set for the RL rate (20 ms, the env's torque limits, FFTESO; B23),
 #: with its own command saturation (v_max, omega_max) and the anchored q channel
 GAIN_SETS["tuned_20ms"] = _study_gains("tuned_20ms")
+#: ``"tuned_noisy_20ms"``: the same search on ``paper_noisy`` (1 cm / 0.005 rad pose noise), started from ``"noisy"``
+GAIN_SETS["tuned_noisy_20ms"] = _study_gains("tuned_noisy_20ms")
 
 
 def auto_gains(config, observer="fftESO") -> BaselineGains:
     """``gains="auto"``: the gain set for the env's ``control_dt`` and ``tau_max`` (and the observer).
 
-    * with pose noise (``config.sensing.noise``, the sensor's data sheet): ``"noisy"`` (B22);
+    * with pose noise (``config.sensing.noise``, the sensor's data sheet): ``"noisy"`` (B22), or
+      ``"tuned_noisy_20ms"`` (B23) for the FFTESO above 5 ms with torque limits;
       else ``control_dt <= PAPER_DT_MAX[observer]`` (5 ms FFTESO, 3 ms FTESO/LESO): ``"paper"``;
       otherwise ``"tuned_20ms"`` for the FFTESO with torque limits (B23; the FTESO and LESO
       diverge with it), else :data:`COARSE_SET`.
@@ -234,7 +237,8 @@ def auto_gains(config, observer="fftESO") -> BaselineGains:
     noisy = sensing is not None and any(float(v) > 0 for v in sensing.noise)
     limited = config.tau_max is not None
     if noisy:
-        base = GAIN_SETS["noisy"]
+        coarse = limited and obs == "fftESO" and config.control_dt > PAPER_DT_MAX[obs] + 1e-12
+        base = GAIN_SETS["tuned_noisy_20ms" if coarse else "noisy"]
     elif config.control_dt <= PAPER_DT_MAX[obs] + 1e-12:
         base = GAIN_SETS["paper"]
     else:

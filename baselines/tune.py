@@ -181,7 +181,7 @@ def run_study(scenario="paper", control_dt=0.02, trials=50, seeds=(0, 1, 2), hel
         raise RuntimeError("tune: no trial completed")
     best = suggest_gains(optuna.trial.FixedTrial(study.best_params, number=study.best_trial.number), control_dt,
                          limited, observer, q_anchor)
-    best_name = f"tuned_{control_dt * 1e3:g}ms"
+    best_name = f"tuned_{'' if scenario == 'paper' else str(scenario) + '_'}{control_dt * 1e3:g}ms"
     best = BaselineGains(**{**{f: getattr(best, f) for f in ("observer", "control", "td", "v_eps", "v_max", "omega_max",
                                                               "q_anchor")},
                             "name": best_name,

@@ -2,13 +2,14 @@
 
 * ``gains="auto"`` is exactly ``"paper"`` for the paper's reproduction (1 ms, no torque limits);
   under torque limits it adds the command saturation (B20) and the anchored q channel (B21);
-  under pose noise it picks ``"noisy"`` (B22);
+  under pose noise it picks ``"noisy"`` or ``"tuned_noisy_20ms"`` (B22, B23);
 * the default baseline holds the formation on the paper's task with the env's default torque
   limits at every control_dt in {1, 2, 5, 10, 20} ms (full episodes at 10 and 20 ms, 5 s at the
   finer periods; the full 20 s at every period is the slow test);
 * the command saturation is a no-op below its limits, and both backends run B20/B21 alike;
 * the noise option reduces the formation error under ``paper_noisy`` by far;
-* ``baselines.tune`` runs 2 trials end to end; the shipped ``"tuned_20ms"`` set is valid.
+* ``baselines.tune`` runs 2 trials end to end; the shipped ``"tuned_20ms"`` and
+  ``"tuned_noisy_20ms"`` sets are valid and match their studies.
 """
 
 from __future__ import annotations
@@ -54,7 +55,9 @@ def test_auto_adds_saturation_handling_under_limits_and_the_noise_set_under_nois
     assert auto_gains(make_config(scenario="paper", control_dt=5e-3), "lESO").name != "auto:paper"  # LESO: 3 ms
     coarse = auto_gains(make_config(scenario="paper", control_dt=0.02))
     assert coarse.observer != GAIN_SETS["paper"].observer and coarse.q_anchor
-    assert auto_gains(make_config(scenario="paper_noisy")).name == "auto:noisy"
+    assert auto_gains(make_config(scenario="paper_noisy")).name == "auto:tuned_noisy_20ms"
+    assert auto_gains(make_config(scenario="paper_noisy", control_dt=5e-3)).name == "auto:noisy"
+    assert auto_gains(make_config(scenario="paper", control_dt=0.02)).name == "auto:tuned_20ms"
 
 
 # ---------------------------------------------------------------- holding the formation
@@ -182,13 +185,18 @@ def test_suggested_gains_always_satisfy_the_theorems_premises():
         assert g.td.R * 0.02 <= 0.8 + 1e-12
 
 
-def test_shipped_tuned_set_passes_gain_validation_and_matches_its_study():
-    g = GAIN_SETS["tuned_20ms"]
+@pytest.mark.parametrize("name", ["tuned_20ms", "tuned_noisy_20ms"])
+def test_shipped_tuned_set_passes_gain_validation_and_matches_its_study(name):
+    g = GAIN_SETS[name]
     # re-validate every part through the constructors (Theorems 1-2, the laws' and the differentiator's conditions)
     for part, cls in (("observer", ObserverGains), ("control", ControlGains), ("td", TDParams)):
         obj = getattr(g, part)
         cls(**{f.name: getattr(obj, f.name) for f in fields(cls)})
     g.observer.check("fftESO")
-    with open(os.path.join(CONFIGS, "tuned_20ms.json"), encoding="utf-8") as fh:
+    with open(os.path.join(CONFIGS, f"{name}.json"), encoding="utf-8") as fh:
         study = json.load(fh)
+    assert study["budget"]["trials"] >= 100 and name in study["heldout"]
+    # the held-out score beats every reference it was compared with
+    ref = [k for k in study["heldout"] if k != name]
+    assert all(study["heldout"][name]["formation_iae"]["mean"] < study["heldout"][k]["formation_iae"]["mean"] for k in ref)
     assert make_gains({"base": "paper", **study["best_gains_flat"]}).to_dict() == {**g.to_dict(), "name": "paper+custom"}
