@@ -154,7 +154,7 @@ def test_noise_option_reduces_the_error_under_paper_noisy():
     _, e_rl = _final_errors(kw, gains="rl")
     _, e_auto = _final_errors(kw, gains="auto")
     assert e_rl[-1].max() > 1.0  # 21 m: the RL-rate set in the global q frame amplifies the noise
-    assert e_auto[-1].max() < 0.25, e_auto[-1]  # 0.11 m (noise-free "rl": 0.19 m)
+    assert e_auto[-1].max() < 0.15, e_auto[-1]  # 0.047 m ("noisy": 0.11 m; noise-free "rl": 0.19 m)
 
 
 # ---------------------------------------------------------------- tuning
