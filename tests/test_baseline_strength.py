@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 import fftenv
+from baselines import tune
 from baselines.controller import GAIN_SETS, BaselineGains, PaperController, auto_gains, make_gains, numba_available
 from baselines.differentiator import TDParams
 from baselines.laws import ControlGains, limit_speed
@@ -160,8 +161,6 @@ def test_noise_option_reduces_the_error_under_paper_noisy():
 # ---------------------------------------------------------------- tuning
 def test_tune_runs_two_trials_end_to_end(tmp_path):
     pytest.importorskip("optuna")
-    from baselines import tune
-
     res = tune.run_study(trials=2, seeds=[0], heldout_seeds=[100, 101], horizon=0.4, references=("rl",),
                          progress=False)
     assert res["budget"]["trials"] == 2 and res["budget"]["simulated_s"] == pytest.approx(0.4 * (2 + 2 * 2))
@@ -175,8 +174,6 @@ def test_tune_runs_two_trials_end_to_end(tmp_path):
 
 def test_suggested_gains_always_satisfy_the_theorems_premises():
     optuna = pytest.importorskip("optuna")
-    from baselines import tune
-
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1))
     for _ in range(200):
         g = tune.suggest_gains(study.ask(), 0.02, True)
