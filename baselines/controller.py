@@ -43,7 +43,8 @@ from .laws import (ControlGains, guidance, heading_and_speed, limit_speed, neigh
                    tau_omega_law, tau_v_law)
 from .observers import ExtendedStateObserver, ObserverGains, canonical_observer
 
-__all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "auto_gains", "leader_speed", "PAPER_DT_MAX", "V_MAX_FACTOR", "OMEGA_MAX", "Mailbox", "PaperController", "BACKENDS", "numba_available"]
+__all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "auto_gains", "leader_speed", "PAPER_DT_MAX", "V_MAX_FACTOR",
+           "OMEGA_MAX", "Mailbox", "PaperController", "BACKENDS", "numba_available"]
 
 #: values of ``PaperController(backend=...)``
 BACKENDS = ("auto", "numpy", "numba")
