@@ -23,9 +23,16 @@ from _common import line, machine, quick, timeit_interleaved
 BATCHES = (1, 32, 1024, 4096)
 
 
+#: the infos a learner reads (those of the SB3 adapter, baselines.vec_env): reward terms and the
+#: termination code. All of them (the vector env's default) add about 0.9 ms a step at B = 4096.
+LEARNER_INFO_KEYS = ("reward_formation", "reward_slot", "reward_path_speed", "reward_along_speed", "reward_effort",
+                     "reward_failure", "termination_code")
+
+
 def fftenv_stepper(B, **kw):
     from fftenv.gym_env import PathFormationVectorEnv
 
+    kw.setdefault("info_keys", LEARNER_INFO_KEYS)
     env = PathFormationVectorEnv(num_envs=B, **kw)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
