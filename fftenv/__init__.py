@@ -9,6 +9,7 @@ ParallelEnv and a Gymnasium env (Fan et al., Appl. Sci. 2022, 12, 9281).
 from __future__ import annotations
 
 import gymnasium
+import numpy as np
 
 from . import path_formation_v0
 from .config import EnvConfig, make_config
@@ -48,8 +49,6 @@ class Episode(dict):
 
     def frames(self, every: int = 1, size=(6.0, 6.0), dpi=80, show_disturbance=True) -> list:
         """Every ``every``-th recorded step drawn as the env renders it (``(H, W, 3)`` uint8)."""
-        import numpy as np
-
         r = Renderer(self.config, size=size, dpi=dpi, show_disturbance=show_disturbance)
         T, every = len(self["t"]), max(1, int(every))
         rows = list(range(0, T, every)) + ([T - 1] if (T - 1) % every else [])  # always end on the last state
@@ -78,8 +77,6 @@ def record_episode(env, policy, seed=None, max_steps=None):
     ``disturbance``, ``sigma``, ``phi``, ``omega_s``, ``reward`` ``(T, N)``, plus
     ``termination_reason`` (``None`` if not terminated). Row 0 is the state after ``reset``. The
     result is an :class:`Episode`: ``.save("episode.gif")`` animates it."""
-    import numpy as np
-
     obs, infos = env.reset(seed=seed)
     agents = list(env.agents)
     keys = ("state", "e_p", "slot_error", "tau", "disturbance", "sigma")

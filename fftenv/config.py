@@ -18,10 +18,14 @@ from .disturbances import Disturbance, make_disturbance
 from .dynamics import RobotParams
 from .formation import formation_offsets
 from .graph import Graph, make_graph
+from .disturbances import DISTURBANCE_TYPES
 from .imperfections import MAX_DELAY_STEPS, ActuatorModel, CommModel, RobotRandomization, SensorModel
+from .keywords import ENV_KWARGS
 from .leader import LeaderParams
-from .paths import Path, make_path
+from .paths import PATH_TYPES, Path, make_path
 from .rewards import RewardWeights
+from .scenarios import load_scenario
+from .validation import check_kwargs
 
 __all__ = ["EnvConfig", "make_config", "ENV_KWARGS", "MAX_ROBOTS", "MAX_NEIGHBOUR_SLOTS", "MAX_DELAY_STEPS",
            "MAX_COORDINATE", "MAX_GRAPH_WEIGHT"]
@@ -134,25 +138,12 @@ class EnvConfig:
 
 def _spec_of(obj, kind: str) -> dict:
     """``{"type": name, **constructor arguments}`` of a built-in Path or Disturbance."""
-    from .disturbances import _FAMILIES
-    from .paths import _PATHS
-
-    registry = _PATHS if kind == "path" else _FAMILIES
+    registry = PATH_TYPES if kind == "path" else DISTURBANCE_TYPES
     if registry.get(getattr(obj, "name", None)) is not type(obj):
         raise TypeError(f"{kind}: a custom {type(obj).__name__} cannot be written to a scenario file")
     args = {k: (v.tolist() if isinstance(v, np.ndarray) else list(v) if isinstance(v, tuple) else v)
             for k, v in vars(obj).items() if not k.startswith("_") and k != "random"}
     return {"type": obj.name, **args}
-
-
-#: keyword arguments accepted by the envs (and by :func:`make_config`)
-ENV_KWARGS = (
-    "n_robots", "robot", "graph", "path", "formation", "disturbance", "leader", "v_s", "init_pose",
-    "init_pose_noise", "init_phi", "control_dt", "physics_dt", "max_cycles", "action_mode", "tau_max",
-    "velocity_limits", "inner_loop_gain", "obs_mode", "neighbour_slots", "reward_weights",
-    "arena_radius", "max_speed", "render_trail", "seed_graph",
-    "pinned", "sensing", "comm", "actuation", "randomize_robot",
-)
 
 
 def _short(value, n=80) -> str:
@@ -228,9 +219,6 @@ def make_config(scenario="paper", **kwargs) -> EnvConfig:
 
 
 def _make_config(scenario="paper", **kwargs) -> EnvConfig:
-    from .scenarios import load_scenario
-    from .validation import check_kwargs
-
     check_kwargs("make_config", kwargs, ENV_KWARGS)
     name, base = load_scenario(scenario)
     spec = {**base, **kwargs}

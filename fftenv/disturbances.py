@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
+    "DISTURBANCE_TYPES",
     "SinusoidCoeffs", "Disturbance", "NoDisturbance", "PaperDisturbance", "ConstantDisturbance",
     "SinusoidDisturbance", "RandomDisturbance", "make_disturbance", "evaluate",
 ]
@@ -180,7 +181,7 @@ class RandomDisturbance(Disturbance):
         return SinusoidCoeffs(c, A, w, phi)
 
 
-_FAMILIES = {"none": NoDisturbance, "paper": PaperDisturbance, "constant": ConstantDisturbance,
+DISTURBANCE_TYPES = {"none": NoDisturbance, "paper": PaperDisturbance, "constant": ConstantDisturbance,
              "sinusoid": SinusoidDisturbance, "random": RandomDisturbance}
 
 
@@ -191,16 +192,16 @@ def make_disturbance(spec) -> Disturbance:
     if spec is None:
         return NoDisturbance()
     if isinstance(spec, str):
-        if spec not in _FAMILIES:
-            raise ValueError(f"disturbance: unknown family {spec!r}; choose one of {sorted(_FAMILIES)} or pass an instance")
-        return _FAMILIES[spec]()
+        if spec not in DISTURBANCE_TYPES:
+            raise ValueError(f"disturbance: unknown family {spec!r}; choose one of {sorted(DISTURBANCE_TYPES)} or pass an instance")
+        return DISTURBANCE_TYPES[spec]()
     if isinstance(spec, dict):
         spec = dict(spec)
         kind = spec.pop("type", None)
-        if kind not in _FAMILIES:
-            raise ValueError(f"disturbance: 'type' must be one of {sorted(_FAMILIES)}, got {kind!r}")
+        if kind not in DISTURBANCE_TYPES:
+            raise ValueError(f"disturbance: 'type' must be one of {sorted(DISTURBANCE_TYPES)}, got {kind!r}")
         try:
-            return _FAMILIES[kind](**spec)
+            return DISTURBANCE_TYPES[kind](**spec)
         except (TypeError, ValueError) as exc:
             if str(exc).startswith("disturbance:"):
                 raise

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .graph import Graph, make_graph
+
 __all__ = ["SensorModel", "CommModel", "ActuatorModel", "RobotRandomization", "MAX_DELAY_STEPS"]
 
 #: the largest sensing or communication delay [control steps]; the history buffers hold
@@ -126,8 +128,6 @@ class CommModel:
 
     @classmethod
     def from_spec(cls, spec, n_robots, base_graph):
-        from .graph import make_graph
-
         if spec is None or isinstance(spec, cls):
             return spec
         _check_keys("comm", spec, cls.KEYS)
@@ -152,8 +152,6 @@ class CommModel:
             raise TypeError(f"comm.topologies must be a list of graphs, got {tops!r}")
         graphs = []
         for k, g in enumerate(tops):
-            from .graph import Graph
-
             try:
                 gr = make_graph(g, n_robots)
                 if isinstance(g, str):  # a named topology takes the base graph's pinning

@@ -21,10 +21,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from .disturbances import evaluate
 from .numerics import compiled_loader, sig
 from .paths import CirclePath, FigureEightPath, LinePath, PaperPath, SinePath
 
-__all__ = ["path_spec", "leader_coupling", "numba_available", "step_numpy", "step_numba", "BACKENDS"]
+__all__ = ["path_spec", "leader_coupling", "numba_available", "step_numpy", "step_numba", "step_checks_numba",
+           "BACKENDS"]
 
 BACKENDS = ("auto", "numpy", "numba")
 
@@ -64,8 +66,6 @@ def step_numpy(k, s, lead, t0, u, dist, path):
     ``lead (B, 2)``, ``t0 (B,)``, ``u (B, N, 2)`` scaled actions; ``dist``: the sim's
     :class:`~fftenv.disturbances.SinusoidCoeffs`. Returns ``(s_new, lead_new, tau)``; the caller
     checks finiteness."""
-    from .disturbances import evaluate
-
     h, n = k.h, k.n_sub
     times = t0[None, :] + (0.5 * h) * np.arange(2 * n + 1)[:, None]  # (2n+1, B)
     D = evaluate(dist, times)  # (2n+1, B, N, 2)
@@ -146,6 +146,12 @@ def _leader_numpy(k, lead, P, path):
 
 
 _load_numba = compiled_loader("fftenv._numba_kernel")  # the module, or False without numba
+_load_checks = compiled_loader("fftenv._numba_checks")
+
+
+def step_checks_numba():
+    """The compiled step checks :func:`fftenv._numba_checks.step_checks` (numba backend only)."""
+    return _load_checks().step_checks
 
 
 def numba_available() -> bool:

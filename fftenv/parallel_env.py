@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gymnasium
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
@@ -11,6 +12,7 @@ from .config import ENV_KWARGS, make_config
 from .infos import INFO_FIELDS, STATE_GLOBAL_FIELDS, STATE_ROBOT_FIELDS, info_arrays, global_state, state_bounds, \
     state_layout, termination_reason
 from .observations import OWN_FIELDS, SLOT_FIELDS, layout
+from .rendering import Renderer
 from .simulator import FormationSim
 from .validation import as_real_array, check_kwargs, check_seed
 
@@ -299,13 +301,9 @@ class PathFormationEnv(ParallelEnv):
 
     def render(self):
         if self.render_mode is None:
-            import gymnasium
-
             gymnasium.logger.warn("You are calling render() without a render_mode; pass render_mode='rgb_array' or 'human'.")
             return None
         if self._renderer is None:
-            from .rendering import Renderer
-
             self._renderer = Renderer(self.config, mode=self.render_mode)
         return self._renderer.render(self.sim, index=0)
 

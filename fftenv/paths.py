@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["Path", "PaperPath", "LinePath", "CirclePath", "FigureEightPath", "SinePath",
+__all__ = ["PATH_TYPES", "Path", "PaperPath", "LinePath", "CirclePath", "FigureEightPath", "SinePath",
            "make_path", "PATH_NAMES"]
 
 
@@ -143,9 +143,9 @@ class SinePath(Path):
         return np.stack((np.full_like(phi, self.speed), self.amplitude * self.k * np.cos(self.k * phi)), axis=-1)
 
 
-_PATHS = {"paper": PaperPath, "line": LinePath, "circle": CirclePath, "figure_eight": FigureEightPath,
+PATH_TYPES = {"paper": PaperPath, "line": LinePath, "circle": CirclePath, "figure_eight": FigureEightPath,
           "sine": SinePath}
-PATH_NAMES = tuple(_PATHS)
+PATH_NAMES = tuple(PATH_TYPES)
 
 
 def make_path(spec) -> Path:
@@ -153,16 +153,16 @@ def make_path(spec) -> Path:
     if isinstance(spec, Path):
         return spec
     if isinstance(spec, str):
-        if spec not in _PATHS:
+        if spec not in PATH_TYPES:
             raise ValueError(f"path: unknown path {spec!r}; choose one of {PATH_NAMES} or pass a Path")
-        return _PATHS[spec]()
+        return PATH_TYPES[spec]()
     if isinstance(spec, dict):
         spec = dict(spec)
         kind = spec.pop("type", None)
-        if kind not in _PATHS:
+        if kind not in PATH_TYPES:
             raise ValueError(f"path: 'type' must be one of {PATH_NAMES}, got {kind!r}")
         try:
-            return _PATHS[kind](**spec)
+            return PATH_TYPES[kind](**spec)
         except (TypeError, ValueError) as exc:
             if str(exc).startswith("path:"):
                 raise

@@ -22,6 +22,8 @@ import os
 
 import yaml
 
+from .keywords import ENV_KWARGS
+
 __all__ = ["SCENARIOS", "load_scenario", "register_scenario", "save_scenario", "MAX_SCENARIO_BYTES"]
 
 #: scenario files larger than this are refused before parsing (a scenario is a few kB; even a
@@ -130,8 +132,6 @@ def _is_file_spec(spec) -> bool:
 def load_scenario(spec, _chain=(), _dir=None) -> tuple[str, dict]:
     """Return ``(name, kwargs)`` for a scenario name, a dict, or a YAML/JSON/TOML file path.
     (``_chain`` and ``_dir``: the bases being resolved and the folder of the including file.)"""
-    from .config import ENV_KWARGS
-
     if _is_file_spec(spec) and _dir is not None and not os.path.isabs(os.fspath(spec)):
         spec = os.path.join(_dir, os.fspath(spec))  # a relative base: next to the file naming it
     ident = os.path.realpath(os.fspath(spec)) if _is_file_spec(spec) else (spec if isinstance(spec, str) else None)

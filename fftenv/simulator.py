@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import kernels
+from .kernels import (BACKENDS, KernelConsts, numba_available, numba_threads, outputs_numba, path_spec,
+                      step_checks_numba, step_numba, step_numpy)
 from .disturbances import SinusoidCoeffs, evaluate
 from .dynamics import lumped_disturbance
 from .formation import slot_error
@@ -59,8 +60,8 @@ class FormationSim:
     def __init__(self, cfg, batch_size: int = 1, backend: str = "auto"):
         if int(batch_size) != batch_size or batch_size < 1:
             raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
-        if backend not in kernels.BACKENDS:
-            raise ValueError(f"backend must be one of {kernels.BACKENDS}, got {backend!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         self.cfg = cfg
         self.B, self.N = int(batch_size), cfg.n_robots
         self.p = cfg.robot.arrays(self.N)
@@ -76,13 +77,13 @@ class FormationSim:
         self.tau_ref = np.asarray(cfg.tau_ref)
         self.tau_max = None if cfg.tau_max is None else np.asarray(cfg.tau_max)
         self._act_scale = self.tau_max if cfg.action_mode == "torque" else np.asarray(cfg.velocity_limits, float)
-        self._k = kernels.KernelConsts(cfg, self.p, self.H, self.pin, self.p_d, self.B)
-        spec = kernels.path_spec(cfg.path)
-        if backend == "numba" and (spec is None or not kernels.numba_available()):
+        self._k = KernelConsts(cfg, self.p, self.H, self.pin, self.p_d, self.B)
+        spec = path_spec(cfg.path)
+        if backend == "numba" and (spec is None or not numba_available()):
             why = "numba is not installed (pip install fftenv[fast])" if spec is not None else \
                 f"the path {type(cfg.path).__name__} is not built in"
             raise ValueError(f"backend='numba' cannot be used: {why}")
-        self.backend = "numba" if backend != "numpy" and spec is not None and kernels.numba_available() else "numpy"
+        self.backend = "numba" if backend != "numpy" and spec is not None and numba_available() else "numpy"
         self._rot = None  # (w, [cos, sin](w h/2)) of the disturbance sinusoids, for the numba backend
         self._pcache = None  # (phi, p_r, dp_r/dphi)
         phi0 = np.array([float(cfg.init_phi)])  # every episode starts here: (phi, p_r, dp_r/dphi) there
@@ -267,17 +268,17 @@ class FormationSim:
         """One control step of every formation: ``(s_new, lead_new, tau)`` (not yet checked)."""
         if self.backend == "numpy":
             with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is reported by step(), not warned about
-                return kernels.step_numpy(self._k, self.s, self.lead, self.t, u, self.coeffs, self.cfg.path)
+                return step_numpy(self._k, self.s, self.lead, self.t, u, self.coeffs, self.cfg.path)
         w = self.coeffs.w
         if self._rot is None or not np.array_equal(self._rot[0], w):  # coefficients may be set by hand
             a = (0.5 * self.h) * w
             self._rot = (w.copy(), np.ascontiguousarray(np.stack((np.cos(a), np.sin(a)))))
-        return kernels.step_numba(self._k, self.s, self.lead, self.t, u, self.coeffs, self._rot[1],
+        return step_numba(self._k, self.s, self.lead, self.t, u, self.coeffs, self._rot[1],
                                   parallel=self._threaded(self.B))
 
     def _threaded(self, B) -> bool:
         """Whether a compiled call over ``B`` formations runs on numba's threads."""
-        return B >= self.PARALLEL_MIN_BATCH and kernels.numba_threads() > 1
+        return B >= self.PARALLEL_MIN_BATCH and numba_threads() > 1
 
     def scale_action(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Clip normalized actions to [-1, 1] (no clipping when ``tau_max is None``) and scale
@@ -345,10 +346,8 @@ class FormationSim:
         state, :meth:`step`'s NumPy code decides. Unless ``None``, the path at the new ``phi`` is
         cached too."""
         if self._chk is None:
-            from . import _numba_checks
-
-            code, k, prm = kernels.path_spec(self.cfg.path)
-            self._chk = (_numba_checks.step_checks, np.ascontiguousarray(self.p_d, dtype=float), int(code), float(k),
+            code, k, prm = path_spec(self.cfg.path)
+            self._chk = (step_checks_numba(), np.ascontiguousarray(self.p_d, dtype=float), int(code), float(k),
                          np.ascontiguousarray(prm, dtype=float), float(self.cfg.max_speed),
                          float(min(self.cfg.arena_radius, 1e150) ** 2), float(STATE_BOUND))
         f, p_d, code, k, prm, vmax, arena2, bound = self._chk
@@ -431,7 +430,7 @@ class FormationSim:
         ob = self.obs_builder
         B, N = s.shape[0], self.N
         e, obs, terms = np.empty((B, N, 2)), np.empty((B, N, ob.dim), obs_dtype), np.empty((B, N, len(TERM_NAMES)))
-        kernels.outputs_numba(s, p_r[sel], tan[sel], om, tau, term, self._nbr, self._nbr_w, self._deg, self.pin,
+        outputs_numba(s, p_r[sel], tan[sel], om, tau, term, self._nbr, self._nbr_w, self._deg, self.pin,
                               self.p_d, ob._template, self.cfg.leader.v_s, self.tau_ref, ob.full, e, obs, terms,
                               parallel=self._threaded(B))
         return e, obs, terms
