@@ -46,6 +46,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from fftenv.config import make_config
+from fftenv.numerics import wrap_angle
 from fftenv.observations import layout
 from fftenv.rewards import TERM_NAMES
 from fftenv.simulator import TERMINATION_REASONS, FormationSim
@@ -59,7 +60,7 @@ FEATURE_KINDS = ("body", "raw")
 
 
 def _wrap(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
+    return wrap_angle(a)
 
 
 def _rot(v, c, s):

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["OWN_FIELDS", "SLOT_FIELDS", "layout", "obs_dim", "neighbour_table", "LinkMailbox"]
+from .numerics import wrap_angle
+
+__all__ = ["OWN_FIELDS", "SLOT_FIELDS", "layout", "obs_dim", "neighbour_table"]
 
 #: (name, width, meaning) of the robot's own block, in order
 OWN_FIELDS = (
@@ -99,7 +101,7 @@ class ObservationBuilder:
         K, hear = self.K, self.hear[None, :, None]
         th = pose[..., 2]
         out[..., 0:2] = pose[..., :2]
-        out[..., 2] = (th + np.pi) % (2 * np.pi) - np.pi
+        out[..., 2] = wrap_angle(th)
         np.cos(th, out=out[..., 3])
         np.sin(th, out=out[..., 4])
         out[..., 5:7] = e_p
@@ -130,44 +132,3 @@ class ObservationBuilder:
         slots[..., 0] = self.nbr_mask
         slots[..., 5:7] = self.rel_offset
         return t
-
-
-class LinkMailbox:
-    """Message routing that honours the env's communication model (``comm``): the same per-edge
-    delays, packet losses (the receiver keeps the last message it got) and switching graphs as
-    the neighbour data in the observations. Interface of ``baselines.controller.Mailbox``
-    (``slots``, ``mask``, ``weights``, ``reset()``, ``deliver(messages)``); reads
-    :meth:`fftenv.simulator.FormationSim.links` of ``sim`` at every call, so call ``deliver`` once
-    per env step, after the step (as a controller does)."""
-
-    def __init__(self, sim, adjacency=None):
-        self.sim = sim
-        self.slots = sim.obs_builder.nbr_idx
-        self.mask = sim.obs_builder.nbr_mask
-        self.reset()
-
-    @property
-    def weights(self) -> np.ndarray:
-        return self.sim.links()["weights"]
-
-    def reset(self) -> None:
-        self._hist, self._last, self._head = None, None, 0
-
-    def deliver(self, messages: dict, t=None) -> dict:
-        links = self.sim.links()
-        delay, ok = links["delay"], links["delivered"]
-        L = int(delay.max(initial=0)) + 1
-        if self._hist is None or any(v.shape[0] != self._hist[k].shape[1] for k, v in messages.items()):
-            self._hist = {k: np.repeat(np.asarray(v, float)[None], L, axis=0) for k, v in messages.items()}
-            self._last = {k: v[:, self.slots] * self.mask for k, v in messages.items()}
-            self._head = 0
-            return {k: v.copy() for k, v in self._last.items()}
-        self._head += 1
-        out = {}
-        for k, v in messages.items():
-            h = self._hist[k]
-            h[self._head % L] = v
-            cand = h[(self._head - delay) % L, np.arange(v.shape[0])[:, None, None], self.slots[None]]
-            self._last[k] = np.where(ok, cand, self._last[k]) * self.mask
-            out[k] = self._last[k].copy()
-        return out
