@@ -35,6 +35,7 @@ import numpy as np
 
 from fftenv.dynamics import RobotParams
 from fftenv.graph import Graph, make_graph
+from fftenv.messages import Mailbox
 from fftenv.numerics import compiled_loader, wrap_angle
 from fftenv.observations import layout, neighbour_table
 
@@ -251,33 +252,6 @@ def auto_gains(config, observer="fftESO") -> BaselineGains:
                         f"{None if not limited else tuple(config.tau_max)}, pose noise {noisy}; {what}")
 
 
-class Mailbox:
-    """Message routing along the graph's edges: robot i reads only its in-neighbours' messages.
-
-    Each robot publishes a message (named fields, arrays ``(B, N)``); :meth:`deliver` returns,
-    per field, robot i's inbox ``(B, N, K)``: slot k holds the message of in-neighbour
-    ``slots[i, k]`` (``adjacency[i, j] > 0``), empty slots hold 0 and have weight 0.
-    ``weights (N, K)`` are the edge weights ``a_ij`` of the slots.
-
-    This is the single place where information crosses between robots; subclass it (override
-    :meth:`deliver`, and :meth:`reset`) to add delays, dropouts or noise on the links.
-    """
-
-    def __init__(self, adjacency: np.ndarray, n_slots: int | None = None):
-        A = np.asarray(adjacency, dtype=float)
-        k = max(1, int((A > 0).sum(axis=1).max(initial=0))) if n_slots is None else int(n_slots)
-        self.adjacency = A
-        self.slots, self.mask = neighbour_table(A, k)  # (N, K) sender index, 1 if the slot is used
-        self.weights = A[np.arange(A.shape[0])[:, None], self.slots] * self.mask  # (N, K) a_ij
-
-    def reset(self) -> None:
-        """Forget any link state (nothing to forget for ideal links)."""
-
-    def deliver(self, messages: dict[str, np.ndarray], t=None) -> dict[str, np.ndarray]:
-        """Route ``{field: (B, N)}`` to the receivers: ``{field: (B, N, K)}``."""
-        return {k: v[:, self.slots] * self.mask for k, v in messages.items()}
-
-
 def _config_of(env=None, config=None):
     if config is not None:
         return config
@@ -372,7 +346,7 @@ class PaperController:
             # the env's imperfect links (delay, dropout, switching): route messages like its observations
             sim = getattr(getattr(env, "unwrapped", env), "sim", None)
             if sim is not None and hasattr(sim, "links"):
-                from fftenv.observations import LinkMailbox
+                from fftenv.messages import LinkMailbox
 
                 mailbox = lambda adjacency: LinkMailbox(sim)  # noqa: E731
         self.mailbox = (mailbox or Mailbox)(g.adjacency)

@@ -10,7 +10,7 @@ raises ``ValueError``/``TypeError`` naming the parameter) and written back by ``
   from the observation, so its observers see the same noisy outputs a real robot's would.
 * :class:`CommModel` (``comm``): neighbour data (the in-neighbours' poses in the observation and
   the ``e_p`` built from them, and the controller's messages through
-  :class:`fftenv.observations.LinkMailbox`) arrive after a per-edge delay (control steps), are
+  :class:`fftenv.messages.LinkMailbox`) arrive after a per-edge delay (control steps), are
   lost with a seeded probability (the receiver keeps the last value it received), and flow only
   over the edges of the active graph of a switching schedule.
 * :class:`ActuatorModel` (``actuation``): torque rate limits and a first-order actuator lag, at

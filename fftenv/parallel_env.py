@@ -127,7 +127,7 @@ class PathFormationEnv(ParallelEnv):
     formations and robots (``(num_envs, N, ...)``). They are for evaluation, baselines and
     critics, and never enter the observation in ``"output"`` mode. With a ``comm`` model the link state of the last
     step (per-slot delivery mask, delays, active-graph weights) is ``env.sim.links()``;
-    ``fftenv.observations.LinkMailbox(env.sim)`` routes a controller's messages over the same links.
+    ``fftenv.messages.LinkMailbox(env.sim)`` routes a controller's messages over the same links.
 
     ## State
 

@@ -249,7 +249,7 @@ class FormationSim:
 
     def links(self) -> dict:
         """The communication state of the last step, for message routing that must honour it
-        (:class:`fftenv.observations.LinkMailbox`): ``delivered (B, N, K)`` (slot k of robot i got a
+        (:class:`fftenv.messages.LinkMailbox`): ``delivered (B, N, K)`` (slot k of robot i got a
         fresh message), ``delay (N, K)`` [control steps], ``weights (B, N, K)`` of the active graph,
         ``slots (N, K)`` sender indices. Ideal links when ``comm`` is None."""
         mask = self.obs_builder.nbr_mask

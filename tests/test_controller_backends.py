@@ -215,7 +215,7 @@ def test_backends_agree_on_non_finite_observations():
 @needs_numba
 @pytest.mark.parametrize("scenario", ["comm_delay", "dropout"])
 def test_backends_agree_over_the_envs_links(scenario):
-    from fftenv.observations import LinkMailbox
+    from fftenv.messages import LinkMailbox
 
     def check(ctrl):
         assert isinstance(ctrl.mailbox, LinkMailbox)

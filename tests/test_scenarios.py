@@ -177,7 +177,7 @@ def test_leader_heard_by_the_robots_the_scenario_chooses():
 
 def test_controller_routes_messages_over_the_envs_links():
     from baselines import PaperController
-    from fftenv.observations import LinkMailbox
+    from fftenv.messages import LinkMailbox
 
     env = fftenv.parallel_env(scenario="comm_delay")
     ctrl = PaperController("fftESO", gains="rl", env=env)
