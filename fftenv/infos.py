@@ -15,7 +15,7 @@ import numpy as np
 
 from .numerics import compiled_loader
 from .rewards import TERM_NAMES
-from .simulator import TERMINATION_REASONS
+from .termination import TERMINATION_REASONS
 
 __all__ = ["TerminationCode", "TERMINATION_REASONS", "termination_reason", "INFO_FIELDS", "INFO_KEYS",
            "info_arrays", "STATE_ROBOT_FIELDS", "STATE_GLOBAL_FIELDS", "state_layout", "state_bounds", "global_state"]

@@ -23,14 +23,10 @@ from .dynamics import lumped_disturbance
 from .formation import slot_error
 from .observations import ObservationBuilder
 from .rewards import TERM_NAMES
+from .sensing import Actuator, Links, Sensor
+from .termination import NON_FINITE, STATE_BOUND, TERMINATION_REASONS, finite_mask, flag_events, numpy_events, record
 
-__all__ = ["FormationSim", "rk4_step"]
-
-TERMINATION_REASONS = ("non_finite_state", "speed_limit", "left_arena")
-_CODE = {why: i + 1 for i, why in enumerate(TERMINATION_REASONS)}
-_NON_FINITE, _SPEED, _FAR = 1, 2, 4  # the flags of fftenv._numba_checks.step_checks
-#: a state entry beyond this magnitude counts as non-finite (a numerical blow-up)
-STATE_BOUND = 1e12
+__all__ = ["FormationSim", "rk4_step", "TERMINATION_REASONS", "STATE_BOUND"]
 
 
 def rk4_step(f, t, y, h):
@@ -92,16 +88,14 @@ class FormationSim:
         # (22) over the in-neighbour lists: e_i = s_i q_i - sum_k a_ik q_nbr(i,k) - a_i0 p_r, O(edges)
         self._nbr = self.obs_builder.nbr_idx
         self._nbr_w = np.asarray(cfg.graph.adjacency)[np.arange(cfg.n_robots)[:, None], self._nbr] * self.obs_builder.nbr_mask
-        # imperfect sensing / communication (fftenv.imperfections): what the robots observe
-        self._sens, self._comm, self._act, self._rand = cfg.sensing, cfg.comm, cfg.actuation, cfg.randomize_robot
-        self._imperfect = self._sens is not None or self._comm is not None
-        self._noise_rng = None
-        if self._comm is not None:
-            c, rows = self._comm, np.arange(cfg.n_robots)[:, None]
-            graphs = c.topologies or (cfg.graph,)
-            # (G, N, K) weights a_ij of the slots in each graph of the schedule
-            self._sched_w = np.stack([np.asarray(g.adjacency)[rows, self._nbr] * self.obs_builder.nbr_mask for g in graphs])
-            self._slot_delay = np.where(self.obs_builder.nbr_mask > 0, c.delay[rows, self._nbr], 0)  # (N, K)
+        # the imperfection models (fftenv.sensing): what the robots measure and receive, what the actuators apply
+        self._rand = cfg.randomize_robot
+        self._imperfect = cfg.sensing is not None or cfg.comm is not None
+        self._noise_rng = None  # per-episode noise and packet losses, seeded at a full reset
+        self.sensor = Sensor(cfg.sensing, self.B, self.N) if self._imperfect else None
+        self.links_model = None if cfg.comm is None else \
+            Links(cfg.comm, cfg.graph, self._nbr, self.obs_builder.nbr_mask, self.B)
+        self.actuator = None if cfg.actuation is None else Actuator(cfg.actuation, cfg.control_dt)
         self._deg = np.asarray(cfg.graph.s, float)
         self._dense_e = cfg.n_robots <= 16  # a dense H @ q is cheaper for small teams
         B, N = self.B, self.N
@@ -182,82 +176,39 @@ class FormationSim:
 
     # ------------------------------------------------------------------ sensing and links
     def _reset_sensing(self, rng, idx):
-        B, N, sens, comm = self.B, self.N, self._sens, self._comm
-        if self._noise_rng is None or len(idx) == B:
+        full = self._noise_rng is None or len(idx) == self.B
+        if full:
             self._noise_rng = np.random.default_rng(rng.integers(2 ** 63))  # per-step noise and packet losses
-            self._bias = np.zeros((B, N, 3))
-            Ls, Lc = (sens.delay + 1) if sens else 1, (comm.max_delay + 1) if comm else 1
-            self._true_hist, self._meas_hist = np.zeros((Ls, B, N, 3)), np.zeros((Lc, B, N, 3))
-            self._head = 0
-            K = self.obs_builder.K
-            self._recv = np.zeros((B, N, K, 3))
-            self._delivered = np.ones((B, N, K), dtype=bool)
-        if sens is not None and any(sens.bias):
-            bp, bh = sens.bias
-            self._bias[idx] = self._noise_rng.standard_normal((len(idx), N, 3)) * np.array([bp, bp, bh])
-        self._true_hist[:, idx] = self.s[idx, :, :3]
-        meas = self._sense(self.s[idx, :, :3], idx)
-        self._meas_hist[:, idx] = meas
-        self._recv[idx] = meas[:, self._nbr]
-        if len(idx) == B:
+        meas = self.sensor.reset(self._noise_rng, self.s[idx, :, :3], idx, full)
+        if self.links_model is not None:
+            self.links_model.reset(meas, idx, full)
+        if len(idx) == self.B:
             self._meas = meas
         else:
             self._meas = self._meas.copy()  # arrays handed out earlier are never changed
             self._meas[idx] = meas
 
-    def _sense(self, pose, idx=slice(None)):
-        """The measurement of the (delayed) true ``pose``: bias, noise, quantization."""
-        sens = self._sens
-        if sens is None:
-            return pose.copy()
-        out = pose + self._bias[idx]
-        if any(sens.noise):
-            out += self._noise_rng.standard_normal(out.shape) * np.array([sens.noise[0], sens.noise[0], sens.noise[1]])
-        qp, qh = sens.quantization
-        if qp > 0:
-            out[..., :2] = qp * np.round(out[..., :2] / qp)
-        if qh > 0:
-            out[..., 2] = qh * np.round(out[..., 2] / qh)
-        return out
-
     def _advance_sensing(self):
         """After a step: new measurements (delayed, noisy) and the messages delivered over the links."""
-        Ls, Lc = self._true_hist.shape[0], self._meas_hist.shape[0]
-        self._head += 1
-        self._true_hist[self._head % Ls] = self.s[..., :3]
-        delay = self._sens.delay if self._sens is not None else 0
-        self._meas = self._sense(self._true_hist[(self._head - delay) % Ls])
-        self._meas_hist[self._head % Lc] = self._meas
-        if self._comm is None:
-            return
-        c = self._comm
-        tslot = (self._head - self._slot_delay) % Lc  # (N, K)
-        cand = self._meas_hist[tslot[None], np.arange(self.B)[:, None, None], self._nbr[None]]  # (B, N, K, 3)
-        ok = self._active_weights() > 0
-        if c.dropout > 0:
-            ok &= self._noise_rng.random(ok.shape) >= c.dropout
-        self._delivered = ok
-        self._recv = np.where(ok[..., None], cand, self._recv)
+        self._meas = self.sensor.measure(self.s[..., :3], self._noise_rng)
+        if self.links_model is not None:
+            self.links_model.deliver(self._meas, self.t, self._noise_rng)
 
-    def _active_weights(self) -> np.ndarray:
-        """``(B, N, K)`` slot weights a_ij of the graph active at each formation's time."""
-        w = self._sched_w
-        if w.shape[0] == 1:
-            return np.broadcast_to(w[0], (self.B,) + w.shape[1:])
-        g = np.floor(self.t / self._comm.switch_period + 1e-9).astype(np.int64) % w.shape[0]
-        return w[g]
+    @property
+    def _recv(self) -> np.ndarray:
+        """``(B, N, K, 3)``: what each neighbour slot holds (the links' ``recv``)."""
+        return self.links_model.recv
 
     def links(self) -> dict:
         """The communication state of the last step, for message routing that must honour it
         (:class:`fftenv.messages.LinkMailbox`): ``delivered (B, N, K)`` (slot k of robot i got a
         fresh message), ``delay (N, K)`` [control steps], ``weights (B, N, K)`` of the active graph,
         ``slots (N, K)`` sender indices. Ideal links when ``comm`` is None."""
-        mask = self.obs_builder.nbr_mask
-        if self._comm is None:
+        mask, lm = self.obs_builder.nbr_mask, self.links_model
+        if lm is None:
             return {"delivered": np.broadcast_to(mask > 0, (self.B,) + mask.shape), "delay": np.zeros(mask.shape, np.int64),
                     "weights": np.broadcast_to(self._nbr_w, (self.B,) + mask.shape), "slots": self._nbr}
-        return {"delivered": self._delivered, "delay": self._slot_delay, "weights": self._active_weights(),
-                "slots": self._nbr}
+        return {"delivered": lm.delivered, "delay": lm.delay, "weights": lm.weights(self.t), "slots": self._nbr}
 
     # ------------------------------------------------------------------ physics
     def disturbance(self, t: np.ndarray) -> np.ndarray:
@@ -291,53 +242,38 @@ class FormationSim:
         return u, ne[..., 0] | ne[..., 1]  # faster than any(axis=-1) over the pair
 
     def step(self, action: np.ndarray) -> None:
-        """Advance every formation by one control step under the (held) action ``(B, N, 2)``."""
+        """Advance every formation by one control step under the (held) action ``(B, N, 2)``:
+        actuators, integration, termination, then what the robots measure and receive."""
         u, clipped = self.scale_action(np.asarray(action, dtype=float))
         self.n_clipped += clipped
-        if self._act is not None:  # actuator lag, then rate limit, from the torque applied last step
-            dt, prev = self.cfg.control_dt, self.tau
-            if self._act.lag > 0:
-                u = prev + (1.0 - np.exp(-dt / self._act.lag)) * (u - prev)
-            if self._act.rate_limit is not None:
-                lim = dt * np.asarray(self._act.rate_limit)
-                u = prev + np.clip(u - prev, -lim, lim)
+        if self.actuator is not None:  # actuator lag, then rate limit, from the torque applied last step
+            u = self.actuator.apply(u, self.tau)
         s_new, lead_new, tau_new = self._integrate(u)
         self.steps += 1
         self.t = self.cfg.control_dt * self.steps  # exact multiples: no drift from repeated sums
-        if self.backend == "numba":
-            flags = self._step_flags(s_new, lead_new)
-            if flags is not None:  # no non-finite state: the compiled flags are step()'s NumPy tests
-                self.s, self.lead, self.tau = s_new, lead_new, tau_new
-                if flags is not True:  # speed or arena events in some formations
-                    for bit, why in ((_SPEED, "speed_limit"), (_FAR, "left_arena")):
-                        mask = (flags & bit) != 0
-                        self.reason[mask & ~self.terminated] = why
-                        self.code[mask & ~self.terminated] = _CODE[why]
-                        self.terminated |= mask
-                if self._imperfect:
-                    self._advance_sensing()
-                return
+        flags = self._step_flags(s_new, lead_new) if self.backend == "numba" else None
+        if flags is not None:  # no non-finite state: the compiled flags are the NumPy checks' answer
+            self.s, self.lead, self.tau = s_new, lead_new, tau_new
+            events = () if flags is True else flag_events(flags)  # speed or arena events in some formations
+        else:
+            events = self._numpy_checks(s_new, lead_new, tau_new)
+        if events:
+            record(self.terminated, self.reason, self.code, events)
+        if self._imperfect:
+            self._advance_sensing()
+
+    def _numpy_checks(self, s_new, lead_new, tau_new):
+        """Keep the new state (the last finite one of a formation that blew up, so nothing
+        non-finite leaves) and return the termination events of the step."""
         # non-finite, or so large that float32 observations or squared norms would overflow
-        finite = np.abs(s_new).max(axis=(1, 2)) <= STATE_BOUND  # False for NaN too
-        finite &= np.abs(lead_new).max(axis=1) <= STATE_BOUND
+        finite = finite_mask(s_new, lead_new)
         if finite.all():
             self.s, self.lead, self.tau = s_new, lead_new, tau_new
-        else:  # keep the last finite state of a formation that blew up, so nothing non-finite leaves
+        else:
             self.s = np.where(finite[:, None, None], s_new, self.s)
             self.lead = np.where(finite[:, None], lead_new, self.lead)
             self.tau = np.where(finite[:, None, None], tau_new, self.tau)
-        speed = np.abs(self.s[..., 3:]).max(axis=(1, 2)) > self.cfg.max_speed
-        slot = self.slot_error()
-        # the cap keeps the square finite for a huge arena_radius (states are <= STATE_BOUND anyway)
-        far = (slot[..., 0] ** 2 + slot[..., 1] ** 2).max(axis=1) > min(self.cfg.arena_radius, 1e150) ** 2
-        if not finite.all() or speed.any() or far.any():
-            for mask, why in ((~finite, "non_finite_state"), (speed, "speed_limit"), (far, "left_arena")):
-                new = mask & ~self.terminated
-                self.reason[new] = why
-                self.code[new] = _CODE[why]
-                self.terminated |= mask
-        if self._imperfect:
-            self._advance_sensing()
+        return numpy_events(finite, self.s, self.slot_error(), self.cfg.max_speed, self.cfg.arena_radius)
 
     def _step_flags(self, s_new, lead_new):
         """Numba backend: one compiled call (:mod:`fftenv._numba_checks`, the same tests as
@@ -354,7 +290,7 @@ class FormationSim:
         p_r, T = np.empty((self.B, 2)), np.empty((self.B, 2))
         flags = np.empty(self.B, dtype=np.int8)
         n_event = f(s_new, lead_new, p_d, code, k, prm, vmax, arena2, bound, p_r, T, flags)
-        if n_event and (flags & _NON_FINITE).any():
+        if n_event and (flags & NON_FINITE).any():
             return None
         self._pcache = (lead_new[:, 0].copy(), p_r, T)
         return True if n_event == 0 else flags
@@ -404,15 +340,15 @@ class FormationSim:
             return self.obs_builder(self.s[..., :3], self.s[..., 3:], e_p, p_r, tan, self.lead[:, 1])
         # what the robots know: own measurement, neighbours' received (delayed, held) measurements;
         # e_p of (22) is rebuilt from them over the active graph (the argument is the true one)
-        meas = self._meas
-        nbr = self._recv if self._comm is not None else meas[:, self._nbr]
-        W = self._active_weights() if self._comm is not None else self._nbr_w
+        meas, lm = self._meas, self.links_model
+        nbr = lm.recv if lm is not None else meas[:, self._nbr]
+        W = lm.weights(self.t) if lm is not None else self._nbr_w
         q_i = meas[..., :2] - self.p_d
         q_j = nbr[..., :2] - self.p_d[self._nbr]
         e_obs = ((W.sum(axis=-1) + self.pin)[..., None] * q_i - (W[..., None] * q_j).sum(axis=-2)
                  - self.pin[:, None] * p_r[:, None, :])
         return self.obs_builder(meas, self.s[..., 3:], e_obs, p_r, tan, self.lead[:, 1], nbr_pose=nbr,
-                                nbr_mask=(W > 0) if self._comm is not None else None)
+                                nbr_mask=(W > 0) if lm is not None else None)
 
     def outputs(self, index=None, obs_dtype=np.float64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(e_p (B, N, 2), observation (B, N, D), reward terms (B, N, 6))`` of the current state:

@@ -1,0 +1,129 @@
+"""The stateful imperfection models of :class:`~fftenv.simulator.FormationSim`, batched over B
+formations: what the robots measure (:class:`Sensor`), what reaches them over the links
+(:class:`Links`) and what the actuators apply (:class:`Actuator`).
+
+Each holds the per-episode state of one model of :mod:`fftenv.imperfections` and has one job
+method (``measure``, ``deliver``, ``apply``), called once per control step by the simulator.
+Random draws come from the ``rng`` the simulator passes (its per-episode noise generator), in
+a fixed order: sensor noise, then packet losses.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["Sensor", "Links", "Actuator"]
+
+
+class Sensor:
+    """The pose sensor (``sensing``, a :class:`~fftenv.imperfections.SensorModel` or ``None`` for
+    exact poses): ``quantize(pose(t - delay) + bias + noise)`` of every robot, ``(B, N, 3)``."""
+
+    def __init__(self, model, batch_size: int, n_robots: int):
+        self.model, self.B, self.N = model, batch_size, n_robots
+        self.delay = model.delay if model is not None else 0
+        self._noise_std = None if model is None else np.array([model.noise[0], model.noise[0], model.noise[1]])
+        self._bias_std = None if model is None else np.array([model.bias[0], model.bias[0], model.bias[1]])
+
+    def reset(self, rng, pose, idx, full: bool) -> np.ndarray:
+        """Start formations ``idx`` at the true ``pose (len(idx), N, 3)`` (``full``: all of them,
+        which clears the history); draws their biases, returns their first measurement."""
+        if full:
+            self.bias = np.zeros((self.B, self.N, 3))
+            self._hist = np.zeros((self.delay + 1, self.B, self.N, 3))  # true poses, a ring buffer
+            self._head = 0
+        m = self.model
+        if m is not None and any(m.bias):
+            self.bias[idx] = rng.standard_normal((len(idx), self.N, 3)) * self._bias_std
+        self._hist[:, idx] = pose
+        return self._corrupt(pose, rng, idx)
+
+    def measure(self, pose, rng) -> np.ndarray:
+        """After a step: record the true ``pose (B, N, 3)``, return the (delayed) measurement."""
+        L = self._hist.shape[0]
+        self._head += 1
+        self._hist[self._head % L] = pose
+        return self._corrupt(self._hist[(self._head - self.delay) % L], rng)
+
+    def _corrupt(self, pose, rng, idx=slice(None)):
+        """Bias, noise and quantization on a true (delayed) ``pose``."""
+        m = self.model
+        if m is None:
+            return pose.copy()
+        out = pose + self.bias[idx]
+        if any(m.noise):
+            out += rng.standard_normal(out.shape) * self._noise_std
+        qp, qh = m.quantization
+        if qp > 0:
+            out[..., :2] = qp * np.round(out[..., :2] / qp)
+        if qh > 0:
+            out[..., 2] = qh * np.round(out[..., 2] / qh)
+        return out
+
+
+class Links:
+    """The communication links (``comm``, a :class:`~fftenv.imperfections.CommModel`): robot i's
+    slot k (sender ``slots[i, k]``) receives that robot's measurement after the edge's delay,
+    over the edges of the graph active at time t, unless the packet is lost (then the slot keeps
+    the last value it received). ``weights`` (the slots' a_ij in each graph of the schedule)."""
+
+    def __init__(self, model, graph, slots, mask, batch_size: int):
+        self.model, self.B, self.slots = model, batch_size, slots
+        rows = np.arange(slots.shape[0])[:, None]
+        graphs = model.topologies or (graph,)
+        # (G, N, K) weights a_ij of the slots in each graph of the schedule
+        self.schedule = np.stack([np.asarray(g.adjacency)[rows, slots] * mask for g in graphs])
+        self.delay = np.where(mask > 0, model.delay[rows, slots], 0)  # (N, K) control steps
+        self._b = np.arange(batch_size)[:, None, None]
+
+    def reset(self, meas, idx, full: bool) -> None:
+        """Start formations ``idx`` with every slot holding the sender's measurement ``meas``."""
+        if full:
+            self._hist = np.zeros((self.model.max_delay + 1, self.B, meas.shape[1], 3))  # sent measurements
+            self._head = 0
+            self.recv = np.zeros((self.B,) + self.slots.shape + (3,))
+            self.delivered = np.ones((self.B,) + self.slots.shape, dtype=bool)
+        self._hist[:, idx] = meas
+        self.recv[idx] = meas[:, self.slots]
+
+    def weights(self, t) -> np.ndarray:
+        """``(B, N, K)`` slot weights a_ij of the graph active at each formation's time ``t (B,)``."""
+        w = self.schedule
+        if w.shape[0] == 1:
+            return np.broadcast_to(w[0], (self.B,) + w.shape[1:])
+        g = np.floor(t / self.model.switch_period + 1e-9).astype(np.int64) % w.shape[0]
+        return w[g]
+
+    def deliver(self, meas, t, rng) -> np.ndarray:
+        """After a step: send every robot's measurement ``meas (B, N, 3)``; returns what each slot
+        holds now, ``(B, N, K, 3)`` (also ``recv``; ``delivered (B, N, K)``: got a fresh one)."""
+        L = self._hist.shape[0]
+        self._head += 1
+        self._hist[self._head % L] = meas
+        tslot = (self._head - self.delay) % L  # (N, K)
+        cand = self._hist[tslot[None], self._b, self.slots[None]]  # (B, N, K, 3)
+        ok = self.weights(t) > 0
+        if self.model.dropout > 0:
+            ok &= rng.random(ok.shape) >= self.model.dropout
+        self.delivered = ok
+        self.recv = np.where(ok[..., None], cand, self.recv)
+        return self.recv
+
+
+class Actuator:
+    """The actuators (``actuation``, a :class:`~fftenv.imperfections.ActuatorModel`): a
+    first-order lag, then a rate limit, at the control rate ``dt``, on the torques."""
+
+    def __init__(self, model, dt: float):
+        self.model, self.dt = model, dt
+        self._alpha = (1.0 - np.exp(-dt / model.lag)) if model.lag > 0 else None
+        self._lim = None if model.rate_limit is None else dt * np.asarray(model.rate_limit)
+
+    def apply(self, u, prev) -> np.ndarray:
+        """The torques ``(B, N, 2)`` applied over the next step for the command ``u``, given the
+        torques ``prev`` applied over the last one."""
+        if self._alpha is not None:
+            u = prev + self._alpha * (u - prev)
+        if self._lim is not None:
+            u = prev + np.clip(u - prev, -self._lim, self._lim)
+        return u
