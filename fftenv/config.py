@@ -220,47 +220,9 @@ def make_config(scenario="paper", **kwargs) -> EnvConfig:
 
 def _make_config(scenario="paper", **kwargs) -> EnvConfig:
     check_kwargs("make_config", kwargs, ENV_KWARGS)
-    name, base = load_scenario(scenario)
-    spec = {**base, **kwargs}
-    n_default = _pos("n_robots", base.get("n_robots", 4), integer=True)
-    n = _pos("n_robots", spec.get("n_robots", n_default), integer=True)
-    if n > MAX_ROBOTS:
-        raise ValueError(f"n_robots must be at most {MAX_ROBOTS} (the documented limit), got {n}")
-    size_changed = n != n_default
-    # For another N the scenario keeps its path and disturbance family but generates a grid
-    # formation, a chain graph and start poses behind the path's start (documented in the env).
-    if size_changed:
-        for k in ("formation", "graph", "init_pose"):
-            if k in base and k not in kwargs:
-                spec.pop(k)
-        spec.setdefault("formation", "grid")
-        spec.setdefault("graph", "chain")
-
-    robot = spec.get("robot", RobotParams())
-    if isinstance(robot, dict):
-        unknown_r = set(robot) - {"m", "I", "r", "R", "c_v", "c_omega"}
-        if unknown_r:
-            raise ValueError(f"robot: unknown parameters {sorted(unknown_r)}; known: m, I, r, R, c_v, c_omega")
-        robot = RobotParams(**robot)
-    if not isinstance(robot, RobotParams):
-        raise TypeError(f"robot: expected a dict or RobotParams, got {type(robot).__name__}")
-    robot.arrays(n)  # validates per-robot lengths
-
-    seed_graph = spec.get("seed_graph", 0)
-    if isinstance(seed_graph, bool) or not isinstance(seed_graph, (int, np.integer)) or seed_graph < 0:
-        raise ValueError(f"seed_graph must be an integer >= 0, got {_short(seed_graph)}")
-    graph = make_graph(spec.get("graph", "chain"), n, rng=np.random.default_rng(seed_graph))
-    pinned = spec.get("pinned")
-    if pinned is not None:  # the robots (numbered 1..N) that hear the leader
-        idx = np.atleast_1d(np.asarray(pinned))
-        if idx.size == 0 or idx.dtype.kind not in "iu" or np.any(idx < 1) or np.any(idx > n) or len(set(idx.tolist())) != idx.size:
-            raise ValueError(f"pinned must be distinct robot numbers in 1..{n}, got {_short(pinned)}")
-        pin = np.zeros(n)
-        pin[idx - 1] = 1.0
-        graph = Graph(graph.adjacency, pin, name=graph.name)  # raises unless Assumption 1 still holds
-    w = max(float(np.abs(graph.adjacency).max(initial=0.0)), float(np.abs(graph.pinning).max(initial=0.0)))
-    if w > MAX_GRAPH_WEIGHT:
-        raise ValueError(f"graph: weights must be at most {MAX_GRAPH_WEIGHT:g} (float32 observations), got {w:g}")
+    name, spec, n = _resolve_spec(scenario, kwargs)
+    robot = _robot(spec, n)
+    graph = _graph(spec, n)
     comm = CommModel.from_spec(spec.get("comm"), n, graph)
     sensing = SensorModel.from_spec(spec.get("sensing"))
     randomize_robot = RobotRandomization.from_spec(spec.get("randomize_robot"))
@@ -270,66 +232,11 @@ def _make_config(scenario="paper", **kwargs) -> EnvConfig:
     offsets.setflags(write=False)
     disturbance = make_disturbance(spec.get("disturbance", "paper"))
     disturbance.sample(np.random.default_rng(0), n)  # a dry draw: per-robot shapes fail here, not at reset
-
-    leader = spec.get("leader", "adaptive")
-    if isinstance(leader, str):
-        leader = LeaderParams(mode=leader)
-    elif isinstance(leader, dict):
-        unknown_l = set(leader) - {f.name for f in dataclasses.fields(LeaderParams)}
-        if unknown_l:
-            raise ValueError(f"leader: unknown parameters {sorted(unknown_l)}; known: mode, v_s, rho1, rho2, beta_s")
-        leader = LeaderParams(**{k: (v if k == "mode" else _num(f"leader: {k}", v)) for k, v in leader.items()})
-    if not isinstance(leader, LeaderParams):
-        raise TypeError(f"leader: expected 'fixed', 'adaptive', a dict or LeaderParams, got {type(leader).__name__}")
-    if "v_s" in spec:
-        leader = dataclasses.replace(leader, v_s=_num("v_s", spec["v_s"]))
-
-    init_phi = _num("init_phi", spec.get("init_phi", 0.0))
-    if not np.isfinite(init_phi):
-        raise ValueError(f"init_phi must be finite, got {init_phi!r}")
-    _bounded("init_phi", init_phi)
-    init_pose = spec.get("init_pose")
-    if init_pose is None:
-        init_pose = default_start_poses(path, offsets, init_phi)
-    init_pose = _array("init_pose", init_pose)
-    if init_pose.shape != (n, 3) or not np.all(np.isfinite(init_pose)):
-        raise ValueError(f"init_pose must be a finite ({n}, 3) array of [x, y, theta], got shape {init_pose.shape}")
-    _bounded("init_pose", init_pose)
-    init_pose.setflags(write=False)
-    noise = _array("init_pose_noise", spec.get("init_pose_noise", (0.0, 0.0))).reshape(-1)
-    if noise.shape != (2,) or np.any(noise < 0) or not np.all(np.isfinite(noise)):
-        raise ValueError(f"init_pose_noise must be two values >= 0 (position m, heading rad), got {noise.tolist()}")
-    _bounded("init_pose_noise", noise)
-
-    physics_dt = _pos("physics_dt", spec.get("physics_dt", 1e-3))
-    control_dt = _pos("control_dt", spec.get("control_dt", 0.02))
-    ratio = control_dt / physics_dt
-    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio):
-        raise ValueError(f"control_dt must be a whole multiple of physics_dt, got {control_dt} / {physics_dt} = {ratio:.6g}")
-    max_cycles = spec.get("max_cycles")
-    max_cycles = int(round(20.0 / control_dt)) if max_cycles is None else _pos("max_cycles", max_cycles, integer=True)
-
-    action_mode = spec.get("action_mode", "torque")
-    if action_mode not in ACTION_MODES:
-        raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
-    tau_max = _pair("tau_max", spec.get("tau_max", (200.0, 100.0)), allow_none=True)
-    if tau_max is None and action_mode == "velocity":
-        raise ValueError("tau_max: the velocity action mode needs torque limits (tau_max=None is for torque mode)")
-    obs_mode = spec.get("obs_mode", "output")
-    if obs_mode not in OBS_MODES:
-        raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
-    k_slots = spec.get("neighbour_slots")
-    max_in = max([graph.max_in_degree] + ([] if comm is None else [g.max_in_degree for g in comm.topologies]))
-    if comm is not None and comm.topologies:
-        union = np.maximum.reduce([graph.adjacency, *(g.adjacency for g in comm.topologies)])
-        max_in = int((union > 0).sum(axis=1).max(initial=0))
-    k_slots = max(1, max_in) if k_slots is None else _pos("neighbour_slots", k_slots, integer=True)
-    if k_slots > MAX_NEIGHBOUR_SLOTS:
-        raise ValueError(f"neighbour_slots must be at most {MAX_NEIGHBOUR_SLOTS} (the documented limit), got {k_slots}")
-    if k_slots < max_in:
-        where = " (over its switching schedule)" if comm is not None and comm.topologies else ""
-        raise ValueError(f"neighbour_slots={k_slots} is less than the graph's largest in-degree {max_in}{where}")
-
+    leader = _leader(spec)
+    init_phi, init_pose, noise = _start(spec, path, offsets, n)
+    control_dt, physics_dt, max_cycles = _timing(spec)
+    action_mode, tau_max, obs_mode = _modes(spec)
+    k_slots = _neighbour_slots(spec, graph, comm)
     return EnvConfig(
         scenario=name, n_robots=n, robot=robot, graph=graph, path=path, formation=offsets,
         disturbance=disturbance, leader=leader, init_pose=init_pose,
@@ -346,3 +253,134 @@ def _make_config(scenario="paper", **kwargs) -> EnvConfig:
         sensing=sensing, comm=comm, actuation=ActuatorModel.from_spec(spec.get("actuation"), action_mode),
         randomize_robot=randomize_robot,
     )
+
+
+def _resolve_spec(scenario, kwargs) -> tuple[str, dict, int]:
+    """``(name, merged keyword spec, n_robots)``. For another N than the scenario's, the scenario
+    keeps its path and disturbance family but generates a grid formation, a chain graph and start
+    poses behind the path's start (documented in the env)."""
+    name, base = load_scenario(scenario)
+    spec = {**base, **kwargs}
+    n_default = _pos("n_robots", base.get("n_robots", 4), integer=True)
+    n = _pos("n_robots", spec.get("n_robots", n_default), integer=True)
+    if n > MAX_ROBOTS:
+        raise ValueError(f"n_robots must be at most {MAX_ROBOTS} (the documented limit), got {n}")
+    if n != n_default:
+        for k in ("formation", "graph", "init_pose"):
+            if k in base and k not in kwargs:
+                spec.pop(k)
+        spec.setdefault("formation", "grid")
+        spec.setdefault("graph", "chain")
+    return name, spec, n
+
+
+def _robot(spec, n) -> RobotParams:
+    robot = spec.get("robot", RobotParams())
+    if isinstance(robot, dict):
+        unknown_r = set(robot) - {"m", "I", "r", "R", "c_v", "c_omega"}
+        if unknown_r:
+            raise ValueError(f"robot: unknown parameters {sorted(unknown_r)}; known: m, I, r, R, c_v, c_omega")
+        robot = RobotParams(**robot)
+    if not isinstance(robot, RobotParams):
+        raise TypeError(f"robot: expected a dict or RobotParams, got {type(robot).__name__}")
+    robot.arrays(n)  # validates per-robot lengths
+    return robot
+
+
+def _graph(spec, n) -> Graph:
+    """The graph (``graph``, ``seed_graph``, ``pinned``), its weights bounded."""
+    seed_graph = spec.get("seed_graph", 0)
+    if isinstance(seed_graph, bool) or not isinstance(seed_graph, (int, np.integer)) or seed_graph < 0:
+        raise ValueError(f"seed_graph must be an integer >= 0, got {_short(seed_graph)}")
+    graph = make_graph(spec.get("graph", "chain"), n, rng=np.random.default_rng(seed_graph))
+    pinned = spec.get("pinned")
+    if pinned is not None:  # the robots (numbered 1..N) that hear the leader
+        idx = np.atleast_1d(np.asarray(pinned))
+        if idx.size == 0 or idx.dtype.kind not in "iu" or np.any(idx < 1) or np.any(idx > n) or len(set(idx.tolist())) != idx.size:
+            raise ValueError(f"pinned must be distinct robot numbers in 1..{n}, got {_short(pinned)}")
+        pin = np.zeros(n)
+        pin[idx - 1] = 1.0
+        graph = Graph(graph.adjacency, pin, name=graph.name)  # raises unless Assumption 1 still holds
+    w = max(float(np.abs(graph.adjacency).max(initial=0.0)), float(np.abs(graph.pinning).max(initial=0.0)))
+    if w > MAX_GRAPH_WEIGHT:
+        raise ValueError(f"graph: weights must be at most {MAX_GRAPH_WEIGHT:g} (float32 observations), got {w:g}")
+    return graph
+
+
+def _leader(spec) -> LeaderParams:
+    leader = spec.get("leader", "adaptive")
+    if isinstance(leader, str):
+        leader = LeaderParams(mode=leader)
+    elif isinstance(leader, dict):
+        unknown_l = set(leader) - {f.name for f in dataclasses.fields(LeaderParams)}
+        if unknown_l:
+            raise ValueError(f"leader: unknown parameters {sorted(unknown_l)}; known: mode, v_s, rho1, rho2, beta_s")
+        leader = LeaderParams(**{k: (v if k == "mode" else _num(f"leader: {k}", v)) for k, v in leader.items()})
+    if not isinstance(leader, LeaderParams):
+        raise TypeError(f"leader: expected 'fixed', 'adaptive', a dict or LeaderParams, got {type(leader).__name__}")
+    if "v_s" in spec:
+        leader = dataclasses.replace(leader, v_s=_num("v_s", spec["v_s"]))
+    return leader
+
+
+def _start(spec, path, offsets, n):
+    """``(init_phi, init_pose (N, 3) read-only, init_pose_noise (2,))``."""
+    init_phi = _num("init_phi", spec.get("init_phi", 0.0))
+    if not np.isfinite(init_phi):
+        raise ValueError(f"init_phi must be finite, got {init_phi!r}")
+    _bounded("init_phi", init_phi)
+    init_pose = spec.get("init_pose")
+    if init_pose is None:
+        init_pose = default_start_poses(path, offsets, init_phi)
+    init_pose = _array("init_pose", init_pose)
+    if init_pose.shape != (n, 3) or not np.all(np.isfinite(init_pose)):
+        raise ValueError(f"init_pose must be a finite ({n}, 3) array of [x, y, theta], got shape {init_pose.shape}")
+    _bounded("init_pose", init_pose)
+    init_pose.setflags(write=False)
+    noise = _array("init_pose_noise", spec.get("init_pose_noise", (0.0, 0.0))).reshape(-1)
+    if noise.shape != (2,) or np.any(noise < 0) or not np.all(np.isfinite(noise)):
+        raise ValueError(f"init_pose_noise must be two values >= 0 (position m, heading rad), got {noise.tolist()}")
+    _bounded("init_pose_noise", noise)
+    return init_phi, init_pose, noise
+
+
+def _timing(spec):
+    """``(control_dt, physics_dt, max_cycles)``; control_dt a whole multiple of physics_dt."""
+    physics_dt = _pos("physics_dt", spec.get("physics_dt", 1e-3))
+    control_dt = _pos("control_dt", spec.get("control_dt", 0.02))
+    ratio = control_dt / physics_dt
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio):
+        raise ValueError(f"control_dt must be a whole multiple of physics_dt, got {control_dt} / {physics_dt} = {ratio:.6g}")
+    max_cycles = spec.get("max_cycles")
+    max_cycles = int(round(20.0 / control_dt)) if max_cycles is None else _pos("max_cycles", max_cycles, integer=True)
+    return control_dt, physics_dt, max_cycles
+
+
+def _modes(spec):
+    """``(action_mode, tau_max, obs_mode)``."""
+    action_mode = spec.get("action_mode", "torque")
+    if action_mode not in ACTION_MODES:
+        raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+    tau_max = _pair("tau_max", spec.get("tau_max", (200.0, 100.0)), allow_none=True)
+    if tau_max is None and action_mode == "velocity":
+        raise ValueError("tau_max: the velocity action mode needs torque limits (tau_max=None is for torque mode)")
+    obs_mode = spec.get("obs_mode", "output")
+    if obs_mode not in OBS_MODES:
+        raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
+    return action_mode, tau_max, obs_mode
+
+
+def _neighbour_slots(spec, graph, comm) -> int:
+    """K: ``neighbour_slots``, at least the largest in-degree over the graph and its schedule."""
+    k_slots = spec.get("neighbour_slots")
+    max_in = max([graph.max_in_degree] + ([] if comm is None else [g.max_in_degree for g in comm.topologies]))
+    if comm is not None and comm.topologies:
+        union = np.maximum.reduce([graph.adjacency, *(g.adjacency for g in comm.topologies)])
+        max_in = int((union > 0).sum(axis=1).max(initial=0))
+    k_slots = max(1, max_in) if k_slots is None else _pos("neighbour_slots", k_slots, integer=True)
+    if k_slots > MAX_NEIGHBOUR_SLOTS:
+        raise ValueError(f"neighbour_slots must be at most {MAX_NEIGHBOUR_SLOTS} (the documented limit), got {k_slots}")
+    if k_slots < max_in:
+        where = " (over its switching schedule)" if comm is not None and comm.topologies else ""
+        raise ValueError(f"neighbour_slots={k_slots} is less than the graph's largest in-degree {max_in}{where}")
+    return k_slots
