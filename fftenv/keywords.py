@@ -12,43 +12,47 @@ __all__ = ["ENV_PARAMETERS", "ENV_KWARGS", "ENV_ONLY_PARAMETERS", "arguments_tab
 
 #: (name, type, default, description) of every keyword accepted by ``make_config`` and the envs
 ENV_PARAMETERS = (
-    ("n_robots", "int", "4", "N >= 1; another N than the scenario's generates a grid formation, a chain graph "
-                             "and start poses behind the path's start"),
-    ("robot", "dict", "Table 1", "m, I, r, R (scalars or per robot), c_v, c_omega (damping in f_v, f_omega)"),
-    ("graph", "str or dict", '"chain"', '"chain", "tree", "complete", "random_tree" or {"adjacency", "pinning"}'),
-    ("path", "str, dict or Path", '"paper"', '"paper", "line", "circle", "figure_eight", "sine"'),
+    ("n_robots", "int", "4", "1 <= N <= 1024 (`fftenv.config.MAX_ROBOTS`); another N than the scenario's generates "
+                             "a grid formation, a chain graph and start poses behind the path's start"),
+    ("robot", "dict", "Table 1", "m, I, r, R (scalars or per robot), c_v, c_omega (viscous f_v, f_omega)"),
+    ("graph", "str or dict", '"chain"', '"chain", "tree", "complete", "random_tree" or `{"adjacency": (N, N), '
+                                        '"pinning": (N,)}`, `adjacency[i, j] = 1`: robot i+1 receives from robot j+1'),
+    ("path", "str, dict or Path", '"paper"', '"paper", "line", "circle", "figure_eight", "sine" '
+                                             '(`{"type": ..., **params}`)'),
     ("formation", "str or (N, 2)", '"square"', '"square" (paper), "grid", "line", "wedge", "circle"'),
-    ("disturbance", "str, dict or Disturbance", '"paper"', '"paper", "none", "constant", "sinusoid", "random"'),
-    ("leader", "str or dict", '"adaptive"', '"fixed" (phi\' = v_s) or "adaptive" (law (27)); a dict sets mode, '
-                                            "v_s, rho1, rho2, beta_s"),
+    ("disturbance", "str, dict or Disturbance", '"paper"', '"paper", "none", "constant", "sinusoid", "random" '
+                                                           '(`{"type": ..., **params}`)'),
+    ("leader", "str or dict", '"adaptive"', '"fixed" (phi\' = v_s) or "adaptive" (law (27)); dict: mode, v_s, '
+                                            "rho1, rho2, beta_s"),
     ("v_s", "float", "0.5", "commanded path speed"),
-    ("init_pose", "(N, 3) or None", "scenario's", "[x, y, theta] of each robot at t = 0; None: 1 m behind its "
-                                                  "slot along the path, heading along it"),
-    ("init_pose_noise", "(float, float)", "(0, 0)", "std of the seeded Gaussian noise added at reset: position [m], "
+    ("init_pose", "(N, 3) or None", "scenario", "start poses [x, y, theta]; None: 1 m behind each slot along the "
+                                                "path, heading along it"),
+    ("init_pose_noise", "(float, float)", "(0, 0)", "std of the Gaussian noise drawn at reset: position [m], "
                                                     "heading [rad]"),
-    ("init_phi", "float", "0", "the leader's path parameter phi(0)"),
-    ("control_dt", "float", "0.02", "agent step [s], a multiple of physics_dt"),
+    ("init_phi", "float", "0", "phi(0), the leader's start on the path"),
+    ("control_dt", "float", "0.02", "agent step [s], a multiple of physics_dt (zero-order hold)"),
     ("physics_dt", "float", "1e-3", "RK4 step [s]"),
     ("max_cycles", "int", "20 s / control_dt", "truncation"),
-    ("action_mode", "str", '"torque"', '"torque" or "velocity"'),
-    ("tau_max", "(float, float) or None", "(200, 100)", "torque limits [N m]; None: unsaturated raw torques"),
-    ("velocity_limits", "(float, float)", "(3, 3)", "(v_max [m/s], omega_max [rad/s]) of the velocity action mode"),
-    ("inner_loop_gain", "float", "20", "bandwidth k [1/s] of the velocity mode's inner loop"),
-    ("obs_mode", "str", '"output"', '"output" (pose only) or "full" (adds v, omega)'),
-    ("neighbour_slots", "int", "max in-degree", "K, padded neighbour slots"),
+    ("action_mode", "str", '"torque"', '"torque" or "velocity" (inner loop on commanded v, omega)'),
+    ("tau_max", "(float, float) or None", "(200, 100)", "torque limits [N m]; None: unsaturated raw torques "
+                                                        "(the paper)"),
+    ("velocity_limits", "(float, float)", "(3, 3)", "velocity mode: v_max [m/s], omega_max [rad/s]"),
+    ("inner_loop_gain", "float", "20", "velocity mode: inner loop bandwidth [1/s]"),
+    ("obs_mode", "str", '"output"', '"output" (pose only, as in the paper) or "full" (adds true v, omega)'),
+    ("neighbour_slots", "int", "max in-degree", "K, padded neighbour slots; at most 1024 (`MAX_NEIGHBOUR_SLOTS`)"),
     ("reward_weights", "dict", "see Rewards", "weights of the reward terms"),
-    ("arena_radius", "float", "50", "m; a robot farther than this from its slot terminates the episode"),
-    ("max_speed", "float", "1e3", "|v| or |omega| above this terminates the episode (a divergence)"),
+    ("arena_radius", "float", "50", "m; a robot farther from its slot ends the episode"),
+    ("max_speed", "float", "1000", "a speed (v or omega, in magnitude) above it ends the episode"),
     ("render_trail", "int", "200", "frames of trail the renderer draws"),
-    ("seed_graph", "int", "0", 'seed of the "random_tree" graph, drawn once when the env is built'),
-    ("pinned", "list of int", "[1]", "the robots (1..N) that hear the leader; the graph must keep Assumption 1"),
-    ("sensing", "dict", "None", 'pose measurement: {"noise": [m, rad] std per step, "bias": [m, rad] std per '
-                                'episode, "quantization": [m, rad], "delay": steps}'),
-    ("comm", "dict", "None", 'neighbour data and messages: {"delay": steps or (N, N), "dropout": p, '
-                             '"topologies": [graphs], "switch_period": s}'),
-    ("actuation", "dict", "None", 'torque mode: {"rate_limit": [N m/s, N m/s], "lag": s}'),
-    ("randomize_robot", "dict", "None", 'per-robot factors drawn at reset: {"m": [lo, hi], "I": ..., "r": ..., '
-                                        '"R": ...}'),
+    ("seed_graph", "int", "0", "seed of the `random_tree` graph (drawn once, at construction)"),
+    ("pinned", "list of int", "[1]", "robots (1..N) that hear the leader; the graph must keep Assumption 1"),
+    ("sensing", "dict", "None", 'pose measurement: `{"noise": [m, rad] std per step, "bias": [m, rad] std per '
+                                'episode, "quantization": [m, rad], "delay": steps}`'),
+    ("comm", "dict", "None", 'neighbour data and messages: `{"delay": steps or (N, N), "dropout": p, '
+                             '"topologies": [graphs], "switch_period": s}`'),
+    ("actuation", "dict", "None", 'torque mode: `{"rate_limit": [N m/s, N m/s], "lag": s}`'),
+    ("randomize_robot", "dict", "None", 'per-robot factors drawn at reset: `{"m": [lo, hi], "I": ..., "r": ..., '
+                                        '"R": ...}`'),
 )
 
 #: keyword arguments accepted by the envs (and by :func:`fftenv.config.make_config`)
@@ -56,7 +60,8 @@ ENV_KWARGS = tuple(name for name, *_ in ENV_PARAMETERS)
 
 #: the arguments of the env constructors that are not config keywords
 ENV_ONLY_PARAMETERS = (
-    ("scenario", "str, dict or file", '"paper"', "named scenario or YAML/JSON/TOML file of these arguments"),
+    ("scenario", "str, dict or file", '"paper"', "named scenario (`fftenv.scenarios.SCENARIOS`, docs/scenarios.md) "
+                                                 "or YAML/JSON/TOML file of these arguments"),
     ("render_mode", "str", "None", '"human" or "rgb_array"'),
 )
 

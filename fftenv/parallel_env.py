@@ -11,6 +11,7 @@ from pettingzoo import ParallelEnv
 from .config import ENV_KWARGS, make_config
 from .infos import INFO_FIELDS, STATE_GLOBAL_FIELDS, STATE_ROBOT_FIELDS, info_arrays, global_state, state_bounds, \
     state_layout, termination_reason
+from .keywords import arguments_table
 from .observations import OWN_FIELDS, SLOT_FIELDS, layout
 from .rendering import Renderer
 from .simulator import FormationSim
@@ -34,6 +35,20 @@ def check_actions(actions, agents, out: np.ndarray) -> np.ndarray:
 
 class PathFormationEnv(ParallelEnv):
     """
+    | Import             | `from fftenv import path_formation_v0` |
+    |--------------------|----------------------------------------|
+    | Actions            | Continuous |
+    | Parallel API       | Yes |
+    | Manual Control     | No |
+    | Agents             | `agents = ['robot_1', ..., 'robot_N']` (N = n_robots, 4 in "paper") |
+    | Agents             | N |
+    | Action Shape       | (2,) |
+    | Action Values      | [-1, 1] (`tau_max=None`: (-inf, inf), torques in N m) |
+    | Observation Shape  | (15 + 7 K,), K = neighbour_slots (+2 with `obs_mode="full"`) |
+    | Observation Values | (-inf, inf); theta in [-pi, pi], cos/sin in [-1, 1], masks in [0, 1] |
+    | State Shape        | (10 N + 3,) |
+    | State Values       | (-inf, inf); cos/sin in [-1, 1], time_fraction in [0, 1] |
+
     ## Description
 
     N unicycle robots with torque-level dynamics and external disturbances follow a virtual
@@ -146,32 +161,7 @@ class PathFormationEnv(ParallelEnv):
     env = fftenv.parallel_env(scenario="paper", control_dt=0.02, render_mode="rgb_array")
     ```
 
-    | Parameter | Type | Default | Description |
-    |-----------|------|---------|-------------|
-    | scenario | str, dict or file | "paper" | named scenario or YAML/JSON/TOML file of these arguments |
-    | n_robots | int | 4 | N >= 1; another N than the scenario's generates a grid formation, a chain graph and start poses behind the path's start |
-    | path | str, dict or Path | "paper" | "paper", "line", "circle", "figure_eight", "sine" |
-    | formation | str or (N, 2) | "square" | "square" (paper), "grid", "line", "wedge", "circle" |
-    | graph | str or dict | "chain" | "chain", "tree", "complete", "random_tree" or {"adjacency", "pinning"} |
-    | disturbance | str, dict or Disturbance | "paper" | "paper", "none", "constant", "sinusoid", "random" |
-    | leader | str or dict | "adaptive" | "fixed" (phi' = v_s) or "adaptive" (law (27)) |
-    | v_s | float | 0.5 | commanded path speed |
-    | control_dt | float | 0.02 | agent step [s], a multiple of physics_dt |
-    | physics_dt | float | 1e-3 | RK4 step [s] |
-    | max_cycles | int | 20 s / control_dt | truncation |
-    | action_mode | str | "torque" | "torque" or "velocity" |
-    | tau_max | (float, float) or None | (200, 100) | torque limits [N m]; None: unsaturated raw torques |
-    | obs_mode | str | "output" | "output" (pose only) or "full" (adds v, omega) |
-    | neighbour_slots | int | max in-degree | K, padded neighbour slots |
-    | reward_weights | dict | see Rewards | weights of the reward terms |
-    | robot | dict | Table 1 | m, I, r, R (scalars or per robot), c_v, c_omega (damping in f_v, f_omega) |
-    | arena_radius | float | 50 | m |
-    | pinned | list of int | [1] | the robots (1..N) that hear the leader; the graph must keep Assumption 1 |
-    | sensing | dict | None | pose measurement: {"noise": [m, rad] std per step, "bias": [m, rad] std per episode, "quantization": [m, rad], "delay": steps} |
-    | comm | dict | None | neighbour data and messages: {"delay": steps or (N, N), "dropout": p, "topologies": [graphs], "switch_period": s} |
-    | actuation | dict | None | torque mode: {"rate_limit": [N m/s, N m/s], "lag": s} |
-    | randomize_robot | dict | None | per-robot factors drawn at reset: {"m": [lo, hi], "I": ..., "r": ..., "R": ...} |
-    | render_mode | str | None | "human" or "rgb_array" |
+    {arguments_table}
 
     Unknown arguments raise Python's ``TypeError`` (``PathFormationEnv.__init__() got an
     unexpected keyword argument 'x'``); bad values raise ``ValueError`` or ``TypeError`` naming
@@ -190,6 +180,9 @@ class PathFormationEnv(ParallelEnv):
       ``env.termination_reason``); ``state()`` and ``state_space`` added; one set of checks for
       seeds, actions and call order in every view. Observations, actions, rewards and dynamics
       are unchanged, so the id stays ``-v0``.
+    * v0, layout revision (issue 14): the Arguments table is generated from
+      ``fftenv.keywords.ENV_PARAMETERS`` (it lists every accepted keyword), the metadata table
+      added, ``LinkMailbox`` moved to ``fftenv.messages``; numbers unchanged.
     """
 
     metadata = {"name": "path_formation_v0", "render_modes": ["human", "rgb_array"], "render_fps": 25,
@@ -330,5 +323,6 @@ PathFormationEnv.__doc__ = (
     PathFormationEnv.__doc__.replace("{own_rows}", _table_rows(OWN_FIELDS))
     .replace("{slot_rows}", _table_rows(SLOT_FIELDS, prefix="15 + 7k + "))
     .replace("{info_rows}", _info_rows())
+    .replace("{arguments_table}", arguments_table(indent="    ").lstrip())
     .replace("{state_rows}", _table_rows(STATE_ROBOT_FIELDS, prefix="10 (i-1) + ") + "\n    "
              + _table_rows(STATE_GLOBAL_FIELDS, prefix="10 N + ")))
