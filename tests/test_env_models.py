@@ -1,0 +1,240 @@
+"""The env's model pieces on their own (fftenv.sensing, fftenv.termination, fftenv.messages,
+fftenv.keywords) and the layout rules of issue 14 (the generated Arguments table, the versioned
+module's exports)."""
+
+import ast
+import importlib
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fftenv
+from fftenv import path_formation_v0
+from fftenv.config import ENV_KWARGS, make_config
+from fftenv.graph import make_graph
+from fftenv.imperfections import ActuatorModel, CommModel, SensorModel
+from fftenv.keywords import ENV_PARAMETERS, arguments_table
+from fftenv.messages import LinkMailbox, Mailbox
+from fftenv.observations import neighbour_table
+from fftenv.parallel_env import PathFormationEnv
+from fftenv.sensing import Actuator, Links, Sensor
+from fftenv.simulator import FormationSim
+from fftenv.termination import CODE, FAR, NON_FINITE, SPEED, STATE_BOUND, finite_mask, flag_events, numpy_events, \
+    record
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# --------------------------------------------------------------------------- Sensor.measure
+def _poses(T, B=2, N=3, seed=0):
+    return np.random.default_rng(seed).normal(size=(T, B, N, 3))
+
+
+def test_ideal_sensor_returns_the_true_pose_as_a_copy():
+    sen, pose = Sensor(None, 2, 3), _poses(2)
+    first = sen.reset(np.random.default_rng(0), pose[0], np.arange(2), full=True)
+    np.testing.assert_array_equal(first, pose[0])
+    m = sen.measure(pose[1], np.random.default_rng(0))
+    np.testing.assert_array_equal(m, pose[1])
+    assert m is not pose[1]
+
+
+def test_sensor_delay_returns_the_pose_of_delay_steps_ago():
+    sen, pose = Sensor(SensorModel(delay=2), 2, 3), _poses(6)
+    rng = np.random.default_rng(0)
+    sen.reset(rng, pose[0], np.arange(2), full=True)
+    for k in range(1, 6):
+        np.testing.assert_array_equal(sen.measure(pose[k], rng), pose[max(0, k - 2)])
+
+
+def test_sensor_bias_is_constant_over_an_episode_and_quantization_rounds():
+    sen = Sensor(SensorModel(bias=(0.1, 0.05)), 2, 3)
+    pose, rng = _poses(4), np.random.default_rng(1)
+    first = sen.reset(rng, pose[0], np.arange(2), full=True)
+    bias = first - pose[0]
+    assert np.all(bias != 0)
+    for k in range(1, 4):
+        np.testing.assert_allclose(sen.measure(pose[k], rng) - pose[k], bias, atol=1e-12)
+    q = Sensor(SensorModel(quantization=(0.5, 0.25)), 2, 3)
+    q.reset(rng, pose[0], np.arange(2), full=True)
+    m = q.measure(pose[1], rng)
+    np.testing.assert_allclose(m[..., :2] / 0.5, np.round(pose[1][..., :2] / 0.5))
+    np.testing.assert_allclose(m[..., 2] / 0.25, np.round(pose[1][..., 2] / 0.25))
+
+
+def test_sensor_noise_has_the_configured_std():
+    sen = Sensor(SensorModel(noise=(0.02, 0.01)), 50, 40)
+    pose, rng = np.zeros((50, 40, 3)), np.random.default_rng(2)
+    sen.reset(rng, pose, np.arange(50), full=True)
+    err = sen.measure(pose, rng)
+    np.testing.assert_allclose(err[..., :2].std(), 0.02, rtol=0.05)
+    np.testing.assert_allclose(err[..., 2].std(), 0.01, rtol=0.05)
+
+
+# --------------------------------------------------------------------------- Links.deliver
+def _links(N=3, B=4, **spec):
+    graph = make_graph("chain", N)
+    comm = CommModel.from_spec(spec, N, graph)
+    union = np.maximum.reduce([graph.adjacency, *(g.adjacency for g in comm.topologies)])
+    slots, mask = neighbour_table(union, max(1, int((union > 0).sum(axis=1).max())))
+    return Links(comm, graph, slots, mask, B), slots, mask
+
+
+def test_links_deliver_the_senders_measurement_after_the_edge_delay():
+    links, slots, mask = _links(delay=3)
+    meas = _poses(8, B=4)
+    links.reset(meas[0], np.arange(4), full=True)
+    for k in range(1, 8):
+        got = links.deliver(meas[k], np.full(4, 0.02 * k), np.random.default_rng(0))
+        want = meas[max(0, k - 3)][:, slots]
+        np.testing.assert_array_equal(got[:, mask > 0], want[:, mask > 0])
+    assert links.delivered[:, mask > 0].all()
+
+
+def test_links_dropout_holds_the_last_message_and_loses_the_configured_share():
+    links, slots, mask = _links(B=400, dropout=0.25)
+    rng, meas = np.random.default_rng(3), _poses(20, B=400)
+    links.reset(meas[0], np.arange(400), full=True)
+    share, prev = [], links.recv.copy()
+    for k in range(1, 20):
+        got = links.deliver(meas[k], np.zeros(400), rng)
+        ok = links.delivered[:, mask > 0]
+        share.append(ok.mean())
+        np.testing.assert_array_equal(got[:, mask > 0][~ok], prev[:, mask > 0][~ok])
+        np.testing.assert_array_equal(got[:, mask > 0][ok], meas[k][:, slots][:, mask > 0][ok])
+        prev = got.copy()
+    assert abs(np.mean(share) - 0.75) < 0.02
+
+
+def test_links_weights_follow_the_switching_schedule():
+    links, slots, mask = _links(N=4, B=3, topologies=["chain", "tree"], switch_period=1.0)
+    t = np.array([0.5, 1.5, 2.5])
+    w = links.weights(t)
+    np.testing.assert_array_equal(w[0], links.schedule[0])
+    np.testing.assert_array_equal(w[1], links.schedule[1])
+    np.testing.assert_array_equal(w[2], links.schedule[0])
+
+
+# --------------------------------------------------------------------------- Actuator.apply
+def test_actuator_lag_is_a_first_order_step_and_the_rate_limit_clips():
+    dt, prev, u = 0.02, np.zeros((1, 2, 2)), np.full((1, 2, 2), 100.0)
+    lag = Actuator(ActuatorModel(lag=0.05), dt)
+    np.testing.assert_allclose(lag.apply(u, prev), (1 - np.exp(-dt / 0.05)) * u)
+    rate = Actuator(ActuatorModel(rate_limit=(500.0, 100.0)), dt)
+    np.testing.assert_allclose(rate.apply(u, prev)[..., 0], 10.0)
+    np.testing.assert_allclose(rate.apply(u, prev)[..., 1], 2.0)
+    np.testing.assert_allclose(rate.apply(-u, prev)[..., 1], -2.0)
+    both = Actuator(ActuatorModel(lag=0.05, rate_limit=(500.0, 100.0)), dt)  # lag first, then the limit
+    np.testing.assert_allclose(both.apply(u, prev), rate.apply(lag.apply(u, prev), prev))
+
+
+def test_the_simulator_builds_the_models_its_config_asks_for():
+    ideal = FormationSim(make_config("paper"))
+    assert ideal.sensor is None and ideal.links_model is None and ideal.actuator is None
+    sim = FormationSim(make_config("paper", sensing={"delay": 1}, comm={"dropout": 0.1},
+                                   actuation={"lag": 0.05}))
+    assert isinstance(sim.sensor, Sensor) and isinstance(sim.links_model, Links)
+    assert isinstance(sim.actuator, Actuator)
+
+
+# --------------------------------------------------------------------------- termination
+def test_record_keeps_the_first_reason_of_each_formation():
+    term, reason, code = np.array([False, False, True, False]), np.full(4, "", dtype=object), np.zeros(4, np.int64)
+    reason[2], code[2] = "speed_limit", CODE["speed_limit"]
+    record(term, reason, code, ((np.array([True, False, True, False]), "non_finite_state"),
+                                (np.array([True, True, False, False]), "left_arena")))
+    assert term.tolist() == [True, True, True, False]
+    assert reason.tolist() == ["non_finite_state", "left_arena", "speed_limit", ""]
+    assert code.tolist() == [1, 3, 2, 0]
+
+
+def test_flag_and_numpy_events_agree():
+    flags = np.array([0, SPEED, FAR, SPEED | FAR], dtype=np.int8)
+    (speed, w1), (far, w2) = flag_events(flags)
+    assert (w1, w2) == ("speed_limit", "left_arena")
+    assert speed.tolist() == [False, True, False, True] and far.tolist() == [False, False, True, True]
+    s = np.zeros((4, 2, 5))
+    s[1, 0, 3] = s[3, 1, 4] = 11.0
+    slot = np.zeros((4, 2, 2))
+    slot[2, 1, 0] = slot[3, 0, 1] = 6.0
+    finite = finite_mask(s, np.zeros((4, 2)))
+    events = numpy_events(finite, s, slot, max_speed=10.0, arena_radius=5.0)
+    assert [w for _, w in events] == ["non_finite_state", "speed_limit", "left_arena"]
+    assert not events[0][0].any()
+    np.testing.assert_array_equal(events[1][0], speed)
+    np.testing.assert_array_equal(events[2][0], far)
+    assert numpy_events(finite, np.zeros((4, 2, 5)), np.zeros((4, 2, 2)), 10.0, 5.0) == ()
+    assert NON_FINITE == 1
+
+
+def test_finite_mask_counts_blow_ups_and_nan_as_non_finite():
+    s, lead = np.zeros((4, 2, 5)), np.zeros((4, 2))
+    s[0, 1, 2], s[1, 0, 0], lead[2, 1] = np.nan, STATE_BOUND * 2, np.inf
+    assert finite_mask(s, lead).tolist() == [False, False, False, True]
+
+
+# --------------------------------------------------------------------------- messages
+def test_the_message_interface_is_defined_once():
+    from baselines.controller import Mailbox as ControllerMailbox
+
+    assert ControllerMailbox is Mailbox
+    env = fftenv.parallel_env(comm={"delay": 1})
+    env.reset(seed=0)
+    mb, ideal = LinkMailbox(env.sim), Mailbox(env.config.graph.adjacency)
+    for name in ("slots", "mask", "weights", "reset", "deliver"):
+        assert hasattr(mb, name) and hasattr(ideal, name)
+
+
+# --------------------------------------------------------------------------- documentation and layout
+def _table_names(text):
+    return re.findall(r"^\s*\| (\w+) \|", text.split("| Parameter | Type | Default | Description |", 1)[1],
+                      re.M)[:len(ENV_PARAMETERS) + 2]
+
+
+def test_the_generated_arguments_table_lists_every_accepted_keyword():
+    assert tuple(name for name, *_ in ENV_PARAMETERS) == ENV_KWARGS
+    assert len(set(ENV_KWARGS)) == len(ENV_KWARGS) == 30
+    for text in (arguments_table(), PathFormationEnv.__doc__, (ROOT / "docs" / "api.md").read_text()):
+        names = _table_names(text)
+        assert names == ["scenario", *ENV_KWARGS, "render_mode"]
+
+
+def test_the_api_doc_table_is_current():
+    res = subprocess.run([sys.executable, str(ROOT / "tools" / "api_table.py"), "--check"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+
+
+def test_the_env_docstring_has_the_metadata_table():
+    doc = PathFormationEnv.__doc__
+    for row in ("Import", "Actions", "Parallel API", "Manual Control", "Agents", "Action Shape", "Action Values",
+                "Observation Shape", "Observation Values", "State Shape", "State Values"):
+        assert re.search(rf"^\s*\| {row} +\|", doc, re.M), row
+    assert "{" + "arguments_table}" not in doc
+
+
+def test_the_versioned_module_only_reexports():
+    assert sorted(path_formation_v0.__all__) == ["env", "parallel_env", "raw_env"]
+    tree = ast.parse(Path(path_formation_v0.__file__).read_text())
+    assert not [n.name for n in tree.body if isinstance(n, ast.ClassDef)]
+    assert {n.name for n in tree.body if isinstance(n, ast.FunctionDef)} <= {"env", "parallel_env", "raw_env"}
+    aec = path_formation_v0.env()
+    aec.reset(seed=0)
+    assert type(aec).__module__ == "fftenv.aec"
+
+
+@pytest.mark.parametrize("mod", ["fftenv.config", "fftenv.scenarios", "fftenv.simulator", "fftenv.messages",
+                                 "fftenv.sensing", "fftenv.termination", "fftenv.keywords", "fftenv.aec"])
+def test_fftenv_modules_import_nothing_inside_functions_from_fftenv(mod):
+    m = importlib.import_module(mod)
+    tree = ast.parse(Path(m.__file__).read_text())
+    for fn in ast.walk(tree):
+        if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            for node in ast.walk(fn):
+                if isinstance(node, ast.ImportFrom):
+                    assert not (node.level or (node.module or "").startswith("fftenv")), (mod, fn.name)
+                elif isinstance(node, ast.Import):
+                    assert not any(a.name.startswith("fftenv") for a in node.names), (mod, fn.name)
