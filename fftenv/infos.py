@@ -136,6 +136,8 @@ def state_layout(n_robots: int) -> dict[str, slice]:
 
 
 def state_bounds(n_robots: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` float32 of ``env.state_space``, ``Box((10 N + 3,))``: unbounded but for
+    the headings' cos/sin in [-1, 1] and ``time_fraction`` in [0, 1]."""
     L = state_layout(n_robots)
     dim = max(s.stop for s in L.values())
     low, high = np.full(dim, -np.inf, np.float32), np.full(dim, np.inf, np.float32)
