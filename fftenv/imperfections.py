@@ -2,7 +2,8 @@
 
 Each model is a frozen dataclass built from an env keyword argument by ``from_spec`` (which
 raises ``ValueError``/``TypeError`` naming the parameter) and written back by ``to_spec``.
-``None`` (the default of every keyword) means the ideal case of the paper.
+``None`` (the default of every keyword) means the ideal case of the paper. The simulator
+applies them through the stateful models of :mod:`fftenv.sensing`.
 
 * :class:`SensorModel` (``sensing``): the pose measurement ``(x, y, theta)`` that every
   observation is built from (own pose, ``e_p``, neighbours' relative poses) is

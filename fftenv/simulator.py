@@ -10,6 +10,9 @@ The integrator lives in :mod:`fftenv.kernels`: a pure-NumPy backend and a compil
 one that give the same numbers to about 1e-14; ``backend="auto"`` takes numba when it is
 installed (``pip install fftenv[fast]``) and the path is a built-in one. ``step`` assigns new
 arrays to ``s``, ``lead``, ``tau`` and ``t`` (arrays handed out earlier are never changed).
+The simulator orchestrates; the models are elsewhere: the actuators, sensor and links in
+:mod:`fftenv.sensing` (``Actuator.apply``, ``Sensor.measure``, ``Links.deliver``), the
+termination rules in :mod:`fftenv.termination`.
 """
 
 from __future__ import annotations
