@@ -2,7 +2,8 @@
 
 Each model is a frozen dataclass built from an env keyword argument by ``from_spec`` (which
 raises ``ValueError``/``TypeError`` naming the parameter) and written back by ``to_spec``.
-``None`` (the default of every keyword) means the ideal case of the paper.
+``None`` (the default of every keyword) means the ideal case of the paper. The simulator
+applies them through the stateful models of :mod:`fftenv.sensing`.
 
 * :class:`SensorModel` (``sensing``): the pose measurement ``(x, y, theta)`` that every
   observation is built from (own pose, ``e_p``, neighbours' relative poses) is
@@ -10,7 +11,7 @@ raises ``ValueError``/``TypeError`` naming the parameter) and written back by ``
   from the observation, so its observers see the same noisy outputs a real robot's would.
 * :class:`CommModel` (``comm``): neighbour data (the in-neighbours' poses in the observation and
   the ``e_p`` built from them, and the controller's messages through
-  :class:`fftenv.observations.LinkMailbox`) arrive after a per-edge delay (control steps), are
+  :class:`fftenv.messages.LinkMailbox`) arrive after a per-edge delay (control steps), are
   lost with a seeded probability (the receiver keeps the last value it received), and flow only
   over the edges of the active graph of a switching schedule.
 * :class:`ActuatorModel` (``actuation``): torque rate limits and a first-order actuator lag, at
@@ -29,6 +30,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from .graph import Graph, make_graph
 
 __all__ = ["SensorModel", "CommModel", "ActuatorModel", "RobotRandomization", "MAX_DELAY_STEPS"]
 
@@ -126,8 +129,6 @@ class CommModel:
 
     @classmethod
     def from_spec(cls, spec, n_robots, base_graph):
-        from .graph import make_graph
-
         if spec is None or isinstance(spec, cls):
             return spec
         _check_keys("comm", spec, cls.KEYS)
@@ -152,8 +153,6 @@ class CommModel:
             raise TypeError(f"comm.topologies must be a list of graphs, got {tops!r}")
         graphs = []
         for k, g in enumerate(tops):
-            from .graph import Graph
-
             try:
                 gr = make_graph(g, n_robots)
                 if isinstance(g, str):  # a named topology takes the base graph's pinning

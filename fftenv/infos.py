@@ -15,7 +15,7 @@ import numpy as np
 
 from .numerics import compiled_loader
 from .rewards import TERM_NAMES
-from .simulator import TERMINATION_REASONS
+from .termination import TERMINATION_REASONS
 
 __all__ = ["TerminationCode", "TERMINATION_REASONS", "termination_reason", "INFO_FIELDS", "INFO_KEYS",
            "info_arrays", "STATE_ROBOT_FIELDS", "STATE_GLOBAL_FIELDS", "state_layout", "state_bounds", "global_state"]
@@ -136,6 +136,8 @@ def state_layout(n_robots: int) -> dict[str, slice]:
 
 
 def state_bounds(n_robots: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` float32 of ``env.state_space``, ``Box((10 N + 3,))``: unbounded but for
+    the headings' cos/sin in [-1, 1] and ``time_fraction`` in [0, 1]."""
     L = state_layout(n_robots)
     dim = max(s.stop for s in L.values())
     low, high = np.full(dim, -np.inf, np.float32), np.full(dim, np.inf, np.float32)
