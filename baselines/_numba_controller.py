@@ -6,15 +6,15 @@ the observers: unwrap the measured heading, the injections of the observer (7), 
 tracking differentiators' derivative estimates, the neighbour sum of (24) from the messages,
 guidance (24)-(26) (optionally speed-limited, B20; unwrapped ``theta_id``, held below ``v_eps``), the laws (30), (33), (35),
 the torque clip, and the forward-Euler advance of both ESO channels and the three
-differentiators. Loops run over formations and robots; every scalar operation is the NumPy
-path's, in its order, without ``fastmath`` (no fused multiply-adds, no reassociation), and the
-neighbour sums use NumPy's summation order (sequential below 8 terms, pairwise with 8
-accumulators above), so both paths give the same numbers (equal to the last bit in practice;
-``tests/test_controller_backends.py`` asserts 1e-12).
+differentiators. Loops run over formations and robots, without ``fastmath`` (no fused
+multiply-adds, no reassociation); the neighbour sums add the slots in order. The two paths agree
+to rounding, not bit for bit (NumPy's SIMD functions and its pairwise sums differ in the last
+bits): ``tests/test_controller_backends.py`` holds them within 16x the NumPy path's own 1-ulp
+sensitivity.
 
 Messages. With an ideal :class:`~baselines.controller.Mailbox` (``route = 1``) the kernel
 routes ``(v-hat_j, theta-hat_j)`` itself over the mailbox's ``slots``, ``mask`` and
-``weights``. For any other mailbox (``route = 0``, e.g. :class:`fftenv.observations.LinkMailbox`
+``weights``. For any other mailbox (``route = 0``, e.g. :class:`fftenv.messages.LinkMailbox`
 with delays and dropouts) the controller calls its ``deliver`` in Python and passes the inbox.
 
 Packed arguments (few arguments keep numba's call overhead low):
@@ -78,85 +78,6 @@ def _inject(code, e, alpha, e2, e3):
     if code == FTESO:
         return _sig(e, alpha), _sig(e, e2), _sig(e, e3)
     return e, e, e
-
-
-@njit(cache=True, inline="always")
-def _pw_block(a, lo, n):
-    """NumPy's pairwise sum of ``a[lo:lo + n]`` for ``8 <= n <= 128``: 8 accumulators."""
-    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
-    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
-    i = 8
-    stop = n - (n % 8)
-    while i < stop:
-        r0 += a[lo + i]
-        r1 += a[lo + i + 1]
-        r2 += a[lo + i + 2]
-        r3 += a[lo + i + 3]
-        r4 += a[lo + i + 4]
-        r5 += a[lo + i + 5]
-        r6 += a[lo + i + 6]
-        r7 += a[lo + i + 7]
-        i += 8
-    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < n:
-        res += a[lo + i]
-        i += 1
-    return res
-
-
-@njit(cache=True)
-def _pairwise(a, n):
-    """NumPy's pairwise sum of ``a[:n]`` (``n >= 8``): blocks of up to 128, halves (rounded to
-    multiples of 8) above. The recursion ``sum(left) + sum(right)`` runs on an explicit stack
-    (numba cannot cache recursive functions: numba issue 6061)."""
-    if n <= 128:
-        return _pw_block(a, 0, n)
-    # frame states: 0 new, 1 awaiting left, 2 left received, 3 awaiting right, 4 right received
-    f_lo = np.empty(64, dtype=np.int64)
-    f_n = np.empty(64, dtype=np.int64)
-    f_st = np.zeros(64, dtype=np.int64)
-    f_left = np.empty(64)
-    f_right = np.empty(64)
-    sp = 0
-    f_lo[0], f_n[0], f_st[0] = 0, n, 0
-    while True:
-        lo, m, st = f_lo[sp], f_n[sp], f_st[sp]
-        n2 = m // 2
-        n2 -= n2 % 8
-        if m <= 128:
-            v = _pw_block(a, lo, m)
-        elif st == 0:
-            f_st[sp] = 1
-            sp += 1
-            f_lo[sp], f_n[sp], f_st[sp] = lo, n2, 0
-            continue
-        elif st == 2:
-            f_st[sp] = 3
-            sp += 1
-            f_lo[sp], f_n[sp], f_st[sp] = lo + n2, m - n2, 0
-            continue
-        else:  # 4
-            v = f_left[sp] + f_right[sp]
-        sp -= 1
-        if sp < 0:
-            return v
-        if f_st[sp] == 1:
-            f_left[sp] = v
-            f_st[sp] = 2
-        else:
-            f_right[sp] = v
-            f_st[sp] = 4
-
-
-@njit(cache=True, inline="always")
-def _np_sum(a, n):
-    """``a[:n].sum()`` in NumPy's order (``0.0 +`` the pairwise sum)."""
-    if n < 8:
-        res = 0.0
-        for k in range(n):
-            res += a[k]
-        return 0.0 + res
-    return 0.0 + _pairwise(a, n)
 
 
 @njit(cache=True)
@@ -234,7 +155,10 @@ def controller_step(obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, in_th,
                 wv = wts[wb, i, k] * vj
                 tx[k] = wv * math.cos(thj)
                 ty[k] = wv * math.sin(thj)
-            nx, ny = _np_sum(tx, K), _np_sum(ty, K)
+            nx, ny = 0.0, 0.0  # the in-neighbours' sum of (24), in slot order
+            for k in range(K):
+                nx += tx[k]
+                ny += ty[k]
             a_i0, s_i, a1, a2 = rob[i, 0], rob[i, 1], rob[i, 2], rob[i, 3]
             vtx = (nkp * _sig(obs[b, i, iep], bp) + nx + a_i0 * obs[b, i, iff]) / s_i
             vty = (nkp * _sig(obs[b, i, iep + 1], bp) + ny + a_i0 * obs[b, i, iff + 1]) / s_i

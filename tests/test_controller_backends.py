@@ -289,13 +289,3 @@ def test_backend_selection(monkeypatch):
     with pytest.raises(ValueError, match="backend='numba' cannot be used.*FFTENV_DISABLE_NUMBA"):
         PaperController(env=env, backend="numba")
     monkeypatch.delenv("FFTENV_DISABLE_NUMBA")
-
-
-@needs_numba
-def test_neighbour_sums_follow_numpys_summation_order():
-    from baselines._numba_controller import _np_sum
-
-    rng = np.random.default_rng(0)
-    for n in [*range(0, 140), 255, 256, 300, 1000, 4099]:
-        a = rng.standard_normal(n) * 10.0 ** rng.uniform(-8, 8, n)
-        assert _np_sum(a, n) == a.sum(), n
