@@ -9,11 +9,11 @@
 ``python -m baselines.evaluate --scenario paper --out results/paper`` reproduces Section 4.
 """
 
-from .controller import GAIN_SETS, BaselineGains, Mailbox, PaperController, make_gains
-from .differentiator import TDParams, TrackingDifferentiator
-from .laws import ControlGains
-from .metrics import episode_metrics, evaluate_policy, rollout
-from .observers import OBSERVERS, ExtendedStateObserver, ObserverGains
+from baselines.control.controller import GAIN_SETS, BaselineGains, Mailbox, PaperController, make_gains
+from baselines.control.differentiator import TDParams, TrackingDifferentiator
+from baselines.control.laws import ControlGains
+from baselines.eval.metrics import episode_metrics, evaluate_policy, rollout
+from baselines.control.observers import OBSERVERS, ExtendedStateObserver, ObserverGains
 
 __all__ = ["PaperController", "Mailbox", "BaselineGains", "GAIN_SETS", "make_gains", "ObserverGains",
            "ControlGains", "TDParams", "TrackingDifferentiator", "ExtendedStateObserver", "OBSERVERS",

@@ -2,15 +2,15 @@
 integrated by fftenv at fixed steps vs the same closed loop integrated as one ODE by
 ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-3, atol 1e-6, as the paper's ode45).
 
-* continuous (the target): ``baselines.continuous.simulate_continuous``, the continuous closed
+* continuous (the target): ``baselines.control.continuous.simulate_continuous``, the continuous closed
   loop (plant (1)-(2), leader (27), both ESO channels, the three tracking differentiators, the
   laws (24)-(35)) as one ODE, classical RK4 at h = 0.5 ms with the controller evaluated at every
-  stage; compiled (``baselines/_numba_continuous.py``) when numba is installed.
+  stage; compiled (``baselines/control/_numba_continuous.py``) when numba is installed.
 * sampled-data: ``FormationSim`` (control_dt = physics_dt = 1 ms, RK4 plant + leader (27))
   driven by ``baselines.PaperController.act_batch`` (observers (7), (15) and the tracking
   differentiators advanced by forward Euler, the laws (24)-(35)), zero-order hold: the loop a
   robot would run. Its distance to the continuous loop is first order in control_dt.
-* solve_ivp: ``baselines.continuous.ClosedLoop`` (the NumPy right-hand side built from the
+* solve_ivp: ``baselines.control.continuous.ClosedLoop`` (the NumPy right-hand side built from the
   project's pure functions; the compiled RK4 integrates the same equations).
 
 Printed: wall times and their ratios to RK45 (same process; for scale also RK45 on the compiled
@@ -47,7 +47,7 @@ def paper_config(dt=1e-3, physics_dt=None, t_end=T_END):
 
 def run_fftenv(t_end=T_END, dt=1e-3, B=1, physics_dt=None):
     """Returns the final plant state ``(N, 5)`` and leader ``(2,)`` of the fixed-step loop."""
-    from baselines.controller import PaperController
+    from baselines.control.controller import PaperController
     from fftenv.simulator import FormationSim
 
     cfg = paper_config(dt, physics_dt, t_end)
@@ -73,7 +73,7 @@ def run_ivp(t_end=T_END, method="RK45", rtol=1e-3, atol=1e-6, rhs="numpy"):
     ``"numba"``: its compiled twin (``_numba_continuous.make_rhs``, the same numbers)."""
     from scipy.integrate import solve_ivp
 
-    from baselines.continuous import ClosedLoop
+    from baselines.control.continuous import ClosedLoop
 
     cfg = paper_config()
     sim = _start(cfg)
@@ -81,7 +81,7 @@ def run_ivp(t_end=T_END, method="RK45", rtol=1e-3, atol=1e-6, rhs="numpy"):
     y0 = f.initial(sim.s, sim.lead).ravel()
     fun = f
     if rhs == "numba":
-        from baselines._numba_continuous import make_rhs
+        from baselines.control._numba_continuous import make_rhs
         from fftenv.kernels import path_spec
 
         compiled = make_rhs(f, path_spec(cfg.path))
@@ -98,7 +98,7 @@ def run_ivp(t_end=T_END, method="RK45", rtol=1e-3, atol=1e-6, rhs="numpy"):
 
 def run_continuous(t_end=T_END, h=1e-3, backend="auto"):
     """The continuous closed loop by fixed-step RK4: final plant ``(N, 5)``, leader ``(2,)``, backend."""
-    from baselines.continuous import simulate_continuous
+    from baselines.control.continuous import simulate_continuous
 
     r = simulate_continuous(paper_config(), "fftESO", "paper", t_end=t_end, h=h, backend=backend)
     return r.s[-1, 0].copy(), r.lead[-1, 0].copy(), r.backend
@@ -132,7 +132,7 @@ H_CONT = 5e-4  # the continuous RK4's step in the target figure: the largest pow
 
 
 def main(reference=False, t_end=None):
-    from baselines.continuous import numba_available
+    from baselines.control.continuous import numba_available
 
     t_end = (2.0 if quick() else T_END) if t_end is None else t_end
     nb = numba_available()

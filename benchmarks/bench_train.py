@@ -1,5 +1,5 @@
 """Share of wall time spent inside the env during SB3 PPO training (parameter-shared policy,
-``baselines.vec_env.SharedFormationVecEnv``: B formations of 4 robots, every robot one slot).
+``baselines.rl.vec_env.SharedFormationVecEnv``: B formations of 4 robots, every robot one slot).
 
 The vec env accumulates the wall time of its ``reset``/``step_wait`` (simulator, features) in
 ``venv.timers``; the share is that time over the wall time of ``model.learn``.
@@ -18,7 +18,7 @@ def main(n_formations=32, total_timesteps=None):
     import torch
     from stable_baselines3 import PPO
 
-    from baselines.vec_env import SharedFormationVecEnv
+    from baselines.rl.vec_env import SharedFormationVecEnv
 
     torch.set_num_threads(1)
     total_timesteps = total_timesteps or (4_096 if quick() else 32_768)

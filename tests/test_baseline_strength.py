@@ -8,7 +8,7 @@
   finer periods; the full 20 s at every period is the slow test);
 * the command saturation is a no-op below its limits, and both backends run B20/B21 alike;
 * the noise option reduces the formation error under ``paper_noisy`` by far;
-* ``baselines.tune`` runs 2 trials end to end; the shipped ``"tuned_20ms"`` set is valid.
+* ``baselines.eval.tune`` runs 2 trials end to end; the shipped ``"tuned_20ms"`` set is valid.
 """
 
 from __future__ import annotations
@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 
 import fftenv
-from baselines.controller import GAIN_SETS, BaselineGains, PaperController, auto_gains, make_gains, numba_available
-from baselines.differentiator import TDParams
-from baselines.laws import ControlGains, limit_speed
-from baselines.metrics import rollout
-from baselines.observers import ObserverGains
+from baselines.control.controller import GAIN_SETS, BaselineGains, PaperController, auto_gains, make_gains, numba_available
+from baselines.control.differentiator import TDParams
+from baselines.control.laws import ControlGains, limit_speed
+from baselines.eval.metrics import rollout
+from baselines.control.observers import ObserverGains
 from fftenv.config import make_config
 
 CONFIGS = os.path.join(os.path.dirname(__file__), "..", "baselines", "configs")
@@ -157,7 +157,7 @@ def test_noise_option_reduces_the_error_under_paper_noisy():
 # ---------------------------------------------------------------- tuning
 def test_tune_runs_two_trials_end_to_end(tmp_path):
     pytest.importorskip("optuna")
-    from baselines import tune
+    from baselines.eval import tune
 
     res = tune.run_study(trials=2, seeds=[0], heldout_seeds=[100, 101], horizon=0.4, references=("rl",),
                          progress=False)
@@ -172,7 +172,7 @@ def test_tune_runs_two_trials_end_to_end(tmp_path):
 
 def test_suggested_gains_always_satisfy_the_theorems_premises():
     optuna = pytest.importorskip("optuna")
-    from baselines import tune
+    from baselines.eval import tune
 
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1))
     for _ in range(200):

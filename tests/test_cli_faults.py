@@ -21,9 +21,12 @@ import fftenv
 
 pytest.importorskip("stable_baselines3")
 
-from baselines import cli, compare, evaluate, metrics, sweep, train, train_rllib  # noqa: E402
+from baselines import cli  # noqa: E402
+from baselines.eval import evaluate, metrics  # noqa: E402
+from baselines.rl import train, train_rllib  # noqa: E402
+from baselines.studies import compare, sweep  # noqa: E402
 from baselines.cli import RunLock, RunLockedError  # noqa: E402
-from baselines.policies import SB3Policy  # noqa: E402
+from baselines.rl.policies import SB3Policy  # noqa: E402
 
 pytestmark = pytest.mark.train
 
@@ -291,8 +294,8 @@ BAD_INPUTS = [
     ("evaluate", ["--env-kwargs", '{"n_robots": "four"}'], "n_robots"),
     ("evaluate", ["--env-kwargs", '{"sensing": {"delay": 1e400}}'], "sensing.delay"),
     ("evaluate", ["--policy", "no_such_module_xyz:make"], "no_such_module_xyz"),
-    ("evaluate", ["--policy", "baselines.controller"], "--policy"),
-    ("evaluate", ["--policy", "baselines.controller:nope"], "nope"),
+    ("evaluate", ["--policy", "baselines.control.controller"], "--policy"),
+    ("evaluate", ["--policy", "baselines.control.controller:nope"], "nope"),
     ("evaluate", ["--seeds", "0"], "--seeds"),
     ("evaluate", ["--horizon", "-1"], "--horizon"),
     ("evaluate", ["--tau-max", "a,b"], "--tau-max"),

@@ -2,7 +2,7 @@
 short real run each. TorchRL: ``PettingZooWrapper`` over the parallel and the AEC env with
 ``check_env_specs`` and a MAPPO-style collection (centralised critic on ``state()``);
 ``GymEnv("fftenv/PathFormation-v0")`` and ``GymWrapper`` over ``gym.make_vec``. BenchMARL:
-MAPPO (3000 frames), IPPO and MASAC (1000 each) on the task of :mod:`baselines.benchmarl_task`. Tianshou: PPO on the Gymnasium id and a
+MAPPO (3000 frames), IPPO and MASAC (1000 each) on the task of :mod:`baselines.rl.benchmarl_task`. Tianshou: PPO on the Gymnasium id and a
 PettingZoo collector.
 
 Opt-in (marker ``clients``, deselected by default): ``make test-clients`` builds
@@ -134,7 +134,7 @@ def test_benchmarl_mappo(tmp_path):
     from benchmarl.experiment import Experiment, ExperimentConfig
     from benchmarl.models.mlp import MlpConfig
 
-    from baselines.benchmarl_task import DEFAULT_YAML, FFTEnvTask
+    from baselines.rl.benchmarl_task import DEFAULT_YAML, FFTEnvTask
 
     assert FFTEnvTask.PATH_FORMATION.get_from_yaml().config["control_dt"] == 0.05  # the shipped yaml loads
     assert DEFAULT_YAML.is_file()
@@ -222,7 +222,7 @@ def test_benchmarl_ippo_and_masac(algo, tmp_path):
     from benchmarl.experiment import Experiment, ExperimentConfig
     from benchmarl.models.mlp import MlpConfig
 
-    from baselines.benchmarl_task import FFTEnvTask
+    from baselines.rl.benchmarl_task import FFTEnvTask
 
     cfg = ExperimentConfig.get_from_yaml()
     cfg.max_n_frames = 1000

@@ -11,14 +11,14 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import fftenv  # noqa: E402
-from baselines.compare import METRICS, SETTINGS, compare, main, setting_env_kwargs  # noqa: E402
+from baselines.studies.compare import METRICS, SETTINGS, compare, main, setting_env_kwargs  # noqa: E402
 
 pytestmark = pytest.mark.train
 
 
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
-    from baselines.train import train
+    from baselines.rl.train import train
 
     out = str(tmp_path_factory.mktemp("runs") / "ppo_tiny")
     train(algo="ppo", timesteps=512, out=out, n_formations=1, eval_freq=0, eval_episodes=1, progress=False, verbose=0,

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from baselines import evaluate
+from baselines.eval import evaluate
 from fftenv import numerics
 
 numba = pytest.importorskip("numba")

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from fftenv_helpers import assert_close_within, nudge, ulp_tolerances
 
-from baselines.continuous import ClosedLoop, numba_available, simulate_continuous
+from baselines.control.continuous import ClosedLoop, numba_available, simulate_continuous
 from fftenv.config import make_config
 from fftenv.simulator import FormationSim
 
@@ -85,7 +85,7 @@ def test_compiled_agrees_with_numpy_on_batches_and_other_configs():
 
 @needs_numba
 def test_compiled_rhs_equals_closed_loop(paper):
-    from baselines._numba_continuous import make_rhs
+    from baselines.control._numba_continuous import make_rhs
     from fftenv.kernels import path_spec
 
     f, y0, _ = _loop(paper)
@@ -102,7 +102,7 @@ def test_agrees_with_dop853_on_a_short_horizon(paper):
 
     f, y0, _ = _loop(paper)
     if numba_available():  # the compiled RHS (equal to f, above) keeps the tight reference cheap
-        from baselines._numba_continuous import make_rhs
+        from baselines.control._numba_continuous import make_rhs
         from fftenv.kernels import path_spec
 
         fun, t_end = make_rhs(f, path_spec(paper.path)), 0.5
@@ -139,7 +139,7 @@ def test_observed_order_in_h(paper):
 
 # ------------------------------------------------------------------ the sampled-data controller
 def test_sampled_controller_starts_from_the_same_torques(paper):
-    from baselines.controller import PaperController
+    from baselines.control.controller import PaperController
 
     f, y0, sim = _loop(paper)
     ctrl = PaperController("fftESO", gains="paper", config=paper, backend="numpy")
@@ -151,7 +151,7 @@ def test_sampled_controller_starts_from_the_same_torques(paper):
 
 @needs_numba  # the NumPy continuous reference at h = 1/16 ms takes ~20 s
 def test_sampled_data_loop_converges_to_the_continuous_one_at_first_order(paper):
-    from baselines.controller import PaperController
+    from baselines.control.controller import PaperController
 
     t_end = 0.5
     cont = simulate_continuous(paper, t_end=t_end, h=1e-3 / 16).s[-1]

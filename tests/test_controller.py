@@ -8,7 +8,7 @@ import pytest
 
 import fftenv
 from baselines import GAIN_SETS, Mailbox, PaperController, make_gains
-from baselines.metrics import episode_metrics, rollout
+from baselines.eval.metrics import episode_metrics, rollout
 from fftenv.dynamics import RobotParams
 
 PAPER_KW = dict(scenario="paper", control_dt=1e-3, physics_dt=1e-3, tau_max=None)

@@ -29,8 +29,8 @@ import pytest
 from fftenv_helpers import assert_close_within, nudge, ulp_tolerances
 
 import fftenv
-from baselines import controller as controller_mod
-from baselines.controller import Mailbox, PaperController, numba_available
+from baselines.control import controller as controller_mod
+from baselines.control.controller import Mailbox, PaperController, numba_available
 from fftenv.config import make_config
 from fftenv.numerics import compiled_loader
 from fftenv.simulator import FormationSim
@@ -283,7 +283,7 @@ def test_backend_selection(monkeypatch):
     assert "backend=" in repr(PaperController(env=env))
     monkeypatch.setenv("FFTENV_DISABLE_NUMBA", "1")
     # a fresh loader re-reads the switch (monkeypatch puts the module's own back afterwards)
-    monkeypatch.setattr(controller_mod, "_load_numba", compiled_loader("baselines._numba_controller"))
+    monkeypatch.setattr(controller_mod, "_load_numba", compiled_loader("baselines.control._numba_controller"))
     assert not numba_available()
     assert PaperController(env=env).backend == "numpy"
     with pytest.raises(ValueError, match="backend='numba' cannot be used.*FFTENV_DISABLE_NUMBA"):
@@ -293,7 +293,7 @@ def test_backend_selection(monkeypatch):
 
 @needs_numba
 def test_neighbour_sums_follow_numpys_summation_order():
-    from baselines._numba_controller import _np_sum
+    from baselines.control._numba_controller import _np_sum
 
     rng = np.random.default_rng(0)
     for n in [*range(0, 140), 255, 256, 300, 1000, 4099]:

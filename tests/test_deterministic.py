@@ -7,7 +7,7 @@ import pytest
 
 import fftenv
 from baselines import PaperController, evaluate_policy
-from baselines.metrics import random_sources
+from baselines.eval.metrics import random_sources
 
 SHORT = dict(scenario="paper", max_cycles=10)
 

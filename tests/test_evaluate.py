@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from baselines import PaperController, evaluate_policy
-from baselines.evaluate import main
-from baselines.metrics import integral_indices, mean_ci, settling_time, summarize_trees
+from baselines.eval.evaluate import main
+from baselines.eval.metrics import integral_indices, mean_ci, settling_time, summarize_trees
 
 
 class ZeroPolicy:

@@ -27,8 +27,9 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from baselines import compare, train  # noqa: E402
-from baselines.policies import SB3Policy  # noqa: E402
+from baselines.rl import train  # noqa: E402
+from baselines.studies import compare  # noqa: E402
+from baselines.rl.policies import SB3Policy  # noqa: E402
 
 pytestmark = [pytest.mark.slow, pytest.mark.faults, pytest.mark.train]
 

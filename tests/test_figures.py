@@ -9,8 +9,9 @@ import pytest
 pytest.importorskip("matplotlib")
 
 import fftenv
-from baselines import compare, evaluate, sweep
-from baselines.controller import PaperController, make_gains
+from baselines.eval import evaluate
+from baselines.studies import compare, sweep
+from baselines.control.controller import PaperController, make_gains
 from fftenv import rendering
 
 CODE_NAMES = {"fftESO", "ftESO", "lESO", "baseline_fftESO"}

@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from baselines.differentiator import TDParams, TrackingDifferentiator
-from baselines.laws import (ControlGains, guidance, heading_and_speed, neighbour_velocity_sum, omega_id_law,
+from baselines.control.differentiator import TDParams, TrackingDifferentiator
+from baselines.control.laws import (ControlGains, guidance, heading_and_speed, neighbour_velocity_sum, omega_id_law,
                             path_update_rate, tau_omega_law, tau_v_law)
-from baselines.observers import ObserverGains, injections
+from baselines.control.observers import ObserverGains, injections
 from fftenv.leader import LeaderParams
 from fftenv.leader import path_update_rate as env_path_update_rate
 from fftenv.numerics import sig

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from baselines.observers import (OBSERVERS, ExtendedStateObserver, ObserverGains, canonical_observer, injections,
+from baselines.control.observers import (OBSERVERS, ExtendedStateObserver, ObserverGains, canonical_observer, injections,
                                  q_lever, q_output)
 
 # ---------------------------------------------------------------- gain validation

@@ -18,8 +18,8 @@ from fftenv_helpers import assert_close_within, ulp_tolerances
 
 pytest.importorskip("stable_baselines3")  # the train extra (make test installs it)
 
-from baselines.metrics import evaluate_policy  # noqa: E402
-from baselines.policies import SB3Policy  # noqa: E402
+from baselines.eval.metrics import evaluate_policy  # noqa: E402
+from baselines.rl.policies import SB3Policy  # noqa: E402
 
 PRETRAINED = os.path.join(os.path.dirname(__file__), os.pardir, "baselines", "pretrained")
 with open(os.path.join(PRETRAINED, "scores.json"), encoding="utf-8") as fh:

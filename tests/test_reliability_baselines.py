@@ -21,8 +21,8 @@ from hypothesis import strategies as st
 import fftenv
 from fftenv_helpers import run_episode, strict_warnings
 
-controller = pytest.importorskip("baselines.controller")
-observers = pytest.importorskip("baselines.observers")
+controller = pytest.importorskip("baselines.control.controller")
+observers = pytest.importorskip("baselines.control.observers")
 PaperController, make_gains = controller.PaperController, controller.make_gains
 ObserverGains = observers.ObserverGains
 
@@ -168,7 +168,7 @@ def test_controller_actions_stay_finite_and_in_range(scale):
 
 # ----------------------------------------------------------------------------- checkpoints
 
-train_mod = pytest.importorskip("baselines.train")
+train_mod = pytest.importorskip("baselines.rl.train")
 
 
 def _digest(folder):
@@ -269,7 +269,7 @@ def test_earlier_checkpoint_stays_usable(run_copy):
 
 
 def test_atomic_write_keeps_the_old_file_on_failure(tmp_path):
-    train = pytest.importorskip("baselines.train")
+    train = pytest.importorskip("baselines.rl.train")
     path = str(tmp_path / "state.json")
     train.atomic_json(path, {"step": 1})
 

@@ -24,7 +24,7 @@ os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 
 pytest.importorskip("ray.rllib")
 
-from baselines.train_rllib import train as train_rllib  # noqa: E402
+from baselines.rl.train_rllib import train as train_rllib  # noqa: E402
 
 pytestmark = pytest.mark.slow
 

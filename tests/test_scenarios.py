@@ -237,7 +237,7 @@ def test_large_teams_with_generated_shapes_and_random_spanning_trees():
 def test_sweep_script_smoke(tmp_path):
     import json
 
-    from baselines import sweep
+    from baselines.studies import sweep
 
     sweep.main(["--out", str(tmp_path), "--axes", "dropout", "--levels", "0,0.5", "--seeds", "1", "--horizon", "0.2"])
     res = json.loads((tmp_path / "sweep.json").read_text())
@@ -250,7 +250,7 @@ def test_sweep_script_smoke(tmp_path):
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
 def test_baseline_and_rl_pipeline_run_on_every_scenario(name):
     from baselines import PaperController, evaluate_policy
-    from baselines.vec_env import SharedFormationVecEnv
+    from baselines.rl.vec_env import SharedFormationVecEnv
 
     res = evaluate_policy(dict(scenario=name, max_cycles=5), lambda env: PaperController("fftESO", gains="rl", env=env),
                           seeds=[0])

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.stats import trim_mean
 
-from baselines import seeds
-from baselines.metrics import mean_ci
+from baselines.studies import seeds
+from baselines.eval.metrics import mean_ci
 
 
 def _per_seed(errors):

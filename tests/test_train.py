@@ -12,7 +12,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from baselines.train import CheckpointError, load_config, main, train  # noqa: E402
+from baselines.rl.train import CheckpointError, load_config, main, train  # noqa: E402
 
 pytestmark = pytest.mark.train
 
@@ -67,7 +67,7 @@ def test_smoke_central(tmp_path):
 
 def test_smoke_residual_and_policy_wrapper(tmp_path):
     import fftenv
-    from baselines.policies import SB3Policy
+    from baselines.rl.policies import SB3Policy
 
     out, _ = _train(tmp_path, "ppo", name="res", residual=True, timesteps=1000, eval_freq=0)
     assert json.load(open(os.path.join(out, "config.json")))["residual"] is True
@@ -90,8 +90,8 @@ def test_smoke_residual_and_policy_wrapper(tmp_path):
 def test_policy_features_match_training(tmp_path):
     """SB3Policy on the parallel env computes the features the vector env fed to the model."""
     import fftenv
-    from baselines.policies import SB3Policy
-    from baselines.vec_env import SharedFormationVecEnv
+    from baselines.rl.policies import SB3Policy
+    from baselines.rl.vec_env import SharedFormationVecEnv
 
     out, _ = _train(tmp_path, "ppo", name="feat", timesteps=512, eval_freq=0, n_formations=1,
                     extra=["algo_kwargs.n_steps=128", "algo_kwargs.batch_size=128"])
@@ -149,7 +149,7 @@ def test_config_files_and_overrides():
 
 
 def test_curriculum_switches_stages(tmp_path):
-    from baselines.train import curriculum_stages
+    from baselines.rl.train import curriculum_stages
 
     out, res = _train(tmp_path, "ppo", name="cur", timesteps=1536, eval_freq=0, checkpoint_freq=0,
                       extra=["curriculum=[{until: 512, env_kwargs: {leader: fixed, disturbance: none}}, "

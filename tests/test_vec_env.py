@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import fftenv  # noqa: E402
-from baselines.vec_env import CentralFormationVecEnv, FeatureBuilder, SharedFormationVecEnv  # noqa: E402
+from baselines.rl.vec_env import CentralFormationVecEnv, FeatureBuilder, SharedFormationVecEnv  # noqa: E402
 
 FAST = dict(control_dt=0.05, physics_dt=0.01)
 
@@ -224,7 +224,7 @@ def test_central_mode_matches_gym_env():
 
 
 def test_residual_mode_adds_controller():
-    pytest.importorskip("baselines.controller")
+    pytest.importorskip("baselines.control.controller")
     v = _venv(B=2, residual=True, residual_scale=0.5, max_cycles=5)
     v.reset()
     ctrl = v._ctrl_action.copy()

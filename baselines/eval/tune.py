@@ -4,7 +4,7 @@
     python -m baselines.tune --trials 2 --seeds 0 --heldout-seeds 100 --horizon 1 --out /tmp/t  # smoke test
 
 Search space (every sampled set satisfies the theorems' premises by construction, and
-:class:`~baselines.controller.BaselineGains` validates it again; an invalid set is pruned):
+:class:`~baselines.control.controller.BaselineGains` validates it again; an invalid set is pruned):
 
 * observers (7), (15): ``b1, b2`` and ``gamma1, gamma2`` log-uniform, ``b3 = r_b b1 b2`` and
   ``gamma3 = r_g gamma1 gamma2`` with ``r in [0.05, 0.95]`` (so ``b1 b2 > b3``,
@@ -17,7 +17,7 @@ Search space (every sampled set satisfies the theorems' premises by construction
   ``q_anchor`` (B21) is on (``--no-q-anchor``: the paper's global q frame).
 
 Objective (maximised): the mean over the training seeds of the env's reward per robot
-(``return_per_agent`` of :func:`baselines.metrics.evaluate_policy`, the number the RL agents
+(``return_per_agent`` of :func:`baselines.eval.metrics.evaluate_policy`, the number the RL agents
 maximise), minus :data:`FAIL_PENALTY` per failed episode (a fault ends the episode early, and a
 short episode must not score better than a complete one). Episodes use randomized start poses
 (``--init-pose-noise``) and random disturbance draws (``--disturbance random``, one draw per
@@ -39,11 +39,11 @@ import time
 import numpy as np
 
 import fftenv
-from baselines.controller import GAIN_SETS, BaselineGains, PaperController, auto_gains
-from baselines.differentiator import TDParams
-from baselines.laws import ControlGains
-from baselines.metrics import evaluate_policy, mean_ci
-from baselines.observers import ObserverGains, canonical_observer
+from baselines.control.controller import GAIN_SETS, BaselineGains, PaperController, auto_gains
+from baselines.control.differentiator import TDParams
+from baselines.control.laws import ControlGains
+from baselines.eval.metrics import evaluate_policy, mean_ci
+from baselines.control.observers import ObserverGains, canonical_observer
 
 __all__ = ["FAIL_PENALTY", "SCORES", "env_kwargs", "suggest_gains", "flat_gains", "score", "heldout_table",
            "run_study", "main"]

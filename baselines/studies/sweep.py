@@ -16,7 +16,7 @@ On the noise axis the baseline also runs with ``gains="auto"`` (:data:`NOISE_FIL
 which under pose noise picks the low-bandwidth ``"noisy"`` set with the anchored q channel
 (docs/paper-notes.md B21, B22): the before/after curve of the noise option.
 
-Every policy is scored by :func:`baselines.metrics.evaluate_policy` on the same seeds (the
+Every policy is scored by :func:`baselines.eval.metrics.evaluate_policy` on the same seeds (the
 common evaluator). Writes ``sweep.json`` (per axis, level and policy: the summary of the
 evaluator) and ``sweep.png`` (time-averaged formation error ``formation_iae / T`` with 95 %
 intervals, one panel per axis).
@@ -36,10 +36,10 @@ import numpy as np
 import fftenv
 from fftenv.rendering import ROBOT_MARKERS, new_figure, observer_style, paper_rc
 
-from .cli import (CLIError, ResultParts, atomic_write_json, check_writable_dir, duration_text, make_parser,
+from baselines.cli import (CLIError, ResultParts, atomic_write_json, check_writable_dir, duration_text, make_parser,
                   run_main)
-from .controller import PaperController
-from .policies import check_model_fits, read_run_config
+from baselines.control.controller import PaperController
+from baselines.rl.policies import check_model_fits, read_run_config
 
 #: env steps per second and policy at the RL rate on the shared 2-core machine (for the
 #: expected duration printed at the start)
@@ -66,7 +66,7 @@ def axis_kwargs(axis: str, level) -> dict:
 
 
 def baseline_factory(observer="fftESO", gains="rl"):
-    from baselines.controller import PaperController
+    from baselines.control.controller import PaperController
 
     return lambda env: PaperController(observer, gains=gains, env=env)
 
@@ -82,7 +82,7 @@ def noise_filter_policies(policies: dict, observer: str = "fftESO") -> dict:
 
 
 def model_factory(run_dir):
-    from baselines.policies import SB3Policy
+    from baselines.rl.policies import SB3Policy
 
     return lambda env: SB3Policy(run_dir, env=env)
 
@@ -104,7 +104,7 @@ def run_sweep(axes=("noise", "delay", "dropout"), levels=None, policies=None, sc
     """Score every policy at every level of every axis (the noise axis also the noise option's
     baseline, with ``noise_filter``); with ``parts``, each finished (axis, level, policy) is stored
     at once and reused by a rerun with the same settings."""
-    from baselines.metrics import evaluate_policy
+    from baselines.eval.metrics import evaluate_policy
 
     policies = policies or {"baseline_fftESO": baseline_factory()}
     out = {"scenario": scenario, "seeds": list(seeds), "axes": {}}

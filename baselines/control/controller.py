@@ -38,10 +38,10 @@ from fftenv.graph import Graph, make_graph
 from fftenv.numerics import compiled_loader, wrap_angle
 from fftenv.observations import layout, neighbour_table
 
-from .differentiator import TDParams, TrackingDifferentiator
-from .laws import (ControlGains, guidance, heading_and_speed, limit_speed, neighbour_velocity_sum, omega_id_law,
+from baselines.control.differentiator import TDParams, TrackingDifferentiator
+from baselines.control.laws import (ControlGains, guidance, heading_and_speed, limit_speed, neighbour_velocity_sum, omega_id_law,
                    tau_omega_law, tau_v_law)
-from .observers import ExtendedStateObserver, ObserverGains, canonical_observer
+from baselines.control.observers import ExtendedStateObserver, ObserverGains, canonical_observer
 
 __all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "auto_gains", "leader_speed", "PAPER_DT_MAX", "V_MAX_FACTOR", "OMEGA_MAX", "Mailbox", "PaperController", "BACKENDS", "numba_available"]
 
@@ -50,7 +50,7 @@ BACKENDS = ("auto", "numpy", "numba")
 
 
 
-_load_numba = compiled_loader("baselines._numba_controller")  # the module, or False without numba
+_load_numba = compiled_loader("baselines.control._numba_controller")  # the module, or False without numba
 
 
 def numba_available() -> bool:
@@ -197,12 +197,12 @@ def leader_speed(config) -> float:
     return float(abs(lp.v_s) * np.linalg.norm(np.asarray(config.path.tangent(phi), dtype=float), axis=-1).max())
 
 
-_CONFIGS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "configs")
+_CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
 
 
 def _study_gains(name: str) -> BaselineGains:
     """A gain set shipped as the result of a tuning study: ``baselines/configs/<name>.json``
-    (written by :mod:`baselines.tune`; the study summary is ``<name>.md`` beside it)."""
+    (written by :mod:`baselines.eval.tune`; the study summary is ``<name>.md`` beside it)."""
     with open(os.path.join(_CONFIGS, f"{name}.json"), encoding="utf-8") as fh:
         study = json.load(fh)
     b = study["budget"]
@@ -298,7 +298,7 @@ class PaperController:
     ----------
     observer : {"fftESO", "ftESO", "lESO"}
         The ESO of both channels: the paper's FFTESO (7), (15), the FTESO of ref. [26] or the
-        LESO of ref. [29] (see :mod:`baselines.observers`).
+        LESO of ref. [29] (see :mod:`baselines.control.observers`).
     gains : str, dict or BaselineGains
         ``"auto"`` (default): chosen from the env's ``control_dt``, ``tau_max`` and the leader's
         speed (:func:`auto_gains`; ``"paper"`` itself for the paper's 1 ms, unlimited run);
@@ -314,15 +314,15 @@ class PaperController:
     control_dt : float, optional
         Integration step of observers and differentiators (default: the env's ``control_dt``).
     observer_init : {"measurement", "zero"}
-        Initial estimates (see :class:`~baselines.observers.ExtendedStateObserver`).
+        Initial estimates (see :class:`~baselines.control.observers.ExtendedStateObserver`).
     mailbox : callable, optional
         ``mailbox(adjacency) -> Mailbox``, to model imperfect links. Default: ideal links, or,
         when the env has a ``comm`` model (delay, dropout, switching) and ``env`` is given,
         :class:`fftenv.observations.LinkMailbox`, which replays the env's link realization.
     backend : {"auto", "numpy", "numba"}
         Where the control step runs. ``"numpy"``: the batch-first NumPy functions of
-        :mod:`baselines.observers`, :mod:`baselines.differentiator` and :mod:`baselines.laws` (the
-        reference). ``"numba"``: one compiled call per step (:mod:`baselines._numba_controller`,
+        :mod:`baselines.control.observers`, :mod:`baselines.control.differentiator` and :mod:`baselines.control.laws` (the
+        reference). ``"numba"``: one compiled call per step (:mod:`baselines.control._numba_controller`,
         extra ``fftenv[fast]``) with the same numbers (agreement to 1e-12 is tested; observed: equal
         to the last bit); an error if numba cannot be used. ``"auto"`` (default): numba when it is
         importable and ``FFTENV_DISABLE_NUMBA`` is not set, else NumPy. Both paths keep their
@@ -534,7 +534,7 @@ class PaperController:
 
     # ---------------------------------------------------------------- the compiled control step
     def _numba_consts(self):
-        """The packed arguments of :func:`baselines._numba_controller.controller_step`: ``(fpar, rob,
+        """The packed arguments of :func:`baselines.control._numba_controller.controller_step`: ``(fpar, rob,
         ipar, ipar with route = 1, and two placeholders for unused array arguments)``; rebuilt when
         one of the attributes they come from was reassigned."""
         nb = self._nb

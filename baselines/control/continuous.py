@@ -6,18 +6,18 @@ distance to the paper's continuous-time closed loop (which the paper integrates 
 first order in ``control_dt``. This module integrates the continuous closed loop itself:
 
 * the plant (1)-(2) with the disturbances, and the leader (phi-dot = v_s - omega_s, (27));
-* both ESO channels (7), (15) (any of the three observers of :mod:`baselines.observers`);
+* both ESO channels (7), (15) (any of the three observers of :mod:`baselines.control.observers`);
 * the three tracking differentiators of ``v_id, theta_id, omega_id`` (Remark 2);
 * the laws (22), (24)-(26), (30), (33), (35), evaluated at every RK4 stage (as ode45 does),
   not held.
 
 :class:`ClosedLoop` is the right-hand side ``y' = f(t, y)`` built from the project's pure
-functions (``baselines.observers.eso_rhs``, ``baselines.differentiator.td_rhs``,
-``baselines.laws``, ``fftenv.dynamics.unicycle_rhs``, ``fftenv.leader.path_update_rate``): the
+functions (``baselines.control.observers.eso_rhs``, ``baselines.control.differentiator.td_rhs``,
+``baselines.control.laws``, ``fftenv.dynamics.unicycle_rhs``, ``fftenv.leader.path_update_rate``): the
 NumPy reference, also what ``benchmarks/bench_reproduce.py`` hands to ``scipy.integrate.solve_ivp``.
 :func:`simulate_continuous` integrates it with the classical RK4 at a fixed step ``h``, in
 NumPy or, when numba is importable (``fftenv.numerics.compiled_loader``), in one compiled call
-(:mod:`baselines._numba_continuous`, the same numbers to about 1e-14).
+(:mod:`baselines.control._numba_continuous`, the same numbers to about 1e-14).
 
 State of one formation (``M = 17 N + 2`` entries): plant ``(N, 5)`` ``[x, y, theta, v, omega]``,
 leader ``(2,)`` ``[phi, omega_s]``, ESO ``(6, N)`` ``[theta-hat, omega-hat, sigma_omega-hat,
@@ -47,7 +47,7 @@ BACKENDS = ("auto", "numpy", "numba")
 
 
 
-_load_numba = compiled_loader("baselines._numba_continuous")  # the module, or False without numba
+_load_numba = compiled_loader("baselines.control._numba_continuous")  # the module, or False without numba
 
 
 def numba_available() -> bool:
@@ -74,8 +74,8 @@ class ClosedLoop:
     """
 
     def __init__(self, cfg, observer="fftESO", gains="paper", coeffs=None):
-        from baselines.controller import make_gains
-        from baselines.observers import canonical_observer
+        from baselines.control.controller import make_gains
+        from baselines.control.observers import canonical_observer
         from fftenv.disturbances import SinusoidCoeffs
         from fftenv.dynamics import RobotParams
         from fftenv.observations import neighbour_table
@@ -127,8 +127,8 @@ class ClosedLoop:
     # ------------------------------------------------------------------ the controller
     def laws(self, s, lead, eso, td):
         """The controller at one instant: ``(v_id, theta_id, omega_id, tau (B, N, 2), e_p, T, ESO rates)``."""
-        from baselines.laws import (guidance, neighbour_velocity_sum, omega_id_law, tau_omega_law, tau_v_law)
-        from baselines.observers import eso_rhs, q_lever, q_output
+        from baselines.control.laws import (guidance, neighbour_velocity_sum, omega_id_law, tau_omega_law, tau_v_law)
+        from baselines.control.observers import eso_rhs, q_lever, q_output
         from fftenv.formation import formation_error
         from fftenv.numerics import wrap_angle
 
@@ -163,7 +163,7 @@ class ClosedLoop:
 
     def initial(self, s0, lead0):
         """The closed loop's initial state ``(B, M)`` for plant ``s0 (B, N, 5)`` and leader ``lead0 (B, 2)``."""
-        from baselines.observers import q_output
+        from baselines.control.observers import q_output
 
         s0 = np.asarray(s0, float).reshape(-1, self.N, 5)
         lead0 = np.asarray(lead0, float).reshape(-1, 2)
@@ -182,7 +182,7 @@ class ClosedLoop:
     # ------------------------------------------------------------------ the right-hand side
     def rhs(self, t, y):
         """``y' (B, M)`` at time ``t`` (scalar) for ``y (B, M)``."""
-        from baselines.differentiator import td_rhs
+        from baselines.control.differentiator import td_rhs
         from fftenv.disturbances import evaluate
         from fftenv.dynamics import unicycle_rhs
         from fftenv.leader import path_update_rate
@@ -276,7 +276,7 @@ def simulate_continuous(config=None, observer="fftESO", gains="paper", t_end=20.
     not 4 (velocities: 2-4). Paper run, 20 s: h = 0.5 ms is within RK45 rtol 1e-3's error in
     positions and velocities (benchmarks/bench_reproduce.py).
     """
-    from baselines.observers import canonical_observer
+    from baselines.control.observers import canonical_observer
     from fftenv.kernels import path_spec
     from fftenv.simulator import FormationSim
 

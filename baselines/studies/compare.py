@@ -5,8 +5,8 @@ Usage::
     python -m baselines.compare --scenario paper --models runs/ppo runs/sac --episodes 10 --out results/compare
     python -m baselines.compare --models runs/ppo --settings rl_rate,mismatch_rl_rate --episodes 5 --out results/c
 
-Every ``--models`` entry is a training output folder of :mod:`baselines.train`. Every policy is
-scored by the shared evaluator :func:`baselines.metrics.evaluate_policy` on the parallel env,
+Every ``--models`` entry is a training output folder of :mod:`baselines.rl.train`. Every policy is
+scored by the shared evaluator :func:`baselines.eval.metrics.evaluate_policy` on the parallel env,
 with the same seeds (paired): seed k gives every policy the same start poses, disturbances and
 sensor noise. Settings (``--settings``, comma-separated; default all six):
 
@@ -56,14 +56,14 @@ import numpy as np
 import fftenv
 from fftenv.rendering import PATH_STYLE, new_figure, observer_style, paper_rc
 
-from .cli import (ResultParts, atomic_write_bytes, check_writable_dir, duration_text, make_parser, read_json,
+from baselines.cli import (ResultParts, atomic_write_bytes, check_writable_dir, duration_text, make_parser, read_json,
                   run_main)
-from .observers import canonical_observer
-from .policies import SB3Policy, check_model_fits, read_run_config
+from baselines.control.observers import canonical_observer
+from baselines.rl.policies import SB3Policy, check_model_fits, read_run_config
 
 __all__ = ["SETTINGS", "setting_env_kwargs", "compare", "main", "METRICS"]
 
-#: the scores compared (keys of :func:`baselines.metrics.episode_summary`) and their labels
+#: the scores compared (keys of :func:`baselines.eval.metrics.episode_summary`) and their labels
 METRICS = {
     "return_per_agent": "return / robot",
     "formation_iae": "formation IAE [m s]",
@@ -113,7 +113,7 @@ def _env_factory(kw: dict):
 
 def _paired(a: list, b: list, key: str) -> dict:
     """Mean and 95 % CI of the per-seed difference ``a - b`` (paired seeds)."""
-    from .metrics import mean_ci
+    from baselines.eval.metrics import mean_ci
 
     by_b = {r["seed"]: r[key] for r in b}
     d = [r[key] - by_b[r["seed"]] for r in a if r["seed"] in by_b and r[key] is not None and by_b[r["seed"]] is not None]
@@ -150,8 +150,8 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
     setting's env (``ValueError`` naming the folder, the trained and the requested values).
     Each finished (setting, policy) is stored in ``out/parts/``; with ``resume`` a stored one
     with the same arguments is reused instead of run again."""
-    from .controller import PaperController
-    from .metrics import evaluate_policy
+    from baselines.control.controller import PaperController
+    from baselines.eval.metrics import evaluate_policy
 
     check_writable_dir(out, "--out")
     settings = list(settings or SETTINGS)

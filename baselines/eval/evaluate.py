@@ -6,7 +6,7 @@ runs the paper's simulation (20 s, 4 robots, Section 4 gains and disturbances, 1
 no torque limits: the paper has none and its transients reach about 1e4 N m) once per observer
 (FFTESO, FTESO, LESO) and writes to ``--out``:
 
-* ``metrics.json``: the schema is in :func:`baselines.metrics.episode_metrics`, one tree per
+* ``metrics.json``: the schema is in :func:`baselines.eval.metrics.episode_metrics`, one tree per
   policy, e.g. ``metrics["fftESO"]["estimation"]["v_tilde"]["0-5"]["IAE"]`` (robot 1, Tables 2-5)
   and ``metrics["fftESO"]["formation"]["robot_1"]["final_e_p"]``; ``metrics["run"]`` records
   the settings, ``metrics["paper"]`` the paper's Tables 2-5, ``metrics["checks"]`` the
@@ -42,11 +42,11 @@ import numpy as np
 import fftenv
 from fftenv.rendering import PATH_STYLE, display_name, new_figure, observer_style, paper_rc, robot_plot, robot_style
 
-from .cli import (ResultParts, atomic_write_bytes, atomic_write_json, check_writable_dir, duration_text, json_arg,
+from baselines.cli import (ResultParts, atomic_write_bytes, atomic_write_json, check_writable_dir, duration_text, json_arg,
                   load_factory, make_parser, run_main)
-from .controller import PaperController, auto_gains, make_gains
-from .metrics import INDICES, episode_metrics, rollout, summarize_trees
-from .observers import OBSERVERS, canonical_observer
+from baselines.control.controller import PaperController, auto_gains, make_gains
+from baselines.eval.metrics import INDICES, episode_metrics, rollout, summarize_trees
+from baselines.control.observers import OBSERVERS, canonical_observer
 
 __all__ = ["PAPER_TABLES", "ClockAfterFirstUpdate", "main", "run_policy", "run_evaluation", "write_tables", "make_figures", "plot_trajectories", "trajectory_legend", "dt_sweep"]
 
@@ -123,7 +123,7 @@ def env_kwargs_for(scenario="paper", control_dt=1e-3, physics_dt=None, horizon=2
 
 def run_policy(env_kwargs: dict, make_policy, seed=0, progress=None) -> dict:
     """One episode: build the env, ``make_policy(env)``, roll out; returns the trajectory of
-    :func:`baselines.metrics.rollout` plus ``"config"``."""
+    :func:`baselines.eval.metrics.rollout` plus ``"config"``."""
     import fftenv
 
     env = fftenv.parallel_env(**env_kwargs)

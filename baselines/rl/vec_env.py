@@ -25,12 +25,12 @@ Both follow SB3's ``VecEnv`` contract and autoreset a formation when it ends:
 Observations are built by :class:`FeatureBuilder` from the env's raw per-robot observation
 (``features="raw"`` passes it through; the default ``"body"`` rotates it into the robot's frame
 and adds finite-difference velocity features; see its docstring). The same builder is used by
-:class:`baselines.policies.SB3Policy` when a trained model is scored on the parallel env, so the
+:class:`baselines.rl.policies.SB3Policy` when a trained model is scored on the parallel env, so the
 features at evaluation are those seen in training.
 
 Residual mode (``residual=True``): the policy's action is a correction added to the paper's
 controller, ``a = clip(a_ctrl + residual_scale * a_policy, -1, 1)`` (normalized torques), with one
-controller per formation (``baselines.controller``).
+controller per formation (``baselines.control.controller``).
 
 Wall time spent inside ``step``/``reset`` (simulator, features, controller) is accumulated in
 ``timers`` so training can report the share of time spent in the env.
@@ -297,7 +297,7 @@ class _FormationVecEnvBase(VecEnv):
         self.controller_kwargs = dict(controller_kwargs or {})
         self.controller = None
         if self.residual:
-            from .policies import BatchedResidualController
+            from baselines.rl.policies import BatchedResidualController
 
             self.controller = BatchedResidualController(self.cfg, self.B, **self.controller_kwargs)
         self.timers = Timers()

@@ -7,7 +7,7 @@ by default). Needs ``benchmarl`` (own venv: ``make clients-deps``); see docs/cli
 >>> from benchmarl.algorithms import MappoConfig
 >>> from benchmarl.experiment import Experiment, ExperimentConfig
 >>> from benchmarl.models.mlp import MlpConfig
->>> from baselines.benchmarl_task import FFTEnvTask
+>>> from baselines.rl.benchmarl_task import FFTEnvTask
 >>> task = FFTEnvTask.PATH_FORMATION.get_from_yaml()          # or .get_task(config={...})
 >>> Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(), model_config=MlpConfig.get_from_yaml(),
 ...            critic_model_config=MlpConfig.get_from_yaml(), seed=0, config=ExperimentConfig.get_from_yaml()).run()
@@ -31,7 +31,7 @@ import fftenv
 
 __all__ = ["FFTEnvClass", "FFTEnvTask", "DEFAULT_YAML", "main"]
 
-DEFAULT_YAML = Path(__file__).parent / "configs" / "benchmarl_path_formation.yaml"
+DEFAULT_YAML = Path(__file__).resolve().parents[1] / "configs" / "benchmarl_path_formation.yaml"
 
 
 class FFTEnvClass(PettingZooClass):

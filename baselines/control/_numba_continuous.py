@@ -1,6 +1,6 @@
 """The compiled fixed-step RK4 of the continuous closed loop (numba); see
-:mod:`baselines.continuous` for the system and its NumPy reference :class:`ClosedLoop`. Import
-fails without numba, and :func:`baselines.continuous.simulate_continuous` falls back to NumPy.
+:mod:`baselines.control.continuous` for the system and its NumPy reference :class:`ClosedLoop`. Import
+fails without numba, and :func:`baselines.control.continuous.simulate_continuous` falls back to NumPy.
 
 One call integrates B formations over all steps: formations are independent, so each is
 integrated on its own (outer loop), its state in one ``(M,)`` array. The right-hand side
@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 
 # the controller's compiled scalar pieces (sig, angle wrap, ESO injections) and observer codes
-from baselines._numba_controller import FFTESO, FTESO, LESO, _inject, _sig, _wrap
+from baselines.control._numba_controller import FFTESO, FTESO, LESO, _inject, _sig, _wrap
 
 _OBS_CODE = {"fftESO": FFTESO, "ftESO": FTESO, "lESO": LESO}
 
@@ -203,7 +203,7 @@ def integrate(y0, t0, h, n_steps, every, fp, ip, rob, H, slots, wts, dc, dA, dw,
 
 
 def pack(f, spec):
-    """The packed constants of :func:`rhs` for the :class:`~baselines.continuous.ClosedLoop` ``f``
+    """The packed constants of :func:`rhs` for the :class:`~baselines.control.continuous.ClosedLoop` ``f``
     and the path spec ``(code, k, params)`` of ``fftenv.kernels.path_spec``."""
     cfg, g = f.cfg, f.g
     og, cg, td, lp = g.observer, g.control, g.td, cfg.leader

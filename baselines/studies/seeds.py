@@ -20,10 +20,10 @@ import os
 
 import numpy as np
 
-from .cli import CLIError, atomic_write_bytes, atomic_write_json, check_writable_dir, make_parser, read_json, run_main
-from .controller import PaperController
-from .metrics import evaluate_policy, mean_ci
-from .policies import SB3Policy
+from baselines.cli import CLIError, atomic_write_bytes, atomic_write_json, check_writable_dir, make_parser, read_json, run_main
+from baselines.control.controller import PaperController
+from baselines.eval.metrics import evaluate_policy, mean_ci
+from baselines.rl.policies import SB3Policy
 
 __all__ = ["summarize_runs", "across_seeds", "main"]
 

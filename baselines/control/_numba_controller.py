@@ -1,4 +1,4 @@
-"""The compiled control step of :class:`baselines.controller.PaperController` (numba); import
+"""The compiled control step of :class:`baselines.control.controller.PaperController` (numba); import
 fails without numba, and the controller falls back to its NumPy path, which is the reference.
 
 One call does what :meth:`PaperController._act_numpy` does after the (re-)initialisation of
@@ -12,7 +12,7 @@ neighbour sums use NumPy's summation order (sequential below 8 terms, pairwise w
 accumulators above), so both paths give the same numbers (equal to the last bit in practice;
 ``tests/test_controller_backends.py`` asserts 1e-12).
 
-Messages. With an ideal :class:`~baselines.controller.Mailbox` (``route = 1``) the kernel
+Messages. With an ideal :class:`~baselines.control.controller.Mailbox` (``route = 1``) the kernel
 routes ``(v-hat_j, theta-hat_j)`` itself over the mailbox's ``slots``, ``mask`` and
 ``weights``. For any other mailbox (``route = 0``, e.g. :class:`fftenv.observations.LinkMailbox`
 with delays and dropouts) the controller calls its ``deliver`` in Python and passes the inbox.
@@ -69,7 +69,7 @@ def _wrap(d):
 
 @njit(cache=True, inline="always")
 def _inject(code, e, alpha, e2, e3):
-    """``(g1, g2, g3)`` of :func:`baselines.observers.injections`."""
+    """``(g1, g2, g3)`` of :func:`baselines.control.observers.injections`."""
     if code == FFTESO:
         s_a = _sig(e, alpha)
         g1 = s_a + e

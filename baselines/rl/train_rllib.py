@@ -32,7 +32,7 @@ import time
 
 import fftenv
 
-from .cli import CLIError, atomic_write_json, check_writable_dir, duration_text, json_arg, make_parser, run_main
+from baselines.cli import CLIError, atomic_write_json, check_writable_dir, duration_text, json_arg, make_parser, run_main
 
 __all__ = ["build_config", "train", "main", "ENV_NAME"]
 

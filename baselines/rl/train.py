@@ -57,12 +57,12 @@ import time
 import numpy as np
 import yaml
 
-from .cli import CLIError, RunLock, check_writable_dir, duration_text, make_parser, read_json, run_main
+from baselines.cli import CLIError, RunLock, check_writable_dir, duration_text, make_parser, read_json, run_main
 
 __all__ = ["ALGOS", "load_config", "train", "main", "CheckpointError", "RunFolderError", "read_latest_checkpoint",
            "RUN_FILES"]
 
-CONFIG_DIR = os.path.join(os.path.dirname(__file__), "configs")
+CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
 EVAL_KEYS = ("return", "return_per_agent", "formation_iae", "final_formation_error", "path_speed_error",
              "control_effort", "failure")
 
@@ -354,7 +354,7 @@ def _callbacks():
 
     class Evaluate(BaseCallback):
         """Every ``freq`` timesteps (and at the start and end): the shared evaluator
-        (:func:`baselines.metrics.evaluate_policy`) on the parallel env with the current policy
+        (:func:`baselines.eval.metrics.evaluate_policy`) on the parallel env with the current policy
         and normalization; appends a row to ``evaluations.csv`` and ``evaluations.json``."""
 
         def __init__(self, run_dir: str, meta: dict, freq: int, seeds, env_kwargs: dict, timers=None,
@@ -388,8 +388,8 @@ def _callbacks():
                 self.evaluate()
 
         def evaluate(self):
-            from .metrics import evaluate_policy
-            from .policies import SB3Policy
+            from baselines.eval.metrics import evaluate_policy
+            from baselines.rl.policies import SB3Policy
 
             t0 = time.perf_counter()
             vn = copy.deepcopy(self.model.get_vec_normalize_env())
@@ -522,7 +522,7 @@ def _versions() -> dict:
 
 
 def _make_venv(meta: dict, seed):
-    from .vec_env import make_vec_env
+    from baselines.rl.vec_env import make_vec_env
 
     return make_vec_env(meta["mode"], scenario=meta["scenario"], n_formations=meta["n_formations"],
                         env_kwargs=meta["env_kwargs"], features=meta["features"], residual=meta["residual"],
@@ -724,7 +724,7 @@ def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residu
     norm = meta["normalize"]
     tb_dir = os.path.join(out, "tb")
     Algo = ALGOS[algo]
-    from .vec_env import Timers
+    from baselines.rl.vec_env import Timers
 
     timers = Timers()
     state = {"core": None, "kwargs": None, "stage": None}

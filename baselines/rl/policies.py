@@ -1,10 +1,10 @@
 """Trained SB3 models as policies of the parallel env, and the paper's controller as a residual base.
 
 :class:`SB3Policy` loads a training output folder (``model.zip``, ``vecnormalize.pkl``,
-``config.json``; see :mod:`baselines.train`) and exposes the policy interface every controller
+``config.json``; see :mod:`baselines.rl.train`) and exposes the policy interface every controller
 of ``baselines`` shares: ``reset(seed)`` and ``act(observations, infos) -> actions`` (dicts keyed
 by agent), plus ``act_batch(obs (B, N, D)) -> (B, N, 2)``. It rebuilds the training features
-(:class:`baselines.vec_env.FeatureBuilder`) and the observation normalization, so the shared
+(:class:`baselines.rl.vec_env.FeatureBuilder`) and the observation normalization, so the shared
 evaluator scores it on exactly the observations it was trained on.
 
 Rates. The policy acts at the control period it was trained at (``policy_dt``, the training
@@ -27,7 +27,7 @@ import pickle
 
 import numpy as np
 
-from .cli import read_json
+from baselines.cli import read_json
 
 __all__ = ["BatchedResidualController", "SB3Policy", "load_policy", "default_gains", "check_model_fits",
            "read_run_config"]
@@ -35,14 +35,14 @@ __all__ = ["BatchedResidualController", "SB3Policy", "load_policy", "default_gai
 
 def default_gains(control_dt: float) -> str:
     """The controller's gain set under a residual policy: ``"auto"``, which
-    :class:`~baselines.controller.PaperController` resolves from the env it drives (``"paper"`` at
+    :class:`~baselines.control.controller.PaperController` resolves from the env it drives (``"paper"`` at
     the paper's 1 ms without limits, ``"tuned_20ms"`` at the RL rate; docs/paper-notes.md B23), for
     every ``control_dt``."""
     return "auto"
 
 
 class BatchedResidualController:
-    """:class:`baselines.controller.PaperController` over B formations (its ``act_batch``).
+    """:class:`baselines.control.controller.PaperController` over B formations (its ``act_batch``).
 
     Parameters
     ----------
@@ -60,7 +60,7 @@ class BatchedResidualController:
     """
 
     def __init__(self, cfg, batch_size: int, observer: str = "fftESO", gains=None, inform: bool = True):
-        from .controller import PaperController
+        from baselines.control.controller import PaperController
 
         self.cfg = cfg
         self.B = int(batch_size)
@@ -171,7 +171,7 @@ class SB3Policy:
                  deterministic: bool = True, observer=None, gains=None, name=None, model=None, vecnorm=None):
         from fftenv.config import make_config
 
-        from .vec_env import FeatureBuilder
+        from baselines.rl.vec_env import FeatureBuilder
 
         self.run_dir = run_dir
         self.meta = read_run_config(run_dir)
@@ -219,7 +219,7 @@ class SB3Policy:
         self.reset()
 
     def _load_model(self, path):
-        from .train import ALGOS
+        from baselines.rl.train import ALGOS
 
         algo = self.meta["algo"]
         if not os.path.exists(path):
