@@ -4,7 +4,7 @@
 ``config.json``; see :mod:`baselines.rl.train`) and exposes the policy interface every controller
 of ``baselines`` shares: ``reset(seed)`` and ``act(observations, infos) -> actions`` (dicts keyed
 by agent), plus ``act_batch(obs (B, N, D)) -> (B, N, 2)``. It rebuilds the training features
-(:class:`baselines.rl.vec_env.FeatureBuilder`) and the observation normalization, so the shared
+(:class:`baselines.rl.features.FeatureBuilder`) and the observation normalization, so the shared
 evaluator scores it on exactly the observations it was trained on.
 
 Rates. The policy acts at the control period it was trained at (``policy_dt``, the training
@@ -27,75 +27,15 @@ import pickle
 
 import numpy as np
 
+from fftenv.config import make_config
+
 from baselines.cli import read_json
+from baselines.rl.algos import ALGOS
+from baselines.rl.features import FeatureBuilder
+from baselines.rl.residual import BatchedResidualController, default_gains
 
 __all__ = ["BatchedResidualController", "SB3Policy", "load_policy", "default_gains", "check_model_fits",
            "read_run_config"]
-
-
-def default_gains(control_dt: float) -> str:
-    """The controller's gain set under a residual policy: ``"auto"``, which
-    :class:`~baselines.control.controller.PaperController` resolves from the env it drives (``"paper"`` at
-    the paper's 1 ms without limits, ``"tuned_20ms"`` at the RL rate; docs/paper-notes.md B23), for
-    every ``control_dt``."""
-    return "auto"
-
-
-class BatchedResidualController:
-    """:class:`baselines.control.controller.PaperController` over B formations (its ``act_batch``).
-
-    Parameters
-    ----------
-    cfg : EnvConfig
-        The env's configuration (graph, layout, ``control_dt``, ``tau_max``).
-    batch_size : int
-        Number of formations.
-    observer : str
-        ``"fftESO"`` (default), ``"ftESO"`` or ``"lESO"``.
-    gains : str, dict or None
-        Controller gains; None picks :func:`default_gains` for ``cfg.control_dt``.
-    inform : bool
-        After each step, correct the observers' velocity estimates for the difference between the
-        applied torque and the controller's own (the ESO's input is the applied torque).
-    """
-
-    def __init__(self, cfg, batch_size: int, observer: str = "fftESO", gains=None, inform: bool = True):
-        from baselines.control.controller import PaperController
-
-        self.cfg = cfg
-        self.B = int(batch_size)
-        self.gains = default_gains(cfg.control_dt) if gains is None else gains
-        self.ctrl = PaperController(observer, gains=self.gains, config=cfg)
-        self.inform = bool(inform)
-        self.tau_max = None if cfg.tau_max is None else np.asarray(cfg.tau_max, dtype=float)
-        self._own = None
-
-    def reset(self, mask=None) -> None:
-        """Re-initialize formations ``mask`` (all when None) from their next observation."""
-        if mask is None or np.all(mask):
-            self.ctrl.reset()
-        else:
-            self.ctrl.reset(index=np.asarray(mask, dtype=bool))
-
-    def act(self, raw_obs: np.ndarray) -> np.ndarray:
-        """The controller's actions ``(B, N, 2)`` (normalized if the env has torque limits)."""
-        self._own = np.asarray(self.ctrl.act_batch(raw_obs), dtype=float)
-        return self._own
-
-    def applied(self, actions: np.ndarray) -> None:
-        """Tell the observers that ``actions (B, N, 2)`` (env units) were applied instead of the
-        controller's own; their one-step velocity prediction is corrected by ``dt a (tau - tau_own)``."""
-        if not self.inform or self._own is None:
-            return
-        eso = getattr(self.ctrl, "eso", None)
-        if eso is None or getattr(eso, "v_hat", None) is None:
-            return
-        d = np.asarray(actions, dtype=float) - self._own
-        if self.tau_max is not None:
-            d = d * self.tau_max
-        dt = self.ctrl.dt
-        eso.v_hat = eso.v_hat + dt * self.ctrl.a1 * d[..., 0]  # (15): v-hat' has + a1 tau_v
-        eso.omega_hat = eso.omega_hat + dt * self.ctrl.a2 * d[..., 1]  # (7): omega-hat' has + a2 tau_omega
 
 
 def _load_json(path):
@@ -169,10 +109,6 @@ class SB3Policy:
 
     def __init__(self, run_dir: str, env=None, config=None, model_path=None, vecnormalize_path=None,
                  deterministic: bool = True, observer=None, gains=None, name=None, model=None, vecnorm=None):
-        from fftenv.config import make_config
-
-        from baselines.rl.vec_env import FeatureBuilder
-
         self.run_dir = run_dir
         self.meta = read_run_config(run_dir)
         m = self.meta
@@ -219,8 +155,6 @@ class SB3Policy:
         self.reset()
 
     def _load_model(self, path):
-        from baselines.rl.train import ALGOS
-
         algo = self.meta["algo"]
         if not os.path.exists(path):
             raise FileNotFoundError(f"model not found: {path}")
@@ -265,7 +199,7 @@ class SB3Policy:
             last = self._applied / np.maximum(self._n_applied, 1)[:, None, None]
             self._last = last
             # the feature history advances only at decision steps (differences over policy_dt)
-            feat = self.features(obs, last) if decide.all() else self._update_rows(obs, decide)
+            feat = self.features(obs, last) if decide.all() else self.features.update_rows(obs, last, decide)
             self._applied[decide] = 0.0
             self._n_applied[decide] = 0
             self.last_features = feat
@@ -287,16 +221,6 @@ class SB3Policy:
         self._applied += u * self.to_train
         self._n_applied += 1
         return u
-
-    def _update_rows(self, obs, rows):
-        fb = self.features
-        prev, have, pv, hv = fb._prev.copy(), fb._have.copy(), fb._prev_vel.copy(), fb._have_vel.copy()
-        pa = fb._prev_act.copy()
-        feat = fb(obs, self._last, update=True)
-        keep = ~rows
-        fb._prev[keep], fb._have[keep], fb._prev_vel[keep], fb._have_vel[keep] = prev[keep], have[keep], pv[keep], hv[keep]
-        fb._prev_act[keep] = pa[keep]
-        return feat
 
     def act(self, observations: dict, infos: dict | None = None) -> dict:
         """``{agent: obs (D,)} -> {agent: action (2,)}`` for one env."""

@@ -58,6 +58,10 @@ import numpy as np
 import yaml
 
 from baselines.cli import CLIError, RunLock, check_writable_dir, duration_text, make_parser, read_json, run_main
+from baselines.eval.metrics import evaluate_policy
+from baselines.rl.algos import ALGO_NAMES, ALGOS
+from baselines.rl.policies import SB3Policy
+from baselines.rl.vec_env import Timers, make_vec_env
 
 __all__ = ["ALGOS", "load_config", "train", "main", "CheckpointError", "RunFolderError", "read_latest_checkpoint",
            "RUN_FILES"]
@@ -65,24 +69,6 @@ __all__ = ["ALGOS", "load_config", "train", "main", "CheckpointError", "RunFolde
 CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
 EVAL_KEYS = ("return", "return_per_agent", "formation_iae", "final_formation_error", "path_speed_error",
              "control_effort", "failure")
-
-
-class _Algos(dict):
-    """``{"ppo": PPO, "sac": SAC, "td3": TD3}``, imported on first use (torch stays out of
-    ``import baselines``)."""
-
-    def __missing__(self, key):
-        import stable_baselines3 as sb3
-
-        table = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}
-        if key not in table:
-            raise KeyError(f"unknown algorithm {key!r}; choose one of {sorted(table)}")
-        self.update(table)
-        return table[key]
-
-
-ALGOS = _Algos()
-ALGO_NAMES = ("ppo", "sac", "td3")
 
 
 class CheckpointError(RuntimeError):
@@ -388,9 +374,6 @@ def _callbacks():
                 self.evaluate()
 
         def evaluate(self):
-            from baselines.eval.metrics import evaluate_policy
-            from baselines.rl.policies import SB3Policy
-
             t0 = time.perf_counter()
             vn = copy.deepcopy(self.model.get_vec_normalize_env())
             if vn is not None:
@@ -522,8 +505,6 @@ def _versions() -> dict:
 
 
 def _make_venv(meta: dict, seed):
-    from baselines.rl.vec_env import make_vec_env
-
     return make_vec_env(meta["mode"], scenario=meta["scenario"], n_formations=meta["n_formations"],
                         env_kwargs=meta["env_kwargs"], features=meta["features"], residual=meta["residual"],
                         residual_scale=meta["residual_scale"], controller_kwargs=meta["controller_kwargs"],
@@ -724,7 +705,6 @@ def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residu
     norm = meta["normalize"]
     tb_dir = os.path.join(out, "tb")
     Algo = ALGOS[algo]
-    from baselines.rl.vec_env import Timers
 
     timers = Timers()
     state = {"core": None, "kwargs": None, "stage": None}

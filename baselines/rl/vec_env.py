@@ -41,178 +41,26 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+try:
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+except ImportError as exc:  # the train extra
+    raise ImportError("baselines.rl.vec_env needs stable-baselines3: pip install -e '.[train]'") from exc
 
+import fftenv  # noqa: F401  (registers the gymnasium id fftenv/PathFormation-v0)
 from fftenv.config import make_config
-from fftenv.observations import layout
 from fftenv.rewards import TERM_NAMES
 from fftenv.simulator import TERMINATION_REASONS, FormationSim
+
+from baselines.rl.features import FeatureBuilder
+from baselines.rl.residual import BatchedResidualController
 
 _REASON_NAMES = np.array(("", *TERMINATION_REASONS), dtype=object)  # by fftenv.TerminationCode
 _INFO_KEYS = (*(f"reward_{k}" for k in TERM_NAMES), "termination_code")  # all the vector env's infos this adapter reads
 
 __all__ = ["FeatureBuilder", "SharedFormationVecEnv", "CentralFormationVecEnv", "make_vec_env", "Timers"]
-
-FEATURE_KINDS = ("body", "raw")
-
-
-def _wrap(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
-def _rot(v, c, s):
-    """World-frame vectors ``v (..., 2)`` into the body frame of heading ``(c, s) (...)``."""
-    return np.stack((c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]), axis=-1)
-
-
-class FeatureBuilder:
-    """Policy features of every robot from the env's raw observations, batch-first.
-
-    ``builder(raw (B, N, D), last_action (B, N, 2)) -> (B, N, F)``; the builder keeps the
-    previous raw observation of each formation to form finite differences over the control
-    period ``dt``, and :meth:`reset` clears that history for formations that start a new episode
-    (their differences are then zero). Only what the robot's observation holds is used, so the
-    features respect the graph like the raw observation does.
-
-    ``kind="raw"``: the raw observation, plus the last action (``F = D + 2``).
-    ``kind="body"`` (default), in robot i's body frame (rotation by ``-theta_i``):
-
-    ============================ ===== ===========================================================
-    feature                      width meaning
-    ============================ ===== ===========================================================
-    e_p                          2     formation error (22), body frame
-    leader_slot, leader_ff       2+2   vector to own slot and the leader's nominal velocity (a_i0)
-    hears_leader                 1     a_i0
-    per slot k: mask, rel_pos,   7     neighbour j: mask, p_j - p_i (body), cos/sin(theta_j -
-    rel_heading, rel_offset            theta_i), p_jd - p_id (body)
-    vel                          2     (p_i(t) - p_i(t - dt)) / dt, body frame (about [v_i, 0])
-    omega                        1     wrap(theta_i(t) - theta_i(t - dt)) / dt
-    accel                        3     (vel, omega)(t) - (vel, omega)(t - dt), over dt
-    sigma                        2     disturbance estimate: accel minus the nominal model's
-                                       (Table 1) response to the applied torque,
-                                       ``(accel_v - a1 tau_v, accel_omega - a2 tau_omega)``
-    d_e_p, d_leader_slot         2+2   finite differences of e_p and leader_slot, body frame
-    per slot k: d_rel_pos,       3     finite differences of p_j - p_i (body) and of
-    d_rel_heading                      theta_j - theta_i
-    target_vel                   2     the feed-forward of the guidance law (24) from these
-                                       estimates: ``(a_i0 v_slot + sum_k mask_k v_j) / s_i`` with
-                                       ``v_slot = vel + d_leader_slot`` (the own slot's velocity)
-                                       and ``v_j = vel + d_rel_pos_k`` (neighbour j's), body frame
-    last_action                  2     the normalized torque applied over the last step
-    ============================ ===== ===========================================================
-
-    ``F = 23 + 10 K``; :attr:`layout` maps each name to its slice. The leader's ``omega_s``
-    is left out: ``target_vel`` already carries the slot's actual velocity, and ``omega_s`` is
-    constant 0 under a ``fixed`` leader (a curriculum stage), where its normalization would
-    degenerate. ``last_action`` is what the robot applied (in residual mode: controller
-    plus correction), normalized by the training torque limits ``tau_max``; the torque behind
-    ``accel`` is the mean of the last two (the differences are centred one step back). The absolute position and heading are left out (the task is invariant to
-    them up to the path); VecNormalize standardizes the scales.
-    """
-
-    def __init__(self, cfg, batch_size: int, kind: str = "body", dt: float | None = None):
-        if kind not in FEATURE_KINDS:
-            raise ValueError(f"features must be one of {FEATURE_KINDS}, got {kind!r}")
-        self.kind = kind
-        self.B, self.N, self.K = int(batch_size), cfg.n_robots, cfg.neighbour_slots
-        self.L = layout(self.K, cfg.obs_mode)
-        self.D = max(s.stop for s in self.L.values())
-        self.dt = float(cfg.control_dt if dt is None else dt)
-        self.dim = self.D + 2 if kind == "raw" else 23 + 10 * self.K
-        self.layout = self._layout()
-        from fftenv.dynamics import RobotParams
-
-        nominal = RobotParams().arrays(self.N)  # the model knowledge of the controller: Table 1
-        tmax = np.asarray(cfg.tau_max if cfg.tau_max is not None else (200.0, 100.0), dtype=float)
-        self._gain = np.stack((nominal["a1"] * tmax[0], nominal["a2"] * tmax[1]), axis=-1)  # (N, 2)
-        self._prev_act = np.zeros((self.B, self.N, 2))
-        self._prev = np.zeros((self.B, self.N, self.D))
-        self._prev_vel = np.zeros((self.B, self.N, 3))
-        self._have = np.zeros(self.B, dtype=bool)  # a previous observation exists (same episode)
-        self._have_vel = np.zeros(self.B, dtype=bool)
-
-    def _layout(self) -> dict:
-        if self.kind == "raw":
-            return {"raw": slice(0, self.D), "last_action": slice(self.D, self.D + 2)}
-        names = [("e_p", 2), ("leader_slot", 2), ("leader_ff", 2), ("hears_leader", 1)]
-        names += [(f"nbr{k}_{n}", w) for k in range(self.K)
-                  for n, w in (("mask", 1), ("rel_pos", 2), ("rel_heading", 2), ("rel_offset", 2))]
-        names += [("vel", 2), ("omega", 1), ("accel", 3), ("sigma", 2), ("d_e_p", 2), ("d_leader_slot", 2)]
-        names += [(f"nbr{k}_{n}", w) for k in range(self.K) for n, w in (("d_rel_pos", 2), ("d_rel_heading", 1))]
-        names += [("target_vel", 2), ("last_action", 2)]
-        out, i = {}, 0
-        for n, w in names:
-            out[n] = slice(i, i + w)
-            i += w
-        assert i == self.dim
-        return out
-
-    def reset(self, index=None) -> None:
-        """Forget the history of formations ``index`` (all when None)."""
-        idx = slice(None) if index is None else index
-        self._have[idx] = False
-        self._have_vel[idx] = False
-        self._prev_act[idx] = 0.0
-
-    def prime(self, index, raw: np.ndarray) -> None:
-        """Start the history of formations ``index`` at ``raw`` (the first observation of an episode)."""
-        self._prev[index] = raw[index]
-        self._have[index] = True
-        self._have_vel[index] = False
-
-    def __call__(self, raw: np.ndarray, last_action: np.ndarray, update: bool = True) -> np.ndarray:
-        raw = np.asarray(raw, dtype=float)
-        if self.kind == "raw":
-            return np.concatenate((raw, last_action), axis=-1).astype(np.float32)
-        L, K, dt = self.L, self.K, self.dt
-        g = lambda name, r=raw: r[..., L[name]]  # noqa: E731
-        th = g("theta")[..., 0]
-        c, s = g("cos_theta")[..., 0], g("sin_theta")[..., 0]
-        have = self._have[:, None, None]
-        prev = np.where(have, self._prev, raw)
-        cur = [_rot(g("e_p"), c, s), _rot(g("leader_slot"), c, s), _rot(g("leader_ff"), c, s),
-               g("hears_leader")]
-        for k in range(K):
-            cur += [g(f"nbr{k}_mask"), _rot(g(f"nbr{k}_rel_pos"), c, s), g(f"nbr{k}_rel_heading"),
-                    _rot(g(f"nbr{k}_rel_offset"), c, s)]
-        pos = raw[..., [L["x"].start, L["y"].start]]
-        ppos = prev[..., [L["x"].start, L["y"].start]]
-        vel = np.concatenate((_rot((pos - ppos) / dt, c, s),
-                              (_wrap(th - prev[..., L["theta"].start]) / dt)[..., None]), axis=-1)
-        hv = self._have_vel[:, None, None] & have
-        accel = np.where(hv, (vel - self._prev_vel) / dt, 0.0)
-        last_action = np.asarray(last_action, dtype=float)
-        applied = 0.5 * (last_action + self._prev_act) * self._gain
-        sigma = np.where(hv, np.stack((accel[..., 0], accel[..., 2]), axis=-1) - applied, 0.0)
-        d_slot = _rot((g("leader_slot") - g("leader_slot", prev)) / dt, c, s)
-        der = [vel, accel, sigma, _rot((g("e_p") - g("e_p", prev)) / dt, c, s), d_slot]
-        hear = g("hears_leader")
-        v_own = vel[..., :2]
-        target = hear * (v_own + d_slot)
-        weight = hear.copy()
-        for k in range(K):
-            d_rel = _rot((g(f"nbr{k}_rel_pos") - g(f"nbr{k}_rel_pos", prev)) / dt, c, s)
-            m = g(f"nbr{k}_mask")
-            target = target + m * (v_own + d_rel)
-            weight = weight + m
-        target = target / np.maximum(weight, 1.0)
-        for k in range(K):
-            hd = g(f"nbr{k}_rel_heading")
-            phd = g(f"nbr{k}_rel_heading", prev)
-            dang = np.arctan2(hd[..., 1] * phd[..., 0] - hd[..., 0] * phd[..., 1],
-                              hd[..., 0] * phd[..., 0] + hd[..., 1] * phd[..., 1])
-            der += [_rot((g(f"nbr{k}_rel_pos") - g(f"nbr{k}_rel_pos", prev)) / dt, c, s), (dang / dt)[..., None]]
-        out = np.concatenate(cur + der + [target, last_action], axis=-1)
-        if update:
-            self._have_vel[:] = self._have
-            self._prev_vel[:] = vel
-            self._prev_act[:] = last_action
-            self._prev[:] = raw
-            self._have[:] = True
-        return out.astype(np.float32)
-
 
 class Timers:
     """Accumulated wall time (s) of named sections; ``with timers("env"): ...``."""
@@ -297,8 +145,6 @@ class _FormationVecEnvBase(VecEnv):
         self.controller_kwargs = dict(controller_kwargs or {})
         self.controller = None
         if self.residual:
-            from baselines.rl.policies import BatchedResidualController
-
             self.controller = BatchedResidualController(self.cfg, self.B, **self.controller_kwargs)
         self.timers = Timers()
         self._rng = np.random.default_rng(seed)
@@ -550,10 +396,6 @@ class CentralFormationVecEnv(_FormationVecEnvBase):
     central = True
 
     def _build_backend(self):
-        import gymnasium as gym
-
-        import fftenv  # noqa: F401  (registers the id)
-
         kw = dict(self.env_kwargs)
         self.gym_vec = gym.make_vec("fftenv/PathFormation-v0", num_envs=self.B,
                                     vectorization_mode="vector_entry_point", scenario=self.scenario,
@@ -574,7 +416,7 @@ class CentralFormationVecEnv(_FormationVecEnvBase):
         if reset_mask is not None:
             todo &= ~reset_mask
         if todo.any():
-            self.sim.reset(self.gym_vec.unwrapped._rng, todo)
+            self.sim.reset(self.gym_vec.unwrapped.np_random, todo)  # the generator its seeded reset set
         raw = self.sim.observe().astype(np.float32).astype(float)
         if reset_mask is not None:
             raw[reset_mask] = reset_raw[reset_mask]
