@@ -39,7 +39,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fftenv.numerics import compiled_loader
+from fftenv.config import make_config
+from fftenv.disturbances import SinusoidCoeffs, evaluate
+from fftenv.dynamics import RobotParams, unicycle_rhs
+from fftenv.formation import formation_error
+from fftenv.kernels import path_spec
+from fftenv.leader import path_update_rate
+from fftenv.numerics import compiled_loader, wrap_angle
+from fftenv.observations import neighbour_table
+from fftenv.simulator import FormationSim
+
+from baselines.control.controller import make_gains
+from baselines.control.differentiator import td_rhs
+from baselines.control.laws import guidance, neighbour_velocity_sum, omega_id_law, tau_omega_law, tau_v_law
+from baselines.control.observers import canonical_observer, eso_rhs, q_lever, q_output
 
 __all__ = ["ClosedLoop", "ContinuousRun", "simulate_continuous", "numba_available", "BACKENDS"]
 
@@ -74,12 +87,6 @@ class ClosedLoop:
     """
 
     def __init__(self, cfg, observer="fftESO", gains="paper", coeffs=None):
-        from baselines.control.controller import make_gains
-        from baselines.control.observers import canonical_observer
-        from fftenv.disturbances import SinusoidCoeffs
-        from fftenv.dynamics import RobotParams
-        from fftenv.observations import neighbour_table
-
         _check_config(cfg)
         self.cfg, self.N = cfg, cfg.n_robots
         self.obs = canonical_observer(observer)
@@ -127,10 +134,6 @@ class ClosedLoop:
     # ------------------------------------------------------------------ the controller
     def laws(self, s, lead, eso, td):
         """The controller at one instant: ``(v_id, theta_id, omega_id, tau (B, N, 2), e_p, T, ESO rates)``."""
-        from baselines.control.laws import (guidance, neighbour_velocity_sum, omega_id_law, tau_omega_law, tau_v_law)
-        from baselines.control.observers import eso_rhs, q_lever, q_output
-        from fftenv.formation import formation_error
-        from fftenv.numerics import wrap_angle
 
         cfg, og, cg = self.cfg, self.g.observer, self.g.control
         x, y, th = s[..., 0], s[..., 1], s[..., 2]
@@ -163,7 +166,6 @@ class ClosedLoop:
 
     def initial(self, s0, lead0):
         """The closed loop's initial state ``(B, M)`` for plant ``s0 (B, N, 5)`` and leader ``lead0 (B, 2)``."""
-        from baselines.control.observers import q_output
 
         s0 = np.asarray(s0, float).reshape(-1, self.N, 5)
         lead0 = np.asarray(lead0, float).reshape(-1, 2)
@@ -182,10 +184,6 @@ class ClosedLoop:
     # ------------------------------------------------------------------ the right-hand side
     def rhs(self, t, y):
         """``y' (B, M)`` at time ``t`` (scalar) for ``y (B, M)``."""
-        from baselines.control.differentiator import td_rhs
-        from fftenv.disturbances import evaluate
-        from fftenv.dynamics import unicycle_rhs
-        from fftenv.leader import path_update_rate
 
         self.n_calls += 1
         s, lead, eso, td = self.unpack(y)
@@ -276,9 +274,6 @@ def simulate_continuous(config=None, observer="fftESO", gains="paper", t_end=20.
     not 4 (velocities: 2-4). Paper run, 20 s: h = 0.5 ms is within RK45 rtol 1e-3's error in
     positions and velocities (benchmarks/bench_reproduce.py).
     """
-    from baselines.control.observers import canonical_observer
-    from fftenv.kernels import path_spec
-    from fftenv.simulator import FormationSim
 
     h = _positive("h", h)
     t_end = _positive("t_end", t_end)
@@ -296,8 +291,6 @@ def simulate_continuous(config=None, observer="fftESO", gains="paper", t_end=20.
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     observer = canonical_observer(observer)
     if config is None:
-        from fftenv.config import make_config
-
         config = make_config("paper", tau_max=None)
     _check_config(config)
     spec = path_spec(config.path)

@@ -36,11 +36,11 @@ import numpy as np
 from fftenv.dynamics import RobotParams
 from fftenv.graph import Graph, make_graph
 from fftenv.numerics import compiled_loader, wrap_angle
-from fftenv.observations import layout, neighbour_table
+from fftenv.observations import LinkMailbox, layout, neighbour_table
 
 from baselines.control.differentiator import TDParams, TrackingDifferentiator
-from baselines.control.laws import (ControlGains, guidance, heading_and_speed, limit_speed, neighbour_velocity_sum, omega_id_law,
-                   tau_omega_law, tau_v_law)
+from baselines.control.laws import (ControlGains, guidance, heading_and_speed, limit_speed, neighbour_velocity_sum,
+                                    omega_id_law, tau_omega_law, tau_v_law)
 from baselines.control.observers import ExtendedStateObserver, ObserverGains, canonical_observer
 
 __all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "auto_gains", "leader_speed", "PAPER_DT_MAX", "V_MAX_FACTOR", "OMEGA_MAX", "Mailbox", "PaperController", "BACKENDS", "numba_available"]
@@ -372,8 +372,6 @@ class PaperController:
             # the env's imperfect links (delay, dropout, switching): route messages like its observations
             sim = getattr(getattr(env, "unwrapped", env), "sim", None)
             if sim is not None and hasattr(sim, "links"):
-                from fftenv.observations import LinkMailbox
-
                 mailbox = lambda adjacency: LinkMailbox(sim)  # noqa: E731
         self.mailbox = (mailbox or Mailbox)(g.adjacency)
         self.L = layout(cfg.neighbour_slots, cfg.obs_mode)

@@ -43,7 +43,7 @@ import fftenv
 from fftenv.rendering import PATH_STYLE, display_name, new_figure, observer_style, paper_rc, robot_plot, robot_style
 
 from baselines.cli import (ResultParts, atomic_write_bytes, atomic_write_json, check_writable_dir, duration_text, json_arg,
-                  load_factory, make_parser, run_main)
+                           load_factory, make_parser, run_main)
 from baselines.control.controller import PaperController, auto_gains, make_gains
 from baselines.eval.metrics import INDICES, episode_metrics, rollout, summarize_trees
 from baselines.control.observers import OBSERVERS, canonical_observer
@@ -124,7 +124,6 @@ def env_kwargs_for(scenario="paper", control_dt=1e-3, physics_dt=None, horizon=2
 def run_policy(env_kwargs: dict, make_policy, seed=0, progress=None) -> dict:
     """One episode: build the env, ``make_policy(env)``, roll out; returns the trajectory of
     :func:`baselines.eval.metrics.rollout` plus ``"config"``."""
-    import fftenv
 
     env = fftenv.parallel_env(**env_kwargs)
     policy = make_policy(env)

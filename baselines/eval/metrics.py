@@ -21,6 +21,7 @@ import warnings
 
 import numpy as np
 
+import fftenv
 from fftenv import disturbances as _disturbances
 from fftenv.infos import termination_reason
 
@@ -317,7 +318,6 @@ def summarize_trees(trees: list) -> tuple:
 def _make_env(env_fn_or_kwargs):
     if callable(env_fn_or_kwargs):
         return env_fn_or_kwargs()
-    import fftenv
 
     kw = dict(env_fn_or_kwargs or {})
     return fftenv.parallel_env(**kw)

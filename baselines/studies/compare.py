@@ -57,8 +57,10 @@ import fftenv
 from fftenv.rendering import PATH_STYLE, new_figure, observer_style, paper_rc
 
 from baselines.cli import (ResultParts, atomic_write_bytes, check_writable_dir, duration_text, make_parser, read_json,
-                  run_main)
+                           run_main)
+from baselines.control.controller import PaperController
 from baselines.control.observers import canonical_observer
+from baselines.eval.metrics import evaluate_policy, mean_ci
 from baselines.rl.policies import SB3Policy, check_model_fits, read_run_config
 
 __all__ = ["SETTINGS", "setting_env_kwargs", "compare", "main", "METRICS"]
@@ -113,7 +115,6 @@ def _env_factory(kw: dict):
 
 def _paired(a: list, b: list, key: str) -> dict:
     """Mean and 95 % CI of the per-seed difference ``a - b`` (paired seeds)."""
-    from baselines.eval.metrics import mean_ci
 
     by_b = {r["seed"]: r[key] for r in b}
     d = [r[key] - by_b[r["seed"]] for r in a if r["seed"] in by_b and r[key] is not None and by_b[r["seed"]] is not None]
@@ -150,8 +151,6 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
     setting's env (``ValueError`` naming the folder, the trained and the requested values).
     Each finished (setting, policy) is stored in ``out/parts/``; with ``resume`` a stored one
     with the same arguments is reused instead of run again."""
-    from baselines.control.controller import PaperController
-    from baselines.eval.metrics import evaluate_policy
 
     check_writable_dir(out, "--out")
     settings = list(settings or SETTINGS)

@@ -37,9 +37,10 @@ import fftenv
 from fftenv.rendering import ROBOT_MARKERS, new_figure, observer_style, paper_rc
 
 from baselines.cli import (CLIError, ResultParts, atomic_write_json, check_writable_dir, duration_text, make_parser,
-                  run_main)
+                           run_main)
 from baselines.control.controller import PaperController
-from baselines.rl.policies import check_model_fits, read_run_config
+from baselines.eval.metrics import evaluate_policy
+from baselines.rl.policies import SB3Policy, check_model_fits, read_run_config
 
 #: env steps per second and policy at the RL rate on the shared 2-core machine (for the
 #: expected duration printed at the start)
@@ -66,8 +67,6 @@ def axis_kwargs(axis: str, level) -> dict:
 
 
 def baseline_factory(observer="fftESO", gains="rl"):
-    from baselines.control.controller import PaperController
-
     return lambda env: PaperController(observer, gains=gains, env=env)
 
 
@@ -82,8 +81,6 @@ def noise_filter_policies(policies: dict, observer: str = "fftESO") -> dict:
 
 
 def model_factory(run_dir):
-    from baselines.rl.policies import SB3Policy
-
     return lambda env: SB3Policy(run_dir, env=env)
 
 
@@ -104,7 +101,6 @@ def run_sweep(axes=("noise", "delay", "dropout"), levels=None, policies=None, sc
     """Score every policy at every level of every axis (the noise axis also the noise option's
     baseline, with ``noise_filter``); with ``parts``, each finished (axis, level, policy) is stored
     at once and reused by a rerun with the same settings."""
-    from baselines.eval.metrics import evaluate_policy
 
     policies = policies or {"baseline_fftESO": baseline_factory()}
     out = {"scenario": scenario, "seeds": list(seeds), "axes": {}}
