@@ -442,10 +442,9 @@ class PaperController:
         p = obs[..., [ix, iy]]
         if getattr(self, "_anchor", None) is not None and self._B == obs.shape[0] and self.eso.initialized:
             d = p - self._anchor
-            th = self.eso.z[0, 0]
-            z = self.eso.z.copy()
-            z[0, 1] -= d[..., 0] * np.cos(th) + d[..., 1] * np.sin(th)  # (15) q-hat in the new frame
-            self.eso.z = z  # re-initialised formations (reset(index=...)) start at q-hat = 0 anyway
+            th = self.eso.theta_hat
+            # (15) q-hat in the new frame; re-initialised formations (reset(index=...)) start at q-hat = 0 anyway
+            self.eso.correct(q_hat=-(d[..., 0] * np.cos(th) + d[..., 1] * np.sin(th)))
         self._anchor = p
         obs = obs.copy()
         obs[..., ix] = 0.0
@@ -587,7 +586,7 @@ class PaperController:
             self._B = B
             th_w = np.array(obs[..., L["theta"].start])
             self.eso.initialize(obs[..., L["x"].start], obs[..., L["y"].start], th_w)
-            self.td.z1, self.td.z2 = np.zeros((3, B, N)), np.zeros((3, B, N))
+            self.td.load_state(np.zeros((3, B, N)), np.zeros((3, B, N)))
             self._theta_prev, self._theta_id_prev = th_w, th_w.copy()  # not read: every formation is fresh
             fresh = np.ones(B, dtype=np.uint8)
         elif self._pending is not None and self._pending.any():
@@ -622,10 +621,9 @@ class PaperController:
         act = np.empty((B, N, 2))
         mod.controller_step(obs, z, c(td.z1, dtype=float), c(td.z2, dtype=float), thp, fresh, slots, mask, wts,
                             in_v, in_th, rob, fpar, ip, zn, tdn, stn, rec, act)
-        eso.z, eso._rates = zn, None
-        eso.inj = lambda: {k: rec[..., mod.R_INJ + n] for n, k in enumerate(
-            ("e_theta", "g1_theta", "g2_theta", "g3_theta", "e_q", "g1_q", "g2_q", "g3_q"))}
-        td.z1, td.z2 = tdn[0], tdn[1]
+        eso.load_state(zn, injections=lambda: {k: rec[..., mod.R_INJ + n] for n, k in enumerate(
+            ("e_theta", "g1_theta", "g2_theta", "g3_theta", "e_q", "g1_q", "g2_q", "g3_q"))})
+        td.load_state(tdn[0], tdn[1])
         self._theta_prev, self._theta_id_prev = stn[0], stn[1]
         self._thp = (stn, self._theta_prev, self._theta_id_prev)
         self._last, self._rec = None, (z, rec)

@@ -73,6 +73,10 @@ class TrackingDifferentiator:
             self.z1[..., index, :] = u[..., index, :]
             self.z2[..., index, :] = 0.0
 
+    def load_state(self, z1: np.ndarray, z2: np.ndarray) -> None:
+        """Take the state ``(z1, z2)`` of a step computed elsewhere (the compiled controller)."""
+        self.z1, self.z2 = z1, z2
+
     @property
     def derivative(self) -> np.ndarray:
         """The current estimate of ``u'`` (``z2``)."""

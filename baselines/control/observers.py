@@ -210,6 +210,38 @@ class ExtendedStateObserver:
     def inj(self, value):
         self._inj = value
 
+    #: ``(row, channel)`` of each estimate in :attr:`z`
+    COMPONENTS = {"theta_hat": (0, 0), "omega_hat": (1, 0), "sigma_omega_hat": (2, 0),
+                  "q_hat": (0, 1), "v_hat": (1, 1), "sigma_v_hat": (2, 1)}
+
+    def load_state(self, z: np.ndarray, injections=None) -> None:
+        """Take the state ``z (3, 2, B, N)`` of a step computed elsewhere (the compiled
+        controller), with the errors and injections of that step (a dict, or a callable that
+        builds it on first read of :attr:`inj`); the rates of an earlier :meth:`innovate` are
+        dropped."""
+        self.z = z
+        self._rates = None
+        if injections is not None:
+            self.set_injections(injections)
+
+    def set_injections(self, injections) -> None:
+        """Set what :attr:`inj` returns: a dict, or a callable that builds it on first read."""
+        self._inj = injections
+
+    def correct(self, **deltas) -> None:
+        """Add ``deltas`` (``(B, N)`` each, keyed by estimate: ``v_hat=..., omega_hat=...``, see
+        :data:`COMPONENTS`) to the estimates, e.g. to tell the observers that another torque
+        than the one they were advanced with was applied. Copy-on-write, like the attributes:
+        views handed out earlier keep their values."""
+        unknown = set(deltas) - set(self.COMPONENTS)
+        if unknown:
+            raise ValueError(f"unknown estimates {sorted(unknown)}; choose from {sorted(self.COMPONENTS)}")
+        z = self.z.copy()
+        for name, d in deltas.items():
+            row, channel = self.COMPONENTS[name]
+            z[row, channel] = z[row, channel] + d
+        self.z = z
+
     def initialize(self, x, y, theta, index=None):
         """Set the state from the first measurement (all formations, or the boolean ``index (B,)``)."""
         theta = np.asarray(theta, dtype=float)

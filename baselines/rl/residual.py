@@ -69,11 +69,11 @@ class BatchedResidualController:
         if not self.inform or self._own is None:
             return
         eso = getattr(self.ctrl, "eso", None)
-        if eso is None or getattr(eso, "v_hat", None) is None:
+        if eso is None or not eso.initialized:
             return
         d = np.asarray(actions, dtype=float) - self._own
         if self.tau_max is not None:
             d = d * self.tau_max
         dt = self.ctrl.dt
-        eso.v_hat = eso.v_hat + dt * self.ctrl.a1 * d[..., 0]  # (15): v-hat' has + a1 tau_v
-        eso.omega_hat = eso.omega_hat + dt * self.ctrl.a2 * d[..., 1]  # (7): omega-hat' has + a2 tau_omega
+        eso.correct(v_hat=dt * self.ctrl.a1 * d[..., 0],  # (15): v-hat' has + a1 tau_v
+                    omega_hat=dt * self.ctrl.a2 * d[..., 1])  # (7): omega-hat' has + a2 tau_omega
