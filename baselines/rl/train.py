@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import io
 import json
 import os
 import pickle
@@ -56,6 +57,13 @@ import time
 
 import numpy as np
 import yaml
+
+try:
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+    from stable_baselines3.common.utils import get_schedule_fn
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+except ImportError as exc:  # the train extra
+    raise ImportError("baselines.rl.train needs stable-baselines3: pip install -e '.[train]'") from exc
 
 from baselines.cli import CLIError, RunLock, check_writable_dir, duration_text, make_parser, read_json, run_main
 from baselines.eval.metrics import evaluate_policy
@@ -254,198 +262,194 @@ def read_curve(path: str) -> list:
 
 
 # ------------------------------------------------------------------ callbacks
-def _callbacks():
-    from stable_baselines3.common.callbacks import BaseCallback
+class ProgressBar(BaseCallback):
+    """A tqdm bar over timesteps (SB3's own bar needs ``rich``)."""
 
-    class ProgressBar(BaseCallback):
-        """A tqdm bar over timesteps (SB3's own bar needs ``rich``)."""
+    def __init__(self, total: int, initial: int = 0):
+        super().__init__()
+        self.total, self.initial = int(total), int(initial)
+        self.bar = None
 
-        def __init__(self, total: int, initial: int = 0):
-            super().__init__()
-            self.total, self.initial = int(total), int(initial)
-            self.bar = None
+    def _on_training_start(self):
+        from tqdm.auto import tqdm
 
-        def _on_training_start(self):
-            from tqdm.auto import tqdm
-
-            if self.bar is not None:  # a later curriculum stage
-                self._last = self.num_timesteps
-                return
-            self.bar = tqdm(total=self.total, initial=self.initial, unit="step", dynamic_ncols=True,
-                            disable=not sys.stderr.isatty() and os.environ.get("FFTENV_PROGRESS") != "1")
+        if self.bar is not None:  # a later curriculum stage
             self._last = self.num_timesteps
+            return
+        self.bar = tqdm(total=self.total, initial=self.initial, unit="step", dynamic_ncols=True,
+                        disable=not sys.stderr.isatty() and os.environ.get("FFTENV_PROGRESS") != "1")
+        self._last = self.num_timesteps
 
-        def _on_step(self):
-            self.bar.update(self.num_timesteps - self._last)
-            self._last = self.num_timesteps
-            return True
+    def _on_step(self):
+        self.bar.update(self.num_timesteps - self._last)
+        self._last = self.num_timesteps
+        return True
 
-        def _on_training_end(self):
-            if self.bar is not None:
-                self.bar.refresh()
+    def _on_training_end(self):
+        if self.bar is not None:
+            self.bar.refresh()
 
-    class Checkpoint(BaseCallback):
-        """Every ``freq`` timesteps: model, VecNormalize (and replay buffer) into
-        ``checkpoints/`` through temp files, then ``latest.json``; keeps the ``keep`` newest."""
 
-        def __init__(self, run_dir: str, freq: int, keep: int = 3, replay_buffer: bool = False, timers=None,
-                     wall=None):
-            super().__init__()
-            self.dir = os.path.join(run_dir, "checkpoints")
-            self.freq, self.keep, self.replay = int(freq), int(keep), replay_buffer
-            self.timers = timers
-            self.wall = wall  # () -> wall seconds of the run so far (every segment): kept with the checkpoint
-            self._next = None
+class Checkpoint(BaseCallback):
+    """Every ``freq`` timesteps: model, VecNormalize (and replay buffer) into
+    ``checkpoints/`` through temp files, then ``latest.json``; keeps the ``keep`` newest."""
 
-        def _on_training_start(self):
-            os.makedirs(self.dir, exist_ok=True)
-            # freq <= 0: no periodic checkpoints (the final one is still written)
-            self._next = (self.num_timesteps // self.freq + 1) * self.freq if self.freq > 0 else None
+    def __init__(self, run_dir: str, freq: int, keep: int = 3, replay_buffer: bool = False, timers=None,
+                 wall=None):
+        super().__init__()
+        self.dir = os.path.join(run_dir, "checkpoints")
+        self.freq, self.keep, self.replay = int(freq), int(keep), replay_buffer
+        self.timers = timers
+        self.wall = wall  # () -> wall seconds of the run so far (every segment): kept with the checkpoint
+        self._next = None
 
-        def _on_step(self):
-            if self.freq > 0 and self.num_timesteps >= self._next:
-                self.save()
-                self._next = (self.num_timesteps // self.freq + 1) * self.freq
-            return True
+    def _on_training_start(self):
+        os.makedirs(self.dir, exist_ok=True)
+        # freq <= 0: no periodic checkpoints (the final one is still written)
+        self._next = (self.num_timesteps // self.freq + 1) * self.freq if self.freq > 0 else None
 
-        def save(self):
-            t0 = time.perf_counter()
-            n = self.num_timesteps
-            model_f, vn_f = f"model_{n}_steps.zip", f"vecnormalize_{n}_steps.pkl"
-            save_model(self.model, os.path.join(self.dir, model_f))
-            vn = self.model.get_vec_normalize_env()
-            save_vecnormalize(vn, os.path.join(self.dir, vn_f))
-            latest = {"timesteps": int(n), "model": model_f, "vecnormalize": vn_f, "time": time.time()}
-            if self.wall is not None:
-                latest["wall_s"] = float(self.wall())
-            if self.replay and hasattr(self.model, "replay_buffer") and self.model.replay_buffer is not None:
-                rb_f = "replay_buffer.pkl"  # only the newest (it can be large)
-                atomic_write(os.path.join(self.dir, rb_f), self.model.save_replay_buffer)
-                latest["replay_buffer"] = rb_f
-            atomic_json(os.path.join(self.dir, "latest.json"), latest)
-            self._prune(n)
-            if self.timers is not None:
-                self.timers.add("checkpoint", time.perf_counter() - t0)
+    def _on_step(self):
+        if self.freq > 0 and self.num_timesteps >= self._next:
+            self.save()
+            self._next = (self.num_timesteps // self.freq + 1) * self.freq
+        return True
 
-        def _prune(self, newest):
-            steps = sorted(int(f[len("model_"):-len("_steps.zip")]) for f in os.listdir(self.dir)
-                           if f.startswith("model_") and f.endswith("_steps.zip"))
-            for s in steps[:-self.keep] if self.keep > 0 else []:
-                if s == newest:
-                    continue
-                for f in (f"model_{s}_steps.zip", f"vecnormalize_{s}_steps.pkl"):
-                    p = os.path.join(self.dir, f)
-                    if os.path.exists(p):
-                        os.remove(p)
+    def save(self):
+        t0 = time.perf_counter()
+        n = self.num_timesteps
+        model_f, vn_f = f"model_{n}_steps.zip", f"vecnormalize_{n}_steps.pkl"
+        save_model(self.model, os.path.join(self.dir, model_f))
+        vn = self.model.get_vec_normalize_env()
+        save_vecnormalize(vn, os.path.join(self.dir, vn_f))
+        latest = {"timesteps": int(n), "model": model_f, "vecnormalize": vn_f, "time": time.time()}
+        if self.wall is not None:
+            latest["wall_s"] = float(self.wall())
+        if self.replay and hasattr(self.model, "replay_buffer") and self.model.replay_buffer is not None:
+            rb_f = "replay_buffer.pkl"  # only the newest (it can be large)
+            atomic_write(os.path.join(self.dir, rb_f), self.model.save_replay_buffer)
+            latest["replay_buffer"] = rb_f
+        atomic_json(os.path.join(self.dir, "latest.json"), latest)
+        self._prune(n)
+        if self.timers is not None:
+            self.timers.add("checkpoint", time.perf_counter() - t0)
 
-    class Evaluate(BaseCallback):
-        """Every ``freq`` timesteps (and at the start and end): the shared evaluator
-        (:func:`baselines.eval.metrics.evaluate_policy`) on the parallel env with the current policy
-        and normalization; appends a row to ``evaluations.csv`` and ``evaluations.json``."""
+    def _prune(self, newest):
+        steps = sorted(int(f[len("model_"):-len("_steps.zip")]) for f in os.listdir(self.dir)
+                       if f.startswith("model_") and f.endswith("_steps.zip"))
+        for s in steps[:-self.keep] if self.keep > 0 else []:
+            if s == newest:
+                continue
+            for f in (f"model_{s}_steps.zip", f"vecnormalize_{s}_steps.pkl"):
+                p = os.path.join(self.dir, f)
+                if os.path.exists(p):
+                    os.remove(p)
 
-        def __init__(self, run_dir: str, meta: dict, freq: int, seeds, env_kwargs: dict, timers=None,
-                     start_wall: float = 0.0):
-            super().__init__()
-            self.run_dir, self.meta, self.freq, self.seeds = run_dir, meta, int(freq), list(seeds)
-            self.env_kwargs = env_kwargs
-            self.timers = timers
-            self.json_path = os.path.join(run_dir, "evaluations.json")
-            self.csv_path = os.path.join(run_dir, "evaluations.csv")
-            self.rows = []
-            self.start_wall = start_wall
-            self._next = None
 
-        def _on_training_start(self):
-            if os.path.exists(self.json_path):
-                self.rows = [r for r in read_curve(self.json_path) if r["timesteps"] <= self.num_timesteps]
-            self._t_start = time.perf_counter()
-            self._next = (self.num_timesteps // self.freq + 1) * self.freq if self.freq > 0 else None
-            if self.seeds and self.freq > 0 and not self.rows:
-                self.evaluate()
+class Evaluate(BaseCallback):
+    """Every ``freq`` timesteps (and at the start and end): the shared evaluator
+    (:func:`baselines.eval.metrics.evaluate_policy`) on the parallel env with the current policy
+    and normalization; appends a row to ``evaluations.csv`` and ``evaluations.json``."""
 
-        def _on_step(self):
-            if self._next is not None and self.num_timesteps >= self._next:
-                self.evaluate()
-                self._next = (self.num_timesteps // self.freq + 1) * self.freq
-            return True
+    def __init__(self, run_dir: str, meta: dict, freq: int, seeds, env_kwargs: dict, timers=None,
+                 start_wall: float = 0.0):
+        super().__init__()
+        self.run_dir, self.meta, self.freq, self.seeds = run_dir, meta, int(freq), list(seeds)
+        self.env_kwargs = env_kwargs
+        self.timers = timers
+        self.json_path = os.path.join(run_dir, "evaluations.json")
+        self.csv_path = os.path.join(run_dir, "evaluations.csv")
+        self.rows = []
+        self.start_wall = start_wall
+        self._next = None
 
-        def _on_training_end(self):
-            if self.seeds and (not self.rows or self.rows[-1]["timesteps"] != self.num_timesteps):
-                self.evaluate()
+    def _on_training_start(self):
+        if os.path.exists(self.json_path):
+            self.rows = [r for r in read_curve(self.json_path) if r["timesteps"] <= self.num_timesteps]
+        self._t_start = time.perf_counter()
+        self._next = (self.num_timesteps // self.freq + 1) * self.freq if self.freq > 0 else None
+        if self.seeds and self.freq > 0 and not self.rows:
+            self.evaluate()
 
-        def evaluate(self):
-            t0 = time.perf_counter()
-            vn = copy.deepcopy(self.model.get_vec_normalize_env())
-            if vn is not None:
-                vn.venv = None
-                vn.training, vn.norm_reward = False, False
-            env_kwargs = {"scenario": self.meta["scenario"], **self.env_kwargs}
+    def _on_step(self):
+        if self._next is not None and self.num_timesteps >= self._next:
+            self.evaluate()
+            self._next = (self.num_timesteps // self.freq + 1) * self.freq
+        return True
 
-            def factory(env):
-                return SB3Policy(self.run_dir, env=env, model=self.model, vecnorm=vn)
+    def _on_training_end(self):
+        if self.seeds and (not self.rows or self.rows[-1]["timesteps"] != self.num_timesteps):
+            self.evaluate()
 
-            res = evaluate_policy(env_kwargs, factory, seeds=self.seeds)
-            s = res["summary"]
-            row = {"timesteps": int(self.num_timesteps),
-                   "wall_s": self.start_wall + time.perf_counter() - self._t_start}
-            for k in EVAL_KEYS:
-                row[k] = s[k]["mean"]
-                row[f"{k}_ci95"] = s[k]["ci95"]
-                self.logger.record(f"eval/{k}", s[k]["mean"])
-            self.rows.append(row)
-            atomic_json(self.json_path, self.rows)
-            fields = list(row)
+    def evaluate(self):
+        t0 = time.perf_counter()
+        vn = copy.deepcopy(self.model.get_vec_normalize_env())
+        if vn is not None:
+            vn.venv = None
+            vn.training, vn.norm_reward = False, False
+        env_kwargs = {"scenario": self.meta["scenario"], **self.env_kwargs}
 
-            def write_csv(fh):
-                import io
+        def factory(env):
+            return SB3Policy(self.run_dir, env=env, model=self.model, vecnorm=vn)
 
-                buf = io.StringIO()
-                w = csv.DictWriter(buf, fieldnames=fields)
-                w.writeheader()
-                w.writerows(self.rows)
-                fh.write(buf.getvalue().encode())
+        res = evaluate_policy(env_kwargs, factory, seeds=self.seeds)
+        s = res["summary"]
+        row = {"timesteps": int(self.num_timesteps),
+               "wall_s": self.start_wall + time.perf_counter() - self._t_start}
+        for k in EVAL_KEYS:
+            row[k] = s[k]["mean"]
+            row[f"{k}_ci95"] = s[k]["ci95"]
+            self.logger.record(f"eval/{k}", s[k]["mean"])
+        self.rows.append(row)
+        atomic_json(self.json_path, self.rows)
+        fields = list(row)
 
-            atomic_write(self.csv_path, write_csv)
-            if self.timers is not None:
-                self.timers.add("evaluation", time.perf_counter() - t0)
-            if self.verbose:
-                print(f"[eval] {row['timesteps']:>9d} steps: return {row['return_per_agent']:.3f}/robot, "
-                      f"final ||e_p|| {row['final_formation_error']:.3f} m, path-speed err "
-                      f"{row['path_speed_error']:.4f}, failure {row['failure']:.2f}", flush=True)
+        def write_csv(fh):
+            buf = io.StringIO()
+            w = csv.DictWriter(buf, fieldnames=fields)
+            w.writeheader()
+            w.writerows(self.rows)
+            fh.write(buf.getvalue().encode())
 
-    class EnvStats(BaseCallback):
-        """TensorBoard: the episodes' mean cost terms, and the share of time inside the env."""
+        atomic_write(self.csv_path, write_csv)
+        if self.timers is not None:
+            self.timers.add("evaluation", time.perf_counter() - t0)
+        if self.verbose:
+            print(f"[eval] {row['timesteps']:>9d} steps: return {row['return_per_agent']:.3f}/robot, "
+                  f"final ||e_p|| {row['final_formation_error']:.3f} m, path-speed err "
+                  f"{row['path_speed_error']:.4f}, failure {row['failure']:.2f}", flush=True)
 
-        def __init__(self, get_core):
-            super().__init__()
-            self.get_core = get_core
-            self._acc = {}
-            self._n = 0
 
-        def _on_training_start(self):
-            self._t0 = time.perf_counter()
-            self._env0 = self.get_core().timers.total.get("env_step", 0.0)
+class EnvStats(BaseCallback):
+    """TensorBoard: the episodes' mean cost terms, and the share of time inside the env."""
 
-        def _on_step(self):
-            for info in self.locals.get("infos", ()):
-                terms = info.get("episode_reward_terms")
-                if terms:
-                    for k, v in terms.items():
-                        self._acc[k] = self._acc.get(k, 0.0) + v
-                    self._n += 1
-            return True
+    def __init__(self, get_core):
+        super().__init__()
+        self.get_core = get_core
+        self._acc = {}
+        self._n = 0
 
-        def _on_rollout_end(self):
-            if self._n:
-                for k, v in self._acc.items():
-                    self.logger.record(f"episode_terms/{k}", v / self._n)
-                self._acc, self._n = {}, 0
-            wall = time.perf_counter() - self._t0
-            if wall > 0:
-                env = self.get_core().timers.total.get("env_step", 0.0) - self._env0
-                self.logger.record("time/env_share", env / wall)
+    def _on_training_start(self):
+        self._t0 = time.perf_counter()
+        self._env0 = self.get_core().timers.total.get("env_step", 0.0)
 
-    return ProgressBar, Checkpoint, Evaluate, EnvStats
+    def _on_step(self):
+        for info in self.locals.get("infos", ()):
+            terms = info.get("episode_reward_terms")
+            if terms:
+                for k, v in terms.items():
+                    self._acc[k] = self._acc.get(k, 0.0) + v
+                self._n += 1
+        return True
+
+    def _on_rollout_end(self):
+        if self._n:
+            for k, v in self._acc.items():
+                self.logger.record(f"episode_terms/{k}", v / self._n)
+            self._acc, self._n = {}, 0
+        wall = time.perf_counter() - self._t0
+        if wall > 0:
+            env = self.get_core().timers.total.get("env_step", 0.0) - self._env0
+            self.logger.record("time/env_share", env / wall)
 
 
 # ------------------------------------------------------------------ training
@@ -616,174 +620,155 @@ def _rounded_total(algo: str, model, num_envs: int, start: int, stages) -> tuple
     return t, chunk
 
 
-def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residual, resume, eval_freq,
-           eval_episodes, checkpoint_freq, n_formations, progress, verbose) -> dict:
-    import torch as th
-    from stable_baselines3.common.callbacks import CallbackList
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+def _resume_meta(out, timesteps, verbose, meta_path, timing_path):
+    """``(meta, latest, result)`` of a run to resume; ``result`` is the return value of
+    :func:`train` when there is nothing left to do (else None)."""
+    if not os.path.exists(meta_path):
+        raise CheckpointError(f"cannot resume: {meta_path} does not exist")
+    meta = read_json(meta_path, "run config")
+    if not isinstance(meta, dict) or not {"algo", "mode", "timesteps"} <= set(meta):
+        raise CheckpointError(f"cannot resume: run config {meta_path} is corrupt (no algo/mode/timesteps)")
+    latest = read_latest_checkpoint(out)
+    if os.path.exists(os.path.join(out, "evaluations.json")):  # checked before SB3 writes anything
+        read_curve(os.path.join(out, "evaluations.json"))
+    if timesteps is not None:
+        meta["timesteps"] = int(timesteps)
+    done = int(latest["timesteps"])
+    if done < int(meta["timesteps"]):
+        return meta, latest, None
+    _check_checkpoint_files(meta["algo"], latest)  # "nothing to do" must not hide a broken checkpoint
+    why = (f"--timesteps {timesteps}" if timesteps is not None else f"its target {meta['timesteps']}")
+    timing = read_json(timing_path, "timing") if os.path.exists(timing_path) else None
+    if not os.path.exists(os.path.join(out, "model.zip")) or not isinstance(timing, dict) \
+            or int(timing.get("timesteps", -1)) < done:
+        timing = _finish_from_checkpoint(out, latest, timing_path)
+        if verbose:
+            print(f"[train] {out}: the last process stopped after its final checkpoint ({done} timesteps) "
+                  "but before the final files: model.zip, vecnormalize.pkl and timing.json written from it",
+                  flush=True)
+    if verbose:
+        print(f"[train] {out}: nothing to do, the run already has {done} timesteps >= {why}; "
+              f"pass a larger --timesteps to continue it", flush=True)
+    return meta, latest, {"out": out, "status": "nothing to do", "timesteps": done, "timing": timing,
+                          "final_eval": None, "meta": meta}
 
-    wall0 = time.perf_counter()
-    meta_path = os.path.join(out, "config.json")
-    timing_path = os.path.join(out, "timing.json")
-    latest = None
-    if resume:
-        if not os.path.exists(meta_path):
-            raise CheckpointError(f"cannot resume: {meta_path} does not exist")
-        meta = read_json(meta_path, "run config")
-        if not isinstance(meta, dict) or not {"algo", "mode", "timesteps"} <= set(meta):
-            raise CheckpointError(f"cannot resume: run config {meta_path} is corrupt (no algo/mode/timesteps)")
-        latest = read_latest_checkpoint(out)
-        if os.path.exists(os.path.join(out, "evaluations.json")):  # checked before SB3 writes anything
-            read_curve(os.path.join(out, "evaluations.json"))
-        if timesteps is not None:
-            meta["timesteps"] = int(timesteps)
-        algo, mode = meta["algo"], meta["mode"]
-        done = int(latest["timesteps"])
-        if done >= int(meta["timesteps"]):
-            _check_checkpoint_files(algo, latest)  # "nothing to do" must not hide a broken checkpoint
-            why = (f"--timesteps {timesteps}" if timesteps is not None else f"its target {meta['timesteps']}")
-            timing = read_json(timing_path, "timing") if os.path.exists(timing_path) else None
-            if not os.path.exists(os.path.join(out, "model.zip")) or not isinstance(timing, dict) \
-                    or int(timing.get("timesteps", -1)) < done:
-                timing = _finish_from_checkpoint(out, latest, timing_path)
-                if verbose:
-                    print(f"[train] {out}: the last process stopped after its final checkpoint ({done} timesteps) "
-                          "but before the final files: model.zip, vecnormalize.pkl and timing.json written from it",
-                          flush=True)
-            if verbose:
-                print(f"[train] {out}: nothing to do, the run already has {done} timesteps >= {why}; "
-                      f"pass a larger --timesteps to continue it", flush=True)
-            return {"out": out, "status": "nothing to do", "timesteps": done, "timing": timing,
-                    "final_eval": None, "meta": meta}
-    else:
-        cfg = load_config(algo, config, mode, overrides)
-        if n_formations is not None:
-            cfg["n_formations"] = int(n_formations)
-        if eval_freq is not None:
-            cfg.setdefault("eval", {})["freq"] = int(eval_freq)
-        if eval_episodes is not None:
-            cfg.setdefault("eval", {})["episodes"] = int(eval_episodes)
-        if checkpoint_freq is not None:
-            cfg.setdefault("checkpoint", {})["freq"] = int(checkpoint_freq)
-        norm = {"obs": True, "reward": True, "clip_obs": 10.0, "clip_reward": 10.0, "stage_count": None,
-                **cfg.get("normalize", {})}
-        meta = {
-            "algo": algo, "mode": mode, "scenario": scenario, "seed": int(seed),
-            "timesteps": int(timesteps if timesteps is not None else cfg.get("timesteps", 1_000_000)),
-            "env_kwargs": cfg.get("env_kwargs", {}), "n_formations": int(cfg.get("n_formations", 16)),
-            "features": cfg.get("features", "body"), "desync": bool(cfg.get("desync", True)),
-            "residual": bool(residual or cfg.get("residual", False)),
-            "residual_scale": float(cfg.get("residual_scale", 0.5)),
-            "controller_kwargs": cfg.get("controller_kwargs", {}),
-            "normalize": norm, "algo_kwargs": cfg.get("algo_kwargs", {}),
-            "eval": {"freq": 200_000, "episodes": 2, "seed0": 10_000, "env_kwargs": {}, **cfg.get("eval", {})},
-            "checkpoint": {"freq": 200_000, "keep": 3, "replay_buffer": algo != "ppo", **cfg.get("checkpoint", {})},
-            "torch_threads": int(cfg.get("torch_threads", 1)),
-            "curriculum": cfg.get("curriculum", []),
-            "final_learning_rate": cfg.get("final_learning_rate"),
-            "command": " ".join(sys.argv), "versions": _versions(),
-        }
-    th.set_num_threads(max(1, int(meta.get("torch_threads", 1))))
-    prior_wall = 0.0
-    if resume:  # the checkpoint's wall time survives a kill -9; timing.json only a finished segment
-        if "wall_s" in latest:
-            prior_wall = float(latest["wall_s"])
-        elif os.path.exists(timing_path):
-            t = read_json(timing_path, "timing")
-            try:
-                prior_wall = float(t.get("wall_total_s", 0.0))
-            except (AttributeError, TypeError, ValueError) as exc:
-                raise ValueError(f"timing {timing_path} is corrupt (no number 'wall_total_s'); restore it or "
-                                 "delete it") from exc
 
-    stages = curriculum_stages(meta)
-    stage_lr = stage_learning_rates(meta, stages)
-    if verbose and meta.get("curriculum") and int(meta["curriculum"][-1]["until"]) >= meta["timesteps"]:
-        print(f"[train] note: {meta['timesteps']} timesteps end inside the curriculum (last stage until "
-              f"{meta['curriculum'][-1]['until']}): the run's own env is never trained on", flush=True)
-    start = None
-    norm = meta["normalize"]
-    tb_dir = os.path.join(out, "tb")
-    Algo = ALGOS[algo]
+def _new_meta(algo, mode, scenario, timesteps, seed, config, overrides, residual, eval_freq, eval_episodes,
+              checkpoint_freq, n_formations) -> dict:
+    """The ``config.json`` of a new run: the config file, its overrides and the arguments."""
+    cfg = load_config(algo, config, mode, overrides)
+    if n_formations is not None:
+        cfg["n_formations"] = int(n_formations)
+    if eval_freq is not None:
+        cfg.setdefault("eval", {})["freq"] = int(eval_freq)
+    if eval_episodes is not None:
+        cfg.setdefault("eval", {})["episodes"] = int(eval_episodes)
+    if checkpoint_freq is not None:
+        cfg.setdefault("checkpoint", {})["freq"] = int(checkpoint_freq)
+    norm = {"obs": True, "reward": True, "clip_obs": 10.0, "clip_reward": 10.0, "stage_count": None,
+            **cfg.get("normalize", {})}
+    return {
+        "algo": algo, "mode": mode, "scenario": scenario, "seed": int(seed),
+        "timesteps": int(timesteps if timesteps is not None else cfg.get("timesteps", 1_000_000)),
+        "env_kwargs": cfg.get("env_kwargs", {}), "n_formations": int(cfg.get("n_formations", 16)),
+        "features": cfg.get("features", "body"), "desync": bool(cfg.get("desync", True)),
+        "residual": bool(residual or cfg.get("residual", False)),
+        "residual_scale": float(cfg.get("residual_scale", 0.5)),
+        "controller_kwargs": cfg.get("controller_kwargs", {}),
+        "normalize": norm, "algo_kwargs": cfg.get("algo_kwargs", {}),
+        "eval": {"freq": 200_000, "episodes": 2, "seed0": 10_000, "env_kwargs": {}, **cfg.get("eval", {})},
+        "checkpoint": {"freq": 200_000, "keep": 3, "replay_buffer": algo != "ppo", **cfg.get("checkpoint", {})},
+        "torch_threads": int(cfg.get("torch_threads", 1)),
+        "curriculum": cfg.get("curriculum", []),
+        "final_learning_rate": cfg.get("final_learning_rate"),
+        "command": " ".join(sys.argv), "versions": _versions(),
+    }
 
-    timers = Timers()
-    state = {"core": None, "kwargs": None, "stage": None}
 
-    def build(stage_kwargs, stage_no, seed_offset):
-        m = dict(meta, env_kwargs=stage_kwargs)
-        core = _make_venv(m, seed=meta["seed"] + seed_offset)
-        core.timers = timers  # one set of timers over all stages
-        state.update(core=core, kwargs=stage_kwargs, stage=stage_no)
+def _prior_wall(latest: dict, timing_path: str) -> float:
+    """The wall time of a resumed run so far: the checkpoint's (it survives a kill -9), else
+    timing.json's (only a finished segment), else 0."""
+    if "wall_s" in latest:
+        return float(latest["wall_s"])
+    if os.path.exists(timing_path):
+        t = read_json(timing_path, "timing")
+        try:
+            return float(t.get("wall_total_s", 0.0))
+        except (AttributeError, TypeError, ValueError) as exc:
+            raise ValueError(f"timing {timing_path} is corrupt (no number 'wall_total_s'); restore it or "
+                             "delete it") from exc
+    return 0.0
+
+
+class _StageEnvs:
+    """Builds the monitored vector env of a curriculum stage; remembers the current one (its core
+    env, env arguments and stage number). One set of timers over all stages."""
+
+    def __init__(self, meta: dict, timers):
+        self.meta, self.timers = meta, timers
+        self.core = self.kwargs = self.stage = None
+
+    def __call__(self, stage_kwargs, stage_no, seed_offset):
+        m = dict(self.meta, env_kwargs=stage_kwargs)
+        core = _make_venv(m, seed=self.meta["seed"] + seed_offset)
+        core.timers = self.timers
+        self.core, self.kwargs, self.stage = core, stage_kwargs, stage_no
         return VecMonitor(core)
 
-    steps0 = latest["timesteps"] if resume else 0
-    k0 = next((k for k, (until, _) in enumerate(stages) if until > steps0), len(stages) - 1)
-    venv = build(stages[k0][1], k0, 0 if not resume else 7919 * (steps0 + 1))
-    if resume:
-        try:
-            venv = VecNormalize.load(latest["paths"]["vecnormalize"], venv)
-        except Exception as exc:  # noqa: BLE001
-            raise CheckpointError(f"cannot resume: {latest['paths']['vecnormalize']} is corrupt ({exc})") from exc
-        venv.training = True
-        try:
-            model = Algo.load(latest["paths"]["model"], env=venv, device="cpu", tensorboard_log=tb_dir)
-        except Exception as exc:  # noqa: BLE001
-            raise CheckpointError(f"cannot resume: {latest['paths']['model']} is corrupt ({exc})") from exc
-        if "replay_buffer" in latest["paths"]:
-            try:
-                model.load_replay_buffer(latest["paths"]["replay_buffer"])
-            except Exception as exc:  # noqa: BLE001
-                raise CheckpointError(f"cannot resume: {latest['paths']['replay_buffer']} is corrupt ({exc})") from exc
-        if model.num_timesteps != latest["timesteps"]:
-            model.num_timesteps = int(latest["timesteps"])
-    else:
-        venv = VecNormalize(venv, norm_obs=norm["obs"], norm_reward=norm["reward"], clip_obs=norm["clip_obs"],
-                            clip_reward=norm["clip_reward"], gamma=meta["algo_kwargs"].get("gamma", 0.99))
-        venv.seed(meta["seed"])
-        model = Algo("MlpPolicy", venv, seed=meta["seed"], device="cpu", tensorboard_log=tb_dir,
-                     verbose=0, **_algo_kwargs(algo, meta, venv))
-        # written once env and model are built: a bad scenario or hyper-parameter leaves no
-        # half-made run that the next `train` would refuse as "already holds a run"
-        atomic_json(meta_path, meta)
 
-    ProgressBar, Checkpoint, Evaluate, EnvStats = _callbacks()
-    ev = meta["eval"]
-    seeds = [ev["seed0"] + k for k in range(int(ev["episodes"]))]
-    cb_eval = Evaluate(out, meta, ev["freq"], seeds, {**meta["env_kwargs"], **ev.get("env_kwargs", {})},
-                       timers=timers, start_wall=prior_wall)
-    cb_eval.verbose = verbose
-    ck = meta["checkpoint"]
-    cb_ck = Checkpoint(out, ck["freq"], ck["keep"], replay_buffer=ck.get("replay_buffer", False), timers=timers,
-                       wall=lambda: prior_wall + time.perf_counter() - wall0)
-    callbacks = [cb_eval, cb_ck, EnvStats(lambda: state["core"])]
-    start = model.num_timesteps
-    if progress:
-        callbacks.insert(0, ProgressBar(meta["timesteps"], start))
-    cb_list = CallbackList(callbacks)
-    core = state["core"]
-    if verbose:
-        print(f"[train] {algo} {mode}{' residual' if meta['residual'] else ''}: {core.B} formations x "
-              f"{core.N} robots = {core.num_envs} slots, obs {core.observation_space.shape}, "
-              f"{max(0, meta['timesteps'] - start)} timesteps from {start} -> {out}", flush=True)
-        reach, chunk = _rounded_total(algo, model, core.num_envs, start, stages)
-        if reach != meta["timesteps"]:
-            unit = "rollouts" if algo == "ppo" else "env steps"
-            print(f"[train] note: --timesteps {meta['timesteps']} rounds up to {reach}: SB3 trains whole {unit} "
-                  f"of {chunk} timesteps ({core.num_envs} slots{' x n_steps ' + str(model.n_steps) if algo == 'ppo' else ''})",
-                  flush=True)
-        eta = max(0, reach - start) / PPO_TIMESTEPS_PER_S
-        slower = "" if algo == "ppo" else " (SAC/TD3 take several times longer)"
-        print(f"[train] expected duration: about {duration_text(eta)} at PPO's ~{PPO_TIMESTEPS_PER_S:.0f} "
-              f"timesteps/s measured on 2 cores{slower}, plus evaluations", flush=True)
-    t_learn = time.perf_counter()
+def _normalized(venv, meta: dict):
+    norm = meta["normalize"]
+    return VecNormalize(venv, norm_obs=norm["obs"], norm_reward=norm["reward"], clip_obs=norm["clip_obs"],
+                        clip_reward=norm["clip_reward"], gamma=meta["algo_kwargs"].get("gamma", 0.99))
+
+
+def _resumed_model(Algo, venv, latest: dict, tb_dir: str):
+    """The checkpoint's normalization and model (and replay buffer) on ``venv``."""
+    try:
+        venv = VecNormalize.load(latest["paths"]["vecnormalize"], venv)
+    except Exception as exc:  # noqa: BLE001
+        raise CheckpointError(f"cannot resume: {latest['paths']['vecnormalize']} is corrupt ({exc})") from exc
+    venv.training = True
+    try:
+        model = Algo.load(latest["paths"]["model"], env=venv, device="cpu", tensorboard_log=tb_dir)
+    except Exception as exc:  # noqa: BLE001
+        raise CheckpointError(f"cannot resume: {latest['paths']['model']} is corrupt ({exc})") from exc
+    if "replay_buffer" in latest["paths"]:
+        try:
+            model.load_replay_buffer(latest["paths"]["replay_buffer"])
+        except Exception as exc:  # noqa: BLE001
+            raise CheckpointError(f"cannot resume: {latest['paths']['replay_buffer']} is corrupt ({exc})") from exc
+    if model.num_timesteps != latest["timesteps"]:
+        model.num_timesteps = int(latest["timesteps"])
+    return model
+
+
+def _print_start(algo, mode, meta, model, core, start, stages, out) -> None:
+    print(f"[train] {algo} {mode}{' residual' if meta['residual'] else ''}: {core.B} formations x "
+          f"{core.N} robots = {core.num_envs} slots, obs {core.observation_space.shape}, "
+          f"{max(0, meta['timesteps'] - start)} timesteps from {start} -> {out}", flush=True)
+    reach, chunk = _rounded_total(algo, model, core.num_envs, start, stages)
+    if reach != meta["timesteps"]:
+        unit = "rollouts" if algo == "ppo" else "env steps"
+        print(f"[train] note: --timesteps {meta['timesteps']} rounds up to {reach}: SB3 trains whole {unit} "
+              f"of {chunk} timesteps ({core.num_envs} slots{' x n_steps ' + str(model.n_steps) if algo == 'ppo' else ''})",
+              flush=True)
+    eta = max(0, reach - start) / PPO_TIMESTEPS_PER_S
+    slower = "" if algo == "ppo" else " (SAC/TD3 take several times longer)"
+    print(f"[train] expected duration: about {duration_text(eta)} at PPO's ~{PPO_TIMESTEPS_PER_S:.0f} "
+          f"timesteps/s measured on 2 cores{slower}, plus evaluations", flush=True)
+
+
+def _learn_stages(model, meta, stages, stage_lr, envs: _StageEnvs, cb_list, verbose) -> None:
+    """Train through the curriculum stages not yet done; a new stage gets a new env with the
+    normalization statistics carried over."""
+    norm = meta["normalize"]
     for k, (until, stage_kwargs) in enumerate(stages):
         if model.num_timesteps >= until:
             continue
-        if stage_kwargs != state["kwargs"]:  # next curriculum stage: new env, same normalization statistics
+        if stage_kwargs != envs.kwargs:  # next curriculum stage: new env, same normalization statistics
             old = model.get_vec_normalize_env()
-            venv = build(stage_kwargs, k, 104729 * (k + 1))
-            venv = VecNormalize(venv, norm_obs=norm["obs"], norm_reward=norm["reward"], clip_obs=norm["clip_obs"],
-                                clip_reward=norm["clip_reward"], gamma=meta["algo_kwargs"].get("gamma", 0.99))
+            venv = _normalized(envs(stage_kwargs, k, 104729 * (k + 1)), meta)
             venv.obs_rms, venv.ret_rms = copy.deepcopy(old.obs_rms), copy.deepcopy(old.ret_rms)
             cap = norm.get("stage_count")
             if cap:  # let the statistics follow the new stage's distribution within a few rollouts
@@ -791,8 +776,6 @@ def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residu
                 venv.ret_rms.count = min(venv.ret_rms.count, float(cap))
             model.set_env(venv)
         if stage_lr[k] is not None and stage_lr[k] != model.learning_rate:
-            from stable_baselines3.common.utils import get_schedule_fn
-
             model.learning_rate = stage_lr[k]
             model.lr_schedule = get_schedule_fn(stage_lr[k])
         if verbose and len(stages) > 1:
@@ -800,28 +783,92 @@ def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residu
                   f"learning rate {model.learning_rate}", flush=True)
         model.learn(total_timesteps=until - model.num_timesteps, callback=cb_list, reset_num_timesteps=False,
                     tb_log_name="run", progress_bar=False)
-    learn_s = time.perf_counter() - t_learn
-    cb_ck.save()
-    save_model(model, os.path.join(out, "model.zip"))
-    save_vecnormalize(model.get_vec_normalize_env(), os.path.join(out, "vecnormalize.pkl"))
 
-    env_s = state["core"].env_seconds  # shared timers: every stage's env time
+
+def _timing(model, start, learn_s, wall_total, env_s, timers, threads) -> dict:
     eval_s = timers.total.get("evaluation", 0.0)
     ckpt_s = timers.total.get("checkpoint", 0.0)
-    wall_total = prior_wall + time.perf_counter() - wall0
-    timing = {
+    return {
         "timesteps": int(model.num_timesteps), "timesteps_this_run": int(model.num_timesteps - start),
         "wall_total_s": wall_total, "wall_learn_s": learn_s, "env_s": env_s,
         "evaluation_s": eval_s, "checkpoint_s": ckpt_s,
         "env_share": env_s / learn_s if learn_s > 0 else None,
         "env_share_excluding_eval": env_s / max(learn_s - eval_s - ckpt_s, 1e-9),
         "timesteps_per_s": (model.num_timesteps - start) / max(learn_s - eval_s - ckpt_s, 1e-9),
-        "torch_threads": th.get_num_threads(), "cpu_count": os.cpu_count(), "timers": timers.as_dict(),
+        "torch_threads": threads, "cpu_count": os.cpu_count(), "timers": timers.as_dict(),
     }
+
+
+def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residual, resume, eval_freq,
+           eval_episodes, checkpoint_freq, n_formations, progress, verbose) -> dict:
+    import torch as th
+
+    wall0 = time.perf_counter()
+    meta_path = os.path.join(out, "config.json")
+    timing_path = os.path.join(out, "timing.json")
+    latest = None
+    if resume:
+        meta, latest, result = _resume_meta(out, timesteps, verbose, meta_path, timing_path)
+        if result is not None:
+            return result
+        algo, mode = meta["algo"], meta["mode"]
+    else:
+        meta = _new_meta(algo, mode, scenario, timesteps, seed, config, overrides, residual, eval_freq,
+                         eval_episodes, checkpoint_freq, n_formations)
+    th.set_num_threads(max(1, int(meta.get("torch_threads", 1))))
+    prior_wall = _prior_wall(latest, timing_path) if resume else 0.0
+
+    stages = curriculum_stages(meta)
+    stage_lr = stage_learning_rates(meta, stages)
+    if verbose and meta.get("curriculum") and int(meta["curriculum"][-1]["until"]) >= meta["timesteps"]:
+        print(f"[train] note: {meta['timesteps']} timesteps end inside the curriculum (last stage until "
+              f"{meta['curriculum'][-1]['until']}): the run's own env is never trained on", flush=True)
+    tb_dir = os.path.join(out, "tb")
+    Algo = ALGOS[algo]
+    timers = Timers()
+    envs = _StageEnvs(meta, timers)
+    steps0 = latest["timesteps"] if resume else 0
+    k0 = next((k for k, (until, _) in enumerate(stages) if until > steps0), len(stages) - 1)
+    venv = envs(stages[k0][1], k0, 0 if not resume else 7919 * (steps0 + 1))
+    if resume:
+        model = _resumed_model(Algo, venv, latest, tb_dir)
+    else:
+        venv = _normalized(venv, meta)
+        venv.seed(meta["seed"])
+        model = Algo("MlpPolicy", venv, seed=meta["seed"], device="cpu", tensorboard_log=tb_dir,
+                     verbose=0, **_algo_kwargs(algo, meta, venv))
+        # written once env and model are built: a bad scenario or hyper-parameter leaves no
+        # half-made run that the next `train` would refuse as "already holds a run"
+        atomic_json(meta_path, meta)
+
+    ev, ck = meta["eval"], meta["checkpoint"]
+    seeds = [ev["seed0"] + k for k in range(int(ev["episodes"]))]
+    cb_eval = Evaluate(out, meta, ev["freq"], seeds, {**meta["env_kwargs"], **ev.get("env_kwargs", {})},
+                       timers=timers, start_wall=prior_wall)
+    cb_eval.verbose = verbose
+    cb_ck = Checkpoint(out, ck["freq"], ck["keep"], replay_buffer=ck.get("replay_buffer", False), timers=timers,
+                       wall=lambda: prior_wall + time.perf_counter() - wall0)
+    callbacks = [cb_eval, cb_ck, EnvStats(lambda: envs.core)]
+    start = model.num_timesteps
+    if progress:
+        callbacks.insert(0, ProgressBar(meta["timesteps"], start))
+    if verbose:
+        _print_start(algo, mode, meta, model, envs.core, start, stages, out)
+    t_learn = time.perf_counter()
+    _learn_stages(model, meta, stages, stage_lr, envs, CallbackList(callbacks), verbose)
+    learn_s = time.perf_counter() - t_learn
+    cb_ck.save()
+    save_model(model, os.path.join(out, "model.zip"))
+    save_vecnormalize(model.get_vec_normalize_env(), os.path.join(out, "vecnormalize.pkl"))
+
+    env_s = envs.core.env_seconds  # shared timers: every stage's env time
+    timing = _timing(model, start, learn_s, prior_wall + time.perf_counter() - wall0, env_s, timers,
+                     th.get_num_threads())
     atomic_json(timing_path, timing)
     final = cb_eval.rows[-1] if cb_eval.rows else None
     if verbose:
-        print(f"[train] done: {timing['timesteps']} timesteps, learn {learn_s:.1f} s (eval {eval_s:.1f} s); "
+        print(f"[train] done: {timing['timesteps']} timesteps, learn {learn_s:.1f} s "
+              f"(eval {timing['evaluation_s']:.1f} s); "
               f"time inside the env: {env_s:.1f} s = {100 * timing['env_share_excluding_eval']:.1f} % of "
               f"training (excluding evaluation), {timing['timesteps_per_s']:.0f} timesteps/s", flush=True)
     model.get_env().close()

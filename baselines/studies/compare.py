@@ -60,7 +60,7 @@ from baselines.cli import (ResultParts, atomic_write_bytes, check_writable_dir, 
                            run_main)
 from baselines.control.controller import PaperController
 from baselines.control.observers import canonical_observer
-from baselines.eval.metrics import evaluate_policy, mean_ci
+from baselines.eval import metrics  # called as metrics.<name>: a patched evaluator is seen
 from baselines.rl.policies import SB3Policy, check_model_fits, read_run_config
 
 __all__ = ["SETTINGS", "setting_env_kwargs", "compare", "main", "METRICS"]
@@ -118,7 +118,7 @@ def _paired(a: list, b: list, key: str) -> dict:
 
     by_b = {r["seed"]: r[key] for r in b}
     d = [r[key] - by_b[r["seed"]] for r in a if r["seed"] in by_b and r[key] is not None and by_b[r["seed"]] is not None]
-    return mean_ci(d)
+    return metrics.mean_ci(d)
 
 
 def _fmt(s: dict, digits=3) -> str:
@@ -226,7 +226,7 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
                     print(f"[compare] {sname:>16s} {pname:>22s}: reused the finished part in {parts.dir}", flush=True)
             else:
                 t0 = time.perf_counter()
-                res = evaluate_policy(make, factory, seeds=seeds, progress=progress, return_trajectories=plot)
+                res = metrics.evaluate_policy(make, factory, seeds=seeds, progress=progress, return_trajectories=plot)
                 traj = _for_plot(res.pop("trajectories")[0]) if plot else None
                 res["wall_s"] = time.perf_counter() - t0
                 parts.put(f"compare_{sname}__{pname}", key, (res, traj))

@@ -39,7 +39,7 @@ from fftenv.rendering import ROBOT_MARKERS, new_figure, observer_style, paper_rc
 from baselines.cli import (CLIError, ResultParts, atomic_write_json, check_writable_dir, duration_text, make_parser,
                            run_main)
 from baselines.control.controller import PaperController
-from baselines.eval.metrics import evaluate_policy
+from baselines.eval import metrics  # called as metrics.<name>: a patched evaluator is seen
 from baselines.rl.policies import SB3Policy, check_model_fits, read_run_config
 
 #: env steps per second and policy at the RL rate on the shared 2-core machine (for the
@@ -119,7 +119,7 @@ def run_sweep(axes=("noise", "delay", "dropout"), levels=None, policies=None, sc
                     if progress:
                         print(f"[sweep] {axis}={level}: {name} reused the finished part in {parts.dir}", flush=True)
                     continue
-                res = evaluate_policy(kw, factory, seeds=seeds)
+                res = metrics.evaluate_policy(kw, factory, seeds=seeds)
                 s = res["summary"]
                 T = np.mean([r["t_end"] for r in res["per_seed"]])
                 rows[name].append({"level": level, "t_end": float(T),
