@@ -397,8 +397,20 @@ def make_figures(trajs: dict, out: str) -> list[str]:
 
 def _figures(first, names, save):
     n_r = first[names[0]]["state"].shape[1]
+    _trajectories_figure(first, names, save, n_r)
+    _formation_errors_figure(first, names, save, n_r)
+    est_names = [n for n in names if first[n]["estimates"]]
+    if est_names:
+        specs = _estimates_figures(first, est_names, save)
+        _estimation_errors_figure(first, est_names, save, specs)
+    # states (Fig. 6) and torques (Fig. 7) of the first policy
+    _states_figure(first[names[0]], names[0], save, n_r)
+    _torques_figure(first[names[0]], names[0], save, n_r)
+
+
+def _trajectories_figure(first, names, save, n_r):
+    """Trajectories with the path and formation snapshots (paper Fig. 5a)."""
     ncol = len(names)
-    # trajectories with the path and formation snapshots (paper Fig. 5a)
     fig = new_figure((FIG_WIDTH, 3.1 if ncol > 1 else 4.0))
     axes = np.atleast_1d(fig.subplots(1, ncol, sharex=True, sharey=True))
     for ax, n in zip(axes, names):
@@ -410,7 +422,10 @@ def _figures(first, names, save):
                handlelength=2.2, columnspacing=1.2)
     save(fig, "trajectories.png", rect=(0, 0.13, 1, 1))
 
-    # formation errors and path speed (Fig. 5b, 6)
+
+def _formation_errors_figure(first, names, save, n_r):
+    """Formation errors and path speed (Fig. 5b, 6)."""
+    ncol = len(names)
     fig = new_figure((FIG_WIDTH, 4.0))
     axes = np.atleast_2d(fig.subplots(2, ncol, sharex=True, sharey="row", squeeze=False))
     for j, n in enumerate(names):
@@ -431,59 +446,63 @@ def _figures(first, names, save):
     fig.legend(h[:8], lab[:8], loc="upper center", ncol=min(8, n_r), frameon=False)
     save(fig, "formation_errors.png", rect=(0, 0, 1, 0.94))
 
-    est_names = [n for n in names if first[n]["estimates"]]
-    if est_names:
-        t0 = first[est_names[0]]
-        # zoom windows: the velocity estimates lie on the truth after the transient, the
-        # disturbance estimates differ most in the transient
-        zooms = {"estimates_velocity.png": lambda T: (2.0, T), "estimates_disturbance.png": lambda T: (0.0, 1.0)}
-        specs = {"estimates_velocity.png": (("v_hat", "state", 3, "v_1", "m/s"), ("omega_hat", "state", 4, "\\omega_1", "rad/s")),
-                 "estimates_disturbance.png": (("sigma_v_hat", "sigma", 0, "\\sigma_1^v", "m/s$^2$"),
-                                               ("sigma_omega_hat", "sigma", 1, "\\sigma_1^\\omega", "rad/s$^2$"))}
-        truth_style = {"color": "k", "lw": 1.6, "label": "true value"}
-        for fname, rows in specs.items():
-            fig = new_figure((FIG_WIDTH, 4.4))
-            axes = fig.subplots(len(rows), 1, sharex=True)
-            for ax, (ek, src, col, sym, unit) in zip(axes, rows):
-                truth = t0[src][:, 0, col]
-                curves = [(t0["t"], truth, truth_style)]
-                curves += [(first[n]["t"], first[n]["estimates"][ek][:, 0], {**observer_style(n, k), "lw": 1.0})
-                           for k, n in enumerate(est_names)]
-                for x, y, st in curves:
-                    ax.plot(x, y, **st)
-                pad = 0.5 * (np.nanmax(truth) - np.nanmin(truth)) + 1e-3
-                ax.set_ylim(np.nanmin(truth) - pad, np.nanmax(truth) + pad)
-                ax.set_ylabel(f"${sym}$, $\\hat{{{sym}}}$ [{unit}]")
-                T = float(t0["t"][-1])
-                if T > 3.0:
-                    _zoom_inset(ax, zooms[fname](T), (0.3 * T, T), curves)
-            axes[0].legend(ncol=len(est_names) + 1, loc="lower left", bbox_to_anchor=(0.0, 1.0), frameon=False)
-            axes[-1].set_xlabel("$t$ [s]")
-            save(fig, fname)
-        # estimation errors over [0, 5] s (the paper's Fig. 4)
-        fig = new_figure((FIG_WIDTH, 4.6))
-        axes = fig.subplots(2, 2, sharex=True)
-        for ax, (ek, src, col, sym, unit) in zip(axes.ravel(), specs["estimates_velocity.png"] + specs["estimates_disturbance.png"]):
-            curves = []
-            for k, n in enumerate(est_names):
-                tr = first[n]
-                m = tr["t"] <= 5.0
-                curves.append((tr["t"][m], tr["estimates"][ek][m, 0] - tr[src][m, 0, col], {**observer_style(n, k), "lw": 1.0}))
+
+def _estimates_figures(first, est_names, save) -> dict:
+    """The velocity and disturbance estimates against the truth; returns the curves' specs."""
+    t0 = first[est_names[0]]
+    # zoom windows: the velocity estimates lie on the truth after the transient, the
+    # disturbance estimates differ most in the transient
+    zooms = {"estimates_velocity.png": lambda T: (2.0, T), "estimates_disturbance.png": lambda T: (0.0, 1.0)}
+    specs = {"estimates_velocity.png": (("v_hat", "state", 3, "v_1", "m/s"), ("omega_hat", "state", 4, "\\omega_1", "rad/s")),
+             "estimates_disturbance.png": (("sigma_v_hat", "sigma", 0, "\\sigma_1^v", "m/s$^2$"),
+                                           ("sigma_omega_hat", "sigma", 1, "\\sigma_1^\\omega", "rad/s$^2$"))}
+    truth_style = {"color": "k", "lw": 1.6, "label": "true value"}
+    for fname, rows in specs.items():
+        fig = new_figure((FIG_WIDTH, 4.4))
+        axes = fig.subplots(len(rows), 1, sharex=True)
+        for ax, (ek, src, col, sym, unit) in zip(axes, rows):
+            truth = t0[src][:, 0, col]
+            curves = [(t0["t"], truth, truth_style)]
+            curves += [(first[n]["t"], first[n]["estimates"][ek][:, 0], {**observer_style(n, k), "lw": 1.0})
+                       for k, n in enumerate(est_names)]
             for x, y, st in curves:
                 ax.plot(x, y, **st)
-            ax.set_ylabel(f"$\\tilde{{{sym}}} = \\hat{{{sym}}} - {sym}$ [{unit}]")
-            t_end = min(5.0, float(curves[0][0][-1]))
-            if t_end > 1.5:
-                _zoom_inset(ax, (1.0, t_end), (1.0, t_end), curves)
-        for ax in axes[-1]:
-            ax.set_xlabel("$t$ [s]")
-        h, lab = axes[0][0].get_legend_handles_labels()
-        fig.legend(h, lab, loc="upper center", ncol=len(est_names), frameon=False)
-        save(fig, "estimation_errors.png", rect=(0, 0, 1, 0.95))
+            pad = 0.5 * (np.nanmax(truth) - np.nanmin(truth)) + 1e-3
+            ax.set_ylim(np.nanmin(truth) - pad, np.nanmax(truth) + pad)
+            ax.set_ylabel(f"${sym}$, $\\hat{{{sym}}}$ [{unit}]")
+            T = float(t0["t"][-1])
+            if T > 3.0:
+                _zoom_inset(ax, zooms[fname](T), (0.3 * T, T), curves)
+        axes[0].legend(ncol=len(est_names) + 1, loc="lower left", bbox_to_anchor=(0.0, 1.0), frameon=False)
+        axes[-1].set_xlabel("$t$ [s]")
+        save(fig, fname)
+    return specs
 
-    # states (Fig. 6) and torques (Fig. 7) of the first policy
-    n0 = names[0]
-    tr = first[n0]
+
+def _estimation_errors_figure(first, est_names, save, specs):
+    """Estimation errors over [0, 5] s (the paper's Fig. 4)."""
+    fig = new_figure((FIG_WIDTH, 4.6))
+    axes = fig.subplots(2, 2, sharex=True)
+    for ax, (ek, src, col, sym, unit) in zip(axes.ravel(), specs["estimates_velocity.png"] + specs["estimates_disturbance.png"]):
+        curves = []
+        for k, n in enumerate(est_names):
+            tr = first[n]
+            m = tr["t"] <= 5.0
+            curves.append((tr["t"][m], tr["estimates"][ek][m, 0] - tr[src][m, 0, col], {**observer_style(n, k), "lw": 1.0}))
+        for x, y, st in curves:
+            ax.plot(x, y, **st)
+        ax.set_ylabel(f"$\\tilde{{{sym}}} = \\hat{{{sym}}} - {sym}$ [{unit}]")
+        t_end = min(5.0, float(curves[0][0][-1]))
+        if t_end > 1.5:
+            _zoom_inset(ax, (1.0, t_end), (1.0, t_end), curves)
+    for ax in axes[-1]:
+        ax.set_xlabel("$t$ [s]")
+    h, lab = axes[0][0].get_legend_handles_labels()
+    fig.legend(h, lab, loc="upper center", ncol=len(est_names), frameon=False)
+    save(fig, "estimation_errors.png", rect=(0, 0, 1, 0.95))
+
+
+def _states_figure(tr, n0, save, n_r):
     fig = new_figure((FIG_WIDTH, 5.2))
     axes = fig.subplots(3, 1, sharex=True)
     for ax, col, lab in zip(axes, (2, 3, 4), ("$\\theta_i$ [rad]", "$v_i$ [m/s]", "$\\omega_i$ [rad/s]")):
@@ -500,6 +519,9 @@ def _figures(first, names, save):
     h, lab = axes[0].get_legend_handles_labels()
     fig.legend(h[:8], lab[:8], loc="upper center", ncol=min(8, n_r), frameon=False)
     save(fig, "states.png", rect=(0, 0, 1, 0.95))
+
+
+def _torques_figure(tr, n0, save, n_r):
     fig = new_figure((FIG_WIDTH, 4.4))
     axes = fig.subplots(2, 2, sharex="col")
     t1 = tr["t"][1:]
