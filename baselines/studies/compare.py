@@ -164,24 +164,7 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
     seeds = [seed0 + k for k in range(int(episodes))]
     kws = {sname: setting_env_kwargs(sname, scenario, init_noise, horizon=horizon) for sname in settings}
     cfgs = {sname: fftenv.make_config(**kw) for sname, kw in kws.items()}  # bad scenario: fails here
-    loaded = {}
-    for d in models:
-        for f in ("config.json", "model.zip"):
-            if not os.path.exists(os.path.join(d, f)):
-                raise FileNotFoundError(f"--models {d}: {f} not found (not a baselines.train output folder?)")
-        meta = read_run_config(d)
-        if os.path.exists(os.path.join(d, "evaluations.json")):
-            read_json(os.path.join(d, "evaluations.json"), "learning curve")
-        if plot and os.path.exists(os.path.join(d, "evaluations.csv")):  # the learning-curve figure reads it
-            read_curve_csv(os.path.join(d, "evaluations.csv"))
-        train_cfg = fftenv.make_config(meta["scenario"], **meta.get("env_kwargs", {}))
-        for sname, cfg in cfgs.items():
-            try:
-                check_model_fits(d, train_cfg, cfg)
-            except ValueError as exc:
-                raise ValueError(f"--models {d}, setting {sname}: {exc}") from None
-        first = SB3Policy(d, config=next(iter(cfgs.values())))  # loads model.zip and the statistics once
-        loaded[d] = (first.model, first.vecnorm)
+    loaded = _load_models(models, cfgs, plot)
     parts = ResultParts(out, enabled=True)
     names = {}
     for d in models:
@@ -215,29 +198,12 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
             path_cfg = getattr(getattr(probe, "unwrapped", probe), "config", None)
             probe.close()
         for pname, factory in policies:
-            key = {"setting": sname, "env_kwargs": kw, "seeds": seeds,
-                   "policy": pname, "model": next((os.path.abspath(d) for d in models if names[d] == pname), None),
-                   "model_mtime": next((os.path.getmtime(os.path.join(d, "model.zip")) for d in models
-                                        if names[d] == pname), None), "plot": plot}
-            stored = parts.get(f"compare_{sname}__{pname}", key) if resume else None
-            if stored is not None:
-                res, traj = stored
-                if verbose:
-                    print(f"[compare] {sname:>16s} {pname:>22s}: reused the finished part in {parts.dir}", flush=True)
-            else:
-                t0 = time.perf_counter()
-                res = metrics.evaluate_policy(make, factory, seeds=seeds, progress=progress, return_trajectories=plot)
-                traj = _for_plot(res.pop("trajectories")[0]) if plot else None
-                res["wall_s"] = time.perf_counter() - t0
-                parts.put(f"compare_{sname}__{pname}", key, (res, traj))
+            model = next((d for d in models if names[d] == pname), None)
+            res, traj = _score_part(parts, sname, kw, seeds, pname, factory, make, model, plot, resume, progress,
+                                    verbose)
             if plot:
                 trajectories[sname][pname] = {**traj, "config": path_cfg}
             entry["policies"][pname] = res
-            if verbose:
-                s = res["summary"]
-                print(f"[compare] {sname:>16s} {pname:>22s}: final ||e_p|| {_fmt(s['final_formation_error'])} m, "
-                      f"IAE {_fmt(s['formation_iae'])}, path-speed {_fmt(s['path_speed_error'])}, "
-                      f"failure {_fmt(s['failure'])} ({res['wall_s']:.0f} s)", flush=True)
         ref = result["reference"]
         if ref in entry["policies"]:
             entry["paired_vs_reference"] = {
@@ -245,14 +211,69 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
                 for p, r in entry["policies"].items() if p != ref}
         result["settings"][sname] = entry
     result["wall_s"] = time.perf_counter() - t_all
+    _write_reports(result, out, models, names, trajectories if plot else None)
+    return result
+
+
+def _load_models(models, cfgs: dict, plot: bool) -> dict:
+    """``{folder: (model, vecnorm)}``: each model folder checked (files, run config, learning
+    curve) and fitted against every setting's env before any episode, then loaded once."""
+    loaded = {}
+    for d in models:
+        for f in ("config.json", "model.zip"):
+            if not os.path.exists(os.path.join(d, f)):
+                raise FileNotFoundError(f"--models {d}: {f} not found (not a baselines.train output folder?)")
+        meta = read_run_config(d)
+        if os.path.exists(os.path.join(d, "evaluations.json")):
+            read_json(os.path.join(d, "evaluations.json"), "learning curve")
+        if plot and os.path.exists(os.path.join(d, "evaluations.csv")):  # the learning-curve figure reads it
+            read_curve_csv(os.path.join(d, "evaluations.csv"))
+        train_cfg = fftenv.make_config(meta["scenario"], **meta.get("env_kwargs", {}))
+        for sname, cfg in cfgs.items():
+            try:
+                check_model_fits(d, train_cfg, cfg)
+            except ValueError as exc:
+                raise ValueError(f"--models {d}, setting {sname}: {exc}") from None
+        first = SB3Policy(d, config=next(iter(cfgs.values())))  # loads model.zip and the statistics once
+        loaded[d] = (first.model, first.vecnorm)
+    return loaded
+
+
+def _score_part(parts, sname, kw, seeds, pname, factory, make, model, plot, resume, progress, verbose):
+    """``(result, trajectory for the plot)`` of one policy in one setting: the stored part when
+    ``resume`` finds one with the same arguments, else the evaluator's run (then stored)."""
+    key = {"setting": sname, "env_kwargs": kw, "seeds": seeds,
+           "policy": pname, "model": None if model is None else os.path.abspath(model),
+           "model_mtime": None if model is None else os.path.getmtime(os.path.join(model, "model.zip")),
+           "plot": plot}
+    stored = parts.get(f"compare_{sname}__{pname}", key) if resume else None
+    if stored is not None:
+        res, traj = stored
+        if verbose:
+            print(f"[compare] {sname:>16s} {pname:>22s}: reused the finished part in {parts.dir}", flush=True)
+    else:
+        t0 = time.perf_counter()
+        res = metrics.evaluate_policy(make, factory, seeds=seeds, progress=progress, return_trajectories=plot)
+        traj = _for_plot(res.pop("trajectories")[0]) if plot else None
+        res["wall_s"] = time.perf_counter() - t0
+        parts.put(f"compare_{sname}__{pname}", key, (res, traj))
+    if verbose:
+        s = res["summary"]
+        print(f"[compare] {sname:>16s} {pname:>22s}: final ||e_p|| {_fmt(s['final_formation_error'])} m, "
+              f"IAE {_fmt(s['formation_iae'])}, path-speed {_fmt(s['path_speed_error'])}, "
+              f"failure {_fmt(s['failure'])} ({res['wall_s']:.0f} s)", flush=True)
+    return res, traj
+
+
+def _write_reports(result: dict, out: str, models, names: dict, trajectories: dict | None) -> None:
+    """``comparison.json``, ``comparison.md`` and (with ``trajectories``) the figures."""
     text = json.dumps(result, indent=2, default=lambda o: o.tolist() if isinstance(o, np.ndarray) else str(o))
     atomic_write_bytes(os.path.join(out, "comparison.json"), text.encode())
     atomic_write_bytes(os.path.join(out, "comparison.md"), render_markdown(result).encode())
-    if plot:
+    if trajectories is not None:
         plot_learning_curves(models, names, result, os.path.join(out, "learning_curves.png"))
         for sname, trajs in trajectories.items():
-            plot_episode(trajs, os.path.join(out, f"episode_{sname}.png"), title=f"{sname}, seed {seeds[0]}")
-    return result
+            plot_episode(trajs, os.path.join(out, f"episode_{sname}.png"), title=f"{sname}, seed {result['seeds'][0]}")
 
 
 def _for_plot(traj: dict) -> dict:
