@@ -716,19 +716,7 @@ def _main(args, argv) -> int:
     t_start = time.perf_counter()
 
     if args.sweep_control_dt:
-        dts = _floats(args.sweep_control_dt, "--sweep-control-dt")
-        for dt in dts:  # every env of the sweep is validated before the first one runs
-            fftenv.make_config(**env_kwargs_for(args.scenario, dt, None, args.horizon, tau_max, extra))
-        n = sum(int(round(args.horizon / dt)) for dt in dts) * len(observers)
-        print(f"[evaluate] {n} env steps: expected about {duration_text(n / STEPS_PER_S)} "
-              f"(~{STEPS_PER_S:.0f} steps/s on 2 cores) -> {os.path.abspath(out)}", flush=True)
-        res = dt_sweep(observers, dts, gains_name, args.scenario, args.horizon, tau_max, extra, progress,
-                       args.converged_tol, parts=parts)
-        text = _write_sweep(res, out, gains_name, args.converged_tol)
-        parts.discard(f"dt_sweep_{o}_{dt:g}" for o in observers for dt in dts)
-        print(text)
-        print(f"control_dt sweep written to {os.path.abspath(out)}/dt_sweep.md and dt_sweep.json")
-        return 0
+        return _main_dt_sweep(args, out, gains_name, tau_max, extra, observers, progress, parts)
 
     kw = env_kwargs_for(args.scenario, control_dt, args.physics_dt, args.horizon, tau_max, extra)
     fftenv.make_config(**kw)  # a bad scenario or --env-kwargs fails here, before any run
@@ -775,6 +763,28 @@ def _main(args, argv) -> int:
     run["wall_time_s"] = round(time.perf_counter() - t_start, 2)
     atomic_write_json(os.path.join(out, "metrics.json"), _jsonable(doc))
     parts.discard(f"evaluate_{name}" for name in policies)  # the complete result is written
+    _print_written(out, figs, policies, metrics)
+    return 0
+
+
+def _main_dt_sweep(args, out, gains_name, tau_max, extra, observers, progress, parts) -> int:
+    """``--sweep-control-dt``: the observers at each control period; writes dt_sweep.md/json."""
+    dts = _floats(args.sweep_control_dt, "--sweep-control-dt")
+    for dt in dts:  # every env of the sweep is validated before the first one runs
+        fftenv.make_config(**env_kwargs_for(args.scenario, dt, None, args.horizon, tau_max, extra))
+    n = sum(int(round(args.horizon / dt)) for dt in dts) * len(observers)
+    print(f"[evaluate] {n} env steps: expected about {duration_text(n / STEPS_PER_S)} "
+          f"(~{STEPS_PER_S:.0f} steps/s on 2 cores) -> {os.path.abspath(out)}", flush=True)
+    res = dt_sweep(observers, dts, gains_name, args.scenario, args.horizon, tau_max, extra, progress,
+                   args.converged_tol, parts=parts)
+    text = _write_sweep(res, out, gains_name, args.converged_tol)
+    parts.discard(f"dt_sweep_{o}_{dt:g}" for o in observers for dt in dts)
+    print(text)
+    print(f"control_dt sweep written to {os.path.abspath(out)}/dt_sweep.md and dt_sweep.json")
+    return 0
+
+
+def _print_written(out, figs, policies, metrics) -> None:
     print(f"\nResults written to {os.path.abspath(out)}:")
     for f in ["metrics.json", "tables.md"] + [os.path.basename(p) for p in figs]:
         print(f"  {os.path.join(out, f)}")
@@ -784,7 +794,6 @@ def _main(args, argv) -> int:
         if metrics[n].get("estimation"):
             line += f"; robot 1 v~ IAE[0,5] = {metrics[n]['estimation']['v_tilde']['0-5']['IAE']:.4g}"
         print(line)
-    return 0
 
 
 if __name__ == "__main__":

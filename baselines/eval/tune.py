@@ -123,6 +123,18 @@ def _paired(a_rows, b_rows, key) -> dict:
     return mean_ci([x[key] - y[key] for x, y in zip(a_rows, b_rows)])
 
 
+def _start_params(rl: BaselineGains, control_dt: float, limited: bool) -> dict:
+    """The search-space parameters of the gain set ``rl`` (trial 0 of the study)."""
+    first = {"b1": rl.observer.b1, "b2": rl.observer.b2, "r_b": rl.observer.b3 / (rl.observer.b1 * rl.observer.b2),
+             "gamma1": rl.observer.gamma1, "gamma2": rl.observer.gamma2,
+             "r_g": rl.observer.gamma3 / (rl.observer.gamma1 * rl.observer.gamma2), "alpha": rl.observer.alpha,
+             "beta": rl.control.beta_p, "k_p": rl.control.k_p, "k_v": rl.control.k_v, "k_theta": rl.control.k_theta,
+             "k_omega": rl.control.k_omega, "td_R": min(rl.td.R, 0.8 / control_dt)}
+    if limited:
+        first.update(v_max=rl.v_max or 4.0, omega_max=rl.omega_max or 6.0)
+    return first
+
+
 def run_study(scenario="paper", control_dt=0.02, trials=50, seeds=(0, 1, 2), heldout_seeds=tuple(range(100, 120)),
               observer="fftESO", horizon=None, init_pose_noise=(0.3, 0.1), disturbance="random", extra=None,
               references=("rl", "auto"), sampler_seed=0, timeout=None, q_anchor=True, start="rl", progress=True) -> dict:
@@ -163,15 +175,7 @@ def run_study(scenario="paper", control_dt=0.02, trials=50, seeds=(0, 1, 2), hel
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(direction="maximize", sampler=optuna.samplers.TPESampler(seed=sampler_seed))
     # the set the search starts from (its parameters enqueued as trial 0, where the space has them)
-    rl = GAIN_SETS[start]
-    first = {"b1": rl.observer.b1, "b2": rl.observer.b2, "r_b": rl.observer.b3 / (rl.observer.b1 * rl.observer.b2),
-             "gamma1": rl.observer.gamma1, "gamma2": rl.observer.gamma2,
-             "r_g": rl.observer.gamma3 / (rl.observer.gamma1 * rl.observer.gamma2), "alpha": rl.observer.alpha,
-             "beta": rl.control.beta_p, "k_p": rl.control.k_p, "k_v": rl.control.k_v, "k_theta": rl.control.k_theta,
-             "k_omega": rl.control.k_omega, "td_R": min(rl.td.R, 0.8 / control_dt)}
-    if limited:
-        first.update(v_max=rl.v_max or 4.0, omega_max=rl.omega_max or 6.0)
-    study.enqueue_trial(first)
+    study.enqueue_trial(_start_params(GAIN_SETS[start], control_dt, limited))
     study.optimize(objective, n_trials=int(trials), timeout=timeout)
     done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     budget["trials"] = len(study.trials)
