@@ -72,18 +72,26 @@ class Episode(dict):
         return save_animation(self.frames(every, size, dpi, show_disturbance), path, fps=fps)
 
 
-def record_episode(env, policy, seed=None, max_steps=None):
+def record_episode(env, policy, seed=None, max_steps=None, *, on_reset=None, on_step=None, info_fields=None):
     """Run one episode of a parallel env under ``policy(observations, infos) -> actions`` and
     return the time series as arrays: ``t``, ``state``, ``e_p``, ``slot_error``, ``tau``,
     ``disturbance``, ``sigma``, ``phi``, ``omega_s``, ``reward`` ``(T, N)``, plus
     ``termination_reason`` (``None`` if not terminated). Row 0 is the state after ``reset``. The
-    result is an :class:`Episode`: ``.save("episode.gif")`` animates it."""
+    result is an :class:`Episode`: ``.save("episode.gif")`` animates it.
+
+    Hooks (the evaluator's ``baselines.eval.metrics.rollout`` records through them):
+    ``on_reset()`` runs after ``env.reset``, ``on_step()`` after each ``policy`` call (before
+    ``env.step``), and ``info_fields`` ``{name: info key}`` records more per-robot infos as
+    ``(T, N)`` series under ``name``."""
     import numpy as np
 
     obs, infos = env.reset(seed=seed)
+    if on_reset is not None:
+        on_reset()
     agents = list(env.agents)
     keys = ("state", "e_p", "slot_error", "tau", "disturbance", "sigma")
-    hist = {k: [] for k in ("t", "phi", "omega_s", "reward", *keys)}
+    extra = dict(info_fields or {})
+    hist = {k: [] for k in ("t", "phi", "omega_s", "reward", *keys, *extra)}
 
     def push(infos, rew):
         first = infos[agents[0]]
@@ -93,11 +101,15 @@ def record_episode(env, policy, seed=None, max_steps=None):
         hist["reward"].append([rew.get(a, 0.0) for a in agents])
         for k in keys:
             hist[k].append(np.stack([infos[a][k] for a in agents]))
+        for name, key in extra.items():
+            hist[name].append([infos[a][key] for a in agents])
 
     push(infos, {})
     steps, code = 0, 0
     while env.agents and (max_steps is None or steps < max_steps):
         actions = policy(obs, infos)
+        if on_step is not None:
+            on_step()
         obs, rew, term, trunc, infos = env.step(actions)
         push(infos, rew)
         steps += 1

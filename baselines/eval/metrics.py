@@ -23,7 +23,6 @@ import numpy as np
 
 import fftenv
 from fftenv import disturbances as _disturbances
-from fftenv.infos import termination_reason
 
 __all__ = ["ESTIMATION_SIGNALS", "INDICES", "random_sources", "rollout", "integral_indices", "settling_time", "window_key",
            "estimation_metrics", "formation_metrics", "episode_metrics", "mean_ci", "summarize_trees",
@@ -41,6 +40,10 @@ _EST_KEYS = ("v_hat", "omega_hat", "sigma_v_hat", "sigma_omega_hat", "theta_hat"
 
 
 # ------------------------------------------------------------------ rollouts
+#: the time series of :func:`rollout` (recorded by :func:`fftenv.record_episode`), in their order
+_ROLLOUT_KEYS = ("t", "phi", "omega_s", "state", "sigma", "tau", "e_p", "slot_error", "along_speed", "reward")
+
+
 def rollout(env, policy, seed=None, max_steps: int | None = None, progress=None) -> dict:
     """Run one episode of a parallel env under ``policy`` and return the time series.
 
@@ -51,43 +54,32 @@ def rollout(env, policy, seed=None, max_steps: int | None = None, progress=None)
     ``agents``, ``control_dt``, ``tau_ref`` and ``termination_reason`` (None if truncated).
     ``progress`` is an optional object with ``update(n)`` (a tqdm bar).
     """
-    obs, infos = env.reset(seed=seed)
-    if hasattr(policy, "reset"):
-        policy.reset(seed=seed)
-    agents = list(env.agents)
     has_est = callable(getattr(policy, "estimates", None))
-    rows = {k: [] for k in ("t", "phi", "omega_s", "state", "sigma", "tau", "e_p", "slot_error", "along_speed", "reward")}
     est = {k: [] for k in _EST_KEYS} if has_est else {}
+    agents = []
+    pending = [0]
 
-    def push(infos, rew):
-        first = infos[agents[0]]
-        rows["t"].append(first["t"])
-        rows["phi"].append(first["phi"])
-        rows["omega_s"].append(first["omega_s"])
-        for k in ("state", "sigma", "tau", "e_p", "slot_error"):
-            rows[k].append(np.stack([infos[a][k] for a in agents]))
-        rows["along_speed"].append([infos[a]["reward_along_speed"] for a in agents])
-        rows["reward"].append([rew.get(a, 0.0) for a in agents])
+    def on_reset():
+        agents.extend(env.agents)
+        if hasattr(policy, "reset"):
+            policy.reset(seed=seed)
 
-    push(infos, {})
-    reason, steps, pending = None, 0, 0
-    act = policy.act if hasattr(policy, "act") else policy
-    while env.agents and (max_steps is None or steps < max_steps):
-        actions = act(obs, infos)
+    def on_step():  # after the policy acted: the estimates it used at this step
         if has_est:
             e = policy.estimates()
             for k in _EST_KEYS:
                 est[k].append(np.asarray(e[k])[0] if k in e else np.full(len(agents), np.nan))
-        obs, rew, term, trunc, infos = env.step(actions)
-        push(infos, rew)
-        steps += 1
-        reason = termination_reason(infos[agents[0]]["termination_code"])
-        pending += 1
-        if progress is not None and pending >= 100:
-            progress.update(pending)
-            pending = 0
-    if progress is not None and pending:
-        progress.update(pending)
+        pending[0] += 1
+        if progress is not None and pending[0] >= 100:
+            progress.update(pending[0])
+            pending[0] = 0
+
+    act = policy.act if hasattr(policy, "act") else policy
+    ep = fftenv.record_episode(env, act, seed=seed, max_steps=max_steps, on_reset=on_reset, on_step=on_step,
+                               info_fields={"along_speed": "reward_along_speed"})
+    steps = len(ep["t"]) - 1
+    if progress is not None and pending[0]:
+        progress.update(pending[0])
     if has_est and steps:  # the estimates at the final time: the observer state after the last step
         try:
             e = policy.estimates(which="current")
@@ -95,14 +87,14 @@ def rollout(env, policy, seed=None, max_steps: int | None = None, progress=None)
             e = {}
         for k in _EST_KEYS:
             est[k].append(np.asarray(e[k])[0] if k in e else np.full(len(agents), np.nan))
-    out = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
+    out = {k: np.asarray(ep[k], dtype=float) for k in _ROLLOUT_KEYS}
     out["estimates"] = {k: np.asarray(v, dtype=float) for k, v in est.items()}
     cfg = getattr(getattr(env, "unwrapped", env), "config", None)
     out["agents"] = agents
     out["control_dt"] = float(cfg.control_dt) if cfg is not None else float(np.diff(out["t"][:2])[0])
     out["tau_ref"] = np.asarray(cfg.tau_ref if cfg is not None else (1.0, 1.0), dtype=float)
     out["v_s"] = float(cfg.leader.v_s) if cfg is not None else None
-    out["termination_reason"] = reason
+    out["termination_reason"] = ep["termination_reason"]
     return out
 
 
