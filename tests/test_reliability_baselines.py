@@ -8,6 +8,7 @@ test_vec_env.py.)"""
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 import os
 import shutil
@@ -21,8 +22,7 @@ from hypothesis import strategies as st
 import fftenv
 from fftenv_helpers import run_episode, strict_warnings
 
-controller = pytest.importorskip("baselines.control.controller")
-observers = pytest.importorskip("baselines.control.observers")
+from baselines.control import controller, observers
 PaperController, make_gains = controller.PaperController, controller.make_gains
 ObserverGains = observers.ObserverGains
 
@@ -168,7 +168,9 @@ def test_controller_actions_stay_finite_and_in_range(scale):
 
 # ----------------------------------------------------------------------------- checkpoints
 
-train_mod = pytest.importorskip("baselines.rl.train")
+HAVE_SB3 = importlib.util.find_spec("stable_baselines3") is not None  # the train extra
+if HAVE_SB3:
+    from baselines.rl import train as train_mod  # noqa: E402
 
 
 def _digest(folder):
@@ -269,7 +271,8 @@ def test_earlier_checkpoint_stays_usable(run_copy):
 
 
 def test_atomic_write_keeps_the_old_file_on_failure(tmp_path):
-    train = pytest.importorskip("baselines.rl.train")
+    pytest.importorskip("stable_baselines3")  # the train extra
+    train = train_mod
     path = str(tmp_path / "state.json")
     train.atomic_json(path, {"step": 1})
 

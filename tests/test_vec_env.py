@@ -224,7 +224,6 @@ def test_central_mode_matches_gym_env():
 
 
 def test_residual_mode_adds_controller():
-    pytest.importorskip("baselines.control.controller")
     v = _venv(B=2, residual=True, residual_scale=0.5, max_cycles=5)
     v.reset()
     ctrl = v._ctrl_action.copy()
