@@ -110,6 +110,18 @@ def longest_functions(mods):
     return best
 
 
+def long_functions(mods, limit=80):
+    """``[(lines, function)]`` of every function over ``limit`` lines, longest first."""
+    out = []
+    for mod, path in mods.items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = node.end_lineno - node.lineno + 1
+                if n > limit:
+                    out.append((n, f"{mod}.{node.name}"))
+    return sorted(out, reverse=True)
+
+
 def trace(fn):
     seen = []
 
@@ -145,6 +157,10 @@ def main():
     print("\n## Longest function per package\n\n| package | lines | function |\n|---|---|---|")
     for pkg, (n, name) in sorted(longest_functions(mods).items()):
         print(f"| {pkg} | {n} | `{name}` |")
+    longs = long_functions(mods)
+    print(f"\n## Functions over 80 lines: {len(longs)}\n")
+    for n, name in longs:
+        print(f"- {n} `{name}`")
 
     import fftenv  # noqa: E402  (after sys.path)
     from baselines import PaperController
