@@ -159,6 +159,110 @@ def _np_sum(a, n):
     return 0.0 + _pairwise(a, n)
 
 
+@njit(cache=True, inline="always")
+def _unwrapped(th_w, new, thp, b, i):
+    """The measured heading unwrapped against the previous one, and the previous ``theta_id``
+    (both the measurement itself for a fresh formation: (25)'s branch nearest theta_i(0))."""
+    if new:
+        return th_w, th_w
+    tp = thp[0, b, i]
+    return tp + _wrap(th_w - tp), thp[1, b, i]
+
+
+@njit(cache=True, inline="always")
+def _speed_law(v_h, v_id, sv_h, g2q, d_v, a1, nkv, bv, ga2):
+    """(28), (30): ``(e_v, tau_v)``."""
+    e_v = v_h - v_id
+    return e_v, (nkv * _sig(e_v, bv) + ga2 * g2q - sv_h + d_v) / a1
+
+
+@njit(cache=True, inline="always")
+def _heading_law(th_h, th_id, om_h, sw_h, g1t, g2t, d_th, d_om, a2, nkt, bt, b1, nkw, bw, b2, wmax):
+    """(31), (33), (35) with the B20 limit ``|omega_id| <= omega_max``: ``(e_theta, omega_id,
+    e_omega, tau_omega)``."""
+    e_th = th_h - th_id
+    om_id = nkt * _sig(e_th, bt) + b1 * g1t + d_th
+    if om_id > wmax:  # B20: |omega_id| <= omega_max (inf: off)
+        om_id = wmax
+    elif om_id < -wmax:
+        om_id = -wmax
+    e_om = om_h - om_id
+    return e_th, om_id, e_om, (nkw * _sig(e_om, bw) + b2 * g2t - sw_h + d_om - e_th) / a2
+
+
+@njit(cache=True, inline="always")
+def _neighbour_sum(z, b, i, K, route, slots, mask, in_v, in_th, wts, wb, tx, ty):
+    """(24): ``sum_j a_ij v-hat_j [cos, sin](theta-hat_j)`` over robot i's inbox (routed along
+    ``slots`` when ``route``, else the given ``in_v, in_th``); ``tx, ty`` are scratch."""
+    for k in range(K):
+        if route != 0:
+            j = slots[i, k]
+            m = mask[i, k]
+            vj = z[1, 1, b, j] * m
+            thj = z[0, 0, b, j] * m
+        else:
+            vj = in_v[b, i, k]
+            thj = in_th[b, i, k]
+        wv = wts[wb, i, k] * vj
+        tx[k] = wv * math.cos(thj)
+        ty[k] = wv * math.sin(thj)
+    return _np_sum(tx, K), _np_sum(ty, K)
+
+
+@njit(cache=True, inline="always")
+def _guidance(ep_x, ep_y, ff_x, ff_y, nx, ny, a_i0, s_i, nkp, bp, vmax, v_eps, thid_prev):
+    """(24)-(26) with the B20 command saturation: ``(vartheta_id x, y, v_id, theta_id)``."""
+    vtx = (nkp * _sig(ep_x, bp) + nx + a_i0 * ff_x) / s_i
+    vty = (nkp * _sig(ep_y, bp) + ny + a_i0 * ff_y) / s_i
+    # B20: command saturation ||vartheta_id|| <= v_max (laws.limit_speed; v_max = inf: off)
+    nv = math.hypot(vtx, vty)
+    if nv > vmax:
+        sc = vmax / nv
+        vtx, vty = vtx * sc, vty * sc
+    # (25)-(26)
+    v_id = math.hypot(vtx, vty)
+    if nv > vmax:
+        v_id = vmax
+    raw = math.atan2(vty, vtx)
+    th_id = thid_prev + _wrap(raw - thid_prev)
+    if v_id < v_eps:
+        th_id = thid_prev
+    return vtx, vty, v_id, th_id
+
+
+@njit(cache=True, inline="always")
+def _limited(tau_v, tau_w, lim, tmv, tmw):
+    """The torques clipped to ``[-tau_max, tau_max]`` when ``lim`` (else unchanged)."""
+    if lim == 0:
+        return tau_v, tau_w
+    tv = tau_v
+    if tv < -tmv:
+        tv = -tmv
+    elif tv > tmv:
+        tv = tmv
+    tw = tau_w
+    if tw < -tmw:
+        tw = -tmw
+    elif tw > tmw:
+        tw = tmw
+    return tv, tw
+
+
+@njit(cache=True, inline="always")
+def _advance_differentiators(tdn, tz1, tz2, b, i, new, v_id, th_id, om_id, nRR, R, tk1, tk2, ta1, ta2, dt):
+    """One forward-Euler step of the three tracking differentiators of robot i (``z1 = u``,
+    ``z2 = 0`` where just initialised) into ``tdn``."""
+    for r in range(3):
+        u = v_id if r == 0 else (th_id if r == 1 else om_id)
+        if new:
+            z1, z2 = u, 0.0
+        else:
+            z1, z2 = tz1[r, b, i], tz2[r, b, i]
+        d2 = nRR * (tk1 * _sig(z1 - u, ta1) + tk2 * _sig(z2 / R, ta2))
+        tdn[0, r, b, i] = z1 + dt * z2
+        tdn[1, r, b, i] = z2 + dt * d2
+
+
 @njit(cache=True)
 def controller_step(obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, in_th, rob, fpar, ipar,
                     zn, tdn, stn, rec, act):
@@ -191,14 +295,7 @@ def controller_step(obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, in_th,
         wb = b * wb_step
         for i in range(N):
             x, y, th_w = obs[b, i, ix], obs[b, i, iy], obs[b, i, ith]
-            # the measured heading, unwrapped against the previous one
-            if new:
-                theta = th_w
-                thid_prev = th_w  # (25) initial branch: the one nearest theta_i(0)
-            else:
-                tp = thp[0, b, i]
-                theta = tp + _wrap(th_w - tp)
-                thid_prev = thp[1, b, i]
+            theta, thid_prev = _unwrapped(th_w, new, thp, b, i)
             stn[0, b, i] = theta
             # (7), (15) at t_k: errors and injections of both channels
             c, s = math.cos(theta), math.sin(theta)
@@ -221,88 +318,32 @@ def controller_step(obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, in_th,
                 d_v, d_th, d_om = tz2[0, b, i] * 0.0, tz2[1, b, i] * 0.0, tz2[2, b, i] * 0.0
             else:
                 d_v, d_th, d_om = tz2[0, b, i], tz2[1, b, i], tz2[2, b, i]
-            # (24): sum_j a_ij v-hat_j [cos, sin](theta-hat_j) over the inbox
-            for k in range(K):
-                if route != 0:
-                    j = slots[i, k]
-                    m = mask[i, k]
-                    vj = z[1, 1, b, j] * m
-                    thj = z[0, 0, b, j] * m
-                else:
-                    vj = in_v[b, i, k]
-                    thj = in_th[b, i, k]
-                wv = wts[wb, i, k] * vj
-                tx[k] = wv * math.cos(thj)
-                ty[k] = wv * math.sin(thj)
-            nx, ny = _np_sum(tx, K), _np_sum(ty, K)
+            nx, ny = _neighbour_sum(z, b, i, K, route, slots, mask, in_v, in_th, wts, wb, tx, ty)
             a_i0, s_i, a1, a2 = rob[i, 0], rob[i, 1], rob[i, 2], rob[i, 3]
-            vtx = (nkp * _sig(obs[b, i, iep], bp) + nx + a_i0 * obs[b, i, iff]) / s_i
-            vty = (nkp * _sig(obs[b, i, iep + 1], bp) + ny + a_i0 * obs[b, i, iff + 1]) / s_i
-            # B20: command saturation ||vartheta_id|| <= v_max (laws.limit_speed; v_max = inf: off)
-            nv = math.hypot(vtx, vty)
-            if nv > vmax:
-                sc = vmax / nv
-                vtx, vty = vtx * sc, vty * sc
-            # (25)-(26)
-            v_id = math.hypot(vtx, vty)
-            if nv > vmax:
-                v_id = vmax
-            raw = math.atan2(vty, vtx)
-            th_id = thid_prev + _wrap(raw - thid_prev)
-            if v_id < v_eps:
-                th_id = thid_prev
+            vtx, vty, v_id, th_id = _guidance(obs[b, i, iep], obs[b, i, iep + 1], obs[b, i, iff], obs[b, i, iff + 1],
+                                              nx, ny, a_i0, s_i, nkp, bp, vmax, v_eps, thid_prev)
             stn[1, b, i] = th_id
-            # (28), (30)
-            e_v = v_h - v_id
-            tau_v = (nkv * _sig(e_v, bv) + ga2 * g2q - sv_h + d_v) / a1
-            # (31), (33), (35)
-            e_th = th_h - th_id
-            om_id = nkt * _sig(e_th, bt) + b1 * g1t + d_th
-            if om_id > wmax:  # B20: |omega_id| <= omega_max (inf: off)
-                om_id = wmax
-            elif om_id < -wmax:
-                om_id = -wmax
-            e_om = om_h - om_id
-            tau_w = (nkw * _sig(e_om, bw) + b2 * g2t - sw_h + d_om - e_th) / a2
+            e_v, tau_v = _speed_law(v_h, v_id, sv_h, g2q, d_v, a1, nkv, bv, ga2)
+            e_th, om_id, e_om, tau_w = _heading_law(th_h, th_id, om_h, sw_h, g1t, g2t, d_th, d_om, a2, nkt, bt, b1,
+                                                    nkw, bw, b2, wmax)
+            tv, tw = _limited(tau_v, tau_w, lim, tmv, tmw)
             if lim != 0:
-                tv = tau_v
-                if tv < -tmv:
-                    tv = -tmv
-                elif tv > tmv:
-                    tv = tmv
-                tw = tau_w
-                if tw < -tmw:
-                    tw = -tmw
-                elif tw > tmw:
-                    tw = tmw
                 act[b, i, 0], act[b, i, 1] = tv / tmv, tw / tmw
             else:
-                tv, tw = tau_v, tau_w
                 act[b, i, 0], act[b, i, 1] = tv, tw
             # the record
-            rec[b, i, R_VT], rec[b, i, R_VT + 1], rec[b, i, R_NBR], rec[b, i, R_NBR + 1] = vtx, vty, nx, ny
-            rec[b, i, R_VID], rec[b, i, R_THID], rec[b, i, R_OMID] = v_id, th_id, om_id
-            rec[b, i, R_DV], rec[b, i, R_DTH], rec[b, i, R_DOM] = d_v, d_th, d_om
-            rec[b, i, R_EV], rec[b, i, R_ETH], rec[b, i, R_EOM] = e_v, e_th, e_om
-            rec[b, i, R_TAU_RAW], rec[b, i, R_TAU_RAW + 1], rec[b, i, R_TAU], rec[b, i, R_TAU + 1] = tau_v, tau_w, tv, tw
-            rec[b, i, R_INJ], rec[b, i, R_INJ + 1], rec[b, i, R_INJ + 2], rec[b, i, R_INJ + 3] = et, g1t, g2t, g3t
-            rec[b, i, R_INJ + 4], rec[b, i, R_INJ + 5], rec[b, i, R_INJ + 6], rec[b, i, R_INJ + 7] = eq, g1q, g2q, g3q
+            r_ = rec[b, i]
+            r_[R_VT], r_[R_VT + 1], r_[R_NBR], r_[R_NBR + 1] = vtx, vty, nx, ny
+            r_[R_VID], r_[R_THID], r_[R_OMID] = v_id, th_id, om_id
+            r_[R_DV], r_[R_DTH], r_[R_DOM] = d_v, d_th, d_om
+            r_[R_EV], r_[R_ETH], r_[R_EOM] = e_v, e_th, e_om
+            r_[R_TAU_RAW], r_[R_TAU_RAW + 1], r_[R_TAU], r_[R_TAU + 1] = tau_v, tau_w, tv, tw
+            r_[R_INJ], r_[R_INJ + 1], r_[R_INJ + 2], r_[R_INJ + 3] = et, g1t, g2t, g3t
+            r_[R_INJ + 4], r_[R_INJ + 5], r_[R_INJ + 6], r_[R_INJ + 7] = eq, g1q, g2q, g3q
             # advance the observers over [t_k, t_k + dt) with the applied torque
             r2t = r2t + a2 * tw
             r2q = r2q + a1 * tv
-            zn[0, 0, b, i] = th_h + dt * r1t
-            zn[1, 0, b, i] = om_h + dt * r2t
-            zn[2, 0, b, i] = sw_h + dt * r3t
-            zn[0, 1, b, i] = q_h + dt * r1q
-            zn[1, 1, b, i] = v_h + dt * r2q
-            zn[2, 1, b, i] = sv_h + dt * r3q
+            zn[0, 0, b, i], zn[1, 0, b, i], zn[2, 0, b, i] = th_h + dt * r1t, om_h + dt * r2t, sw_h + dt * r3t
+            zn[0, 1, b, i], zn[1, 1, b, i], zn[2, 1, b, i] = q_h + dt * r1q, v_h + dt * r2q, sv_h + dt * r3q
             # and the differentiators (z1 = u, z2 = 0 where just initialised)
-            for r in range(3):
-                u = v_id if r == 0 else (th_id if r == 1 else om_id)
-                if new:
-                    z1, z2 = u, 0.0
-                else:
-                    z1, z2 = tz1[r, b, i], tz2[r, b, i]
-                d2 = nRR * (tk1 * _sig(z1 - u, ta1) + tk2 * _sig(z2 / R, ta2))
-                tdn[0, r, b, i] = z1 + dt * z2
-                tdn[1, r, b, i] = z2 + dt * d2
+            _advance_differentiators(tdn, tz1, tz2, b, i, new, v_id, th_id, om_id, nRR, R, tk1, tk2, ta1, ta2, dt)
