@@ -31,8 +31,8 @@ def wrap_angle(theta: np.ndarray) -> np.ndarray:
 #: 2-core machine: 8 s, 5 s and 7 s idle, up to about 3x that under load)
 COMPILE_NOTICE = {
     "fftenv._numba_kernel": ("the simulator", "10-30"),
-    "baselines._numba_controller": ("the paper's controller", "5-15"),
-    "baselines._numba_continuous": ("the continuous closed loop", "5-20"),
+    "baselines.control._numba_controller": ("the paper's controller", "5-15"),
+    "baselines.control._numba_continuous": ("the continuous closed loop", "5-20"),
 }
 
 

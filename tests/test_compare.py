@@ -1,4 +1,4 @@
-"""baselines.compare: paired seeds, the settings, the sensor-noise wrapper, the reports."""
+"""baselines.studies.compare: paired seeds, the settings, the sensor-noise wrapper, the reports."""
 
 from __future__ import annotations
 

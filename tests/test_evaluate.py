@@ -1,4 +1,4 @@
-"""The evaluator (baselines.metrics) and the reproduction CLI (baselines.evaluate)."""
+"""The evaluator (baselines.eval.metrics) and the reproduction CLI (baselines.eval.evaluate)."""
 
 from __future__ import annotations
 

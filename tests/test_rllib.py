@@ -1,4 +1,4 @@
-"""Opt-in runs of baselines.train_rllib: ``fftenv.parallel_env`` unchanged under RLlib's
+"""Opt-in runs of baselines.rl.train_rllib: ``fftenv.parallel_env`` unchanged under RLlib's
 PettingZoo wrapper, one shared PPO policy over the robots, on a local Ray cluster and on an
 existing one (``--address``). Needs the ``rllib`` extra in its own venv (``make rllib-deps``:
 ray[rllib] pins its own gymnasium) and runs with ``make test-rllib``; without Ray the module is

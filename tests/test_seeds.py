@@ -1,4 +1,4 @@
-"""baselines.seeds: the across-training-seed statistics of a recipe."""
+"""baselines.studies.seeds: the across-training-seed statistics of a recipe."""
 
 from __future__ import annotations
 

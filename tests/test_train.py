@@ -1,4 +1,4 @@
-"""Smoke runs of baselines.train (a few thousand timesteps each, CI time) and the run folder:
+"""Smoke runs of baselines.rl.train (a few thousand timesteps each, CI time) and the run folder:
 checkpoints, resume, corrupt checkpoints, VecNormalize beside the model, the policy wrapper.
 The README's real run is opt-in: ``pytest -m slow`` (or ``make train-ppo``)."""
 

@@ -1,4 +1,4 @@
-"""The SB3 vector envs of baselines.vec_env: VecEnv contract, slot layout, autoreset, and that
+"""The SB3 vector envs of baselines.rl.vec_env: VecEnv contract, slot layout, autoreset, and that
 time-limit truncation bootstraps while fault termination does not."""
 
 from __future__ import annotations

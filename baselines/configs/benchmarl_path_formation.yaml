@@ -1,4 +1,4 @@
-# BenchMARL task "fftenv/path_formation" (baselines.benchmarl_task.FFTEnvTask.PATH_FORMATION):
+# BenchMARL task "fftenv/path_formation" (baselines.rl.benchmarl_task.FFTEnvTask.PATH_FORMATION):
 # fftenv.parallel_env keyword arguments. The defaults are the RL setting of docs/rl.md: the
 # paper scenario at 20 Hz (control_dt 0.05 s), 20 s episodes (400 steps), noisy starts.
 scenario: paper

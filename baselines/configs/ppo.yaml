@@ -3,7 +3,7 @@
 # This is the configuration of the measured run in docs/rl.md (make train-ppo).
 timesteps: 3000000
 n_formations: 32          # formations stepped in one simulator call (x 4 robots = 128 SB3 slots)
-features: body            # baselines.vec_env.FeatureBuilder: body frame, finite differences, target velocity
+features: body            # baselines.rl.features.FeatureBuilder: body frame, finite differences, target velocity
 desync: true              # spread the first episodes over the horizon
 env_kwargs:               # fftenv.parallel_env arguments on top of --scenario (the task learned)
   init_pose_noise: [0.2, 0.05]   # m, rad: varied starts (the same noise is used for evaluation)

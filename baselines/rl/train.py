@@ -35,7 +35,7 @@ Output folder ``--out DIR``::
     DIR/checkpoints/         model_<steps>.zip, vecnormalize_<steps>.pkl (+ replay buffer for
                              SAC/TD3) and latest.json, all written atomically (temp file + rename)
     DIR/tb/                  TensorBoard logs
-    DIR/evaluations.csv|json the learning curve: the shared evaluator (baselines.metrics.
+    DIR/evaluations.csv|json the learning curve: the shared evaluator (baselines.eval.metrics.
                              evaluate_policy) on the parallel env every ``eval.freq`` timesteps
     DIR/timing.json          wall time (over every resume) and the share spent inside the env
     DIR/.lock                the pid of the process training there (empty when none)

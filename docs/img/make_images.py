@@ -23,8 +23,8 @@ import matplotlib.image
 
 import fftenv
 from baselines import PaperController
-from baselines.controller import make_gains
-from baselines.evaluate import env_kwargs_for, make_figures, plot_trajectories, run_evaluation, trajectory_legend
+from baselines.control.controller import make_gains
+from baselines.eval.evaluate import env_kwargs_for, make_figures, plot_trajectories, run_evaluation, trajectory_legend
 from fftenv.rendering import new_figure, paper_rc, plot_timeseries
 
 HERE = os.path.dirname(os.path.abspath(__file__))
