@@ -59,6 +59,67 @@ def _path(code, k, fp, phi):
     return fp[o] + phi * fp[o + 2], fp[o + 1] + phi * fp[o + 3], fp[o + 2], fp[o + 3]
 
 
+@njit(cache=True, inline="always")
+def _formation_errors(y, N, H, rob, px, py, tx, ty, ex, ey):
+    """(22) ``e = H (p - p_d) - a_i0 p_r`` into ``ex, ey``; returns the coupling
+    ``sum_i a_i0 (dp_r/dphi)^T e_i`` of (27)."""
+    coup = 0.0
+    for i in range(N):
+        sx = 0.0
+        sy = 0.0
+        for j in range(N):
+            sx += H[i, j] * (y[5 * j] - rob[j, 10])
+            sy += H[i, j] * (y[5 * j + 1] - rob[j, 11])
+        pin = rob[i, 8]
+        ex[i] = sx - pin * px
+        ey[i] = sy - pin * py
+        coup += pin * (ex[i] * tx + ey[i] * ty)
+    return coup
+
+
+@njit(cache=True, inline="always")
+def _neighbour_sum(y, oE, N, i, K, slots, wts):
+    """(24): ``sum_j a_ij v-hat_j [cos, sin](theta-hat_j)`` of robot i."""
+    nx = 0.0
+    ny = 0.0
+    for k in range(K):
+        j = slots[i, k]
+        w = wts[i, k]
+        vj = y[oE + 4 * N + j] * (1.0 if w > 0 else 0.0)
+        thj = y[oE + j]
+        wv = w * vj
+        nx += wv * math.cos(thj)
+        ny += wv * math.sin(thj)
+    return nx, ny
+
+
+@njit(cache=True, inline="always")
+def _disturbance(t, b, i, KD, dc, dA, dw, dph):
+    """Robot i's disturbances ``d = c + sum_k A sin(w t + phi)`` of both channels."""
+    dv = 0.0
+    dom = 0.0
+    for k in range(KD):
+        dv += dA[b, i, 0, k] * math.sin(dw[b, i, 0, k] * t + dph[b, i, 0, k])
+        dom += dA[b, i, 1, k] * math.sin(dw[b, i, 1, k] * t + dph[b, i, 1, k])
+    dv += dc[b, i, 0]
+    dom += dc[b, i, 1]
+    return dv, dom
+
+
+@njit(cache=True, inline="always")
+def _td_rates(out, oT, N, i, z1v, z2v, z1t, z2t, z1w, z2w, v_id, th_id, om_id, R, fp):
+    """Remark 2 for robot i's three differentiators: ``z1' = z2``,
+    ``z2' = -R^2 (k1 sig^a1(z1 - u) + k2 sig^a2(z2 / R))``."""
+    nRR = -R * R
+    tk1, tk2, ta1, ta2 = fp[F_TK1], fp[F_TK2], fp[F_TA1], fp[F_TA2]
+    out[oT + i] = z2v
+    out[oT + N + i] = nRR * (tk1 * _sig(z1v - v_id, ta1) + tk2 * _sig(z2v / R, ta2))
+    out[oT + 2 * N + i] = z2t
+    out[oT + 3 * N + i] = nRR * (tk1 * _sig(z1t - th_id, ta1) + tk2 * _sig(z2t / R, ta2))
+    out[oT + 4 * N + i] = z2w
+    out[oT + 5 * N + i] = nRR * (tk1 * _sig(z1w - om_id, ta1) + tk2 * _sig(z2w / R, ta2))
+
+
 @njit(cache=True)
 def rhs(t, y, b, N, fp, ip, rob, H, slots, wts, dc, dA, dw, dph, ex, ey, out):
     """``out = y'`` of formation ``b`` at time ``t`` (``ex, ey (N,)``: scratch for (22))."""
@@ -72,18 +133,7 @@ def rhs(t, y, b, N, fp, ip, rob, H, slots, wts, dc, dA, dw, dph, ex, ey, out):
     v_s = fp[F_VS]
     phi, om_s = y[oL], y[oL + 1]
     px, py, tx, ty = _path(ip[I_PATH], fp[F_PK], fp, phi)
-    # (22) e = H (p - p_d) - a_i0 p_r, and the coupling sum_i a_i0 (dp_r/dphi)^T e_i of (27)
-    coup = 0.0
-    for i in range(N):
-        sx = 0.0
-        sy = 0.0
-        for j in range(N):
-            sx += H[i, j] * (y[5 * j] - rob[j, 10])
-            sy += H[i, j] * (y[5 * j + 1] - rob[j, 11])
-        pin = rob[i, 8]
-        ex[i] = sx - pin * px
-        ey[i] = sy - pin * py
-        coup += pin * (ex[i] * tx + ey[i] * ty)
+    coup = _formation_errors(y, N, H, rob, px, py, tx, ty, ex, ey)
     out[oL] = v_s - om_s  # phi-dot = v_s - omega_s
     if ip[I_ADAPT] != 0:
         out[oL + 1] = -fp[F_RHO1] * (_sig(om_s, fp[F_BS]) + fp[F_RHO2] * coup)  # (27)
@@ -102,17 +152,7 @@ def rhs(t, y, b, N, fp, ip, rob, H, slots, wts, dc, dA, dw, dph, ex, ey, out):
         eq = q_h - (x * c + yy * s)
         g1q, g2q, g3q = _inject(code, eq, alpha, e2, e3)
         lever = -x * s + yy * c
-        # (24): sum_j a_ij v-hat_j [cos, sin](theta-hat_j)
-        nx = 0.0
-        ny = 0.0
-        for k in range(K):
-            j = slots[i, k]
-            w = wts[i, k]
-            vj = y[oE + 4 * N + j] * (1.0 if w > 0 else 0.0)
-            thj = y[oE + j]
-            wv = w * vj
-            nx += wv * math.cos(thj)
-            ny += wv * math.sin(thj)
+        nx, ny = _neighbour_sum(y, oE, N, i, K, slots, wts)
         pin, s_i = rob[i, 8], rob[i, 9]
         nkp, bp = -fp[F_KP], fp[F_BP]
         vtx = (nkp * _sig(ex[i], bp) + nx + pin * (pin * (v_s * tx))) / s_i
@@ -130,14 +170,7 @@ def rhs(t, y, b, N, fp, ip, rob, H, slots, wts, dc, dA, dw, dph, ex, ey, out):
         if ip[I_LIM] != 0:
             tau_v = min(max(tau_v, -fp[F_TMV]), fp[F_TMV])
             tau_w = min(max(tau_w, -fp[F_TMW]), fp[F_TMW])
-        # disturbances d = c + sum_k A sin(w t + phi)
-        dv = 0.0
-        dom = 0.0
-        for k in range(KD):
-            dv += dA[b, i, 0, k] * math.sin(dw[b, i, 0, k] * t + dph[b, i, 0, k])
-            dom += dA[b, i, 1, k] * math.sin(dw[b, i, 1, k] * t + dph[b, i, 1, k])
-        dv += dc[b, i, 0]
-        dom += dc[b, i, 1]
+        dv, dom = _disturbance(t, b, i, KD, dc, dA, dw, dph)
         m, I, r, Rr = rob[i, 0], rob[i, 1], rob[i, 2], rob[i, 3]
         out[5 * i] = v * c  # (1)
         out[5 * i + 1] = v * s
@@ -150,15 +183,7 @@ def rhs(t, y, b, N, fp, ip, rob, H, slots, wts, dc, dA, dw, dph, ex, ey, out):
         out[oE + 3 * N + i] = -ga1 * g1q + v_h + om_h * lever  # (15)
         out[oE + 4 * N + i] = -ga2 * g2q + sv_h + a1 * tau_v
         out[oE + 5 * N + i] = -ga3 * g3q
-        # Remark 2: z1' = z2, z2' = -R^2 (k1 sig^a1(z1 - u) + k2 sig^a2(z2 / R))
-        nRR = -R * R
-        tk1, tk2, ta1, ta2 = fp[F_TK1], fp[F_TK2], fp[F_TA1], fp[F_TA2]
-        out[oT + i] = z2v
-        out[oT + N + i] = nRR * (tk1 * _sig(z1v - v_id, ta1) + tk2 * _sig(z2v / R, ta2))
-        out[oT + 2 * N + i] = z2t
-        out[oT + 3 * N + i] = nRR * (tk1 * _sig(z1t - th_id, ta1) + tk2 * _sig(z2t / R, ta2))
-        out[oT + 4 * N + i] = z2w
-        out[oT + 5 * N + i] = nRR * (tk1 * _sig(z1w - om_id, ta1) + tk2 * _sig(z2w / R, ta2))
+        _td_rates(out, oT, N, i, z1v, z2v, z1t, z2t, z1w, z2w, v_id, th_id, om_id, R, fp)
 
 
 @njit(cache=True)
