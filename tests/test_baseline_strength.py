@@ -8,7 +8,7 @@
   finer periods; the full 20 s at every period is the slow test);
 * the command saturation is a no-op below its limits, and both backends run B20/B21 alike;
 * the noise option reduces the formation error under ``paper_noisy`` by far;
-* ``baselines.tune`` runs 2 trials end to end; the shipped ``"tuned_20ms"`` and
+* ``baselines.eval.tune`` runs 2 trials end to end; the shipped ``"tuned_20ms"`` and
   ``"tuned_noisy_20ms"`` sets are valid and match their studies.
 """
 
@@ -22,12 +22,12 @@ import numpy as np
 import pytest
 
 import fftenv
-from baselines import tune
-from baselines.controller import GAIN_SETS, BaselineGains, PaperController, auto_gains, make_gains, numba_available
-from baselines.differentiator import TDParams
-from baselines.laws import ControlGains, limit_speed
-from baselines.metrics import rollout
-from baselines.observers import ObserverGains
+from baselines.control.controller import GAIN_SETS, BaselineGains, PaperController, auto_gains, make_gains, numba_available
+from baselines.control.differentiator import TDParams
+from baselines.control.laws import ControlGains, limit_speed
+from baselines.control.observers import ObserverGains
+from baselines.eval import tune
+from baselines.eval.metrics import rollout
 from fftenv.config import make_config
 
 CONFIGS = os.path.join(os.path.dirname(__file__), "..", "baselines", "configs")

@@ -179,7 +179,7 @@ def test_finite_mask_counts_blow_ups_and_nan_as_non_finite():
 
 # --------------------------------------------------------------------------- messages
 def test_the_message_interface_is_defined_once():
-    from baselines.controller import Mailbox as ControllerMailbox
+    from baselines.control.controller import Mailbox as ControllerMailbox
 
     assert ControllerMailbox is Mailbox
     env = fftenv.parallel_env(comm={"delay": 1})

@@ -35,14 +35,14 @@ import numpy as np
 
 from fftenv.dynamics import RobotParams
 from fftenv.graph import Graph, make_graph
-from fftenv.messages import Mailbox
+from fftenv.messages import LinkMailbox, Mailbox
 from fftenv.numerics import compiled_loader, wrap_angle
-from fftenv.observations import layout, neighbour_table
+from fftenv.observations import layout
 
-from .differentiator import TDParams, TrackingDifferentiator
-from .laws import (ControlGains, guidance, heading_and_speed, limit_speed, neighbour_velocity_sum, omega_id_law,
-                   tau_omega_law, tau_v_law)
-from .observers import ExtendedStateObserver, ObserverGains, canonical_observer
+from baselines.control.differentiator import TDParams, TrackingDifferentiator
+from baselines.control.laws import (ControlGains, guidance, heading_and_speed, limit_speed, neighbour_velocity_sum,
+                                    omega_id_law, tau_omega_law, tau_v_law)
+from baselines.control.observers import ExtendedStateObserver, ObserverGains, canonical_observer
 
 __all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "auto_gains", "leader_speed", "PAPER_DT_MAX", "V_MAX_FACTOR",
            "OMEGA_MAX", "Mailbox", "PaperController", "BACKENDS", "numba_available"]
@@ -52,7 +52,7 @@ BACKENDS = ("auto", "numpy", "numba")
 
 
 
-_load_numba = compiled_loader("baselines._numba_controller")  # the module, or False without numba
+_load_numba = compiled_loader("baselines.control._numba_controller")  # the module, or False without numba
 
 
 def numba_available() -> bool:
@@ -199,12 +199,12 @@ def leader_speed(config) -> float:
     return float(abs(lp.v_s) * np.linalg.norm(np.asarray(config.path.tangent(phi), dtype=float), axis=-1).max())
 
 
-_CONFIGS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "configs")
+_CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
 
 
 def _study_gains(name: str) -> BaselineGains:
     """A gain set shipped as the result of a tuning study: ``baselines/configs/<name>.json``
-    (written by :mod:`baselines.tune`; the study summary is ``<name>.md`` beside it)."""
+    (written by :mod:`baselines.eval.tune`; the study summary is ``<name>.md`` beside it)."""
     with open(os.path.join(_CONFIGS, f"{name}.json"), encoding="utf-8") as fh:
         study = json.load(fh)
     b = study["budget"]
@@ -277,7 +277,7 @@ class PaperController:
     ----------
     observer : {"fftESO", "ftESO", "lESO"}
         The ESO of both channels: the paper's FFTESO (7), (15), the FTESO of ref. [26] or the
-        LESO of ref. [29] (see :mod:`baselines.observers`).
+        LESO of ref. [29] (see :mod:`baselines.control.observers`).
     gains : str, dict or BaselineGains
         ``"auto"`` (default): chosen from the env's ``control_dt``, ``tau_max`` and the leader's
         speed (:func:`auto_gains`; ``"paper"`` itself for the paper's 1 ms, unlimited run);
@@ -293,15 +293,15 @@ class PaperController:
     control_dt : float, optional
         Integration step of observers and differentiators (default: the env's ``control_dt``).
     observer_init : {"measurement", "zero"}
-        Initial estimates (see :class:`~baselines.observers.ExtendedStateObserver`).
+        Initial estimates (see :class:`~baselines.control.observers.ExtendedStateObserver`).
     mailbox : callable, optional
         ``mailbox(adjacency) -> Mailbox``, to model imperfect links. Default: ideal links, or,
         when the env has a ``comm`` model (delay, dropout, switching) and ``env`` is given,
-        :class:`fftenv.observations.LinkMailbox`, which replays the env's link realization.
+        :class:`fftenv.messages.LinkMailbox`, which replays the env's link realization.
     backend : {"auto", "numpy", "numba"}
         Where the control step runs. ``"numpy"``: the batch-first NumPy functions of
-        :mod:`baselines.observers`, :mod:`baselines.differentiator` and :mod:`baselines.laws` (the
-        reference). ``"numba"``: one compiled call per step (:mod:`baselines._numba_controller`,
+        :mod:`baselines.control.observers`, :mod:`baselines.control.differentiator` and :mod:`baselines.control.laws` (the
+        reference). ``"numba"``: one compiled call per step (:mod:`baselines.control._numba_controller`,
         extra ``fftenv[fast]``) with the same numbers (agreement to 1e-12 is tested; observed: equal
         to the last bit); an error if numba cannot be used. ``"auto"`` (default): numba when it is
         importable and ``FFTENV_DISABLE_NUMBA`` is not set, else NumPy. Both paths keep their
@@ -351,8 +351,6 @@ class PaperController:
             # the env's imperfect links (delay, dropout, switching): route messages like its observations
             sim = getattr(getattr(env, "unwrapped", env), "sim", None)
             if sim is not None and hasattr(sim, "links"):
-                from fftenv.messages import LinkMailbox
-
                 mailbox = lambda adjacency: LinkMailbox(sim)  # noqa: E731
         self.mailbox = (mailbox or Mailbox)(g.adjacency)
         self.L = layout(cfg.neighbour_slots, cfg.obs_mode)
@@ -423,10 +421,9 @@ class PaperController:
         p = obs[..., [ix, iy]]
         if getattr(self, "_anchor", None) is not None and self._B == obs.shape[0] and self.eso.initialized:
             d = p - self._anchor
-            th = self.eso.z[0, 0]
-            z = self.eso.z.copy()
-            z[0, 1] -= d[..., 0] * np.cos(th) + d[..., 1] * np.sin(th)  # (15) q-hat in the new frame
-            self.eso.z = z  # re-initialised formations (reset(index=...)) start at q-hat = 0 anyway
+            th = self.eso.theta_hat
+            # (15) q-hat in the new frame; re-initialised formations (reset(index=...)) start at q-hat = 0 anyway
+            self.eso.correct(q_hat=-(d[..., 0] * np.cos(th) + d[..., 1] * np.sin(th)))
         self._anchor = p
         obs = obs.copy()
         obs[..., ix] = 0.0
@@ -513,7 +510,7 @@ class PaperController:
 
     # ---------------------------------------------------------------- the compiled control step
     def _numba_consts(self):
-        """The packed arguments of :func:`baselines._numba_controller.controller_step`: ``(fpar, rob,
+        """The packed arguments of :func:`baselines.control._numba_controller.controller_step`: ``(fpar, rob,
         ipar, ipar with route = 1, and two placeholders for unused array arguments)``; rebuilt when
         one of the attributes they come from was reassigned."""
         nb = self._nb
@@ -568,7 +565,7 @@ class PaperController:
             self._B = B
             th_w = np.array(obs[..., L["theta"].start])
             self.eso.initialize(obs[..., L["x"].start], obs[..., L["y"].start], th_w)
-            self.td.z1, self.td.z2 = np.zeros((3, B, N)), np.zeros((3, B, N))
+            self.td.load_state(np.zeros((3, B, N)), np.zeros((3, B, N)))
             self._theta_prev, self._theta_id_prev = th_w, th_w.copy()  # not read: every formation is fresh
             fresh = np.ones(B, dtype=np.uint8)
         elif self._pending is not None and self._pending.any():
@@ -603,10 +600,9 @@ class PaperController:
         act = np.empty((B, N, 2))
         mod.controller_step(obs, z, c(td.z1, dtype=float), c(td.z2, dtype=float), thp, fresh, slots, mask, wts,
                             in_v, in_th, rob, fpar, ip, zn, tdn, stn, rec, act)
-        eso.z, eso._rates = zn, None
-        eso.inj = lambda: {k: rec[..., mod.R_INJ + n] for n, k in enumerate(
-            ("e_theta", "g1_theta", "g2_theta", "g3_theta", "e_q", "g1_q", "g2_q", "g3_q"))}
-        td.z1, td.z2 = tdn[0], tdn[1]
+        eso.load_state(zn, injections=lambda: {k: rec[..., mod.R_INJ + n] for n, k in enumerate(
+            ("e_theta", "g1_theta", "g2_theta", "g3_theta", "e_q", "g1_q", "g2_q", "g3_q"))})
+        td.load_state(tdn[0], tdn[1])
         self._theta_prev, self._theta_id_prev = stn[0], stn[1]
         self._thp = (stn, self._theta_prev, self._theta_id_prev)
         self._last, self._rec = None, (z, rec)
