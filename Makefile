@@ -25,8 +25,9 @@ reproduce: $(VENV)/.core
 
 # The numerical tests run a second time with NumPy's AVX-512 kernels switched off, so that one
 # machine checks both the SIMD and the libm numbers (on an AVX2 machine the switch does nothing).
-NUMERIC_TESTS := tests/test_controller_backends.py tests/test_continuous.py tests/test_dynamics.py \
-                 tests/test_simulator_perf.py tests/test_laws.py tests/test_observers.py
+NUMERIC_TESTS := tests/control/test_controller_backends.py tests/control/test_continuous.py \
+                 tests/physics/test_dynamics.py tests/physics/test_simulator_perf.py \
+                 tests/control/test_laws.py tests/control/test_observers.py
 NO_AVX512     := NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR"
 test: $(VENV)/.train
 	$(VENV)/bin/lint-imports --no-cache
@@ -36,7 +37,7 @@ test: $(VENV)/.train
 test-slow: $(VENV)/.train
 	$(PY) -m pytest -q -m slow
 
-# The fault tier (tests/test_fault_tier.py): kill -9 and resume, concurrent runs, bad --out, corrupt files.
+# The fault tier (tests/reliability/test_fault_tier.py): kill -9 and resume, concurrent runs, bad --out, corrupt files.
 test-faults: $(VENV)/.train
 	$(PY) -m pytest -q -m faults
 
@@ -91,7 +92,7 @@ rllib-deps: $(RLLIB_VENV)/.rllib
 
 # The opt-in RLlib runs: one PPO iteration with 2 env runners, local cluster and --address.
 test-rllib: $(RLLIB_VENV)/.rllib
-	$(RLLIB_PY) -m pytest -q -m slow tests/test_rllib.py
+	$(RLLIB_PY) -m pytest -q -m slow tests/rl/test_rllib.py
 
 # TorchRL, BenchMARL and Tianshou in their own venv (torchrl pulls its own tensordict; torch CPU build first,
 # then the libraries constrained to it, so no CUDA build of a newer torch comes in).
@@ -109,7 +110,7 @@ clients-deps: $(CLIENTS_VENV)/.clients
 
 # The opt-in client runs (about 2 min on 2 cores; docs/clients.md).
 test-clients: $(CLIENTS_VENV)/.clients
-	$(CLIENTS_PY) -m pytest -q -m clients tests/test_clients.py
+	$(CLIENTS_PY) -m pytest -q -m clients tests/clients/test_clients.py
 
 clean:
 	rm -rf $(VENV) results runs

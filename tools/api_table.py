@@ -3,7 +3,7 @@
     python tools/api_table.py            # rewrites docs/api.md between its BEGIN/END markers
     python tools/api_table.py --check    # exit 1 if docs/api.md is not current
 
-tests/test_env_models.py checks that the committed docs/api.md is current.
+tests/env/test_env_models.py checks that the committed docs/api.md is current.
 """
 
 from __future__ import annotations

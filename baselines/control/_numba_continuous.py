@@ -6,7 +6,7 @@ One call integrates B formations over all steps: formations are independent, so 
 integrated on its own (outer loop), its state in one ``(M,)`` array. The right-hand side
 :func:`rhs` is the NumPy path's scalar by scalar, in its order and without ``fastmath``;
 differences are rounding only (matrix products and sums may associate differently), about 1e-15
-per step (``tests/test_continuous.py`` asserts 1e-12 over 0.5 s).
+per step (``tests/control/test_continuous.py`` asserts 1e-12 over 0.5 s).
 
 Packed arguments: ``fpar`` (``F_*`` below), ``ipar`` (``I_*``), ``rob (N, 12)``: plant ``m, I,
 r, R, c_v, c_omega``, the controller's ``a1, a2``, ``a_i0, s_i``, offsets ``p_id``; ``H (N, N)``;

@@ -9,7 +9,7 @@ the torque clip, and the forward-Euler advance of both ESO channels and the thre
 differentiators. Loops run over formations and robots, without ``fastmath`` (no fused
 multiply-adds, no reassociation); the neighbour sums add the slots in order. The two paths agree
 to rounding, not bit for bit (NumPy's SIMD functions and its pairwise sums differ in the last
-bits): ``tests/test_controller_backends.py`` holds them within 16x the NumPy path's own 1-ulp
+bits): ``tests/control/test_controller_backends.py`` holds them within 16x the NumPy path's own 1-ulp
 sensitivity.
 
 Messages. With an ideal :class:`~fftenv.messages.Mailbox` (``route = 1``) the kernel

@@ -17,7 +17,7 @@ import it).
 
 Needs the ``rllib`` extra (``ray[rllib]`` with the CPU torch). ``ray[rllib]`` 2.61 pins
 ``gymnasium==1.2.2``; install it into its own venv so the main one keeps its gymnasium:
-``make rllib-deps`` makes ``.venv-rllib``, ``make test-rllib`` runs tests/test_rllib.py.
+``make rllib-deps`` makes ``.venv-rllib``, ``make test-rllib`` runs tests/rl/test_rllib.py.
 Writes ``OUT/progress.json`` (per iteration: env steps, episode returns per module and per robot,
 iteration time, RLlib's (smoothed) sampling and learner timers, env steps per second), ``OUT/summary.json`` (also the
 policies, the robot -> module map, cluster CPUs, package versions) and ``OUT/checkpoint/``

@@ -30,7 +30,7 @@ from baselines.eval import tune
 from baselines.eval.metrics import rollout
 from fftenv.config import make_config
 
-CONFIGS = os.path.join(os.path.dirname(__file__), "..", "baselines", "configs")
+CONFIGS = os.path.join(os.path.dirname(__file__), "..", "..", "baselines", "configs")
 
 
 def _final_errors(env_kwargs, gains="auto", seed=0, **ctrl_kw):

@@ -28,7 +28,7 @@ from baselines.rl.train_rllib import train as train_rllib  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ROBOTS = ["robot_1", "robot_2", "robot_3", "robot_4"]
 
 #: one small PPO iteration: 100-step episodes, 1000 env steps per iteration, one epoch

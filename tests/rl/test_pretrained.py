@@ -21,7 +21,7 @@ pytest.importorskip("stable_baselines3")  # the train extra (make test installs 
 from baselines.eval.metrics import evaluate_policy  # noqa: E402
 from baselines.rl.policies import SB3Policy  # noqa: E402
 
-PRETRAINED = os.path.join(os.path.dirname(__file__), os.pardir, "baselines", "pretrained")
+PRETRAINED = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "baselines", "pretrained")
 with open(os.path.join(PRETRAINED, "scores.json"), encoding="utf-8") as fh:
     SCORES = json.load(fh)
 KEYS = ("final_formation_error", "formation_iae", "path_speed_error", "return_per_agent")

@@ -26,7 +26,7 @@ from fftenv_helpers import FAST
 KW = dict(FAST, max_cycles=6)
 N = 4
 SPEC = {k: (shape, dt) for k, shape, dt, _ in INFO_FIELDS}
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def assert_numeric(value, shape, dtype, where):

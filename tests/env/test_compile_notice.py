@@ -15,7 +15,7 @@ from baselines.eval import evaluate
 from fftenv import numerics
 
 numba = pytest.importorskip("numba")
-REPO = pathlib.Path(__file__).resolve().parents[1]
+REPO = pathlib.Path(__file__).resolve().parents[2]
 SRC = "from numba import njit\n\n@njit(cache=True)\ndef f(x):\n    return 2 * x + {k}\n"
 
 

@@ -12,7 +12,7 @@ import pytest
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
-NB_DIR = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
+NB_DIR = pathlib.Path(__file__).resolve().parents[2] / "notebooks"
 NOTEBOOKS = sorted(NB_DIR.glob("*.ipynb"))
 SHOWS_FIGURES = {"01_quickstart.ipynb", "02_reproduce_paper.ipynb", "03_rl_vs_baseline.ipynb"}
 

@@ -26,7 +26,7 @@ from fftenv.simulator import FormationSim
 from fftenv.termination import CODE, FAR, NON_FINITE, SPEED, STATE_BOUND, finite_mask, flag_events, numpy_events, \
     record
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 # --------------------------------------------------------------------------- Sensor.measure

@@ -3,7 +3,7 @@
 One tiny PPO run (module fixture, ~2 s) is copied into each test that needs a run folder. The CLIs
 run as functions (``main(argv)``) with their output captured; a subprocess is used only where the
 exit status and the exact stderr of a real process matter. The fault tier (kill -9, concurrent
-processes) is tests/test_fault_tier.py (``make test-faults``).
+processes) is tests/reliability/test_fault_tier.py (``make test-faults``).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from baselines.rl.policies import SB3Policy  # noqa: E402
 
 pytestmark = pytest.mark.train
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 TINY = ["env_kwargs.control_dt=0.02", "env_kwargs.physics_dt=0.01", "env_kwargs.max_cycles=20",
         "algo_kwargs.n_steps=16", "algo_kwargs.batch_size=64", "algo_kwargs.n_epochs=1",
         "algo_kwargs.policy_kwargs.net_arch=[8]"]
