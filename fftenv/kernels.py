@@ -2,7 +2,7 @@
 for B formations, in two backends that give the same numbers (to about 1e-14).
 
 * ``numpy``: pure NumPy, any :class:`~fftenv.paths.Path`; one array op works on all B x N robots.
-* ``numba``: one compiled loop over formations (optional extra ``fftenv[fast]``); used for the
+* ``numba``: one compiled loop over formations (numba, a core dependency); used for the
   built-in paths when numba is importable. It removes NumPy's per-call overhead, which dominates
   at small B (the paper's single formation), and most transcendental calls: within a control
   step ``cos/sin`` of the headings, of the path angle and of the disturbance sinusoids are

@@ -8,7 +8,7 @@ The single env is the batch of one.
 
 The integrator lives in :mod:`fftenv.kernels`: a pure-NumPy backend and a compiled (numba)
 one that give the same numbers to about 1e-14; ``backend="auto"`` takes numba when it is
-installed (``pip install fftenv[fast]``) and the path is a built-in one. ``step`` assigns new
+importable (a core dependency; ``FFTENV_DISABLE_NUMBA=1`` switches it off) and the path is a built-in one. ``step`` assigns new
 arrays to ``s``, ``lead``, ``tau`` and ``t`` (arrays handed out earlier are never changed).
 The simulator orchestrates; the models are elsewhere: the actuators, sensor and links in
 :mod:`fftenv.sensing` (``Actuator.apply``, ``Sensor.measure``, ``Links.deliver``), the
@@ -79,7 +79,7 @@ class FormationSim:
         self._k = KernelConsts(cfg, self.p, self.H, self.pin, self.p_d, self.B)
         spec = path_spec(cfg.path)
         if backend == "numba" and (spec is None or not numba_available()):
-            why = "numba is not installed (pip install fftenv[fast])" if spec is not None else \
+            why = "numba is not importable or disabled (FFTENV_DISABLE_NUMBA=1)" if spec is not None else \
                 f"the path {type(cfg.path).__name__} is not built in"
             raise ValueError(f"backend='numba' cannot be used: {why}")
         self.backend = "numba" if backend != "numpy" and spec is not None and numba_available() else "numpy"

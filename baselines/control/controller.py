@@ -302,8 +302,8 @@ class PaperController:
         Where the control step runs. ``"numpy"``: the batch-first NumPy functions of
         :mod:`baselines.control.observers`, :mod:`baselines.control.differentiator` and :mod:`baselines.control.laws` (the
         reference). ``"numba"``: one compiled call per step (:mod:`baselines.control._numba_controller`,
-        extra ``fftenv[fast]``) with the same numbers (agreement to 1e-12 is tested; observed: equal
-        to the last bit); an error if numba cannot be used. ``"auto"`` (default): numba when it is
+        numba is a core dependency) with the same numbers to rounding (tested within 16x the NumPy
+        path's 1-ulp sensitivity); an error if numba cannot be used. ``"auto"`` (default): numba when it is
         importable and ``FFTENV_DISABLE_NUMBA`` is not set, else NumPy. Both paths keep their
         state in the same objects (``eso``, ``td``), so either may continue the other's run. Any
         mailbox works with both: the ideal :class:`Mailbox` is routed inside the compiled step;
@@ -328,7 +328,7 @@ class PaperController:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if backend == "numba" and not numba_available():
             why = "it is disabled by FFTENV_DISABLE_NUMBA" if os.environ.get("FFTENV_DISABLE_NUMBA", "") not in ("", "0") \
-                else "numba is not installed (pip install fftenv[fast])"
+                else "numba is not importable or disabled (FFTENV_DISABLE_NUMBA=1)"
             raise ValueError(f"backend='numba' cannot be used: {why}")
         self.backend = "numba" if backend != "numpy" and numba_available() else "numpy"
         cfg = _config_of(env, config)

@@ -116,7 +116,7 @@ def test_command_saturation_bounds_the_commands():
         assert np.all(np.abs(c["omega_id"]) <= ctrl.gains.omega_max)
 
 
-@pytest.mark.skipif(not numba_available(), reason="numba not installed (extra 'fast')")
+@pytest.mark.skipif(not numba_available(), reason="numba not importable or FFTENV_DISABLE_NUMBA=1")
 def test_backends_agree_with_command_saturation_and_the_anchored_q_channel():
     """B20 and B21 active, with pose noise: both backends see the same observations (those of
     the NumPy run), so their last-bit differences are not amplified by the plant (observed: 1e-13

@@ -25,7 +25,7 @@ from baselines.control.continuous import ClosedLoop, numba_available, simulate_c
 from fftenv.config import make_config
 from fftenv.simulator import FormationSim
 
-needs_numba = pytest.mark.skipif(not numba_available(), reason="numba not installed (extra 'fast')")
+needs_numba = pytest.mark.skipif(not numba_available(), reason="numba not importable or FFTENV_DISABLE_NUMBA=1")
 
 
 @pytest.fixture(scope="module")

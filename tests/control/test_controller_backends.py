@@ -35,7 +35,7 @@ from fftenv.config import make_config
 from fftenv.numerics import compiled_loader
 from fftenv.simulator import FormationSim
 
-needs_numba = pytest.mark.skipif(not numba_available(), reason="numba not installed (extra 'fast')")
+needs_numba = pytest.mark.skipif(not numba_available(), reason="numba not importable or FFTENV_DISABLE_NUMBA=1")
 
 PAPER_KW = dict(scenario="paper", control_dt=1e-3, physics_dt=1e-3, tau_max=None)
 

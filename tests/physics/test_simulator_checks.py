@@ -18,7 +18,7 @@ from fftenv import kernels
 from fftenv.config import make_config
 from fftenv.simulator import FormationSim
 
-needs_numba = pytest.mark.skipif(not kernels.numba_available(), reason="numba not installed (extra 'fast')")
+needs_numba = pytest.mark.skipif(not kernels.numba_available(), reason="numba not importable or FFTENV_DISABLE_NUMBA=1")
 
 PATHS = ["paper", "line", "circle", "figure_eight", "sine"]
 

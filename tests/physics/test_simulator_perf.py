@@ -18,7 +18,7 @@ from fftenv.formation import formation_error
 from fftenv.leader import path_update_rate
 from fftenv.simulator import FormationSim, rk4_step
 
-needs_numba = pytest.mark.skipif(not kernels.numba_available(), reason="numba not installed (extra 'fast')")
+needs_numba = pytest.mark.skipif(not kernels.numba_available(), reason="numba not importable or FFTENV_DISABLE_NUMBA=1")
 
 CASES = {
     "paper": {},
