@@ -77,7 +77,7 @@ def _latest(out):
 def test_kill_9_at_random_points_then_resume(tmp_path):
     out = str(tmp_path / "run")
     rng = np.random.default_rng(15)
-    total, kills, saved, after_kill, held = 4096, 0, [], [], []
+    total, kills, saved, after_kill, held = 16384, 0, [], [], []  # long enough that kills land mid-run
     cmd = _train_cmd(out, "--timesteps", str(total))
     for k in range(4):
         before = _latest(out)
