@@ -3,4 +3,4 @@
 from baselines.eval.tune import main
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

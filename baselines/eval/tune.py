@@ -31,17 +31,16 @@ held-out table; every trial), ``OUT/study.md`` and ``OUT/gains.json`` (the best 
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import time
 
-import numpy as np
 
 import fftenv
 from baselines.control.controller import GAIN_SETS, BaselineGains, PaperController, auto_gains
 from baselines.control.differentiator import TDParams
 from baselines.control.laws import ControlGains
+from baselines.cli import CLIError, check_writable_dir, duration_text, json_arg, make_parser, run_main
 from baselines.eval.metrics import evaluate_policy, mean_ci
 from baselines.control.observers import ObserverGains, canonical_observer
 
@@ -237,47 +236,70 @@ def write_study(res: dict, out: str) -> str:
     return text
 
 
-def _seeds(s: str) -> list:
-    """``"0,1,2"`` or ``"100-119"`` (inclusive range) or a mix."""
+def _seeds(s: str, arg: str) -> list:
+    """``"0,1,2"`` or ``"100-119"`` (inclusive range) or a mix; a bad list raises naming ``arg``."""
     out = []
-    for part in s.split(","):
-        part = part.strip()
-        if "-" in part:
-            a, b = part.split("-")
-            out += list(range(int(a), int(b) + 1))
-        elif part:
-            out.append(int(part))
+    try:
+        for part in s.split(","):
+            part = part.strip()
+            if "-" in part:
+                lo, hi = part.split("-")
+                out += list(range(int(lo), int(hi) + 1))
+            elif part:
+                out.append(int(part))
+    except ValueError:
+        raise CLIError(f"{arg} must be integers or ranges like 0,1,2 or 100-119, got {s!r}") from None
+    if not out:
+        raise CLIError(f"{arg} must name at least one seed, got {s!r}")
     return out
 
 
-def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--control-dt", type=float, default=0.02)
-    p.add_argument("--trials", type=int, default=100)
+def build_parser():
+    p = make_parser("tune", __doc__.split("\n")[0])
+    p.add_argument("--scenario", default="paper", help="fftenv scenario name or file")
+    p.add_argument("--control-dt", type=float, default=0.02, help="control period [s] the gains are tuned for")
+    p.add_argument("--trials", type=int, default=100, help="Optuna trials")
     p.add_argument("--seeds", default="0,1,2", help="training seeds, e.g. 0,1,2 or 0-4")
     p.add_argument("--heldout-seeds", default="100-119", help="held-out seeds for the final score")
-    p.add_argument("--observer", default="fftESO")
+    p.add_argument("--observer", default="fftESO", help="fftESO, ftESO or lESO")
     p.add_argument("--horizon", type=float, default=None, help="simulated seconds per episode (default: the env's 20 s)")
     p.add_argument("--init-pose-noise", default="0.3,0.1", help="start-pose noise std [m],[rad]; 'none' for none")
     p.add_argument("--disturbance", default="random", help="disturbance family ('scenario': the scenario's own)")
     p.add_argument("--env-kwargs", default=None, help="JSON of further env keyword arguments")
     p.add_argument("--reference", default="rl,auto", help="gain sets scored beside the best one")
     p.add_argument("--timeout", type=float, default=None, help="wall-time limit of the search [s]")
-    p.add_argument("--sampler-seed", type=int, default=0)
+    p.add_argument("--sampler-seed", type=int, default=0, help="seed of Optuna's TPE sampler")
     p.add_argument("--no-q-anchor", action="store_true", help="search with the paper's global q frame (B21 off)")
-    p.add_argument("--start", default="rl", help="gain set enqueued as the first trial (default: rl)")
-    p.add_argument("--out", required=True)
+    p.add_argument("--start", default="rl", help="gain set enqueued as the first trial")
+    p.add_argument("--out", required=True, help="output folder (study.json, study.md, gains.json)")
+    return p
+
+
+def main(argv=None) -> int:
+    p = build_parser()
     a = p.parse_args(argv)
-    noise = None if a.init_pose_noise.lower() == "none" else [float(x) for x in a.init_pose_noise.split(",")]
-    res = run_study(a.scenario, a.control_dt, a.trials, _seeds(a.seeds), _seeds(a.heldout_seeds), a.observer, a.horizon,
-                    noise, None if a.disturbance == "scenario" else a.disturbance,
-                    json.loads(a.env_kwargs) if a.env_kwargs else None,
+    return run_main(p.prog, lambda: _main(a), argv)
+
+
+def _main(a) -> int:
+    out = check_writable_dir(a.out, "--out")
+    if a.trials < 1:
+        raise CLIError(f"--trials must be >= 1, got {a.trials}")
+    try:
+        noise = None if a.init_pose_noise.lower() == "none" else [float(x) for x in a.init_pose_noise.split(",")]
+    except ValueError:
+        raise CLIError(f"--init-pose-noise must be two numbers like 0.3,0.1 or 'none', got {a.init_pose_noise!r}") from None
+    seeds, heldout = _seeds(a.seeds, "--seeds"), _seeds(a.heldout_seeds, "--heldout-seeds")
+    extra = json_arg(a.env_kwargs, "--env-kwargs")
+    print(f"[tune] {a.trials} trials x {len(seeds)} seeds on {a.scenario} at control_dt {a.control_dt} s"
+          + (f", at most {duration_text(a.timeout)}" if a.timeout else "") + f" -> {os.path.abspath(out)}", flush=True)
+    res = run_study(a.scenario, a.control_dt, a.trials, seeds, heldout, a.observer, a.horizon,
+                    noise, None if a.disturbance == "scenario" else a.disturbance, extra or None,
                     [r for r in a.reference.split(",") if r], a.sampler_seed, a.timeout, not a.no_q_anchor, a.start)
-    print(write_study(res, a.out))
-    print(f"[tune] wrote {os.path.join(a.out, 'study.json')}, study.md, gains.json")
-    return res
+    print(write_study(res, out))
+    print(f"[tune] wrote {os.path.join(out, 'study.json')}, study.md, gains.json")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

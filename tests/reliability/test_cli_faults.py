@@ -22,7 +22,7 @@ import fftenv
 pytest.importorskip("stable_baselines3")
 
 from baselines import cli  # noqa: E402
-from baselines.eval import evaluate, metrics  # noqa: E402
+from baselines.eval import evaluate, metrics, tune  # noqa: E402
 from baselines.rl import policies, train, train_rllib  # noqa: E402
 from baselines.studies import compare, sweep  # noqa: E402
 from baselines.cli import RunLock, RunLockedError  # noqa: E402
@@ -322,6 +322,11 @@ BAD_INPUTS = [
     ("train_rllib", ["--env-kwargs", "{"], "--env-kwargs"),
     ("train_rllib", ["--iterations", "0"], "--iterations"),
     ("train_rllib", ["--env-kwargs", '{"comm": {"dropout": "x"}}'], "comm.dropout"),
+    ("tune", ["--seeds", "a-b"], "--seeds"),
+    ("tune", ["--heldout-seeds", ""], "--heldout-seeds"),
+    ("tune", ["--trials", "0"], "--trials"),
+    ("tune", ["--init-pose-noise", "x"], "--init-pose-noise"),
+    ("tune", ["--env-kwargs", "{"], "--env-kwargs"),
 ]
 
 
@@ -329,7 +334,8 @@ BAD_INPUTS = [
 def test_bad_input_is_one_named_line_with_status_2(tool, args, named, tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(metrics, "evaluate_policy", _forbid)
     monkeypatch.setattr(evaluate, "run_evaluation", _forbid)
-    mod = {"evaluate": evaluate, "compare": compare, "sweep": sweep, "train": train, "train_rllib": train_rllib}[tool]
+    mod = {"evaluate": evaluate, "compare": compare, "sweep": sweep, "train": train, "train_rllib": train_rllib,
+           "tune": tune}[tool]
     rc = mod.main(["--out", str(tmp_path / "o")] + args)
     assert rc == 2
     line = _err_line(capsys)
