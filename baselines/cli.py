@@ -24,7 +24,7 @@ import socket
 import sys
 import traceback
 
-__all__ = ["CLIError", "CorruptFileError", "RunLockedError", "make_parser", "run_main", "check_writable_dir",
+__all__ = ["CLIError", "CorruptFileError", "RunLockedError", "make_parser", "run_main", "run_cli", "check_writable_dir",
            "read_json", "json_arg", "load_factory", "atomic_write_bytes", "atomic_write_json", "ResultParts",
            "RunLock", "EXPECTED_ERRORS", "duration_text"]
 
@@ -89,6 +89,14 @@ def run_main(prog: str, body, argv) -> int:
         print(f"{prog}: error: {one_line(exc)}", file=sys.stderr, flush=True)
         return 2
     return 0 if rc is None else int(rc)
+
+
+def run_cli(build_parser, body, argv=None) -> int:
+    """A CLI's ``main``: parse ``argv`` with ``build_parser()``, then ``body(args)`` through
+    :func:`run_main` (one-line errors, exit status 2)."""
+    p = build_parser()
+    a = p.parse_args(argv)
+    return run_main(p.prog, lambda: body(a), argv)
 
 
 def check_writable_dir(path: str, arg: str = "--out") -> str:

@@ -40,7 +40,7 @@ import fftenv
 from baselines.control.controller import GAIN_SETS, BaselineGains, PaperController, auto_gains
 from baselines.control.differentiator import TDParams
 from baselines.control.laws import ControlGains
-from baselines.cli import CLIError, check_writable_dir, duration_text, json_arg, make_parser, run_main
+from baselines.cli import CLIError, check_writable_dir, duration_text, json_arg, make_parser, run_cli
 from baselines.eval.metrics import evaluate_policy, mean_ci
 from baselines.control.observers import ObserverGains, canonical_observer
 
@@ -276,9 +276,7 @@ def build_parser():
 
 
 def main(argv=None) -> int:
-    p = build_parser()
-    a = p.parse_args(argv)
-    return run_main(p.prog, lambda: _main(a), argv)
+    return run_cli(build_parser, _main, argv)
 
 
 def _main(a) -> int:

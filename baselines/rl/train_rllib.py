@@ -32,7 +32,7 @@ import time
 
 import fftenv
 
-from baselines.cli import CLIError, atomic_write_json, check_writable_dir, duration_text, json_arg, make_parser, run_main
+from baselines.cli import CLIError, atomic_write_json, check_writable_dir, duration_text, json_arg, make_parser, run_cli
 
 __all__ = ["build_config", "train", "main", "ENV_NAME"]
 
@@ -217,9 +217,7 @@ def build_parser():
 
 
 def main(argv=None) -> int:
-    p = build_parser()
-    a = p.parse_args(argv)
-    return run_main(p.prog, lambda: _main(a), argv)
+    return run_cli(build_parser, _main, argv)
 
 
 def _main(a) -> int:

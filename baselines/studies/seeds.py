@@ -20,7 +20,7 @@ import os
 
 import numpy as np
 
-from baselines.cli import CLIError, atomic_write_bytes, atomic_write_json, check_writable_dir, make_parser, read_json, run_main
+from baselines.cli import CLIError, atomic_write_bytes, atomic_write_json, check_writable_dir, make_parser, read_json, run_cli
 from baselines.control.controller import PaperController
 from baselines.eval.metrics import evaluate_policy, mean_ci
 from baselines.rl.policies import SB3Policy
@@ -182,9 +182,7 @@ def build_parser():
 
 
 def main(argv=None) -> int:
-    p = build_parser()
-    a = p.parse_args(argv)
-    return run_main(p.prog, lambda: _main(a), argv)
+    return run_cli(build_parser, _main, argv)
 
 
 def _main(a) -> int:

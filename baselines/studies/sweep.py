@@ -37,7 +37,7 @@ import fftenv
 from fftenv.rendering import ROBOT_MARKERS, new_figure, observer_style, paper_rc
 
 from baselines.cli import (CLIError, ResultParts, atomic_write_json, check_writable_dir, duration_text, make_parser,
-                           run_main)
+                           run_cli)
 from baselines.control.controller import PaperController
 from baselines.eval import metrics  # called as metrics.<name>: a patched evaluator is seen
 from baselines.rl.policies import SB3Policy, check_model_fits, read_run_config
@@ -179,10 +179,8 @@ def build_parser():
     return p
 
 
-def main(argv=None):
-    p = build_parser()
-    a = p.parse_args(argv)
-    return run_main(p.prog, lambda: _main(a), argv)
+def main(argv=None) -> int:
+    return run_cli(build_parser, _main, argv)
 
 
 def _main(a) -> int:
