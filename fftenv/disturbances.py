@@ -8,14 +8,17 @@ chosen (fixed, or drawn from the env's RNG at reset). Coefficients are arrays
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from .numerics import jit
+
 __all__ = [
     "DISTURBANCE_TYPES",
     "SinusoidCoeffs", "Disturbance", "NoDisturbance", "PaperDisturbance", "ConstantDisturbance",
-    "SinusoidDisturbance", "RandomDisturbance", "make_disturbance", "evaluate",
+    "SinusoidDisturbance", "RandomDisturbance", "make_disturbance", "evaluate", "sinusoids", "advance",
 ]
 
 
@@ -29,13 +32,50 @@ class SinusoidCoeffs:
     phi: np.ndarray
 
 
+@jit(inline=True)
+def sinusoids(c, A, w, phi, t):
+    """One channel of one robot at time ``t``: ``c + sum_k A_k sin(w_k t + phi_k)`` (``A, w, phi: (K,)``)."""
+    acc = 0.0
+    for k in range(A.shape[0]):
+        acc += A[k] * math.sin(w[k] * t + phi[k])
+    return c + acc
+
+
+@jit(inline=True)
+def advance(sn, cs, rc, rs):
+    """The sinusoid's phase ``(sin a, cos a)`` moved on by ``dt``: ``(sin, cos)(a + w dt)`` by the
+    angle-addition theorem with ``rc, rs = cos, sin(w dt)`` (so an integrator evaluates
+    :func:`sinusoids` at equally spaced times without trigonometry)."""
+    return sn * rc + cs * rs, cs * rc - sn * rs
+
+
+@jit
+def _evaluate(c, A, w, phi, t, out):
+    for m in range(t.shape[0]):
+        for b in range(t.shape[1]):
+            for i in range(c.shape[1]):
+                for ch in range(2):
+                    out[m, b, i, ch] = sinusoids(c[b, i, ch], A[b, i, ch], w[b, i, ch], phi[b, i, ch], t[m, b])
+
+
 def evaluate(coeffs: SinusoidCoeffs, t: np.ndarray) -> np.ndarray:
     """Disturbance at times ``t`` of shape ``(..., B)`` for coefficients batched as ``(B, N, 2[, K])``;
-    returns ``(..., B, N, 2)`` (e.g. ``t: (T, B)`` evaluates T time points in one call)."""
-    tt = np.asarray(t, dtype=float)[..., None, None, None]
-    if coeffs.A.shape[-1] == 0:
-        return np.broadcast_to(coeffs.c, tt.shape[:-4] + coeffs.c.shape).copy()
-    return coeffs.c + np.sum(coeffs.A * np.sin(coeffs.w * tt + coeffs.phi), axis=-1)
+    returns ``(..., B, N, 2)`` (e.g. ``t: (T, B)`` evaluates T time points in one call): :func:`sinusoids`
+    per robot and channel."""
+    c = np.asarray(coeffs.c, float)
+    lead = c.shape[:-2]  # () or (B,)
+    cb = c.reshape((-1,) + c.shape[-2:])
+    B = cb.shape[0]
+    K = coeffs.A.shape[-1]
+    Ab, wb, pb = (np.ascontiguousarray(np.asarray(x, float).reshape((B,) + cb.shape[1:] + (K,)))
+                  for x in (coeffs.A, coeffs.w, coeffs.phi))
+    tt = np.asarray(t, dtype=float)
+    tshape = tt.shape[:-1] if lead else tt.shape
+    tb = np.ascontiguousarray(np.broadcast_to(tt.reshape(tshape + (B,)) if lead else tt[..., None],
+                                              tshape + (B,))).reshape(-1, B)
+    out = np.empty((tb.shape[0], B) + cb.shape[1:])
+    _evaluate(np.ascontiguousarray(cb), Ab, wb, pb, tb, out)
+    return out.reshape(tshape + lead + cb.shape[1:])
 
 
 class Disturbance:

@@ -13,9 +13,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import math
+
 import numpy as np
 
-__all__ = ["RobotParams", "STATE_DIM", "unicycle_rhs", "model_terms", "lumped_disturbance"]
+from .numerics import jit
+
+__all__ = ["RobotParams", "STATE_DIM", "ROBOT_DTYPE", "plant", "lumped", "unicycle_rhs", "lumped_disturbance"]
 
 STATE_DIM = 5  # x, y, theta, v, omega
 
@@ -77,34 +81,83 @@ class RobotParams:
         return out
 
 
-def model_terms(s: np.ndarray, p: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """``f_v(v, omega), f_omega(v, omega)`` of (2): viscous damping (zero by default)."""
-    return -p["c_v"] * s[..., 3], -p["c_omega"] * s[..., 4]
+#: the per-robot constants the compiled code reads, one record per robot: ``a1 = r/(2m)``,
+#: ``a2 = r/(2 I R)`` of (5)-(6), ``1/m``, ``1/I`` and the damping of ``f_v``, ``f_omega``
+ROBOT_DTYPE = np.dtype([("a1", "f8"), ("a2", "f8"), ("inv_m", "f8"), ("inv_I", "f8"), ("c_v", "f8"),
+                        ("c_omega", "f8")])
+
+
+def robot_records(p: dict[str, np.ndarray], out: np.ndarray | None = None) -> np.ndarray:
+    """The :data:`ROBOT_DTYPE` records of :meth:`RobotParams.arrays` ``p`` (arrays of any shape ``S``)."""
+    shape = np.shape(p["m"])
+    out = np.empty(shape, ROBOT_DTYPE) if out is None else out
+    out["a1"], out["a2"] = p["a1"], p["a2"]
+    out["inv_m"], out["inv_I"] = 1.0 / np.asarray(p["m"]), 1.0 / np.asarray(p["I"])
+    out["c_v"], out["c_omega"] = p["c_v"], p["c_omega"]
+    return out
+
+
+@jit(inline=True)
+def lumped(v, omega, d_v, d_omega, inv_m, inv_I, c_v, c_omega):
+    """(5)-(6): the lumped disturbances ``sigma_v = (f_v + d_v)/m``, ``sigma_omega = (f_omega + d_omega)/I``
+    with ``f_v = -c_v v``, ``f_omega = -c_omega omega``."""
+    return inv_m * (d_v - c_v * v), inv_I * (d_omega - c_omega * omega)
+
+
+@jit(inline=True)
+def plant(c, s, v, omega, tau_v, tau_omega, d_v, d_omega, a1, a2, inv_m, inv_I, c_v, c_omega):
+    """The robot model (1)-(2) at one state: ``(x', y', v', omega')``; ``theta' = omega``.
+
+    The heading enters as ``c, s = cos theta, sin theta`` (the integrator carries that unit vector,
+    ``(c, s)' = omega (-s, c)``, so a step needs no trigonometry). (2) is written as (5)-(6):
+    ``v' = a1 tau_v + sigma_v``, ``omega' = a2 tau_omega + sigma_omega``."""
+    sigma_v, sigma_omega = lumped(v, omega, d_v, d_omega, inv_m, inv_I, c_v, c_omega)
+    return v * c, v * s, a1 * tau_v + sigma_v, a2 * tau_omega + sigma_omega  # (1), (1), (2), (2)
+
+
+@jit
+def _rhs_rows(S, TAU, D, P, out):
+    for r in range(S.shape[0]):
+        th, v, om = S[r, 2], S[r, 3], S[r, 4]
+        p = P[r]
+        xd, yd, vd, wd = plant(math.cos(th), math.sin(th), v, om, TAU[r, 0], TAU[r, 1], D[r, 0], D[r, 1],
+                               p.a1, p.a2, p.inv_m, p.inv_I, p.c_v, p.c_omega)
+        out[r, 0], out[r, 1], out[r, 2], out[r, 3], out[r, 4] = xd, yd, om, vd, wd
+
+
+def _rows(a, shape, width):
+    return np.ascontiguousarray(np.broadcast_to(a, shape + (width,)), dtype=float).reshape(-1, width)
 
 
 def unicycle_rhs(s: np.ndarray, tau: np.ndarray, d: np.ndarray, p: dict[str, np.ndarray],
                  out: np.ndarray | None = None) -> np.ndarray:
-    """Time derivative of the robot state.
+    """Time derivative ``(x', y', theta', v', omega')`` of robot states: :func:`plant` per robot.
 
-    s: ``(B, N, 5)`` state; tau: ``(B, N, 2)`` torques; d: ``(B, N, 2)`` external disturbances
-    ``(d_v, d_omega)``; p: the arrays of :meth:`RobotParams.arrays` (shape ``(N,)``).
+    s: ``(..., N, 5)`` state; tau: ``(..., N, 2)`` torques; d: ``(..., N, 2)`` external disturbances
+    ``(d_v, d_omega)``; p: the arrays of :meth:`RobotParams.arrays` (shape ``(N,)`` or ``(..., N)``).
     """
+    shape = np.broadcast_shapes(np.shape(s)[:-1], np.shape(tau)[:-1], np.shape(d)[:-1], np.shape(p["m"]))
+    rec = np.ascontiguousarray(np.broadcast_to(robot_records(p), shape)).reshape(-1)
+    res = np.empty((rec.size, 5))
+    _rhs_rows(_rows(s, shape, 5), _rows(tau, shape, 2), _rows(d, shape, 2), rec, res)
+    res = res.reshape(shape + (5,))
     if out is None:
-        out = np.empty_like(s)
-    theta, v, omega = s[..., 2], s[..., 3], s[..., 4]
-    f_v, f_omega = model_terms(s, p)
-    np.multiply(v, np.cos(theta), out=out[..., 0])  # (1) x-dot
-    np.multiply(v, np.sin(theta), out=out[..., 1])  # (1) y-dot
-    out[..., 2] = omega  # (1) theta-dot
-    out[..., 3] = (f_v + 0.5 * p["r"] * tau[..., 0] + d[..., 0]) / p["m"]  # (2) m v-dot
-    out[..., 4] = (f_omega + p["r"] / (2.0 * p["R"]) * tau[..., 1] + d[..., 1]) / p["I"]  # (2)
+        return res
+    out[...] = res
     return out
+
+
+@jit
+def _lumped_rows(S, D, P, out):
+    for r in range(S.shape[0]):
+        p = P[r]
+        out[r, 0], out[r, 1] = lumped(S[r, 3], S[r, 4], D[r, 0], D[r, 1], p.inv_m, p.inv_I, p.c_v, p.c_omega)
 
 
 def lumped_disturbance(s: np.ndarray, d: np.ndarray, p: dict[str, np.ndarray]) -> np.ndarray:
-    """The lumped disturbances ``sigma_v = (f_v + d_v)/m``, ``sigma_omega = (f_omega + d_omega)/I`` of (5)-(6)."""
-    f_v, f_omega = model_terms(s, p)
-    out = np.empty(np.broadcast_shapes(s.shape[:-1], d.shape[:-1]) + (2,))
-    np.divide(f_v + d[..., 0], p["m"], out=out[..., 0])
-    np.divide(f_omega + d[..., 1], p["I"], out=out[..., 1])
-    return out
+    """:func:`lumped` per robot: ``(sigma_v, sigma_omega)``, shape ``(..., N, 2)``."""
+    shape = np.broadcast_shapes(np.shape(s)[:-1], np.shape(d)[:-1], np.shape(p["m"]))
+    rec = np.ascontiguousarray(np.broadcast_to(robot_records(p), shape)).reshape(-1)
+    res = np.empty((rec.size, 2))
+    _lumped_rows(_rows(s, shape, 5), _rows(d, shape, 2), rec, res)
+    return res.reshape(shape + (2,))

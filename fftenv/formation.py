@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["formation_offsets", "formation_error", "slot_error", "FORMATION_NAMES"]
+from .numerics import jit
+
+__all__ = ["formation_offsets", "formation_error", "formation_error_i", "slot_error", "FORMATION_NAMES"]
 
 FORMATION_NAMES = ("square", "grid", "line", "wedge", "circle")
 PAPER_SQUARE = np.array([[0.0, 0.0], [-3.0, 0.0], [0.0, -3.0], [-3.0, -3.0]])  # Section 4
@@ -53,15 +55,40 @@ def formation_offsets(spec, n_robots: int, spacing: float = 3.0) -> np.ndarray:
     return arr.copy()
 
 
+@jit(inline=True)
+def formation_error_i(s_i, qx, qy, ax, ay, a_i0, prx, pry):
+    """(22) ``e_i^p = sum_j a_ij (p_i - p_j - p_ijd) + a_i0 (p_i - p_r - p_id)``, ``p_ijd = p_id - p_jd``,
+    of one robot. With ``q = p - p_d``: ``e_i^p = s_i q_i - sum_j a_ij q_j - a_i0 p_r``, ``s_i = sum_j a_ij + a_i0``;
+    ``(qx, qy) = q_i``, ``(ax, ay) = sum_j a_ij q_j``, ``(prx, pry) = p_r``."""
+    return s_i * qx - ax - a_i0 * prx, s_i * qy - ay - a_i0 * pry
+
+
+@jit
+def _errors(q, p_r, A, s, pin, out):
+    B, N = q.shape[0], q.shape[1]
+    for b in range(B):
+        for i in range(N):
+            ax, ay = 0.0, 0.0
+            for j in range(N):
+                if A[i, j] != 0.0:
+                    ax += A[i, j] * q[b, j, 0]
+                    ay += A[i, j] * q[b, j, 1]
+            out[b, i, 0], out[b, i, 1] = formation_error_i(s[i], q[b, i, 0], q[b, i, 1], ax, ay, pin[i],
+                                                           p_r[b, 0], p_r[b, 1])
+
+
 def formation_error(p: np.ndarray, p_d: np.ndarray, p_r: np.ndarray, H: np.ndarray,
                     pinning: np.ndarray) -> np.ndarray:
-    """(22) ``e_i^p = sum_j a_ij (p_i - p_j - p_ijd) + a_i0 (p_i - p_r - p_id)``, ``p_ijd = p_id - p_jd``.
-
-    With ``q = p - p_d`` this is ``e = H q - a_i0 p_r``. p: ``(B, N, 2)``, p_d: ``(N, 2)``,
-    p_r: ``(B, 2)``; returns ``(B, N, 2)``.
-    """
-    q = p - p_d
-    return H @ q - pinning[:, None] * p_r[:, None, :]
+    """:func:`formation_error_i` of every robot. p: ``(B, N, 2)``, p_d: ``(N, 2)``, p_r: ``(B, 2)``,
+    ``H = L + diag(a_i0)``; returns ``(B, N, 2)``."""
+    H = np.asarray(H, float)
+    pin = np.ascontiguousarray(pinning, dtype=float)
+    A = np.ascontiguousarray(np.diag(np.diag(H)) - H)  # a_ij off the diagonal
+    s = np.ascontiguousarray(np.diag(H))  # s_i = sum_j a_ij + a_i0
+    q = np.ascontiguousarray(np.asarray(p, float) - p_d)
+    out = np.empty(q.shape)
+    _errors(q, np.ascontiguousarray(p_r, dtype=float), A, s, pin, out)
+    return out
 
 
 def slot_error(p: np.ndarray, p_d: np.ndarray, p_r: np.ndarray) -> np.ndarray:

@@ -10,12 +10,42 @@ Section 4 prints "rho1 = rho3 = 0.3"; there is no rho3: we read rho1 = rho2 = 0.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from .numerics import sig
+from .numerics import jit, sig
 
-__all__ = ["LeaderParams", "path_update_rate"]
+__all__ = ["LeaderParams", "LeaderConsts", "leader_rhs", "pinned_coupling", "path_update_rate"]
+
+
+class LeaderConsts(NamedTuple):
+    """:class:`LeaderParams` for compiled code."""
+
+    adaptive: bool
+    v_s: float
+    rho1: float
+    rho2: float
+    beta_s: float
+
+
+@jit(inline=True)
+def leader_rhs(lc, omega_s, coupling):
+    """``(phi', omega_s')`` of the leader (``lc``: :class:`LeaderConsts`): ``phi' = v_s - omega_s``
+    and (27) ``omega_s' = -rho1 (sig^beta_s(omega_s) + rho2 coupling)`` with
+    ``coupling = sum_i a_i0 (dp_r/dphi)^T e_i^p``; ``fixed``: ``omega_s' = 0``."""
+    if not lc.adaptive:
+        return lc.v_s - omega_s, 0.0 * omega_s
+    return lc.v_s - omega_s, -lc.rho1 * (sig(omega_s, lc.beta_s) + lc.rho2 * coupling)  # (27)
+
+
+@jit(inline=True)
+def pinned_coupling(tx, ty, px, py, Px, Py, cq_x, cq_y, pp):
+    """``sum_i a_i0 (dp_r/dphi)^T e_i^p`` of (27) from ``P = sum_j cw_j p_j`` (``tx, ty``: the
+    tangent, ``px, py``: ``p_r``). With (22), ``e = H (p - p_d) - a_0 p_r``, so the sum is
+    ``T . (P - cq) - pp T . p_r`` with ``cw = a_0^T H``, ``cq = cw^T p_d``, ``pp = a_0^T a_0``
+    (:func:`fftenv.kernels.leader_coupling`): the robots enter through one weighted sum."""
+    return (tx * (Px - cq_x) + ty * (Py - cq_y)) - pp * (tx * px + ty * py)
 
 
 @dataclass(frozen=True)
@@ -36,9 +66,24 @@ class LeaderParams:
         if not (0 < self.beta_s < 1):
             raise ValueError(f"leader: beta_s must be in (0, 1) (27), got {self.beta_s}")
 
+    def consts(self) -> LeaderConsts:
+        return LeaderConsts(self.mode == "adaptive", float(self.v_s), float(self.rho1), float(self.rho2),
+                            float(self.beta_s))
+
 
 def path_update_rate(omega_s: np.ndarray, tangent: np.ndarray, e_p: np.ndarray, pinning: np.ndarray,
                      lp: LeaderParams) -> np.ndarray:
-    """(27) ``omega_s``-dot for ``omega_s: (B,)``, ``tangent = dp_r/dphi: (B, 2)``, ``e_p: (B, N, 2)``."""
+    """(27) ``omega_s``-dot for ``omega_s: (B,)``, ``tangent = dp_r/dphi: (B, 2)``, ``e_p: (B, N, 2)``:
+    :func:`leader_rhs` per formation (adaptive mode)."""
     coupling = np.einsum("n,bnk,bk->b", pinning, e_p, tangent)
-    return -lp.rho1 * (sig(omega_s, lp.beta_s) + lp.rho2 * coupling)
+    lc = LeaderConsts(True, float(lp.v_s), float(lp.rho1), float(lp.rho2), float(lp.beta_s))
+    out = np.empty(np.shape(omega_s))
+    _rates(lc, np.ascontiguousarray(omega_s, dtype=float).reshape(-1), np.ascontiguousarray(coupling).reshape(-1),
+           out.reshape(-1))
+    return out
+
+
+@jit
+def _rates(lc, omega_s, coupling, out):
+    for b in range(omega_s.shape[0]):
+        out[b] = leader_rhs(lc, omega_s[b], coupling[b])[1]

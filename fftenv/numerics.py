@@ -1,5 +1,13 @@
-"""Small numerical helpers shared by the physics and the baseline: ``sig`` and RK4, and the
-loading of the optional numba-compiled modules (with a notice before their one-time compilation)."""
+"""Numerical helpers shared by the physics and the baseline: the compiler (``jit``, ``elementwise``),
+``sig`` and ``wrap_angle``, and the loading of compiled modules (with a notice before their one-time
+compilation).
+
+Every equation of the paper is written once, as a plain Python function, and compiled with
+:func:`jit` (numba, ``cache=True``). Without numba (not installed, ``NUMBA_DISABLE_JIT=1`` or
+``FFTENV_DISABLE_NUMBA=1``) the same functions run interpreted: slow, correct, no second
+implementation. ``fastmath={"contract"}`` everywhere: fused multiply-adds only, no reassociation,
+IEEE NaN/inf semantics kept.
+"""
 
 from __future__ import annotations
 
@@ -7,24 +15,89 @@ import functools
 import glob
 import hashlib
 import importlib
+import math
 import os
 import pickle
 import sys
 
 import numpy as np
 
-__all__ = ["sig", "wrap_angle", "import_compiled", "compiled_loader", "numba_cache_dirs", "numba_cache_is_warm",
-           "COMPILE_NOTICE"]
+__all__ = ["jit", "elementwise", "numba_enabled", "sig", "wrap_angle", "import_compiled", "compiled_loader",
+           "numba_cache_dirs", "numba_cache_is_warm", "COMPILE_NOTICE", "FASTMATH"]
+
+#: numba's fastmath flags for every compiled function: fused multiply-add only
+FASTMATH = frozenset({"contract"})
 
 
-def sig(x: np.ndarray, alpha: float) -> np.ndarray:
-    """``sig^alpha(x) = |x|^alpha sgn(x)``, elementwise (the paper's Notation section)."""
-    return np.sign(x) * np.abs(x) ** alpha
+def _numba():
+    if os.environ.get("FFTENV_DISABLE_NUMBA", "") not in ("", "0"):
+        return None
+    try:
+        import numba
+    except ImportError:
+        return None
+    return numba
 
 
-def wrap_angle(theta: np.ndarray) -> np.ndarray:
-    """Wrap angles to ``[-pi, pi)``."""
-    return (theta + np.pi) % (2.0 * np.pi) - np.pi
+def numba_enabled() -> bool:
+    """Whether :func:`jit` compiles (numba importable, ``FFTENV_DISABLE_NUMBA`` not set and
+    ``NUMBA_DISABLE_JIT`` not set)."""
+    return _numba() is not None and os.environ.get("NUMBA_DISABLE_JIT", "") in ("", "0")
+
+
+def jit(fn=None, *, inline: bool = False, parallel: bool = False):
+    """Compile ``fn`` with numba (``cache=True``, :data:`FASTMATH`; ``inline``: inlined into its
+    compiled callers, for the small functions of the equations). Without numba: ``fn`` itself."""
+    def wrap(f):
+        nb = _numba()
+        if nb is None:
+            return f
+        opts = dict(cache=True, fastmath=set(FASTMATH))
+        if inline:
+            opts["inline"] = "always"
+        if parallel:
+            opts["parallel"] = True
+        return nb.njit(**opts)(f)
+
+    return wrap if fn is None else wrap(fn)
+
+
+def elementwise(fn):
+    """``fn`` of float scalars as a NumPy ufunc (numba's ``vectorize``): it broadcasts over arrays
+    from Python and takes scalars inside compiled code, from the one source. Without numba a
+    ``np.frompyfunc`` of ``fn``."""
+    nin = fn.__code__.co_argcount
+    nb = _numba()
+    if nb is not None:
+        sig_ = "float64(" + ", ".join(["float64"] * nin) + ")"
+        return nb.vectorize([sig_], cache=True)(fn)
+    uf = np.frompyfunc(fn, nin, 1)
+
+    @functools.wraps(fn)
+    def call(*args):
+        out = uf(*args)
+        return out.astype(float) if isinstance(out, np.ndarray) else float(out)
+
+    return call
+
+
+def _sig(x, alpha):
+    r = abs(x) ** alpha
+    if x > 0:
+        return r
+    if x < 0:
+        return -r
+    return 0.0 * r  # 0 (NaN stays NaN)
+
+
+def _wrap_angle(theta):
+    return (theta + math.pi) % (2.0 * math.pi) - math.pi
+
+
+#: ``sig^alpha(x) = |x|^alpha sgn(x)``, elementwise (the paper's Notation section); a ufunc
+sig = elementwise(_sig)
+#: angles wrapped to ``[-pi, pi)``; a ufunc
+wrap_angle = elementwise(_wrap_angle)
 
 
 #: what each compiled module is and how long its first compilation takes (measured on a shared

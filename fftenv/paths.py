@@ -1,24 +1,101 @@
 """Parameterized paths ``p_r(phi)`` with analytic ``dp_r/dphi`` (Assumption 2: both bounded
-on the parameter range used)."""
+on the parameter range used).
+
+Every built-in path is written once, in :func:`path_eval`, as a function of ``phi`` and of
+``cos, sin`` of the angle ``k phi`` (so an integrator that carries that unit vector needs no
+trigonometry); :func:`path_at` evaluates it at ``phi``. A path's :class:`PathSpec` (its
+:meth:`Path.spec`) is what compiled code receives; ``Path.point`` and ``Path.tangent`` evaluate the
+same function over arrays.
+"""
 
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import numpy as np
 
+from .numerics import jit
+
 __all__ = ["PATH_TYPES", "Path", "PaperPath", "LinePath", "CirclePath", "FigureEightPath", "SinePath",
-           "make_path", "PATH_NAMES"]
+           "make_path", "PATH_NAMES", "PathSpec", "path_eval", "path_at", "LINE", "PAPER", "CIRCLE",
+           "FIGURE_EIGHT", "SINE"]
+
+LINE, PAPER, CIRCLE, FIGURE_EIGHT, SINE = 0, 1, 2, 3, 4  # PathSpec.code
+
+
+class PathSpec(NamedTuple):
+    """A built-in path for compiled code. ``code``: which path; ``k``: the angle ``k phi``;
+    ``a``, ``b``: its sizes; ``cx``, ``cy``: its centre or start (per path: see :func:`path_eval`)."""
+
+    code: int
+    k: float
+    a: float
+    b: float
+    cx: float
+    cy: float
+
+
+@jit(inline=True)
+def path_eval(p, phi, cu, su):
+    """``(p_r, dp_r/dphi)`` as ``(px, py, tx, ty)`` of the path ``p`` (a :class:`PathSpec`) at ``phi``,
+    with ``cu, su = cos(k phi), sin(k phi)``."""
+    if p.code == PAPER:  # Section 4: a [sin, cos](k phi); a k [cos, -sin]
+        ak = p.a * p.k
+        return p.a * su, p.a * cu, ak * cu, -(ak * su)
+    if p.code == CIRCLE:  # c + a [cos, sin](k phi); a k [-sin, cos]
+        ak = p.a * p.k
+        return p.cx + p.a * cu, p.cy + p.a * su, -(ak * su), ak * cu
+    if p.code == FIGURE_EIGHT:  # c + a [sin u, sin u cos u], u = k phi; a k [cos u, cos 2u]
+        ak = p.a * p.k
+        return p.cx + p.a * su, p.cy + p.a * (su * cu), ak * cu, ak * (cu * cu - su * su)
+    if p.code == SINE:  # start + [a phi, b sin(k phi)]; [a, b k cos(k phi)]
+        return p.cx + p.a * phi, p.cy + p.b * su, p.a, (p.b * p.k) * cu
+    # LINE: start + phi (a, b); (a, b)
+    return p.cx + phi * p.a, p.cy + phi * p.b, p.a, p.b
+
+
+@jit(inline=True)
+def path_at(p, phi):
+    """:func:`path_eval` at ``phi``."""
+    u = p.k * phi
+    return path_eval(p, phi, math.cos(u), math.sin(u))
+
+
+@jit
+def _path_rows(p, phi, out):
+    for r in range(phi.shape[0]):
+        out[r, 0], out[r, 1], out[r, 2], out[r, 3] = path_at(p, phi[r])
 
 
 class Path:
-    """``point(phi)`` and ``tangent(phi)`` take ``phi`` of any shape ``S`` and return ``S + (2,)``."""
+    """``point(phi)`` and ``tangent(phi)`` take ``phi`` of any shape ``S`` and return ``S + (2,)``.
+
+    A built-in path evaluates :func:`path_eval` with its :meth:`spec`. A subclass may override
+    ``point`` and ``tangent`` instead (for plotting and analysis); the simulator runs built-in paths
+    only (it needs the compiled :class:`PathSpec`), and says so."""
 
     name = "base"
 
-    def point(self, phi):  # pragma: no cover
-        raise NotImplementedError
+    def spec(self) -> PathSpec | None:
+        """The path for compiled code, or None (not a built-in path)."""
+        return None
 
-    def tangent(self, phi):  # pragma: no cover
-        raise NotImplementedError
+    def evaluate(self, phi) -> np.ndarray:
+        """``[p_r, dp_r/dphi]`` at ``phi`` (any shape ``S``), shape ``S + (4,)``."""
+        spec = self.spec()
+        if spec is None:
+            raise NotImplementedError(f"path: {type(self).__name__} defines no spec(); override point and tangent")
+        phi = np.asarray(phi, dtype=float)
+        out = np.empty((phi.size, 4))
+        _path_rows(spec, np.ascontiguousarray(phi).reshape(-1), out)
+        return out.reshape(phi.shape + (4,))
+
+    def point(self, phi):
+        return self.evaluate(phi)[..., :2]
+
+    def tangent(self, phi):
+        return self.evaluate(phi)[..., 2:]
 
     def __repr__(self):
         return f"{type(self).__name__}({', '.join(f'{k}={v!r}' for k, v in vars(self).items())})"
@@ -48,13 +125,8 @@ class PaperPath(Path):
             raise ValueError(f"path: paper radius and k must be > 0, got {radius}, {k}")
         self.radius, self.k = float(radius), float(k)
 
-    def point(self, phi):
-        a = self.k * np.asarray(phi, dtype=float)
-        return self.radius * np.stack((np.sin(a), np.cos(a)), axis=-1)
-
-    def tangent(self, phi):
-        a = self.k * np.asarray(phi, dtype=float)
-        return self.radius * self.k * np.stack((np.cos(a), -np.sin(a)), axis=-1)
+    def spec(self) -> PathSpec:
+        return PathSpec(PAPER, self.k, self.radius, 0.0, 0.0, 0.0)
 
 
 class LinePath(Path):
@@ -70,13 +142,8 @@ class LinePath(Path):
         if np.hypot(*self.direction) == 0:
             raise ValueError("path: line direction must be non-zero")
 
-    def point(self, phi):
-        phi = np.asarray(phi, dtype=float)[..., None]
-        return np.asarray(self.start) + phi * np.asarray(self.direction)
-
-    def tangent(self, phi):
-        phi = np.asarray(phi, dtype=float)
-        return np.broadcast_to(np.asarray(self.direction), phi.shape + (2,)).copy()
+    def spec(self) -> PathSpec:
+        return PathSpec(LINE, 0.0, self.direction[0], self.direction[1], self.start[0], self.start[1])
 
 
 class CirclePath(Path):
@@ -91,13 +158,8 @@ class CirclePath(Path):
             raise ValueError(f"path: circle radius and k must be > 0, got {radius}, {k}")
         self.radius, self.k = float(radius), float(k)
 
-    def point(self, phi):
-        a = self.k * np.asarray(phi, dtype=float)
-        return np.asarray(self.center) + self.radius * np.stack((np.cos(a), np.sin(a)), axis=-1)
-
-    def tangent(self, phi):
-        a = self.k * np.asarray(phi, dtype=float)
-        return self.radius * self.k * np.stack((-np.sin(a), np.cos(a)), axis=-1)
+    def spec(self) -> PathSpec:
+        return PathSpec(CIRCLE, self.k, self.radius, 0.0, self.center[0], self.center[1])
 
 
 class FigureEightPath(Path):
@@ -112,14 +174,8 @@ class FigureEightPath(Path):
             raise ValueError(f"path: figure_eight a and k must be > 0, got {a}, {k}")
         self.a, self.k = float(a), float(k)
 
-    def point(self, phi):
-        u = self.k * np.asarray(phi, dtype=float)
-        s = np.sin(u)
-        return np.asarray(self.center) + self.a * np.stack((s, s * np.cos(u)), axis=-1)
-
-    def tangent(self, phi):
-        u = self.k * np.asarray(phi, dtype=float)
-        return self.a * self.k * np.stack((np.cos(u), np.cos(2 * u)), axis=-1)
+    def spec(self) -> PathSpec:
+        return PathSpec(FIGURE_EIGHT, self.k, self.a, 0.0, self.center[0], self.center[1])
 
 
 class SinePath(Path):
@@ -134,13 +190,8 @@ class SinePath(Path):
             raise ValueError(f"path: sine speed and k must be > 0, got {speed}, {k}")
         self.speed, self.amplitude, self.k = float(speed), float(amplitude), float(k)
 
-    def point(self, phi):
-        phi = np.asarray(phi, dtype=float)
-        return np.asarray(self.start) + np.stack((self.speed * phi, self.amplitude * np.sin(self.k * phi)), axis=-1)
-
-    def tangent(self, phi):
-        phi = np.asarray(phi, dtype=float)
-        return np.stack((np.full_like(phi, self.speed), self.amplitude * self.k * np.cos(self.k * phi)), axis=-1)
+    def spec(self) -> PathSpec:
+        return PathSpec(SINE, self.k, self.speed, self.amplitude, self.start[0], self.start[1])
 
 
 PATH_TYPES = {"paper": PaperPath, "line": LinePath, "circle": CirclePath, "figure_eight": FigureEightPath,
