@@ -17,9 +17,9 @@ import math
 
 import numpy as np
 
-from .numerics import jit
+from .numerics import jit, numba_enabled
 
-__all__ = ["RobotParams", "STATE_DIM", "ROBOT_DTYPE", "plant", "lumped", "unicycle_rhs", "lumped_disturbance"]
+__all__ = ["RobotParams", "STATE_DIM", "ROBOT_DTYPE", "plant", "lumped", "velocity_loop", "robot_records", "unicycle_rhs", "lumped_disturbance"]
 
 STATE_DIM = 5  # x, y, theta, v, omega
 
@@ -94,7 +94,12 @@ def robot_records(p: dict[str, np.ndarray], out: np.ndarray | None = None) -> np
     out["a1"], out["a2"] = p["a1"], p["a2"]
     out["inv_m"], out["inv_I"] = 1.0 / np.asarray(p["m"]), 1.0 / np.asarray(p["I"])
     out["c_v"], out["c_omega"] = p["c_v"], p["c_omega"]
-    return out
+    return _records(out)
+
+
+def _records(a: np.ndarray) -> np.ndarray:
+    """``a`` as compiled code reads it; interpreted, ``rec.a1`` needs a recarray view."""
+    return a if numba_enabled() else a.view(np.recarray)
 
 
 @jit(inline=True)
@@ -113,6 +118,17 @@ def plant(c, s, v, omega, tau_v, tau_omega, d_v, d_omega, a1, a2, inv_m, inv_I, 
     ``v' = a1 tau_v + sigma_v``, ``omega' = a2 tau_omega + sigma_omega``."""
     sigma_v, sigma_omega = lumped(v, omega, d_v, d_omega, inv_m, inv_I, c_v, c_omega)
     return v * c, v * s, a1 * tau_v + sigma_v, a2 * tau_omega + sigma_omega  # (1), (1), (2), (2)
+
+
+@jit(inline=True)
+def velocity_loop(velocity, u_v, u_omega, v, omega, a1, a2, k_inner, lim_v, lim_omega):
+    """The torques ``(tau_v, tau_omega)`` applied: the action itself (``action_mode="torque"``) or, in
+    velocity mode, the inner loop on the true velocities ``tau = k_inner (u - v) / a``, saturated at
+    ``tau_max`` (``a = a1, a2`` of (5)-(6), so the loop's bandwidth is ``k_inner``)."""
+    if not velocity:
+        return u_v, u_omega
+    return (min(max(k_inner * (u_v - v) / a1, -lim_v), lim_v),
+            min(max(k_inner * (u_omega - omega) / a2, -lim_omega), lim_omega))
 
 
 @jit
@@ -137,7 +153,7 @@ def unicycle_rhs(s: np.ndarray, tau: np.ndarray, d: np.ndarray, p: dict[str, np.
     ``(d_v, d_omega)``; p: the arrays of :meth:`RobotParams.arrays` (shape ``(N,)`` or ``(..., N)``).
     """
     shape = np.broadcast_shapes(np.shape(s)[:-1], np.shape(tau)[:-1], np.shape(d)[:-1], np.shape(p["m"]))
-    rec = np.ascontiguousarray(np.broadcast_to(robot_records(p), shape)).reshape(-1)
+    rec = _records(np.ascontiguousarray(np.broadcast_to(robot_records(p), shape)).reshape(-1))
     res = np.empty((rec.size, 5))
     _rhs_rows(_rows(s, shape, 5), _rows(tau, shape, 2), _rows(d, shape, 2), rec, res)
     res = res.reshape(shape + (5,))
@@ -157,7 +173,7 @@ def _lumped_rows(S, D, P, out):
 def lumped_disturbance(s: np.ndarray, d: np.ndarray, p: dict[str, np.ndarray]) -> np.ndarray:
     """:func:`lumped` per robot: ``(sigma_v, sigma_omega)``, shape ``(..., N, 2)``."""
     shape = np.broadcast_shapes(np.shape(s)[:-1], np.shape(d)[:-1], np.shape(p["m"]))
-    rec = np.ascontiguousarray(np.broadcast_to(robot_records(p), shape)).reshape(-1)
+    rec = _records(np.ascontiguousarray(np.broadcast_to(robot_records(p), shape)).reshape(-1))
     res = np.empty((rec.size, 2))
     _lumped_rows(_rows(s, shape, 5), _rows(d, shape, 2), rec, res)
     return res.reshape(shape + (2,))

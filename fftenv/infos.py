@@ -13,7 +13,6 @@ from enum import IntEnum
 
 import numpy as np
 
-from .numerics import compiled_loader
 from .rewards import TERM_NAMES
 from .termination import TERMINATION_REASONS
 
@@ -39,7 +38,6 @@ def termination_reason(code) -> str | None:
     return None if code == 0 else TERMINATION_REASONS[code - 1]
 
 
-_load_numba = compiled_loader("fftenv._numba_infos")  # the module, or False without numba
 _F, _I = np.dtype(np.float64), np.dtype(np.int64)
 #: (key, per-agent shape, dtype, meaning), in the order the infos hold them
 INFO_FIELDS = (
@@ -87,18 +85,10 @@ def info_arrays(sim, e_p, terms, index=None, keys=INFO_KEYS) -> dict[str, np.nda
 
 
 def _diagnostics(sim):
-    """``(disturbance, sigma, slot_error)``, each ``(B, N, 2)``: one compiled pass, or NumPy."""
-    nb = _load_numba() if sim.coeffs is not None and sim.B >= 16 else False  # below, the call costs more than NumPy
-    if not nb:
-        d = sim.disturbance(sim.t)
-        return d, sim.lumped_disturbance(d), sim.slot_error()
-    B, N, co, p = sim.B, sim.N, sim.coeffs, sim.p
-    d, sig, slot = np.empty((B, N, 2)), np.empty((B, N, 2)), np.empty((B, N, 2))
-    par = [np.broadcast_to(p[k], (B, N)) for k in ("m", "I", "c_v", "c_omega")]
-    coef = [np.broadcast_to(x, (B, *np.shape(x)[-3:])) for x in (co.A, co.w, co.phi)]
-    nb.diagnostics(sim.s, np.asarray(sim.t, float), np.broadcast_to(co.c, (B, N, 2)), *coef,
-                   np.asarray(sim.p_d, float), sim._path_state()[0], *par, d, sig, slot)
-    return d, sig, slot
+    """``(disturbance, sigma, slot_error)``, each ``(B, N, 2)``: the disturbances of
+    :mod:`fftenv.disturbances`, (5)-(6) of :func:`fftenv.dynamics.lumped` and the slot errors."""
+    d = sim.disturbance(sim.t)
+    return d, sim.lumped_disturbance(d), sim.slot_error()
 
 
 # ------------------------------------------------------------------ global state

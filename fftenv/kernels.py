@@ -1,249 +1,398 @@
-"""The control-step integrator: ``n_sub`` RK4 substeps of the plant (1)-(2) and the leader (27)
-for B formations, in two backends that give the same numbers (to about 1e-14).
+"""The control-step integrator: ``n_sub`` classical RK4 substeps of the plant (1)-(2) and the leader
+(27) for B formations, compiled (numba; interpreted without it, the same code).
 
-* ``numpy``: pure NumPy, any :class:`~fftenv.paths.Path`; one array op works on all B x N robots.
-* ``numba``: one compiled loop over formations (numba, a core dependency); used for the
-  built-in paths when numba is importable. It removes NumPy's per-call overhead, which dominates
-  at small B (the paper's single formation), and most transcendental calls: within a control
-  step ``cos/sin`` of the headings, of the path angle and of the disturbance sinusoids are
-  advanced by exact angle-addition rotations (``cos/sin`` of the small increment from a Taylor
-  polynomial accurate to 1e-20), not recomputed.
+It composes the equations' one implementation: :func:`fftenv.dynamics.plant` (and
+:func:`~fftenv.dynamics.velocity_loop`), :func:`fftenv.paths.path_eval`,
+:func:`fftenv.leader.leader_rhs` with :func:`~fftenv.leader.pinned_coupling`, and the disturbance
+sinusoids of :mod:`fftenv.disturbances` advanced by :func:`~fftenv.disturbances.advance`.
 
-Both backends use one decomposition, exact for the coupled RK4: within a control step the
-robots do not depend on the leader (torques are held), so every robot is integrated on its own
-and the leader's RK4 then uses the robots' stage states, which enter (27) only through the
-weighted sum ``P = sum_j cw_j p_j`` with ``cw = a_0^T H`` (see :func:`leader_coupling`).
-Cost per robot and control step is O(n_sub); the leader adds O(n_sub) per formation, so a
-control step is linear in N and independent of the graph's edges.
+The method, exact for the coupled RK4:
+
+* Within a control step the robots do not depend on the leader (the action is held), so every
+  robot is integrated on its own and the leader's RK4 then uses the robots' stage states, which
+  enter (27) only through ``P = sum_j cw_j p_j`` with ``cw = a_0^T H`` (:func:`leader_coupling`).
+  A control step costs O(n_sub) per robot and per formation, independent of the graph's edges.
+* Trigonometry only at the step's start: the integrator carries the heading as the unit vector
+  ``(cos theta, sin theta)`` (``(c, s)' = omega (-s, c)``) beside ``theta`` itself, the leader's
+  path angle as ``(cos, sin)(k phi)`` (``' = k phi' (-sin, cos)``), and each disturbance sinusoid's
+  phase, advanced exactly by the angle-addition theorem. This is RK4 on the same ODE written with
+  extra (redundant) states: fourth order, no polynomial approximations; the unit vectors are
+  rebuilt from ``theta`` and ``phi`` at every control step. A robot spinning faster than
+  ``TRIG_ABOVE / h`` (far beyond any ``max_speed`` that makes sense; there RK4 on a rotation is
+  neither accurate nor stable) takes its stage headings from ``cos``/``sin`` of the stage angles:
+  classical RK4 on ``theta``, bounded positions, so such a fault reads ``speed_limit``.
+* The robots of a chunk of :data:`CHUNK` formations sit in 1-D arrays (robot-major rows
+  ``r = i F + f``) and a control step runs substep by substep over all of them: the disturbances,
+  the pinned robots' stage sums, the robots, the leaders, each one loop. In torque mode without
+  damping (the paper's case and the RL default) the robots' loop reads 17 arrays and has no
+  branch, and LLVM vectorizes it (4 robots per instruction); so does the leaders' loop for the
+  paper's ``beta_s = 1/2`` (:func:`_leaders`). Tried and slower: each robot over all substeps with
+  its state in registers (scalar, 2x slower at B = 4096).
 """
 
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import numpy as np
 
-from .disturbances import evaluate
-from .numerics import compiled_loader, sig
-from .paths import CirclePath, FigureEightPath, LinePath, PaperPath, SinePath
+try:
+    from numba import prange
+except ImportError:  # interpreted
+    prange = range
 
-__all__ = ["path_spec", "leader_coupling", "numba_available", "step_numpy", "step_numba", "step_checks_numba",
-           "BACKENDS"]
+from .disturbances import advance
+from .dynamics import lumped, plant, robot_records, velocity_loop
+from .leader import LeaderConsts, leader_rhs, pinned_coupling
+from .numerics import jit
+from .paths import CIRCLE, FIGURE_EIGHT, LINE, PAPER, SINE, PathSpec, path_eval
 
-BACKENDS = ("auto", "numpy", "numba")
+__all__ = ["StepConsts", "KernelConsts", "leader_coupling", "control_step", "control_step_parallel",
+           "disturbance_rotation", "CHUNK"]
 
-# path codes of the compiled kernel; params (8,)
-_LINE, _PAPER, _CIRCLE, _EIGHT, _SINE = 0, 1, 2, 3, 4
+CHUNK = 64  # formations per chunk: the chunk's arrays stay in the L1/L2 caches
 
 
-def path_spec(path):
-    """``(code, k, params)`` of a built-in path for the compiled kernel, or ``None``.
+class StepConsts(NamedTuple):
+    """The integrator's constants. ``h``: the RK4 step (``physics_dt``); ``n_sub`` steps per control
+    step; ``velocity``: ``action_mode="velocity"`` (then ``k_inner``, ``lim_v``, ``lim_omega`` of
+    :func:`~fftenv.dynamics.velocity_loop`); ``cq_x, cq_y, pp``: the leader coupling of
+    :func:`leader_coupling`."""
 
-    Every built-in path is a function of ``phi`` and of ``cos, sin`` of the angle ``k phi``."""
-    t = type(path)
-    if t is PaperPath:
-        return _PAPER, path.k, np.array([path.radius, 0, 0, 0, 0, 0, 0, 0], float)
-    if t is CirclePath:
-        return _CIRCLE, path.k, np.array([path.radius, path.center[0], path.center[1], 0, 0, 0, 0, 0], float)
-    if t is FigureEightPath:
-        return _EIGHT, path.k, np.array([path.a, path.center[0], path.center[1], 0, 0, 0, 0, 0], float)
-    if t is SinePath:
-        return _SINE, path.k, np.array([path.speed, path.amplitude, path.start[0], path.start[1], 0, 0, 0, 0], float)
-    if t is LinePath:
-        return _LINE, 0.0, np.array([*path.start, *path.direction, 0, 0, 0, 0], float)
-    return None
+    h: float
+    n_sub: int
+    velocity: bool
+    k_inner: float
+    lim_v: float
+    lim_omega: float
+    cq_x: float
+    cq_y: float
+    pp: float
 
 
 def leader_coupling(H: np.ndarray, pinning: np.ndarray, p_d: np.ndarray):
-    """``(cw (N,), cq (2,), pp)`` with ``sum_i a_i0 (dp_r/dphi)^T e_i^p = T . (sum_j cw_j p_j - cq) - pp T . p_r``.
-
-    From (22), ``e = H (p - p_d) - a_0 p_r``: ``cw = a_0^T H``, ``cq = cw^T p_d``, ``pp = a_0^T a_0``."""
+    """``(cw (N,), cq (2,), pp)`` with ``sum_i a_i0 (dp_r/dphi)^T e_i^p = T . (sum_j cw_j p_j - cq) - pp T . p_r``
+    (:func:`fftenv.leader.pinned_coupling`). From (22), ``e = H (p - p_d) - a_0 p_r``: ``cw = a_0^T H``,
+    ``cq = cw^T p_d``, ``pp = a_0^T a_0``."""
     cw = np.asarray(pinning, float) @ np.asarray(H, float)
     return cw, cw @ p_d, float(np.dot(pinning, pinning))
 
 
-# --------------------------------------------------------------------------- NumPy backend
-def step_numpy(k, s, lead, t0, u, dist, path):
-    """One control step. ``k``: the :class:`KernelConsts` of the sim; ``s (B, N, 5)``,
-    ``lead (B, 2)``, ``t0 (B,)``, ``u (B, N, 2)`` scaled actions; ``dist``: the sim's
-    :class:`~fftenv.disturbances.SinusoidCoeffs`. Returns ``(s_new, lead_new, tau)``; the caller
-    checks finiteness."""
-    h, n = k.h, k.n_sub
-    times = t0[None, :] + (0.5 * h) * np.arange(2 * n + 1)[:, None]  # (2n+1, B)
-    D = evaluate(dist, times)  # (2n+1, B, N, 2)
-    inv = k.inv_mI  # (N, 2): 1/m, 1/I
-    velocity = k.velocity
-    if not velocity:
-        F = k.g * u  # (B, N, 2): r/(2m) tau_v, r/(2IR) tau_omega
-        A = F + inv * D if not k.damped else None  # constant part of (2), per half-step
-    y = s.copy()
-    B, N = s.shape[:2]
-    kk = [np.empty_like(s) for _ in range(4)]
-    yt = np.empty_like(s)
-    P = np.empty((n, 4, B, 2))
-    tau_sum = np.zeros((B, N, 2)) if velocity else None
-    cw = k.cw
-    hh = (0.5 * h, 0.5 * h, h)
-
-    def rhs(z, j, out):
-        c, sn = np.cos(z[..., 2]), np.sin(z[..., 2])
-        np.multiply(z[..., 3], c, out=out[..., 0])  # (1)
-        np.multiply(z[..., 3], sn, out=out[..., 1])
-        out[..., 2] = z[..., 4]
-        vel = z[..., 3:5]
-        if velocity:  # inner loop on the true velocities, saturated
-            tau = np.clip(k.k_inner * (u - vel) / k.a12, -k.tau_lim, k.tau_lim)
-            Fz = k.g * tau
-            out[..., 3:5] = Fz + inv * (D[j] - k.damp * vel)  # (2)
-            return tau
-        if k.damped:
-            out[..., 3:5] = F + inv * (D[j] - k.damp * vel)
-        else:
-            out[..., 3:5] = A[j]
-        return None
-
-    for i in range(n):
-        j = 2 * i
-        P[i, 0] = np.matmul(cw, y[..., :2])
-        tau = rhs(y, j, kk[0])
-        if velocity:
-            tau_sum += tau
-        for st in range(3):
-            np.multiply(kk[st], hh[st], out=yt)
-            yt += y
-            P[i, st + 1] = np.matmul(cw, yt[..., :2])
-            rhs(yt, j + (1 if st < 2 else 2), kk[st + 1])
-        y = y + (h / 6.0) * (kk[0] + 2.0 * kk[1] + 2.0 * kk[2] + kk[3])
-
-    lead_new = _leader_numpy(k, lead, P, path)
-    tau = u.copy() if not velocity else tau_sum / n
-    return y, lead_new, tau
+def disturbance_rotation(w: np.ndarray, h: float) -> np.ndarray:
+    """``(cos, sin)(w h / 2)`` of every sinusoid, ``(2,) + w.shape``: the half-step phase advance."""
+    a = (0.5 * h) * w
+    return np.ascontiguousarray(np.stack((np.cos(a), np.sin(a))))
 
 
-def _leader_numpy(k, lead, P, path):
-    h, n, v_s = k.h, k.n_sub, k.v_s
-    phi, om = lead[:, 0].copy(), lead[:, 1].copy()
-    if not k.adaptive:  # phi-dot = v_s, omega_s-dot = 0
-        for _ in range(n):
-            phi = phi + (h / 6.0) * (v_s + 2.0 * v_s + 2.0 * v_s + v_s)
-        return np.stack((phi, om), axis=-1)
-    cq, pp, rho1, rho2, beta = k.cq, k.pp, k.rho1, k.rho2, k.beta_s
-
-    def f(ph, w, Pst):
-        T, pr = path.tangent(ph), path.point(ph)
-        coup = (T[:, 0] * (Pst[:, 0] - cq[0]) + T[:, 1] * (Pst[:, 1] - cq[1])) - pp * (T[:, 0] * pr[:, 0] + T[:, 1] * pr[:, 1])
-        return v_s - w, -rho1 * (sig(w, beta) + rho2 * coup)  # phi-dot, (27)
-
-    for i in range(n):
-        a1, b1 = f(phi, om, P[i, 0])
-        a2, b2 = f(phi + 0.5 * h * a1, om + 0.5 * h * b1, P[i, 1])
-        a3, b3 = f(phi + 0.5 * h * a2, om + 0.5 * h * b2, P[i, 2])
-        a4, b4 = f(phi + h * a3, om + h * b3, P[i, 3])
-        phi = phi + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        om = om + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-    return np.stack((phi, om), axis=-1)
+@jit(inline=True)
+def _stage(velocity, k_inner, lim_v, lim_w, uv, uw, c, s, v, om, dv, dw, a1, a2, im, ii, cv, co):
+    """The derivatives ``(x', y', c', s', v', omega', tau_v, tau_omega)`` at one RK4 stage: the applied
+    torques (:func:`~fftenv.dynamics.velocity_loop`), (1)-(2) (:func:`~fftenv.dynamics.plant`) and the
+    heading's ``(c, s)' = omega (-s, c)``."""
+    tv, tw = velocity_loop(velocity, uv, uw, v, om, a1, a2, k_inner, lim_v, lim_w)
+    xd, yd, vd, wd = plant(c, s, v, om, tv, tw, dv, dw, a1, a2, im, ii, cv, co)
+    return xd, yd, -om * s, om * c, vd, wd, tv, tw
 
 
-# --------------------------------------------------------------------------- numba backend
+#: ``|omega| h`` above which a robot's substep takes its stage headings from ``theta`` by ``cos``/``sin``
+#: (classical RK4 on ``theta``): RK4 on the unit vector is accurate and bounded only for small ``omega h``
+#: (a rotation leaves RK4's stability region at ``|omega h| = 2 sqrt 2``); far beyond ``max_speed``
+TRIG_ABOVE = 0.5
 
 
-_load_numba = compiled_loader("fftenv._numba_kernel")  # the module, or False without numba
-_load_checks = compiled_loader("fftenv._numba_checks")
-
-
-def step_checks_numba():
-    """The compiled step checks :func:`fftenv._numba_checks.step_checks` (numba backend only)."""
-    return _load_checks().step_checks
-
-
-def numba_available() -> bool:
-    """Whether the compiled backend can be used (numba importable, not disabled by
-    ``FFTENV_DISABLE_NUMBA=1``)."""
-    return _load_numba() is not False
-
-
-
-#: formations per call from which the compiled backend takes its vectorized kernel (measured per
-#: control step: B = 1: 7 us general, 16 us vectorized; B = 4: 22 / 24 us; B = 8: 41 / 35 us)
-SOA_MIN_BATCH = 8
-
-
-def numba_threads() -> int:
-    """numba's current thread count (``numba.set_num_threads``; 1 without numba)."""
-    if _load_numba() is False:
-        return 1
-    import numba
-
-    return numba.get_num_threads()
-
-
-def step_numba(k, s, lead, t0, u, dist, rot, parallel=False):
-    """As :func:`step_numpy`, compiled (built-in paths only); ``rot (2, B, N, 2, K)``: ``cos, sin``
-    of ``w h / 2`` for every disturbance sinusoid."""
-    mod = _load_numba()
-    c = np.ascontiguousarray
-    s, lead, t0, u = c(s, dtype=float), c(lead, dtype=float), c(t0, dtype=float), c(u, dtype=float)
-    s_out = np.empty_like(s)
-    lead_out = np.empty_like(lead)
-    tau = np.empty(u.shape)
-    args = (s, lead, t0, u, c(dist.c, dtype=float), c(dist.A, dtype=float), c(dist.w, dtype=float),
-            c(dist.phi, dtype=float), rot, k.rob, k.fpar, k.ipar, s_out, lead_out, tau)
-    # the vectorized fast path (torque mode, no damping, at most one sinusoid per channel, from
-    # SOA_MIN_BATCH formations: below, its per-call setup costs more than it saves), else the general
-    # kernel; either on numba's threads if asked (the same numbers)
-    if k.velocity or k.damped or dist.A.shape[-1] > 1 or s.shape[0] < SOA_MIN_BATCH:
-        (mod.control_step_parallel if parallel else mod.control_step)(*args)
+@jit(inline=True)
+def _substep(sc, uv, uw, a1, a2, im, ii, cv, co, x, y, th, c, sn, v, om, dv0, dw0, dvm, dwm, dve, dwe, trig):
+    """One RK4 step of (1)-(2) of one robot (disturbances at the step's start, midpoint and end): the
+    new state, the stage positions (for the leader's ``P``) and the stage-1 torques. The heading is
+    carried as the unit vector ``(c, s)``, ``(c, s)' = omega (-s, c)``; with ``trig`` (a robot spinning
+    faster than :data:`TRIG_ABOVE` ``/ h``) the stage headings are ``cos``/``sin`` of the stage angles."""
+    h = sc.h
+    hh = 0.5 * h
+    h6 = h / 6.0
+    velocity, k_inner, lim_v, lim_w = sc.velocity, sc.k_inner, sc.lim_v, sc.lim_omega
+    k1x, k1y, k1c, k1s, k1v, k1w, tv, tw = _stage(velocity, k_inner, lim_v, lim_w, uv, uw, c, sn, v, om,
+                                                  dv0, dw0, a1, a2, im, ii, cv, co)
+    x2, y2, c2, s2, v2, om2 = x + hh * k1x, y + hh * k1y, c + hh * k1c, sn + hh * k1s, v + hh * k1v, om + hh * k1w
+    if trig:
+        c2, s2 = math.cos(th + hh * om), math.sin(th + hh * om)
+    k2x, k2y, k2c, k2s, k2v, k2w, _, _ = _stage(velocity, k_inner, lim_v, lim_w, uv, uw, c2, s2, v2, om2,
+                                                dvm, dwm, a1, a2, im, ii, cv, co)
+    x3, y3, c3, s3, v3, om3 = x + hh * k2x, y + hh * k2y, c + hh * k2c, sn + hh * k2s, v + hh * k2v, om + hh * k2w
+    if trig:
+        c3, s3 = math.cos(th + hh * om2), math.sin(th + hh * om2)
+    k3x, k3y, k3c, k3s, k3v, k3w, _, _ = _stage(velocity, k_inner, lim_v, lim_w, uv, uw, c3, s3, v3, om3,
+                                                dvm, dwm, a1, a2, im, ii, cv, co)
+    x4, y4, c4, s4, v4, om4 = x + h * k3x, y + h * k3y, c + h * k3c, sn + h * k3s, v + h * k3v, om + h * k3w
+    if trig:
+        c4, s4 = math.cos(th + h * om3), math.sin(th + h * om3)
+    k4x, k4y, k4c, k4s, k4v, k4w, _, _ = _stage(velocity, k_inner, lim_v, lim_w, uv, uw, c4, s4, v4, om4,
+                                                dve, dwe, a1, a2, im, ii, cv, co)
+    th_new = th + h6 * (om + 2.0 * om2 + 2.0 * om3 + om4)  # theta' = omega, (1)
+    if trig:
+        c_new, s_new = math.cos(th_new), math.sin(th_new)
     else:
-        (mod.control_step_soa_parallel if parallel else mod.control_step_soa)(*args)
-    return s_out, lead_out, tau
+        c_new = c + h6 * (k1c + 2.0 * k2c + 2.0 * k3c + k4c)
+        s_new = sn + h6 * (k1s + 2.0 * k2s + 2.0 * k3s + k4s)
+    return (x + h6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x), y + h6 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y), th_new,
+            c_new, s_new, v + h6 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v), om + h6 * (k1w + 2.0 * k2w + 2.0 * k3w + k4w),
+            x2, y2, x3, y3, x4, y4, tv, tw)
 
 
-def outputs_numba(s, p_r, T, om_s, tau, term, nbr, W, deg, pin, p_d, template, v_s, tau_ref, full, e, obs, terms,
-                  parallel=False):
-    """The compiled ``FormationSim.outputs`` (writes into ``e, obs, terms``); on numba's threads if
-    ``parallel`` (the same numbers)."""
-    c = np.ascontiguousarray
-    mod = _load_numba()
-    fn = mod.outputs_parallel if parallel else mod.outputs
-    fn(c(s, dtype=float), c(p_r, dtype=float), c(T, dtype=float), c(om_s, dtype=float), c(tau, dtype=float),
-       c(term, dtype=np.bool_), c(nbr, dtype=np.int64), c(W, dtype=float), c(deg, dtype=float), c(pin, dtype=float),
-       c(p_d, dtype=float), c(template, dtype=float), float(v_s), c(tau_ref, dtype=float), bool(full), e, obs, terms)
+@jit(inline=True)
+def _leader_stage(lc, ps, cq_x, cq_y, pp, ph, w, cu, su, Px, Py):
+    """``(phi', omega_s', cu', su')`` at one stage: the path (:func:`~fftenv.paths.path_eval`), (27)
+    (:func:`~fftenv.leader.leader_rhs`) and the path angle's ``(cu, su)' = k phi' (-su, cu)``."""
+    px, py, tx, ty = path_eval(ps, ph, cu, su)
+    a, b = leader_rhs(lc, w, pinned_coupling(tx, ty, px, py, Px, Py, cq_x, cq_y, pp))
+    ka = ps.k * a
+    return a, b, -ka * su, ka * cu
+
+
+@jit(inline=True)
+def _leaders_loop(F, h, lc, ps, cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y):
+    """One RK4 step of the F leaders (``phi`` in ``LP``, ``omega_s`` in ``LW``, (27)) from the robots'
+    stage sums ``P``; the path angle carried as ``(LC, LS) = (cos, sin)(k phi)``. One array per
+    quantity (no two views of one array), so LLVM can vectorize the loop over the leaders."""
+    hh = 0.5 * h
+    h6 = h / 6.0
+    for f in range(F):
+        ph, w, cu, su = LP[f], LW[f], LC[f], LS[f]
+        a1, b1, c1, s1 = _leader_stage(lc, ps, cq_x, cq_y, pp, ph, w, cu, su, P1X[f], P1Y[f])
+        a2, b2, c2, s2 = _leader_stage(lc, ps, cq_x, cq_y, pp, ph + hh * a1, w + hh * b1, cu + hh * c1, su + hh * s1,
+                                       P2X[f], P2Y[f])
+        a3, b3, c3, s3 = _leader_stage(lc, ps, cq_x, cq_y, pp, ph + hh * a2, w + hh * b2, cu + hh * c2, su + hh * s2,
+                                       P3X[f], P3Y[f])
+        a4, b4, c4, s4 = _leader_stage(lc, ps, cq_x, cq_y, pp, ph + h * a3, w + h * b3, cu + h * c3, su + h * s3,
+                                       P4X[f], P4Y[f])
+        cu = cu + h6 * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
+        su = su + h6 * (s1 + 2.0 * s2 + 2.0 * s3 + s4)
+        if abs(ps.k * a4) * h > 1.0:  # back onto the unit circle (as for the robots' heading)
+            nrm = 1.0 / math.sqrt(cu * cu + su * su)
+            cu, su = cu * nrm, su * nrm
+        LP[f] = ph + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        LW[f] = w + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        LC[f], LS[f] = cu, su
+
+
+@jit
+def _leaders(F, h, lc, ps, cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y):
+    """:func:`_leaders_loop`; for the adaptive leader with the paper's ``beta_s = 1/2`` with the path's
+    code and ``beta_s`` as literals, so that the loop's body has no branch (and no ``pow``) and LLVM
+    vectorizes it."""
+    if lc.adaptive and lc.beta_s == 0.5:
+        l2 = LeaderConsts(True, lc.v_s, lc.rho1, lc.rho2, 0.5)
+        if ps.code == PAPER:
+            _leaders_loop(F, h, l2, PathSpec(PAPER, ps.k, ps.a, ps.b, ps.cx, ps.cy), cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+        elif ps.code == CIRCLE:
+            _leaders_loop(F, h, l2, PathSpec(CIRCLE, ps.k, ps.a, ps.b, ps.cx, ps.cy), cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+        elif ps.code == FIGURE_EIGHT:
+            _leaders_loop(F, h, l2, PathSpec(FIGURE_EIGHT, ps.k, ps.a, ps.b, ps.cx, ps.cy), cq_x, cq_y, pp, LP, LW, LC,
+                          LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+        elif ps.code == SINE:
+            _leaders_loop(F, h, l2, PathSpec(SINE, ps.k, ps.a, ps.b, ps.cx, ps.cy), cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+        else:
+            _leaders_loop(F, h, l2, PathSpec(LINE, ps.k, ps.a, ps.b, ps.cx, ps.cy), cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+    else:
+        _leaders_loop(F, h, lc, ps, cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+
+
+@jit
+def _chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, s_out, lead_out, tau_out):
+    """Formations ``b0..b1``, their robots in 1-D arrays (robot-major rows ``r = i F + f``), one substep
+    at a time: the disturbances, the pinned robots' stage sums for (27), the robots, the leaders."""
+    N = s.shape[1]
+    K = dA.shape[3]
+    F = b1 - b0
+    R = F * N
+    n_sub = sc.n_sub
+    fast = not sc.velocity  # torque mode: the torque term a1 tau is held over the step
+    undamped = True
+    Z = np.empty((21, R))
+    X, Y, TH, C, S, V, W = Z[0], Z[1], Z[2], Z[3], Z[4], Z[5], Z[6]
+    UV, UW, A1, A2, IM, II, CV, CO = Z[7], Z[8], Z[9], Z[10], Z[11], Z[12], Z[13], Z[14]
+    TV, TW, FV, FW, DCV, DCW = Z[15], Z[16], Z[17], Z[18], Z[19], Z[20]
+    D = np.empty((6, R))  # (d_v, d_omega) at the substep's start, midpoint and end
+    G = np.empty((6, R))  # the same as the lumped disturbances (5)-(6) (torque mode without damping)
+    PH = np.empty((2, K, 2, R))  # each sinusoid's phase: sin, cos
+    RT = np.empty((2, K, 2, R))  # its half-step rotation: cos, sin
+    AMP = np.empty((2, K, R))
+    for i in range(N):
+        for f in range(F):
+            r = i * F + f
+            b = b0 + f
+            X[r], Y[r], TH[r], V[r], W[r] = s[b, i, 0], s[b, i, 1], s[b, i, 2], s[b, i, 3], s[b, i, 4]
+            C[r], S[r] = math.cos(TH[r]), math.sin(TH[r])
+            UV[r], UW[r] = u[b, i, 0], u[b, i, 1]
+            p = rob[b, i]
+            A1[r], A2[r], IM[r], II[r], CV[r], CO[r] = p.a1, p.a2, p.inv_m, p.inv_I, p.c_v, p.c_omega
+            if CV[r] != 0.0 or CO[r] != 0.0:
+                undamped = False
+            FV[r], FW[r] = A1[r] * UV[r], A2[r] * UW[r]  # (5)-(6): a1 tau_v, a2 tau_omega
+            TV[r], TW[r] = 0.0, 0.0
+            DCV[r], DCW[r] = dc[b, i, 0], dc[b, i, 1]
+            for ch in range(2):
+                acc = 0.0
+                for q in range(K):  # the sinusoids at t0 (fftenv.disturbances.sinusoids)
+                    ang = dw[b, i, ch, q] * t0[b] + dphi[b, i, ch, q]
+                    PH[ch, q, 0, r], PH[ch, q, 1, r] = math.sin(ang), math.cos(ang)
+                    RT[ch, q, 0, r], RT[ch, q, 1, r] = rot[0, b, i, ch, q], rot[1, b, i, ch, q]
+                    AMP[ch, q, r] = dA[b, i, ch, q]
+                    acc += AMP[ch, q, r] * PH[ch, q, 0, r]
+                D[ch, r] = dc[b, i, ch] + acc
+    fast = fast and undamped
+    LP, LW, LC, LS = np.empty(F), np.empty(F), np.empty(F), np.empty(F)  # the leaders: phi, omega_s, (cos, sin)(k phi)
+    P1X, P1Y, P2X, P2Y = np.zeros(F), np.zeros(F), np.zeros(F), np.zeros(F)  # P = sum_j cw_j p_j at the stages
+    P3X, P3Y, P4X, P4Y = np.zeros(F), np.zeros(F), np.zeros(F), np.zeros(F)
+    PP = (P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+    for f in range(F):
+        LP[f], LW[f] = lead[b0 + f, 0], lead[b0 + f, 1]
+        LC[f], LS[f] = math.cos(ps.k * LP[f]), math.sin(ps.k * LP[f])
+    for sub in range(n_sub):
+        _disturbances(R, K, DCV, DCW, AMP, PH, RT, D)
+        if lc.adaptive:  # the pinned robots' stage states enter (27) through P
+            for j in range(8):
+                PP[j][:] = 0.0
+            for i in range(N):
+                if cw[i] != 0.0:
+                    _pinned(i * F, F, cw[i], sc, X, Y, TH, C, S, V, W, UV, UW, A1, A2, IM, II, CV, CO, D, PP)
+        wmax = 0.0
+        for r in range(R):
+            wmax = max(wmax, abs(W[r]))
+        if fast and wmax * sc.h <= TRIG_ABOVE:  # v', omega' do not depend on the state: G = sigma of (5)-(6)
+            _lumped_rows(R, IM, II, D, G)
+            _robots_fast(R, sc, X, Y, TH, C, S, V, W, FV, FW, G[0], G[1], G[2], G[3], G[4], G[5])
+        else:
+            _robots(R, sc, X, Y, TH, C, S, V, W, UV, UW, A1, A2, IM, II, CV, CO, D, TV, TW)
+        for r in range(R):
+            D[0, r], D[1, r] = D[4, r], D[5, r]
+        _leaders(F, sc.h, lc, ps, sc.cq_x, sc.cq_y, sc.pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+    for i in range(N):
+        for f in range(F):
+            r = i * F + f
+            b = b0 + f
+            s_out[b, i, 0], s_out[b, i, 1], s_out[b, i, 2], s_out[b, i, 3], s_out[b, i, 4] = X[r], Y[r], TH[r], V[r], W[r]
+            if sc.velocity:
+                tau_out[b, i, 0], tau_out[b, i, 1] = TV[r] / n_sub, TW[r] / n_sub
+            else:
+                tau_out[b, i, 0], tau_out[b, i, 1] = UV[r], UW[r]
+    for f in range(F):
+        lead_out[b0 + f, 0], lead_out[b0 + f, 1] = LP[f], LW[f]
+
+
+@jit
+def _disturbances(R, K, DCV, DCW, AMP, PH, RT, D):
+    """``D[2:6]``: the disturbances at the substep's midpoint and end, each sinusoid's phase advanced
+    by ``w h / 2`` twice (:func:`~fftenv.disturbances.advance`)."""
+    for r in range(R):
+        D[2, r], D[4, r] = DCV[r], DCV[r]
+        D[3, r], D[5, r] = DCW[r], DCW[r]
+    for ch in range(2):
+        for q in range(K):
+            Pn, Pc, Rc, Rs, A = PH[ch, q, 0], PH[ch, q, 1], RT[ch, q, 0], RT[ch, q, 1], AMP[ch, q]
+            Dm, De = D[2 + ch], D[4 + ch]
+            for r in range(R):
+                s1, c1 = advance(Pn[r], Pc[r], Rc[r], Rs[r])
+                s2, c2 = advance(s1, c1, Rc[r], Rs[r])
+                Pn[r], Pc[r] = s2, c2
+                Dm[r] += A[r] * s1
+                De[r] += A[r] * s2
+
+
+@jit
+def _lumped_rows(R, IM, II, D, G):
+    """``G``: the lumped disturbances (5)-(6) of ``D`` at the three times (no damping: ``v`` drops out)."""
+    for j in range(3):
+        Dv, Dw, Gv, Gw = D[2 * j], D[2 * j + 1], G[2 * j], G[2 * j + 1]
+        for r in range(R):
+            Gv[r], Gw[r] = lumped(0.0, 0.0, Dv[r], Dw[r], IM[r], II[r], 0.0, 0.0)
+
+
+@jit
+def _robots_fast(R, sc, X, Y, TH, C, S, V, W, FV, FW, GV0, GW0, GVm, GWm, GVe, GWe):
+    """:func:`_substep` of rows ``0..R`` in torque mode without damping, where (2) reads
+    ``v' = a1 tau_v + sigma_v`` with both terms known: ``plant`` with ``a1 = 1, tau = a1 tau`` and
+    ``1/m = 1, d = sigma``. Few arrays and no branch, so LLVM vectorizes the loop."""
+    for r in range(R):
+        x, y, th, c, s_, v, w, _, _, _, _, _, _, _, _ = _substep(
+            sc, FV[r], FW[r], 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, X[r], Y[r], TH[r], C[r], S[r], V[r], W[r],
+            GV0[r], GW0[r], GVm[r], GWm[r], GVe[r], GWe[r], False)
+        X[r], Y[r], TH[r], C[r], S[r], V[r], W[r] = x, y, th, c, s_, v, w
+
+
+@jit
+def _robots(R, sc, X, Y, TH, C, S, V, W, UV, UW, A1, A2, IM, II, CV, CO, D, TV, TW):
+    """:func:`_substep` of rows ``0..R``, every mode (velocity loop, damping, fast spin)."""
+    for r in range(R):
+        x, y, th, c, s_, v, w, _, _, _, _, _, _, tv, tw = _substep(
+            sc, UV[r], UW[r], A1[r], A2[r], IM[r], II[r], CV[r], CO[r], X[r], Y[r], TH[r], C[r], S[r], V[r], W[r],
+            D[0, r], D[1, r], D[2, r], D[3, r], D[4, r], D[5, r], abs(W[r]) * sc.h > TRIG_ABOVE)
+        X[r], Y[r], TH[r], C[r], S[r], V[r], W[r] = x, y, th, c, s_, v, w
+        TV[r] += tv
+        TW[r] += tw
+
+
+@jit
+def _pinned(o, F, cwi, sc, X, Y, TH, C, S, V, W, UV, UW, A1, A2, IM, II, CV, CO, D, PP):
+    """Add the stage positions of rows ``o..o+F`` (one pinned robot of each formation), weighted by
+    ``cwi``, to ``PP``: the same :func:`_substep` as the robots' (its new state unused here)."""
+    for f in range(F):
+        r = o + f
+        _, _, _, _, _, _, _, x2, y2, x3, y3, x4, y4, _, _ = _substep(
+            sc, UV[r], UW[r], A1[r], A2[r], IM[r], II[r], CV[r], CO[r], X[r], Y[r], TH[r], C[r], S[r], V[r], W[r],
+            D[0, r], D[1, r], D[2, r], D[3, r], D[4, r], D[5, r], abs(W[r]) * sc.h > TRIG_ABOVE)
+        PP[0][f] += cwi * X[r]
+        PP[1][f] += cwi * Y[r]
+        PP[2][f] += cwi * x2
+        PP[3][f] += cwi * y2
+        PP[4][f] += cwi * x3
+        PP[5][f] += cwi * y3
+        PP[6][f] += cwi * x4
+        PP[7][f] += cwi * y4
+
+
+@jit
+def control_step(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, s_out, lead_out, tau_out):
+    """One control step of every formation: ``s (B, N, 5)``, ``lead (B, 2)``, ``t0 (B,)``, held actions
+    ``u (B, N, 2)``, the disturbance coefficients ``dc (B, N, 2)``, ``dA, dw, dphi (B, N, 2, K)`` and
+    their half-step rotation ``rot (2, B, N, 2, K)`` (:func:`disturbance_rotation`), robot records
+    ``rob (B, N)``, ``cw (N,)``; writes ``s_out``, ``lead_out``, ``tau_out`` (the torques applied)."""
+    B = s.shape[0]
+    for c in range((B + CHUNK - 1) // CHUNK):
+        _chunk(c * CHUNK, min(B, (c + 1) * CHUNK), s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps,
+               s_out, lead_out, tau_out)
+
+
+@jit(parallel=True)
+def control_step_parallel(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, s_out, lead_out, tau_out):
+    """:func:`control_step` with the chunks on numba's threads (the same chunks: the same numbers)."""
+    B = s.shape[0]
+    n = (B + CHUNK - 1) // CHUNK
+    for c in prange(n):
+        _chunk(c * CHUNK, min(B, (c + 1) * CHUNK), s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps,
+               s_out, lead_out, tau_out)
 
 
 class KernelConsts:
-    """Per-config constants of the integrator, computed once."""
+    """Per-config constants of the integrator, computed once: :class:`StepConsts`,
+    :class:`~fftenv.leader.LeaderConsts`, :class:`~fftenv.paths.PathSpec`, ``cw (N,)`` and the robot
+    records ``rob (B, N)`` (:data:`fftenv.dynamics.ROBOT_DTYPE`; per formation under domain
+    randomization, see :meth:`set_robot`)."""
 
     def __init__(self, cfg, p, H, pin, p_d, batch_size=1):
-        self.h = float(cfg.physics_dt)
-        self.n_sub = int(cfg.n_substeps)
-        self.velocity = cfg.action_mode == "velocity"
-        self.k_inner = float(cfg.inner_loop_gain)
-        self.tau_lim = np.asarray(cfg.tau_max if cfg.tau_max is not None else (np.inf, np.inf), float)
-        B = int(batch_size)
-        self.g = np.empty((B, cfg.n_robots, 2))  # per formation (domain randomization), see set_robot
-        self.inv_mI = np.empty((B, cfg.n_robots, 2))
-        self.damp = np.empty((B, cfg.n_robots, 2))
-        self.a12 = self.g  # the velocity loop divides by the same a1, a2 of (5)-(6)
-        self.damped = bool(np.any(np.asarray(p["c_v"]) != 0) or np.any(np.asarray(p["c_omega"]) != 0))
-        lp = cfg.leader
-        self.adaptive = lp.mode == "adaptive"
-        self.v_s, self.rho1, self.rho2, self.beta_s = float(lp.v_s), float(lp.rho1), float(lp.rho2), float(lp.beta_s)
+        lim = cfg.tau_max if cfg.tau_max is not None else (np.inf, np.inf)
         cw, cq, pp = leader_coupling(H, pin, p_d)
-        self.cw, self.cq, self.pp = np.ascontiguousarray(cw), np.ascontiguousarray(cq), pp
-        # packed for the compiled kernel (see fftenv._numba_kernel)
-        self.rob = np.empty((B, cfg.n_robots, 7))
-        self.rob[..., 6] = self.cw
-        self.set_robot(p)
-        spec = path_spec(cfg.path)
-        code, pk, prm = spec if spec is not None else (-1, 0.0, np.zeros(8))
-        self.fpar = np.array([self.k_inner, *self.tau_lim, self.h, self.v_s, self.rho1, self.rho2, self.beta_s,
-                              *self.cq, self.pp, pk, *prm], dtype=float)
-        self.ipar = np.array([self.n_sub, self.velocity, self.adaptive, code, self.damped], dtype=np.int64)
+        self.cw = np.ascontiguousarray(cw, dtype=float)
+        self.sc = StepConsts(float(cfg.physics_dt), int(cfg.n_substeps), cfg.action_mode == "velocity",
+                             float(cfg.inner_loop_gain), float(lim[0]), float(lim[1]), float(cq[0]), float(cq[1]),
+                             float(pp))
+        self.lc = cfg.leader.consts()
+        self.ps = cfg.path.spec()
+        self.rob = robot_records({k: np.broadcast_to(v, (int(batch_size), cfg.n_robots)) for k, v in p.items()})
+        if not self.rob.flags.c_contiguous:
+            self.rob = np.ascontiguousarray(self.rob).view(type(self.rob))
 
     def set_robot(self, p, index=slice(None)):
         """Write the per-robot parameters ``p`` (arrays ``(N,)`` or ``(len(index), N)``, keys of
         :meth:`RobotParams.arrays`) into the formations ``index``."""
-        self.g[index] = np.stack((p["a1"], p["a2"]), axis=-1)
-        self.inv_mI[index] = np.stack((1.0 / p["m"], 1.0 / p["I"]), axis=-1)
-        self.damp[index] = np.stack((p["c_v"], p["c_omega"]), axis=-1)
-        self.rob[index, :, 0:2] = self.g[index]
-        self.rob[index, :, 2:4] = self.inv_mI[index]
-        self.rob[index, :, 4:6] = self.damp[index]
+        self.rob[index] = robot_records(p)

@@ -33,9 +33,9 @@ class LeaderConsts(NamedTuple):
 def leader_rhs(lc, omega_s, coupling):
     """``(phi', omega_s')`` of the leader (``lc``: :class:`LeaderConsts`): ``phi' = v_s - omega_s``
     and (27) ``omega_s' = -rho1 (sig^beta_s(omega_s) + rho2 coupling)`` with
-    ``coupling = sum_i a_i0 (dp_r/dphi)^T e_i^p``; ``fixed``: ``omega_s' = 0``."""
-    if not lc.adaptive:
-        return lc.v_s - omega_s, 0.0 * omega_s
+    ``coupling = sum_i a_i0 (dp_r/dphi)^T e_i^p``; ``fixed``: ``(v_s, 0)``."""
+    if not lc.adaptive:  # phi advances at v_s (omega_s is not part of the fixed leader)
+        return lc.v_s, 0.0 * omega_s
     return lc.v_s - omega_s, -lc.rho1 * (sig(omega_s, lc.beta_s) + lc.rho2 * coupling)  # (27)
 
 

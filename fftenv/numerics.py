@@ -22,7 +22,7 @@ import sys
 
 import numpy as np
 
-__all__ = ["jit", "elementwise", "numba_enabled", "sig", "wrap_angle", "import_compiled", "compiled_loader",
+__all__ = ["jit", "elementwise", "numba_enabled", "compile_notice", "drop_stale_cache", "sig", "wrap_angle", "import_compiled", "compiled_loader",
            "numba_cache_dirs", "numba_cache_is_warm", "COMPILE_NOTICE", "FASTMATH"]
 
 #: numba's fastmath flags for every compiled function: fused multiply-add only
@@ -45,6 +45,50 @@ def numba_enabled() -> bool:
     return _numba() is not None and os.environ.get("NUMBA_DISABLE_JIT", "") in ("", "0")
 
 
+#: the packages whose compiled functions inline each other's (numba's cache keys a function on its
+#: own file only: an edit of an inlined function elsewhere would leave a stale cached caller)
+_COMPILED_PACKAGES = ("fftenv", os.path.join("baselines", "control"))
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _sources_digest() -> str:
+    h = hashlib.sha256()
+    for pkg in _COMPILED_PACKAGES:
+        for path in sorted(glob.glob(os.path.join(_ROOT, pkg, "*.py"))):
+            with open(path, "rb") as fh:
+                h.update(os.path.basename(path).encode() + b"\0" + fh.read())
+    return h.hexdigest()
+
+
+@functools.cache
+def drop_stale_cache() -> bool:
+    """Once per process, before the first compilation: if any source of :data:`_COMPILED_PACKAGES`
+    changed since numba's cache was written, delete that cache (every file of theirs), so no compiled
+    function keeps an old copy of a function it inlined. Returns whether it deleted anything."""
+    digest = _sources_digest()
+    dropped = False
+    for pkg in _COMPILED_PACKAGES:
+        for d in numba_cache_dirs(os.path.join(_ROOT, pkg, "__init__.py")):
+            stamp = os.path.join(d, "fftenv-sources.sha256")
+            try:
+                with open(stamp) as fh:
+                    if fh.read() == digest:
+                        continue
+            except OSError:
+                pass
+            old = glob.glob(os.path.join(glob.escape(d), "*.nb[ic]"))
+            try:
+                for f in old:
+                    os.remove(f)
+                os.makedirs(d, exist_ok=True)
+                with open(stamp, "w") as fh:
+                    fh.write(digest)
+            except OSError:  # not writable: numba falls back to its user-wide folder, checked too
+                continue
+            dropped |= bool(old)
+    return dropped
+
+
 def jit(fn=None, *, inline: bool = False, parallel: bool = False):
     """Compile ``fn`` with numba (``cache=True``, :data:`FASTMATH`; ``inline``: inlined into its
     compiled callers, for the small functions of the equations). Without numba: ``fn`` itself."""
@@ -52,7 +96,8 @@ def jit(fn=None, *, inline: bool = False, parallel: bool = False):
         nb = _numba()
         if nb is None:
             return f
-        opts = dict(cache=True, fastmath=set(FASTMATH))
+        drop_stale_cache()
+        opts = dict(cache=True, fastmath=set(FASTMATH), error_model="numpy")  # IEEE division: inf, NaN
         if inline:
             opts["inline"] = "always"
         if parallel:
@@ -69,6 +114,7 @@ def elementwise(fn):
     nin = fn.__code__.co_argcount
     nb = _numba()
     if nb is not None:
+        drop_stale_cache()
         sig_ = "float64(" + ", ".join(["float64"] * nin) + ")"
         return nb.vectorize([sig_], cache=True)(fn)
     uf = np.frompyfunc(fn, nin, 1)
@@ -82,7 +128,7 @@ def elementwise(fn):
 
 
 def _sig(x, alpha):
-    r = abs(x) ** alpha
+    r = math.sqrt(abs(x)) if alpha == 0.5 else abs(x) ** alpha  # the paper's 1/2: sqrt is exact and 5x cheaper
     if x > 0:
         return r
     if x < 0:
@@ -94,16 +140,11 @@ def _wrap_angle(theta):
     return (theta + math.pi) % (2.0 * math.pi) - math.pi
 
 
-#: ``sig^alpha(x) = |x|^alpha sgn(x)``, elementwise (the paper's Notation section); a ufunc
-sig = elementwise(_sig)
-#: angles wrapped to ``[-pi, pi)``; a ufunc
-wrap_angle = elementwise(_wrap_angle)
 
 
 #: what each compiled module is and how long its first compilation takes (measured on a shared
 #: 2-core machine: 8 s, 5 s and 7 s idle, up to about 3x that under load)
 COMPILE_NOTICE = {
-    "fftenv._numba_kernel": ("the simulator", "10-30"),
     "baselines.control._numba_controller": ("the paper's controller", "5-15"),
     "baselines.control._numba_continuous": ("the continuous closed loop", "5-20"),
 }
@@ -164,6 +205,21 @@ def _compile_notice(module: str, mod) -> None:
               file=sys.stderr, flush=True)
 
 
+_NOTICED: set = set()
+
+
+def compile_notice(what: str, secs: str, *modules) -> None:
+    """Once per process and ``what``: if numba's cache holds no current code of some module in
+    ``modules``, one line on stderr says the first call compiles ``what`` (which otherwise looks
+    like a hang, or a progress bar reading hours)."""
+    if what in _NOTICED or not numba_enabled():
+        return
+    _NOTICED.add(what)
+    if any(not numba_cache_is_warm(m.__file__) for m in modules):
+        print(f"fftenv: compiling {what} with numba (one time, about {secs} s; cached afterwards)",
+              file=sys.stderr, flush=True)
+
+
 def import_compiled(module: str):
     """The optional numba-compiled module ``module`` (e.g. ``"fftenv._numba_kernel"``), or
     ``False`` when numba is missing or ``FFTENV_DISABLE_NUMBA`` is set (the NumPy code runs).
@@ -183,3 +239,9 @@ def compiled_loader(module: str):
     """A loader of :func:`import_compiled` ``(module)`` that imports once and then returns the
     same module (or ``False``); ``.cache_clear()`` makes the next call re-read the switch."""
     return functools.cache(functools.partial(import_compiled, module))
+
+
+#: ``sig^alpha(x) = |x|^alpha sgn(x)``, elementwise (the paper's Notation section); a ufunc
+sig = elementwise(_sig)
+#: angles wrapped to ``[-pi, pi)``; a ufunc
+wrap_angle = elementwise(_wrap_angle)

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .numerics import wrap_angle
+from .numerics import jit, wrap_angle
 
-__all__ = ["OWN_FIELDS", "SLOT_FIELDS", "layout", "obs_dim", "neighbour_table"]
+__all__ = ["OWN_FIELDS", "SLOT_FIELDS", "layout", "obs_dim", "neighbour_table", "write_own", "write_slot"]
 
 #: (name, width, meaning) of the robot's own block, in order
 OWN_FIELDS = (
@@ -60,6 +60,39 @@ def layout(n_slots: int, obs_mode: str) -> dict[str, slice]:
     return out
 
 
+_OWN = layout(0, "output")
+# the fields' offsets, for compiled code (module-level ints are compile-time constants in numba)
+X, Y, THETA, COS, SIN, E_P, HEARS, LEADER_SLOT, LEADER_FF, OMEGA_S, OFFSET = (
+    _OWN[name].start for name, _, _ in OWN_FIELDS)
+_SLOT = {name: i for name, i in zip((n for n, _, _ in SLOT_FIELDS),
+                                      np.cumsum([0] + [w for _, w, _ in SLOT_FIELDS])[:-1].tolist())}
+S_MASK, S_REL_POS, S_REL_HEADING, S_REL_OFFSET = (_SLOT[n] for n in ("mask", "rel_pos", "rel_heading", "rel_offset"))
+
+
+@jit(inline=True)
+def write_own(row, x, y, theta, c, s, ex, ey, a_i0, slot_x, slot_y, ff_x, ff_y, omega_s, off_x, off_y):
+    """The robot's own block of the observation (:data:`OWN_FIELDS`) into ``row``."""
+    row[X], row[Y], row[THETA] = x, y, wrap_angle(theta)
+    row[COS], row[SIN] = c, s
+    row[E_P], row[E_P + 1] = ex, ey
+    hear = 1.0 if a_i0 > 0.0 else 0.0
+    row[HEARS] = hear
+    row[LEADER_SLOT], row[LEADER_SLOT + 1] = hear * slot_x, hear * slot_y
+    row[LEADER_FF], row[LEADER_FF + 1] = hear * ff_x, hear * ff_y
+    row[OMEGA_S] = hear * omega_s
+    row[OFFSET], row[OFFSET + 1] = off_x, off_y
+
+
+@jit(inline=True)
+def write_slot(row, k, m, dx, dy, cos_rel, sin_rel, off_x, off_y):
+    """Neighbour slot ``k`` (:data:`SLOT_FIELDS`) into ``row``, every entry times the mask ``m`` (0 or 1)."""
+    base = OWN_DIM + k * SLOT_DIM
+    row[base + S_MASK] = m
+    row[base + S_REL_POS], row[base + S_REL_POS + 1] = dx * m, dy * m
+    row[base + S_REL_HEADING], row[base + S_REL_HEADING + 1] = cos_rel * m, sin_rel * m
+    row[base + S_REL_OFFSET], row[base + S_REL_OFFSET + 1] = off_x * m, off_y * m
+
+
 def neighbour_table(adjacency: np.ndarray, n_slots: int) -> tuple[np.ndarray, np.ndarray]:
     """Padded in-neighbour indices ``(N, K)`` (padding points at the robot itself) and mask ``(N, K)``."""
     n = adjacency.shape[0]
@@ -73,7 +106,8 @@ def neighbour_table(adjacency: np.ndarray, n_slots: int) -> tuple[np.ndarray, np
 
 
 class ObservationBuilder:
-    """Builds ``(B, N, D)`` observations from measurements; constants are precomputed once."""
+    """The observation's constants for a config: its size, layout and the neighbour slots (the
+    observation itself is written by :mod:`fftenv.outputs` with :func:`write_own` and :func:`write_slot`)."""
 
     def __init__(self, cfg):
         self.cfg = cfg
@@ -86,49 +120,3 @@ class ObservationBuilder:
         self.hear = (self.pin > 0).astype(float)
         self.rel_offset = (cfg.formation[self.nbr_idx] - cfg.formation[:, None, :]) * self.nbr_mask[..., None]
         self.L = layout(self.K, cfg.obs_mode)
-        self._any_hear = bool(np.any(self.hear))
-        self._template = self._make_template()
-
-    def __call__(self, pose, vel, e_p, p_r, tangent, omega_s, out=None, nbr_pose=None, nbr_mask=None):
-        """pose: ``(B, N, 3)`` measured ``[x, y, theta]``; vel: ``(B, N, 2)`` true ``[v, omega]``;
-        e_p: ``(B, N, 2)``; p_r, tangent: ``(B, 2)``; omega_s: ``(B,)``; nbr_pose: ``(B, N, K, 3)``
-        the neighbours' poses as received (default: ``pose`` of the slot's robot); nbr_mask:
-        ``(B, N, K)`` the slots whose link is active (default: the graph's)."""
-        B, N = pose.shape[:2]
-        if out is None:
-            out = np.empty((B, N, self.dim))
-        out[...] = self._template  # the constant entries: hears_leader, offset, masks, rel_offset
-        K, hear = self.K, self.hear[None, :, None]
-        th = pose[..., 2]
-        out[..., 0:2] = pose[..., :2]
-        out[..., 2] = wrap_angle(th)
-        np.cos(th, out=out[..., 3])
-        np.sin(th, out=out[..., 4])
-        out[..., 5:7] = e_p
-        if self._any_hear:
-            out[..., 8:10] = hear * (p_r[:, None, :] + self.cfg.formation - pose[..., :2])
-            out[..., 10:12] = hear * (self.cfg.leader.v_s * tangent[:, None, :])
-            out[..., 12] = self.hear * omega_s[:, None]
-        # neighbour slots, (B, N, K, 7)
-        slots = out[..., OWN_DIM:OWN_DIM + K * SLOT_DIM].reshape(B, N, K, SLOT_DIM)
-        m = self.nbr_mask if nbr_mask is None else nbr_mask.astype(float)
-        if nbr_mask is not None:
-            slots[..., 0] = m
-            slots[..., 5:7] = self.rel_offset * m[..., None]
-        pj = pose[:, self.nbr_idx, :] if nbr_pose is None else nbr_pose  # (B, N, K, 3)
-        slots[..., 1:3] = (pj[..., :2] - pose[:, :, None, :2]) * m[..., None]
-        dth = pj[..., 2] - th[..., None]
-        np.multiply(np.cos(dth), m, out=slots[..., 3])
-        np.multiply(np.sin(dth), m, out=slots[..., 4])
-        if self.full:
-            out[..., -2:] = vel
-        return out
-
-    def _make_template(self):
-        t = np.zeros((self.cfg.n_robots, self.dim))
-        t[:, 7] = self.hear
-        t[:, 13:15] = self.cfg.formation
-        slots = t[:, OWN_DIM:OWN_DIM + self.K * SLOT_DIM].reshape(self.cfg.n_robots, self.K, SLOT_DIM)
-        slots[..., 0] = self.nbr_mask
-        slots[..., 5:7] = self.rel_offset
-        return t

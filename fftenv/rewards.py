@@ -7,11 +7,14 @@ episode's return is (minus) a time integral, comparable between control rates (t
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["RewardWeights", "TERM_NAMES"]
+from .numerics import jit
+
+__all__ = ["RewardWeights", "TERM_NAMES", "reward_terms_i"]
 
 TERM_NAMES = ("formation", "slot", "path_speed", "along_speed", "effort", "failure")
 
@@ -51,3 +54,16 @@ class RewardWeights:
 
     def vector(self) -> np.ndarray:
         return np.array([getattr(self, k) for k in TERM_NAMES])
+
+
+@jit(inline=True)
+def reward_terms_i(ex, ey, sx, sy, omega_s, v, c, s, tx, ty, v_s, tau_v, tau_w, tau_ref_v, tau_ref_w, failed):
+    """The cost terms of one robot, in the order of :data:`TERM_NAMES`: ``||e_i^p||`` (``ex, ey``, (22));
+    ``||p_i - p_r - p_id||`` (``sx, sy``); ``|omega_s|`` (``|phi' - v_s|``); ``|t . p_i' - |dp_r/dphi| phi'|``
+    with ``p_i' = v (c, s)`` (1) and ``t`` the unit tangent of ``(tx, ty)``; ``||tau / tau_ref||^2``; 1 on a
+    fault (``failed``). The states are within ``STATE_BOUND``: the squares do not overflow."""
+    tn = max(math.sqrt(tx * tx + ty * ty), 1e-12)
+    along = v * (c * tx + s * ty) / tn
+    a0, a1 = tau_v / tau_ref_v, tau_w / tau_ref_w
+    return (math.sqrt(ex * ex + ey * ey), math.sqrt(sx * sx + sy * sy), abs(omega_s),
+            abs(along - tn * (v_s - omega_s)), a0 * a0 + a1 * a1, 1.0 if failed else 0.0)

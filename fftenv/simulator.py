@@ -1,15 +1,16 @@
 """The batched simulator: B independent formations integrated in one array program.
 
-Pure NumPy, no PettingZoo or Gymnasium inside. Arrays carry a leading batch axis:
+No PettingZoo or Gymnasium inside. Arrays carry a leading batch axis:
 ``s: (B, N, 5)`` robot states ``[x, y, theta, v, omega]``, ``lead: (B, 2)`` leader state
 ``[phi, omega_s]``, ``t: (B,)``. One control step holds the action (zero-order hold) and
 integrates robots and leader together with fixed-step RK4 at ``physics_dt``.
 The single env is the batch of one.
 
-The integrator lives in :mod:`fftenv.kernels`: a pure-NumPy backend and a compiled (numba)
-one that give the same numbers to about 1e-14; ``backend="auto"`` takes numba when it is
-importable (a core dependency; ``FFTENV_DISABLE_NUMBA=1`` switches it off) and the path is a built-in one. ``step`` assigns new
-arrays to ``s``, ``lead``, ``tau`` and ``t`` (arrays handed out earlier are never changed).
+The compiled passes it calls compose the equations' one implementation: the integrator
+(:mod:`fftenv.kernels`), the termination checks (:func:`fftenv.termination.step_checks`) and the
+outputs ((22), observation, reward terms: :mod:`fftenv.outputs`). Without numba they run
+interpreted (slow, the same code). ``step`` assigns new arrays to ``s``, ``lead``, ``tau`` and
+``t`` (arrays handed out earlier are never changed).
 The simulator orchestrates; the models are elsewhere: the actuators, sensor and links in
 :mod:`fftenv.sensing` (``Actuator.apply``, ``Sensor.measure``, ``Links.deliver``), the
 termination rules in :mod:`fftenv.termination`.
@@ -19,17 +20,28 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import (BACKENDS, KernelConsts, numba_available, numba_threads, outputs_numba, path_spec,
-                      step_checks_numba, step_numba, step_numpy)
 from .disturbances import SinusoidCoeffs, evaluate
 from .dynamics import lumped_disturbance
 from .formation import slot_error
+from .kernels import KernelConsts, control_step, control_step_parallel, disturbance_rotation
+from . import kernels as _kernels, outputs as _outputs, termination as _termination
+from .numerics import compile_notice, numba_enabled
 from .observations import ObservationBuilder
+from .outputs import outputs, outputs_parallel
 from .rewards import TERM_NAMES
 from .sensing import Actuator, Links, Sensor
-from .termination import NON_FINITE, STATE_BOUND, TERMINATION_REASONS, finite_mask, flag_events, numpy_events, record
+from .termination import NON_FINITE, STATE_BOUND, TERMINATION_REASONS, flag_events, record, step_checks
 
 __all__ = ["FormationSim", "rk4_step", "TERMINATION_REASONS", "STATE_BOUND"]
+
+
+def _threads() -> int:
+    """numba's current thread count (``numba.set_num_threads``; 1 without numba)."""
+    if not numba_enabled():
+        return 1
+    import numba
+
+    return numba.get_num_threads()
 
 
 def rk4_step(f, t, y, h):
@@ -45,52 +57,50 @@ class FormationSim:
     """B formations of one :class:`~fftenv.config.EnvConfig`.
 
     Actions are the env's normalized actions ``(B, N, 2)`` in ``[-1, 1]`` (or raw torques in
-    N m when ``tau_max is None``); out-of-range values are clipped and counted.
-    ``backend``: ``"auto"`` (numba if available and the path is built in, else NumPy),
-    ``"numpy"`` or ``"numba"`` (an error if it cannot be used).
+    N m when ``tau_max is None``); out-of-range values are clipped and counted. The path must
+    be a built-in one (a :class:`~fftenv.paths.Path` with a ``spec()``).
     """
 
-    #: formations per call from which the numba backend runs its threaded kernels (integrator and
+    #: formations per call from which the compiled passes run threaded (integrator and
     #: outputs; the same numbers), if numba has more than one thread. Off by default: on an idle
     #: 2-core machine 128 (two chunks of the vectorized kernel) gives 1.6-1.75x per call, but with
     #: one core taken by another process the threaded calls were 3-7x slower (benchmarks/README.md)
     PARALLEL_MIN_BATCH = 10 ** 12
 
-    def __init__(self, cfg, batch_size: int = 1, backend: str = "auto"):
+    def __init__(self, cfg, batch_size: int = 1):
         if int(batch_size) != batch_size or batch_size < 1:
             raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
-        if backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if cfg.path.spec() is None:
+            raise ValueError(f"path: the simulator runs the built-in paths only ({type(cfg.path).__name__} "
+                             "has no spec(); see fftenv.paths.path_eval)")
         self.cfg = cfg
+        compile_notice("the simulator", "20-60", _kernels, _outputs, _termination)
         self.B, self.N = int(batch_size), cfg.n_robots
         self.p = cfg.robot.arrays(self.N)
         self.H = np.asarray(cfg.graph.H)
-        self.pin = np.asarray(cfg.graph.pinning)
-        self.p_d = cfg.formation
+        self.pin = np.ascontiguousarray(cfg.graph.pinning, dtype=float)
+        self.p_d = np.ascontiguousarray(cfg.formation, dtype=float)
         self.h = cfg.physics_dt
         self.n_sub = cfg.n_substeps
         self.adaptive = cfg.leader.mode == "adaptive"
         self.obs_builder = ObservationBuilder(cfg)
         self.w = cfg.reward_weights.vector()
         self._rw = np.append(-cfg.control_dt * self.w[:5], -self.w[5])  # rewards = terms @ _rw
-        self.tau_ref = np.asarray(cfg.tau_ref)
+        self.tau_ref = np.ascontiguousarray(cfg.tau_ref, dtype=float)
         self.tau_max = None if cfg.tau_max is None else np.asarray(cfg.tau_max)
         self._act_scale = self.tau_max if cfg.action_mode == "torque" else np.asarray(cfg.velocity_limits, float)
         self._k = KernelConsts(cfg, self.p, self.H, self.pin, self.p_d, self.B)
-        spec = path_spec(cfg.path)
-        if backend == "numba" and (spec is None or not numba_available()):
-            why = "numba is not importable or disabled (FFTENV_DISABLE_NUMBA=1)" if spec is not None else \
-                f"the path {type(cfg.path).__name__} is not built in"
-            raise ValueError(f"backend='numba' cannot be used: {why}")
-        self.backend = "numba" if backend != "numpy" and spec is not None and numba_available() else "numpy"
-        self._rot = None  # (w, [cos, sin](w h/2)) of the disturbance sinusoids, for the numba backend
+        self._rot = None  # (w, [cos, sin](w h/2)) of the disturbance sinusoids
         self._pcache = None  # (phi, p_r, dp_r/dphi)
         phi0 = np.array([float(cfg.init_phi)])  # every episode starts here: (phi, p_r, dp_r/dphi) there
         self._p0 = (phi0[0], cfg.path.point(phi0)[0], cfg.path.tangent(phi0)[0])
-        self._chk = None  # the compiled step checks and their constants (numba backend), see _step_flags
+        self._chk = (np.ascontiguousarray(self.p_d, dtype=float), cfg.path.spec(), float(cfg.max_speed),
+                     float(min(cfg.arena_radius, 1e150) ** 2), float(STATE_BOUND))  # see _step_flags
         # (22) over the in-neighbour lists: e_i = s_i q_i - sum_k a_ik q_nbr(i,k) - a_i0 p_r, O(edges)
         self._nbr = self.obs_builder.nbr_idx
-        self._nbr_w = np.asarray(cfg.graph.adjacency)[np.arange(cfg.n_robots)[:, None], self._nbr] * self.obs_builder.nbr_mask
+        self._nbr_w = np.ascontiguousarray(np.asarray(cfg.graph.adjacency, float)[np.arange(cfg.n_robots)[:, None], self._nbr]
+                                           * self.obs_builder.nbr_mask)
+        self._nbr = np.ascontiguousarray(self._nbr, dtype=np.int64)
         # the imperfection models (fftenv.sensing): what the robots measure and receive, what the actuators apply
         self._rand = cfg.randomize_robot
         self._imperfect = cfg.sensing is not None or cfg.comm is not None
@@ -99,8 +109,8 @@ class FormationSim:
         self.links_model = None if cfg.comm is None else \
             Links(cfg.comm, cfg.graph, self._nbr, self.obs_builder.nbr_mask, self.B)
         self.actuator = None if cfg.actuation is None else Actuator(cfg.actuation, cfg.control_dt)
-        self._deg = np.asarray(cfg.graph.s, float)
-        self._dense_e = cfg.n_robots <= 16  # a dense H @ q is cheaper for small teams
+        self._rel_off = np.ascontiguousarray(cfg.formation[self._nbr] - cfg.formation[:, None, :])  # p_jd - p_id
+        self._no_recv = np.zeros((1, 1, 1, 3))
         B, N = self.B, self.N
         self.s = np.zeros((B, N, 5))
         self.lead = np.zeros((B, 2))
@@ -220,19 +230,19 @@ class FormationSim:
 
     def _integrate(self, u):
         """One control step of every formation: ``(s_new, lead_new, tau)`` (not yet checked)."""
-        if self.backend == "numpy":
-            with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is reported by step(), not warned about
-                return step_numpy(self._k, self.s, self.lead, self.t, u, self.coeffs, self.cfg.path)
-        w = self.coeffs.w
-        if self._rot is None or not np.array_equal(self._rot[0], w):  # coefficients may be set by hand
-            a = (0.5 * self.h) * w
-            self._rot = (w.copy(), np.ascontiguousarray(np.stack((np.cos(a), np.sin(a)))))
-        return step_numba(self._k, self.s, self.lead, self.t, u, self.coeffs, self._rot[1],
-                                  parallel=self._threaded(self.B))
+        co = self.coeffs
+        if self._rot is None or not np.array_equal(self._rot[0], co.w):  # coefficients may be set by hand
+            self._rot = (co.w.copy(), disturbance_rotation(co.w, self.h))
+        k, c = self._k, np.ascontiguousarray
+        s_new, lead_new, tau = np.empty_like(self.s), np.empty_like(self.lead), np.empty(u.shape)
+        step = control_step_parallel if self._threaded(self.B) else control_step
+        step(self.s, self.lead, self.t, c(u, dtype=float), co.c, co.A, co.w, co.phi, self._rot[1], k.rob, k.cw, k.sc,
+             k.lc, k.ps, s_new, lead_new, tau)
+        return s_new, lead_new, tau
 
     def _threaded(self, B) -> bool:
         """Whether a compiled call over ``B`` formations runs on numba's threads."""
-        return B >= self.PARALLEL_MIN_BATCH and numba_threads() > 1
+        return B >= self.PARALLEL_MIN_BATCH and _threads() > 1
 
     def scale_action(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Clip normalized actions to [-1, 1] (no clipping when ``tau_max is None``) and scale
@@ -254,49 +264,29 @@ class FormationSim:
         s_new, lead_new, tau_new = self._integrate(u)
         self.steps += 1
         self.t = self.cfg.control_dt * self.steps  # exact multiples: no drift from repeated sums
-        flags = self._step_flags(s_new, lead_new) if self.backend == "numba" else None
-        if flags is not None:  # no non-finite state: the compiled flags are the NumPy checks' answer
-            self.s, self.lead, self.tau = s_new, lead_new, tau_new
-            events = () if flags is True else flag_events(flags)  # speed or arena events in some formations
-        else:
-            events = self._numpy_checks(s_new, lead_new, tau_new)
+        events = self._step_flags(s_new, lead_new, tau_new)
         if events:
             record(self.terminated, self.reason, self.code, events)
         if self._imperfect:
             self._advance_sensing()
 
-    def _numpy_checks(self, s_new, lead_new, tau_new):
-        """Keep the new state (the last finite one of a formation that blew up, so nothing
-        non-finite leaves) and return the termination events of the step."""
-        # non-finite, or so large that float32 observations or squared norms would overflow
-        finite = finite_mask(s_new, lead_new)
-        if finite.all():
-            self.s, self.lead, self.tau = s_new, lead_new, tau_new
-        else:
-            self.s = np.where(finite[:, None, None], s_new, self.s)
-            self.lead = np.where(finite[:, None], lead_new, self.lead)
-            self.tau = np.where(finite[:, None, None], tau_new, self.tau)
-        return numpy_events(finite, self.s, self.slot_error(), self.cfg.max_speed, self.cfg.arena_radius)
-
-    def _step_flags(self, s_new, lead_new):
-        """Numba backend: one compiled call (:mod:`fftenv._numba_checks`, the same tests as
-        :meth:`step`'s NumPy code) over the new states. ``True``: nothing to report; an int8 array
-        ``(B,)`` of speed/arena flags: events, but every state finite; ``None``: a non-finite
-        state, :meth:`step`'s NumPy code decides. Unless ``None``, the path at the new ``phi`` is
-        cached too."""
-        if self._chk is None:
-            code, k, prm = path_spec(self.cfg.path)
-            self._chk = (step_checks_numba(), np.ascontiguousarray(self.p_d, dtype=float), int(code), float(k),
-                         np.ascontiguousarray(prm, dtype=float), float(self.cfg.max_speed),
-                         float(min(self.cfg.arena_radius, 1e150) ** 2), float(STATE_BOUND))
-        f, p_d, code, k, prm, vmax, arena2, bound = self._chk
+    def _step_flags(self, s_new, lead_new, tau_new):
+        """One compiled call (:func:`fftenv.termination.step_checks`) over the new states; keeps them
+        (a formation whose new state is not finite keeps its last finite one, so nothing non-finite
+        leaves), caches the path at the new ``phi`` and returns the step's termination events."""
+        p_d, ps, vmax, arena2, bound = self._chk
         p_r, T = np.empty((self.B, 2)), np.empty((self.B, 2))
         flags = np.empty(self.B, dtype=np.int8)
-        n_event = f(s_new, lead_new, p_d, code, k, prm, vmax, arena2, bound, p_r, T, flags)
+        n_event = step_checks(s_new, lead_new, p_d, ps, vmax, arena2, bound, p_r, T, flags)
         if n_event and (flags & NON_FINITE).any():
-            return None
+            bad = (flags & NON_FINITE) != 0
+            s_new = np.where(bad[:, None, None], self.s, s_new)
+            lead_new = np.where(bad[:, None], self.lead, lead_new)
+            tau_new = np.where(bad[:, None, None], self.tau, tau_new)
+            p_r[bad], T[bad] = self.cfg.path.point(lead_new[bad, 0]), self.cfg.path.tangent(lead_new[bad, 0])
+        self.s, self.lead, self.tau = s_new, lead_new, tau_new
         self._pcache = (lead_new[:, 0].copy(), p_r, T)
-        return True if n_event == 0 else flags
+        return () if n_event == 0 else flag_events(flags)
 
     # ------------------------------------------------------------------ outputs
     def _path_state(self):
@@ -314,14 +304,8 @@ class FormationSim:
         return self._path_state()[1].copy()
 
     def formation_error(self) -> np.ndarray:
-        """(22) ``e_i^p``, ``(B, N, 2)``."""
-        q = self.s[..., :2] - self.p_d
-        if self._dense_e:
-            e = self.H @ q
-        else:
-            e = self._deg[:, None] * q - np.einsum("nk,bnkd->bnd", self._nbr_w, q[:, self._nbr])
-        e -= self.pin[:, None] * self._path_state()[0][:, None, :]
-        return e
+        """(22) ``e_i^p`` of the true state, ``(B, N, 2)``."""
+        return self.outputs()[0]
 
     def slot_error(self) -> np.ndarray:
         return slot_error(self.s[..., :2], self.p_d, self._path_state()[0])
@@ -332,65 +316,37 @@ class FormationSim:
         return self._meas if self._imperfect else self.s[..., :3]
 
     def observe(self, e_p=None) -> np.ndarray:
-        """The observation ``(B, N, D)`` of every robot (layout of :mod:`fftenv.observations`);
-        ``e_p`` is the true (22) if already computed (ignored with imperfect sensing or links,
-        where the observation's ``e_p`` is rebuilt from what the robots know)."""
-        if e_p is None and self.backend == "numba" and not self._imperfect:
-            return self.outputs()[1]  # one compiled pass
-        e_p = self.formation_error() if e_p is None else e_p
-        p_r, tan = self._path_state()
-        if not self._imperfect:
-            return self.obs_builder(self.s[..., :3], self.s[..., 3:], e_p, p_r, tan, self.lead[:, 1])
-        # what the robots know: own measurement, neighbours' received (delayed, held) measurements;
-        # e_p of (22) is rebuilt from them over the active graph (the argument is the true one)
-        meas, lm = self._meas, self.links_model
-        nbr = lm.recv if lm is not None else meas[:, self._nbr]
-        W = lm.weights(self.t) if lm is not None else self._nbr_w
-        q_i = meas[..., :2] - self.p_d
-        q_j = nbr[..., :2] - self.p_d[self._nbr]
-        e_obs = ((W.sum(axis=-1) + self.pin)[..., None] * q_i - (W[..., None] * q_j).sum(axis=-2)
-                 - self.pin[:, None] * p_r[:, None, :])
-        return self.obs_builder(meas, self.s[..., 3:], e_obs, p_r, tan, self.lead[:, 1], nbr_pose=nbr,
-                                nbr_mask=(W > 0) if lm is not None else None)
+        """The observation ``(B, N, D)`` of every robot (layout of :mod:`fftenv.observations`): what
+        the robot knows (its measurement and its neighbours' received ones; ``e_p`` of (22) is
+        rebuilt from them over the active graph). ``e_p`` is accepted for compatibility and unused."""
+        return self.outputs()[1]
 
     def outputs(self, index=None, obs_dtype=np.float64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(e_p (B, N, 2), observation (B, N, D), reward terms (B, N, 6))`` of the current state:
-        what ``formation_error()``, ``observe(e_p)`` and ``reward_terms(e_p)`` return, in one call
-        (one compiled pass with the numba backend and ideal sensing/links). ``index`` (ints or a
-        boolean mask): only those formations (e.g. the ones just reset). ``obs_dtype``: the
-        observation's dtype (``np.float32`` is written directly, as ``astype`` would round)."""
-        if self.backend != "numba" or self._imperfect:
-            e = self.formation_error()
-            out = e, self.observe(e).astype(obs_dtype, copy=False), self.reward_terms(e)
-            return out if index is None else tuple(x[index] for x in out)
+        """``(e_p (B, N, 2), observation (B, N, D), reward terms (B, N, 6))`` of the current state in one
+        compiled pass (:mod:`fftenv.outputs`). ``index`` (ints or a boolean mask): only those formations
+        (e.g. the ones just reset). ``obs_dtype``: the observation's dtype (``np.float32`` is written
+        directly, as ``astype`` would round)."""
         p_r, tan = self._path_state()
         sel = slice(None) if index is None else np.arange(self.B)[index]
         s, om, tau, term = self.s[sel], self.lead[sel, 1], self.tau[sel], self.terminated[sel]
+        lm = self.links_model
+        meas = self._meas[sel] if self._imperfect else s
+        recv = lm.recv[sel] if lm is not None else self._no_recv
+        Wo = np.ascontiguousarray(lm.weights(self.t)[sel]) if lm is not None else self._nbr_w[None]
         ob = self.obs_builder
         B, N = s.shape[0], self.N
         e, obs, terms = np.empty((B, N, 2)), np.empty((B, N, ob.dim), obs_dtype), np.empty((B, N, len(TERM_NAMES)))
-        outputs_numba(s, p_r[sel], tan[sel], om, tau, term, self._nbr, self._nbr_w, self._deg, self.pin,
-                              self.p_d, ob._template, self.cfg.leader.v_s, self.tau_ref, ob.full, e, obs, terms,
-                              parallel=self._threaded(B))
+        c = np.ascontiguousarray
+        fn = outputs_parallel if self._threaded(B) else outputs
+        fn(c(s), c(meas), c(recv), lm is not None, self._nbr, self._nbr_w, Wo, self.pin, self.p_d, self._rel_off,
+           c(p_r[sel]), c(tan[sel]), c(om), c(tau), c(term), float(self.cfg.leader.v_s), self.tau_ref, ob.full,
+           e, obs, terms)
         return e, obs, terms
 
     def reward_terms(self, e_p=None) -> np.ndarray:
-        """Cost terms ``(B, N, len(TERM_NAMES))`` in the order of :data:`fftenv.rewards.TERM_NAMES`."""
-        e_p = self.formation_error() if e_p is None else e_p
-        out = np.empty((self.B, self.N, len(TERM_NAMES)))
-        np.hypot(e_p[..., 0], e_p[..., 1], out=out[..., 0])
-        slot = self.slot_error()
-        np.hypot(slot[..., 0], slot[..., 1], out=out[..., 1])
-        om = self.lead[:, 1]
-        out[..., 2] = np.abs(om)[:, None]  # |phi-dot - v_s| = |omega_s|
-        tan = self._path_state()[1]
-        tnorm = np.maximum(np.hypot(tan[:, 0], tan[:, 1]), 1e-12)
-        th, v = self.s[..., 2], self.s[..., 3]
-        along = v * (np.cos(th) * tan[:, None, 0] + np.sin(th) * tan[:, None, 1]) / tnorm[:, None]
-        out[..., 3] = np.abs(along - (tnorm * (self.cfg.leader.v_s - om))[:, None])
-        out[..., 4] = np.sum((self.tau / self.tau_ref) ** 2, axis=-1)
-        out[..., 5] = self.terminated[:, None].astype(float)
-        return out
+        """Cost terms ``(B, N, len(TERM_NAMES))`` in the order of :data:`fftenv.rewards.TERM_NAMES`
+        (``e_p`` accepted for compatibility and unused)."""
+        return self.outputs()[2]
 
     def rewards(self, terms: np.ndarray) -> np.ndarray:
         """``-control_dt * sum_k w_k term_k`` plus ``-w_failure`` on a fault, ``(B, N)``."""

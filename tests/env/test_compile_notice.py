@@ -81,12 +81,39 @@ def test_notice_only_on_a_cold_cache(tmp_path, monkeypatch, capsys):
 
 
 def test_every_numba_function_is_cached():
+    """numba's own decorators name cache=True; fftenv.numerics.jit/elementwise pass it themselves."""
     decorators = 0
-    for path in list((REPO / "fftenv").glob("*.py")) + list((REPO / "baselines").glob("*.py")):
-        for m in re.finditer(r"@(?:numba\.)?(njit|jit|vectorize|guvectorize|stencil)\b(\([^)]*\))?", path.read_text()):
-            decorators += 1
-            assert m.group(2) and "cache=True" in m.group(2), f"{path.name}: {m.group(0)} without cache=True"
+    for path in list((REPO / "fftenv").glob("*.py")) + list((REPO / "baselines").rglob("*.py")):
+        text = path.read_text()
+        for m in re.finditer(r"@(?:numba\.)(njit|jit|vectorize|guvectorize|stencil)\b(\([^)]*\))?|@(njit|vectorize)\b(\([^)]*\))?", text):
+            args = m.group(2) or m.group(4)
+            assert args and "cache=True" in args, f"{path.name}: {m.group(0)} without cache=True"
+        decorators += len(re.findall(r"^@jit\b", text, re.M))
     assert decorators > 20
+    f = numerics.jit(lambda x: x + 1)
+    assert type(f._cache).__name__ != "NullCache"  # numba's dispatcher caches
+
+
+def test_stale_cache_is_dropped_when_any_compiled_source_changes(tmp_path, monkeypatch):
+    """numba keys a cached function on its own file only; an edited inlined callee elsewhere must
+    drop the cache (fftenv.numerics.drop_stale_cache)."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    root = tmp_path / "repo"
+    (root / "fftenv").mkdir(parents=True)
+    (root / "fftenv" / "a.py").write_text("x = 1\n")
+    monkeypatch.setattr(numerics, "_ROOT", str(root))
+    monkeypatch.setattr(numerics, "_COMPILED_PACKAGES", ("fftenv",))
+    (d,) = numerics.numba_cache_dirs(str(root / "fftenv" / "__init__.py"))
+    pathlib.Path(d).mkdir(parents=True)
+    (pathlib.Path(d) / "a.f-1.py311.nbi").write_text("old")
+    numerics.drop_stale_cache.cache_clear()
+    assert numerics.drop_stale_cache()  # no stamp yet: dropped, stamp written
+    (pathlib.Path(d) / "a.f-1.py311.nbi").write_text("new")
+    numerics.drop_stale_cache.cache_clear()
+    assert not numerics.drop_stale_cache()  # same sources: kept
+    (root / "fftenv" / "a.py").write_text("x = 2\n")
+    numerics.drop_stale_cache.cache_clear()
+    assert numerics.drop_stale_cache() and not list(pathlib.Path(d).glob("*.nbi"))
 
 
 def test_progress_clock_starts_after_the_first_update(capsys):

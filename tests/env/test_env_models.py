@@ -23,7 +23,7 @@ from fftenv.observations import neighbour_table
 from fftenv.parallel_env import PathFormationEnv
 from fftenv.sensing import Actuator, Links, Sensor
 from fftenv.simulator import FormationSim
-from fftenv.termination import CODE, FAR, NON_FINITE, SPEED, STATE_BOUND, finite_mask, flag_events, numpy_events, \
+from fftenv.termination import CODE, FAR, NON_FINITE, SPEED, STATE_BOUND, TERMINATION_REASONS, flag_events, step_checks, \
     record
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -152,29 +152,36 @@ def test_record_keeps_the_first_reason_of_each_formation():
     assert code.tolist() == [1, 3, 2, 0]
 
 
-def test_flag_and_numpy_events_agree():
-    flags = np.array([0, SPEED, FAR, SPEED | FAR], dtype=np.int8)
-    (speed, w1), (far, w2) = flag_events(flags)
-    assert (w1, w2) == ("speed_limit", "left_arena")
-    assert speed.tolist() == [False, True, False, True] and far.tolist() == [False, False, True, True]
+def _checks(s, lead, max_speed=10.0, arena_radius=5.0):
+    from fftenv.paths import LinePath
+
+    B = s.shape[0]
+    p_r, T, flags = np.empty((B, 2)), np.empty((B, 2)), np.empty(B, np.int8)
+    spec = LinePath(start=(0.0, 0.0), direction=(1.0, 0.0)).spec()
+    n = step_checks(s, lead, np.zeros((s.shape[1], 2)), spec, max_speed, arena_radius ** 2, STATE_BOUND, p_r, T, flags)
+    return n, flags, p_r
+
+
+def test_step_checks_flag_speed_and_arena_and_events_follow_the_flags():
     s = np.zeros((4, 2, 5))
-    s[1, 0, 3] = s[3, 1, 4] = 11.0
-    slot = np.zeros((4, 2, 2))
-    slot[2, 1, 0] = slot[3, 0, 1] = 6.0
-    finite = finite_mask(s, np.zeros((4, 2)))
-    events = numpy_events(finite, s, slot, max_speed=10.0, arena_radius=5.0)
-    assert [w for _, w in events] == ["non_finite_state", "speed_limit", "left_arena"]
-    assert not events[0][0].any()
-    np.testing.assert_array_equal(events[1][0], speed)
-    np.testing.assert_array_equal(events[2][0], far)
-    assert numpy_events(finite, np.zeros((4, 2, 5)), np.zeros((4, 2, 2)), 10.0, 5.0) == ()
+    s[1, 0, 3] = s[3, 1, 4] = 11.0  # |v| or |omega| above max_speed = 10
+    s[2, 1, 1] = s[3, 0, 1] = 6.0  # 6 m from the slot (the path is at the origin at phi = 0), arena 5 m
+    n, flags, p_r = _checks(s, np.zeros((4, 2)))
+    assert n == 3 and flags.tolist() == [0, SPEED, FAR, SPEED | FAR]
+    np.testing.assert_array_equal(p_r, 0.0)
+    (bad, w0), (speed, w1), (far, w2) = flag_events(flags)
+    assert (w0, w1, w2) == TERMINATION_REASONS
+    assert not bad.any()
+    assert speed.tolist() == [False, True, False, True] and far.tolist() == [False, False, True, True]
+    assert _checks(np.zeros((4, 2, 5)), np.zeros((4, 2)))[0] == 0
     assert NON_FINITE == 1
 
 
-def test_finite_mask_counts_blow_ups_and_nan_as_non_finite():
+def test_step_checks_count_blow_ups_and_nan_as_non_finite():
     s, lead = np.zeros((4, 2, 5)), np.zeros((4, 2))
     s[0, 1, 2], s[1, 0, 0], lead[2, 1] = np.nan, STATE_BOUND * 2, np.inf
-    assert finite_mask(s, lead).tolist() == [False, False, False, True]
+    n, flags, _ = _checks(s, lead)
+    assert ((flags & NON_FINITE) != 0).tolist() == [True, True, True, False]
 
 
 # --------------------------------------------------------------------------- messages

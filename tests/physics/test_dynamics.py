@@ -12,16 +12,11 @@ from fftenv.dynamics import STATE_DIM, RobotParams, lumped_disturbance, unicycle
 from fftenv.numerics import sig, wrap_angle
 from fftenv.simulator import FormationSim
 
-try:  # the integrator backends (NumPy always; numba when installed)
-    from fftenv import kernels
-
-    BACKENDS = ["numpy"] + (["numba"] if kernels.numba_available() else [])
-except ImportError:  # pragma: no cover - a simulator without backends
-    kernels, BACKENDS = None, [None]
+BACKENDS = [None]  # one implementation (compiled by numba, or interpreted without it)
 
 
 def make_sim(cfg, batch_size=1, backend=None):
-    return FormationSim(cfg, batch_size=batch_size) if backend is None else FormationSim(cfg, batch_size, backend=backend)
+    return FormationSim(cfg, batch_size=batch_size)
 
 # ----------------------------------------------------------------------------- references
 

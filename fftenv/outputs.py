@@ -1,0 +1,112 @@
+"""What a step hands out, in one compiled pass: the formation error (22), the observation (layout of
+:mod:`fftenv.observations`) and the reward terms (:mod:`fftenv.rewards`) of every robot.
+
+It composes :func:`fftenv.formation.formation_error_i`, :func:`fftenv.observations.write_own` /
+:func:`~fftenv.observations.write_slot` and :func:`fftenv.rewards.reward_terms_i`. The reward uses
+the true state and the graph's weights; the observation what the robot knows: its measured pose,
+its neighbours' poses as received and the links' active weights (with ideal sensing and links,
+the true states: then the observation's ``e_p`` is the true one, bit for bit).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:
+    from numba import prange
+except ImportError:  # interpreted
+    prange = range
+
+from .formation import formation_error_i
+from .numerics import jit
+from .observations import write_own, write_slot
+from .rewards import reward_terms_i
+
+__all__ = ["outputs", "outputs_parallel"]
+
+
+@jit
+def _range(b0, b1, s, meas, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, T, om_s, tau, term, v_s, tau_ref,
+           full, e_out, obs_out, terms_out):
+    N = s.shape[1]
+    K = nbr.shape[1]
+    D = obs_out.shape[2]
+    ideal = not received and meas.shape[2] == s.shape[2]  # meas is s: the measurement is the true pose
+    CS = np.empty((N, 4))  # cos, sin of the measured and the true heading
+    for b in range(b0, b1):
+        prx, pry, tx, ty, om = p_r[b, 0], p_r[b, 1], T[b, 0], T[b, 1], om_s[b]
+        bw = b if Wo.shape[0] > 1 else 0
+        for i in range(N):
+            CS[i, 0], CS[i, 1] = math.cos(meas[b, i, 2]), math.sin(meas[b, i, 2])
+            if ideal:
+                CS[i, 2], CS[i, 3] = CS[i, 0], CS[i, 1]
+            else:
+                CS[i, 2], CS[i, 3] = math.cos(s[b, i, 2]), math.sin(s[b, i, 2])
+        for i in range(N):
+            # (22) from the true positions over the graph: the reward's
+            qx, qy = s[b, i, 0] - p_d[i, 0], s[b, i, 1] - p_d[i, 1]
+            ax, ay, s_i = 0.0, 0.0, pin[i]
+            for k in range(K):
+                w = W[i, k]
+                if w != 0.0:
+                    j = nbr[i, k]
+                    ax += w * (s[b, j, 0] - p_d[j, 0])
+                    ay += w * (s[b, j, 1] - p_d[j, 1])
+                    s_i += w
+            ex, ey = formation_error_i(s_i, qx, qy, ax, ay, pin[i], prx, pry)
+            e_out[b, i, 0], e_out[b, i, 1] = ex, ey
+            # the observation: (22) again from what robot i knows (the same numbers when ideal)
+            x, y, th = meas[b, i, 0], meas[b, i, 1], meas[b, i, 2]
+            c, sn = CS[i, 0], CS[i, 1]
+            row = obs_out[b, i]
+            ox, oy, so = 0.0, 0.0, pin[i]
+            for k in range(K):
+                w = Wo[bw, i, k]
+                j = nbr[i, k]
+                if received:
+                    xj, yj, cj, sj = recv[b, i, k, 0], recv[b, i, k, 1], math.cos(recv[b, i, k, 2]), math.sin(recv[b, i, k, 2])
+                else:
+                    xj, yj, cj, sj = meas[b, j, 0], meas[b, j, 1], CS[j, 0], CS[j, 1]
+                if w != 0.0:
+                    ox += w * (xj - p_d[j, 0])
+                    oy += w * (yj - p_d[j, 1])
+                    so += w
+                m = 1.0 if w > 0.0 else 0.0
+                # cos, sin of theta_j - theta_i by angle subtraction
+                write_slot(row, k, m, xj - x, yj - y, cj * c + sj * sn, sj * c - cj * sn, rel_off[i, k, 0], rel_off[i, k, 1])
+            eox, eoy = formation_error_i(so, x - p_d[i, 0], y - p_d[i, 1], ox, oy, pin[i], prx, pry)
+            write_own(row, x, y, th, c, sn, eox, eoy, pin[i], prx + p_d[i, 0] - x, pry + p_d[i, 1] - y,
+                      v_s * tx, v_s * ty, om, p_d[i, 0], p_d[i, 1])
+            v = s[b, i, 3]
+            if full:
+                row[D - 2], row[D - 1] = v, s[b, i, 4]
+            t0, t1, t2, t3, t4, t5 = reward_terms_i(ex, ey, qx - prx, qy - pry, om, v, CS[i, 2], CS[i, 3], tx, ty, v_s,
+                                                    tau[b, i, 0], tau[b, i, 1], tau_ref[0], tau_ref[1], term[b])
+            terms_out[b, i, 0], terms_out[b, i, 1], terms_out[b, i, 2] = t0, t1, t2
+            terms_out[b, i, 3], terms_out[b, i, 4], terms_out[b, i, 5] = t3, t4, t5
+
+
+@jit
+def outputs(s, meas, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, T, om_s, tau, term, v_s, tau_ref, full,
+            e_out, obs_out, terms_out):
+    """``e_out (B, N, 2)``, ``obs_out (B, N, D)``, ``terms_out (B, N, 6)`` of the state ``s (B, N, 5)``.
+    ``meas (B, N, 3)``: the measured poses (or ``s`` itself: ideal sensing); ``recv (B, N, K, 3)``: the
+    neighbours' poses as received (if ``received``; else the slots' robots' ``meas``); ``nbr (N, K)``
+    the slots' robots, ``W (N, K)`` the graph's weights on them, ``Wo (1 or B, N, K)`` the links'
+    active ones; ``rel_off (N, K, 2)``: ``p_jd - p_id``; ``p_r, T (B, 2)`` the path and its tangent,
+    ``om_s (B,)``, ``tau (B, N, 2)`` the applied torques, ``term (B,)`` faults."""
+    _range(0, s.shape[0], s, meas, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, T, om_s, tau, term, v_s,
+           tau_ref, full, e_out, obs_out, terms_out)
+
+
+@jit(parallel=True)
+def outputs_parallel(s, meas, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, T, om_s, tau, term, v_s, tau_ref,
+                     full, e_out, obs_out, terms_out):
+    """:func:`outputs` on numba's threads (the same numbers)."""
+    B = s.shape[0]
+    n = min(B, 64)
+    for c in prange(n):
+        _range(c * B // n, (c + 1) * B // n, s, meas, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, T, om_s, tau,
+               term, v_s, tau_ref, full, e_out, obs_out, terms_out)
