@@ -5,25 +5,27 @@ integrated by fftenv at fixed steps vs the same closed loop integrated as one OD
 * continuous (the target): ``baselines.control.continuous.simulate_continuous``, the continuous closed
   loop (plant (1)-(2), leader (27), both ESO channels, the three tracking differentiators, the
   laws (24)-(35)) as one ODE, classical RK4 at h = 0.5 ms with the controller evaluated at every
-  stage; compiled (``baselines/control/_numba_continuous.py``) when numba is installed.
+  stage (``baselines.control.continuous.integrate``, compiled by numba).
 * sampled-data: ``FormationSim`` (control_dt = physics_dt = 1 ms, RK4 plant + leader (27))
   driven by ``baselines.PaperController.act_batch`` (observers (7), (15) and the tracking
   differentiators advanced by forward Euler, the laws (24)-(35)), zero-order hold: the loop a
   robot would run. Its distance to the continuous loop is first order in control_dt.
-* solve_ivp: ``baselines.control.continuous.ClosedLoop`` (the NumPy right-hand side built from the
-  project's pure functions; the compiled RK4 integrates the same equations).
+* solve_ivp: ``baselines.control.continuous.ClosedLoop``, the same right-hand side as the RK4's (one
+  compiled call per evaluation: ``solve_ivp``'s own Python overhead is most of its cost). Before
+  issue 13 this was a NumPy right-hand side, 17x slower (20 s run: RK45 19.3 s against 1.16 s on the
+  compiled one); it no longer exists, so the ratios below are against the compiled one.
 
-Printed: wall times and their ratios to RK45 (same process; for scale also RK45 on the compiled
-right-hand side, which is not the target's reference); the final-state errors (positions and
-headings, velocities) of the sampled-data loop, the continuous RK4 and RK45 against a tight
-reference, ``solve_ivp`` DOP853 (rtol 1e-8, atol 1e-9) on the compiled right-hand side (equal to
-the NumPy one; without numba only with ``--reference``, slow); and the target line, judging the
-continuous mode's speed AND accuracy (both error figures within RK45's). ``--reference`` adds
+Printed: wall times and their ratios to RK45 (same process); the final-state errors (positions and headings, velocities) of the sampled-data
+loop, the continuous RK4 and RK45 against a tight reference, ``solve_ivp`` DOP853 (rtol 1e-8,
+atol 1e-9) on the compiled right-hand side (without numba only with ``--reference``, slow); and the
+target line, judging the continuous mode's speed AND accuracy (both error figures within RK45's). ``--reference`` adds
 the continuous RK4's error at h = 4 ms ... 1/16 ms with its observed order in h, and separates
 the sampled-data loop's two error sources: its distance to the continuous loop at control_dt =
 2 ms ... 1/32 ms (forward-Euler observers and differentiators, held torques) and its
 plant/leader integration error at 1 ms control (physics_dt 1 ms vs 0.1 ms).
-Target: fftenv at least 20x faster than RK45 at equal or better accuracy.
+Target: the continuous RK4 at least 3x faster than RK45 on the same compiled right-hand side at equal or
+better accuracy (measured about 5x). Before issue 13 the target was 20x against the NumPy right-hand
+side (measured 80x), which no longer exists.
 """
 
 from __future__ import annotations
@@ -63,14 +65,13 @@ def run_fftenv(t_end=T_END, dt=1e-3, B=1, physics_dt=None):
 def _start(cfg):
     from fftenv.simulator import FormationSim
 
-    sim = FormationSim(cfg, 1, backend="numpy")
+    sim = FormationSim(cfg, 1)
     sim.reset(np.random.default_rng(0))
     return sim
 
 
-def run_ivp(t_end=T_END, method="RK45", rtol=1e-3, atol=1e-6, rhs="numpy"):
-    """``solve_ivp`` on the closed loop; ``rhs="numpy"``: ``ClosedLoop`` (the target's reference),
-    ``"numba"``: its compiled twin (``_numba_continuous.make_rhs``, the same numbers)."""
+def run_ivp(t_end=T_END, method="RK45", rtol=1e-3, atol=1e-6):
+    """``solve_ivp`` on the closed loop (``ClosedLoop``, the RK4's right-hand side)."""
     from scipy.integrate import solve_ivp
 
     from baselines.control.continuous import ClosedLoop
@@ -79,29 +80,20 @@ def run_ivp(t_end=T_END, method="RK45", rtol=1e-3, atol=1e-6, rhs="numpy"):
     sim = _start(cfg)
     f = ClosedLoop(cfg, "fftESO", "paper", coeffs=sim.coeffs)
     y0 = f.initial(sim.s, sim.lead).ravel()
-    fun = f
-    if rhs == "numba":
-        from baselines.control._numba_continuous import make_rhs
-        from fftenv.kernels import path_spec
-
-        compiled = make_rhs(f, path_spec(cfg.path))
-
-        def fun(t, y):
-            f.n_calls += 1
-            return compiled(t, y)
-    sol = solve_ivp(fun, (0.0, t_end), y0, method=method, rtol=rtol, atol=atol)
+    sol = solve_ivp(f, (0.0, t_end), y0, method=method, rtol=rtol, atol=atol)
     if not sol.success:
         raise RuntimeError(f"solve_ivp failed: {sol.message}")
     s, lead, _, _ = f.unpack(sol.y[:, -1])
     return s[0].copy(), lead[0].copy(), f.n_calls
 
 
-def run_continuous(t_end=T_END, h=1e-3, backend="auto"):
-    """The continuous closed loop by fixed-step RK4: final plant ``(N, 5)``, leader ``(2,)``, backend."""
+def run_continuous(t_end=T_END, h=1e-3):
+    """The continuous closed loop by fixed-step RK4: final plant ``(N, 5)``, leader ``(2,)``, how it ran."""
     from baselines.control.continuous import simulate_continuous
+    from fftenv.numerics import numba_enabled
 
-    r = simulate_continuous(paper_config(), "fftESO", "paper", t_end=t_end, h=h, backend=backend)
-    return r.s[-1, 0].copy(), r.lead[-1, 0].copy(), r.backend
+    r = simulate_continuous(paper_config(), "fftESO", "paper", t_end=t_end, h=h)
+    return r.s[-1, 0].copy(), r.lead[-1, 0].copy(), "numba" if numba_enabled() else "interpreted"
 
 
 def _timed(fn, repeat=1):
@@ -132,10 +124,10 @@ H_CONT = 5e-4  # the continuous RK4's step in the target figure: the largest pow
 
 
 def main(reference=False, t_end=None):
-    from baselines.control.continuous import numba_available
+    from fftenv.numerics import numba_enabled
 
     t_end = (2.0 if quick() else T_END) if t_end is None else t_end
-    nb = numba_available()
+    nb = numba_enabled()
     print(f"# bench_reproduce on {machine()}; horizon {t_end} s")
     run_fftenv(0.01)  # warm-up (numba compilation, imports)
     run_continuous(0.01)
@@ -147,10 +139,6 @@ def main(reference=False, t_end=None):
                 f"solve_ivp RK45 rtol 1e-3 {t_ivp:.2f} s ({n_f} RHS calls)", t_ivp / t_ours)]
     line(f"paper closed loop {t_end:g} s, wall time, continuous", f"fftenv RK4 h = {H_CONT * 1e3:g} ms "
          f"({cont[2]}) {t_cont:.3f} s", f"solve_ivp RK45 rtol 1e-3 {t_ivp:.2f} s", t_ivp / t_cont)
-    if nb:  # not the target's reference: scipy's RK45 with the compiled right-hand side
-        (_, _, n_c), t_ivp_c = _timed(lambda: run_ivp(t_end, rhs="numba"))
-        line("  (for scale, not the target) continuous", f"fftenv RK4 h = {H_CONT * 1e3:g} ms {t_cont:.3f} s",
-             f"solve_ivp RK45 rtol 1e-3 on the compiled RHS {t_ivp_c:.2f} s ({n_c} RHS calls)", t_ivp_c / t_cont)
     dp, dv, dphi = _err(ours, ivp)
     print(f"final-state difference sampled-data vs RK45: position/heading {dp:.2e}, velocities {dv:.2e}, phi {dphi:.2e}")
     dp, dv, dphi = _err(cont, ivp)
@@ -158,23 +146,22 @@ def main(reference=False, t_end=None):
     if not (nb or reference):
         print("accuracy: no reference without numba (the NumPy DOP853 is slow): pass --reference")
         out.append(line(f"continuous RK4 h = {H_CONT * 1e3:g} ms vs RK45 (speed only)", f"{t_cont:.3f} s",
-                        f"{t_ivp:.2f} s", t_ivp / t_cont, "20x at <= RK45's error (accuracy not measured)", False))
+                        f"{t_ivp:.2f} s", t_ivp / t_cont, "3x at <= RK45's error (accuracy not measured)", False))
         return out
-    # the reference: DOP853 rtol 1e-8 on the compiled RHS when numba is there (observed: equal to the
-    # NumPy RHS to the last bit), else on the NumPy one
-    (s_ref, l_ref, n_ref), t_ref = _timed(lambda: run_ivp(t_end, "DOP853", 1e-8, 1e-9, rhs="numba" if nb else "numpy"))
+    # the reference: DOP853 rtol 1e-8 on the same right-hand side
+    (s_ref, l_ref, n_ref), t_ref = _timed(lambda: run_ivp(t_end, "DOP853", 1e-8, 1e-9))
     ref = (s_ref, l_ref)
     ref_name = "DOP853 rtol 1e-8"
-    print(f"reference {ref_name}, atol 1e-9, {'compiled' if nb else 'NumPy'} RHS ({t_ref:.1f} s, {n_ref} RHS calls)")
+    print(f"reference {ref_name}, atol 1e-9, {'compiled' if nb else 'interpreted'} RHS ({t_ref:.1f} s, {n_ref} RHS calls)")
     e_ours, e_ivp, e_cont = _err(ours, ref), _err(ivp, ref), _err(cont, ref)
     print(f"final-state error vs reference: sampled-data 1 kHz {e_ours[0]:.2e} m/rad, {e_ours[1]:.2e} vel; "
           f"continuous RK4 h = {H_CONT * 1e3:g} ms {e_cont[0]:.2e} m/rad, {e_cont[1]:.2e} vel; "
           f"RK45 {e_ivp[0]:.2e} m/rad, {e_ivp[1]:.2e} vel")
-    ok = t_ivp / t_cont >= 20 and e_cont[0] <= e_ivp[0] and e_cont[1] <= e_ivp[1]
+    ok = t_ivp / t_cont >= 3 and e_cont[0] <= e_ivp[0] and e_cont[1] <= e_ivp[1]
     out.append(line(f"continuous RK4 h = {H_CONT * 1e3:g} ms vs RK45, time (error pos/heading, vel vs {ref_name})",
                     f"{t_cont:.3f} s ({e_cont[0]:.2e}, {e_cont[1]:.2e})",
                     f"{t_ivp:.2f} s ({e_ivp[0]:.2e}, {e_ivp[1]:.2e})", t_ivp / t_cont,
-                    "20x at <= RK45's error", ok))
+                    "3x at <= RK45's error", ok))
     if reference:
         # the continuous RK4's convergence in h
         hs = 4e-3 / 2.0 ** np.arange(7)  # 4 ms ... 1/16 ms

@@ -11,13 +11,14 @@ first order in ``control_dt``. This module integrates the continuous closed loop
 * the laws (22), (24)-(26), (30), (33), (35), evaluated at every RK4 stage (as ode45 does),
   not held.
 
-:class:`ClosedLoop` is the right-hand side ``y' = f(t, y)`` built from the project's pure
-functions (``baselines.control.observers.eso_rhs``, ``baselines.control.differentiator.td_rhs``,
-``baselines.control.laws``, ``fftenv.dynamics.unicycle_rhs``, ``fftenv.leader.path_update_rate``): the
-NumPy reference, also what ``benchmarks/bench_reproduce.py`` hands to ``scipy.integrate.solve_ivp``.
-:func:`simulate_continuous` integrates it with the classical RK4 at a fixed step ``h``, in
-NumPy or, when numba is importable (``fftenv.numerics.compiled_loader``), in one compiled call
-(:mod:`baselines.control._numba_continuous`, the same numbers to about 1e-14).
+:func:`loop_rhs` is the right-hand side ``y' = f(t, y)`` of one formation, composed from the
+functions of the equations: ``fftenv.paths.path_at``, ``fftenv.formation.formation_error_i`` (22),
+``fftenv.leader.leader_rhs`` (27), ``fftenv.disturbances.sinusoids``, ``fftenv.dynamics.plant``
+(1)-(2), and the controller's own :mod:`~baselines.control.observers`, :mod:`~baselines.control.laws`
+and :mod:`~baselines.control.differentiator` (the same functions the sampled-data step calls).
+:class:`ClosedLoop` wraps it for ``scipy.integrate.solve_ivp`` (``benchmarks/bench_reproduce.py``);
+:func:`simulate_continuous` integrates it with the classical RK4 at a fixed step ``h`` in one
+compiled call (:func:`integrate`). Without numba the same functions run interpreted (slow).
 
 State of one formation (``M = 17 N + 2`` entries): plant ``(N, 5)`` ``[x, y, theta, v, omega]``,
 leader ``(2,)`` ``[phi, omega_s]``, ESO ``(6, N)`` ``[theta-hat, omega-hat, sigma_omega-hat,
@@ -28,7 +29,7 @@ measurement is needed; ``theta_id`` (25) is unwrapped against the theta differen
 ``theta-hat(0) = theta(0)``, ``q-hat(0) = q(0)``, other estimates 0; ``z1(0) = u(0)``, ``z2(0) = 0``.
 
 Supported configs: torque action mode, ideal sensing and links, no robot randomization (what
-the paper simulates); torque limits ``tau_max`` are applied (the observers see the clipped
+the paper simulates), built-in paths (``Path.spec()``); torque limits ``tau_max`` are applied (the observers see the clipped
 torque, as in the sampled-data loop). The controller's model knowledge is the nominal Table 1
 ``a1, a2`` (as :class:`PaperController`'s default), the plant simulates ``config.robot``.
 """
@@ -36,37 +37,30 @@ torque, as in the sampled-data loop). The controller's model knowledge is the no
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
+
+import math
 
 import numpy as np
 
 from fftenv.config import make_config
-from fftenv.disturbances import SinusoidCoeffs, evaluate
-from fftenv.dynamics import RobotParams, unicycle_rhs
-from fftenv.formation import formation_error
-from fftenv.kernels import path_spec
-from fftenv.leader import path_update_rate
-from fftenv.numerics import compiled_loader, wrap_angle
+from fftenv.disturbances import SinusoidCoeffs, sinusoids
+from fftenv.dynamics import RobotParams, plant, robot_records
+from fftenv.formation import formation_error_i
+from fftenv.leader import LeaderConsts, leader_rhs
+from fftenv.numerics import jit
 from fftenv.observations import neighbour_table
+from fftenv.paths import PathSpec, path_at
 from fftenv.simulator import FormationSim
 
 from baselines.control.controller import make_gains
-from baselines.control.differentiator import td_rhs
-from baselines.control.laws import guidance, neighbour_velocity_sum, omega_id_law, tau_omega_law, tau_v_law
-from baselines.control.observers import canonical_observer, eso_rhs, q_lever, q_output
+from baselines.control.differentiator import TDConsts, td_rhs
+from baselines.control.laws import (ControlConsts, clip, guidance, heading_and_speed, neighbour_term, omega_id_law,
+                                    tau_omega_law, tau_v_law)
+from baselines.control.observers import EsoConsts, canonical_observer, eso_rates, injections, q_and_lever, q_output
+from baselines.control.step import ROBOT_DTYPE as CONTROL_ROBOT_DTYPE
 
-__all__ = ["ClosedLoop", "ContinuousRun", "simulate_continuous", "numba_available", "BACKENDS"]
-
-BACKENDS = ("auto", "numpy", "numba")
-
-
-
-_load_numba = compiled_loader("baselines.control._numba_continuous")  # the module, or False without numba
-
-
-def numba_available() -> bool:
-    """Whether the compiled integrator can be used (numba importable, not disabled by
-    ``FFTENV_DISABLE_NUMBA=1``)."""
-    return _load_numba() is not False
+__all__ = ["ClosedLoop", "ContinuousRun", "LoopConsts", "loop_rhs", "integrate", "simulate_continuous"]
 
 
 def _check_config(cfg):
@@ -75,6 +69,145 @@ def _check_config(cfg):
     for k in ("sensing", "comm", "actuation", "randomize_robot"):
         if getattr(cfg, k, None) is not None:
             raise ValueError(f"config: the continuous closed loop models ideal robots and links; {k} must be None")
+    if cfg.path.spec() is None:
+        raise ValueError(f"config: the continuous closed loop runs built-in paths only; {type(cfg.path).__name__} "
+                         "defines no spec()")
+
+
+class LoopConsts(NamedTuple):
+    """Everything constant in :func:`loop_rhs`."""
+
+    eso: EsoConsts  # (7), (15)
+    ctl: ControlConsts  # (24), (30), (33), (35)
+    td: TDConsts  # Remark 2
+    leader: LeaderConsts  # (27)
+    path: PathSpec  # p_r(phi)
+    v_eps: float  # [m/s] heading guard of (25)
+    tau_max_v: float  # [N m] torque limits (inf: none)
+    tau_max_omega: float
+
+
+class Disturbances(NamedTuple):
+    """The sinusoid coefficients of every formation: ``c (B, N, 2)``, ``A, w, phi (B, N, 2, K)``."""
+
+    c: np.ndarray
+    A: np.ndarray
+    w: np.ndarray
+    phi: np.ndarray
+
+
+@jit
+def loop_rhs(lc, plant_rob, ctrl_rob, p_d, slots, w, dist, b, t, y, out, ex, ey, cmd):
+    """``out = y'`` of formation ``b`` at time ``t`` (``lc``: :class:`LoopConsts`).
+
+    ``plant_rob (N,)``: :data:`fftenv.dynamics.ROBOT_DTYPE` (the simulated robots);
+    ``ctrl_rob (N,)``: :data:`baselines.control.step.ROBOT_DTYPE` (pinning, ``s_i`` and the
+    controller's nominal ``a1, a2``); ``p_d (N, 2)`` the formation offsets; ``slots, w (N, K)``
+    the in-neighbour table and its weights ``a_ij``; ``dist``: :class:`Disturbances`. ``ex, ey
+    (N,)`` scratch; ``cmd (N, 5)`` gets ``v_id, theta_id, omega_id, tau_v, tau_omega``.
+    """
+    N, K = plant_rob.shape[0], slots.shape[1]
+    oL, oE, oT = 5 * N, 5 * N + 2, 11 * N + 2
+    ec, cg = lc.eso, lc.ctl
+    phi, omega_s = y[oL], y[oL + 1]
+    px, py, tx, ty = path_at(lc.path, phi)  # p_r, dp_r/dphi
+    coupling = 0.0
+    for i in range(N):  # (22) and the sum of (27)
+        ax, ay = 0.0, 0.0
+        for k in range(K):
+            j = slots[i, k]
+            ax += w[i, k] * (y[5 * j] - p_d[j, 0])
+            ay += w[i, k] * (y[5 * j + 1] - p_d[j, 1])
+        a_i0 = ctrl_rob[i].a_i0
+        ex[i], ey[i] = formation_error_i(ctrl_rob[i].s_i, y[5 * i] - p_d[i, 0], y[5 * i + 1] - p_d[i, 1], ax, ay,
+                                         a_i0, px, py)
+        coupling += a_i0 * (tx * ex[i] + ty * ey[i])
+    out[oL], out[oL + 1] = leader_rhs(lc.leader, omega_s, coupling)  # phi' = v_s - omega_s, (27)
+    for i in range(N):
+        x, yy, th, v, om = y[5 * i], y[5 * i + 1], y[5 * i + 2], y[5 * i + 3], y[5 * i + 4]
+        th_h, om_h, sw_h = y[oE + i], y[oE + N + i], y[oE + 2 * N + i]
+        q_h, v_h, sv_h = y[oE + 3 * N + i], y[oE + 4 * N + i], y[oE + 5 * N + i]
+        z1v, z2v, z1t = y[oT + i], y[oT + N + i], y[oT + 2 * N + i]
+        z2t, z1w, z2w = y[oT + 3 * N + i], y[oT + 4 * N + i], y[oT + 5 * N + i]
+        c, s = math.cos(th), math.sin(th)
+        q, lever = q_and_lever(x, yy, c, s)  # (15)
+        g1t, g2t, g3t = injections(ec.kind, th_h - th, ec.alpha)  # (7)
+        g1q, g2q, g3q = injections(ec.kind, q_h - q, ec.alpha)  # (15)
+        nx, ny = 0.0, 0.0  # (24): the neighbours' messages (v-hat_j, theta-hat_j)
+        for k in range(K):
+            j = slots[i, k]
+            a_ij = w[i, k]
+            tx_k, ty_k = neighbour_term(a_ij, y[oE + 4 * N + j] if a_ij > 0 else 0.0, y[oE + j])
+            nx += tx_k
+            ny += ty_k
+        r = ctrl_rob[i]
+        # the observed leader feed-forward a_i0 (dp_r/dphi) v_s, as the sampled-data controller sees it
+        vs = lc.leader.v_s
+        vx, vy = guidance(cg.k_p, cg.beta_p, ex[i], ey[i], nx, ny, r.a_i0 * (vs * tx), r.a_i0 * (vs * ty), r.a_i0,
+                          r.s_i)  # (24)
+        v_id, th_id = heading_and_speed(vx, vy, z1t, lc.v_eps)  # (25)-(26), unwrapped against z1 of theta_id's TD
+        e_v = v_h - v_id  # (28)
+        tau_v = tau_v_law(e_v, g2q, sv_h, z2v, r.a1, ec.gamma2, cg.k_v, cg.beta_v)  # (30)
+        e_th = th_h - th_id  # (31)
+        om_id = omega_id_law(e_th, g1t, z2t, ec.b1, cg.k_theta, cg.beta_theta)  # (33)
+        tau_w = tau_omega_law(om_h - om_id, e_th, g2t, sw_h, z2w, r.a2, ec.b2, cg.k_omega, cg.beta_omega)  # (35)
+        tau_v, tau_w = clip(tau_v, lc.tau_max_v), clip(tau_w, lc.tau_max_omega)
+        d_v = sinusoids(dist.c[b, i, 0], dist.A[b, i, 0], dist.w[b, i, 0], dist.phi[b, i, 0], t)
+        d_w = sinusoids(dist.c[b, i, 1], dist.A[b, i, 1], dist.w[b, i, 1], dist.phi[b, i, 1], t)
+        p = plant_rob[i]
+        xd, yd, vd, wd = plant(c, s, v, om, tau_v, tau_w, d_v, d_w, p.a1, p.a2, p.inv_m, p.inv_I, p.c_v,
+                               p.c_omega)  # (1)-(2)
+        out[5 * i], out[5 * i + 1], out[5 * i + 2], out[5 * i + 3], out[5 * i + 4] = xd, yd, om, vd, wd
+        out[oE + i], out[oE + N + i], out[oE + 2 * N + i] = eso_rates(
+            ec.b1, ec.b2, ec.b3, g1t, g2t, g3t, om_h, sw_h, r.a2 * tau_w, 0.0)  # (7)
+        out[oE + 3 * N + i], out[oE + 4 * N + i], out[oE + 5 * N + i] = eso_rates(
+            ec.gamma1, ec.gamma2, ec.gamma3, g1q, g2q, g3q, v_h, sv_h, r.a1 * tau_v, om_h * lever)  # (15)
+        out[oT + i], out[oT + N + i] = td_rhs(lc.td, z1v, z2v, v_id)  # Remark 2
+        out[oT + 2 * N + i], out[oT + 3 * N + i] = td_rhs(lc.td, z1t, z2t, th_id)
+        out[oT + 4 * N + i], out[oT + 5 * N + i] = td_rhs(lc.td, z1w, z2w, om_id)
+        cmd[i, 0], cmd[i, 1], cmd[i, 2], cmd[i, 3], cmd[i, 4] = v_id, th_id, om_id, tau_v, tau_w
+
+
+@jit
+def rhs_all(lc, plant_rob, ctrl_rob, p_d, slots, w, dist, t, Y, out, cmd):
+    """:func:`loop_rhs` of every formation of ``Y (B, M)`` into ``out (B, M)``, ``cmd (B, N, 5)``."""
+    N = plant_rob.shape[0]
+    ex, ey = np.empty(N), np.empty(N)
+    for b in range(Y.shape[0]):
+        loop_rhs(lc, plant_rob, ctrl_rob, p_d, slots, w, dist, b, t, Y[b], out[b], ex, ey, cmd[b])
+
+
+@jit
+def integrate(lc, plant_rob, ctrl_rob, p_d, slots, w, dist, y0, t0, h, n_steps, every, rec):
+    """The classical RK4 of :func:`loop_rhs` for every formation of ``y0 (B, M)``; writes the states
+    at steps ``0, every, 2 every, ..., n_steps`` into ``rec (n_rec, B, M)``."""
+    B, M = y0.shape
+    N = plant_rob.shape[0]
+    y, yt = np.empty(M), np.empty(M)
+    k1, k2, k3, k4 = np.empty(M), np.empty(M), np.empty(M), np.empty(M)
+    ex, ey, cmd = np.empty(N), np.empty(N), np.empty((N, 5))
+    hh, h6 = 0.5 * h, h / 6.0
+    for b in range(B):
+        y[:] = y0[b]
+        rec[0, b] = y
+        r = 1
+        for n in range(n_steps):
+            t = t0 + n * h
+            loop_rhs(lc, plant_rob, ctrl_rob, p_d, slots, w, dist, b, t, y, k1, ex, ey, cmd)
+            for m in range(M):
+                yt[m] = y[m] + hh * k1[m]
+            loop_rhs(lc, plant_rob, ctrl_rob, p_d, slots, w, dist, b, t + hh, yt, k2, ex, ey, cmd)
+            for m in range(M):
+                yt[m] = y[m] + hh * k2[m]
+            loop_rhs(lc, plant_rob, ctrl_rob, p_d, slots, w, dist, b, t + hh, yt, k3, ex, ey, cmd)
+            for m in range(M):
+                yt[m] = y[m] + h * k3[m]
+            loop_rhs(lc, plant_rob, ctrl_rob, p_d, slots, w, dist, b, t + h, yt, k4, ex, ey, cmd)
+            for m in range(M):
+                y[m] = y[m] + h6 * (k1[m] + 2.0 * k2[m] + 2.0 * k3[m] + k4[m])
+            if (n + 1) % every == 0 or n + 1 == n_steps:
+                rec[r, b] = y
+                r += 1
 
 
 class ClosedLoop:
@@ -103,7 +236,6 @@ class ClosedLoop:
         self.w = A[np.arange(self.N)[:, None], self.slots] * mask
         self.pin = np.asarray(cfg.graph.pinning, float)
         self.s_i = np.asarray(cfg.graph.s, float)
-        self.H = np.asarray(cfg.graph.H)
         self.tau_max = None if cfg.tau_max is None else np.asarray(cfg.tau_max, float)
         if coeffs is None:
             d = cfg.disturbance.sample(np.random.default_rng(0), self.N)
@@ -112,6 +244,17 @@ class ClosedLoop:
         self.B = coeffs.c.shape[0]
         self.M = 17 * self.N + 2
         self.n_calls = 0
+        g, tm = self.g, (np.full(2, np.inf) if self.tau_max is None else self.tau_max)
+        lc = LoopConsts(eso=g.observer.consts(self.obs), ctl=g.control.consts(), td=g.td.consts(),
+                        leader=cfg.leader.consts(), path=cfg.path.spec(), v_eps=float(g.v_eps),
+                        tau_max_v=float(tm[0]), tau_max_omega=float(tm[1]))
+        ctrl_rob = np.empty(self.N, CONTROL_ROBOT_DTYPE).view(np.recarray)  # attribute access also when interpreted
+        ctrl_rob["a_i0"], ctrl_rob["s_i"], ctrl_rob["a1"], ctrl_rob["a2"] = self.pin, self.s_i, self.a1, self.a2
+        c = np.ascontiguousarray
+        dist = Disturbances(*(c(np.asarray(getattr(coeffs, k), float)) for k in ("c", "A", "w", "phi")))
+        #: the arguments of :func:`loop_rhs` before ``b``
+        self.args = (lc, robot_records(self.p).view(np.recarray), ctrl_rob, c(cfg.formation, dtype=float), c(self.slots, dtype=np.int64),
+                     c(self.w, dtype=float), dist)
 
     # ------------------------------------------------------------------ layout
     def unpack(self, y):
@@ -131,42 +274,31 @@ class ClosedLoop:
         return np.concatenate((s.reshape(B, -1), lead.reshape(B, 2), eso.transpose(1, 0, 2).reshape(B, -1),
                                td.transpose(1, 0, 2).reshape(B, -1)), axis=1)
 
-    # ------------------------------------------------------------------ the controller
-    def laws(self, s, lead, eso, td):
-        """The controller at one instant: ``(v_id, theta_id, omega_id, tau (B, N, 2), e_p, T, ESO rates)``."""
+    # ------------------------------------------------------------------ the right-hand side
+    def evaluate(self, t, y):
+        """``(y' (B, M), cmd (B, N, 5))`` at time ``t`` for ``y (B, M)``; ``cmd``: the controller's
+        ``v_id, theta_id, omega_id, tau_v, tau_omega`` at that instant."""
+        Y = np.ascontiguousarray(y, dtype=float).reshape(-1, self.M)
+        out, cmd = np.empty_like(Y), np.empty((Y.shape[0], self.N, 5))
+        rhs_all(*self.args, float(t), Y, out, cmd)
+        return out, cmd
 
-        cfg, og, cg = self.cfg, self.g.observer, self.g.control
-        x, y, th = s[..., 0], s[..., 1], s[..., 2]
-        phi = lead[:, 0]
-        p_r, T = cfg.path.point(phi), cfg.path.tangent(phi)
-        e_p = formation_error(s[..., :2], cfg.formation, p_r, self.H, self.pin)  # (22)
-        th_h, om_h, sw_h, q_h, v_h, sv_h = eso
-        zero = 0.0
-        # (7) and (15): rates without the known inputs a2 tau_omega, a1 tau_v (added below)
-        d_th, d_om, d_sw, g1t, g2t, _ = eso_rhs(th_h, om_h, sw_h, th, zero, zero, og.b1, og.b2, og.b3, self.obs, og.alpha)
-        d_q, d_v, d_sv, g1q, g2q, _ = eso_rhs(q_h, v_h, sv_h, q_output(x, y, th), zero, om_h * q_lever(x, y, th),
-                                              og.gamma1, og.gamma2, og.gamma3, self.obs, og.alpha)
-        nbr = neighbour_velocity_sum(v_h[:, self.slots] * (self.w > 0), th_h[:, self.slots], self.w)
-        # the observation leader_ff = a_i0 (dp_r/dphi) v_s, as the sampled-data controller sees it
-        leader_ff = self.pin[:, None] * (cfg.leader.v_s * T[:, None, :])
-        vt = guidance(e_p, nbr, leader_ff, self.pin, self.s_i, cg.k_p, cg.beta_p)  # (24)
-        v_id = np.hypot(vt[..., 0], vt[..., 1])  # (26)
-        z1v, z2v, z1t, z2t, z1w, z2w = td
-        th_id = z1t + wrap_angle(np.arctan2(vt[..., 1], vt[..., 0]) - z1t)  # (25), unwrapped
-        th_id = np.where(v_id < self.g.v_eps, z1t, th_id)  # (25) held where v_id < v_eps
-        e_v = v_h - v_id  # (28)
-        tau_v = tau_v_law(e_v, g2q, sv_h, z2v, self.a1, og.gamma2, cg.k_v, cg.beta_v)  # (30)
-        e_th = th_h - th_id  # (31)
-        om_id = omega_id_law(e_th, g1t, z2t, og.b1, cg.k_theta, cg.beta_theta)  # (33)
-        tau_w = tau_omega_law(om_h - om_id, e_th, g2t, sw_h, z2w, self.a2, og.b2, cg.k_omega, cg.beta_omega)  # (35)
-        tau = np.stack((tau_v, tau_w), axis=-1)
-        if self.tau_max is not None:
-            tau = np.clip(tau, -self.tau_max, self.tau_max)
-        return v_id, th_id, om_id, tau, e_p, T, (d_th, d_om, d_sw, d_q, d_v, d_sv)
+    def rhs(self, t, y):
+        """``y' (B, M)`` at time ``t`` (scalar) for ``y (B, M)``."""
+        self.n_calls += 1
+        return self.evaluate(t, y)[0]
+
+    def __call__(self, t, y):
+        """``solve_ivp`` interface: flat ``(B * M,)`` in and out."""
+        return self.rhs(t, y).ravel()
+
+    def laws(self, s, lead, eso, td, t=0.0):
+        """The controller at one instant: ``(v_id, theta_id, omega_id (B, N), tau (B, N, 2))``."""
+        cmd = self.evaluate(t, self.pack(s, lead, eso, td))[1]
+        return cmd[..., 0], cmd[..., 1], cmd[..., 2], cmd[..., 3:]
 
     def initial(self, s0, lead0):
         """The closed loop's initial state ``(B, M)`` for plant ``s0 (B, N, 5)`` and leader ``lead0 (B, 2)``."""
-
         s0 = np.asarray(s0, float).reshape(-1, self.N, 5)
         lead0 = np.asarray(lead0, float).reshape(-1, 2)
         B = s0.shape[0]
@@ -175,35 +307,10 @@ class ClosedLoop:
         eso[3] = q_output(s0[..., 0], s0[..., 1], s0[..., 2])  # q-hat(0) = q(0)
         td = np.zeros((6, B, self.N))
         td[2] = s0[..., 2]  # theta_id's branch nearest theta(0)
-        v_id, th_id, _, _, _, _, _ = self.laws(s0, lead0, eso, td)
+        v_id, th_id, _, _ = self.laws(s0, lead0, eso, td)
         td[0], td[2] = v_id, th_id
-        _, _, om_id, _, _, _, _ = self.laws(s0, lead0, eso, td)
-        td[4] = om_id
+        td[4] = self.laws(s0, lead0, eso, td)[2]
         return self.pack(s0, lead0, eso, td)
-
-    # ------------------------------------------------------------------ the right-hand side
-    def rhs(self, t, y):
-        """``y' (B, M)`` at time ``t`` (scalar) for ``y (B, M)``."""
-
-        self.n_calls += 1
-        s, lead, eso, td = self.unpack(y)
-        B = s.shape[0]
-        v_id, th_id, om_id, tau, e_p, T, rates = self.laws(s, lead, eso, td)
-        ds = unicycle_rhs(s, tau, evaluate(self.dist, np.full(B, float(t))), self.p)  # (1)-(2)
-        dl = np.empty((B, 2))
-        dl[:, 0] = self.cfg.leader.v_s - lead[:, 1]  # phi-dot = v_s - omega_s
-        dl[:, 1] = path_update_rate(lead[:, 1], T, e_p, self.pin, self.cfg.leader) \
-            if self.cfg.leader.mode == "adaptive" else 0.0  # (27)
-        d_th, d_om, d_sw, d_q, d_v, d_sv = rates
-        deso = np.stack((d_th, d_om + self.a2 * tau[..., 1], d_sw, d_q, d_v + self.a1 * tau[..., 0], d_sv))  # (7), (15)
-        p = self.g.td
-        dtd = np.stack((*td_rhs(td[0], td[1], v_id, p), *td_rhs(td[2], td[3], th_id, p),
-                        *td_rhs(td[4], td[5], om_id, p)))  # Remark 2
-        return self.pack(ds, dl, deso, dtd)
-
-    def __call__(self, t, y):
-        """``solve_ivp`` interface: flat ``(B * M,)`` in and out."""
-        return self.rhs(t, np.asarray(y).reshape(-1, self.M)).ravel()
 
 
 @dataclass
@@ -211,7 +318,7 @@ class ContinuousRun:
     """Result of :func:`simulate_continuous`. ``t (T,)`` the recorded times (0, every
     ``record_every`` steps, and ``t_end``), ``y (T, B, M)`` the closed-loop states there;
     ``s (T, B, N, 5)``, ``lead (T, B, 2)``, ``eso (T, 6, B, N)``, ``td (T, 6, B, N)`` the parts;
-    ``backend``; ``n_rhs`` right-hand-side evaluations per formation (``4 * steps``)."""
+    ``n_rhs`` right-hand-side evaluations per formation (``4 * steps``)."""
 
     t: np.ndarray
     y: np.ndarray
@@ -220,7 +327,6 @@ class ContinuousRun:
     eso: np.ndarray
     td: np.ndarray
     h: float
-    backend: str
     n_rhs: int
 
     @property
@@ -239,24 +345,8 @@ def _positive(name, v):
     return f
 
 
-def rk4_numpy(f: ClosedLoop, y0, t0, h, n_steps, record_every):
-    """The classical RK4 on ``f.rhs`` (NumPy); returns the states at steps ``0, record_every, ..., n_steps``."""
-    y = np.array(y0, float)
-    out = [y.copy()]
-    for n in range(n_steps):
-        t = t0 + n * h
-        k1 = f.rhs(t, y)
-        k2 = f.rhs(t + 0.5 * h, y + (0.5 * h) * k1)
-        k3 = f.rhs(t + 0.5 * h, y + (0.5 * h) * k2)
-        k4 = f.rhs(t + h, y + h * k3)
-        y = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        if (n + 1) % record_every == 0 or n + 1 == n_steps:
-            out.append(y.copy())
-    return np.stack(out)
-
-
 def simulate_continuous(config=None, observer="fftESO", gains="paper", t_end=20.0, h=1e-3, *, batch_size=1,
-                        seed=0, record_every=None, backend="auto", s0=None, lead0=None) -> ContinuousRun:
+                        seed=0, record_every=None, s0=None, lead0=None) -> ContinuousRun:
     """Integrate the paper's continuous closed loop with a fixed-step RK4 from ``0`` to ``t_end``.
 
     ``config``: an :class:`~fftenv.config.EnvConfig` (default: the ``"paper"`` scenario with
@@ -264,9 +354,7 @@ def simulate_continuous(config=None, observer="fftESO", gains="paper", t_end=20.
     coefficients are those of a :class:`~fftenv.simulator.FormationSim` of ``batch_size``
     formations reset with ``default_rng(seed)`` (or ``s0 (B, N, 5)``, ``lead0 (B, 2)``).
     ``h`` [s] must divide ``t_end``; ``record_every`` steps between recorded states (default:
-    only ``0`` and ``t_end``). ``backend``: ``"numba"`` (compiled, built-in paths), ``"numpy"``
-    (the reference) or ``"auto"`` (numba when usable). Bad values raise ``ValueError`` naming the
-    parameter.
+    only ``0`` and ``t_end``). Bad values raise ``ValueError`` naming the parameter.
 
     Accuracy: the right-hand side is not smooth where a ``sig^a`` argument crosses 0, and the
     leader's ``sig^(1/2)(omega_s)`` of (27) is not Lipschitz at ``omega_s = 0`` (where it starts
@@ -287,20 +375,11 @@ def simulate_continuous(config=None, observer="fftESO", gains="paper", t_end=20.
     record_every = int(record_every)
     if int(batch_size) != batch_size or batch_size < 1:
         raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     observer = canonical_observer(observer)
     if config is None:
         config = make_config("paper", tau_max=None)
     _check_config(config)
-    spec = path_spec(config.path)
-    if backend == "numba" and (spec is None or not numba_available()):
-        why = "numba is not installed or disabled" if spec is not None else \
-            f"the path {type(config.path).__name__} is not built in"
-        raise ValueError(f"backend='numba' cannot be used: {why}")
-    use_nb = backend != "numpy" and spec is not None and numba_available()
-
-    sim = FormationSim(config, int(batch_size), backend="numpy")
+    sim = FormationSim(config, int(batch_size))
     sim.reset(np.random.default_rng(seed))
     s_init = sim.s.copy() if s0 is None else np.asarray(s0, float).reshape(sim.s.shape)
     l_init = sim.lead.copy() if lead0 is None else np.asarray(lead0, float).reshape(sim.lead.shape)
@@ -309,11 +388,9 @@ def simulate_continuous(config=None, observer="fftESO", gains="paper", t_end=20.
             raise ValueError(f"{name} must be finite")
     f = ClosedLoop(config, observer, gains, coeffs=sim.coeffs)
     y0 = f.initial(s_init, l_init)
-    if use_nb:
-        Y = _load_numba().run(f, spec, y0, 0.0, h, n_steps, record_every)
-    else:
-        Y = rk4_numpy(f, y0, 0.0, h, n_steps, record_every)
+    Y = np.empty((1 + (n_steps + record_every - 1) // record_every,) + y0.shape)
+    integrate(*f.args, np.ascontiguousarray(y0), 0.0, h, n_steps, record_every, Y)
     steps = np.minimum(np.arange(Y.shape[0]) * record_every, n_steps)
     s, lead, eso, td = zip(*(f.unpack(y) for y in Y))
     return ContinuousRun(t=steps * h, y=Y, s=np.stack(s), lead=np.stack(lead), eso=np.stack(eso), td=np.stack(td),
-                         h=h, backend="numba" if use_nb else "numpy", n_rhs=4 * n_steps)
+                         h=h, n_rhs=4 * n_steps)

@@ -36,29 +36,15 @@ import numpy as np
 from fftenv.dynamics import RobotParams
 from fftenv.graph import Graph, make_graph
 from fftenv.messages import LinkMailbox, Mailbox
-from fftenv.numerics import compiled_loader, wrap_angle
 from fftenv.observations import layout
 
 from baselines.control.differentiator import TDParams, TrackingDifferentiator
-from baselines.control.laws import (ControlGains, guidance, heading_and_speed, limit_speed, neighbour_velocity_sum,
-                                    omega_id_law, tau_omega_law, tau_v_law)
-from baselines.control.observers import ExtendedStateObserver, ObserverGains, canonical_observer
+from baselines.control.laws import ControlGains
+from baselines.control.observers import INJECTION_NAMES, ExtendedStateObserver, ObserverGains, canonical_observer
+from baselines.control.step import RECORD_DTYPE, ROBOT_DTYPE, StepConsts, control_step
 
 __all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "auto_gains", "leader_speed", "PAPER_DT_MAX", "V_MAX_FACTOR",
-           "OMEGA_MAX", "Mailbox", "PaperController", "BACKENDS", "numba_available"]
-
-#: values of ``PaperController(backend=...)``
-BACKENDS = ("auto", "numpy", "numba")
-
-
-
-_load_numba = compiled_loader("baselines.control._numba_controller")  # the module, or False without numba
-
-
-def numba_available() -> bool:
-    """Whether the controller's compiled step can be used (numba importable, not disabled by
-    ``FFTENV_DISABLE_NUMBA=1``)."""
-    return _load_numba() is not False
+           "OMEGA_MAX", "Mailbox", "PaperController"]
 
 
 @dataclass(frozen=True)
@@ -298,18 +284,14 @@ class PaperController:
         ``mailbox(adjacency) -> Mailbox``, to model imperfect links. Default: ideal links, or,
         when the env has a ``comm`` model (delay, dropout, switching) and ``env`` is given,
         :class:`fftenv.messages.LinkMailbox`, which replays the env's link realization.
-    backend : {"auto", "numpy", "numba"}
-        Where the control step runs. ``"numpy"``: the batch-first NumPy functions of
-        :mod:`baselines.control.observers`, :mod:`baselines.control.differentiator` and :mod:`baselines.control.laws` (the
-        reference). ``"numba"``: one compiled call per step (:mod:`baselines.control._numba_controller`,
-        numba is a core dependency) with the same numbers to rounding (tested within 16x the NumPy
-        path's 1-ulp sensitivity); an error if numba cannot be used. ``"auto"`` (default): numba when it is
-        importable and ``FFTENV_DISABLE_NUMBA`` is not set, else NumPy. Both paths keep their
-        state in the same objects (``eso``, ``td``), so either may continue the other's run. Any
-        mailbox works with both: the ideal :class:`Mailbox` is routed inside the compiled step;
-        any other (e.g. ``LinkMailbox`` with delays and dropouts) has its ``deliver`` called once
-        per step in Python and the inbox passed to the compiled step. Only
-        ``ExtendedStateObserver.inj`` is built lazily on the compiled path.
+
+    The control step is one call of :func:`baselines.control.step.control_step` (compiled by numba;
+    interpreted, slowly, without it), which composes the functions of
+    :mod:`baselines.control.observers`, :mod:`baselines.control.laws` and
+    :mod:`baselines.control.differentiator`. Its state stays in ``eso`` and ``td``, so code outside
+    may read and correct it (``eso.correct``). The ideal :class:`Mailbox` is routed inside the
+    step; any other (e.g. ``LinkMailbox`` with delays and dropouts) has its ``deliver`` called
+    once per step and the inbox passed in.
 
     Examples
     --------
@@ -323,14 +305,7 @@ class PaperController:
 
     def __init__(self, observer: str = "fftESO", gains="auto", *, env=None, config=None, graph=None,
                  robot: RobotParams | None = None, control_dt: float | None = None,
-                 observer_init: str = "measurement", mailbox=None, backend: str = "auto"):
-        if backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-        if backend == "numba" and not numba_available():
-            why = "it is disabled by FFTENV_DISABLE_NUMBA" if os.environ.get("FFTENV_DISABLE_NUMBA", "") not in ("", "0") \
-                else "numba is not importable or disabled (FFTENV_DISABLE_NUMBA=1)"
-            raise ValueError(f"backend='numba' cannot be used: {why}")
-        self.backend = "numba" if backend != "numpy" and numba_available() else "numpy"
+                 observer_init: str = "measurement", mailbox=None):
         cfg = _config_of(env, config)
         if cfg.action_mode != "torque":
             raise ValueError(f"PaperController drives the env's 'torque' action mode, got action_mode={cfg.action_mode!r}")
@@ -361,7 +336,7 @@ class PaperController:
         p = (robot if robot is not None else RobotParams()).arrays(self.N)
         self.a1, self.a2 = p["a1"], p["a2"]  # (N,) nominal model knowledge of (5)-(6)
         self.observer_init = observer_init
-        self._nb = None  # the compiled path's constants (see _numba_consts)
+        self._consts_cache = None  # the step's constants (see _consts)
         self.reset()
 
     # ---------------------------------------------------------------- state
@@ -383,8 +358,8 @@ class PaperController:
         self._theta_prev = None  # unwrapped measured heading at the last call
         self._theta_id_prev = None
         self._last: dict[str, np.ndarray] | None = {}
-        self._rec = None  # the compiled path's record of the last call: (ESO state at t_k, rec array)
-        self._thp = None  # the compiled path's (_theta_prev, _theta_id_prev) stacked (2, B, N), and the two views
+        self._rec = None  # the record of the last call: (ESO state at t_k, RECORD_DTYPE array)
+        self._thp = None  # (_theta_prev, _theta_id_prev) stacked (2, B, N), and the two views
         self._no_fresh = None
 
     # ---------------------------------------------------------------- the control step
@@ -403,9 +378,7 @@ class PaperController:
             raise ValueError(f"act_batch: observations must be (B, {self.N}, D), got {obs.shape}")
         if self.gains.q_anchor:
             obs = self._anchor_q(obs)
-        if self.backend == "numba":
-            return self._act_numba(obs)
-        return self._act_numpy(obs)
+        return self._step(obs)
 
     def _anchor_q(self, obs: np.ndarray) -> np.ndarray:
         """B21: the q channel (15) in a frame anchored at the last measured position ``a_i``.
@@ -416,7 +389,7 @@ class PaperController:
         the lever ``-x sin(theta) + y cos(theta)`` of (15) vanishes. The heading noise then enters
         ``q`` scaled by one step's travel instead of by the distance to the origin (about 10 m on
         the paper's path), and forward Euler no longer integrates the lever term
-        ``omega-hat (-x sin + y cos)``. Shared by both backends (it only rewrites their inputs)."""
+        ``omega-hat (-x sin + y cos)``. It only rewrites the step's inputs."""
         ix, iy = self.L["x"].start, self.L["y"].start
         p = obs[..., [ix, iy]]
         if getattr(self, "_anchor", None) is not None and self._B == obs.shape[0] and self.eso.initialized:
@@ -430,132 +403,35 @@ class PaperController:
         obs[..., iy] = 0.0
         return obs
 
-    def _act_numpy(self, obs: np.ndarray) -> np.ndarray:
-        """The reference control step (batch-first NumPy)."""
-        B = obs.shape[0]
-        x, y, th_w = self._field(obs, "x"), self._field(obs, "y"), self._field(obs, "theta")
-        e_p, leader_ff = self._field(obs, "e_p"), self._field(obs, "leader_ff")
-        g, cg = self.gains, self.gains.control
-        fresh = None
-        if self._B is None or B != self._B:
-            self.reset()
-            self._B = B
-            theta = np.array(th_w)
-            self.eso.initialize(x, y, theta)
-            self._theta_id_prev = theta.copy()  # (25) initial branch: the one nearest theta_i(0)
-            fresh = np.ones(B, dtype=bool)
-        else:
-            theta = self._theta_prev + wrap_angle(th_w - self._theta_prev)  # unwrap the measurement
-            if self._pending is not None and self._pending.any():
-                fresh = self._pending
-                theta[fresh] = th_w[fresh]
-                self.eso.initialize(x, y, theta, index=fresh)
-                self._theta_id_prev[fresh] = theta[fresh]
-            self._pending = None
-        self._theta_prev = theta
-
-        eso = self.eso
-        inj = eso.innovate(x, y, theta)  # (7), (15) at t_k
-        # derivative estimates of v_id, theta_id, omega_id at t_k (0 where just initialised)
-        if self.td.initialized:
-            d_v, d_theta, d_omega = (self.td.derivative * (1.0 - fresh)[:, None]) if fresh is not None \
-                else self.td.derivative
-        else:
-            d_v = d_theta = d_omega = np.zeros_like(theta)
-        # messages: robot j publishes (v-hat_j, theta-hat_j); robot i reads its in-neighbours'
-        inbox = self.mailbox.deliver({"v_hat": eso.v_hat, "theta_hat": eso.theta_hat})
-        nbr = neighbour_velocity_sum(inbox["v_hat"], inbox["theta_hat"], self.mailbox.weights)
-        vartheta_id = guidance(e_p, nbr, leader_ff, self.a_i0, self.s, cg.k_p, cg.beta_p)  # (24)
-        if g.v_max is not None:  # B20: command saturation
-            n_vt = np.hypot(vartheta_id[..., 0], vartheta_id[..., 1])
-            vartheta_id = limit_speed(vartheta_id, g.v_max)
-        v_id, theta_id = heading_and_speed(vartheta_id, self._theta_id_prev, g.v_eps)  # (25)-(26)
-        if g.v_max is not None:  # exactly v_max where capped (the differentiator's sig^a1 is steep at 0)
-            v_id = np.where(n_vt > g.v_max, g.v_max, v_id)
-        e_v = eso.v_hat - v_id  # (28)
-        tau_v = tau_v_law(e_v, inj["g2_q"], eso.sigma_v_hat, d_v, self.a1, g.observer.gamma2,
-                          cg.k_v, cg.beta_v)  # (30)
-        e_theta = eso.theta_hat - theta_id  # (31)
-        omega_id = omega_id_law(e_theta, inj["g1_theta"], d_theta, g.observer.b1, cg.k_theta, cg.beta_theta)  # (33)
-        if g.omega_max is not None:
-            omega_id = np.clip(omega_id, -g.omega_max, g.omega_max)  # B20: command saturation
-        e_omega = eso.omega_hat - omega_id
-        tau_w = tau_omega_law(e_omega, e_theta, inj["g2_theta"], eso.sigma_omega_hat, d_omega, self.a2,
-                              g.observer.b2, cg.k_omega, cg.beta_omega)  # (35)
-        tau = np.empty(tau_v.shape + (2,))
-        tau[..., 0], tau[..., 1] = tau_v, tau_w
-        if self.tau_max is not None:
-            tau_applied = np.clip(tau, -self.tau_max, self.tau_max)
-            action = tau_applied / self.tau_max
-        else:
-            tau_applied = action = tau
-
-        self._last = {
-            "theta_hat": eso.theta_hat, "omega_hat": eso.omega_hat, "sigma_omega_hat": eso.sigma_omega_hat,
-            "q_hat": eso.q_hat, "v_hat": eso.v_hat, "sigma_v_hat": eso.sigma_v_hat,
-            "vartheta_id": vartheta_id, "nbr_sum": nbr, "v_id": v_id, "theta_id": theta_id, "omega_id": omega_id,
-            "v_id_dot": d_v, "theta_id_dot": d_theta, "omega_id_dot": d_omega,
-            "e_v": e_v, "e_theta": e_theta, "e_omega": e_omega, "tau_raw": tau, "tau": tau_applied,
-        }
-        # advance observers and differentiators over [t_k, t_k + dt) with the applied torque
-        eso.advance(tau_applied, self.dt)
-        u = np.empty((3,) + v_id.shape)  # (3, B, N)
-        u[0], u[1], u[2] = v_id, theta_id, omega_id
-        if fresh is not None:  # z1 = u(t_k), z2 = 0 (Remark 2's differentiator starts on the signal)
-            self.td.initialize(u, None if fresh.all() else fresh)
-        self.td.advance(u, self.dt)
-        self._theta_id_prev = theta_id
-        self._rec = None
-        return action
-
-    # ---------------------------------------------------------------- the compiled control step
-    def _numba_consts(self):
-        """The packed arguments of :func:`baselines.control._numba_controller.controller_step`: ``(fpar, rob,
-        ipar, ipar with route = 1, and two placeholders for unused array arguments)``; rebuilt when
-        one of the attributes they come from was reassigned."""
-        nb = self._nb
-        if nb is not None:
-            s = nb[0]
-            if (s[0] is self.gains and s[1] is self.dt and s[2] is self.tau_max and s[3] is self.a1 and s[4] is self.a2
-                    and s[5] is self.a_i0 and s[6] is self.s and s[7] is self.observer_name and s[8] is self.L):
-                return nb[1]
+    def _consts(self):
+        """``(StepConsts, robot records, StepConsts with route = True, and two placeholders for the
+        unused array arguments)``; rebuilt when one of the attributes they come from was reassigned."""
         src = (self.gains, self.dt, self.tau_max, self.a1, self.a2, self.a_i0, self.s, self.observer_name, self.L)
-        mod = _load_numba()
-        g, og, cg, td = self.gains, self.gains.observer, self.gains.control, self.gains.td
+        cached = self._consts_cache
+        if cached is not None and all(a is b for a, b in zip(cached[0], src)):
+            return cached[1]
+        g = self.gains
         lim = self.tau_max is not None
-        tm = self.tau_max if lim else np.ones(2)
-        fpar = np.zeros(mod.N_FPAR)
-        for i, v in ((mod.F_ALPHA, og.alpha), (mod.F_E2, 2.0 * og.alpha - 1.0), (mod.F_E3, 3.0 * og.alpha - 2.0),
-                     (mod.F_B1, og.b1), (mod.F_B2, og.b2), (mod.F_B3, og.b3),
-                     (mod.F_G1, og.gamma1), (mod.F_G2, og.gamma2), (mod.F_G3, og.gamma3),
-                     (mod.F_KP, cg.k_p), (mod.F_BP, cg.beta_p), (mod.F_KV, cg.k_v), (mod.F_BV, cg.beta_v),
-                     (mod.F_KT, cg.k_theta), (mod.F_BT, cg.beta_theta), (mod.F_KW, cg.k_omega), (mod.F_BW, cg.beta_omega),
-                     (mod.F_VEPS, g.v_eps), (mod.F_NRR, -td.R * td.R), (mod.F_R, td.R), (mod.F_TK1, td.k1),
-                     (mod.F_TK2, td.k2), (mod.F_TA1, td.a1), (mod.F_TA2, td.a2), (mod.F_DT, self.dt),
-                     (mod.F_TMV, tm[0]), (mod.F_TMW, tm[1]),
-                     (mod.F_VMAX, np.inf if g.v_max is None else g.v_max),
-                     (mod.F_WMAX, np.inf if g.omega_max is None else g.omega_max)):
-            fpar[i] = v
-        N = self.N
-        rob = np.empty((N, 4))
-        for c, v in enumerate((self.a_i0, self.s, self.a1, self.a2)):
-            rob[:, c] = np.broadcast_to(np.asarray(v, dtype=float), (N,))
+        tm = self.tau_max if lim else np.full(2, np.inf)
         L = self.L
-        ipar = np.zeros(mod.N_IPAR, dtype=np.int64)
-        ipar[[mod.I_X, mod.I_Y, mod.I_TH, mod.I_EP, mod.I_FF]] = [L[k].start for k in ("x", "y", "theta", "e_p", "leader_ff")]
-        ipar[mod.I_OBS] = {"fftESO": mod.FFTESO, "ftESO": mod.FTESO, "lESO": mod.LESO}[self.observer_name]
-        ipar[mod.I_LIM] = lim
-        consts = (fpar, rob, ipar, ipar.copy(), np.zeros((1, 1, 1)), np.zeros((1, 1), dtype=np.int64))
-        consts[3][mod.I_ROUTE] = 1  # ipar for the ideal Mailbox, routed inside the kernel
-        self._nb = (src, consts)
+        sc = StepConsts(eso=g.observer.consts(self.observer_name), ctl=g.control.consts(), td=g.td.consts(),
+                        v_eps=float(g.v_eps), v_max=np.inf if g.v_max is None else float(g.v_max),
+                        omega_max=np.inf if g.omega_max is None else float(g.omega_max), dt=float(self.dt),
+                        limited=bool(lim), tau_max_v=float(tm[0]), tau_max_omega=float(tm[1]), route=False,
+                        i_x=L["x"].start, i_y=L["y"].start, i_theta=L["theta"].start, i_e_p=L["e_p"].start,
+                        i_leader_ff=L["leader_ff"].start)
+        rob = np.empty(self.N, ROBOT_DTYPE).view(np.recarray)  # attribute access also when interpreted
+        for name, v in (("a_i0", self.a_i0), ("s_i", self.s), ("a1", self.a1), ("a2", self.a2)):
+            rob[name] = np.broadcast_to(np.asarray(v, dtype=float), (self.N,))
+        consts = (sc, rob, sc._replace(route=True), np.zeros((1, 1, 1)), np.zeros((1, 1), dtype=np.int64))
+        self._consts_cache = (src, consts)
         return consts
 
-    def _act_numba(self, obs: np.ndarray) -> np.ndarray:
-        """The compiled control step: the same numbers as :meth:`_act_numpy`, one kernel call.
-        (Re-)initialisation of the observers uses the NumPy code; the state stays in ``eso``,
-        ``td``, ``_theta_prev`` and ``_theta_id_prev``, as on the NumPy path."""
-        mod = _load_numba()
-        fpar, rob, ipar, ipar_route, dummy3, dummy_slots = self._numba_consts()
+    def _step(self, obs: np.ndarray) -> np.ndarray:
+        """The control step: (re-)initialise the observers of new formations, then one call of
+        :func:`~baselines.control.step.control_step`; the state stays in ``eso``, ``td``,
+        ``_theta_prev`` and ``_theta_id_prev``."""
+        sc, rob, sc_route, dummy3, dummy_slots = self._consts()
         obs = np.ascontiguousarray(obs)
         B, N = obs.shape[0], self.N
         L = self.L
@@ -587,21 +463,21 @@ class PaperController:
         else:  # initialised above, or set from outside
             thp = np.stack((np.broadcast_to(self._theta_prev, (B, N)), np.broadcast_to(self._theta_id_prev, (B, N)))).astype(float)
         if type(mb) is Mailbox:  # ideal links: routed in the kernel
-            slots, mask, wts, in_v, in_th, ip = mb.slots, mb.mask, mb.weights[None], dummy3, dummy3, ipar_route
-        else:  # any other mailbox (delays, dropouts, ...): its deliver, once per step, as on the NumPy path
+            slots, mask, wts, in_v, in_th, c_ = mb.slots, mb.mask, mb.weights[None], dummy3, dummy3, sc_route
+        else:  # any other mailbox (delays, dropouts, ...): its deliver, once per step
             inbox = mb.deliver({"v_hat": z[1, 1], "theta_hat": z[0, 0]})
             in_v, in_th = c(inbox["v_hat"], dtype=float), c(inbox["theta_hat"], dtype=float)
             wts = c(np.broadcast_to(np.asarray(mb.weights, dtype=float), in_v.shape), dtype=float)
-            slots, mask, ip = dummy_slots, dummy3[0], ipar
+            slots, mask, c_ = dummy_slots, dummy3[0], sc
         zn = np.empty((3, 2, B, N))
         tdn = np.empty((2, 3, B, N))
         stn = np.empty((2, B, N))
-        rec = np.empty((B, N, mod.N_REC))
+        rec = np.empty((B, N), RECORD_DTYPE).view(np.recarray)
+        inj = np.empty((8, B, N))
         act = np.empty((B, N, 2))
-        mod.controller_step(obs, z, c(td.z1, dtype=float), c(td.z2, dtype=float), thp, fresh, slots, mask, wts,
-                            in_v, in_th, rob, fpar, ip, zn, tdn, stn, rec, act)
-        eso.load_state(zn, injections=lambda: {k: rec[..., mod.R_INJ + n] for n, k in enumerate(
-            ("e_theta", "g1_theta", "g2_theta", "g3_theta", "e_q", "g1_q", "g2_q", "g3_q"))})
+        control_step(c_, rob, obs, z, c(td.z1, dtype=float), c(td.z2, dtype=float), thp, fresh, slots, mask, wts,
+                     in_v, in_th, zn, tdn, stn, rec, inj, act)
+        eso.load_state(zn, injections=dict(zip(INJECTION_NAMES, inj)))
         td.load_state(tdn[0], tdn[1])
         self._theta_prev, self._theta_id_prev = stn[0], stn[1]
         self._thp = (stn, self._theta_prev, self._theta_id_prev)
@@ -609,17 +485,15 @@ class PaperController:
         return act
 
     def _record(self) -> dict:
-        """The last call's record (``commands()``), built on demand on the compiled path."""
+        """The last call's record (``commands()``), built on demand."""
         if self._last is None:
-            mod = _load_numba()
             z, rec = self._rec
-            self._last = {**self._z_estimates(z),
-                          **{k: rec[..., i:i + w] if w == 2 else rec[..., i] for k, i, w in (
-                              ("vartheta_id", mod.R_VT, 2), ("nbr_sum", mod.R_NBR, 2), ("v_id", mod.R_VID, 1),
-                              ("theta_id", mod.R_THID, 1), ("omega_id", mod.R_OMID, 1), ("v_id_dot", mod.R_DV, 1),
-                              ("theta_id_dot", mod.R_DTH, 1), ("omega_id_dot", mod.R_DOM, 1), ("e_v", mod.R_EV, 1),
-                              ("e_theta", mod.R_ETH, 1), ("e_omega", mod.R_EOM, 1), ("tau_raw", mod.R_TAU_RAW, 2),
-                              ("tau", mod.R_TAU, 2))}}
+            pair = lambda a, b: np.stack((rec[a], rec[b]), axis=-1)  # noqa: E731
+            self._last = {**self._z_estimates(z), "vartheta_id": pair("vartheta_x", "vartheta_y"),
+                          "nbr_sum": pair("nbr_x", "nbr_y"),
+                          **{k: rec[k].copy() for k in ("v_id", "theta_id", "omega_id", "v_id_dot", "theta_id_dot",
+                                                        "omega_id_dot", "e_v", "e_theta", "e_omega")},
+                          "tau_raw": pair("tau_raw_v", "tau_raw_omega"), "tau": pair("tau_v", "tau_omega")}
         return self._last
 
     @staticmethod
@@ -647,7 +521,7 @@ class PaperController:
             return {k: getattr(self.eso, k).copy() for k in keys} if self.eso.initialized else {}
         if which != "last":
             raise ValueError(f"estimates: which must be 'last' or 'current', got {which!r}")
-        if self._last is None:  # compiled path: the ESO state at t_k
+        if self._last is None:  # the ESO state at t_k
             return self._z_estimates(self._rec[0])
         return {k: self._last[k] for k in keys} if self._last else {}
 
@@ -659,6 +533,5 @@ class PaperController:
 
     def __repr__(self):
         return (f"PaperController(observer={self.observer_name!r}, gains={self.gains.name!r}, N={self.N}, "
-                f"control_dt={self.dt}, tau_max={None if self.tau_max is None else self.tau_max.tolist()}, "
-                f"backend={self.backend!r})")
+                f"control_dt={self.dt}, tau_max={None if self.tau_max is None else self.tau_max.tolist()})")
 

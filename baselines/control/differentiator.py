@@ -16,12 +16,23 @@ with ``k1 = 1, k2 = 2, a2 = 0.9`` (so ``a1 = 0.818``). ``R`` [rad/s] is a pure t
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from fftenv.numerics import sig
+from fftenv.numerics import jit, sig
 
-__all__ = ["TDParams", "td_rhs", "TrackingDifferentiator"]
+__all__ = ["TDParams", "TDConsts", "td_rhs", "TrackingDifferentiator"]
+
+
+class TDConsts(NamedTuple):
+    """:class:`TDParams` for compiled code (:meth:`TDParams.consts`)."""
+
+    R: float
+    k1: float
+    k2: float
+    a1: float
+    a2: float
 
 
 @dataclass(frozen=True)
@@ -44,11 +55,22 @@ class TDParams:
     def a1(self) -> float:
         return self.a2 / (2.0 - self.a2)
 
+    def consts(self) -> TDConsts:
+        return TDConsts(float(self.R), float(self.k1), float(self.k2), float(self.a1), float(self.a2))
 
-def td_rhs(z1, z2, u, p: TDParams):
-    """``(z1', z2')`` of the tracking differentiator for the input ``u`` (any shape)."""
+
+@jit(inline=True)
+def td_rhs(p, z1, z2, u):
+    """Remark 2: ``(z1', z2')`` of one tracking differentiator (``p``: :class:`TDConsts`) for the input ``u``."""
     R = p.R
     return z2, -R * R * (p.k1 * sig(z1 - u, p.a1) + p.k2 * sig(z2 / R, p.a2))
+
+
+@jit
+def _advance_rows(p, z1, z2, u, dt, z1n, z2n):
+    for r in range(z1.shape[0]):
+        d1, d2 = td_rhs(p, z1[r], z2[r], u[r])
+        z1n[r], z2n[r] = z1[r] + dt * d1, z2[r] + dt * d2
 
 
 class TrackingDifferentiator:
@@ -84,6 +106,8 @@ class TrackingDifferentiator:
 
     def advance(self, u, dt: float):
         """One forward-Euler step over ``dt`` with the input ``u`` held."""
-        d1, d2 = td_rhs(self.z1, self.z2, u, self.p)
-        self.z1 = self.z1 + dt * d1
-        self.z2 = self.z2 + dt * d2
+        c = lambda a: np.ascontiguousarray(a, dtype=float).reshape(-1)  # noqa: E731
+        z1n, z2n = np.empty(self.z1.shape), np.empty(self.z2.shape)
+        _advance_rows(self.p.consts(), c(self.z1), c(self.z2), c(np.broadcast_to(u, self.z1.shape)), float(dt),
+                      z1n.reshape(-1), z2n.reshape(-1))
+        self.z1, self.z2 = z1n, z2n

@@ -33,14 +33,16 @@ and advances it by forward Euler over the control period.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from fftenv.numerics import sig
+from fftenv.numerics import elementwise, jit, sig
 
-__all__ = ["OBSERVERS", "ObserverGains", "injections", "eso_rhs", "q_output", "q_lever",
-           "ExtendedStateObserver"]
+__all__ = ["OBSERVERS", "OBSERVER_CODES", "FFTESO", "FTESO", "LESO", "ObserverGains", "EsoConsts", "injections",
+           "eso_rates", "q_and_lever", "q_output", "q_lever", "INJECTION_NAMES", "ExtendedStateObserver"]
 
 #: the observer names accepted everywhere (case-insensitive aliases in :func:`canonical_observer`)
 OBSERVERS = ("fftESO", "ftESO", "lESO")
@@ -95,6 +97,11 @@ class ObserverGains:
         g = (3.0 * w0, 3.0 * w0 ** 2, float(w0) ** 3)
         return cls(*g, *g, alpha=alpha)
 
+    def consts(self, observer: str) -> "EsoConsts":
+        """The gains and the observer's code for compiled code."""
+        return EsoConsts(OBSERVER_CODES[canonical_observer(observer)], float(self.alpha), float(self.b1),
+                         float(self.b2), float(self.b3), float(self.gamma1), float(self.gamma2), float(self.gamma3))
+
     def check(self, observer: str) -> "ObserverGains":
         """Validate the gains for a particular observer (the FTESO needs ``alpha > 2/3``)."""
         if canonical_observer(observer) == "ftESO" and not 3.0 * self.alpha - 2.0 > 0:
@@ -103,40 +110,89 @@ class ObserverGains:
         return self
 
 
-def injections(observer: str, e: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The output-error injections ``(g1, g2, g3)`` of an observer (table in the module docstring)."""
-    if observer == "fftESO":
+#: the observer codes compiled code receives (:attr:`EsoConsts.kind`)
+FFTESO, FTESO, LESO = 0, 1, 2
+OBSERVER_CODES = {"fftESO": FFTESO, "ftESO": FTESO, "lESO": LESO}
+
+
+class EsoConsts(NamedTuple):
+    """:class:`ObserverGains` and the observer for compiled code (:meth:`ObserverGains.consts`)."""
+
+    kind: int  # FFTESO, FTESO or LESO
+    alpha: float
+    b1: float  # (7)
+    b2: float
+    b3: float
+    gamma1: float  # (15)
+    gamma2: float
+    gamma3: float
+
+
+@jit(inline=True)
+def injections(kind, e, alpha):
+    """The output-error injections ``(g1, g2, g3)`` of observer ``kind`` (table in the module docstring)."""
+    if kind == FFTESO:
         s_a = sig(e, alpha)
-        g1 = s_a + e  # (7)/(15), first row
         g2 = sig(e, 2.0 * alpha - 1.0) + 2.0 * s_a + e  # (8)/(15), second and third rows
-        return g1, g2, g2
-    if observer == "ftESO":  # ref. [26]: the fractional-power chain
+        return s_a + e, g2, g2  # (7)/(15), first row
+    if kind == FTESO:  # ref. [26]: the fractional-power chain
         return sig(e, alpha), sig(e, 2.0 * alpha - 1.0), sig(e, 3.0 * alpha - 2.0)
-    if observer == "lESO":  # ref. [29]: the linear terms only
-        return e, e, e
-    raise ValueError(f"observer must be one of {OBSERVERS}, got {observer!r}")
+    return e, e, e  # LESO, ref. [29]: the linear terms only
 
 
-def eso_rhs(z1, z2, z3, y, u, coupling, k1, k2, k3, observer, alpha):
-    """Right-hand side of one third-order ESO channel, elementwise on ``(B, N)`` arrays.
-
-    ``z1' = -k1 g1(e) + z2 + coupling``, ``z2' = -k2 g2(e) + z3 + u``, ``z3' = -k3 g3(e)``
-    with ``e = z1 - y``. ``u`` is the known input (``a2 tau_omega`` or ``a1 tau_v``) and
-    ``coupling`` the known extra term of the first row (0 for (7); ``omega-hat * lever`` for (15)).
-    Returns ``(dz1, dz2, dz3, g1, g2, g3)``; the injections are reused by the control laws.
-    """
-    g1, g2, g3 = injections(observer, z1 - y, alpha)
-    return -k1 * g1 + z2 + coupling, -k2 * g2 + z3 + u, -k3 * g3, g1, g2, g3
+@jit(inline=True)
+def eso_rates(k1, k2, k3, g1, g2, g3, z2, z3, u, coupling):
+    """One third-order ESO channel (7) or (15) given its injections ``g = g(z1 - y)``:
+    ``z1' = -k1 g1 + z2 + coupling``, ``z2' = -k2 g2 + z3 + u``, ``z3' = -k3 g3``. ``u`` is the
+    known input (``a2 tau_omega`` or ``a1 tau_v``), ``coupling`` the known extra term of the first
+    row (0 for (7); ``omega-hat * lever`` for (15)). The injections come in (rather than ``e``)
+    because the control laws (30), (33), (35) reuse them before ``u`` is known."""
+    return -k1 * g1 + z2 + coupling, -k2 * g2 + z3 + u, -k3 * g3
 
 
-def q_output(x, y, theta):
-    """(15) ``q = x cos(theta) + y sin(theta)``."""
-    return x * np.cos(theta) + y * np.sin(theta)
+@jit(inline=True)
+def q_and_lever(x, y, c, s):
+    """(15) ``q = x cos(theta) + y sin(theta)`` and its lever ``dq/dtheta = -x sin(theta) + y cos(theta)``
+    (``q' = v + omega * lever``); ``c, s = cos theta, sin theta``."""
+    return x * c + y * s, y * c - x * s
 
 
-def q_lever(x, y, theta):
-    """``dq/dtheta = -x sin(theta) + y cos(theta)``: ``q' = v + omega * lever`` (15)."""
-    return -x * np.sin(theta) + y * np.cos(theta)
+def _q_output(x, y, theta):
+    return q_and_lever(x, y, math.cos(theta), math.sin(theta))[0]
+
+
+def _q_lever(x, y, theta):
+    return q_and_lever(x, y, math.cos(theta), math.sin(theta))[1]
+
+
+#: (15) ``q = x cos(theta) + y sin(theta)``, elementwise (a ufunc of :func:`q_and_lever`)
+q_output = elementwise(_q_output)
+#: ``dq/dtheta = -x sin(theta) + y cos(theta)``, elementwise (a ufunc of :func:`q_and_lever`)
+q_lever = elementwise(_q_lever)
+
+
+@jit
+def _advance_rows(ec, z, x, y, theta, tau, a1, a2, dt, out, inj):
+    """One forward-Euler step of both channels of every robot: ``(B, N)`` measurements, ``tau (B, N, 2)``."""
+    for b in range(z.shape[2]):
+        for i in range(z.shape[3]):
+            th_h, om_h, sw_h = z[0, 0, b, i], z[1, 0, b, i], z[2, 0, b, i]
+            q_h, v_h, sv_h = z[0, 1, b, i], z[1, 1, b, i], z[2, 1, b, i]
+            q, lever = q_and_lever(x[b, i], y[b, i], math.cos(theta[b, i]), math.sin(theta[b, i]))
+            e_t, e_q = th_h - theta[b, i], q_h - q
+            g1t, g2t, g3t = injections(ec.kind, e_t, ec.alpha)
+            g1q, g2q, g3q = injections(ec.kind, e_q, ec.alpha)
+            d1, d2, d3 = eso_rates(ec.b1, ec.b2, ec.b3, g1t, g2t, g3t, om_h, sw_h, a2[i] * tau[b, i, 1], 0.0)  # (7)
+            out[0, 0, b, i], out[1, 0, b, i], out[2, 0, b, i] = th_h + dt * d1, om_h + dt * d2, sw_h + dt * d3
+            d1, d2, d3 = eso_rates(ec.gamma1, ec.gamma2, ec.gamma3, g1q, g2q, g3q, v_h, sv_h, a1[i] * tau[b, i, 0],
+                                   om_h * lever)  # (15)
+            out[0, 1, b, i], out[1, 1, b, i], out[2, 1, b, i] = q_h + dt * d1, v_h + dt * d2, sv_h + dt * d3
+            inj[0, b, i], inj[1, b, i], inj[2, b, i], inj[3, b, i] = e_t, g1t, g2t, g3t
+            inj[4, b, i], inj[5, b, i], inj[6, b, i], inj[7, b, i] = e_q, g1q, g2q, g3q
+
+
+#: the names of :attr:`ExtendedStateObserver.inj`, in the order of compiled code's ``inj (8, B, N)``
+INJECTION_NAMES = ("e_theta", "g1_theta", "g2_theta", "g3_theta", "e_q", "g1_q", "g2_q", "g3_q")
 
 
 class ExtendedStateObserver:
@@ -149,10 +205,11 @@ class ExtendedStateObserver:
     of the injections (the gains are per-channel arrays).
 
     Usage per control step (time ``t_k``, measurement ``(x, y, theta)`` with ``theta``
-    unwrapped): :meth:`innovate` computes the errors and injections from the current state;
-    the estimates and :attr:`inj` are what the control laws use at ``t_k``; then
-    :meth:`advance` integrates one forward-Euler step of length ``dt`` with the torque actually
-    applied over ``[t_k, t_k + dt)``.
+    unwrapped): the estimates are what the control laws use at ``t_k``; :meth:`step` integrates
+    one forward-Euler step of length ``dt`` with the torque actually applied over
+    ``[t_k, t_k + dt)`` and leaves the errors and injections at ``t_k`` in :attr:`inj`. The
+    controller's compiled step (:mod:`baselines.control.step`) does the same with the same
+    functions and hands its result over with :meth:`load_state`.
 
     ``init="measurement"`` (default) starts ``theta-hat(0) = theta(0)``, ``q-hat(0) = q(0)``,
     all velocity and disturbance estimates 0; ``init="zero"`` starts every estimate at 0.
@@ -165,13 +222,10 @@ class ExtendedStateObserver:
         if init not in ("measurement", "zero"):
             raise ValueError(f"observer init must be 'measurement' or 'zero', got {init!r}")
         self.init_mode = init
-        g = self.gains
-        # per-channel gains, shape (2, 1, 1): channel 0 = (7) b, channel 1 = (15) gamma
-        self._k = tuple(np.array([[[kb]], [[kg]]]) for kb, kg in ((g.b1, g.gamma1), (g.b2, g.gamma2), (g.b3, g.gamma3)))
+        self.consts = self.gains.consts(self.observer)
         self.a1, self.a2 = np.asarray(a1, dtype=float), np.asarray(a2, dtype=float)
         self.z: np.ndarray | None = None
         self.inj: dict[str, np.ndarray] = {}
-        self._rates = None
 
     def _component(row: int, channel: int, doc: str):
         """A ``(B, N)`` view of one state component; assigning replaces it (copy-on-write, so
@@ -201,7 +255,8 @@ class ExtendedStateObserver:
 
     @property
     def inj(self) -> dict[str, np.ndarray]:
-        """The errors and injections of the last :meth:`innovate` (see there)."""
+        """The errors ``e_theta, e_q`` (estimate minus measurement) and injections ``g1_theta, g2_theta,
+        g3_theta, g1_q, g2_q, g3_q`` of (7), (15) at the last step's ``t_k`` (``(B, N)`` each)."""
         if callable(self._inj):  # built on demand (PaperController's compiled path)
             self._inj = self._inj()
         return self._inj
@@ -217,10 +272,8 @@ class ExtendedStateObserver:
     def load_state(self, z: np.ndarray, injections=None) -> None:
         """Take the state ``z (3, 2, B, N)`` of a step computed elsewhere (the compiled
         controller), with the errors and injections of that step (a dict, or a callable that
-        builds it on first read of :attr:`inj`); the rates of an earlier :meth:`innovate` are
-        dropped."""
+        builds it on first read of :attr:`inj`)."""
         self.z = z
-        self._rates = None
         if injections is not None:
             self.set_injections(injections)
 
@@ -255,40 +308,20 @@ class ExtendedStateObserver:
         self.z[:, :, index] = 0.0
         self.z[0][:, index] = y0[:, index]
 
-    def innovate(self, x, y, theta):
-        """Errors and injections at the current state for measurement ``(x, y, theta)`` ``(B, N)``.
-
-        Fills :attr:`inj` with ``e_theta, g1_theta, g2_theta, g3_theta, e_q, g1_q, g2_q, g3_q``
-        (the ``g`` of (7) and (15)); the control laws (30), (33), (35) reuse them.
-        """
-        z, (k1, k2, k3) = self.z, self._k
-        c, s = np.cos(theta), np.sin(theta)
-        meas = np.empty(z.shape[1:])  # (2, B, N): the measured theta and q = x cos(theta) + y sin(theta) of (15)
-        meas[0] = theta
-        meas[1] = x * c + y * s
-        coupling = np.zeros_like(meas)
-        coupling[1] = z[1, 0] * (y * c - x * s)  # (15): omega-hat (-x sin(theta) + y cos(theta))
-        # (7) and (15) together; the known inputs a2 tau_omega, a1 tau_v are added in advance()
-        d1, d2, d3, g1, g2, g3 = eso_rhs(z[0], z[1], z[2], meas, 0.0, coupling, k1, k2, k3, self.observer,
-                                         self.gains.alpha)
-        e = z[0] - meas
-        self.inj = {"e_theta": e[0], "g1_theta": g1[0], "g2_theta": g2[0], "g3_theta": g3[0],
-                    "e_q": e[1], "g1_q": g1[1], "g2_q": g2[1], "g3_q": g3[1]}
-        r = np.empty_like(z)
-        r[0], r[1], r[2] = d1, d2, d3
-        self._rates = r
-        return self.inj
-
-    def advance(self, tau: np.ndarray, dt: float):
-        """One forward-Euler step over ``dt`` with the applied torques ``tau (B, N, 2)``
-        (uses the rates of the last :meth:`innovate`)."""
-        if self._rates is None:
-            raise RuntimeError("advance() needs a preceding innovate() at the same step")
-        r = self._rates
-        r[1, 0] += self.a2 * tau[..., 1]  # (7): + a2 tau_omega
-        r[1, 1] += self.a1 * tau[..., 0]  # (15): + a1 tau_v
-        self.z = self.z + dt * r  # a new array: earlier views keep the estimates at t_k
-        self._rates = None
+    def step(self, x, y, theta, tau, dt: float) -> None:
+        """One forward-Euler step over ``dt`` of (7), (15) from the measurement ``(x, y, theta)``
+        ``(B, N)`` at ``t_k`` with the applied torques ``tau (B, N, 2)``; :attr:`inj` gets the
+        errors and injections at ``t_k``. ``z`` becomes a new array (earlier views keep the
+        estimates at ``t_k``)."""
+        f = lambda a: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), self.z.shape[2:]))  # noqa: E731
+        B, N = self.z.shape[2:]
+        zn, inj = np.empty_like(self.z), np.empty((8, B, N))
+        _advance_rows(self.consts, np.ascontiguousarray(self.z), f(x), f(y), f(theta),
+                      np.ascontiguousarray(np.broadcast_to(np.asarray(tau, dtype=float), (B, N, 2))),
+                      np.ascontiguousarray(np.broadcast_to(self.a1, (N,)), dtype=float),
+                      np.ascontiguousarray(np.broadcast_to(self.a2, (N,)), dtype=float), float(dt), zn, inj)
+        self.z = zn
+        self.inj = dict(zip(INJECTION_NAMES, inj))
 
     def estimates(self) -> dict[str, np.ndarray]:
         """Copies of the current estimates, each ``(B, N)``."""

@@ -6,7 +6,7 @@
 * the default baseline holds the formation on the paper's task with the env's default torque
   limits at every control_dt in {1, 2, 5, 10, 20} ms (full episodes at 10 and 20 ms, 5 s at the
   finer periods; the full 20 s at every period is the slow test);
-* the command saturation is a no-op below its limits, and both backends run B20/B21 alike;
+* the command saturation is a no-op below its limits;
 * the noise option reduces the formation error under ``paper_noisy`` by far;
 * ``baselines.eval.tune`` runs 2 trials end to end; the shipped ``"tuned_20ms"`` and
   ``"tuned_noisy_20ms"`` sets are valid and match their studies.
@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 import fftenv
-from baselines.control.controller import GAIN_SETS, BaselineGains, PaperController, auto_gains, make_gains, numba_available
+from baselines.control.controller import GAIN_SETS, BaselineGains, PaperController, auto_gains, make_gains
 from baselines.control.differentiator import TDParams
 from baselines.control.laws import ControlGains, limit_speed
 from baselines.control.observers import ObserverGains
@@ -87,22 +87,19 @@ def test_the_paper_set_alone_leaves_the_arena_under_default_limits():
 
 # ---------------------------------------------------------------- B20 and B21
 def test_limit_speed_keeps_slow_commands_and_caps_fast_ones():
-    v = np.array([[[0.3, -0.4], [30.0, 40.0], [0.0, 0.0]]])
-    out = limit_speed(v, 4.0)
-    np.testing.assert_array_equal(out[0, 0], v[0, 0])
-    np.testing.assert_array_equal(out[0, 2], v[0, 2])
-    np.testing.assert_allclose(out[0, 1], [2.4, 3.2], rtol=1e-15)
+    assert limit_speed(0.3, -0.4, 4.0) == (0.3, -0.4, 0.5)
+    assert limit_speed(0.0, 0.0, 4.0) == (0.0, 0.0, 0.0)
+    vx, vy, v_id = limit_speed(30.0, 40.0, 4.0)  # |(30, 40)| = 50 -> (2.4, 3.2), v_id exactly v_max
+    assert (vx, vy) == pytest.approx((2.4, 3.2), rel=1e-15) and v_id == 4.0
 
 
 def test_command_saturation_is_a_no_op_below_its_limits():
     """The paper's 1 ms unlimited loop with v_max, omega_max far above anything it commands
-    gives the same torques, to the last bit, as without them (NumPy and compiled paths)."""
+    gives the same torques, to the last bit, as without them."""
     kw = dict(scenario="paper", control_dt=1e-3, physics_dt=1e-3, tau_max=None, max_cycles=300)
-    backends = ["numpy"] + (["numba"] if numba_available() else [])
-    for backend in backends:
-        a, _ = _final_errors(kw, gains="paper", backend=backend)
-        b, _ = _final_errors(kw, gains={"base": "paper", "v_max": 1e9, "omega_max": 1e9}, backend=backend)
-        np.testing.assert_array_equal(a["tau"], b["tau"])
+    a, _ = _final_errors(kw, gains="paper")
+    b, _ = _final_errors(kw, gains={"base": "paper", "v_max": 1e9, "omega_max": 1e9})
+    np.testing.assert_array_equal(a["tau"], b["tau"])
 
 
 def test_command_saturation_bounds_the_commands():
@@ -114,32 +111,6 @@ def test_command_saturation_bounds_the_commands():
         c = ctrl.commands()
         assert np.all(c["v_id"] <= ctrl.gains.v_max + 1e-12)
         assert np.all(np.abs(c["omega_id"]) <= ctrl.gains.omega_max)
-
-
-@pytest.mark.skipif(not numba_available(), reason="numba not importable or FFTENV_DISABLE_NUMBA=1")
-def test_backends_agree_with_command_saturation_and_the_anchored_q_channel():
-    """B20 and B21 active, with pose noise: both backends see the same observations (those of
-    the NumPy run), so their last-bit differences are not amplified by the plant (observed: 1e-13
-    relative over 200 steps). ``v_id`` is exactly ``v_max`` where capped in both: the
-    differentiator's ``sig^a1(z1 - u)`` is steep at 0 and would amplify a last-bit difference of
-    the capped norm."""
-    env = fftenv.parallel_env(scenario="paper", control_dt=0.005, max_cycles=200, init_pose_noise=[0.3, 0.1],
-                              sensing={"noise": [0.01, 0.005]})
-    g = {"base": "paper", "v_max": 4.0, "omega_max": 6.0, "q_anchor": True}
-    c_np = PaperController("fftESO", gains=g, env=env, backend="numpy")
-    c_nb = PaperController("fftESO", gains=g, env=env, backend="numba")
-    obs, infos = env.reset(seed=3)
-    capped = 0
-    while env.agents:
-        o = np.stack([obs[a] for a in env.possible_agents])[None]
-        a_np, a_nb = c_np.act_batch(o), c_nb.act_batch(o)
-        np.testing.assert_allclose(a_nb, a_np, rtol=1e-10, atol=1e-10)
-        for k in ("v_id", "omega_id", "theta_id", "tau_raw"):
-            np.testing.assert_allclose(c_nb.commands()[k], c_np.commands()[k], rtol=1e-10, atol=1e-10, err_msg=k)
-        np.testing.assert_allclose(c_nb.eso.z, c_np.eso.z, rtol=1e-10, atol=1e-10)
-        capped += int(np.any(c_np.commands()["v_id"] >= 4.0 - 1e-9)) + int(np.any(np.abs(c_np.commands()["omega_id"]) >= 6.0))
-        obs, _, _, _, infos = env.step({a: a_np[0, i] for i, a in enumerate(env.possible_agents)})
-    assert capped > 5  # the saturation acted
 
 
 def test_gain_validation_names_the_new_conditions():

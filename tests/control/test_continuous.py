@@ -1,10 +1,9 @@
-"""The continuous closed loop (baselines/continuous.py): the paper's closed loop as one ODE,
+"""The continuous closed loop (baselines/control/continuous.py): the paper's closed loop as one ODE,
 integrated by a fixed-step RK4 with the controller evaluated at every stage.
 
-* the compiled integrator (baselines/_numba_continuous.py) agrees with the NumPy path, for every
-  observer, batches and non-default configs, within 16 times the NumPy path's own divergence
-  when its initial state is nudged by one ulp (``fftenv_helpers.ulp_tolerances``; the two
-  differ in the last bits of exp/power/sin, most on AVX-512, and the closed loop amplifies it);
+* the right-hand side follows the paper's equations written out in NumPy (tests/control/
+  paper_reference.py and (1)-(2), (22), (27) here), for every observer and non-default configs;
+  formations of a batch are independent; a run is deterministic;
 * it agrees with ``solve_ivp`` DOP853 (tight) on a short horizon, to what RK4 at h gives there;
 * convergence in h: the observed order is about 1.5 for positions and headings (the leader's
   ``sig^(1/2)`` of (27) is not Lipschitz at omega_s = 0), higher for the velocities;
@@ -19,13 +18,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fftenv_helpers import assert_close_within, nudge, ulp_tolerances
+from paper_reference import controller_at, sig, td_rates
 
-from baselines.control.continuous import ClosedLoop, numba_available, simulate_continuous
+from baselines.control.continuous import ClosedLoop, simulate_continuous
 from fftenv.config import make_config
+from fftenv.numerics import numba_enabled
 from fftenv.simulator import FormationSim
 
-needs_numba = pytest.mark.skipif(not numba_available(), reason="numba not importable or FFTENV_DISABLE_NUMBA=1")
+needs_numba = pytest.mark.skipif(not numba_enabled(), reason="slow interpreted (NUMBA_DISABLE_JIT or FFTENV_DISABLE_NUMBA)")
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +34,7 @@ def paper():
 
 
 def _loop(cfg, observer="fftESO", B=1):
-    sim = FormationSim(cfg, B, backend="numpy")
+    sim = FormationSim(cfg, B)
     sim.reset(np.random.default_rng(0))
     f = ClosedLoop(cfg, observer, "paper", coeffs=sim.coeffs)
     return f, f.initial(sim.s, sim.lead), sim
@@ -47,53 +47,105 @@ def _errs(f, y, y_ref):
             np.max(np.abs(np.ravel(y) - np.ravel(y_ref)) / (1.0 + np.abs(np.ravel(y_ref)))))
 
 
-# ------------------------------------------------------------------ compiled == NumPy
-def _backends_agree(cfg, batch_size=1, seed=0, **kw):
-    """The compiled run within the 1-ulp sensitivity of the NumPy one (initial state nudged)."""
-    sim = FormationSim(cfg, batch_size, backend="numpy")
-    sim.reset(np.random.default_rng(seed))  # the initial state simulate_continuous starts from
-    args = dict(batch_size=batch_size, seed=seed, **kw)
-
-    def run(backend, d):
-        return simulate_continuous(cfg, backend=backend, s0=nudge(sim.s, d), **args)
-
-    ref, tol = ulp_tolerances(lambda d: {"y": run("numpy", d).y}, time_major=("y",))
-    got = run("numba", 0)
-    assert got.backend == "numba"
-    assert_close_within(ref, {"y": got.y}, tol)
-    return ref["y"]
-
-
-@needs_numba
-@pytest.mark.parametrize("observer,t_end", [("fftESO", 0.5), ("ftESO", 0.1), ("lESO", 0.1)])
-def test_compiled_agrees_with_numpy(paper, observer, t_end):
-    y = _backends_agree(paper, observer=observer, t_end=t_end, h=1e-3, record_every=25)
-    assert y.shape == (1 + int(round(t_end / 1e-3)) // 25, 1, 17 * 4 + 2)
-
-
-@needs_numba
-def test_compiled_agrees_with_numpy_on_batches_and_other_configs():
-    # 2 formations, circle path, fixed leader, torque limits, damping, random multi-sinusoid
-    # disturbances, noisy initial poses, 5 robots on a complete graph
-    cfg = make_config("paper", n_robots=5, graph="complete", formation="circle", path="circle",
-                      leader={"mode": "fixed"}, tau_max=(200.0, 100.0), robot={"c_v": 0.3, "c_omega": 0.1},
-                      disturbance="random", init_pose_noise=(0.3, 0.2))
-    y = _backends_agree(cfg, batch_size=2, seed=3, t_end=0.1, h=1e-3, record_every=10)
-    assert y.shape == (11, 2, 5 * 17 + 2)
-    assert not np.allclose(y[-1, 0], y[-1, 1])  # the formations differ
+# ------------------------------------------------------------------ the right-hand side
+def _reference_rhs(f, t, y, u=None):
+    """``y'`` of one formation from the paper's formulas (tests/control/paper_reference.py for the
+    controller; (1)-(2), (22), (27) and the sinusoids written out here); returns ``(y', controller)``.
+    ``u``: the differentiators' inputs ``(3, N)`` (default: the reference's own ``v_id, theta_id, omega_id``)."""
+    cfg, N = f.cfg, f.N
+    s, lead, eso, td = (a[0] if a.ndim == 3 and a.shape[0] == 1 else a for a in f.unpack(y))
+    s, lead, eso, td = s.reshape(N, 5), lead.reshape(2), eso.reshape(6, N), td.reshape(6, N)
+    x, yy, th, v, om = s.T
+    phi, om_s = lead
+    p_r, T = np.asarray(cfg.path.point(phi), float), np.asarray(cfg.path.tangent(phi), float)
+    A = np.asarray(cfg.graph.adjacency, float)
+    a0 = np.asarray(cfg.graph.pinning, float)
+    q = s[:, :2] - cfg.formation
+    e_p = (A.sum(1) + a0)[:, None] * q - A @ q - a0[:, None] * p_r  # (22)
+    lp = cfg.leader
+    dom_s = -lp.rho1 * (sig(om_s, lp.beta_s) + lp.rho2 * np.sum(a0 * (e_p @ T))) if lp.mode == "adaptive" else 0.0
+    ff = a0[:, None] * (lp.v_s * T)  # the observed a_i0 (dp_r/dphi) v_s
+    c = controller_at(f.obs, f.g, x, yy, th, eso, e_p, ff, td[2], td[[1, 3, 5]], A, a0, f.a1, f.a2, f.tau_max)
+    dc = f.dist
+    d = dc.c[0] + np.sum(dc.A[0] * np.sin(dc.w[0] * t + dc.phi[0]), axis=-1)  # (N, 2): c + sum_k A sin(w t + phi)
+    p = f.p
+    tau = c["tau"]
+    dv = p["r"] / (2 * p["m"]) * tau[:, 0] + (d[:, 0] - p["c_v"] * v) / p["m"]  # (2)
+    dw = p["r"] / (2 * p["I"] * p["R"]) * tau[:, 1] + (d[:, 1] - p["c_omega"] * om) / p["I"]
+    ds = np.stack((v * np.cos(th), v * np.sin(th), om, dv, dw), axis=-1)  # (1), (2)
+    if u is None:
+        u = np.stack((c["v_id"], c["theta_id"], c["omega_id"]))
+    d1, d2 = td_rates(f.g.td, td[[0, 2, 4]], td[[1, 3, 5]], u)
+    dtd = np.stack((d1[0], d2[0], d1[1], d2[1], d1[2], d2[2]))
+    out = f.pack(ds[None], np.array([[lp.v_s - om_s, dom_s]]), c["rates"][:, None], dtd[:, None])
+    return out[0], c
 
 
-@needs_numba
-def test_compiled_rhs_equals_closed_loop(paper):
-    from baselines.control._numba_continuous import make_rhs
-    from fftenv.kernels import path_spec
+def _check_rhs(f, y, t):
+    """:meth:`ClosedLoop.rhs` against :func:`_reference_rhs`: one evaluation, so the controller's
+    tolerance of tests/control/test_controller_step.py (terms up to ``scale``, plus the rounding of
+    the output errors in ``sig^p`` near 0). The differentiators' ``R^2 sig^a1(z1 - u)`` is steep at
+    ``z1 = u``, so the commands ``u`` are checked against the reference, and Remark 2 is
+    evaluated on the loop's own ``u`` (then a few roundings of terms up to ``R^2 (k1 + k2)``)."""
+    v_id, th_id, om_id, _ = f.laws(*f.unpack(y), t=t)
+    u = np.stack((v_id[0], th_id[0], om_id[0]))
+    got = f.rhs(t, y)[0]
+    ref, c = _reference_rhs(f, t, y, u)
+    tol = np.full(got.shape, 1e-12 * c["scale"] + c["inj_tol"]) + 1e-14 * np.abs(ref)
+    oT = 11 * f.N + 2
+    td = f.g.td
+    tol[oT:] = 64 * np.finfo(float).eps * td.R ** 2 * (td.k1 + td.k2) * (1.0 + np.abs(ref[oT:]) / td.R ** 2)
+    err = np.abs(got - ref)
+    assert np.all(err <= tol), (float(err.max()), int(np.argmax(err)), tol)
+    for k, a in (("v_id", v_id), ("theta_id", th_id), ("omega_id", om_id)):
+        np.testing.assert_allclose(a[0], c[k], rtol=1e-13, atol=1e-12 * c["scale"] + c["inj_tol"], err_msg=k)
+    return got
 
+
+def test_rhs_follows_the_equations(paper):
     f, y0, _ = _loop(paper)
-    fun = make_rhs(f, path_spec(paper.path))
     rng = np.random.default_rng(1)
     for t in (0.0, 0.3, 7.1):
         y = y0 * (1.0 + 0.01 * rng.standard_normal(y0.shape))
-        np.testing.assert_allclose(fun(t, y.ravel()), f(t, y.ravel()), rtol=1e-12, atol=1e-12)
+        _check_rhs(f, y, t)
+
+
+@pytest.mark.parametrize("observer", ["ftESO", "lESO"])
+def test_rhs_follows_the_equations_for_every_observer_and_other_configs(observer):
+    # circle path, fixed leader, torque limits, damping, random multi-sinusoid disturbances,
+    # noisy initial poses, 5 robots on a complete graph
+    cfg = make_config("paper", n_robots=5, graph="complete", formation="circle", path="circle",
+                      leader={"mode": "fixed"}, tau_max=(200.0, 100.0), robot={"c_v": 0.3, "c_omega": 0.1},
+                      disturbance="random", init_pose_noise=(0.3, 0.2))
+    f, y0, _ = _loop(cfg, observer)
+    rng = np.random.default_rng(2)
+    clipped = 0
+    for t in (0.0, 1.3):
+        y = y0 * (1.0 + 0.01 * rng.standard_normal(y0.shape))
+        _check_rhs(f, y, t)
+        clipped += int(np.any(np.abs(f.laws(*f.unpack(y), t=t)[3]) >= 100.0))
+    assert clipped  # the torque limits acted
+
+
+def test_batches_are_independent_formations():
+    cfg = make_config("paper", n_robots=5, graph="complete", formation="circle", disturbance="random",
+                      init_pose_noise=(0.3, 0.2))
+    both = simulate_continuous(cfg, batch_size=2, seed=3, t_end=0.05, h=1e-3)
+    assert not np.allclose(both.y[-1, 0], both.y[-1, 1])  # the formations differ
+    sim = FormationSim(cfg, 2)
+    sim.reset(np.random.default_rng(3))
+    f = ClosedLoop(cfg, coeffs=sim.coeffs)
+    d = f.rhs(0.0, both.y[0])
+    for b in range(2):  # formation b's rate depends on formation b alone
+        y = both.y[0].copy()
+        y[1 - b] *= 1.1
+        np.testing.assert_array_equal(f.rhs(0.0, y)[b], d[b])
+
+
+def test_simulation_is_deterministic(paper):
+    a = simulate_continuous(paper, t_end=0.1, h=1e-3, record_every=10)
+    b = simulate_continuous(paper, t_end=0.1, h=1e-3, record_every=10)
+    np.testing.assert_array_equal(a.y, b.y)
 
 
 # ------------------------------------------------------------------ accuracy
@@ -101,14 +153,8 @@ def test_agrees_with_dop853_on_a_short_horizon(paper):
     from scipy.integrate import solve_ivp
 
     f, y0, _ = _loop(paper)
-    if numba_available():  # the compiled RHS (equal to f, above) keeps the tight reference cheap
-        from baselines.control._numba_continuous import make_rhs
-        from fftenv.kernels import path_spec
-
-        fun, t_end = make_rhs(f, path_spec(paper.path)), 0.5
-    else:
-        fun, t_end = f, 0.064
-    ref = solve_ivp(fun, (0.0, t_end), y0.ravel(), method="DOP853", rtol=1e-10, atol=1e-11)
+    t_end = 0.5 if numba_enabled() else 0.064  # interpreted, the tight reference is slow
+    ref = solve_ivp(f, (0.0, t_end), y0.ravel(), method="DOP853", rtol=1e-10, atol=1e-11)
     assert ref.success
     y_ref = ref.y[:, -1]
     # measured at 0.5 s (the violent start: torques ~1e4 N m), h = 0.5 ms: positions/headings
@@ -142,7 +188,7 @@ def test_sampled_controller_starts_from_the_same_torques(paper):
     from baselines.control.controller import PaperController
 
     f, y0, sim = _loop(paper)
-    ctrl = PaperController("fftESO", gains="paper", config=paper, backend="numpy")
+    ctrl = PaperController("fftESO", gains="paper", config=paper)
     tau_sampled = ctrl.act_batch(sim.observe())
     tau = f.laws(*f.unpack(y0))[3]
     np.testing.assert_allclose(tau, tau_sampled, rtol=1e-12, atol=1e-9)
@@ -170,7 +216,7 @@ def test_sampled_data_loop_converges_to_the_continuous_one_at_first_order(paper)
 
 # ------------------------------------------------------------------ the result and bad inputs
 def test_records_and_final(paper):
-    r = simulate_continuous(paper, t_end=0.01, h=1e-3, record_every=4, backend="numpy")
+    r = simulate_continuous(paper, t_end=0.01, h=1e-3, record_every=4)
     np.testing.assert_allclose(r.t, [0.0, 0.004, 0.008, 0.01])
     assert r.n_rhs == 40 and r.h == 1e-3
     assert r.final["s"].shape == (1, 4, 5) and r.final["eso"].shape == (6, 1, 4)
@@ -185,12 +231,12 @@ def test_records_and_final(paper):
     (dict(h=0.0), "h"), (dict(h=-1e-3), "h"), (dict(h=float("nan")), "h"), (dict(h=float("inf")), "h"),
     (dict(h="fast"), "h"), (dict(h=3e-3), "h"),  # does not divide t_end = 0.01
     (dict(t_end=0.0), "t_end"), (dict(t_end=float("nan")), "t_end"), (dict(t_end=-1.0), "t_end"),
-    (dict(observer="kalman"), "observer"), (dict(backend="gpu"), "backend"),
+    (dict(observer="kalman"), "observer"),
     (dict(batch_size=0), "batch_size"), (dict(record_every=0), "record_every"),
     (dict(s0=np.full((1, 4, 5), np.nan)), "s0"),
 ])
 def test_bad_inputs_name_the_parameter(paper, kw, name):
-    args = dict(t_end=0.01, h=1e-3, backend="numpy")
+    args = dict(t_end=0.01, h=1e-3)
     args.update(kw)
     with pytest.raises(ValueError, match=name):
         simulate_continuous(paper, **args)

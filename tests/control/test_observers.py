@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from baselines.control.observers import (OBSERVERS, ExtendedStateObserver, ObserverGains, canonical_observer, injections,
-                                 q_lever, q_output)
+from baselines.control.observers import (OBSERVER_CODES, OBSERVERS, ExtendedStateObserver, ObserverGains,
+                                         canonical_observer, eso_rates, injections, q_lever, q_output)
 
 # ---------------------------------------------------------------- gain validation
 
@@ -54,22 +54,31 @@ def test_observer_names():
 # ---------------------------------------------------------------- injections
 
 
-@given(st.floats(-50, 50, allow_nan=False), st.floats(0.51, 0.99))
-def test_injections(e, alpha):
-    s = lambda x, a: np.sign(x) * abs(x) ** a  # noqa: E731
-    l1, l2, l3 = injections("lESO", np.float64(e), alpha)
-    assert l1 == l2 == l3 == e
-    f1, f2, f3 = injections("fftESO", np.float64(e), alpha)
-    assert f1 == pytest.approx(s(e, alpha) + e)
-    assert f2 == f3 == pytest.approx(s(e, 2 * alpha - 1) + 2 * s(e, alpha) + e)  # (8), (15)
-    if alpha > 2 / 3:
-        t1, t2, t3 = injections("ftESO", np.float64(e), alpha)
-        assert (t1, t2, t3) == pytest.approx((s(e, alpha), s(e, 2 * alpha - 1), s(e, 3 * alpha - 2)))
-    for obs in OBSERVERS:  # odd functions, zero at zero
-        if obs == "ftESO" and alpha <= 2 / 3:
-            continue
-        gp, gm = injections(obs, np.float64(e), alpha), injections(obs, np.float64(-e), alpha)
-        assert np.allclose(gp, [-x for x in gm])
+def test_injections_at_hand_computed_points():
+    """(7)/(8)/(15) at e = 0.25, alpha = 0.75 (so 2 alpha - 1 = 0.5, 3 alpha - 2 = 0.25):
+    0.25^0.75 = 0.35355339059327373, 0.25^0.5 = 0.5, 0.25^0.25 = 0.7071067811865476."""
+    e, a = 0.25, 0.75
+    s_a, s_2, s_3 = 0.35355339059327373, 0.5, 0.7071067811865476
+    code = OBSERVER_CODES
+    assert injections(code["fftESO"], e, a) == pytest.approx((s_a + e, s_2 + 2 * s_a + e, s_2 + 2 * s_a + e), rel=1e-15)
+    assert injections(code["ftESO"], e, a) == pytest.approx((s_a, s_2, s_3), rel=1e-15)
+    assert injections(code["lESO"], e, a) == (e, e, e)
+    assert injections(code["fftESO"], -e, a) == pytest.approx((-s_a - e, -s_2 - 2 * s_a - e, -s_2 - 2 * s_a - e),
+                                                              rel=1e-15)
+
+
+@given(st.floats(-50, 50, allow_nan=False), st.floats(0.67, 0.99))
+def test_injections_are_odd_and_zero_at_zero(e, alpha):
+    for obs in OBSERVERS:
+        gp, gm = injections(OBSERVER_CODES[obs], e, alpha), injections(OBSERVER_CODES[obs], -e, alpha)
+        assert gp == tuple(-x for x in gm)  # sig^a is odd to the bit: |x|^a, then the sign
+        assert injections(OBSERVER_CODES[obs], 0.0, alpha) == (0.0, 0.0, 0.0)
+
+
+def test_eso_rates_are_the_rows_of_7_and_15():
+    # z1' = -k1 g1 + z2 + coupling, z2' = -k2 g2 + z3 + u, z3' = -k3 g3 at hand-picked numbers
+    assert eso_rates(90.0, 2700.0, 27000.0, 0.5, -0.25, 0.125, 2.0, -3.0, 1.5, 0.75) == (
+        -45.0 + 2.0 + 0.75, 675.0 - 3.0 + 1.5, -3375.0)
 
 
 # ---------------------------------------------------------------- convergence on a known plant
@@ -86,9 +95,8 @@ def _simulate_theta_channel(observer, sigma_fn, T=2.0, dt=5e-4, gains=None, B=2,
     eso.initialize(zeros, zeros, th)
     t = 0.0
     for _ in range(int(round(T / dt))):
-        eso.innovate(zeros, zeros, th)
         tau = np.stack((zeros, np.full((B, N), np.sin(t))), axis=-1)
-        eso.advance(tau, dt)
+        eso.step(zeros, zeros, th, tau, dt)
         sig = sigma_fn(t)
         th, om = th + dt * om, om + dt * (a2 * tau[..., 1] + sig)
         t += dt
@@ -114,9 +122,7 @@ def test_q_channel_recovers_linear_velocity():
     eso = ExtendedStateObserver("fftESO", None, a1=a1, a2=a2)
     eso.initialize(x, y, th)
     for _ in range(4000):
-        eso.innovate(x, y, th)
-        tau = np.zeros((1, 2, 2))
-        eso.advance(tau, dt)
+        eso.step(x, y, th, np.zeros((1, 2, 2)), dt)
         x, y, th = x + dt * v * np.cos(th), y + dt * v * np.sin(th), th + dt * om
         v = v + dt * sig_v
     assert np.allclose(eso.v_hat, v, atol=1e-3)
@@ -151,13 +157,6 @@ def test_initialisation_modes():
     assert z.theta_hat[0, 0] == 0.0 and z.q_hat[0, 0] == 0.0
     with pytest.raises(ValueError, match="init"):
         ExtendedStateObserver("fftESO", init="random")
-
-
-def test_advance_needs_innovate():
-    m = ExtendedStateObserver("lESO")
-    m.initialize(np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)))
-    with pytest.raises(RuntimeError):
-        m.advance(np.zeros((1, 1, 2)), 1e-3)
 
 
 def test_state_components_are_assignable_copy_on_write():
