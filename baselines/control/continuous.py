@@ -59,6 +59,7 @@ from baselines.control.laws import (ControlConsts, clip, guidance, heading_and_s
                                     tau_omega_law, tau_v_law)
 from baselines.control.observers import EsoConsts, canonical_observer, eso_rates, injections, q_and_lever, q_output
 from baselines.control.step import ROBOT_DTYPE as CONTROL_ROBOT_DTYPE
+from baselines.control.step import as_record, readable
 
 __all__ = ["ClosedLoop", "ContinuousRun", "LoopConsts", "loop_rhs", "integrate", "simulate_continuous"]
 
@@ -97,8 +98,9 @@ class Disturbances(NamedTuple):
 
 
 @jit
-def loop_rhs(lc, plant_rob, ctrl_rob, p_d, slots, w, dist, b, t, y, out, ex, ey, cmd):
-    """``out = y'`` of formation ``b`` at time ``t`` (``lc``: :class:`LoopConsts`).
+def loop_rhs(lcs, plant_rob, ctrl_rob, p_d, slots, w, dist, b, t, y, out, ex, ey, cmd):
+    """``out = y'`` of formation ``b`` at time ``t`` (``lcs``: :func:`~baselines.control.step.as_record`
+    of a :class:`LoopConsts`).
 
     ``plant_rob (N,)``: :data:`fftenv.dynamics.ROBOT_DTYPE` (the simulated robots);
     ``ctrl_rob (N,)``: :data:`baselines.control.step.ROBOT_DTYPE` (pinning, ``s_i`` and the
@@ -106,6 +108,7 @@ def loop_rhs(lc, plant_rob, ctrl_rob, p_d, slots, w, dist, b, t, y, out, ex, ey,
     the in-neighbour table and its weights ``a_ij``; ``dist``: :class:`Disturbances`. ``ex, ey
     (N,)`` scratch; ``cmd (N, 5)`` gets ``v_id, theta_id, omega_id, tau_v, tau_omega``.
     """
+    lc = lcs[0]
     N, K = plant_rob.shape[0], slots.shape[1]
     oL, oE, oT = 5 * N, 5 * N + 2, 11 * N + 2
     ec, cg = lc.eso, lc.ctl
@@ -248,12 +251,12 @@ class ClosedLoop:
         lc = LoopConsts(eso=g.observer.consts(self.obs), ctl=g.control.consts(), td=g.td.consts(),
                         leader=cfg.leader.consts(), path=cfg.path.spec(), v_eps=float(g.v_eps),
                         tau_max_v=float(tm[0]), tau_max_omega=float(tm[1]))
-        ctrl_rob = np.empty(self.N, CONTROL_ROBOT_DTYPE).view(np.recarray)  # attribute access also when interpreted
+        ctrl_rob = np.empty(self.N, CONTROL_ROBOT_DTYPE)
         ctrl_rob["a_i0"], ctrl_rob["s_i"], ctrl_rob["a1"], ctrl_rob["a2"] = self.pin, self.s_i, self.a1, self.a2
         c = np.ascontiguousarray
         dist = Disturbances(*(c(np.asarray(getattr(coeffs, k), float)) for k in ("c", "A", "w", "phi")))
         #: the arguments of :func:`loop_rhs` before ``b``
-        self.args = (lc, robot_records(self.p).view(np.recarray), ctrl_rob, c(cfg.formation, dtype=float), c(self.slots, dtype=np.int64),
+        self.args = (as_record(lc), readable(robot_records(self.p)), readable(ctrl_rob), c(cfg.formation, dtype=float), c(self.slots, dtype=np.int64),
                      c(self.w, dtype=float), dist)
 
     # ------------------------------------------------------------------ layout

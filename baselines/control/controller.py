@@ -41,7 +41,7 @@ from fftenv.observations import layout
 from baselines.control.differentiator import TDParams, TrackingDifferentiator
 from baselines.control.laws import ControlGains
 from baselines.control.observers import INJECTION_NAMES, ExtendedStateObserver, ObserverGains, canonical_observer
-from baselines.control.step import RECORD_DTYPE, ROBOT_DTYPE, StepConsts, control_step
+from baselines.control.step import RECORD_DTYPE, ROBOT_DTYPE, StepConsts, as_record, control_step, readable
 
 __all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "auto_gains", "leader_speed", "PAPER_DT_MAX", "V_MAX_FACTOR",
            "OMEGA_MAX", "Mailbox", "PaperController"]
@@ -406,10 +406,13 @@ class PaperController:
     def _consts(self):
         """``(StepConsts, robot records, StepConsts with route = True, and two placeholders for the
         unused array arguments)``; rebuilt when one of the attributes they come from was reassigned."""
-        src = (self.gains, self.dt, self.tau_max, self.a1, self.a2, self.a_i0, self.s, self.observer_name, self.L)
         cached = self._consts_cache
-        if cached is not None and all(a is b for a, b in zip(cached[0], src)):
-            return cached[1]
+        if cached is not None:
+            s = cached[0]
+            if (s[0] is self.gains and s[1] is self.dt and s[2] is self.tau_max and s[3] is self.a1 and s[4] is self.a2
+                    and s[5] is self.a_i0 and s[6] is self.s and s[7] is self.observer_name and s[8] is self.L):
+                return cached[1]
+        src = (self.gains, self.dt, self.tau_max, self.a1, self.a2, self.a_i0, self.s, self.observer_name, self.L)
         g = self.gains
         lim = self.tau_max is not None
         tm = self.tau_max if lim else np.full(2, np.inf)
@@ -420,10 +423,12 @@ class PaperController:
                         limited=bool(lim), tau_max_v=float(tm[0]), tau_max_omega=float(tm[1]), route=False,
                         i_x=L["x"].start, i_y=L["y"].start, i_theta=L["theta"].start, i_e_p=L["e_p"].start,
                         i_leader_ff=L["leader_ff"].start)
-        rob = np.empty(self.N, ROBOT_DTYPE).view(np.recarray)  # attribute access also when interpreted
+        rob = np.empty(self.N, ROBOT_DTYPE)
         for name, v in (("a_i0", self.a_i0), ("s_i", self.s), ("a1", self.a1), ("a2", self.a2)):
             rob[name] = np.broadcast_to(np.asarray(v, dtype=float), (self.N,))
-        consts = (sc, rob, sc._replace(route=True), np.zeros((1, 1, 1)), np.zeros((1, 1), dtype=np.int64))
+        rob = readable(rob)
+        consts = (as_record(sc), rob, as_record(sc._replace(route=True)), np.zeros((1, 1, 1)),
+                  np.zeros((1, 1), dtype=np.int64))
         self._consts_cache = (src, consts)
         return consts
 
@@ -472,12 +477,12 @@ class PaperController:
         zn = np.empty((3, 2, B, N))
         tdn = np.empty((2, 3, B, N))
         stn = np.empty((2, B, N))
-        rec = np.empty((B, N), RECORD_DTYPE).view(np.recarray)
+        rec = readable(np.empty((B, N), RECORD_DTYPE))
         inj = np.empty((8, B, N))
         act = np.empty((B, N, 2))
         control_step(c_, rob, obs, z, c(td.z1, dtype=float), c(td.z2, dtype=float), thp, fresh, slots, mask, wts,
                      in_v, in_th, zn, tdn, stn, rec, inj, act)
-        eso.load_state(zn, injections=dict(zip(INJECTION_NAMES, inj)))
+        eso.load_state(zn, injections=lambda: dict(zip(INJECTION_NAMES, inj)))  # built when read
         td.load_state(tdn[0], tdn[1])
         self._theta_prev, self._theta_id_prev = stn[0], stn[1]
         self._thp = (stn, self._theta_prev, self._theta_id_prev)

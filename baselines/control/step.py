@@ -20,18 +20,51 @@ from typing import NamedTuple
 
 import numpy as np
 
-from fftenv.numerics import jit, wrap_angle
+from fftenv.numerics import jit, numba_enabled, wrap_angle
 
 from baselines.control.differentiator import TDConsts, td_rhs
 from baselines.control.laws import (ControlConsts, clip, guidance, heading_and_speed, limit_speed, neighbour_term,
                                     omega_id_law, tau_omega_law, tau_v_law)
 from baselines.control.observers import EsoConsts, eso_rates, injections, q_and_lever
 
-__all__ = ["StepConsts", "ROBOT_DTYPE", "RECORD_DTYPE", "control_step"]
+__all__ = ["StepConsts", "as_record", "readable", "ROBOT_DTYPE", "RECORD_DTYPE", "control_step"]
+
+
+def _dtype(value):
+    if isinstance(value, tuple) and hasattr(value, "_fields"):
+        return np.dtype([(k, _dtype(getattr(value, k))) for k in value._fields])
+    return np.dtype("?" if isinstance(value, (bool, np.bool_)) else "i8" if isinstance(value, (int, np.integer))
+                    else "f8")
+
+
+def readable(a: np.ndarray) -> np.ndarray:
+    """A structured array as compiled code wants it: itself when numba compiles (numba types a
+    plain array fast; a ``recarray`` costs ~5 us a call in NumPy's attribute hooks), a
+    ``recarray`` view when interpreted (attribute access on the records)."""
+    return a if numba_enabled() else a.view(np.recarray)
+
+
+def as_record(consts) -> np.ndarray:
+    """A (nested) NamedTuple of numbers as a one-element record array with the same (nested) field
+    names. Compiled code reads it like the NamedTuple (``c = consts[0]; c.eso.alpha``), and numba
+    types an array in a fraction of the time it takes to type a tuple of tuples at every call (the
+    control step runs at every 1 ms of the paper's loop); see :func:`readable`."""
+    rec = np.zeros(1, _dtype(consts))
+
+    def fill(r, v):
+        for k in v._fields:
+            x = getattr(v, k)
+            if isinstance(x, tuple):
+                fill(r[k], x)
+            else:
+                r[k] = x
+
+    fill(rec[0], consts)
+    return readable(rec)
 
 
 class StepConsts(NamedTuple):
-    """Everything constant over a run of :func:`control_step`."""
+    """Everything constant over a run of :func:`control_step` (which receives it as :func:`as_record`)."""
 
     eso: EsoConsts  # (7), (15)
     ctl: ControlConsts  # (24), (30), (33), (35)
@@ -61,8 +94,9 @@ RECORD_DTYPE = np.dtype([(k, "f8") for k in (
 
 
 @jit
-def control_step(c, rob, obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, in_th, zn, tdn, stn, rec, inj, act):
-    """One control step of B formations (``c``: :class:`StepConsts`, ``rob (N,)``: :data:`ROBOT_DTYPE`).
+def control_step(consts, rob, obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, in_th, zn, tdn, stn, rec, inj, act):
+    """One control step of B formations (``consts``: :func:`as_record` of a :class:`StepConsts`, ``rob (N,)``:
+    :data:`ROBOT_DTYPE`).
 
     In: ``obs (B, N, D)``; ``z (3, 2, B, N)`` the ESO state (already initialised for the ``fresh (B,)``
     formations); ``tz1, tz2 (3, B, N)`` the differentiators of ``v_id, theta_id, omega_id`` and
@@ -72,6 +106,7 @@ def control_step(c, rob, obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, i
     ``stn (2, B, N)`` (the new ``thp``), ``rec (B, N)`` :data:`RECORD_DTYPE`, ``inj (8, B, N)``
     (:data:`~baselines.control.observers.INJECTION_NAMES`), ``act (B, N, 2)``.
     """
+    c = consts[0]
     B, N = obs.shape[0], obs.shape[1]
     K = wts.shape[2]
     ec, cg, dt = c.eso, c.ctl, c.dt
