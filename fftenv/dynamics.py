@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .numerics import jit, numba_enabled
+from .numerics import jit, readable
 
 __all__ = ["RobotParams", "STATE_DIM", "ROBOT_DTYPE", "plant", "lumped", "velocity_loop", "robot_records", "unicycle_rhs", "lumped_disturbance"]
 
@@ -94,12 +94,7 @@ def robot_records(p: dict[str, np.ndarray], out: np.ndarray | None = None) -> np
     out["a1"], out["a2"] = p["a1"], p["a2"]
     out["inv_m"], out["inv_I"] = 1.0 / np.asarray(p["m"]), 1.0 / np.asarray(p["I"])
     out["c_v"], out["c_omega"] = p["c_v"], p["c_omega"]
-    return _records(out)
-
-
-def _records(a: np.ndarray) -> np.ndarray:
-    """``a`` as compiled code reads it; interpreted, ``rec.a1`` needs a recarray view."""
-    return a if numba_enabled() else a.view(np.recarray)
+    return readable(out)
 
 
 @jit(inline=True)
@@ -153,7 +148,7 @@ def unicycle_rhs(s: np.ndarray, tau: np.ndarray, d: np.ndarray, p: dict[str, np.
     ``(d_v, d_omega)``; p: the arrays of :meth:`RobotParams.arrays` (shape ``(N,)`` or ``(..., N)``).
     """
     shape = np.broadcast_shapes(np.shape(s)[:-1], np.shape(tau)[:-1], np.shape(d)[:-1], np.shape(p["m"]))
-    rec = _records(np.ascontiguousarray(np.broadcast_to(robot_records(p), shape)).reshape(-1))
+    rec = readable(np.ascontiguousarray(np.broadcast_to(robot_records(p), shape)).reshape(-1))
     res = np.empty((rec.size, 5))
     _rhs_rows(_rows(s, shape, 5), _rows(tau, shape, 2), _rows(d, shape, 2), rec, res)
     res = res.reshape(shape + (5,))
@@ -171,9 +166,12 @@ def _lumped_rows(S, D, P, out):
 
 
 def lumped_disturbance(s: np.ndarray, d: np.ndarray, p: dict[str, np.ndarray]) -> np.ndarray:
-    """:func:`lumped` per robot: ``(sigma_v, sigma_omega)``, shape ``(..., N, 2)``."""
-    shape = np.broadcast_shapes(np.shape(s)[:-1], np.shape(d)[:-1], np.shape(p["m"]))
-    rec = _records(np.ascontiguousarray(np.broadcast_to(robot_records(p), shape)).reshape(-1))
+    """:func:`lumped` per robot: ``(sigma_v, sigma_omega)``, shape ``(..., N, 2)``; ``p``: the arrays of
+    :meth:`RobotParams.arrays` or their :func:`robot_records`."""
+    recs = p if isinstance(p, np.ndarray) else robot_records(p)
+    shape = np.broadcast_shapes(np.shape(s)[:-1], np.shape(d)[:-1], recs.shape)
+    rec = recs.reshape(-1) if recs.shape == shape and recs.flags.c_contiguous else \
+        readable(np.ascontiguousarray(np.broadcast_to(recs, shape)).reshape(-1))
     res = np.empty((rec.size, 2))
     _lumped_rows(_rows(s, shape, 5), _rows(d, shape, 2), rec, res)
     return res.reshape(shape + (2,))

@@ -45,7 +45,7 @@ except ImportError:  # interpreted
 from .disturbances import advance
 from .dynamics import lumped, plant, robot_records, velocity_loop
 from .leader import LeaderConsts, leader_rhs, pinned_coupling
-from .numerics import jit
+from .numerics import as_record, jit
 from .paths import CIRCLE, FIGURE_EIGHT, LINE, PAPER, SINE, PathSpec, path_eval
 
 __all__ = ["StepConsts", "KernelConsts", "leader_coupling", "control_step", "control_step_parallel",
@@ -359,7 +359,7 @@ def control_step(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, s_o
     ``rob (B, N)``, ``cw (N,)``; writes ``s_out``, ``lead_out``, ``tau_out`` (the torques applied)."""
     B = s.shape[0]
     for c in range((B + CHUNK - 1) // CHUNK):
-        _chunk(c * CHUNK, min(B, (c + 1) * CHUNK), s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps,
+        _chunk(c * CHUNK, min(B, (c + 1) * CHUNK), s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc[0], lc[0], ps[0],
                s_out, lead_out, tau_out)
 
 
@@ -369,7 +369,7 @@ def control_step_parallel(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc
     B = s.shape[0]
     n = (B + CHUNK - 1) // CHUNK
     for c in prange(n):
-        _chunk(c * CHUNK, min(B, (c + 1) * CHUNK), s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps,
+        _chunk(c * CHUNK, min(B, (c + 1) * CHUNK), s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc[0], lc[0], ps[0],
                s_out, lead_out, tau_out)
 
 
@@ -383,11 +383,11 @@ class KernelConsts:
         lim = cfg.tau_max if cfg.tau_max is not None else (np.inf, np.inf)
         cw, cq, pp = leader_coupling(H, pin, p_d)
         self.cw = np.ascontiguousarray(cw, dtype=float)
-        self.sc = StepConsts(float(cfg.physics_dt), int(cfg.n_substeps), cfg.action_mode == "velocity",
+        self.consts = StepConsts(float(cfg.physics_dt), int(cfg.n_substeps), cfg.action_mode == "velocity",
                              float(cfg.inner_loop_gain), float(lim[0]), float(lim[1]), float(cq[0]), float(cq[1]),
                              float(pp))
-        self.lc = cfg.leader.consts()
-        self.ps = cfg.path.spec()
+        # as one-record arrays: numba types those at a call in a third of a NamedTuple's time
+        self.sc, self.lc, self.ps = (as_record(x) for x in (self.consts, cfg.leader.consts(), cfg.path.spec()))
         self.rob = robot_records({k: np.broadcast_to(v, (int(batch_size), cfg.n_robots)) for k, v in p.items()})
         if not self.rob.flags.c_contiguous:
             self.rob = np.ascontiguousarray(self.rob).view(type(self.rob))

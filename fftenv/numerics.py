@@ -14,7 +14,6 @@ from __future__ import annotations
 import functools
 import glob
 import hashlib
-import importlib
 import math
 import os
 import pickle
@@ -22,8 +21,8 @@ import sys
 
 import numpy as np
 
-__all__ = ["jit", "elementwise", "numba_enabled", "compile_notice", "drop_stale_cache", "sig", "wrap_angle", "import_compiled", "compiled_loader",
-           "numba_cache_dirs", "numba_cache_is_warm", "COMPILE_NOTICE", "FASTMATH"]
+__all__ = ["jit", "elementwise", "numba_enabled", "compile_notice", "drop_stale_cache", "as_record", "readable", "sig",
+           "wrap_angle", "numba_cache_dirs", "numba_cache_is_warm", "FASTMATH"]
 
 #: numba's fastmath flags for every compiled function: fused multiply-add only
 FASTMATH = frozenset({"contract"})
@@ -142,12 +141,37 @@ def _wrap_angle(theta):
 
 
 
-#: what each compiled module is and how long its first compilation takes (measured on a shared
-#: 2-core machine: 8 s, 5 s and 7 s idle, up to about 3x that under load)
-COMPILE_NOTICE = {
-    "baselines.control._numba_controller": ("the paper's controller", "5-15"),
-    "baselines.control._numba_continuous": ("the continuous closed loop", "5-20"),
-}
+def _dtype(value):
+    if isinstance(value, tuple) and hasattr(value, "_fields"):
+        return np.dtype([(k, _dtype(getattr(value, k))) for k in value._fields])
+    return np.dtype("?" if isinstance(value, (bool, np.bool_)) else "i8" if isinstance(value, (int, np.integer))
+                    else "f8")
+
+
+def readable(a: np.ndarray) -> np.ndarray:
+    """A structured array as compiled code wants it: itself when numba compiles (numba types a
+    plain array fast; a ``recarray`` costs ~5 us a call in NumPy's attribute hooks), a
+    ``recarray`` view when interpreted (attribute access on the records)."""
+    return a if numba_enabled() else a.view(np.recarray)
+
+
+def as_record(consts) -> np.ndarray:
+    """A (nested) NamedTuple of numbers as a one-element record array with the same (nested) field
+    names. Compiled code reads it like the NamedTuple (``c = consts[0]; c.eso.alpha``): numba types
+    an array argument in ~0.4 us, a NamedTuple in ~1.3 us and a tuple of tuples in ~15 us, at every
+    call; see :func:`readable`."""
+    rec = np.zeros(1, _dtype(consts))
+
+    def fill(r, v):
+        for k in v._fields:
+            x = getattr(v, k)
+            if isinstance(x, tuple):
+                fill(r[k], x)
+            else:
+                r[k] = x
+
+    fill(rec[0], consts)
+    return readable(rec)
 
 
 def numba_cache_dirs(py_file: str) -> list[str]:
@@ -197,14 +221,6 @@ def numba_cache_is_warm(py_file: str, cache_dirs=None, numba_version: str | None
     return False
 
 
-def _compile_notice(module: str, mod) -> None:
-    what, secs = COMPILE_NOTICE.get(module, ("compiled code", "10-30"))
-    py_file = getattr(mod, "__file__", None)
-    if py_file and not numba_cache_is_warm(py_file):
-        print(f"fftenv: compiling {what} with numba (one time, about {secs} s; cached afterwards)",
-              file=sys.stderr, flush=True)
-
-
 _NOTICED: set = set()
 
 
@@ -218,27 +234,6 @@ def compile_notice(what: str, secs: str, *modules) -> None:
     if any(not numba_cache_is_warm(m.__file__) for m in modules):
         print(f"fftenv: compiling {what} with numba (one time, about {secs} s; cached afterwards)",
               file=sys.stderr, flush=True)
-
-
-def import_compiled(module: str):
-    """The optional numba-compiled module ``module`` (e.g. ``"fftenv._numba_kernel"``), or
-    ``False`` when numba is missing or ``FFTENV_DISABLE_NUMBA`` is set (the NumPy code runs).
-    When numba's cache holds no code of the module yet, one line on stderr says the first call
-    compiles it (which otherwise looks like a hang, or a progress bar reading hours)."""
-    if os.environ.get("FFTENV_DISABLE_NUMBA", "") not in ("", "0"):
-        return False
-    try:
-        mod = importlib.import_module(module)
-    except ImportError:
-        return False
-    _compile_notice(module, mod)
-    return mod
-
-
-def compiled_loader(module: str):
-    """A loader of :func:`import_compiled` ``(module)`` that imports once and then returns the
-    same module (or ``False``); ``.cache_clear()`` makes the next call re-read the switch."""
-    return functools.cache(functools.partial(import_compiled, module))
 
 
 #: ``sig^alpha(x) = |x|^alpha sgn(x)``, elementwise (the paper's Notation section); a ufunc

@@ -94,7 +94,7 @@ class FormationSim:
         self._pcache = None  # (phi, p_r, dp_r/dphi)
         phi0 = np.array([float(cfg.init_phi)])  # every episode starts here: (phi, p_r, dp_r/dphi) there
         self._p0 = (phi0[0], cfg.path.point(phi0)[0], cfg.path.tangent(phi0)[0])
-        self._chk = (np.ascontiguousarray(self.p_d, dtype=float), cfg.path.spec(), float(cfg.max_speed),
+        self._chk = (np.ascontiguousarray(self.p_d, dtype=float), self._k.ps, float(cfg.max_speed),
                      float(min(cfg.arena_radius, 1e150) ** 2), float(STATE_BOUND))  # see _step_flags
         # (22) over the in-neighbour lists: e_i = s_i q_i - sum_k a_ik q_nbr(i,k) - a_i0 p_r, O(edges)
         self._nbr = self.obs_builder.nbr_idx
@@ -356,4 +356,4 @@ class FormationSim:
     def lumped_disturbance(self, d=None) -> np.ndarray:
         """True ``(sigma_v, sigma_omega)`` of (5)-(6) at the current time, ``(B, N, 2)``
         (``d``: the disturbance at the current time, if already evaluated)."""
-        return lumped_disturbance(self.s, self.disturbance(self.t) if d is None else d, self.p)
+        return lumped_disturbance(self.s, self.disturbance(self.t) if d is None else d, self._k.rob)

@@ -25,18 +25,20 @@ STATE_BOUND = 1e12
 @jit
 def step_checks(s, lead, p_d, ps, max_speed, arena2, bound, p_r, T, flags):
     """``s (B, N, 5)``, ``lead (B, 2)`` the new state; writes ``p_r, T (B, 2)`` (the path
-    :func:`~fftenv.paths.path_at` the new ``phi``, ``ps`` its :class:`~fftenv.paths.PathSpec`) and
+    :func:`~fftenv.paths.path_at` the new ``phi``, ``ps`` its :class:`~fftenv.paths.PathSpec` as
+    :func:`~fftenv.numerics.as_record`) and
     ``flags (B,)`` (int8: ``NON_FINITE`` an entry beyond ``bound`` or NaN, ``SPEED`` ``|v|`` or
     ``|omega|`` above ``max_speed``, ``FAR`` a robot farther than ``sqrt(arena2)`` from its slot);
     returns the number of formations with a flag."""
     B, N = s.shape[0], s.shape[1]
     n_event = 0
+    p = ps[0]
     for b in range(B):
         event = 0
         for c in range(2):
             if not abs(lead[b, c]) <= bound:  # NaN fails too
                 event |= NON_FINITE
-        p_r[b, 0], p_r[b, 1], T[b, 0], T[b, 1] = path_at(ps, lead[b, 0])
+        p_r[b, 0], p_r[b, 1], T[b, 0], T[b, 1] = path_at(p, lead[b, 0])
         for i in range(N):
             for c in range(5):
                 if not abs(s[b, i, c]) <= bound:

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import math
+import sys
 
 import numpy as np
 
@@ -48,7 +49,7 @@ from fftenv.disturbances import SinusoidCoeffs, sinusoids
 from fftenv.dynamics import RobotParams, plant, robot_records
 from fftenv.formation import formation_error_i
 from fftenv.leader import LeaderConsts, leader_rhs
-from fftenv.numerics import jit
+from fftenv.numerics import compile_notice, jit
 from fftenv.observations import neighbour_table
 from fftenv.paths import PathSpec, path_at
 from fftenv.simulator import FormationSim
@@ -382,6 +383,7 @@ def simulate_continuous(config=None, observer="fftESO", gains="paper", t_end=20.
     if config is None:
         config = make_config("paper", tau_max=None)
     _check_config(config)
+    compile_notice("the continuous closed loop", "5-20", sys.modules[__name__])
     sim = FormationSim(config, int(batch_size))
     sim.reset(np.random.default_rng(seed))
     s_init = sim.s.copy() if s0 is None else np.asarray(s0, float).reshape(sim.s.shape)

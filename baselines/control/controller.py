@@ -36,11 +36,13 @@ import numpy as np
 from fftenv.dynamics import RobotParams
 from fftenv.graph import Graph, make_graph
 from fftenv.messages import LinkMailbox, Mailbox
+from fftenv.numerics import compile_notice
 from fftenv.observations import layout
 
 from baselines.control.differentiator import TDParams, TrackingDifferentiator
 from baselines.control.laws import ControlGains
 from baselines.control.observers import INJECTION_NAMES, ExtendedStateObserver, ObserverGains, canonical_observer
+from baselines.control import step as _step_module
 from baselines.control.step import RECORD_DTYPE, ROBOT_DTYPE, StepConsts, as_record, control_step, readable
 
 __all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "auto_gains", "leader_speed", "PAPER_DT_MAX", "V_MAX_FACTOR",
@@ -310,6 +312,7 @@ class PaperController:
         if cfg.action_mode != "torque":
             raise ValueError(f"PaperController drives the env's 'torque' action mode, got action_mode={cfg.action_mode!r}")
         self.config = cfg
+        compile_notice("the paper's controller", "5-20", _step_module)
         self.observer_name = canonical_observer(observer)
         self.gains = auto_gains(cfg, self.observer_name) if isinstance(gains, str) and gains == "auto" \
             else make_gains(gains)

@@ -20,7 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from fftenv.numerics import jit, numba_enabled, wrap_angle
+from fftenv.numerics import as_record, jit, readable, wrap_angle
 
 from baselines.control.differentiator import TDConsts, td_rhs
 from baselines.control.laws import (ControlConsts, clip, guidance, heading_and_speed, limit_speed, neighbour_term,
@@ -28,39 +28,6 @@ from baselines.control.laws import (ControlConsts, clip, guidance, heading_and_s
 from baselines.control.observers import EsoConsts, eso_rates, injections, q_and_lever
 
 __all__ = ["StepConsts", "as_record", "readable", "ROBOT_DTYPE", "RECORD_DTYPE", "control_step"]
-
-
-def _dtype(value):
-    if isinstance(value, tuple) and hasattr(value, "_fields"):
-        return np.dtype([(k, _dtype(getattr(value, k))) for k in value._fields])
-    return np.dtype("?" if isinstance(value, (bool, np.bool_)) else "i8" if isinstance(value, (int, np.integer))
-                    else "f8")
-
-
-def readable(a: np.ndarray) -> np.ndarray:
-    """A structured array as compiled code wants it: itself when numba compiles (numba types a
-    plain array fast; a ``recarray`` costs ~5 us a call in NumPy's attribute hooks), a
-    ``recarray`` view when interpreted (attribute access on the records)."""
-    return a if numba_enabled() else a.view(np.recarray)
-
-
-def as_record(consts) -> np.ndarray:
-    """A (nested) NamedTuple of numbers as a one-element record array with the same (nested) field
-    names. Compiled code reads it like the NamedTuple (``c = consts[0]; c.eso.alpha``), and numba
-    types an array in a fraction of the time it takes to type a tuple of tuples at every call (the
-    control step runs at every 1 ms of the paper's loop); see :func:`readable`."""
-    rec = np.zeros(1, _dtype(consts))
-
-    def fill(r, v):
-        for k in v._fields:
-            x = getattr(v, k)
-            if isinstance(x, tuple):
-                fill(r[k], x)
-            else:
-                r[k] = x
-
-    fill(rec[0], consts)
-    return readable(rec)
 
 
 class StepConsts(NamedTuple):

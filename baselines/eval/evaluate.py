@@ -77,7 +77,7 @@ RANKING_TOLERANCE = 0.10
 class ClockAfterFirstUpdate:
     """A tqdm bar (on stderr) that appears at its first ``update``, so its rate and ETA start
     after the first steps: those carry the one-time numba compilation (tens of seconds for 100
-    steps), after which tqdm's ETA read hours. :func:`fftenv.numerics.import_compiled` prints a
+    steps), after which tqdm's ETA read hours. :func:`fftenv.numerics.compile_notice` prints a
     notice during that compilation instead."""
 
     def __init__(self, **kw):

@@ -64,20 +64,26 @@ def test_an_index_without_signatures_is_cold(tmp_path):
 
 def test_notice_only_on_a_cold_cache(tmp_path, monkeypatch, capsys):
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
-    monkeypatch.setitem(numerics.COMPILE_NOTICE, "nc_notice", ("the test module", "1-2"))
-    sys.path.insert(0, str(tmp_path))
-    try:
-        (tmp_path / "nc_notice.py").write_text(SRC.format(k=3))
-        sys.modules.pop("nc_notice", None)
-        mod = numerics.import_compiled("nc_notice")
-        err = capsys.readouterr().err
-        assert "fftenv: compiling the test module with numba (one time, about 1-2 s; cached afterwards)" in err
-        mod.f(1)
-        sys.modules.pop("nc_notice", None)
-        numerics.import_compiled("nc_notice")
-        assert capsys.readouterr().err == ""
-    finally:
-        sys.path.remove(str(tmp_path))
+    monkeypatch.setattr(numerics, "_NOTICED", set())
+    mod = _module(tmp_path, "nc_notice", k=3)
+    numerics.compile_notice("the test module", "1-2", mod)
+    assert "fftenv: compiling the test module with numba (one time, about 1-2 s; cached afterwards)" in capsys.readouterr().err
+    numerics.compile_notice("the test module", "1-2", mod)
+    assert capsys.readouterr().err == ""  # once per process
+    mod.f(1)  # compiled and cached: a new process would not be told
+    monkeypatch.setattr(numerics, "_NOTICED", set())
+    numerics.compile_notice("the test module", "1-2", mod)
+    assert capsys.readouterr().err == ""
+
+
+def test_the_simulator_and_the_controller_announce_their_compilation():
+    import inspect
+
+    from baselines.control import continuous, controller
+    from fftenv import simulator
+
+    for mod in (simulator, controller, continuous):
+        assert "compile_notice(" in inspect.getsource(mod), mod.__name__
 
 
 def test_every_numba_function_is_cached():

@@ -153,11 +153,13 @@ def test_record_keeps_the_first_reason_of_each_formation():
 
 
 def _checks(s, lead, max_speed=10.0, arena_radius=5.0):
+    from fftenv.numerics import as_record
     from fftenv.paths import LinePath
 
     B = s.shape[0]
     p_r, T, flags = np.empty((B, 2)), np.empty((B, 2)), np.empty(B, np.int8)
     spec = LinePath(start=(0.0, 0.0), direction=(1.0, 0.0)).spec()
+    spec = as_record(spec)
     n = step_checks(s, lead, np.zeros((s.shape[1], 2)), spec, max_speed, arena_radius ** 2, STATE_BOUND, p_r, T, flags)
     return n, flags, p_r
 
