@@ -1,42 +1,48 @@
-"""Share of wall time spent inside the env during SB3 PPO training (parameter-shared policy,
-``baselines.rl.vec_env.SharedFormationVecEnv``: B formations of 4 robots, every robot one slot).
+"""Share of wall time spent inside the env during SB3 PPO training, measured on the real run.
 
-The vec env accumulates the wall time of its ``reset``/``step_wait`` (simulator, features) in
-``venv.timers``; the share is that time over the wall time of ``model.learn``.
+It runs ``make train-ppo``'s own command (``python -m baselines.train --algo ppo``, the config
+``baselines/configs/ppo.yaml``: 32 formations x 4 robots, batch 4096, the body-frame features,
+VecNormalize, evaluations) for a short budget, and reads the share the run itself records in its
+``timing.json`` (the vec env's ``reset``/``step_wait`` wall time over ``model.learn``'s, evaluations
+excluded, as ``make train-ppo`` prints it). An earlier version timed SB3's default PPO (batch 64)
+instead, whose many more gradient steps per sample made the env's share look 4x smaller (5.8 %)
+than the real run's (21.5 %).
 
-Run: ``python benchmarks/bench_train.py``. Target: under 20 %.
+Run: ``python benchmarks/bench_train.py`` (4 rollouts, about 2 min on 2 cores). Target: under 20 %.
 """
 
 from __future__ import annotations
 
-import time
+import json
+import os
+import subprocess
+import sys
+import tempfile
 
 from _common import machine, quick
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROLLOUT = 128 * 32 * 4  # n_steps x 32 formations x 4 robots: one PPO rollout of the config
 
-def main(n_formations=32, total_timesteps=None):
-    import torch
-    from stable_baselines3 import PPO
 
-    from baselines.rl.vec_env import SharedFormationVecEnv
-
-    torch.set_num_threads(1)
-    total_timesteps = total_timesteps or (4_096 if quick() else 32_768)
-    print(f"# bench_train on {machine()}, torch {torch.__version__} (1 thread)")
-    venv = SharedFormationVecEnv(scenario="paper", n_formations=n_formations, seed=0)
-    # SB3's default PPO hyperparameters (batch 64, 10 epochs), rollouts of 128 steps per slot
-    model = PPO("MlpPolicy", venv, n_steps=128, seed=0, verbose=0, device="cpu")
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=total_timesteps)
-    wall = time.perf_counter() - t0
-    env_time = sum(venv.timers.total.values())
-    share = env_time / wall
-    detail = ", ".join(f"{k} {v:.2f} s" for k, v in venv.timers.total.items())
+def main(rollouts=None):
+    rollouts = rollouts or (1 if quick() else 4)
+    steps = rollouts * ROLLOUT
+    print(f"# bench_train on {machine()}: `python -m baselines.train --algo ppo` for {steps} timesteps", flush=True)
+    with tempfile.TemporaryDirectory() as out:
+        cmd = [sys.executable, "-m", "baselines.train", "--algo", "ppo", "--timesteps", str(steps), "--out", out,
+               "--eval-freq", "0", "--checkpoint-freq", "0", "--no-progress"]
+        subprocess.run(cmd, cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
+        with open(os.path.join(out, "timing.json")) as fh:
+            timing = json.load(fh)
+    share = timing["env_share_excluding_eval"]
     ok = share < 0.20
-    msg = (f"PPO training, share of wall time in the env ({total_timesteps} robot-steps, B={n_formations} x 4): "
-           f"{100 * share:.1f}% (env {env_time:.2f} s: {detail}; total {wall:.2f} s) (target < 20%: {'met' if ok else 'NOT met'})")
+    msg = (f"PPO training (the make train-ppo config), share of wall time in the env ({steps} robot-steps): "
+           f"{100 * share:.1f}% (env {timing['env_s']:.1f} s of learn {timing['wall_learn_s']:.1f} s) "
+           f"(target < 20%: {'met' if ok else 'NOT met'})")
     print(msg, flush=True)
     return [msg]
+
 
 if __name__ == "__main__":
     main()
