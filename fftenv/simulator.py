@@ -18,13 +18,14 @@ termination rules in :mod:`fftenv.termination`.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from .disturbances import SinusoidCoeffs, evaluate
 from .dynamics import lumped_disturbance
 from .formation import slot_error
 from .kernels import KernelConsts, control_step, control_step_parallel, disturbance_rotation
-from . import kernels as _kernels, outputs as _outputs, termination as _termination
 from .numerics import compile_notice, numba_enabled
 from .observations import ObservationBuilder
 from .outputs import outputs, outputs_parallel
@@ -74,7 +75,7 @@ class FormationSim:
             raise ValueError(f"path: the simulator runs the built-in paths only ({type(cfg.path).__name__} "
                              "has no spec(); see fftenv.paths.path_eval)")
         self.cfg = cfg
-        compile_notice("the simulator", "20-60", _kernels, _outputs, _termination)
+        compile_notice("the simulator", "20-60", *(sys.modules[f.__module__] for f in (control_step, outputs, step_checks)))
         self.B, self.N = int(batch_size), cfg.n_robots
         self.p = cfg.robot.arrays(self.N)
         self.H = np.asarray(cfg.graph.H)
