@@ -25,8 +25,8 @@ reproduce: $(VENV)/.core
 
 # The numerical tests run a second time with NumPy's AVX-512 kernels switched off, so that one
 # machine checks both the SIMD and the libm numbers (on an AVX2 machine the switch does nothing).
-NUMERIC_TESTS := tests/control/test_controller_backends.py tests/control/test_continuous.py \
-                 tests/physics/test_dynamics.py tests/physics/test_simulator_perf.py \
+NUMERIC_TESTS := tests/control/test_controller_step.py tests/control/test_continuous.py \
+                 tests/physics/test_dynamics.py tests/physics/test_simulator.py tests/physics/test_checks.py \
                  tests/control/test_laws.py tests/control/test_observers.py
 NO_AVX512     := NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR"
 test: $(VENV)/.train

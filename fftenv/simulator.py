@@ -18,6 +18,8 @@ termination rules in :mod:`fftenv.termination`.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import sys
 
 import numpy as np
@@ -92,6 +94,8 @@ class FormationSim:
         self._act_scale = self.tau_max if cfg.action_mode == "torque" else np.asarray(cfg.velocity_limits, float)
         self._k = KernelConsts(cfg, self.p, self.H, self.pin, self.p_d, self.B)
         self._rot = None  # (w, [cos, sin](w h/2)) of the disturbance sinusoids
+        self._quiet = contextlib.nullcontext if numba_enabled() else \
+            functools.partial(np.errstate, over="ignore", invalid="ignore", divide="ignore")
         self._pcache = None  # (phi, p_r, dp_r/dphi)
         phi0 = np.array([float(cfg.init_phi)])  # every episode starts here: (phi, p_r, dp_r/dphi) there
         self._p0 = (phi0[0], cfg.path.point(phi0)[0], cfg.path.tangent(phi0)[0])
@@ -237,8 +241,9 @@ class FormationSim:
         k, c = self._k, np.ascontiguousarray
         s_new, lead_new, tau = np.empty_like(self.s), np.empty_like(self.lead), np.empty(u.shape)
         step = control_step_parallel if self._threaded(self.B) else control_step
-        step(self.s, self.lead, self.t, c(u, dtype=float), co.c, co.A, co.w, co.phi, self._rot[1], k.rob, k.cw, k.sc,
-             k.lc, k.ps, s_new, lead_new, tau)
+        with self._quiet():  # interpreted, a blow-up would warn; compiled code follows IEEE silently
+            step(self.s, self.lead, self.t, c(u, dtype=float), co.c, co.A, co.w, co.phi, self._rot[1], k.rob, k.cw,
+                 k.sc, k.lc, k.ps, s_new, lead_new, tau)
         return s_new, lead_new, tau
 
     def _threaded(self, B) -> bool:
