@@ -38,6 +38,7 @@ def _numba():
     return numba
 
 
+@functools.cache
 def numba_enabled() -> bool:
     """Whether :func:`jit` compiles (numba importable, ``FFTENV_DISABLE_NUMBA`` not set and
     ``NUMBA_DISABLE_JIT`` not set)."""

@@ -93,7 +93,8 @@ class FormationSim:
         self.tau_max = None if cfg.tau_max is None else np.asarray(cfg.tau_max)
         self._act_scale = self.tau_max if cfg.action_mode == "torque" else np.asarray(cfg.velocity_limits, float)
         self._k = KernelConsts(cfg, self.p, self.H, self.pin, self.p_d, self.B)
-        self._rot = None  # (w, [cos, sin](w h/2)) of the disturbance sinusoids
+        self._rot = None  # (w, [cos, sin](w h/2)) of the disturbance sinusoids: from the first step after a reset
+        #                   (coefficients edited in place count from then on; a new array from its first step)
         self._quiet = contextlib.nullcontext if numba_enabled() else \
             functools.partial(np.errstate, over="ignore", invalid="ignore", divide="ignore")
         self._pcache = None  # (phi, p_r, dp_r/dphi)
@@ -145,6 +146,7 @@ class FormationSim:
         self.s[idx, :, 3:] = 0.0  # v(0) = omega(0) = 0 (not given in the paper)
         if drawn:
             self._set_coeffs(idx, drawn)
+        self._rot = None
         self.lead[idx] = (cfg.init_phi, 0.0)
         self.t[idx] = 0.0
         self.steps[idx] = 0
@@ -236,8 +238,8 @@ class FormationSim:
     def _integrate(self, u):
         """One control step of every formation: ``(s_new, lead_new, tau)`` (not yet checked)."""
         co = self.coeffs
-        if self._rot is None or not np.array_equal(self._rot[0], co.w):  # coefficients may be set by hand
-            self._rot = (co.w.copy(), disturbance_rotation(co.w, self.h))
+        if self._rot is None or self._rot[0] is not co.w:  # new coefficients (a reset, or set by hand)
+            self._rot = (co.w, disturbance_rotation(co.w, self.h))
         k, c = self._k, np.ascontiguousarray
         s_new, lead_new, tau = np.empty_like(self.s), np.empty_like(self.lead), np.empty(u.shape)
         step = control_step_parallel if self._threaded(self.B) else control_step
