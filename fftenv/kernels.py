@@ -102,6 +102,14 @@ TRIG_ABOVE = 0.5
 
 
 @jit(inline=True)
+def _stage_state(a, x, y, th, c, s, v, om, kx, ky, kc, ks, kv, kw, kt, trig):
+    """RK4's stage state ``y + a k``; with ``trig`` the heading vector is ``cos, sin`` of ``theta + a kt``."""
+    if trig:
+        return x + a * kx, y + a * ky, math.cos(th + a * kt), math.sin(th + a * kt), v + a * kv, om + a * kw
+    return x + a * kx, y + a * ky, c + a * kc, s + a * ks, v + a * kv, om + a * kw
+
+
+@jit(inline=True)
 def _substep(sc, uv, uw, a1, a2, im, ii, cv, co, x, y, th, c, sn, v, om, dv0, dw0, dvm, dwm, dve, dwe, trig):
     """One RK4 step of (1)-(2) of one robot (disturbances at the step's start, midpoint and end): the
     new state, the stage positions (for the leader's ``P``) and the stage-1 torques. The heading is
@@ -113,19 +121,13 @@ def _substep(sc, uv, uw, a1, a2, im, ii, cv, co, x, y, th, c, sn, v, om, dv0, dw
     velocity, k_inner, lim_v, lim_w = sc.velocity, sc.k_inner, sc.lim_v, sc.lim_omega
     k1x, k1y, k1c, k1s, k1v, k1w, tv, tw = _stage(velocity, k_inner, lim_v, lim_w, uv, uw, c, sn, v, om,
                                                   dv0, dw0, a1, a2, im, ii, cv, co)
-    x2, y2, c2, s2, v2, om2 = x + hh * k1x, y + hh * k1y, c + hh * k1c, sn + hh * k1s, v + hh * k1v, om + hh * k1w
-    if trig:
-        c2, s2 = math.cos(th + hh * om), math.sin(th + hh * om)
+    x2, y2, c2, s2, v2, om2 = _stage_state(hh, x, y, th, c, sn, v, om, k1x, k1y, k1c, k1s, k1v, k1w, om, trig)
     k2x, k2y, k2c, k2s, k2v, k2w, _, _ = _stage(velocity, k_inner, lim_v, lim_w, uv, uw, c2, s2, v2, om2,
                                                 dvm, dwm, a1, a2, im, ii, cv, co)
-    x3, y3, c3, s3, v3, om3 = x + hh * k2x, y + hh * k2y, c + hh * k2c, sn + hh * k2s, v + hh * k2v, om + hh * k2w
-    if trig:
-        c3, s3 = math.cos(th + hh * om2), math.sin(th + hh * om2)
+    x3, y3, c3, s3, v3, om3 = _stage_state(hh, x, y, th, c, sn, v, om, k2x, k2y, k2c, k2s, k2v, k2w, om2, trig)
     k3x, k3y, k3c, k3s, k3v, k3w, _, _ = _stage(velocity, k_inner, lim_v, lim_w, uv, uw, c3, s3, v3, om3,
                                                 dvm, dwm, a1, a2, im, ii, cv, co)
-    x4, y4, c4, s4, v4, om4 = x + h * k3x, y + h * k3y, c + h * k3c, sn + h * k3s, v + h * k3v, om + h * k3w
-    if trig:
-        c4, s4 = math.cos(th + h * om3), math.sin(th + h * om3)
+    x4, y4, c4, s4, v4, om4 = _stage_state(h, x, y, th, c, sn, v, om, k3x, k3y, k3c, k3s, k3v, k3w, om3, trig)
     k4x, k4y, k4c, k4s, k4v, k4w, _, _ = _stage(velocity, k_inner, lim_v, lim_w, uv, uw, c4, s4, v4, om4,
                                                 dve, dwe, a1, a2, im, ii, cv, co)
     th_new = th + h6 * (om + 2.0 * om2 + 2.0 * om3 + om4)  # theta' = omega, (1)
