@@ -6,7 +6,7 @@ import numpy as np
 
 from .numerics import jit
 
-__all__ = ["formation_offsets", "formation_error", "formation_error_i", "slot_error", "FORMATION_NAMES"]
+__all__ = ["formation_offsets", "formation_error", "formation_error_i", "slot_error", "slot_error_i", "FORMATION_NAMES"]
 
 FORMATION_NAMES = ("square", "grid", "line", "wedge", "circle")
 PAPER_SQUARE = np.array([[0.0, 0.0], [-3.0, 0.0], [0.0, -3.0], [-3.0, -3.0]])  # Section 4
@@ -91,6 +91,23 @@ def formation_error(p: np.ndarray, p_d: np.ndarray, p_r: np.ndarray, H: np.ndarr
     return out
 
 
+@jit(inline=True)
+def slot_error_i(px, py, pdx, pdy, prx, pry):
+    """``p_i - p_id - p_r``: the robot's offset from its own slot (the reward's slot term, the arena rule)."""
+    return (px - pdx) - prx, (py - pdy) - pry
+
+
+@jit
+def _slots(p, p_d, p_r, out):
+    for b in range(p.shape[0]):
+        for i in range(p.shape[1]):
+            out[b, i, 0], out[b, i, 1] = slot_error_i(p[b, i, 0], p[b, i, 1], p_d[i, 0], p_d[i, 1], p_r[b, 0], p_r[b, 1])
+
+
 def slot_error(p: np.ndarray, p_d: np.ndarray, p_r: np.ndarray) -> np.ndarray:
-    """``p_i - p_r - p_id``, the robot's offset from its own slot, ``(B, N, 2)``."""
-    return p - p_d - p_r[:, None, :]
+    """:func:`slot_error_i` of every robot: p ``(B, N, 2)`` (or ``(B, N, 5)`` states), p_d ``(N, 2)``,
+    p_r ``(B, 2)``; returns ``(B, N, 2)``."""
+    p = np.asarray(p, float)
+    out = np.empty(p.shape[:2] + (2,))
+    _slots(p, np.ascontiguousarray(p_d, dtype=float), np.ascontiguousarray(p_r, dtype=float), out)
+    return out

@@ -19,7 +19,7 @@ try:
 except ImportError:  # interpreted
     prange = range
 
-from .formation import formation_error_i
+from .formation import formation_error_i, slot_error_i
 from .numerics import jit
 from .observations import write_own, write_slot
 from .rewards import reward_terms_i
@@ -82,7 +82,8 @@ def _range(b0, b1, s, meas, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, 
             v = s[b, i, 3]
             if full:
                 row[D - 2], row[D - 1] = v, s[b, i, 4]
-            t0, t1, t2, t3, t4, t5 = reward_terms_i(ex, ey, qx - prx, qy - pry, om, v, CS[i, 2], CS[i, 3], tx, ty, v_s,
+            sx, sy = slot_error_i(s[b, i, 0], s[b, i, 1], p_d[i, 0], p_d[i, 1], prx, pry)
+            t0, t1, t2, t3, t4, t5 = reward_terms_i(ex, ey, sx, sy, om, v, CS[i, 2], CS[i, 3], tx, ty, v_s,
                                                     tau[b, i, 0], tau[b, i, 1], tau_ref[0], tau_ref[1], term[b])
             terms_out[b, i, 0], terms_out[b, i, 1], terms_out[b, i, 2] = t0, t1, t2
             terms_out[b, i, 3], terms_out[b, i, 4], terms_out[b, i, 5] = t3, t4, t5

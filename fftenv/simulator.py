@@ -35,7 +35,7 @@ from .rewards import TERM_NAMES
 from .sensing import Actuator, Links, Sensor
 from .termination import NON_FINITE, STATE_BOUND, TERMINATION_REASONS, flag_events, record, step_checks
 
-__all__ = ["FormationSim", "rk4_step", "TERMINATION_REASONS", "STATE_BOUND"]
+__all__ = ["FormationSim", "TERMINATION_REASONS", "STATE_BOUND"]
 
 
 def _threads() -> int:
@@ -45,15 +45,6 @@ def _threads() -> int:
     import numba
 
     return numba.get_num_threads()
-
-
-def rk4_step(f, t, y, h):
-    """One classical RK4 step of ``y' = f(t, y)`` for a tuple of arrays ``y``."""
-    k1 = f(t, y)
-    k2 = f(t + 0.5 * h, tuple(a + 0.5 * h * k for a, k in zip(y, k1)))
-    k3 = f(t + 0.5 * h, tuple(a + 0.5 * h * k for a, k in zip(y, k2)))
-    k4 = f(t + h, tuple(a + h * k for a, k in zip(y, k3)))
-    return tuple(a + (h / 6.0) * (p + 2.0 * q + 2.0 * r + w) for a, p, q, r, w in zip(y, k1, k2, k3, k4))
 
 
 class FormationSim:
@@ -316,7 +307,7 @@ class FormationSim:
         return self.outputs()[0]
 
     def slot_error(self) -> np.ndarray:
-        return slot_error(self.s[..., :2], self.p_d, self._path_state()[0])
+        return slot_error(self.s, self.p_d, self._path_state()[0])
 
     def measurement(self) -> np.ndarray:
         """The measured output ``(x, y, theta)`` of each robot, ``(B, N, 3)``: the true pose,

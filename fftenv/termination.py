@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .formation import slot_error_i
 from .numerics import jit
 from .paths import path_at
 
@@ -45,8 +46,7 @@ def step_checks(s, lead, p_d, ps, max_speed, arena2, bound, p_r, T, flags):
                     event |= NON_FINITE
             if abs(s[b, i, 3]) > max_speed or abs(s[b, i, 4]) > max_speed:
                 event |= SPEED
-            sx = (s[b, i, 0] - p_d[i, 0]) - p_r[b, 0]  # the slot error p_i - p_id - p_r
-            sy = (s[b, i, 1] - p_d[i, 1]) - p_r[b, 1]
+            sx, sy = slot_error_i(s[b, i, 0], s[b, i, 1], p_d[i, 0], p_d[i, 1], p_r[b, 0], p_r[b, 1])
             if sx * sx + sy * sy > arena2:
                 event |= FAR
         flags[b] = event
