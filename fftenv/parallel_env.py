@@ -183,6 +183,14 @@ class PathFormationEnv(ParallelEnv):
     * v0, layout revision (issue 14): the Arguments table is generated from
       ``fftenv.keywords.ENV_PARAMETERS`` (it lists every accepted keyword), the metadata table
       added, ``LinkMailbox`` moved to ``fftenv.messages``; numbers unchanged.
+    * v0, one implementation per equation (issue 13): the integrator carries the heading as the
+      unit vector ``(cos theta, sin theta)`` in its RK4 (no NumPy backend, no hand-written sin/cos);
+      trajectories differ from before within RK4's error (the baseline on the paper task, 20 s at
+      20 ms: 2e-12 m, 4e-11 rad); the equations, spaces, rewards and episode ends are unchanged, so
+      the id stays ``-v0``. A robot
+      spinning faster than ``0.5 / physics_dt`` rad/s integrates on ``theta`` with ``cos``/``sin``
+      at every stage (a runaway spin ends as ``speed_limit``). Custom ``Path`` subclasses without a
+      ``spec()`` are refused by the simulator.
     """
 
     metadata = {"name": "path_formation_v0", "render_modes": ["human", "rgb_array"], "render_fps": 25,
