@@ -252,17 +252,24 @@ def _chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, s
         LC[f], LS[f] = math.cos(ps.k * LP[f]), math.sin(ps.k * LP[f])
     for sub in range(n_sub):
         _disturbances(R, K, DCV, DCW, AMP, PH, RT, D)
+        wmax = 0.0
+        for r in range(R):
+            wmax = max(wmax, abs(W[r]))
+        fast_sub = fast and wmax * sc.h <= TRIG_ABOVE  # v', omega' do not depend on the state
+        if fast_sub:
+            _lumped_rows(R, IM, II, D, G)  # G = sigma of (5)-(6)
         if lc.adaptive:  # the pinned robots' stage states enter (27) through P
             for j in range(8):
                 PP[j][:] = 0.0
             for i in range(N):
-                if cw[i] != 0.0:
+                if cw[i] == 0.0:
+                    continue
+                if fast_sub:
+                    _pinned_fast(i * F, F, cw[i], sc, X, Y, TH, C, S, V, W, FV, FW, G[0], G[1], G[2], G[3], G[4], G[5],
+                                 P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+                else:
                     _pinned(i * F, F, cw[i], sc, X, Y, TH, C, S, V, W, UV, UW, A1, A2, IM, II, CV, CO, D, PP)
-        wmax = 0.0
-        for r in range(R):
-            wmax = max(wmax, abs(W[r]))
-        if fast and wmax * sc.h <= TRIG_ABOVE:  # v', omega' do not depend on the state: G = sigma of (5)-(6)
-            _lumped_rows(R, IM, II, D, G)
+        if fast_sub:
             _robots_fast(R, sc, X, Y, TH, C, S, V, W, FV, FW, G[0], G[1], G[2], G[3], G[4], G[5])
         else:
             _robots(R, sc, X, Y, TH, C, S, V, W, UV, UW, A1, A2, IM, II, CV, CO, D, TV, TW)
@@ -332,6 +339,26 @@ def _robots(R, sc, X, Y, TH, C, S, V, W, UV, UW, A1, A2, IM, II, CV, CO, D, TV, 
         X[r], Y[r], TH[r], C[r], S[r], V[r], W[r] = x, y, th, c, s_, v, w
         TV[r] += tv
         TW[r] += tw
+
+
+@jit
+def _pinned_fast(o, F, cwi, sc, X, Y, TH, C, S, V, W, FV, FW, GV0, GW0, GVm, GWm, GVe, GWe,
+                 P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y):
+    """:func:`_pinned` in torque mode without damping, as :func:`_robots_fast` calls :func:`_substep`
+    (one array per quantity: LLVM vectorizes the loop)."""
+    for f in range(F):
+        r = o + f
+        _, _, _, _, _, _, _, x2, y2, x3, y3, x4, y4, _, _ = _substep(
+            sc, FV[r], FW[r], 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, X[r], Y[r], TH[r], C[r], S[r], V[r], W[r],
+            GV0[r], GW0[r], GVm[r], GWm[r], GVe[r], GWe[r], False)
+        P1X[f] += cwi * X[r]
+        P1Y[f] += cwi * Y[r]
+        P2X[f] += cwi * x2
+        P2Y[f] += cwi * y2
+        P3X[f] += cwi * x3
+        P3Y[f] += cwi * y3
+        P4X[f] += cwi * x4
+        P4Y[f] += cwi * y4
 
 
 @jit
