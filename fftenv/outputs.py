@@ -33,7 +33,7 @@ def _range(b0, b1, s, meas, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, 
     N = s.shape[1]
     K = nbr.shape[1]
     D = obs_out.shape[2]
-    ideal = not received and meas.shape[2] == s.shape[2]  # meas is s: the measurement is the true pose
+    ideal = not received and meas.shape[2] == s.shape[2]  # meas is s (true poses) and Wo is W (the graph's)
     CS = np.empty((N, 4))  # cos, sin of the measured and the true heading
     for b in range(b0, b1):
         prx, pry, tx, ty, om = p_r[b, 0], p_r[b, 1], T[b, 0], T[b, 1], om_s[b]
@@ -45,19 +45,8 @@ def _range(b0, b1, s, meas, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, 
             else:
                 CS[i, 2], CS[i, 3] = math.cos(s[b, i, 2]), math.sin(s[b, i, 2])
         for i in range(N):
-            # (22) from the true positions over the graph: the reward's
-            qx, qy = s[b, i, 0] - p_d[i, 0], s[b, i, 1] - p_d[i, 1]
-            ax, ay, s_i = 0.0, 0.0, pin[i]
-            for k in range(K):
-                w = W[i, k]
-                if w != 0.0:
-                    j = nbr[i, k]
-                    ax += w * (s[b, j, 0] - p_d[j, 0])
-                    ay += w * (s[b, j, 1] - p_d[j, 1])
-                    s_i += w
-            ex, ey = formation_error_i(s_i, qx, qy, ax, ay, pin[i], prx, pry)
-            e_out[b, i, 0], e_out[b, i, 1] = ex, ey
-            # the observation: (22) again from what robot i knows (the same numbers when ideal)
+            # the observation: (22) from what robot i knows (its measurement, its neighbours' as received,
+            # the links' active weights)
             x, y, th = meas[b, i, 0], meas[b, i, 1], meas[b, i, 2]
             c, sn = CS[i, 0], CS[i, 1]
             row = obs_out[b, i]
@@ -79,6 +68,20 @@ def _range(b0, b1, s, meas, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, 
             eox, eoy = formation_error_i(so, x - p_d[i, 0], y - p_d[i, 1], ox, oy, pin[i], prx, pry)
             write_own(row, x, y, th, c, sn, eox, eoy, pin[i], prx + p_d[i, 0] - x, pry + p_d[i, 1] - y,
                       v_s * tx, v_s * ty, om, p_d[i, 0], p_d[i, 1])
+            if ideal:  # the same inputs: the true (22) is the observation's
+                ex, ey = eox, eoy
+            else:  # (22) from the true positions over the graph: the reward's
+                qx, qy = s[b, i, 0] - p_d[i, 0], s[b, i, 1] - p_d[i, 1]
+                ax, ay, s_i = 0.0, 0.0, pin[i]
+                for k in range(K):
+                    w = W[i, k]
+                    if w != 0.0:
+                        j = nbr[i, k]
+                        ax += w * (s[b, j, 0] - p_d[j, 0])
+                        ay += w * (s[b, j, 1] - p_d[j, 1])
+                        s_i += w
+                ex, ey = formation_error_i(s_i, qx, qy, ax, ay, pin[i], prx, pry)
+            e_out[b, i, 0], e_out[b, i, 1] = ex, ey
             v = s[b, i, 3]
             if full:
                 row[D - 2], row[D - 1] = v, s[b, i, 4]

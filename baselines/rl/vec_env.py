@@ -360,9 +360,8 @@ class SharedFormationVecEnv(_FormationVecEnvBase):
     def _backend_step(self, a):
         sim = self.sim
         sim.step(a)
-        e_p = sim.formation_error()
-        raw = sim.observe(e_p).astype(np.float32).astype(float)
-        terms = sim.reward_terms(e_p)
+        _, raw, terms = sim.outputs(obs_dtype=np.float32)  # one compiled pass: (22), observation, reward terms
+        raw = raw.astype(float)
         return {"raw": raw, "terms": terms, "rew": sim.rewards(terms), "term": sim.terminated.copy(),
                 "steps": sim.steps.copy(), "reason": sim.reason.copy()}
 
