@@ -40,13 +40,17 @@ class BatchedResidualController:
     inform : bool
         After each step, correct the observers' velocity estimates for the difference between the
         applied torque and the controller's own (the ESO's input is the applied torque).
+    mailbox : callable, optional
+        The controller's message routing (``mailbox(adjacency)``; default ideal links), e.g. a
+        :class:`fftenv.messages.LinkMailbox` over the simulator so that its messages share the env's links.
     """
 
-    def __init__(self, cfg, batch_size: int, observer: str = "fftESO", gains=None, inform: bool = True):
+    def __init__(self, cfg, batch_size: int, observer: str = "fftESO", gains=None, inform: bool = True,
+                 mailbox=None):
         self.cfg = cfg
         self.B = int(batch_size)
         self.gains = default_gains(cfg.control_dt) if gains is None else gains
-        self.ctrl = PaperController(observer, gains=self.gains, config=cfg)
+        self.ctrl = PaperController(observer, gains=self.gains, config=cfg, mailbox=mailbox)
         self.inform = bool(inform)
         self.tau_max = None if cfg.tau_max is None else np.asarray(cfg.tau_max, dtype=float)
         self._own = None

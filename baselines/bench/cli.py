@@ -1,0 +1,253 @@
+"""``python -m baselines.bench``: the benchmark's tasks, runner, references and leaderboard.
+
+    python -m baselines.bench list                                   # the frozen tasks
+    python -m baselines.bench run --policy controller:auto --tasks A --entry controller-auto --out submissions/controller-auto
+    python -m baselines.bench run --policy baselines/pretrained/ppo_shared_s0 --policy baselines/pretrained/ppo_shared_s1 \\
+        --tasks A --entry ppo-shared --description "PPO, one shared policy" --out submissions/ppo-shared
+    python -m baselines.bench run --policy mypkg.agents:factory --tasks nominal-v1 --entry mine --out /tmp/mine
+    python -m baselines.bench leaderboard                            # docs/leaderboard.{md,json}, docs/img/leaderboard_*.png
+    python -m baselines.bench references --out FILE                  # measure J0/J1 (a new suite only)
+
+``run`` scores each ``--policy`` (one run each: a training seed) on the 100 test episodes of every
+task, batched (``baselines.bench.runner``), and writes ``OUT/results.json`` (per-episode numbers,
+marl-eval's layout) and ``OUT/meta.json`` (suite, references' hash, commit, budget, information).
+Policy specs: ``zero``, ``random[:SEED]``, ``controller:GAINS[:OBSERVER]``, ``sb3:DIR`` or a training
+folder, ``pkg.module:factory`` (``factory(config, batch_size)`` -> an object with ``act_batch``).
+A training folder loads through stable-baselines3: only score folders you trust (docs/benchmark.md).
+
+``leaderboard`` validates every ``submissions/<entry>/``, recomputes each score from the raw J,
+aggregates over runs (IQM, mean, median, optimality gap with stratified-bootstrap CIs, probability
+of improvement, performance profile) and, with ``--verify``, re-scores the entries that this
+repository can rebuild (the controller, zero, random, the shipped models) and marks them verified.
+Rules and the metric: docs/benchmark.md.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from baselines.cli import CLIError, atomic_write_bytes, check_writable_dir, json_arg, make_parser, run_cli
+from baselines.bench import leaderboard as lb
+from baselines.bench.entries import default_budget, default_information, run_name
+from baselines.bench.policies import describe_spec
+from baselines.bench.results import (META_FILE, PROTOCOLS, RESULTS_FILE, add_run, git_commit, hardware,
+                                     load_submission, make_meta, validate_results, write_json)
+from baselines.bench.runner import run_task
+from baselines.bench.scoring import (REFERENCES_PATH, SUITE_VERSION, episode_scores, geometric_mean,
+                                     load_references, references_hash)
+from baselines.bench.tasks import TRACKS, list_tasks, load_task, task_ids
+
+__all__ = ["main", "resolve_tasks", "run_entry", "measure_references", "verify_entry"]
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+#: re-scoring tolerance on a task's geometric-mean J. float64 policies (the controller): the
+#: batched and sequential runs of one machine agree to 1e-14; across CPUs libm and SIMD
+#: reductions differ by ulps per step, which the contracting closed loop keeps at that order, so
+#: 1e-6 leaves eight decades of margin. Torch policies: a float32 action differs by an ulp
+#: (6e-8 relative) between CPUs, and the loop carries it at about the same order; 1e-3 is a wide margin.
+VERIFY_RTOL = {"float64": 1e-6, "torch": 1e-3}
+
+
+def resolve_tasks(text: str) -> list[str]:
+    """``all``, a track (``A``/``B``) or comma-separated task ids."""
+    if text == "all":
+        return task_ids()
+    if text in TRACKS:
+        ids = task_ids(text)
+        if not ids:
+            raise CLIError(f"--tasks {text}: track {text} has no tasks yet")
+        return ids
+    ids = [t.strip() for t in text.split(",") if t.strip()]
+    if not ids:
+        raise CLIError(f"--tasks must be all, A, B or task ids, got {text!r}")
+    for t in ids:
+        load_task(t)
+    return ids
+
+
+def run_entry(specs, tasks, entry, protocol, out, description="", budget=None, information=None, progress=True,
+              refs=None) -> dict:
+    """Score every spec (one run each) on every task; write ``OUT/results.json`` and ``OUT/meta.json``."""
+    refs = refs or load_references()
+    missing = [t for t in tasks if t not in refs["tasks"]]
+    if missing:
+        raise CLIError(f"--tasks: {missing} have no frozen references in suite {refs['suite']}")
+    hw = hardware()
+    names = [run_name(s, k) for k, s in enumerate(specs)]
+    if len(set(names)) != len(names):
+        raise CLIError(f"--policy: two policies give the same run name ({names}); one run per training seed")
+    results, runs_meta, wall = {}, {}, {}
+    for spec, run in zip(specs, names):
+        b = {**default_budget(spec, hw), **(budget or {})}
+        info = {**default_information(spec), **(information or {})}
+        runs_meta[run] = {"policy": describe_spec(spec), "budget": b, "information": info}
+        for tid in tasks:
+            task = load_task(tid)
+            res = run_task(task, spec)
+            r = refs["tasks"][tid]
+            s = episode_scores(res["episodes"]["J"], r["J0"], r["J1"])
+            add_run(results, tid, entry, run, res["episodes"], s)
+            wall[f"{run}/{tid}"] = res["wall_s"]
+            if progress:
+                print(f"[bench] {entry} {run} {tid}: score {np.mean(s):.3f} (GM J {geometric_mean(res['episodes']['J']):.4g}, "
+                      f"{int(np.sum(res['episodes']['failure']))} failed, {res['wall_s']:.1f} s)", flush=True)
+    validate_results(results, RESULTS_FILE)
+    meta = make_meta(entry, protocol, runs_meta, references_hash(refs), refs["suite"], description)
+    for run in runs_meta:
+        runs_meta[run]["budget"]["eval_wall_s"] = float(sum(v for k, v in wall.items() if k.startswith(run + "/")))
+    os.makedirs(out, exist_ok=True)
+    write_json(os.path.join(out, RESULTS_FILE), results)
+    write_json(os.path.join(out, META_FILE), meta)
+    return {"results": results, "meta": meta, "wall_s": wall}
+
+
+def measure_references(tasks, out) -> dict:
+    """J0 (zero torque) and J1 (each task's reference policy) on the test episodes, with provenance."""
+    refs = {"suite": SUITE_VERSION, "definition": "geometric mean of J over the task's 100 test episodes",
+            "provenance": {"command": "python -m baselines.bench references --out " + os.path.relpath(out, REPO),
+                           "commit": git_commit(), "date": time.strftime("%Y-%m-%d"), "hardware": hardware()},
+            "tasks": {}}
+    for tid in tasks:
+        task = load_task(tid)
+        z, c = run_task(task, "zero"), run_task(task, task.reference["policy"])
+        refs["tasks"][tid] = {"J0": geometric_mean(z["episodes"]["J"]), "J1": geometric_mean(c["episodes"]["J"]),
+                              "J0_policy": "zero", "J1_policy": task.reference["policy"],
+                              "J0_failures": int(sum(z["episodes"]["failure"])), "J1_failures": int(sum(c["episodes"]["failure"])),
+                              "J1_tuning_budget": task.reference.get("tuning_budget")}
+        print(f"[bench] {tid}: J0 {refs['tasks'][tid]['J0']:.4g}, J1 {refs['tasks'][tid]['J1']:.4g}", flush=True)
+    return refs
+
+
+def _reproducible(spec: str) -> str | None:
+    """The tolerance class of a spec this repository can rebuild, else None."""
+    d = describe_spec(spec)
+    if d["kind"] in ("zero", "random", "controller"):
+        return "float64"
+    if d["kind"] == "sb3":
+        path = os.path.realpath(os.path.join(REPO, d["run_dir"]))
+        if path.startswith(os.path.join(REPO, "baselines", "pretrained") + os.sep) and os.path.isdir(path):
+            return "torch"
+    return None
+
+
+def verify_entry(folder: str, tasks=None, runs=None) -> dict:
+    """Re-score a submission's reproducible runs: ``{run/task: (stored GM J, new GM J, ok)}``;
+    empty when none can be rebuilt here."""
+    meta, results = load_submission(folder)
+    out = {}
+    for run, r in meta["runs"].items():
+        if runs is not None and run not in runs:
+            continue
+        tol = _reproducible(r["policy"]["spec"])
+        if tol is None:
+            continue
+        for tid, entries in results["fftenv"].items():
+            if tasks is not None and tid not in tasks:
+                continue
+            (runs_data,) = entries.values()
+            if run not in runs_data:
+                continue
+            old = geometric_mean(runs_data[run]["absolute_metrics"]["J"])
+            spec = r["policy"]["spec"]
+            if describe_spec(spec)["kind"] == "sb3":
+                spec = "sb3:" + os.path.join(REPO, describe_spec(spec)["run_dir"])
+            new = geometric_mean(run_task(load_task(tid), spec)["episodes"]["J"])
+            out[f"{run}/{tid}"] = (old, new, bool(abs(new - old) <= VERIFY_RTOL[tol] * abs(old)))
+    return out
+
+
+def _build_parser():
+    p = make_parser("baselines.bench", __doc__)
+    sub = p.add_subparsers(dest="command", required=True, metavar="{list,run,leaderboard,references}")
+    ls = sub.add_parser("list", help="print the tasks")
+    ls.add_argument("--track", choices=TRACKS, default=None, help="only this track (default: all)")
+    r = sub.add_parser("run", help="score policies on tasks")
+    r.add_argument("--policy", action="append", required=True, help="a policy spec; repeat for more runs (training seeds)")
+    r.add_argument("--tasks", default="A", help="all, a track (A, B) or comma-separated task ids")
+    r.add_argument("--entry", required=True, help="the entry's name (lower case, dashes)")
+    r.add_argument("--protocol", choices=PROTOCOLS, default="robustness",
+                   help="robustness: trained once on nominal-v1's training settings; per-task: on each task's own")
+    r.add_argument("--description", default="", help="one line for the leaderboard")
+    r.add_argument("--budget", default=None, help="JSON object overriding the declared budget")
+    r.add_argument("--information", default=None, help="JSON object overriding the declared information")
+    r.add_argument("--out", required=True, help="the submission folder (results.json, meta.json)")
+    b = sub.add_parser("leaderboard", help="build docs/leaderboard.{md,json} and figures from submissions/")
+    b.add_argument("--submissions", default=os.path.join(REPO, "submissions"), help="the submissions folder")
+    b.add_argument("--out", default=os.path.join(REPO, "docs"), help="folder of leaderboard.md/json (figures in OUT/img)")
+    b.add_argument("--verify", choices=("none", "sample", "all"), default="all",
+                   help="re-score the reproducible entries: all their runs and tasks, or nominal-v1 of one run each")
+    f = sub.add_parser("references", help="measure J0/J1 of every task (only for a new suite version)")
+    f.add_argument("--tasks", default="all", help="all, a track or task ids")
+    f.add_argument("--out", required=True, help="the references file to write (must not exist: references are frozen)")
+    return p
+
+
+def _cmd_list(args):
+    for t in list_tasks(args.track):
+        e = t.env
+        print(f"{t.id:24s} track {t.track}  N={e['n_robots']:<3d} dt={e['control_dt']} s  T={e['horizon']:g} s  {t.description}")
+    return 0
+
+
+def _cmd_run(args):
+    if not all(c.isalnum() or c in "-_." for c in args.entry) or args.entry.startswith("."):
+        raise CLIError(f"--entry must be letters, digits, '-', '_' or '.', got {args.entry!r}")
+    check_writable_dir(args.out)
+    tasks = resolve_tasks(args.tasks)
+    budget = json_arg(args.budget, "--budget", default={})
+    information = json_arg(args.information, "--information", default={})
+    for s in args.policy:
+        describe_spec(s)
+    t0 = time.perf_counter()
+    run_entry(args.policy, tasks, args.entry, args.protocol, args.out, args.description, budget, information)
+    print(f"[bench] wrote {os.path.join(args.out, RESULTS_FILE)} and {META_FILE} ({time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+def _cmd_leaderboard(args):
+    check_writable_dir(args.out)
+    os.makedirs(os.path.join(args.out, "img"), exist_ok=True)
+    refs = load_references()
+    board = lb.build(args.submissions, refs)
+    if args.verify != "none":
+        for name in board["entries"]:
+            folder = os.path.join(args.submissions, name)
+            sample = args.verify == "sample"
+            meta, _ = load_submission(folder)
+            runs = [sorted(meta["runs"])[0]] if sample else None
+            res = verify_entry(folder, tasks=["nominal-v1"] if sample else None, runs=runs)
+            if res:
+                board["entries"][name]["verified"] = all(ok for _, _, ok in res.values())
+                bad = {k: v for k, v in res.items() if not v[2]}
+                for k, (old, new, _) in bad.items():
+                    print(f"[bench] {name} {k}: re-scored GM J {new:.6g} differs from the submitted {old:.6g}", file=sys.stderr)
+                print(f"[bench] {name}: {len(res) - len(bad)}/{len(res)} re-scored runs x tasks match", flush=True)
+    write_json(os.path.join(args.out, "leaderboard.json"), board)
+    atomic_write_bytes(os.path.join(args.out, "leaderboard.md"), lb.to_markdown(board).encode())
+    pngs = lb.plot(board, os.path.join(args.out, "img"))
+    print(f"[bench] wrote {os.path.join(args.out, 'leaderboard.md')}, leaderboard.json and {', '.join(pngs)}")
+    return 0
+
+
+def _cmd_references(args):
+    if os.path.lexists(args.out):
+        raise CLIError(f"--out {args.out} exists: references are measured once and frozen; a new reference is a new "
+                       f"suite version (change SUITE_VERSION in baselines/bench/scoring.py and write a new file)")
+    refs = measure_references(resolve_tasks(args.tasks), args.out)
+    write_json(args.out, refs)
+    print(f"[bench] wrote {args.out}")
+    return 0
+
+
+def _body(args):
+    return {"list": _cmd_list, "run": _cmd_run, "leaderboard": _cmd_leaderboard,
+            "references": _cmd_references}[args.command](args)
+
+
+def main(argv=None) -> int:
+    return run_cli(_build_parser, _body, argv)

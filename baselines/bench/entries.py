@@ -1,0 +1,81 @@
+"""What an entry declares beside its scores: its budget and the information it used.
+
+Derived from the policy spec (and, for a training folder, from its ``config.json`` and
+``timing.json``), overridable with ``--budget`` and ``--information`` for anything the runner
+cannot see (an external library's checkpoint, a hand-tuned set).
+"""
+
+from __future__ import annotations
+
+import os
+
+from baselines.cli import read_json
+from baselines.bench.policies import describe_spec
+
+__all__ = ["CONTROLLER_BUDGETS", "run_name", "default_budget", "default_information", "BUDGET_TRACKS"]
+
+#: the budget tracks of docs/benchmark.md: training or tuning transitions (robot transitions)
+BUDGET_TRACKS = ("3M", "unlimited")
+#: how each gain set was obtained (baselines/configs/*.md, docs/paper-notes.md B20-B23)
+CONTROLLER_BUDGETS = {
+    "auto": {"tuning_trials": 908, "wall_s": 1819.0, "env_steps": 18_271_000, "budget_track": "unlimited",
+             "how": "Optuna TPE over the gains at 20 ms with torque limits (baselines/configs/tuned_20ms.md: 908 trials, "
+                    "91 355 simulated s = 18.3M robot transitions, tuning seeds 0-4); 'noisy' under pose noise"},
+    "paper": {"tuning_trials": 0, "wall_s": None, "env_steps": 0, "budget_track": "3M",
+              "how": "the paper's published gains (Section 4), for 1 ms without torque limits"},
+    "rl": {"tuning_trials": 0, "wall_s": None, "env_steps": 0, "budget_track": "3M",
+           "how": "hand-designed for 20 ms with torque limits (docs/paper-notes.md)"},
+}
+_CONTROLLER_INFO = {"observation": "fftenv observation (measured own pose, path feed-forward, neighbours' received poses)",
+                    "messages": "in-neighbours' v_hat_j, theta_hat_j through the env's links (LinkMailbox)"}
+
+
+def _run_cfg(run_dir):
+    return read_json(os.path.join(run_dir, "config.json"), "run config")
+
+
+def run_name(spec: str, index: int) -> str:
+    """``seed_K``: a training folder's seed, else the spec's position on the command line."""
+    d = describe_spec(spec)
+    if d["kind"] == "sb3":
+        return f"seed_{int(_run_cfg(d['run_dir'])['seed'])}"
+    return f"seed_{index}"
+
+
+def default_budget(spec: str, hw: str) -> dict:
+    d = describe_spec(spec)
+    if d["kind"] in ("zero", "random"):
+        return {"env_steps": 0, "wall_s": 0.0, "hardware": None, "tuning_trials": 0, "budget_track": "3M"}
+    if d["kind"] == "controller":
+        b = dict(CONTROLLER_BUDGETS.get(d["gains"], {"tuning_trials": None, "wall_s": None, "env_steps": None,
+                                                      "budget_track": "unlimited", "how": "not declared"}))
+        b["hardware"] = "2 shared cores (Intel Xeon, AVX-512)" if d["gains"] == "auto" else None
+        return b
+    if d["kind"] == "sb3":
+        cfg = _run_cfg(d["run_dir"])
+        timing_path = os.path.join(d["run_dir"], "timing.json")
+        timing = read_json(timing_path, "timing") if os.path.exists(timing_path) else {}
+        steps = int(cfg.get("timesteps", 0))
+        return {"env_steps": steps, "wall_s": timing.get("wall_total_s"),
+                "hardware": timing.get("hardware") or f"{timing.get('cpu_count', '?')} cores (recorded by train)",
+                "tuning_trials": 0, "budget_track": "3M" if steps <= 3_100_000 else "unlimited",
+                "how": f"{cfg.get('algo')} {cfg.get('mode')}{' residual' if cfg.get('residual') else ''}, hyper-parameters "
+                       f"set by hand (baselines/configs/{cfg.get('algo')}.yaml), trained on the nominal task's training settings"}
+    return {"env_steps": None, "wall_s": None, "hardware": hw, "tuning_trials": None, "budget_track": "unlimited",
+            "how": "not declared (pass --budget)"}
+
+
+def default_information(spec: str) -> dict:
+    d = describe_spec(spec)
+    if d["kind"] in ("zero", "random"):
+        return {"observation": "none", "messages": None}
+    if d["kind"] == "controller":
+        return dict(_CONTROLLER_INFO)
+    if d["kind"] == "sb3":
+        cfg = _run_cfg(d["run_dir"])
+        info = {"observation": f"features {cfg.get('features', 'body')!r} (baselines.rl.features) of the fftenv observation",
+                "messages": None}
+        if cfg.get("residual"):
+            info["messages"] = "its base controller's: " + _CONTROLLER_INFO["messages"]
+        return info
+    return {"observation": "not declared (pass --information)", "messages": "not declared"}

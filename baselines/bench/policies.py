@@ -1,0 +1,116 @@
+"""Policy specs of the benchmark runner: one string names any entry.
+
+=============================== ===============================================================
+spec                            policy
+=============================== ===============================================================
+``zero``                        zero torque (the J0 reference)
+``random[:SEED]``               uniform normalized torques, seeded (default seed 0)
+``controller:GAINS[:OBSERVER]`` :class:`~baselines.control.controller.PaperController` with a
+                                gain set (``auto``, ``paper``, ``rl``, ...; observer ``fftESO``),
+                                its messages routed through the env's links
+                                (:class:`fftenv.messages.LinkMailbox`)
+``sb3:DIR`` or ``DIR``          a training folder of ``python -m baselines.train``
+                                (:class:`~baselines.rl.policies.SB3Policy`, deterministic)
+``pkg.module:factory``          ``factory(config, batch_size)`` returning an object with
+                                ``act_batch(obs (B, N, D)) -> (B, N, 2)`` (and optionally
+                                ``reset()``); e.g. an adapter around another library's checkpoint
+=============================== ===============================================================
+
+Every policy is batched: the runner steps the B test episodes of a task in one simulator call and
+asks the policy once per step for all of them.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from fftenv.messages import LinkMailbox
+
+from baselines.cli import load_factory
+from baselines.control.controller import PaperController
+from baselines.rl.policies import SB3Policy
+
+__all__ = ["ZeroPolicy", "RandomPolicy", "make_policy", "describe_spec"]
+
+
+class ZeroPolicy:
+    """Zero torque for every robot: what the env does when nothing acts."""
+
+    def reset(self, seed=None, index=None) -> None:
+        pass
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        return np.zeros(obs.shape[:2] + (2,))
+
+
+class RandomPolicy:
+    """Uniform normalized torques in ``[-1, 1]``, from one seeded generator."""
+
+    def __init__(self, seed: int = 0):
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+
+    def reset(self, seed=None, index=None) -> None:
+        if index is None:
+            self.rng = np.random.default_rng(self.seed)
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        return self.rng.uniform(-1.0, 1.0, obs.shape[:2] + (2,))
+
+
+def _kind(spec: str) -> tuple[str, str]:
+    if not isinstance(spec, str) or not spec.strip():
+        raise ValueError(f"--policy must be a non-empty spec (zero, random, controller:GAINS, sb3:DIR, DIR or "
+                         f"pkg.module:factory), got {spec!r}")
+    head, _, rest = spec.partition(":")
+    if head in ("zero", "random", "controller", "sb3"):
+        return head, rest
+    if os.path.isdir(spec):
+        return "sb3", spec
+    if rest:
+        return "factory", spec
+    raise ValueError(f"--policy {spec!r}: not a known spec (zero, random[:SEED], controller:GAINS[:OBSERVER], "
+                     "sb3:DIR, an existing training folder, or pkg.module:factory)")
+
+
+def describe_spec(spec: str) -> dict:
+    """What the spec is, for ``meta.json``: ``{"kind", "spec", ...}`` (no policy is built)."""
+    kind, rest = _kind(spec)
+    out = {"kind": kind, "spec": spec}
+    if kind == "controller":
+        gains, _, observer = rest.partition(":")
+        out.update(gains=gains or "auto", observer=observer or "fftESO")
+    elif kind == "sb3":
+        out["run_dir"] = rest
+    return out
+
+
+def make_policy(spec: str, config, sim):
+    """The batched policy of ``spec`` for the task's ``config``, acting in simulator ``sim``."""
+    kind, rest = _kind(spec)
+    if kind == "zero":
+        return ZeroPolicy()
+    if kind == "random":
+        try:
+            seed = int(rest) if rest else 0
+        except ValueError:
+            raise ValueError(f"--policy {spec!r}: random's seed must be an integer") from None
+        return RandomPolicy(seed)
+    if kind == "controller":
+        gains, _, observer = rest.partition(":")
+        mailbox = (lambda adjacency: LinkMailbox(sim)) if config.comm is not None else None
+        return PaperController(observer or "fftESO", gains=gains or "auto", config=config, mailbox=mailbox)
+    if kind == "sb3":
+        if not os.path.isdir(rest):
+            raise ValueError(f"--policy {spec!r}: {rest!r} is not a folder")
+        pol = SB3Policy(rest, config=config)
+        if pol.residual and config.comm is not None:  # the base controller's messages share the env's links
+            pol.ctrl_kwargs["mailbox"] = lambda adjacency: LinkMailbox(sim)
+        return pol
+    pol = load_factory(rest if kind == "factory" else spec)(config, sim.B)
+    if not callable(getattr(pol, "act_batch", None)):
+        raise TypeError(f"--policy {spec!r}: the factory must return an object with act_batch(obs) -> actions, "
+                        f"got {type(pol).__name__}")
+    return pol
