@@ -370,13 +370,20 @@ def _modes(spec):
     return action_mode, tau_max, obs_mode
 
 
-def _neighbour_slots(spec, graph, comm) -> int:
-    """K: ``neighbour_slots``, at least the largest in-degree over the graph and its schedule."""
-    k_slots = spec.get("neighbour_slots")
+def min_neighbour_slots(graph, comm) -> int:
+    """The largest in-degree over the graph and its switching schedule (the union of its graphs):
+    the fewest neighbour slots that hold every in-neighbour a robot can hear."""
     max_in = max([graph.max_in_degree] + ([] if comm is None else [g.max_in_degree for g in comm.topologies]))
     if comm is not None and comm.topologies:
         union = np.maximum.reduce([graph.adjacency, *(g.adjacency for g in comm.topologies)])
         max_in = int((union > 0).sum(axis=1).max(initial=0))
+    return max_in
+
+
+def _neighbour_slots(spec, graph, comm) -> int:
+    """K: ``neighbour_slots``, at least the largest in-degree over the graph and its schedule."""
+    k_slots = spec.get("neighbour_slots")
+    max_in = min_neighbour_slots(graph, comm)
     k_slots = max(1, max_in) if k_slots is None else _pos("neighbour_slots", k_slots, integer=True)
     if k_slots > MAX_NEIGHBOUR_SLOTS:
         raise ValueError(f"neighbour_slots must be at most {MAX_NEIGHBOUR_SLOTS} (the documented limit), got {k_slots}")

@@ -33,8 +33,8 @@ import numpy as np
 
 from baselines.cli import CLIError, atomic_write_bytes, check_writable_dir, json_arg, make_parser, run_cli
 from baselines.bench import leaderboard as lb
-from baselines.bench.entries import default_budget, default_information, run_name
-from baselines.bench.policies import describe_spec
+from baselines.bench.entries import default_budget, default_information, run_name, training_curve
+from baselines.bench.policies import ModelDoesNotFit, describe_spec
 from baselines.bench.results import (META_FILE, PROTOCOLS, RESULTS_FILE, add_run, git_commit, hardware,
                                      load_submission, make_meta, validate_results, write_json)
 from baselines.bench.runner import run_task
@@ -88,10 +88,18 @@ def run_entry(specs, tasks, entry, protocol, out, description="", budget=None, i
         runs_meta[run] = {"policy": describe_spec(spec), "budget": b, "information": info}
         for tid in tasks:
             task = load_task(tid)
-            res = run_task(task, spec)
+            try:
+                res = run_task(task, spec)
+            except ModelDoesNotFit as exc:  # recorded, so the track's aggregate stays empty for this entry
+                runs_meta[run].setdefault("not_scored", {})[tid] = str(exc)
+                if progress:
+                    print(f"[bench] {entry} {run} {tid}: not scored ({exc})", flush=True)
+                continue
             r = refs["tasks"][tid]
             s = episode_scores(res["episodes"]["J"], r["J0"], r["J1"])
             add_run(results, tid, entry, run, res["episodes"], s)
+            if tid == "nominal-v1":  # the training run's learning curve: the nominal task is its training env
+                results["fftenv"][tid][entry][run].update(training_curve(spec, task.metric["failure_cap"]))
             wall[f"{run}/{tid}"] = res["wall_s"]
             if progress:
                 print(f"[bench] {entry} {run} {tid}: score {np.mean(s):.3f} (GM J {geometric_mean(res['episodes']['J']):.4g}, "
@@ -162,7 +170,7 @@ def verify_entry(folder: str, tasks=None, runs=None) -> dict:
 
 
 def _build_parser():
-    p = make_parser("baselines.bench", __doc__)
+    p = make_parser("bench", __doc__)
     sub = p.add_subparsers(dest="command", required=True, metavar="{list,run,leaderboard,references}")
     ls = sub.add_parser("list", help="print the tasks")
     ls.add_argument("--track", choices=TRACKS, default=None, help="only this track (default: all)")

@@ -79,3 +79,22 @@ def default_information(spec: str) -> dict:
             info["messages"] = "its base controller's: " + _CONTROLLER_INFO["messages"]
         return info
     return {"observation": "not declared (pass --information)", "messages": "not declared"}
+
+
+def training_curve(spec: str, failure_cap: float) -> dict:
+    """``{"step_K": {"step_count", "wall_s", "J": [J], "source"}}`` from a training folder's
+    ``evaluations.json`` (the shared evaluator during training: 2 episodes on the training
+    scenario at the evaluation arena, seeds 10000-10001, not the test seeds). J of a point is
+    ``failure * failure_cap + (1 - failure) * formation_iae`` of the logged means: exact when both
+    episodes failed or neither did (the log keeps no per-episode IAE). Empty for other specs."""
+    d = describe_spec(spec)
+    path = os.path.join(d.get("run_dir") or "", "evaluations.json")
+    if d["kind"] != "sb3" or not os.path.exists(path):
+        return {}
+    out = {}
+    for k, row in enumerate(read_json(path, "learning curve")):
+        f = float(row["failure"])
+        out[f"step_{k}"] = {"step_count": int(row["timesteps"]), "wall_s": float(row["wall_s"]),
+                            "J": [f * failure_cap + (1.0 - f) * float(row["formation_iae"])],
+                            "source": "training evaluator, 2 episodes"}
+    return out

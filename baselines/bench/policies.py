@@ -30,9 +30,9 @@ from fftenv.messages import LinkMailbox
 
 from baselines.cli import load_factory
 from baselines.control.controller import PaperController
-from baselines.rl.policies import SB3Policy
+from baselines.rl.policies import ModelDoesNotFit, SB3Policy
 
-__all__ = ["ZeroPolicy", "RandomPolicy", "make_policy", "describe_spec"]
+__all__ = ["ModelDoesNotFit", "ZeroPolicy", "RandomPolicy", "make_policy", "describe_spec"]
 
 
 class ZeroPolicy:

@@ -134,8 +134,8 @@ def validate_meta(meta, where: str) -> None:
     if not isinstance(meta["runs"], dict) or not meta["runs"]:
         _fail(where, "runs must be a non-empty object")
     for run, r in meta["runs"].items():
-        if not isinstance(r, dict) or set(r) != _RUN_KEYS:
-            _fail(f"{where} runs.{run}", f"must have exactly the keys {sorted(_RUN_KEYS)}")
+        if not isinstance(r, dict) or not _RUN_KEYS <= set(r) or set(r) - _RUN_KEYS - {"not_scored"}:
+            _fail(f"{where} runs.{run}", f"must have the keys {sorted(_RUN_KEYS)} (and optionally not_scored)")
         if not isinstance(r["budget"], dict) or not set(r["budget"]) >= _BUDGET_KEYS:
             _fail(f"{where} runs.{run}.budget", f"must state {sorted(_BUDGET_KEYS)} (null where none)")
         info = r["information"]

@@ -24,17 +24,19 @@ from __future__ import annotations
 
 import os
 import pickle
+from dataclasses import replace
 
 import numpy as np
 
-from fftenv.config import make_config
+from fftenv.config import make_config, min_neighbour_slots
+from fftenv.observations import OWN_DIM, SLOT_DIM, obs_dim
 
 from baselines.cli import read_json
 from baselines.rl.algos import ALGOS
 from baselines.rl.features import FeatureBuilder
 from baselines.rl.residual import BatchedResidualController, default_gains
 
-__all__ = ["BatchedResidualController", "SB3Policy", "load_policy", "default_gains", "check_model_fits",
+__all__ = ["BatchedResidualController", "ModelDoesNotFit", "SB3Policy", "load_policy", "default_gains", "check_model_fits",
            "read_run_config"]
 
 
@@ -59,6 +61,10 @@ def read_run_config(run_dir: str) -> dict:
 FIT_FIELDS = ("n_robots", "neighbour_slots", "obs_mode")
 
 
+class ModelDoesNotFit(ValueError):
+    """A trained model cannot act in an env (see :func:`check_model_fits`)."""
+
+
 def check_model_fits(run_dir: str, train_cfg, config, mode: str = "central") -> None:
     """Raise ``ValueError`` naming the model folder, the trained and the requested values if a
     model trained on ``train_cfg`` (in ``mode``, the run's ``config.json``) cannot act in an env of
@@ -73,7 +79,7 @@ def check_model_fits(run_dir: str, train_cfg, config, mode: str = "central") -> 
         trained = ", ".join(f"{f}={getattr(train_cfg, f)}" for f in bad)
         wanted = ", ".join(f"{f}={getattr(config, f)}" for f in bad)
         rule = " (the training control_dt must be a whole multiple of the env's)" if "control_dt" in bad else ""
-        raise ValueError(f"model {run_dir} does not fit the env: trained with {trained}, the env has {wanted}{rule}")
+        raise ModelDoesNotFit(f"model {run_dir} does not fit the env: trained with {trained}, the env has {wanted}{rule}")
 
 
 def load_vecnormalize(path):
@@ -123,6 +129,14 @@ class SB3Policy:
                 base = getattr(env, "unwrapped", env)
                 config = getattr(env, "config", None) or getattr(base, "config")
         self.config = config
+        # a shared model sees each robot's slots: an env with more slots that stay empty (or fewer)
+        # gives exactly the training layout once re-slotted (empty slots are all zeros, used ones first)
+        self._reslot = None
+        k_env, k_train = config.neighbour_slots, self.train_cfg.neighbour_slots
+        if m.get("mode") == "shared" and k_env != k_train and min_neighbour_slots(config.graph, config.comm) <= k_train:
+            self._reslot = (obs_dim(k_env, config.obs_mode), obs_dim(k_train, config.obs_mode), k_env, k_train)
+            config = replace(config, neighbour_slots=k_train)
+        self.feature_config = config
         check_model_fits(run_dir, self.train_cfg, config, m.get("mode", "central"))
         self.N = config.n_robots
         self.agents = [f"robot_{i + 1}" for i in range(self.N)]
@@ -182,7 +196,7 @@ class SB3Policy:
 
     def _setup(self, B):
         self._B = B
-        self.features = self._FeatureBuilder(self.config, B, self.features_kind, dt=self.policy_dt)
+        self.features = self._FeatureBuilder(self.feature_config, B, self.features_kind, dt=self.policy_dt)
         self._k = np.zeros(B, dtype=np.int64)  # env steps since the episode started
         self._a = np.zeros((B, self.N, 2))  # held normalized policy action
         self._applied = np.zeros((B, self.N, 2))  # sum of the applied torques since the last decision
@@ -193,6 +207,9 @@ class SB3Policy:
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Actions ``(B, N, 2)`` in the env's units for raw observations ``(B, N, D)``."""
         obs = np.asarray(obs, dtype=float)
+        raw = obs
+        if self._reslot is not None:
+            obs = self._reslotted(obs)
         B = obs.shape[0]
         if self._B != B:
             self._setup(B)
@@ -215,7 +232,7 @@ class SB3Policy:
         self._k += 1
         u = self._a * self.scale
         if self.residual:
-            base = self.ctrl.act(obs)
+            base = self.ctrl.act(raw)
             if self.bounded:
                 u = np.clip(base + self.residual_scale * u, -1.0, 1.0)
             else:
@@ -224,6 +241,18 @@ class SB3Policy:
         self._applied += u * self.to_train
         self._n_applied += 1
         return u
+
+    def _reslotted(self, obs: np.ndarray) -> np.ndarray:
+        """The env's observation ``(B, N, D_env)`` in the training layout (the own block, the first
+        ``k_train`` slots, zero slots appended, then the ``full`` mode's extra fields)."""
+        d_env, d_train, k_env, k_train = self._reslot
+        head = OWN_DIM + min(k_env, k_train) * SLOT_DIM
+        out = np.zeros(obs.shape[:-1] + (d_train,))
+        out[..., :head] = obs[..., :head]
+        tail = d_env - (OWN_DIM + k_env * SLOT_DIM)
+        if tail:
+            out[..., d_train - tail:] = obs[..., d_env - tail:]
+        return out
 
     def act(self, observations: dict, infos: dict | None = None) -> dict:
         """``{agent: obs (D,)} -> {agent: action (2,)}`` for one env."""
