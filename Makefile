@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
 .PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds seeds compare clean
-.PHONY: rllib-deps test-rllib clients-deps test-clients
+.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard
 
 $(VENV)/.core: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -69,6 +69,23 @@ train-ppo-seeds: $(VENV)/.train
 SEED_RUNS ?= $(or $(wildcard runs/ppo_shared_s*),$(wildcard baselines/pretrained/ppo_shared_s*))
 seeds: $(VENV)/.train
 	$(PY) -m baselines.seeds --runs $(SEED_RUNS) --episodes 10 --out results/seeds
+
+# The benchmark (docs/benchmark.md): the seeded entries scored on Track A (about 6 min on 2 cores),
+# then the leaderboard from submissions/ (every reproducible entry re-scored; about 4 min).
+BENCH := $(PY) -m baselines.bench run --tasks A
+PPO_SHARED_RUNS   ?= $(foreach s,0 1 2 3 4,--policy baselines/pretrained/ppo_shared_s$(s))
+PPO_RESIDUAL_RUNS ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residual_s$(s))
+submissions: $(VENV)/.train
+	$(BENCH) --policy zero --entry zero --description "zero torque (the score-0 reference)" --out submissions/zero
+	$(BENCH) --policy random:0 --entry random --description "uniform random normalized torques (seed 0)" --out submissions/random
+	$(BENCH) --policy controller:auto --entry controller-auto --description "the paper's controller (FFTESO), gains auto = tuned_20ms (the score-1 reference)" --out submissions/controller-auto
+	$(BENCH) --policy controller:rl --entry controller-rl --description "the paper's controller (FFTESO), the hand-designed rl gains" --out submissions/controller-rl
+	$(BENCH) --policy controller:paper --entry controller-paper --description "the paper's controller (FFTESO), the paper's Section 4 gains (designed for 1 ms, no torque limits)" --out submissions/controller-paper
+	$(BENCH) $(PPO_SHARED_RUNS) --entry ppo-shared --description "SB3 PPO, one policy shared by the robots, curriculum, 3M robot transitions, one neighbour slot (baselines/configs/ppo.yaml)" --out submissions/ppo-shared
+	$(BENCH) $(PPO_RESIDUAL_RUNS) --entry ppo-residual --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.5 a_policy), 3M robot transitions, one neighbour slot" --out submissions/ppo-residual
+
+leaderboard: $(VENV)/.train
+	$(PY) -m baselines.bench leaderboard --verify all
 
 $(VENV)/.bench: $(VENV)/.train
 	$(PY) -m pip install -q -e ".[bench]"

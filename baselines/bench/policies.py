@@ -30,6 +30,7 @@ from fftenv.messages import LinkMailbox
 
 from baselines.cli import load_factory
 from baselines.control.controller import PaperController
+from baselines.rl.algos import set_torch_threads
 from baselines.rl.policies import ModelDoesNotFit, SB3Policy
 
 __all__ = ["ModelDoesNotFit", "ZeroPolicy", "RandomPolicy", "make_policy", "describe_spec"]
@@ -105,6 +106,7 @@ def make_policy(spec: str, config, sim):
     if kind == "sb3":
         if not os.path.isdir(rest):
             raise ValueError(f"--policy {spec!r}: {rest!r} is not a folder")
+        set_torch_threads(1)
         pol = SB3Policy(rest, config=config)
         if pol.residual and config.comm is not None:  # the base controller's messages share the env's links
             pol.ctrl_kwargs["mailbox"] = lambda adjacency: LinkMailbox(sim)

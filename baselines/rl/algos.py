@@ -3,7 +3,7 @@ importing it (and :mod:`baselines.rl.policies`) loads neither SB3 nor torch."""
 
 from __future__ import annotations
 
-__all__ = ["ALGOS", "ALGO_NAMES"]
+__all__ = ["ALGOS", "ALGO_NAMES", "set_torch_threads"]
 
 
 class _Algos(dict):
@@ -22,3 +22,12 @@ class _Algos(dict):
 
 ALGOS = _Algos()
 ALGO_NAMES = ("ppo", "sac", "td3")
+
+
+def set_torch_threads(n: int = 1) -> None:
+    """torch's intra-op threads for inference. One: a batch of a few hundred observations through a
+    128 x 128 MLP is a fraction of a millisecond on one core, and on a loaded 2-core machine two
+    threads spun against each other at 25 ms a layer; one thread also fixes the reduction order."""
+    import torch
+
+    torch.set_num_threads(max(1, int(n)))

@@ -1,0 +1,45 @@
+"""``python -m baselines.bench``: list, run into a folder, one-line errors, frozen references."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from baselines.bench import cli
+
+
+def test_list_prints_every_task(capsys):
+    assert cli.main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "nominal-v1" in out and "team16-v1" in out and out.count("track A") == 9
+
+
+def test_run_writes_results_and_meta(tmp_path, capsys):
+    out = tmp_path / "sub"
+    assert cli.main(["run", "--policy", "controller:rl", "--tasks", "nominal-v1", "--entry", "x", "--out", str(out)]) == 0
+    meta = json.loads((out / "meta.json").read_text())
+    res = json.loads((out / "results.json").read_text())
+    assert meta["entry"] == "x" and meta["suite"] == "fftenv-bench-1" and len(meta["references_sha256"]) == 64
+    run = meta["runs"]["seed_0"]
+    assert run["budget"]["tuning_trials"] == 0 and run["information"]["messages"].startswith("in-neighbours")
+    assert len(res["fftenv"]["nominal-v1"]["x"]["seed_0"]["absolute_metrics"]["J"]) == 100
+
+
+def test_references_are_frozen(tmp_path, capsys):
+    p = tmp_path / "refs.json"
+    p.write_text("{}")
+    assert cli.main(["references", "--out", str(p)]) == 2
+    assert "frozen" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["run", "--policy", "zero", "--tasks", "nominal-v7", "--entry", "x", "--out", "OUT"], "unknown task 'nominal-v7'"),
+    (["run", "--policy", "bogus", "--tasks", "A", "--entry", "x", "--out", "OUT"], "not a known spec"),
+    (["run", "--policy", "zero", "--tasks", "A", "--entry", "../x", "--out", "OUT"], "--entry must be"),
+])
+def test_errors_are_one_line(tmp_path, args, msg):
+    args = [str(tmp_path / "o") if a == "OUT" else a for a in args]
+    p = subprocess.run([sys.executable, "-m", "baselines.bench", *args], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    assert msg in p.stderr and len(p.stderr.strip().splitlines()) == 1

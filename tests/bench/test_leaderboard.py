@@ -1,0 +1,100 @@
+"""The leaderboard: the shipped submissions validate, every score is recomputed, a sample re-scores."""
+
+import json
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+from baselines.bench import cli, leaderboard as lb
+from baselines.bench.results import load_submission
+from baselines.bench.scoring import load_references
+from baselines.bench.tasks import task_ids
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+SUBS = os.path.join(ROOT, "submissions")
+
+
+@pytest.fixture(scope="module")
+def board():
+    return lb.build(SUBS, load_references())
+
+
+def test_every_submission_validates_and_covers_the_frozen_tasks(board):
+    assert {"zero", "random", "controller-auto", "controller-rl", "controller-paper", "ppo-shared",
+            "ppo-residual"} <= set(board["entries"])
+    assert set(board["tasks"]) == set(task_ids("A"))
+
+
+def test_references_score_zero_and_one(board):
+    for t in board["tasks"]:
+        assert board["entries"]["controller-auto"]["tasks"][t]["score"]["value"] == pytest.approx(1.0, abs=1e-12)
+        assert board["entries"]["zero"]["tasks"][t]["score"]["value"] == pytest.approx(0.0, abs=1e-12)
+    a = board["entries"]["controller-auto"]["tracks"]["A"]
+    assert a["iqm"]["value"] == pytest.approx(1.0) and a["optimality_gap"]["value"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_missing_task_leaves_the_track_aggregate_empty(board, tmp_path):
+    # the shipped one-slot models cannot act on switching-graph-v1: no Track-A mean for them
+    e = board["entries"]["ppo-shared"]
+    if "switching-graph-v1" not in e["tasks"]:
+        assert e["tracks"]["A"] is None
+    sub = tmp_path / "subs"
+    shutil.copytree(os.path.join(SUBS, "controller-rl"), sub / "controller-rl")
+    res = json.loads((sub / "controller-rl" / "results.json").read_text())
+    del res["fftenv"]["nominal-v1"]
+    (sub / "controller-rl" / "results.json").write_text(json.dumps(res))
+    b = lb.build(str(sub), load_references())
+    assert b["entries"]["controller-rl"]["tracks"]["A"] is None
+    assert "nominal-v1" not in b["entries"]["controller-rl"]["tasks"]
+
+
+def test_a_tampered_score_is_refused(tmp_path):
+    sub = tmp_path / "subs"
+    shutil.copytree(os.path.join(SUBS, "controller-rl"), sub / "controller-rl")
+    p = sub / "controller-rl" / "results.json"
+    res = json.loads(p.read_text())
+    res["fftenv"]["nominal-v1"]["controller-rl"]["seed_0"]["absolute_metrics"]["score"][0] += 0.1
+    p.write_text(json.dumps(res))
+    with pytest.raises(ValueError, match="scores are recomputed"):
+        lb.build(str(sub), load_references())
+
+
+def test_other_references_are_refused(tmp_path):
+    sub = tmp_path / "subs"
+    shutil.copytree(os.path.join(SUBS, "zero"), sub / "zero")
+    p = sub / "zero" / "meta.json"
+    meta = json.loads(p.read_text())
+    meta["references_sha256"] = "0" * 64
+    p.write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="scored against suite"):
+        lb.build(str(sub), load_references())
+
+
+def test_the_published_leaderboard_is_the_submissions(board):
+    with open(os.path.join(ROOT, "docs", "leaderboard.json")) as f:
+        pub = json.load(f)
+    assert pub["references_sha256"] == board["references_sha256"]
+    assert set(pub["entries"]) == set(board["entries"])
+    for name, e in board["entries"].items():
+        for t, c in e["tasks"].items():
+            assert pub["entries"][name]["tasks"][t]["score"]["value"] == pytest.approx(c["score"]["value"], rel=1e-12)
+
+
+@pytest.mark.parametrize("entry, run", [("controller-auto", "seed_0"), ("ppo-shared", "seed_2")])
+def test_shipped_entries_rescore(entry, run):
+    res = cli.verify_entry(os.path.join(SUBS, entry), tasks=["nominal-v1"], runs=[run])
+    assert res, f"{entry} {run} should be reproducible here"
+    for key, (old, new, ok) in res.items():
+        assert ok, f"{entry} {key}: submitted GM J {old}, re-scored {new}"
+
+
+def test_marl_eval_layout():
+    _, res = load_submission(os.path.join(SUBS, "ppo-shared"))
+    runs = res["fftenv"]["nominal-v1"]["ppo-shared"]
+    assert set(runs) >= {"seed_0", "seed_1", "seed_2", "seed_3", "seed_4"}
+    am = runs["seed_0"]["absolute_metrics"]
+    assert len(am["J"]) == 100 and np.isfinite(am["score"]).all()
+    steps = [k for k in runs["seed_0"] if k.startswith("step_")]
+    assert steps and all("step_count" in runs["seed_0"][k] for k in steps)
