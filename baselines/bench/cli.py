@@ -105,7 +105,10 @@ def run_entry(specs, tasks, entry, protocol, out, description="", budget=None, i
                 print(f"[bench] {entry} {run} {tid}: score {np.mean(s):.3f} (GM J {geometric_mean(res['episodes']['J']):.4g}, "
                       f"{int(np.sum(res['episodes']['failure']))} failed, {res['wall_s']:.1f} s)", flush=True)
     validate_results(results, RESULTS_FILE)
-    meta = make_meta(entry, protocol, runs_meta, references_hash(refs), refs["suite"], description)
+    scored = sorted(results.get("fftenv", {}))
+    if not scored:
+        raise CLIError(f"--policy: no policy could be scored on any of {tasks}")
+    meta = make_meta(entry, protocol, runs_meta, references_hash(refs, scored), refs["suite"], description)
     for run in runs_meta:
         runs_meta[run]["budget"]["eval_wall_s"] = float(sum(v for k, v in wall.items() if k.startswith(run + "/")))
     os.makedirs(out, exist_ok=True)
@@ -114,19 +117,23 @@ def run_entry(specs, tasks, entry, protocol, out, description="", budget=None, i
     return {"results": results, "meta": meta, "wall_s": wall}
 
 
-def measure_references(tasks, out) -> dict:
-    """J0 (zero torque) and J1 (each task's reference policy) on the test episodes, with provenance."""
-    refs = {"suite": SUITE_VERSION, "definition": "geometric mean of J over the task's 100 test episodes",
-            "provenance": {"command": "python -m baselines.bench references --out " + os.path.relpath(out, REPO),
-                           "commit": git_commit(), "date": time.strftime("%Y-%m-%d"), "hardware": hardware()},
-            "tasks": {}}
+def measure_references(tasks, out, refs=None) -> dict:
+    """J0 (zero torque) and J1 (each task's reference policy) on the test episodes, with provenance;
+    added to ``refs`` (a task already there is never measured again)."""
+    prov = {"command": "python -m baselines.bench references --tasks " + ",".join(tasks) + " --out "
+            + os.path.relpath(out, REPO), "commit": git_commit(), "date": time.strftime("%Y-%m-%d"), "hardware": hardware()}
+    refs = refs or {"suite": SUITE_VERSION, "definition": "geometric mean of J over the task's 100 test episodes",
+                    "provenance": prov, "tasks": {}}
     for tid in tasks:
+        if tid in refs["tasks"]:
+            raise CLIError(f"--tasks: {tid} already has frozen references in {out}; a new reference is a new task "
+                           "version or a new suite version")
         task = load_task(tid)
         z, c = run_task(task, "zero"), run_task(task, task.reference["policy"])
         refs["tasks"][tid] = {"J0": geometric_mean(z["episodes"]["J"]), "J1": geometric_mean(c["episodes"]["J"]),
                               "J0_policy": "zero", "J1_policy": task.reference["policy"],
                               "J0_failures": int(sum(z["episodes"]["failure"])), "J1_failures": int(sum(c["episodes"]["failure"])),
-                              "J1_tuning_budget": task.reference.get("tuning_budget")}
+                              "J1_tuning_budget": task.reference.get("tuning_budget"), "provenance": prov}
         print(f"[bench] {tid}: J0 {refs['tasks'][tid]['J0']:.4g}, J1 {refs['tasks'][tid]['J1']:.4g}", flush=True)
     return refs
 
@@ -189,9 +196,10 @@ def _build_parser():
     b.add_argument("--out", default=os.path.join(REPO, "docs"), help="folder of leaderboard.md/json (figures in OUT/img)")
     b.add_argument("--verify", choices=("none", "sample", "all"), default="all",
                    help="re-score the reproducible entries: all their runs and tasks, or nominal-v1 of one run each")
-    f = sub.add_parser("references", help="measure J0/J1 of every task (only for a new suite version)")
+    f = sub.add_parser("references", help="measure J0/J1 of new tasks (frozen once written)")
     f.add_argument("--tasks", default="all", help="all, a track or task ids")
-    f.add_argument("--out", required=True, help="the references file to write (must not exist: references are frozen)")
+    f.add_argument("--out", required=True, help="the references file; an existing one only gains the references of "
+                                                "new tasks (the frozen ones are never re-measured)")
     return p
 
 
@@ -243,10 +251,14 @@ def _cmd_leaderboard(args):
 
 
 def _cmd_references(args):
+    tasks = resolve_tasks(args.tasks)
+    old = None
     if os.path.lexists(args.out):
-        raise CLIError(f"--out {args.out} exists: references are measured once and frozen; a new reference is a new "
-                       f"suite version (change SUITE_VERSION in baselines/bench/scoring.py and write a new file)")
-    refs = measure_references(resolve_tasks(args.tasks), args.out)
+        old = load_references(args.out)
+        if args.tasks == "all" or not tasks:
+            raise CLIError(f"--out {args.out} exists: references are measured once and frozen; name the new tasks "
+                           "with --tasks to add theirs (a changed reference is a new suite version)")
+    refs = measure_references(tasks, args.out, old)
     write_json(args.out, refs)
     print(f"[bench] wrote {args.out}")
     return 0

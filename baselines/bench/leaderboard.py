@@ -69,9 +69,10 @@ def build(submissions_dir: str, refs: dict) -> dict:
         if not os.path.isdir(folder) or os.path.islink(folder):
             continue
         meta, results = load_submission(folder)
-        if meta["suite"] != refs["suite"] or meta["references_sha256"] != references_hash(refs):
+        want = references_hash(refs, results[ENV_NAME]) if meta["suite"] == refs["suite"] else None
+        if meta["references_sha256"] != want:
             raise ValueError(f"{folder}: scored against suite {meta['suite']!r} / references {meta['references_sha256'][:12]}, "
-                             f"not this suite's {refs['suite']!r} / {references_hash(refs)[:12]}")
+                             f"not this suite's {refs['suite']!r} / {str(want)[:12]} for its tasks")
         if meta["entry"] != name:
             raise ValueError(f"{folder}: the folder is {name!r}, meta.json's entry {meta['entry']!r}")
         entries[name] = {"meta": meta, "tasks": _entry_scores(meta, results, refs, tasks, folder),

@@ -161,4 +161,4 @@ def load_submission(folder: str) -> tuple[dict, dict]:
 
 
 def write_json(path: str, data) -> None:
-    atomic_write_json(path, data, indent=1)
+    atomic_write_json(path, data, indent=None, separators=(",", ":"))

@@ -65,7 +65,13 @@ def load_references(path: str = REFERENCES_PATH) -> dict:
     return refs
 
 
-def references_hash(refs: dict) -> str:
-    """sha256 of the references' J0/J1 per task (what a score depends on), for ``meta.json``."""
-    core = {t: [r["J0"], r["J1"]] for t, r in sorted(refs["tasks"].items())}
+def references_hash(refs: dict, tasks=None) -> str:
+    """sha256 of the suite and the J0/J1 of ``tasks`` (default all): what a submission's scores on
+    those tasks depend on, for ``meta.json``. Adding a task's references leaves the hash of the
+    others unchanged; changing one is a new suite version."""
+    tasks = sorted(refs["tasks"]) if tasks is None else sorted(tasks)
+    missing = [t for t in tasks if t not in refs["tasks"]]
+    if missing:
+        raise ValueError(f"references: no frozen J0/J1 for {missing} in suite {refs['suite']}")
+    core = {t: [refs["tasks"][t]["J0"], refs["tasks"][t]["J1"]] for t in tasks}
     return hashlib.sha256(json.dumps({"suite": refs["suite"], "tasks": core}, sort_keys=True).encode()).hexdigest()

@@ -28,9 +28,12 @@ def test_run_writes_results_and_meta(tmp_path, capsys):
 
 def test_references_are_frozen(tmp_path, capsys):
     p = tmp_path / "refs.json"
-    p.write_text("{}")
+    p.write_text(open(cli.REFERENCES_PATH).read())
     assert cli.main(["references", "--out", str(p)]) == 2
     assert "frozen" in capsys.readouterr().err
+    assert cli.main(["references", "--tasks", "nominal-v1", "--out", str(p)]) == 2  # never re-measured
+    assert "already has frozen references" in capsys.readouterr().err
+    assert p.read_text() == open(cli.REFERENCES_PATH).read()
 
 
 @pytest.mark.parametrize("args, msg", [
