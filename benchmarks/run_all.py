@@ -8,7 +8,7 @@ import subprocess
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-SCRIPTS = ("bench_reproduce.py", "bench_env.py", "bench_batched.py", "bench_train.py", "bench_scaling.py")
+SCRIPTS = ("bench_reproduce.py", "bench_env.py", "bench_batched.py", "bench_train.py", "bench_scaling.py", "bench_suite.py")
 
 
 def main():

@@ -238,8 +238,9 @@ def _cmd_leaderboard(args):
             runs = [sorted(meta["runs"])[0]] if sample else None
             res = verify_entry(folder, tasks=["nominal-v1"] if sample else None, runs=runs)
             if res:
-                board["entries"][name]["verified"] = all(ok for _, _, ok in res.values())
                 bad = {k: v for k, v in res.items() if not v[2]}
+                board["entries"][name]["verified"] = {"scope": args.verify, "checked": len(res),
+                                                      "matched": len(res) - len(bad)}
                 for k, (old, new, _) in bad.items():
                     print(f"[bench] {name} {k}: re-scored GM J {new:.6g} differs from the submitted {old:.6g}", file=sys.stderr)
                 print(f"[bench] {name}: {len(res) - len(bad)}/{len(res)} re-scored runs x tasks match", flush=True)

@@ -86,15 +86,20 @@ def training_curve(spec: str, failure_cap: float) -> dict:
     ``evaluations.json`` (the shared evaluator during training: 2 episodes on the training
     scenario at the evaluation arena, seeds 10000-10001, not the test seeds). J of a point is
     ``failure * failure_cap + (1 - failure) * formation_iae`` of the logged means: exact when both
-    episodes failed or neither did (the log keeps no per-episode IAE). Empty for other specs."""
+    episodes failed or neither did (the log keeps no per-episode IAE). The log's wall clock restarts at
+    each curriculum stage; the stage's first point continues from the previous stage's last. Empty
+    for other specs."""
     d = describe_spec(spec)
     path = os.path.join(d.get("run_dir") or "", "evaluations.json")
     if d["kind"] != "sb3" or not os.path.exists(path):
         return {}
-    out = {}
+    out, offset, last = {}, 0.0, 0.0
     for k, row in enumerate(read_json(path, "learning curve")):
-        f = float(row["failure"])
-        out[f"step_{k}"] = {"step_count": int(row["timesteps"]), "wall_s": float(row["wall_s"]),
+        f, w = float(row["failure"]), float(row["wall_s"])
+        if w + offset < last:  # a curriculum stage's clock started again from the run's start
+            offset = last
+        last = w + offset
+        out[f"step_{k}"] = {"step_count": int(row["timesteps"]), "wall_s": last,
                             "J": [f * failure_cap + (1.0 - f) * float(row["formation_iae"])],
                             "source": "training evaluator, 2 episodes"}
     return out

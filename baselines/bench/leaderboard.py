@@ -131,7 +131,8 @@ def _curves(results) -> dict:
 def _fmt(c) -> str:
     if c is None:
         return "—"
-    v, lo, hi = c["value"], c.get("lo"), c.get("hi")
+    v, lo, hi = c["value"] + 0.0, c.get("lo"), c.get("hi")
+    v = 0.0 if abs(v) < 5e-4 else v  # no "-0.000"
     return f"{v:.3f}" if lo is None else f"{v:.3f} [{lo:.2f}, {hi:.2f}]"
 
 
@@ -155,7 +156,9 @@ def to_markdown(board: dict) -> str:
                   "|---|---|---|---|---|---|---|---|---|"]
         for n in order:
             e, a = ents[n], ents[n]["tracks"].get(tr)
-            ver = {True: "yes", False: "**no**", None: "—"}[e["verified"]]
+            v = e["verified"]
+            ver = "—" if v is None else (f"yes ({v['matched']}/{v['checked']}, {v['scope']})" if v["matched"] == v["checked"]
+                                         else f"**no** ({v['matched']}/{v['checked']})")
             if a is None:
                 lines.append(f"| {n} | {len(e['runs'])} | {e['protocol']} | {ver} | — | — | — | — | — |")
                 continue

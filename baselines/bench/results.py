@@ -74,7 +74,8 @@ def make_meta(entry: str, protocol: str, runs: dict, references_sha256: str, sui
 
 def add_run(results: dict, task_id: str, entry: str, run: str, episodes: dict, scores) -> dict:
     """``results`` with one run's per-episode metrics of one task (absolute_metrics) added."""
-    absm = {k: list(episodes[k]) for k in EPISODE_FIELDS}
+    # J and the score exactly (the leaderboard recomputes the score from J); the logged metrics to 6 digits
+    absm = {k: [float(x) if k == "J" else float(f"{x:.6g}") for x in episodes[k]] for k in EPISODE_FIELDS}
     absm["score"] = [float(s) for s in scores]
     results.setdefault(ENV_NAME, {}).setdefault(task_id, {}).setdefault(entry, {}).setdefault(run, {})[
         "absolute_metrics"] = absm

@@ -9,7 +9,7 @@ import pytest
 
 from baselines.bench import cli, leaderboard as lb
 from baselines.bench.results import load_submission
-from baselines.bench.scoring import load_references
+from baselines.bench.scoring import load_references, references_hash
 from baselines.bench.tasks import task_ids
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -45,6 +45,9 @@ def test_a_missing_task_leaves_the_track_aggregate_empty(board, tmp_path):
     res = json.loads((sub / "controller-rl" / "results.json").read_text())
     del res["fftenv"]["nominal-v1"]
     (sub / "controller-rl" / "results.json").write_text(json.dumps(res))
+    meta = json.loads((sub / "controller-rl" / "meta.json").read_text())
+    meta["references_sha256"] = references_hash(load_references(), res["fftenv"])  # as scored without that task
+    (sub / "controller-rl" / "meta.json").write_text(json.dumps(meta))
     b = lb.build(str(sub), load_references())
     assert b["entries"]["controller-rl"]["tracks"]["A"] is None
     assert "nominal-v1" not in b["entries"]["controller-rl"]["tasks"]
