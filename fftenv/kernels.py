@@ -12,12 +12,14 @@ The method, exact for the coupled RK4:
   robot is integrated on its own and the leader's RK4 then uses the robots' stage states, which
   enter (27) only through ``P = sum_j cw_j p_j`` with ``cw = a_0^T H`` (:func:`leader_coupling`).
   A control step costs O(n_sub) per robot and per formation, independent of the graph's edges.
-* Trigonometry only at the step's start: the integrator carries the heading as the unit vector
+* No trigonometry in a step: the integrator carries the heading as the unit vector
   ``(cos theta, sin theta)`` (``(c, s)' = omega (-s, c)``) beside ``theta`` itself, the leader's
   path angle as ``(cos, sin)(k phi)`` (``' = k phi' (-sin, cos)``), and each disturbance sinusoid's
   phase, advanced exactly by the angle-addition theorem. This is RK4 on the same ODE written with
-  extra (redundant) states: fourth order, no polynomial approximations; the unit vectors are
-  rebuilt from ``theta`` and ``phi`` at every control step. A robot spinning faster than
+  extra (redundant) states: fourth order, no polynomial approximations. The unit vectors are part
+  of the simulator's state, handed from one step to the next with a key (the ``theta``, ``phi`` or
+  time they belong to), so a copied state continues bit for bit; they are rebuilt by ``cos``/``sin``
+  only where the key differs (a reset, a state set from outside). A robot spinning faster than
   ``TRIG_ABOVE / h`` (far beyond any ``max_speed`` that makes sense; there RK4 on a rotation is
   neither accurate nor stable) takes its stage headings from ``cos``/``sin`` of the stage angles:
   classical RK4 on ``theta``, bounded positions, so such a fault reads ``speed_limit``.
@@ -200,9 +202,12 @@ def _leaders(F, h, lc, ps, cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P
 
 
 @jit
-def _chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, s_out, lead_out, tau_out):
+def _chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, hv, lv, ph, ph_t, s_out, lead_out,
+           tau_out):
     """Formations ``b0..b1``, their robots in 1-D arrays (robot-major rows ``r = i F + f``), one substep
-    at a time: the disturbances, the pinned robots' stage sums for (27), the robots, the leaders."""
+    at a time: the disturbances, the pinned robots' stage sums for (27), the robots, the leaders. The
+    unit vectors carried from the last step (``hv``, ``lv``, ``ph``, see :func:`control_step`) are
+    taken where their key equals the state's, else rebuilt by ``cos``/``sin``; the step writes them back."""
     N = s.shape[1]
     K = dA.shape[3]
     F = b1 - b0
@@ -224,7 +229,10 @@ def _chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, s
             r = i * F + f
             b = b0 + f
             X[r], Y[r], TH[r], V[r], W[r] = s[b, i, 0], s[b, i, 1], s[b, i, 2], s[b, i, 3], s[b, i, 4]
-            C[r], S[r] = math.cos(TH[r]), math.sin(TH[r])
+            if hv[b, i, 0] == TH[r]:
+                C[r], S[r] = hv[b, i, 1], hv[b, i, 2]
+            else:  # a reset, or a state set from outside
+                C[r], S[r] = math.cos(TH[r]), math.sin(TH[r])
             UV[r], UW[r] = u[b, i, 0], u[b, i, 1]
             p = rob[b, i]
             A1[r], A2[r], IM[r], II[r], CV[r], CO[r] = p.a1, p.a2, p.inv_m, p.inv_I, p.c_v, p.c_omega
@@ -233,11 +241,15 @@ def _chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, s
             FV[r], FW[r] = A1[r] * UV[r], A2[r] * UW[r]  # (5)-(6): a1 tau_v, a2 tau_omega
             TV[r], TW[r] = 0.0, 0.0
             DCV[r], DCW[r] = dc[b, i, 0], dc[b, i, 1]
+            carried = ph_t[b] == t0[b]
             for ch in range(2):
                 acc = 0.0
                 for q in range(K):  # the sinusoids at t0 (fftenv.disturbances.sinusoids)
-                    ang = dw[b, i, ch, q] * t0[b] + dphi[b, i, ch, q]
-                    PH[ch, q, 0, r], PH[ch, q, 1, r] = math.sin(ang), math.cos(ang)
+                    if carried:
+                        PH[ch, q, 0, r], PH[ch, q, 1, r] = ph[b, i, ch, q, 0], ph[b, i, ch, q, 1]
+                    else:
+                        ang = dw[b, i, ch, q] * t0[b] + dphi[b, i, ch, q]
+                        PH[ch, q, 0, r], PH[ch, q, 1, r] = math.sin(ang), math.cos(ang)
                     RT[ch, q, 0, r], RT[ch, q, 1, r] = rot[0, b, i, ch, q], rot[1, b, i, ch, q]
                     AMP[ch, q, r] = dA[b, i, ch, q]
                     acc += AMP[ch, q, r] * PH[ch, q, 0, r]
@@ -249,7 +261,10 @@ def _chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, s
     PP = (P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
     for f in range(F):
         LP[f], LW[f] = lead[b0 + f, 0], lead[b0 + f, 1]
-        LC[f], LS[f] = math.cos(ps.k * LP[f]), math.sin(ps.k * LP[f])
+        if lv[b0 + f, 0] == LP[f]:
+            LC[f], LS[f] = lv[b0 + f, 1], lv[b0 + f, 2]
+        else:
+            LC[f], LS[f] = math.cos(ps.k * LP[f]), math.sin(ps.k * LP[f])
     for sub in range(n_sub):
         _disturbances(R, K, DCV, DCW, AMP, PH, RT, D)
         wmax = 0.0
@@ -281,12 +296,17 @@ def _chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, s
             r = i * F + f
             b = b0 + f
             s_out[b, i, 0], s_out[b, i, 1], s_out[b, i, 2], s_out[b, i, 3], s_out[b, i, 4] = X[r], Y[r], TH[r], V[r], W[r]
+            hv[b, i, 0], hv[b, i, 1], hv[b, i, 2] = TH[r], C[r], S[r]
+            for ch in range(2):
+                for q in range(K):
+                    ph[b, i, ch, q, 0], ph[b, i, ch, q, 1] = PH[ch, q, 0, r], PH[ch, q, 1, r]
             if sc.velocity:
                 tau_out[b, i, 0], tau_out[b, i, 1] = TV[r] / n_sub, TW[r] / n_sub
             else:
                 tau_out[b, i, 0], tau_out[b, i, 1] = UV[r], UW[r]
     for f in range(F):
         lead_out[b0 + f, 0], lead_out[b0 + f, 1] = LP[f], LW[f]
+        lv[b0 + f, 0], lv[b0 + f, 1], lv[b0 + f, 2] = LP[f], LC[f], LS[f]
 
 
 @jit
@@ -381,25 +401,33 @@ def _pinned(o, F, cwi, sc, X, Y, TH, C, S, V, W, UV, UW, A1, A2, IM, II, CV, CO,
 
 
 @jit
-def control_step(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, s_out, lead_out, tau_out):
+def control_step(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, hv, lv, ph, ph_t, s_out, lead_out,
+                 tau_out):
     """One control step of every formation: ``s (B, N, 5)``, ``lead (B, 2)``, ``t0 (B,)``, held actions
     ``u (B, N, 2)``, the disturbance coefficients ``dc (B, N, 2)``, ``dA, dw, dphi (B, N, 2, K)`` and
     their half-step rotation ``rot (2, B, N, 2, K)`` (:func:`disturbance_rotation`), robot records
-    ``rob (B, N)``, ``cw (N,)``; writes ``s_out``, ``lead_out``, ``tau_out`` (the torques applied)."""
+    ``rob (B, N)``, ``cw (N,)``; writes ``s_out``, ``lead_out``, ``tau_out`` (the torques applied).
+
+    The unit vectors the integrator carries from step to step, read and written in place:
+    ``hv (B, N, 3)`` ``[theta, cos theta, sin theta]``, ``lv (B, 3)`` ``[phi, cos k phi, sin k phi]``
+    and ``ph (B, N, 2, K, 2)`` each sinusoid's ``[sin, cos]`` of its phase at the times ``ph_t (B,)``.
+    Each is used only where its key (``theta``, ``phi``, ``ph_t``) equals the state's (``s[..., 2]``,
+    ``lead[:, 0]``, ``t0``); a NaN key means: rebuild it by ``cos``/``sin``."""
     B = s.shape[0]
     for c in range((B + CHUNK - 1) // CHUNK):
         _chunk(c * CHUNK, min(B, (c + 1) * CHUNK), s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc[0], lc[0], ps[0],
-               s_out, lead_out, tau_out)
+               hv, lv, ph, ph_t, s_out, lead_out, tau_out)
 
 
 @jit(parallel=True)
-def control_step_parallel(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, s_out, lead_out, tau_out):
+def control_step_parallel(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, hv, lv, ph, ph_t, s_out,
+                          lead_out, tau_out):
     """:func:`control_step` with the chunks on numba's threads (the same chunks: the same numbers)."""
     B = s.shape[0]
     n = (B + CHUNK - 1) // CHUNK
     for c in prange(n):
         _chunk(c * CHUNK, min(B, (c + 1) * CHUNK), s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc[0], lc[0], ps[0],
-               s_out, lead_out, tau_out)
+               hv, lv, ph, ph_t, s_out, lead_out, tau_out)
 
 
 class KernelConsts:

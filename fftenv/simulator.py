@@ -84,8 +84,11 @@ class FormationSim:
         self.tau_max = None if cfg.tau_max is None else np.asarray(cfg.tau_max)
         self._act_scale = self.tau_max if cfg.action_mode == "torque" else np.asarray(cfg.velocity_limits, float)
         self._k = KernelConsts(cfg, self.p, self.H, self.pin, self.p_d, self.B)
-        self._rot = None  # (w, [cos, sin](w h/2)) of the disturbance sinusoids: from the first step after a reset
-        #                   (coefficients edited in place count from then on; a new array from its first step)
+        # (w, phi, [cos, sin](w h/2)) of the disturbance sinusoids; the rows of formations reset since the last
+        # step (_fresh) are recomputed at the next step (coefficients edited in place after a reset count from
+        # then on; new coefficient arrays from their first step)
+        self._rot = None
+        self._fresh = np.zeros(self.B, dtype=bool)
         self._quiet = contextlib.nullcontext if numba_enabled() else \
             functools.partial(np.errstate, over="ignore", invalid="ignore", divide="ignore")
         self._pcache = None  # (phi, p_r, dp_r/dphi)
@@ -119,6 +122,14 @@ class FormationSim:
         self.terminated = np.zeros(B, dtype=bool)
         self.reason = np.full(B, "", dtype=object)
         self.code = np.zeros(B, dtype=np.int64)  # fftenv.infos.TerminationCode: 0 = none, else 1 + TERMINATION_REASONS.index
+        # Part of the state: the unit vectors the integrator carries from one step to the next (no trigonometry at
+        # a step's start), each with its key: [theta, cos theta, sin theta] per robot, [phi, cos k phi, sin k phi]
+        # per leader, the sinusoids' [sin, cos] of their phases at the times _ph_t. A key that differs from the
+        # state's (a reset: NaN; a state set from outside) makes the integrator rebuild that vector by cos/sin.
+        self._hv = np.full((B, N, 3), np.nan)
+        self._lv = np.full((B, 3), np.nan)
+        self._ph = np.zeros((B, N, 2, 0, 2))
+        self._ph_t = np.full(B, np.nan)
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator, index=None) -> None:
@@ -137,7 +148,10 @@ class FormationSim:
         self.s[idx, :, 3:] = 0.0  # v(0) = omega(0) = 0 (not given in the paper)
         if drawn:
             self._set_coeffs(idx, drawn)
-        self._rot = None
+        self._fresh[idx] = True
+        self._hv[idx] = np.nan
+        self._lv[idx] = np.nan
+        self._ph_t[idx] = np.nan
         self.lead[idx] = (cfg.init_phi, 0.0)
         self.t[idx] = 0.0
         self.steps[idx] = 0
@@ -229,14 +243,19 @@ class FormationSim:
     def _integrate(self, u):
         """One control step of every formation: ``(s_new, lead_new, tau)`` (not yet checked)."""
         co = self.coeffs
-        if self._rot is None or self._rot[0] is not co.w:  # new coefficients (a reset, or set by hand)
-            self._rot = (co.w, disturbance_rotation(co.w, self.h))
+        if self._rot is None or self._rot[0] is not co.w or self._rot[1] is not co.phi:  # new coefficient arrays
+            self._rot = (co.w, co.phi, disturbance_rotation(co.w, self.h))
+            self._ph = np.zeros(co.w.shape + (2,))
+            self._ph_t[:] = np.nan
+        elif self._fresh.any():  # formations reset since the last step: their coefficients as they are now
+            self._rot[2][:, self._fresh] = disturbance_rotation(co.w[self._fresh], self.h)
+        self._fresh[:] = False
         k, c = self._k, np.ascontiguousarray
         s_new, lead_new, tau = np.empty_like(self.s), np.empty_like(self.lead), np.empty(u.shape)
         step = control_step_parallel if self._threaded(self.B) else control_step
         with self._quiet():  # interpreted, a blow-up would warn; compiled code follows IEEE silently
-            step(self.s, self.lead, self.t, c(u, dtype=float), co.c, co.A, co.w, co.phi, self._rot[1], k.rob, k.cw,
-                 k.sc, k.lc, k.ps, s_new, lead_new, tau)
+            step(self.s, self.lead, self.t, c(u, dtype=float), co.c, co.A, co.w, co.phi, self._rot[2], k.rob, k.cw,
+                 k.sc, k.lc, k.ps, self._hv, self._lv, self._ph, self._ph_t, s_new, lead_new, tau)
         return s_new, lead_new, tau
 
     def _threaded(self, B) -> bool:
@@ -263,6 +282,7 @@ class FormationSim:
         s_new, lead_new, tau_new = self._integrate(u)
         self.steps += 1
         self.t = self.cfg.control_dt * self.steps  # exact multiples: no drift from repeated sums
+        self._ph_t[:] = self.t  # the carried phases are those of the new time
         events = self._step_flags(s_new, lead_new, tau_new)
         if events:
             record(self.terminated, self.reason, self.code, events)
@@ -282,6 +302,7 @@ class FormationSim:
             s_new = np.where(bad[:, None, None], self.s, s_new)
             lead_new = np.where(bad[:, None], self.lead, lead_new)
             tau_new = np.where(bad[:, None, None], self.tau, tau_new)
+            self._hv[bad, :, 0], self._lv[bad, 0] = np.nan, np.nan  # their last finite state's vectors: rebuilt
             p_r[bad], T[bad] = self.cfg.path.point(lead_new[bad, 0]), self.cfg.path.tangent(lead_new[bad, 0])
         self.s, self.lead, self.tau = s_new, lead_new, tau_new
         self._pcache = (lead_new[:, 0].copy(), p_r, T)
