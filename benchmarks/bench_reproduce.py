@@ -7,9 +7,11 @@ integrated by fftenv at fixed steps vs the same closed loop integrated as one OD
   laws (24)-(35)) as one ODE, classical RK4 at h = 0.5 ms with the controller evaluated at every
   stage (``baselines.control.continuous.integrate``, compiled by numba).
 * sampled-data: ``FormationSim`` (control_dt = physics_dt = 1 ms, RK4 plant + leader (27))
-  driven by ``baselines.PaperController.act_batch`` (observers (7), (15) and the tracking
+  driven by ``baselines.PaperController`` (observers (7), (15) and the tracking
   differentiators advanced by forward Euler, the laws (24)-(35)), zero-order hold: the loop a
-  robot would run. Its distance to the continuous loop is first order in control_dt.
+  robot would run. Its distance to the continuous loop is first order in control_dt. Timed as
+  ``baselines.control.sampled.run_sampled`` (all 20 000 control steps in one compiled call) and, for
+  the record, as the Python loop ``sim.step(ctrl.act_batch(sim.observe()))`` (the same numbers).
 * solve_ivp: ``baselines.control.continuous.ClosedLoop``, the same right-hand side as the RK4's (one
   compiled call per evaluation: ``solve_ivp``'s own Python overhead is most of its cost). Before
   issue 13 this was a NumPy right-hand side, 17x slower (20 s run: RK45 19.3 s against 1.16 s on the
@@ -47,9 +49,11 @@ def paper_config(dt=1e-3, physics_dt=None, t_end=T_END):
                        max_cycles=int(round(max(t_end, T_END) / dt)) + 10)
 
 
-def run_fftenv(t_end=T_END, dt=1e-3, B=1, physics_dt=None):
-    """Returns the final plant state ``(N, 5)`` and leader ``(2,)`` of the fixed-step loop."""
+def run_fftenv(t_end=T_END, dt=1e-3, B=1, physics_dt=None, python_loop=False):
+    """Returns the final plant state ``(N, 5)`` and leader ``(2,)`` of the fixed-step loop (compiled, or
+    with ``python_loop`` one ``act_batch`` and one ``step`` call per control step)."""
     from baselines.control.controller import PaperController
+    from baselines.control.sampled import run_sampled
     from fftenv.simulator import FormationSim
 
     cfg = paper_config(dt, physics_dt, t_end)
@@ -57,8 +61,12 @@ def run_fftenv(t_end=T_END, dt=1e-3, B=1, physics_dt=None):
     sim.reset(np.random.default_rng(0))
     ctrl = PaperController("fftESO", gains="paper", config=cfg)
     ctrl.reset()
-    for _ in range(int(round(t_end / dt))):
-        sim.step(ctrl.act_batch(sim.observe()))
+    n = int(round(t_end / dt))
+    if python_loop:
+        for _ in range(n):
+            sim.step(ctrl.act_batch(sim.observe()))
+    else:
+        run_sampled(sim, ctrl, n)
     return sim.s[0].copy(), sim.lead[0].copy()
 
 
@@ -131,12 +139,17 @@ def main(reference=False, t_end=None):
     print(f"# bench_reproduce on {machine()}; horizon {t_end} s")
     run_fftenv(0.01)  # warm-up (numba compilation, imports)
     run_continuous(0.01)
-    ours, t_ours = _timed(lambda: run_fftenv(t_end))
+    run_fftenv(0.01, python_loop=True)
+    ours, t_ours = _timed(lambda: run_fftenv(t_end), repeat=3)
+    py, t_py = _timed(lambda: run_fftenv(t_end, python_loop=True))
     cont, t_cont = _timed(lambda: run_continuous(t_end, H_CONT), repeat=3)
     (s_ivp, l_ivp, n_f), t_ivp = _timed(lambda: run_ivp(t_end))
     ivp = (s_ivp, l_ivp)
-    out = [line(f"paper closed loop {t_end:g} s, wall time, sampled-data", f"fftenv 1 kHz fixed-step {t_ours:.2f} s",
+    out = [line(f"paper closed loop {t_end:g} s, wall time, sampled-data", f"fftenv 1 kHz fixed-step (compiled loop) {t_ours:.3f} s",
                 f"solve_ivp RK45 rtol 1e-3 {t_ivp:.2f} s ({n_f} RHS calls)", t_ivp / t_ours)]
+    line(f"paper closed loop {t_end:g} s, wall time, sampled-data in one compiled call vs the Python loop",
+         f"run_sampled {t_ours:.3f} s", f"sim.step(ctrl.act_batch(...)) {t_py:.3f} s "
+         f"({'the same' if all(np.array_equal(a, b) for a, b in zip(ours, py)) else 'OTHER'} final state)", t_py / t_ours)
     line(f"paper closed loop {t_end:g} s, wall time, continuous", f"fftenv RK4 h = {H_CONT * 1e3:g} ms "
          f"({cont[2]}) {t_cont:.3f} s", f"solve_ivp RK45 rtol 1e-3 {t_ivp:.2f} s", t_ivp / t_cont)
     dp, dv, dphi = _err(ours, ivp)

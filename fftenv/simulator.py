@@ -240,8 +240,10 @@ class FormationSim:
         """``(d_v, d_omega)`` at times ``t: (B,)``, ``(B, N, 2)``."""
         return evaluate(self.coeffs, t)
 
-    def _integrate(self, u):
-        """One control step of every formation: ``(s_new, lead_new, tau)`` (not yet checked)."""
+    def integrator_inputs(self) -> tuple:
+        """The arguments of :func:`fftenv.kernels.control_step` that follow ``(s, lead, t0, u)``, up to the
+        outputs: the disturbance coefficients and their rotation, the robot records, the constants and the
+        carried unit vectors (updated in place by the call). For compiled loops that compose the integrator."""
         co = self.coeffs
         if self._rot is None or self._rot[0] is not co.w or self._rot[1] is not co.phi:  # new coefficient arrays
             self._rot = (co.w, co.phi, disturbance_rotation(co.w, self.h))
@@ -250,12 +252,17 @@ class FormationSim:
         elif self._fresh.any():  # formations reset since the last step: their coefficients as they are now
             self._rot[2][:, self._fresh] = disturbance_rotation(co.w[self._fresh], self.h)
         self._fresh[:] = False
-        k, c = self._k, np.ascontiguousarray
+        k = self._k
+        return (co.c, co.A, co.w, co.phi, self._rot[2], k.rob, k.cw, k.sc, k.lc, k.ps, self._hv, self._lv, self._ph,
+                self._ph_t)
+
+    def _integrate(self, u):
+        """One control step of every formation: ``(s_new, lead_new, tau)`` (not yet checked)."""
+        args = self.integrator_inputs()
         s_new, lead_new, tau = np.empty_like(self.s), np.empty_like(self.lead), np.empty(u.shape)
         step = control_step_parallel if self._threaded(self.B) else control_step
         with self._quiet():  # interpreted, a blow-up would warn; compiled code follows IEEE silently
-            step(self.s, self.lead, self.t, c(u, dtype=float), co.c, co.A, co.w, co.phi, self._rot[2], k.rob, k.cw,
-                 k.sc, k.lc, k.ps, self._hv, self._lv, self._ph, self._ph_t, s_new, lead_new, tau)
+            step(self.s, self.lead, self.t, np.ascontiguousarray(u, dtype=float), *args, s_new, lead_new, tau)
         return s_new, lead_new, tau
 
     def _threaded(self, B) -> bool:
@@ -297,6 +304,17 @@ class FormationSim:
         p_r, T = np.empty((self.B, 2)), np.empty((self.B, 2))
         flags = np.empty(self.B, dtype=np.int8)
         n_event = step_checks(s_new, lead_new, p_d, ps, vmax, arena2, bound, p_r, T, flags)
+        return self._keep(s_new, lead_new, tau_new, n_event, flags, p_r, T)
+
+    def checks_inputs(self) -> tuple:
+        """The constants of :func:`fftenv.termination.step_checks` after ``(s, lead)``: ``(p_d, ps, max_speed,
+        arena2, bound)``."""
+        return self._chk
+
+    def _keep(self, s_new, lead_new, tau_new, n_event, flags, p_r, T):
+        """Keep a step's new states after :func:`~fftenv.termination.step_checks` (``flags``, ``p_r`` and ``T``
+        at the new ``phi``): a formation whose new state is not finite keeps its last finite one. Returns
+        the step's termination events."""
         if n_event and (flags & NON_FINITE).any():
             bad = (flags & NON_FINITE) != 0
             s_new = np.where(bad[:, None, None], self.s, s_new)
@@ -362,6 +380,15 @@ class FormationSim:
            c(p_r[sel]), c(tan[sel]), c(om), c(tau), c(term), float(self.cfg.leader.v_s), self.tau_ref, ob.full,
            e, obs, terms)
         return e, obs, terms
+
+    def outputs_inputs(self) -> tuple:
+        """With ideal sensing and links: the arguments of :func:`fftenv.outputs.outputs` that do not change
+        from step to step, ``(recv, received, nbr, W, Wo, pin, p_d, rel_off)`` and ``(v_s, tau_ref, full)``
+        (for compiled loops that compose the outputs pass)."""
+        if self._imperfect:
+            raise ValueError("outputs_inputs: ideal sensing and links only (sensing and comm None)")
+        return ((self._no_recv, False, self._nbr, self._nbr_w, self._nbr_w[None], self.pin, self.p_d, self._rel_off),
+                (float(self.cfg.leader.v_s), self.tau_ref, self.obs_builder.full))
 
     def reward_terms(self, e_p=None) -> np.ndarray:
         """Cost terms ``(B, N, len(TERM_NAMES))`` in the order of :data:`fftenv.rewards.TERM_NAMES`

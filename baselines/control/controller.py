@@ -439,6 +439,16 @@ class PaperController:
         """The control step: (re-)initialise the observers of new formations, then one call of
         :func:`~baselines.control.step.control_step`; the state stays in ``eso``, ``td``,
         ``_theta_prev`` and ``_theta_id_prev``."""
+        args = self.step_inputs(obs)
+        control_step(*args)
+        self.step_commit(*args[3:7], *args[13:])
+        return args[-1]
+
+    def step_inputs(self, obs: np.ndarray) -> tuple:
+        """The arguments of :func:`~baselines.control.step.control_step` for observations ``(B, N, D)``
+        (new formations' observers initialised from them), its outputs freshly allocated:
+        ``(consts, rob, obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, in_th, zn, tdn, stn, rec, inj,
+        act)``. With an ideal :class:`Mailbox` ``consts`` routes the messages itself (``route``)."""
         sc, rob, sc_route, dummy3, dummy_slots = self._consts()
         obs = np.ascontiguousarray(obs)
         B, N = obs.shape[0], self.N
@@ -483,14 +493,17 @@ class PaperController:
         rec = readable(np.empty((B, N), RECORD_DTYPE))
         inj = np.empty((8, B, N))
         act = np.empty((B, N, 2))
-        control_step(c_, rob, obs, z, c(td.z1, dtype=float), c(td.z2, dtype=float), thp, fresh, slots, mask, wts,
-                     in_v, in_th, zn, tdn, stn, rec, inj, act)
-        eso.load_state(zn, injections=lambda: dict(zip(INJECTION_NAMES, inj)))  # built when read
-        td.load_state(tdn[0], tdn[1])
+        return (c_, rob, obs, z, c(td.z1, dtype=float), c(td.z2, dtype=float), thp, fresh, slots, mask, wts, in_v,
+                in_th, zn, tdn, stn, rec, inj, act)
+
+    def step_commit(self, z, tz1, tz2, thp, zn, tdn, stn, rec, inj, act=None) -> None:
+        """Take the new state of a :func:`~baselines.control.step.control_step` call (``z .. thp``: its
+        inputs, ``zn .. inj``: its outputs; arrays the controller keeps)."""
+        self.eso.load_state(zn, injections=lambda: dict(zip(INJECTION_NAMES, inj)))  # built when read
+        self.td.load_state(tdn[0], tdn[1])
         self._theta_prev, self._theta_id_prev = stn[0], stn[1]
         self._thp = (stn, self._theta_prev, self._theta_id_prev)
         self._last, self._rec = None, (z, rec)
-        return act
 
     def _record(self) -> dict:
         """The last call's record (``commands()``), built on demand."""
