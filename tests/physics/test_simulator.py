@@ -14,6 +14,7 @@ serial; a subset of the outputs; reruns): bit for bit.
 
 from __future__ import annotations
 
+import copy
 import os
 import subprocess
 import sys
@@ -514,3 +515,34 @@ def test_the_interpreted_path_agrees_with_the_compiled_one(tmp_path):
     got = dict(np.load(tmp_path / "out.npz"))
     ref, tol = ulp_tolerances(small_runs, time_major=tuple(got))
     assert_close_within(ref, got, tol)
+
+
+def test_carried_unit_vectors_are_part_of_the_state():
+    """The integrator's unit vectors pass from step to step with the state: a copied simulator continues
+    bit for bit, so does one whose state is assigned again unchanged; a heading set by hand gets its
+    vector rebuilt (the same step as a fresh simulator's from that state)."""
+    cfg = make_config("paper", disturbance="random", init_pose_noise=(0.2, 0.1))
+    acts = np.random.default_rng(2).uniform(-1, 1, (6, 3, cfg.n_robots, 2))
+    sim = FormationSim(cfg, 3)
+    sim.reset(np.random.default_rng(1))
+    for a in acts[:3]:
+        sim.step(a)
+    twin = copy.deepcopy(sim)
+    same = copy.deepcopy(sim)
+    same.s, same.lead = same.s.copy(), same.lead.copy()
+    for a in acts[3:]:
+        for x in (sim, twin, same):
+            x.step(a)
+    for x in (twin, same):
+        np.testing.assert_array_equal(x.s, sim.s)
+        np.testing.assert_array_equal(x.lead, sim.lead)
+    moved, fresh = copy.deepcopy(sim), FormationSim(cfg, 3)
+    fresh.reset(np.random.default_rng(1))
+    s = sim.s.copy()
+    s[..., 2] += 1.0
+    for x in (moved, fresh):
+        x.s, x.lead, x.t, x.steps = s.copy(), sim.lead.copy(), sim.t.copy(), sim.steps.copy()
+        x.coeffs = sim.coeffs
+    for x in (moved, fresh):
+        x.step(acts[0])
+    np.testing.assert_array_equal(moved.s, fresh.s)
