@@ -85,8 +85,9 @@ class FormationSim:
         self._act_scale = self.tau_max if cfg.action_mode == "torque" else np.asarray(cfg.velocity_limits, float)
         self._k = KernelConsts(cfg, self.p, self.H, self.pin, self.p_d, self.B)
         # (w, phi, [cos, sin](w h/2)) of the disturbance sinusoids; the rows of formations reset since the last
-        # step (_fresh) are recomputed at the next step (coefficients edited in place after a reset count from
-        # then on; new coefficient arrays from their first step)
+        # step (_fresh) are recomputed at the next step. So w and phi edited in place count from the first step
+        # after a reset (the phases are carried from then on), new coefficient arrays from their first step;
+        # c and A are read at every step.
         self._rot = None
         self._fresh = np.zeros(self.B, dtype=bool)
         self._quiet = contextlib.nullcontext if numba_enabled() else \
