@@ -19,10 +19,12 @@ import hashlib
 import importlib
 import json
 import os
-import pickle
 import socket
+import stat
 import sys
 import traceback
+
+from baselines.safeio import atomic_write_bytes, atomic_write_json, dump_part, load_part, open_nofollow
 
 __all__ = ["CLIError", "CorruptFileError", "RunLockedError", "make_parser", "run_main", "run_cli", "check_writable_dir",
            "read_json", "json_arg", "load_factory", "atomic_write_bytes", "atomic_write_json", "ResultParts",
@@ -162,40 +164,30 @@ def load_factory(spec: str, arg: str = "--policy"):
     return getattr(m, attr)
 
 
-def atomic_write_bytes(path: str, data: bytes) -> None:
-    """Write through a temp file (unique per process) and rename: readers and concurrent writers
-    never see a half-written file."""
-    tmp = f"{path}.tmp{os.getpid()}"
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
-def atomic_write_json(path: str, data, **kw) -> None:
-    atomic_write_bytes(path, json.dumps(data, indent=kw.pop("indent", 2), **kw).encode())
-
-
 class ResultParts:
     """Finished parts of a long command, one file each under ``OUT/parts/``, so a crash keeps
     them and a rerun with the same settings skips them.
 
     ``key`` is any JSON-able description of what the part depends on (env arguments, seeds,
     policy); a part whose stored key differs, or whose file is unreadable, is recomputed.
-    Parts are pickles (they hold trajectories for the figures): read back only from your own
-    output folder.
+    Parts are ``.npz`` archives of plain data and arrays (:func:`baselines.safeio.dump_part`):
+    reading one runs no code, and its key is compared before its content is decoded. A symlinked
+    ``OUT/parts`` is refused (the parts would be written outside ``OUT``).
     """
 
     def __init__(self, out: str, enabled: bool = True):
         self.dir = os.path.join(out, "parts")
         self.enabled = enabled
         if enabled:
-            os.makedirs(self.dir, exist_ok=True)
+            self._check_dir()
+
+    def _check_dir(self) -> None:
+        if os.path.islink(self.dir):
+            raise CLIError(f"--out {os.path.dirname(self.dir)}: parts/ is a symlink ({os.readlink(self.dir)}); "
+                           "results are written only inside --out (remove the link, or use --fresh)")
+        os.makedirs(self.dir, exist_ok=True)
+        if os.path.islink(self.dir) or not os.path.isdir(self.dir):
+            raise CLIError(f"--out {os.path.dirname(self.dir)}: parts/ is not a folder inside --out")
 
     @staticmethod
     def _digest(key) -> str:
@@ -203,24 +195,17 @@ class ResultParts:
 
     def _path(self, name: str) -> str:
         safe = "".join(c if c.isalnum() or c in "-_.=" else "_" for c in name)
-        return os.path.join(self.dir, f"{safe}.pkl")
+        return os.path.join(self.dir, f"{safe}.npz")
 
     def get(self, name: str, key):
-        if not self.enabled or not os.path.exists(self._path(name)):
+        if not self.enabled or not os.path.lexists(self._path(name)):
             return None
-        try:
-            with open(self._path(name), "rb") as fh:
-                stored = pickle.load(fh)
-        except Exception:  # noqa: BLE001 - a torn or foreign file: recompute the part
-            return None
-        if not isinstance(stored, dict) or stored.get("key") != self._digest(key):
-            return None
-        return stored["value"]
+        return load_part(self._path(name), self._digest(key))
 
     def put(self, name: str, key, value) -> None:
         if self.enabled:
-            os.makedirs(self.dir, exist_ok=True)  # a concurrent run may have cleaned up meanwhile
-            atomic_write_bytes(self._path(name), pickle.dumps({"key": self._digest(key), "value": value}))
+            self._check_dir()  # a concurrent run may have cleaned up meanwhile
+            atomic_write_bytes(self._path(name), dump_part(self._digest(key), value))
 
     def discard(self, names) -> None:
         """Remove these parts (once the complete result is written) and the folder if empty."""
@@ -249,17 +234,21 @@ class RunLock:
         self.stale = None
 
     def acquire(self) -> "RunLock":
-        fh = open(self.path, "a+", encoding="utf-8")
+        # no O_TRUNC and no symlink followed: a planted ``.lock -> victim`` is refused, not emptied
+        fh = os.fdopen(open_nofollow(self.path, os.O_RDWR | os.O_CREAT), "r+", encoding="utf-8")
         try:
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:  # held by a live process (other failures propagate, naming the file)
             fh.seek(0)
-            holder = fh.read().strip() or "another process"
+            holder = fh.read(256).strip() or "another process"
             fh.close()
             raise RunLockedError(f"--out {os.path.dirname(self.path)}: a run is in progress there "
                                  f"(lock {self.path} held by {holder}); wait for it or use another folder") from None
+        if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
+            fh.close()
+            raise RunLockedError(f"lock {self.path} is not a regular file; remove it")
         fh.seek(0)
-        prev = fh.read().strip()
+        prev = fh.read(256).strip()
         if prev:  # a clean release empties the file: its holder died while holding it
             self.stale = prev.split()[0].partition("=")[2] or prev
         fh.seek(0)

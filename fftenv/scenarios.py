@@ -22,6 +22,7 @@ import os
 
 import yaml
 
+from .files import load_yaml, read_regular_file
 from .keywords import ENV_KWARGS
 
 __all__ = ["SCENARIOS", "load_scenario", "register_scenario", "save_scenario", "MAX_SCENARIO_BYTES"]
@@ -85,23 +86,16 @@ def register_scenario(name: str, spec: dict) -> None:
 def _read_file(path: str) -> dict:
     if not path.endswith((".yaml", ".yml", ".json", ".toml")):
         raise ValueError(f"scenario: {path}: unknown file type (use .yaml, .json or .toml)")
+    raw = read_regular_file(path, MAX_SCENARIO_BYTES, "scenario:")
     try:
-        size = os.path.getsize(path)
-    except OSError as exc:
-        raise ValueError(f"scenario: {path}: cannot be read: {type(exc).__name__}: {exc}") from exc
-    if size > MAX_SCENARIO_BYTES:
-        raise ValueError(f"scenario: {path}: {size} bytes is over the limit of {MAX_SCENARIO_BYTES} bytes for a "
-                         "scenario file (fftenv.scenarios.MAX_SCENARIO_BYTES)")
-    try:
-        with open(path, encoding="utf-8") as fh:
-            text = fh.read()
+        text = raw.decode("utf-8")
         if not _has_content(text, path):
             raise ValueError(f"scenario: {path}: the file is empty (write the env keyword arguments, or "
                              "'{}' in YAML/JSON for the defaults)")
         if path.endswith((".yaml", ".yml")):
-            data = yaml.safe_load(text)
+            data = load_yaml(text, f"scenario: {path}")
         elif path.endswith(".json"):
-            data = json.loads(text)
+            data = json.loads(text, object_pairs_hook=_unique_keys)
         else:
             import tomllib  # Python >= 3.11 (the package supports 3.10 without TOML files)
 
@@ -115,6 +109,14 @@ def _read_file(path: str) -> dict:
     if not isinstance(data, dict):
         raise ValueError(f"scenario: {path}: the file must hold a mapping of env keyword arguments")
     return data
+
+
+def _unique_keys(pairs) -> dict:
+    keys = [k for k, _ in pairs]
+    dup = next((k for i, k in enumerate(keys) if k in keys[:i]), None)
+    if dup is not None:
+        raise ValueError(f"duplicate key {dup!r}")
+    return dict(pairs)
 
 
 def _has_content(text: str, path: str) -> bool:

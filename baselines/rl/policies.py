@@ -1,7 +1,10 @@
 """Trained SB3 models as policies of the parallel env, and the paper's controller as a residual base.
 
-:class:`SB3Policy` loads a training output folder (``model.zip``, ``vecnormalize.pkl``,
-``config.json``; see :mod:`baselines.rl.train`) and exposes the policy interface every controller
+:class:`SB3Policy` loads a training output folder (``model.zip``, ``vecnormalize.json``,
+``config.json``; see :mod:`baselines.rl.train`) without running code from it
+(:mod:`baselines.rl.safe_load`: tensors only from the zip's ``policy.pth``, numbers only from the
+statistics); ``trusted=True`` loads SB3's pickles instead (``model.zip``'s cloudpickle entries,
+``vecnormalize.pkl``), for folders of your own only, and exposes the policy interface every controller
 of ``baselines`` shares: ``reset(seed)`` and ``act(observations, infos) -> actions`` (dicts keyed
 by agent), plus ``act_batch(obs (B, N, D)) -> (B, N, 2)``. It rebuilds the training features
 (:class:`baselines.rl.features.FeatureBuilder`) and the observation normalization, so the shared
@@ -30,9 +33,10 @@ import numpy as np
 from fftenv.config import make_config
 
 from baselines.cli import read_json
-from baselines.rl.algos import ALGOS
+from baselines.rl.algos import ALGO_NAMES, ALGOS
 from baselines.rl.features import FeatureBuilder
 from baselines.rl.residual import BatchedResidualController, default_gains
+from baselines.rl.safe_load import load_norm_stats, load_policy_weights
 
 __all__ = ["BatchedResidualController", "SB3Policy", "load_policy", "default_gains", "check_model_fits",
            "read_run_config"]
@@ -51,7 +55,15 @@ def read_run_config(run_dir: str) -> dict:
     missing = [k for k in ("algo", "mode", "scenario") if not isinstance(meta, dict) or k not in meta]
     if missing:
         raise ValueError(f"run config {path} is corrupt: missing {missing}")
+    if meta["algo"] not in ALGO_NAMES:
+        raise ValueError(f"run config {path}: algo must be one of {list(ALGO_NAMES)}, got {meta['algo']!r}")
+    if meta["mode"] not in MODES:
+        raise ValueError(f"run config {path}: mode must be one of {list(MODES)}, got {meta['mode']!r}")
     return meta
+
+
+#: the policy modes of :mod:`baselines.rl.train`: one network per robot (shared) or for the team
+MODES = ("shared", "central")
 
 
 #: what the trained network's input and rate depend on: the env must match the training env here
@@ -78,7 +90,8 @@ def check_model_fits(run_dir: str, train_cfg, config, mode: str = "central") -> 
 
 def load_vecnormalize(path):
     """The pickled :class:`~stable_baselines3.common.vec_env.VecNormalize` statistics (no venv
-    attached), in evaluation mode. Raises a clear error if the file is missing or unreadable."""
+    attached), in evaluation mode. Unpickling runs code: trusted files only. Raises a clear
+    error if the file is missing or unreadable."""
     if not os.path.exists(path):
         raise FileNotFoundError(f"VecNormalize statistics not found: {path}")
     try:
@@ -102,7 +115,11 @@ class SB3Policy:
         The env it will act in (or its ``EnvConfig``): its ``control_dt`` sets the action hold,
         its layout must match the training env's.
     model_path, vecnormalize_path : str, optional
-        Another model / statistics than the folder's (e.g. a checkpoint).
+        Another model / statistics than the folder's (e.g. a checkpoint; ``.json`` statistics
+        unless ``trusted``).
+    trusted : bool
+        Load SB3's pickles (the zip's cloudpickle entries, ``vecnormalize.pkl``): they run code
+        when loaded, so only for folders you trust. Default: the safe path, weights and numbers only.
     deterministic : bool
         Use the policy's mean action (default) rather than sampling.
     observer, gains
@@ -111,7 +128,8 @@ class SB3Policy:
     """
 
     def __init__(self, run_dir: str, env=None, config=None, model_path=None, vecnormalize_path=None,
-                 deterministic: bool = True, observer=None, gains=None, name=None, model=None, vecnorm=None):
+                 deterministic: bool = True, observer=None, gains=None, name=None, model=None, vecnorm=None,
+                 trusted: bool = False):
         self.run_dir = run_dir
         self.meta = read_run_config(run_dir)
         m = self.meta
@@ -137,9 +155,14 @@ class SB3Policy:
         self.residual_scale = float(m.get("residual_scale", 0.5))
         self.deterministic = deterministic
         self.name = name or m.get("name") or os.path.basename(os.path.normpath(run_dir))
+        self.trusted = bool(trusted)
+        n_train = self.train_cfg.n_robots
+        dim = FeatureBuilder(self.train_cfg, 1, self.features_kind, dt=self.policy_dt).dim
+        self.obs_dim, self.act_dim = (n_train * dim, 2 * n_train) if self.central else (dim, 2)
         self.model = model if model is not None else self._load_model(model_path or os.path.join(run_dir, "model.zip"))
+        stats = "vecnormalize.pkl" if self.trusted else "vecnormalize.json"
         self.vecnorm = vecnorm if vecnorm is not None else (
-            load_vecnormalize(vecnormalize_path or os.path.join(run_dir, "vecnormalize.pkl"))
+            self._load_stats(vecnormalize_path or os.path.join(run_dir, stats))
             if m.get("normalize", {}).get("obs", True) else None)
         self._FeatureBuilder = FeatureBuilder
         # scale from normalized actions to the env's units
@@ -157,10 +180,17 @@ class SB3Policy:
         self._B = None
         self.reset()
 
+    def _load_stats(self, path):
+        if self.trusted:
+            return load_vecnormalize(path)
+        return load_norm_stats(path, self.obs_dim)
+
     def _load_model(self, path):
         algo = self.meta["algo"]
         if not os.path.exists(path):
             raise FileNotFoundError(f"model not found: {path}")
+        if not self.trusted:
+            return load_policy_weights(path, algo, self.meta.get("algo_kwargs", {}), self.obs_dim, self.act_dim)
         try:
             return ALGOS[algo].load(path, device="cpu")
         except Exception as exc:  # noqa: BLE001 - a torn or foreign zip: name the file
