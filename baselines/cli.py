@@ -28,7 +28,7 @@ from baselines.safeio import atomic_write_bytes, atomic_write_json, dump_part, l
 
 __all__ = ["CLIError", "CorruptFileError", "RunLockedError", "make_parser", "run_main", "run_cli", "check_writable_dir",
            "read_json", "json_arg", "load_factory", "atomic_write_bytes", "atomic_write_json", "ResultParts",
-           "RunLock", "EXPECTED_ERRORS", "duration_text"]
+           "RunLock", "EXPECTED_ERRORS", "duration_text", "add_trust_pickle"]
 
 
 class CLIError(ValueError):
@@ -77,6 +77,16 @@ def one_line(exc: BaseException) -> str:
     if isinstance(exc, OSError) and getattr(exc, "filename", None) and str(exc.filename) not in msg:
         msg = f"{msg}: {exc.filename}"
     return msg
+
+
+#: the help of ``--trust-pickle`` (compare, sweep, seeds): what the default load reads, and what the flag trusts
+TRUST_PICKLE_HELP = ("load the model folders' pickles (model.zip's cloudpickle entries, vecnormalize.pkl): they run "
+                     "code when loaded, so only for folders you trust (your own runs). Default: weights as tensors "
+                     "(policy.pth) and statistics as numbers (vecnormalize.json), nothing executed")
+
+
+def add_trust_pickle(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
 
 
 def run_main(prog: str, body, argv) -> int:

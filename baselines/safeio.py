@@ -30,7 +30,7 @@ import numpy as np
 from fftenv.config import EnvConfig, make_config
 
 __all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_json", "open_nofollow", "read_nofollow",
-           "confined", "file_sha256", "dump_part", "load_part", "MAX_PART_BYTES"]
+           "confined", "file_sha256", "content_key", "dump_part", "load_part", "MAX_PART_BYTES"]
 
 #: a result part (metrics plus a policy's trajectories over its seeds) larger than this is refused
 MAX_PART_BYTES = 1 << 30
@@ -210,3 +210,27 @@ def load_part(path: str, key: str):
             return _decode(json.loads(str(z["tree"][()])), arrays)
     except Exception:  # noqa: BLE001 - a torn, foreign or symlinked file: recompute the part
         return None
+
+
+#: the files of a training run a loaded model depends on
+MODEL_FILES = ("config.json", "model.zip", "vecnormalize.json", "vecnormalize.pkl")
+
+
+def content_key(env_kwargs: dict | None = None, models=()) -> dict:
+    """What a result part depends on beyond its arguments, by content: the scenario file's
+    SHA-256 and the config it resolves to (its ``base:`` files included), and the SHA-256 of each
+    model folder's files. An edited scenario or a retrained model makes a stored part stale."""
+    key = {}
+    if env_kwargs is not None:
+        kw = dict(env_kwargs)
+        scen = kw.get("scenario")
+        if isinstance(scen, (str, os.PathLike)) and os.path.splitext(os.fspath(scen))[1] and os.path.isfile(scen):
+            key["scenario_sha256"] = file_sha256(os.fspath(scen))
+        try:
+            key["config"] = make_config(**kw).to_kwargs()
+        except TypeError:  # a custom Path or Disturbance subclass has no plain form: its arguments stand
+            key["config"] = None
+    if models:
+        key["models"] = {os.path.abspath(d): {f: file_sha256(os.path.join(d, f)) for f in MODEL_FILES
+                                              if os.path.isfile(os.path.join(d, f))} for d in models}
+    return key

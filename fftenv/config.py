@@ -22,6 +22,7 @@ from .disturbances import DISTURBANCE_TYPES
 from .imperfections import MAX_DELAY_STEPS, ActuatorModel, CommModel, RobotRandomization, SensorModel
 from .keywords import ENV_KWARGS
 from .leader import LeaderParams
+from .limits import MAX_CYCLES, MAX_SUBSTEPS, MIN_DT, check_count
 from .paths import PATH_TYPES, Path, make_path
 from .rewards import RewardWeights
 from .scenarios import load_scenario
@@ -348,11 +349,25 @@ def _timing(spec):
     """``(control_dt, physics_dt, max_cycles)``; control_dt a whole multiple of physics_dt."""
     physics_dt = _pos("physics_dt", spec.get("physics_dt", 1e-3))
     control_dt = _pos("control_dt", spec.get("control_dt", 0.02))
+    for name, dt in (("physics_dt", physics_dt), ("control_dt", control_dt)):
+        if dt < MIN_DT:
+            raise ValueError(f"{name} must be at least {MIN_DT:g} s (fftenv.limits.MIN_DT), got {dt!r}")
     ratio = control_dt / physics_dt
+    if ratio > MAX_SUBSTEPS * (1 + 1e-9):  # checked before rounding: 1e308 / 1e-3 is inf
+        raise ValueError(f"control_dt / physics_dt must be at most {MAX_SUBSTEPS} substeps per step "
+                         f"(fftenv.limits.MAX_SUBSTEPS), got {control_dt} / {physics_dt} = {ratio:.6g}")
     if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio):
         raise ValueError(f"control_dt must be a whole multiple of physics_dt, got {control_dt} / {physics_dt} = {ratio:.6g}")
     max_cycles = spec.get("max_cycles")
-    max_cycles = int(round(20.0 / control_dt)) if max_cycles is None else _pos("max_cycles", max_cycles, integer=True)
+    if max_cycles is None:  # derived: 20 s of episode, under the same rule as an explicit value
+        steps = 20.0 / control_dt
+        if steps < 0.5:
+            raise ValueError(f"control_dt={control_dt} is longer than the default episode of 20 s "
+                             "(max_cycles would be 0); pass max_cycles, or a shorter control_dt")
+        max_cycles = int(round(steps)) if steps <= MAX_CYCLES else steps
+    else:
+        max_cycles = _pos("max_cycles", max_cycles, integer=True)
+    max_cycles = check_count("max_cycles", max_cycles, MAX_CYCLES)
     return control_dt, physics_dt, max_cycles
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .limits import MAX_COMPONENTS, check_count
 from .numerics import jit
 
 __all__ = [
@@ -206,8 +207,10 @@ class RandomDisturbance(Disturbance):
             raise ValueError(f"disturbance: bias_std must be two finite values >= 0, got {bias_std!r}")
         if not (np.isfinite(f_max) and f_max > 0):
             raise ValueError(f"disturbance: f_max must be > 0 rad/s, got {f_max!r}")
-        if int(n_components) != n_components or n_components < 1:
-            raise ValueError(f"disturbance: n_components must be an integer >= 1, got {n_components!r}")
+        try:  # checked before sample() allocates (robots, 2, n_components)
+            n_components = check_count("n_components", n_components, MAX_COMPONENTS)
+        except (TypeError, ValueError) as exc:
+            raise type(exc)(f"disturbance: {exc}") from None
         self.f_max, self.n_components = float(f_max), int(n_components)
 
     def sample(self, rng, n_robots):

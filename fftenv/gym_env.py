@@ -12,6 +12,7 @@ from gymnasium.vector.utils import batch_space
 
 from .config import ENV_KWARGS
 from .infos import INFO_KEYS, TERMINATION_REASONS, info_arrays
+from .limits import MAX_FORMATIONS, check_batch, check_count
 from .parallel_env import PathFormationEnv
 from .simulator import FormationSim
 from .validation import as_real_array, check_kwargs, check_seed
@@ -133,6 +134,10 @@ class PathFormationVectorEnv(VectorEnv):
         check_kwargs(f"{type(self).__name__}.__init__", kwargs, (*_KWARGS, "render_mode"))
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        check_count("num_envs", num_envs, MAX_FORMATIONS)
+        if kwargs.get("render_mode") is not None:
+            raise ValueError(f"render_mode must be None for the vector env (it does not render; render one "
+                             f"formation with fftenv.parallel_env(render_mode=...)), got {kwargs['render_mode']!r}")
         try:
             mode = AutoresetMode(autoreset_mode)
         except ValueError:
@@ -147,7 +152,8 @@ class PathFormationVectorEnv(VectorEnv):
         kwargs.pop("render_mode", None)
         proto = PathFormationEnv(**kwargs)
         self.config = proto.config
-        self.num_envs = int(num_envs)
+        obs_size = proto.observation_space(proto.possible_agents[0]).shape[0]
+        self.num_envs = check_batch("num_envs", num_envs, self.config.n_robots, obs_size)
         self._pending = np.zeros(self.num_envs, dtype=bool)  # NEXT_STEP: formations to reset at the next step
         self.sim = FormationSim(self.config, batch_size=self.num_envs)
         self.single_observation_space, self.single_action_space = _central_spaces(proto)

@@ -28,6 +28,7 @@ from .disturbances import SinusoidCoeffs, evaluate
 from .dynamics import lumped_disturbance
 from .formation import slot_error
 from .kernels import KernelConsts, control_step, control_step_parallel, disturbance_rotation
+from .limits import MAX_FORMATIONS, check_count
 from .numerics import compile_notice, numba_enabled
 from .observations import ObservationBuilder
 from .outputs import outputs, outputs_parallel
@@ -62,8 +63,7 @@ class FormationSim:
     PARALLEL_MIN_BATCH = 10 ** 12
 
     def __init__(self, cfg, batch_size: int = 1):
-        if int(batch_size) != batch_size or batch_size < 1:
-            raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+        check_count("batch_size", batch_size, MAX_FORMATIONS)
         if cfg.path.spec() is None:
             raise ValueError(f"path: the simulator runs the built-in paths only ({type(cfg.path).__name__} "
                              "has no spec(); see fftenv.paths.path_eval)")

@@ -47,6 +47,7 @@ from baselines.cli import (ResultParts, atomic_write_bytes, atomic_write_json, c
 from baselines.control.controller import PaperController, auto_gains, make_gains
 from baselines.eval.metrics import INDICES, episode_metrics, rollout, summarize_trees
 from baselines.control.observers import OBSERVERS, canonical_observer
+from baselines.safeio import content_key
 
 __all__ = ["PAPER_TABLES", "ClockAfterFirstUpdate", "main", "run_policy", "run_evaluation", "write_tables", "make_figures", "plot_trajectories", "trajectory_legend", "dt_sweep"]
 
@@ -156,7 +157,7 @@ def run_evaluation(policies: dict, env_kwargs: dict, seeds=(0,), windows=((0.0, 
     for name, make_policy in policies.items():
         key = {"policy": name, "extra": part_key, "env_kwargs": env_kwargs, "seeds": seeds,
                "windows": [list(w) for w in windows], "after": after, "settle_tol": settle_tol,
-               "trajectories": keep_trajectories}
+               "trajectories": keep_trajectories, "content": content_key(env_kwargs)}
         done = parts.get(f"evaluate_{name}", key) if parts is not None else None
         if done is not None:
             metrics[name], trajs[name] = done
@@ -562,7 +563,8 @@ def dt_sweep(observers, dts, gains="paper", scenario="paper", horizon=20.0, tau_
         out[o] = {}
         for dt in dts:
             kw = env_kwargs_for(scenario, dt, None, horizon, tau_max, extra)
-            key = {"observer": o, "gains": gains, "env_kwargs": kw, "converged_tol": converged_tol}
+            key = {"observer": o, "gains": gains, "env_kwargs": kw, "converged_tol": converged_tol,
+                   "content": content_key(kw)}
             stored = parts.get(f"dt_sweep_{o}_{dt:g}", key) if parts is not None else None
             if stored is not None:
                 out[o][f"{dt:g}"] = stored

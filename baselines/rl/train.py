@@ -56,7 +56,6 @@ import sys
 import time
 
 import numpy as np
-import yaml
 
 try:
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
@@ -65,11 +64,17 @@ try:
 except ImportError as exc:  # the train extra
     raise ImportError("baselines.rl.train needs stable-baselines3: pip install -e '.[train]'") from exc
 
+from fftenv.files import load_yaml, read_regular_file
+from fftenv.limits import MAX_FORMATIONS, check_count
+from fftenv.scenarios import MAX_SCENARIO_BYTES
+
 from baselines.cli import CLIError, RunLock, check_writable_dir, duration_text, make_parser, read_json, run_main
 from baselines.eval.metrics import evaluate_policy
-from baselines.rl.algos import ALGO_NAMES, ALGOS
+from baselines.rl.algos import ALGO_NAMES, ALGOS, check_algo_kwargs
 from baselines.rl.policies import SB3Policy
+from baselines.rl.safe_load import load_norm_stats, policy_kwargs_from_spec, save_norm_stats
 from baselines.rl.vec_env import Timers, make_vec_env
+from baselines.safeio import atomic_write, atomic_write_json, confined
 
 __all__ = ["ALGOS", "load_config", "train", "main", "CheckpointError", "RunFolderError", "read_latest_checkpoint",
            "RUN_FILES"]
@@ -88,11 +93,14 @@ class RunFolderError(ValueError):
 
 
 #: what a run writes into its folder (``--overwrite`` removes exactly these)
-RUN_FILES = ("config.json", "model.zip", "vecnormalize.pkl", "checkpoints", "tb", "evaluations.csv",
+RUN_FILES = ("config.json", "model.zip", "vecnormalize.pkl", "vecnormalize.json", "checkpoints", "tb", "evaluations.csv",
              "evaluations.json", "timing.json")
 #: PPO (shared, 16 formations) measured 3.0 M timesteps in 447 s on 2 shared cores (README): the
 #: rate behind the expected duration printed at the start
 PPO_TIMESTEPS_PER_S = 6700.0
+#: PPO's rollout buffer (n_steps x slots transitions) is allocated at once: 2**24 transitions of
+#: 33 features are ~2.2 GB with their values and advantages
+MAX_ROLLOUT_TRANSITIONS = 1 << 24
 
 
 # ------------------------------------------------------------------ configuration
@@ -107,14 +115,21 @@ def _deep_update(base: dict, upd: dict) -> dict:
 
 
 def _read_mapping(path: str) -> dict:
+    raw = read_regular_file(path, MAX_SCENARIO_BYTES, "config")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"config {path} is not UTF-8 text ({exc})") from exc
     if path.endswith(".json"):
-        data = read_json(path, "config")
+        try:
+            data = json.loads(text)
+        except ValueError as exc:
+            raise ValueError(f"config {path} is not valid JSON ({exc})") from exc
     else:
-        with open(path, encoding="utf-8") as fh:
-            try:
-                data = yaml.safe_load(fh)
-            except yaml.YAMLError as exc:
-                raise ValueError(f"config {path} is not valid YAML ({' '.join(str(exc).split())})") from exc
+        try:
+            data = load_yaml(text, f"config {path}")
+        except ValueError as exc:
+            raise ValueError(f"{exc} (not valid YAML)") from exc
     if not isinstance(data, dict):
         raise ValueError(f"config {path}: expected a mapping")
     return data
@@ -122,7 +137,7 @@ def _read_mapping(path: str) -> dict:
 
 def _yaml_value(text: str):
     """A YAML scalar/list/map; numbers such as ``1e-4`` (a string in YAML 1.1) become floats."""
-    v = yaml.safe_load(text)
+    v = load_yaml(text, f"--set value {text!r}")
     if isinstance(v, str):
         try:
             return float(v)
@@ -155,24 +170,11 @@ def load_config(algo: str, path: str | None = None, mode: str = "shared", overri
     return cfg
 
 
-def _policy_kwargs(spec: dict | None) -> dict:
-    import torch as th
-
-    spec = dict(spec or {})
-    act = spec.get("activation_fn")
-    if isinstance(act, str):
-        table = {"tanh": th.nn.Tanh, "relu": th.nn.ReLU, "elu": th.nn.ELU, "silu": th.nn.SiLU}
-        if act.lower() not in table:
-            raise ValueError(f"policy_kwargs.activation_fn must be one of {sorted(table)}, got {act!r}")
-        spec["activation_fn"] = table[act.lower()]
-    return spec
-
-
 def _algo_kwargs(algo: str, meta: dict, venv) -> dict:
     """SB3 constructor arguments from the config: activation names resolved, ``action_noise:
     {sigma}`` (TD3/SAC) turned into independent Gaussian noise per slot."""
     kw = dict(meta.get("algo_kwargs", {}))
-    kw["policy_kwargs"] = _policy_kwargs(kw.get("policy_kwargs"))
+    kw["policy_kwargs"] = policy_kwargs_from_spec(kw.get("policy_kwargs"))
     noise = kw.pop("action_noise", None)
     if noise and algo in ("td3", "sac"):
         from stable_baselines3.common.noise import NormalActionNoise, VectorizedActionNoise
@@ -184,42 +186,8 @@ def _algo_kwargs(algo: str, meta: dict, venv) -> dict:
 
 
 # ------------------------------------------------------------------ atomic files
-def _fsync_replace(tmp: str, path: str) -> None:
-    os.replace(tmp, path)
-    try:
-        fd = os.open(os.path.dirname(os.path.abspath(path)), os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    except OSError:  # pragma: no cover - platforms without directory fsync
-        pass
-
-
-def atomic_write(path: str, writer) -> None:
-    """Write ``path`` through ``writer(fileobj)`` into a temp file, then rename it into place."""
-    tmp = f"{path}.tmp{os.getpid()}"
-    try:
-        with open(tmp, "wb") as fh:
-            writer(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        _fsync_replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
 def atomic_json(path: str, data) -> None:
-    atomic_write(path, lambda fh: fh.write(json.dumps(data, indent=2, default=_json_default).encode()))
-
-
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
+    atomic_write_json(path, data)
 
 
 def save_model(model, path: str) -> None:
@@ -227,7 +195,10 @@ def save_model(model, path: str) -> None:
 
 
 def save_vecnormalize(vn, path: str) -> None:
+    """``path`` (SB3's pickle, for SB3's own tools) and, beside it, the same statistics as JSON
+    (``.json``: what :class:`~baselines.rl.policies.SB3Policy` and ``--resume`` read)."""
     atomic_write(path, lambda fh: pickle.dump(vn, fh))
+    save_norm_stats(vn, os.path.splitext(path)[0] + ".json")
 
 
 def read_latest_checkpoint(run_dir: str) -> dict:
@@ -235,16 +206,24 @@ def read_latest_checkpoint(run_dir: str) -> dict:
     ck = os.path.join(run_dir, "checkpoints")
     manifest = os.path.join(ck, "latest.json")
     if not os.path.isdir(ck) or not os.path.exists(manifest):
+        if os.path.exists(os.path.join(run_dir, "config.json")):  # stopped before its first checkpoint
+            raise CheckpointError(f"cannot resume: the run in {run_dir} stopped before its first checkpoint "
+                                  "(config.json only); start it again with --overwrite")
         raise CheckpointError(f"cannot resume: no checkpoint in {ck} (missing latest.json); "
                               "train without --resume first")
     try:
         with open(manifest, encoding="utf-8") as fh:
             latest = json.load(fh)
-        files = {k: os.path.join(ck, latest[k]) for k in ("model", "vecnormalize")}
+        names = {k: latest[k] for k in ("model", "vecnormalize")}
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise CheckpointError(f"cannot resume: checkpoint manifest {manifest} is corrupt ({exc})") from exc
-    if latest.get("replay_buffer"):
-        files["replay_buffer"] = os.path.join(ck, latest["replay_buffer"])
+    for k in ("replay_buffer", "vecnormalize_json"):
+        if latest.get(k):
+            names[k] = latest[k]
+    try:  # the manifest names files of this run's checkpoints/ only (it is data, not a pointer elsewhere)
+        files = {k: confined(ck, v, f"checkpoint manifest {manifest}: {k}") for k, v in names.items()}
+    except ValueError as exc:
+        raise CheckpointError(f"cannot resume: {exc}") from exc
     for k, p in files.items():
         if not os.path.exists(p):
             raise CheckpointError(f"cannot resume: the checkpoint's {k} file {p} is missing")
@@ -321,7 +300,8 @@ class Checkpoint(BaseCallback):
         save_model(self.model, os.path.join(self.dir, model_f))
         vn = self.model.get_vec_normalize_env()
         save_vecnormalize(vn, os.path.join(self.dir, vn_f))
-        latest = {"timesteps": int(n), "model": model_f, "vecnormalize": vn_f, "time": time.time()}
+        latest = {"timesteps": int(n), "model": model_f, "vecnormalize": vn_f,
+                  "vecnormalize_json": f"vecnormalize_{n}_steps.json", "time": time.time()}
         if self.wall is not None:
             latest["wall_s"] = float(self.wall())
         if self.replay and hasattr(self.model, "replay_buffer") and self.model.replay_buffer is not None:
@@ -339,7 +319,7 @@ class Checkpoint(BaseCallback):
         for s in steps[:-self.keep] if self.keep > 0 else []:
             if s == newest:
                 continue
-            for f in (f"model_{s}_steps.zip", f"vecnormalize_{s}_steps.pkl"):
+            for f in (f"model_{s}_steps.zip", f"vecnormalize_{s}_steps.pkl", f"vecnormalize_{s}_steps.json"):
                 p = os.path.join(self.dir, f)
                 if os.path.exists(p):
                     os.remove(p)
@@ -492,7 +472,10 @@ def stage_learning_rates(meta: dict, stages: list) -> list:
     out = []
     for k in range(len(stages)):
         if k < len(given) and given[k] is not None:
-            lr = float(given[k])
+            lr = given[k]
+            if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not 0 < lr < float("inf"):
+                raise ValueError(f"curriculum: learning_rate must be a number > 0, got {lr!r}")
+            lr = float(lr)
         out.append(lr)
     return out
 
@@ -540,6 +523,9 @@ def _claim_folder(out: str, resume: bool, overwrite: bool, verbose) -> None:
         _remove_torn_temp_files(out)
     if resume or not held:
         return
+    if not overwrite and held == ["config.json"]:  # nothing to resume from: do not advise --resume
+        raise RunFolderError(f"--out {out} holds a run that stopped before its first checkpoint (config.json "
+                             "only): --overwrite starts it again, or choose another folder")
     if not overwrite:
         raise RunFolderError(f"--out {out} already holds a run ({', '.join(held)}); add --resume to continue it, "
                              "--overwrite to replace it, or choose another folder")
@@ -579,7 +565,10 @@ def train(algo: str = "ppo", mode: str = "shared", scenario: str = "paper", time
 
 def _finish_from_checkpoint(out: str, latest: dict, timing_path: str) -> dict:
     """The final files of a run from its last checkpoint (a kill between the two)."""
-    for src, dst in ((latest["paths"]["model"], "model.zip"), (latest["paths"]["vecnormalize"], "vecnormalize.pkl")):
+    pairs = [(latest["paths"]["model"], "model.zip"), (latest["paths"]["vecnormalize"], "vecnormalize.pkl")]
+    if "vecnormalize_json" in latest["paths"]:
+        pairs.append((latest["paths"]["vecnormalize_json"], "vecnormalize.json"))
+    for src, dst in pairs:
         with open(src, "rb") as fh:
             data = fh.read()
         atomic_write(os.path.join(out, dst), lambda f, d=data: f.write(d))
@@ -596,10 +585,13 @@ def _check_checkpoint_files(algo: str, latest: dict) -> None:
         ALGOS[algo].load(path, device="cpu")
     except Exception as exc:  # noqa: BLE001 - SB3 raises many types for a torn zip
         raise CheckpointError(f"cannot resume: {path} is corrupt ({exc})") from exc
-    path = latest["paths"]["vecnormalize"]
+    path = latest["paths"].get("vecnormalize_json", latest["paths"]["vecnormalize"])
     try:
-        with open(path, "rb") as fh:
-            pickle.load(fh)
+        if path.endswith(".json"):
+            load_norm_stats(path)
+        else:  # a checkpoint written before the JSON statistics (the run's own folder)
+            with open(path, "rb") as fh:
+                pickle.load(fh)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure means a torn or foreign file
         raise CheckpointError(f"cannot resume: {path} is corrupt ({exc})") from exc
 
@@ -658,7 +650,7 @@ def _new_meta(algo, mode, scenario, timesteps, seed, config, overrides, residual
     """The ``config.json`` of a new run: the config file, its overrides and the arguments."""
     cfg = load_config(algo, config, mode, overrides)
     if n_formations is not None:
-        cfg["n_formations"] = int(n_formations)
+        cfg["n_formations"] = n_formations
     if eval_freq is not None:
         cfg.setdefault("eval", {})["freq"] = int(eval_freq)
     if eval_episodes is not None:
@@ -667,6 +659,8 @@ def _new_meta(algo, mode, scenario, timesteps, seed, config, overrides, residual
         cfg.setdefault("checkpoint", {})["freq"] = int(checkpoint_freq)
     norm = {"obs": True, "reward": True, "clip_obs": 10.0, "clip_reward": 10.0, "stage_count": None,
             **cfg.get("normalize", {})}
+    check_algo_kwargs(algo, cfg.get("algo_kwargs", {}))
+    check_count("n_formations", cfg.get("n_formations", 16), MAX_FORMATIONS)
     return {
         "algo": algo, "mode": mode, "scenario": scenario, "seed": int(seed),
         "timesteps": int(timesteps if timesteps is not None else cfg.get("timesteps", 1_000_000)),
@@ -725,9 +719,16 @@ def _normalized(venv, meta: dict):
 def _resumed_model(Algo, venv, latest: dict, tb_dir: str):
     """The checkpoint's normalization and model (and replay buffer) on ``venv``."""
     try:
-        venv = VecNormalize.load(latest["paths"]["vecnormalize"], venv)
+        if "vecnormalize_json" in latest["paths"]:
+            stats = load_norm_stats(latest["paths"]["vecnormalize_json"], venv.observation_space.shape[0])
+            venv = VecNormalize(venv, norm_obs=stats.norm_obs, norm_reward=stats.norm_reward, clip_obs=stats.clip_obs,
+                                clip_reward=stats.clip_reward, gamma=stats.gamma, epsilon=stats.epsilon)
+            stats.apply_to(venv)
+        else:  # a checkpoint written before the JSON statistics: SB3's pickle of the run's own folder
+            venv = VecNormalize.load(latest["paths"]["vecnormalize"], venv)
     except Exception as exc:  # noqa: BLE001
-        raise CheckpointError(f"cannot resume: {latest['paths']['vecnormalize']} is corrupt ({exc})") from exc
+        bad = latest["paths"].get("vecnormalize_json", latest["paths"]["vecnormalize"])
+        raise CheckpointError(f"cannot resume: {bad} is corrupt ({exc})") from exc
     venv.training = True
     try:
         model = Algo.load(latest["paths"]["model"], env=venv, device="cpu", tensorboard_log=tb_dir)
@@ -835,8 +836,16 @@ def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residu
     else:
         venv = _normalized(venv, meta)
         venv.seed(meta["seed"])
-        model = Algo("MlpPolicy", venv, seed=meta["seed"], device="cpu", tensorboard_log=tb_dir,
-                     verbose=0, **_algo_kwargs(algo, meta, venv))
+        n_steps = int(meta["algo_kwargs"].get("n_steps", 2048)) if algo == "ppo" else 0
+        if n_steps * venv.num_envs > MAX_ROLLOUT_TRANSITIONS:  # PPO allocates its rollout buffer at once
+            raise ValueError(f"algo_kwargs.n_steps={n_steps} x {venv.num_envs} slots (n_formations="
+                             f"{meta['n_formations']}) is over {MAX_ROLLOUT_TRANSITIONS} transitions per rollout")
+        try:
+            model = Algo("MlpPolicy", venv, seed=meta["seed"], device="cpu", tensorboard_log=tb_dir,
+                         verbose=0, **_algo_kwargs(algo, meta, venv))
+        except AssertionError as exc:  # SB3 checks some settings with assert: name them in one line
+            raise ValueError(f"algo_kwargs {meta['algo_kwargs']}: rejected by SB3's {Algo.__name__} "
+                             f"({' '.join(str(exc).split()) or 'assertion failed'})") from exc
         # written once env and model are built: a bad scenario or hyper-parameter leaves no
         # half-made run that the next `train` would refuse as "already holds a run"
         atomic_json(meta_path, meta)

@@ -51,6 +51,7 @@ except ImportError as exc:  # the train extra
 
 import fftenv  # noqa: F401  (registers the gymnasium id fftenv/PathFormation-v0)
 from fftenv.config import make_config
+from fftenv.limits import MAX_FORMATIONS, check_count
 from fftenv.rewards import TERM_NAMES
 from fftenv.simulator import TERMINATION_REASONS, FormationSim
 
@@ -130,9 +131,7 @@ class _FormationVecEnvBase(VecEnv):
         self.scenario = scenario
         self.env_kwargs = dict(env_kwargs or {})
         self.env_kwargs.pop("render_mode", None)
-        self.B = int(n_formations)
-        if self.B < 1:
-            raise ValueError(f"n_formations must be >= 1, got {n_formations!r}")
+        self.B = check_count("n_formations", n_formations, MAX_FORMATIONS)
         self._build_backend()
         self.cfg = self.sim.cfg
         self.N = self.cfg.n_robots

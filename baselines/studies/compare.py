@@ -56,12 +56,13 @@ import numpy as np
 import fftenv
 from fftenv.rendering import PATH_STYLE, new_figure, observer_style, paper_rc
 
-from baselines.cli import (ResultParts, atomic_write_bytes, check_writable_dir, duration_text, make_parser, read_json,
-                           run_main)
+from baselines.cli import (ResultParts, add_trust_pickle, atomic_write_bytes, check_writable_dir, duration_text,
+                           make_parser, read_json, run_main)
 from baselines.control.controller import PaperController
 from baselines.control.observers import canonical_observer
 from baselines.eval import metrics  # called as metrics.<name>: a patched evaluator is seen
 from baselines.rl.policies import SB3Policy, check_model_fits, read_run_config
+from baselines.safeio import content_key
 
 __all__ = ["SETTINGS", "setting_env_kwargs", "compare", "main", "METRICS"]
 
@@ -144,7 +145,8 @@ STEPS_PER_S = 1500.0
 
 def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/compare", settings=None,
             observers=("fftESO", "ftESO", "lESO"), seed0: int = 0, init_noise=(0.2, 0.05), progress: bool = True,
-            plot: bool = True, verbose: bool = True, horizon: float | None = None, resume: bool = True) -> dict:
+            plot: bool = True, verbose: bool = True, horizon: float | None = None, resume: bool = True,
+            trusted: bool = False) -> dict:
     """Run the comparison and write the reports; returns the ``comparison.json`` tree.
 
     Before any episode: ``out`` must be writable, and each model is loaded and must fit every
@@ -164,7 +166,7 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
     seeds = [seed0 + k for k in range(int(episodes))]
     kws = {sname: setting_env_kwargs(sname, scenario, init_noise, horizon=horizon) for sname in settings}
     cfgs = {sname: fftenv.make_config(**kw) for sname, kw in kws.items()}  # bad scenario: fails here
-    loaded = _load_models(models, cfgs, plot)
+    loaded = _load_models(models, cfgs, plot, trusted)
     parts = ResultParts(out, enabled=True)
     names = {}
     for d in models:
@@ -215,7 +217,7 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
     return result
 
 
-def _load_models(models, cfgs: dict, plot: bool) -> dict:
+def _load_models(models, cfgs: dict, plot: bool, trusted: bool = False) -> dict:
     """``{folder: (model, vecnorm)}``: each model folder checked (files, run config, learning
     curve) and fitted against every setting's env before any episode, then loaded once."""
     loaded = {}
@@ -234,7 +236,8 @@ def _load_models(models, cfgs: dict, plot: bool) -> dict:
                 check_model_fits(d, train_cfg, cfg, meta.get("mode", "central"))
             except ValueError as exc:
                 raise ValueError(f"--models {d}, setting {sname}: {exc}") from None
-        first = SB3Policy(d, config=next(iter(cfgs.values())))  # loads model.zip and the statistics once
+        # loads model.zip and the statistics once (without unpickling unless trusted)
+        first = SB3Policy(d, config=next(iter(cfgs.values())), trusted=trusted)
         loaded[d] = (first.model, first.vecnorm)
     return loaded
 
@@ -244,8 +247,7 @@ def _score_part(parts, sname, kw, seeds, pname, factory, make, model, plot, resu
     ``resume`` finds one with the same arguments, else the evaluator's run (then stored)."""
     key = {"setting": sname, "env_kwargs": kw, "seeds": seeds,
            "policy": pname, "model": None if model is None else os.path.abspath(model),
-           "model_mtime": None if model is None else os.path.getmtime(os.path.join(model, "model.zip")),
-           "plot": plot}
+           "content": content_key(kw, [model] if model is not None else []), "plot": plot}
     stored = parts.get(f"compare_{sname}__{pname}", key) if resume else None
     if stored is not None:
         res, traj = stored
@@ -416,6 +418,7 @@ def build_parser():
     p.add_argument("--fresh", action="store_true", help="recompute every part, ignoring OUT/parts/")
     p.add_argument("--torch-threads", type=int, default=1,
                    help="torch threads for the models' forward passes (small MLPs: 1 is fastest on a shared machine)")
+    add_trust_pickle(p)
     return p
 
 
@@ -439,7 +442,8 @@ def main(argv=None) -> int:
             torch.set_num_threads(max(1, a.torch_threads))
         res = compare(models=a.models, scenario=a.scenario, episodes=a.episodes, out=a.out, settings=settings,
                       observers=observers, seed0=a.seed0, init_noise=tuple(a.init_noise),
-                      progress=not a.no_progress, plot=not a.no_plots, horizon=a.horizon, resume=not a.fresh)
+                      progress=not a.no_progress, plot=not a.no_plots, horizon=a.horizon, resume=not a.fresh,
+                      trusted=a.trust_pickle)
         print(f"[compare] wrote {os.path.join(a.out, 'comparison.md')} and comparison.json ({res['wall_s']:.0f} s)")
 
     return run_main(p.prog, body, argv)

@@ -20,7 +20,8 @@ import os
 
 import numpy as np
 
-from baselines.cli import CLIError, atomic_write_bytes, atomic_write_json, check_writable_dir, make_parser, read_json, run_cli
+from baselines.cli import (CLIError, add_trust_pickle, atomic_write_bytes, atomic_write_json, check_writable_dir,
+                           make_parser, read_json, run_cli)
 from baselines.control.controller import PaperController
 from baselines.eval.metrics import evaluate_policy, mean_ci
 from baselines.rl.policies import SB3Policy
@@ -72,7 +73,7 @@ def _stage_ends(config: dict) -> list:
 
 def summarize_runs(runs, episodes: int = 10, seed0: int = 20_000, random_disturbance: bool = False,
                    baseline_gains=("auto", "rl"), init_noise=(0.2, 0.05), progress: bool = True,
-                   scenario: str | None = None, setting: str | None = None) -> dict:
+                   scenario: str | None = None, setting: str | None = None, trusted: bool = False) -> dict:
     """Score each run's final model and the baseline on the same ``episodes`` seeds (from
     ``seed0``), and aggregate across runs (see the module docstring). ``scenario``: the env's
     scenario (default: the runs' training scenario); ``setting``: one of
@@ -99,7 +100,7 @@ def summarize_runs(runs, episodes: int = 10, seed0: int = 20_000, random_disturb
     for k, r in enumerate(runs):
         if progress:
             print(f"[seeds] {k + 1}/{len(runs)} {r}: {len(seeds)} episodes", flush=True)
-        res = evaluate_policy(env_kwargs, lambda env, r=r: SB3Policy(r, env=env), seeds=seeds)
+        res = evaluate_policy(env_kwargs, lambda env, r=r: SB3Policy(r, env=env, trusted=trusted), seeds=seeds)
         per_seed[r] = {m: res["summary"][m]["mean"] for m in METRICS}
         episodes_out[r] = res["per_seed"]
     out = {"runs": runs, "env_kwargs": env_kwargs, "seeds": seeds,
@@ -178,6 +179,7 @@ def build_parser():
     p.add_argument("--baseline-gains", default="auto,rl", help="comma-separated PaperController gain sets scored "
                    "on the same episodes ('' for none)")
     p.add_argument("--out", default="results/seeds", help="output folder")
+    add_trust_pickle(p)
     return p
 
 
@@ -193,7 +195,7 @@ def _main(a) -> int:
           f"{(len(a.runs) + 1) * a.episodes * 3} s on 2 cores", flush=True)
     res = summarize_runs(a.runs, episodes=a.episodes, seed0=a.seed0, random_disturbance=a.random_disturbance,
                          baseline_gains=[g for g in a.baseline_gains.split(",") if g], scenario=a.scenario,
-                         setting=a.setting)
+                         setting=a.setting, trusted=a.trust_pickle)
     atomic_write_json(os.path.join(out, "seeds.json"), res, indent=1, default=str)
     md = write_markdown(res)
     atomic_write_bytes(os.path.join(out, "seeds.md"), md.encode())

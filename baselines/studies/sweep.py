@@ -36,11 +36,12 @@ import numpy as np
 import fftenv
 from fftenv.rendering import ROBOT_MARKERS, new_figure, observer_style, paper_rc
 
-from baselines.cli import (CLIError, ResultParts, atomic_write_json, check_writable_dir, duration_text, make_parser,
-                           run_cli)
+from baselines.cli import (CLIError, ResultParts, add_trust_pickle, atomic_write_json, check_writable_dir,
+                           duration_text, make_parser, run_cli)
 from baselines.control.controller import PaperController
 from baselines.eval import metrics  # called as metrics.<name>: a patched evaluator is seen
 from baselines.rl.policies import SB3Policy, check_model_fits, read_run_config
+from baselines.safeio import content_key
 
 #: env steps per second and policy at the RL rate on the shared 2-core machine (for the
 #: expected duration printed at the start)
@@ -80,8 +81,8 @@ def noise_filter_policies(policies: dict, observer: str = "fftESO") -> dict:
         else dict(policies)
 
 
-def model_factory(run_dir):
-    return lambda env: SB3Policy(run_dir, env=env)
+def model_factory(run_dir, trusted: bool = False):
+    return lambda env: SB3Policy(run_dir, env=env, trusted=trusted)
 
 
 def sweep_env_kwargs(axis, level, scenario="paper", horizon=None, init_noise=(0.2, 0.05), env_kwargs=None) -> dict:
@@ -111,7 +112,8 @@ def run_sweep(axes=("noise", "delay", "dropout"), levels=None, policies=None, sc
         for level in lv:
             kw = sweep_env_kwargs(axis, level, scenario, horizon, init_noise, env_kwargs)
             for name, factory in pols.items():
-                key = {"env_kwargs": kw, "seeds": list(seeds), "policy": name, "extra": part_key}
+                key = {"env_kwargs": kw, "seeds": list(seeds), "policy": name, "extra": part_key,
+                       "content": content_key(kw)}
                 pname = f"sweep_{axis}={level}__{name}"
                 stored = parts.get(pname, key) if parts is not None else None
                 if stored is not None:
@@ -176,6 +178,7 @@ def build_parser():
     p.add_argument("--models", nargs="*", default=[], help="training output folders (baselines.train --out)")
     p.add_argument("--no-plot", action="store_true", help="no figure")
     p.add_argument("--fresh", action="store_true", help="recompute every part, ignoring OUT/parts/")
+    add_trust_pickle(p)
     return p
 
 
@@ -212,14 +215,15 @@ def _main(a) -> int:
         train_cfg = fftenv.make_config(meta["scenario"], **meta.get("env_kwargs", {}))
         for cfg in cfgs:
             check_model_fits(m, train_cfg, cfg, meta.get("mode", "central"))
-        policies[os.path.basename(os.path.normpath(m))] = model_factory(m)
+        policies[os.path.basename(os.path.normpath(m))] = model_factory(m, a.trust_pickle)
     n = sum(c.max_cycles for c in cfgs) * a.seeds * len(policies)
     print(f"[sweep] {len(cfgs)} levels x {len(policies)} policies x {a.seeds} seeds = {n} env steps: expected about "
           f"{duration_text(n / STEPS_PER_S)} (~{STEPS_PER_S:.0f} steps/s on 2 cores) -> {os.path.abspath(out)}",
           flush=True)
     parts = ResultParts(out, enabled=not a.fresh)
     res = run_sweep(axes, levels, policies, a.scenario, seeds=range(a.seeds), horizon=a.horizon, parts=parts,
-                    part_key={"observer": a.observer, "gains": a.gains, "models": [os.path.abspath(m) for m in a.models]})
+                    part_key={"observer": a.observer, "gains": a.gains, "models": [os.path.abspath(m) for m in a.models],
+                              "model_files": content_key(models=a.models)})
     atomic_write_json(os.path.join(out, "sweep.json"), res, indent=1, default=float)
     print(f"[sweep] wrote {os.path.join(out, 'sweep.json')}")
     if not a.no_plot:

@@ -94,8 +94,8 @@ def test_second_train_refuses_the_folder_resume_continues_overwrite_replaces(run
     out = capsys.readouterr().out
     assert "--overwrite: removed" in out
     assert json.load(open(os.path.join(run, "checkpoints", "latest.json")))["timesteps"] == 128
-    assert not (old_ck - {"latest.json"}) & set(os.listdir(os.path.join(run, "checkpoints"))) - {"model_128_steps.zip",
-                                                                                                  "vecnormalize_128_steps.pkl"}
+    assert not (old_ck - {"latest.json"}) & set(os.listdir(os.path.join(run, "checkpoints"))) - {
+        "model_128_steps.zip", "vecnormalize_128_steps.pkl", "vecnormalize_128_steps.json"}
 
 
 def test_lock_keeps_a_second_process_out_and_a_stale_lock_is_taken_over(run, capsys):
@@ -232,7 +232,7 @@ def test_evaluate_keeps_finished_policies_and_a_rerun_skips_them(tmp_path, monke
     monkeypatch.setattr(evaluate, "run_policy", wrapped)
     with pytest.raises(KeyboardInterrupt):
         evaluate.main(argv)
-    assert os.listdir(os.path.join(out, "parts")) == ["evaluate_fftESO.pkl"]  # the finished policy survived
+    assert os.listdir(os.path.join(out, "parts")) == ["evaluate_fftESO.npz"]  # the finished policy survived
     wrapped, calls = _crash_on(0, evaluate.run_policy)
     monkeypatch.setattr(evaluate, "run_policy", wrapped)
     assert evaluate.main(argv) == 0
@@ -282,7 +282,7 @@ def test_result_parts_recompute_a_torn_or_foreign_part(tmp_path):
     parts = cli.ResultParts(str(tmp_path))
     parts.put("a", {"k": 1}, [1, 2])
     assert parts.get("a", {"k": 1}) == [1, 2] and parts.get("a", {"k": 2}) is None
-    with open(os.path.join(parts.dir, "a.pkl"), "wb") as fh:
+    with open(os.path.join(parts.dir, "a.npz"), "wb") as fh:
         fh.write(b"\x80\x04garbage")
     assert parts.get("a", {"k": 1}) is None
 
