@@ -16,10 +16,11 @@ from .config import EnvConfig, make_config
 from .infos import TERMINATION_REASONS, TerminationCode, termination_reason
 from .path_formation_v0 import env, parallel_env, raw_env
 from .rendering import Renderer, save_animation
+from .validation import ResetNeeded
 
 __all__ = ["parallel_env", "env", "raw_env", "path_formation_v0", "make_config", "EnvConfig",
            "TerminationCode", "TERMINATION_REASONS", "termination_reason", "record_episode", "Episode", "save_animation",
-           "__version__"]
+           "ResetNeeded", "__version__"]
 __version__ = "0.1.0"
 
 if "fftenv/PathFormation-v0" not in gymnasium.registry:
@@ -27,6 +28,7 @@ if "fftenv/PathFormation-v0" not in gymnasium.registry:
         id="fftenv/PathFormation-v0",
         entry_point="fftenv.gym_env:PathFormationGymEnv",
         vector_entry_point="fftenv.gym_env:PathFormationVectorEnv",
+        order_enforce=False,  # the env enforces the call order itself, raising fftenv.ResetNeeded
     )
 
 try:  # PettingZoo >= 1.27 has its own registry

@@ -5,7 +5,7 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from .parallel_env import PathFormationEnv
-from .validation import as_real_array
+from .validation import ResetNeeded, as_real_array
 
 __all__ = ["AECEnv", "OrderEnforcing", "make_aec"]
 
@@ -22,16 +22,24 @@ class AECEnv(parallel_to_aec_wrapper):
 
 
 class OrderEnforcing(OrderEnforcingWrapper):
-    """PettingZoo's order enforcing, with ``RuntimeError`` (as in the other views) instead of
-    ``AssertionError`` for ``step``, ``observe`` and ``state`` before ``reset``."""
+    """PettingZoo's order enforcing, with :class:`~fftenv.validation.ResetNeeded` (as in the other
+    views) instead of ``AssertionError`` for ``step``, ``observe``, ``state`` and ``render`` before
+    ``reset``, and instead of a warning for ``step`` after every agent is done."""
 
     def _check_reset(self, what):
         if not self._has_reset:
-            raise RuntimeError(f"{what}() called before reset(); call reset() first")
+            raise ResetNeeded(f"{what}() called before reset(); call reset() first")
 
     def step(self, action):
         self._check_reset("step")
+        if not self.agents:
+            raise ResetNeeded("step() called after the episode ended (every agent is done); call reset() first")
         super().step(action)
+
+    def render(self):
+        if self.render_mode is not None:
+            self._check_reset("render")
+        return super().render()
 
     def observe(self, agent):
         self._check_reset("observe")

@@ -118,7 +118,7 @@ def load_yaml(text: str, what: str = "YAML", max_nodes: int = MAX_YAML_NODES):
                              "(fftenv.files.MAX_YAML_NODES); write the values out")
         return loader.construct_document(node)
     except yaml.YAMLError as exc:
-        raise ValueError(f"{what}: {' '.join(str(exc).split())}") from exc
+        raise ValueError(f"{what}: cannot be read: {type(exc).__name__}: {' '.join(str(exc).split())}") from exc
     except RecursionError as exc:
         raise ValueError(f"{what}: nested too deeply") from exc
     finally:

@@ -15,7 +15,7 @@ from .infos import INFO_KEYS, TERMINATION_REASONS, info_arrays
 from .limits import MAX_FORMATIONS, check_batch, check_count
 from .parallel_env import PathFormationEnv
 from .simulator import FormationSim
-from .validation import as_real_array, check_kwargs, check_seed
+from .validation import ResetNeeded, as_real_array, check_kwargs, check_options, check_seed
 
 _KWARGS = ("scenario", *ENV_KWARGS)
 _REASON_NAMES = np.array(["", *TERMINATION_REASONS])  # indexed by fftenv.TerminationCode
@@ -77,12 +77,12 @@ class PathFormationGymEnv(gym.Env):
             # one RNG: the parallel env's, seeded from Gymnasium's
             self.par.np_random = self.np_random
             self._seeded = True
-        obs, _ = self.par.reset(options=options)
+        obs, _ = self.par.reset(options=check_options(options) or None)
         return self._pack(obs)
 
     def step(self, action):
         if self.par._needs_reset or not self.par.agents:
-            raise RuntimeError("step() called on an env that is not running; call reset() first")
+            raise ResetNeeded("step() called on an env that is not running; call reset() first")
         a = as_real_array(action, (len(self._agents) * 2,), "action", rows=self._agents)
         acts = {ag: a[2 * i:2 * i + 2] for i, ag in enumerate(self._agents)}
         obs, rew, term, trunc, _ = self.par.step(acts)
@@ -177,6 +177,7 @@ class PathFormationVectorEnv(VectorEnv):
 
     def reset(self, *, seed=None, options=None):
         seed = check_seed(seed)
+        check_options(options)  # no reset_mask: every formation restarts (autoreset handles finished ones)
         if seed is not None:
             self._rng = np.random.default_rng(seed)
             self._np_random, self._np_random_seed = self._rng, seed
@@ -198,7 +199,7 @@ class PathFormationVectorEnv(VectorEnv):
 
     def step(self, actions):
         if self._needs_reset:
-            raise RuntimeError("step() called before reset(); call reset() first")
+            raise ResetNeeded("step() called before reset(); call reset() first")
         a = as_real_array(actions, (self.num_envs, 2 * self.n), "actions", rows="formations")
         sim = self.sim
         sim.step(a.reshape(self.num_envs, self.n, 2))

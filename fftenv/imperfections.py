@@ -68,6 +68,18 @@ def _nonneg_pair(name, value):
     return (float(arr[0]), float(arr[1]))
 
 
+#: sensor noise and bias standard deviations (m, rad) are bounded so that measured poses and the
+#: observations built from them stay finite in float32
+MAX_SENSOR_ERROR = 1e3
+
+
+def _bounded_pair(name, value, limit):
+    pair = _nonneg_pair(name, value)
+    if max(pair) > limit:
+        raise ValueError(f"{name} must be at most {limit:g} (fftenv.imperfections.MAX_SENSOR_ERROR), got {value!r}")
+    return pair
+
+
 def _check_keys(name, spec, known):
     if not isinstance(spec, dict):
         raise TypeError(f"{name}: expected a dict with keys {sorted(known)} (or None), got {type(spec).__name__}")
@@ -99,8 +111,8 @@ class SensorModel:
         if spec is None or isinstance(spec, cls):
             return spec
         _check_keys("sensing", spec, cls.KEYS)
-        m = cls(noise=_nonneg_pair("sensing.noise", spec.get("noise", 0.0)),
-                bias=_nonneg_pair("sensing.bias", spec.get("bias", 0.0)),
+        m = cls(noise=_bounded_pair("sensing.noise", spec.get("noise", 0.0), MAX_SENSOR_ERROR),
+                bias=_bounded_pair("sensing.bias", spec.get("bias", 0.0), MAX_SENSOR_ERROR),
                 quantization=_nonneg_pair("sensing.quantization", spec.get("quantization", 0.0)),
                 delay=_steps("sensing.delay", spec.get("delay", 0)))
         return m if m.active else None

@@ -48,6 +48,10 @@ def pinned_coupling(tx, ty, px, py, Px, Py, cq_x, cq_y, pp):
     return (tx * (Px - cq_x) + ty * (Py - cq_y)) - pp * (tx * px + ty * py)
 
 
+#: the commanded path speed's bound (units of ``phi`` per second; the paper uses 0.5)
+MAX_PATH_SPEED = 1e3
+
+
 @dataclass(frozen=True)
 class LeaderParams:
     mode: str = "adaptive"  # "fixed" | "adaptive"
@@ -59,8 +63,9 @@ class LeaderParams:
     def __post_init__(self):
         if self.mode not in ("fixed", "adaptive"):
             raise ValueError(f"leader: must be 'fixed' or 'adaptive', got {self.mode!r}")
-        if not np.isfinite(self.v_s):
-            raise ValueError(f"leader: v_s must be finite, got {self.v_s!r}")
+        if not (np.isfinite(self.v_s) and abs(self.v_s) <= MAX_PATH_SPEED):
+            raise ValueError(f"leader: v_s must be finite and within +-{MAX_PATH_SPEED:g} (fftenv.leader.MAX_PATH_SPEED), "
+                             f"got {self.v_s!r}")
         if not (0 < self.rho1 < np.inf and 0 < self.rho2 < np.inf):
             raise ValueError(f"leader: rho1 and rho2 must be finite and > 0 (27), got {self.rho1}, {self.rho2}")
         if not (0 < self.beta_s < 1):

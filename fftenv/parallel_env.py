@@ -15,7 +15,7 @@ from .keywords import arguments_table
 from .observations import OWN_FIELDS, SLOT_FIELDS, layout
 from .rendering import Renderer
 from .simulator import FormationSim
-from .validation import as_real_array, check_kwargs, check_seed
+from .validation import ResetNeeded, as_real_array, check_kwargs, check_options, check_seed
 
 __all__ = ["PathFormationEnv", "check_actions"]
 
@@ -166,7 +166,11 @@ class PathFormationEnv(ParallelEnv):
     Unknown arguments raise Python's ``TypeError`` (``PathFormationEnv.__init__() got an
     unexpected keyword argument 'x'``); bad values raise ``ValueError`` or ``TypeError`` naming
     the parameter. ``reset(seed)`` takes ``None`` or an integer >= 0; ``step()`` before
-    ``reset()`` or after the episode ended raises ``RuntimeError`` (the same in every view).
+    ``reset()`` or after the episode ended, and ``render()`` (with a render mode) or ``state()``
+    before ``reset()``, raise :class:`fftenv.ResetNeeded` (a ``RuntimeError``; the same type in
+    every view). The env defines no reset options: ``reset(options=...)`` takes ``None`` or a dict
+    (another type is a ``TypeError``); the Gymnasium views refuse any key (``ValueError``), the
+    PettingZoo views accept and ignore a dict, as PettingZoo's API test requires.
     The imperfections (``sensing``, ``comm``, ``actuation``, ``randomize_robot``; see
     :mod:`fftenv.imperfections` and docs/scenarios.md) change what the robots observe and how
     they actuate; ``infos`` and the rewards keep the true state and the true ``e_p``. Named
@@ -222,7 +226,7 @@ class PathFormationEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         """The global state ``(10 N + 3,)`` float32 (layout: ``env.state_layout``)."""
         if self._needs_reset:
-            raise RuntimeError("state() called before reset()")
+            raise ResetNeeded("state() called before reset(); call reset() first")
         return global_state(self.sim, self.config.max_cycles)[0]
 
     @property
@@ -258,6 +262,7 @@ class PathFormationEnv(ParallelEnv):
 
     def reset(self, seed=None, options=None):
         seed = check_seed(seed)
+        check_options(options, strict=False)  # PettingZoo's API: any dict
         if seed is not None:
             self.np_random, self._np_random_seed = seeding.np_random(seed)
         self.sim.reset(self.np_random)
@@ -285,7 +290,7 @@ class PathFormationEnv(ParallelEnv):
 
     def step(self, actions):
         if self._needs_reset or not self.agents:
-            raise RuntimeError("step() called on an env that is not running; call reset() first")
+            raise ResetNeeded("step() called on an env that is not running; call reset() first")
         check_actions(actions, self.agents, self._action_buf[0])
         self.sim.step(self._action_buf)
         obs, infos, rew = self._outputs()
@@ -304,6 +309,8 @@ class PathFormationEnv(ParallelEnv):
         if self.render_mode is None:
             gymnasium.logger.warn("You are calling render() without a render_mode; pass render_mode='rgb_array' or 'human'.")
             return None
+        if self._needs_reset:
+            raise ResetNeeded("render() called before reset(); call reset() first")
         if self._renderer is None:
             self._renderer = Renderer(self.config, mode=self.render_mode)
         return self._renderer.render(self.sim, index=0)

@@ -199,10 +199,32 @@ PATH_TYPES = {"paper": PaperPath, "line": LinePath, "circle": CirclePath, "figur
 PATH_NAMES = tuple(PATH_TYPES)
 
 
+#: sizes, centres and starts of a built-in path (m) and its angular rate ``k`` (rad per unit of
+#: ``phi``) are bounded so that the path, its tangent and the observations stay finite
+MAX_PATH_SIZE = 1e6
+MAX_PATH_RATE = 1e3
+
+
+def _bounded(path: Path) -> Path:
+    spec = path.spec()
+    if spec is None:  # a custom path: its own point/tangent
+        return path
+    for f in ("a", "b", "cx", "cy"):
+        v = getattr(spec, f)
+        if not (np.isfinite(v) and abs(v) <= MAX_PATH_SIZE):
+            raise ValueError(f"path: {type(path).__name__} sizes, centre and start must be finite and within "
+                             f"+-{MAX_PATH_SIZE:g} m (fftenv.paths.MAX_PATH_SIZE), got {path!r}")
+    if not (np.isfinite(spec.k) and abs(spec.k) <= MAX_PATH_RATE):
+        raise ValueError(f"path: k must be finite and at most {MAX_PATH_RATE:g} (fftenv.paths.MAX_PATH_RATE), got {spec.k!r}")
+    return path
+
+
 def make_path(spec) -> Path:
-    """A path from a name in :data:`PATH_NAMES`, ``{"type": name, **kwargs}`` or a :class:`Path`."""
+    """A path from a name in :data:`PATH_NAMES`, ``{"type": name, **kwargs}`` or a :class:`Path`.
+    A built-in path's sizes, centre, start and rate must be finite and within
+    :data:`MAX_PATH_SIZE` / :data:`MAX_PATH_RATE`."""
     if isinstance(spec, Path):
-        return spec
+        return _bounded(spec)
     if isinstance(spec, str):
         if spec not in PATH_TYPES:
             raise ValueError(f"path: unknown path {spec!r}; choose one of {PATH_NAMES} or pass a Path")
@@ -213,10 +235,11 @@ def make_path(spec) -> Path:
         if kind not in PATH_TYPES:
             raise ValueError(f"path: 'type' must be one of {PATH_NAMES}, got {kind!r}")
         try:
-            return PATH_TYPES[kind](**spec)
+            path = PATH_TYPES[kind](**spec)
         except (TypeError, ValueError) as exc:
             if str(exc).startswith("path:"):
                 raise
             # a value numpy or float() cannot read: name the path and the arguments
             raise TypeError(f"path: bad arguments for {kind!r} {spec!r}: {exc}") from None
+        return _bounded(path)
     raise TypeError(f"path: expected a name, a dict or a Path, got {type(spec).__name__}")

@@ -1,14 +1,38 @@
 """The argument checks every view shares (parallel, AEC, Gymnasium, vector), so that they accept
 and reject the same seeds, actions and keywords with the same exception types: ``TypeError``
-or ``ValueError`` for bad values, ``RuntimeError`` (raised by the envs) for a wrong call order."""
+or ``ValueError`` for bad values, :class:`ResetNeeded` (a ``RuntimeError``, raised by the envs) for a
+wrong call order."""
 
 from __future__ import annotations
 
 import difflib
 
+import gymnasium
 import numpy as np
 
-__all__ = ["check_seed", "check_kwargs", "as_real_array"]
+__all__ = ["check_seed", "check_kwargs", "as_real_array", "check_options", "ResetNeeded"]
+
+
+class ResetNeeded(RuntimeError, gymnasium.error.ResetNeeded):
+    """A call in the wrong order: ``step``, ``render``, ``observe`` or ``state`` before ``reset``,
+    or ``step`` after the episode ended. The one type of every view (parallel, AEC, Gymnasium,
+    vector); it is a ``RuntimeError`` and a ``gymnasium.error.ResetNeeded``."""
+
+
+def check_options(options, accepted=(), strict: bool = True) -> dict:
+    """``reset(options=...)``: ``None`` or a dict (else ``TypeError``). With ``strict`` (the
+    Gymnasium views), a key not in ``accepted`` raises ``ValueError`` rather than being ignored;
+    the PettingZoo views accept any dict, as PettingZoo's API requires (its ``api_test`` resets
+    with ``options={"options": 1}``)."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise TypeError(f"options must be None or a dict, got {type(options).__name__} {options!r}")
+    unknown = [k for k in options if k not in accepted]
+    if unknown and strict:
+        raise ValueError(f"reset(options=...): unknown option(s) {unknown}; "
+                         + (f"accepted: {list(accepted)}" if accepted else "this env takes no reset options"))
+    return dict(options)
 
 
 def check_seed(seed, name: str = "seed"):

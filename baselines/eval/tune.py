@@ -40,7 +40,8 @@ import fftenv
 from baselines.control.controller import GAIN_SETS, BaselineGains, PaperController, auto_gains
 from baselines.control.differentiator import TDParams
 from baselines.control.laws import ControlGains
-from baselines.cli import CLIError, check_writable_dir, duration_text, json_arg, make_parser, run_cli
+from baselines.cli import (CLIError, atomic_write_bytes, atomic_write_json, check_writable_dir, duration_text, json_arg,
+                           make_parser, run_cli)
 from baselines.eval.metrics import evaluate_policy, mean_ci
 from baselines.control.observers import ObserverGains, canonical_observer
 
@@ -211,12 +212,11 @@ def run_study(scenario="paper", control_dt=0.02, trials=50, seeds=(0, 1, 2), hel
 
 
 def write_study(res: dict, out: str) -> str:
-    """``study.json``, ``study.md``, ``gains.json`` in ``out``; returns the markdown."""
+    """``study.json``, ``study.md``, ``gains.json`` in ``out`` (each atomically: a failed rerun
+    keeps the previous study); returns the markdown."""
     os.makedirs(out, exist_ok=True)
-    with open(os.path.join(out, "study.json"), "w", encoding="utf-8") as fh:
-        json.dump(res, fh, indent=1, default=float)
-    with open(os.path.join(out, "gains.json"), "w", encoding="utf-8") as fh:
-        json.dump(res["best_gains_flat"], fh, indent=1)
+    atomic_write_json(os.path.join(out, "study.json"), res, indent=1, default=float)
+    atomic_write_json(os.path.join(out, "gains.json"), res["best_gains_flat"], indent=1)
     b = res["budget"]
     best = res["best_gains"]["name"]
     L = [f"# Gain tuning: {res['scenario']!r} at control_dt = {res['control_dt']:g} s ({res['observer']})", "",
@@ -231,8 +231,7 @@ def write_study(res: dict, out: str) -> str:
         cells = ", ".join(f"{k} {v['mean']:+.4g}" + ("" if v["ci95"] is None else f" ± {v['ci95']:.2g}") for k, v in d.items())
         L.append(f"Paired difference {best} minus {ref} (same seeds): {cells}.")
     text = "\n".join(L) + "\n"
-    with open(os.path.join(out, "study.md"), "w", encoding="utf-8") as fh:
-        fh.write(text)
+    atomic_write_bytes(os.path.join(out, "study.md"), text.encode())
     return text
 
 
@@ -289,11 +288,18 @@ def _main(a) -> int:
         raise CLIError(f"--init-pose-noise must be two numbers like 0.3,0.1 or 'none', got {a.init_pose_noise!r}") from None
     seeds, heldout = _seeds(a.seeds, "--seeds"), _seeds(a.heldout_seeds, "--heldout-seeds")
     extra = json_arg(a.env_kwargs, "--env-kwargs")
+    references = [r for r in a.reference.split(",") if r]
+    for arg, names in (("--reference", [r for r in references if r != "auto"]), ("--start", [a.start])):
+        bad = [r for r in names if r not in GAIN_SETS]
+        if bad:  # checked now, not after the search
+            raise CLIError(f"{arg}: unknown gain set {bad[0]!r}; known: {sorted(GAIN_SETS)}" +
+                           (" or 'auto'" if arg == "--reference" else ""))
+    canonical_observer(a.observer)
     print(f"[tune] {a.trials} trials x {len(seeds)} seeds on {a.scenario} at control_dt {a.control_dt} s"
           + (f", at most {duration_text(a.timeout)}" if a.timeout else "") + f" -> {os.path.abspath(out)}", flush=True)
     res = run_study(a.scenario, a.control_dt, a.trials, seeds, heldout, a.observer, a.horizon,
                     noise, None if a.disturbance == "scenario" else a.disturbance, extra or None,
-                    [r for r in a.reference.split(",") if r], a.sampler_seed, a.timeout, not a.no_q_anchor, a.start)
+                    references, a.sampler_seed, a.timeout, not a.no_q_anchor, a.start)
     print(write_study(res, out))
     print(f"[tune] wrote {os.path.join(out, 'study.json')}, study.md, gains.json")
     return 0

@@ -126,10 +126,7 @@ def _read_mapping(path: str) -> dict:
         except ValueError as exc:
             raise ValueError(f"config {path} is not valid JSON ({exc})") from exc
     else:
-        try:
-            data = load_yaml(text, f"config {path}")
-        except ValueError as exc:
-            raise ValueError(f"{exc} (not valid YAML)") from exc
+        data = load_yaml(text, f"config {path}")
     if not isinstance(data, dict):
         raise ValueError(f"config {path}: expected a mapping")
     return data
