@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 __all__ = ["MAX_FORMATIONS", "MAX_BATCH_FLOATS", "MAX_SUBSTEPS", "MAX_CYCLES", "MAX_COMPONENTS", "MIN_DT",
-           "check_count", "check_batch"]
+           "check_count", "check_batch", "cycles_for"]
 
 #: formations stepped side by side (``num_envs``, ``batch_size``, ``--n-formations``)
 MAX_FORMATIONS = 1 << 20
@@ -51,3 +51,16 @@ def check_batch(name: str, n_formations, n_robots: int, obs_size: int) -> int:
         raise ValueError(f"{name}={b} with {n_robots} robots and observations of {obs_size} floats needs "
                          f"{floats} floats per step, over the limit of {MAX_BATCH_FLOATS} (fftenv.limits)")
     return b
+
+
+def cycles_for(horizon, control_dt, name: str = "horizon") -> int:
+    """``max(1, round(horizon / control_dt))`` control steps, within :data:`MAX_CYCLES`: a
+    ``ValueError`` naming ``name`` rather than an ``OverflowError`` or a run that never ends."""
+    h, dt = float(horizon), float(control_dt)
+    if not (math.isfinite(h) and h > 0 and math.isfinite(dt) and dt > 0):
+        raise ValueError(f"{name} and control_dt must be finite and > 0, got {horizon!r} and {control_dt!r}")
+    steps = h / dt
+    if not steps <= MAX_CYCLES:  # inf and nan included
+        raise ValueError(f"{name}={horizon!r} s at control_dt={control_dt!r} s is {steps:.3g} control steps, over "
+                         f"the limit of {MAX_CYCLES} (fftenv.limits.MAX_CYCLES)")
+    return max(1, int(round(steps)))

@@ -40,6 +40,7 @@ import time
 import numpy as np
 
 import fftenv
+from fftenv.limits import cycles_for
 from fftenv.rendering import PATH_STYLE, display_name, new_figure, observer_style, paper_rc, robot_plot, robot_style
 
 from baselines.cli import (ResultParts, atomic_write_bytes, atomic_write_json, check_writable_dir, duration_text, json_arg,
@@ -115,7 +116,7 @@ def env_kwargs_for(scenario="paper", control_dt=1e-3, physics_dt=None, horizon=2
     """Keyword arguments of ``fftenv.parallel_env`` for one evaluation run. ``tau_max``:
     ``None`` (unsaturated, the paper), ``"env"`` (the env's default limits) or a pair."""
     kw = dict(scenario=scenario, control_dt=control_dt, physics_dt=_physics_dt(control_dt, physics_dt),
-              max_cycles=max(1, int(round(horizon / control_dt))))
+              max_cycles=cycles_for(horizon, control_dt, "--horizon"))
     if tau_max != "env":
         kw["tau_max"] = tau_max
     kw.update(extra or {})
@@ -557,7 +558,7 @@ def dt_sweep(observers, dts, gains="paper", scenario="paper", horizon=20.0, tau_
     ``"coarsest_stable_control_dt"``: the largest dt such that it and every finer dt tried
     converged (:func:`classify` with ``converged_tol``)."""
     out = {}
-    total = sum(int(round(horizon / dt)) for dt in dts) * len(observers)
+    total = sum(cycles_for(horizon, dt, "--horizon") for dt in dts) * len(observers)
     bar = ClockAfterFirstUpdate(total=total, unit="step", desc="dt sweep") if progress else None
     for o in observers:
         out[o] = {}
@@ -569,7 +570,7 @@ def dt_sweep(observers, dts, gains="paper", scenario="paper", horizon=20.0, tau_
             if stored is not None:
                 out[o][f"{dt:g}"] = stored
                 if bar is not None:
-                    bar.update(int(round(horizon / dt)))
+                    bar.update(cycles_for(horizon, dt, "--horizon"))
                 continue
             if bar is not None:
                 bar.set_description(f"{o} dt={dt:g}")
@@ -772,7 +773,7 @@ def _main_dt_sweep(args, out, gains_name, tau_max, extra, observers, progress, p
     dts = _floats(args.sweep_control_dt, "--sweep-control-dt")
     for dt in dts:  # every env of the sweep is validated before the first one runs
         fftenv.make_config(**env_kwargs_for(args.scenario, dt, None, args.horizon, tau_max, extra))
-    n = sum(int(round(args.horizon / dt)) for dt in dts) * len(observers)
+    n = sum(cycles_for(args.horizon, dt, "--horizon") for dt in dts) * len(observers)
     print(f"[evaluate] {n} env steps: expected about {duration_text(n / STEPS_PER_S)} "
           f"(~{STEPS_PER_S:.0f} steps/s on 2 cores) -> {os.path.abspath(out)}", flush=True)
     res = dt_sweep(observers, dts, gains_name, args.scenario, args.horizon, tau_max, extra, progress,

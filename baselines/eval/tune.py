@@ -37,6 +37,7 @@ import time
 
 
 import fftenv
+from fftenv.limits import cycles_for
 from baselines.control.controller import GAIN_SETS, BaselineGains, PaperController, auto_gains
 from baselines.control.differentiator import TDParams
 from baselines.control.laws import ControlGains
@@ -63,7 +64,7 @@ def env_kwargs(scenario="paper", control_dt=0.02, horizon=None, init_pose_noise=
     if disturbance is not None:
         kw["disturbance"] = disturbance
     if horizon is not None:
-        kw["max_cycles"] = max(1, int(round(horizon / control_dt)))
+        kw["max_cycles"] = cycles_for(horizon, control_dt, "--horizon")
     return kw
 
 

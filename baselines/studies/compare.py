@@ -54,6 +54,7 @@ import time
 import numpy as np
 
 import fftenv
+from fftenv.limits import cycles_for
 from fftenv.rendering import PATH_STYLE, new_figure, observer_style, paper_rc
 
 from baselines.cli import (ResultParts, add_trust_pickle, atomic_write_bytes, check_writable_dir, duration_text,
@@ -101,7 +102,7 @@ def setting_env_kwargs(name: str, scenario="paper", init_noise=(0.2, 0.05), n_ro
         raise ValueError(f"unknown setting {name!r}; choose from {sorted(SETTINGS)}")
     kw = {"scenario": scenario, **SETTINGS[name]["env"]}
     if horizon is not None:
-        kw["max_cycles"] = max(1, int(round(horizon / kw.get("control_dt", 0.02))))
+        kw["max_cycles"] = cycles_for(horizon, kw.get("control_dt", 0.02), "--horizon")
     if n_robots is not None and n_robots != 4 and "robot" in kw:
         r = kw["robot"]
         kw["robot"] = {k: [v[i % len(v)] for i in range(n_robots)] for k, v in r.items()}

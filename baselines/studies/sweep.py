@@ -34,6 +34,7 @@ import sys
 import numpy as np
 
 import fftenv
+from fftenv.limits import cycles_for
 from fftenv.rendering import ROBOT_MARKERS, new_figure, observer_style, paper_rc
 
 from baselines.cli import (CLIError, ResultParts, add_trust_pickle, atomic_write_json, check_writable_dir,
@@ -92,7 +93,7 @@ def sweep_env_kwargs(axis, level, scenario="paper", horizon=None, init_noise=(0.
         kw["init_pose_noise"] = list(init_noise)
     if horizon is not None:
         dt = fftenv.make_config(**kw).control_dt
-        kw["max_cycles"] = max(1, int(round(horizon / dt)))
+        kw["max_cycles"] = cycles_for(horizon, dt, "--horizon")
     return kw
 
 
