@@ -101,7 +101,7 @@ def test_kill_9_at_random_points_then_resume(tmp_path):
         saved.append(latest)
         # what the manifest points to is whole: it loads
         SB3Policy(out, model_path=os.path.join(out, "checkpoints", latest["model"]),
-                  vecnormalize_path=os.path.join(out, "checkpoints", latest["vecnormalize"]))
+                  vecnormalize_path=os.path.join(out, "checkpoints", latest["vecnormalize_json"]))
     assert kills >= 1
     print(f"[fault tier] {kills} kill -9 at steps {[s['timesteps'] for s in saved]}")
     p = subprocess.run(cmd + ["--resume"], env=ENV, capture_output=True, text=True, timeout=600)
@@ -204,7 +204,7 @@ def test_corrupt_side_files_are_named_and_change_nothing(finished_run, tmp_path,
     shutil.copytree(finished_run, run)
     latest = json.load(open(os.path.join(run, "checkpoints", "latest.json")))
     rel = {"model": os.path.join("checkpoints", latest["model"]),
-           "vecnormalize": os.path.join("checkpoints", latest["vecnormalize"])}.get(target, target)
+           "vecnormalize": os.path.join("checkpoints", latest["vecnormalize_json"])}.get(target, target)
     path = os.path.join(run, rel)
     _spoil(path, how)
     before = _digest(run)

@@ -37,8 +37,8 @@ def _train(tmp_path, algo, name=None, timesteps=2000, **kw):
 
 
 def _check_run_dir(out, algo):
-    for f in ("model.zip", "vecnormalize.pkl", "config.json", "evaluations.csv", "evaluations.json", "timing.json",
-              "checkpoints/latest.json"):
+    for f in ("model.zip", "vecnormalize.pkl", "vecnormalize.json", "config.json", "evaluations.csv", "evaluations.json",
+              "timing.json", "checkpoints/latest.json"):
         assert os.path.exists(os.path.join(out, f)), f
     assert os.listdir(os.path.join(out, "tb"))
     meta = json.load(open(os.path.join(out, "config.json")))
