@@ -31,14 +31,19 @@ Output folder ``--out DIR``::
     DIR/config.json          everything needed to rebuild env and policy (algo, mode, scenario,
                              env kwargs, features, residual flag, seed, hyper-parameters)
     DIR/model.zip            the final model
-    DIR/vecnormalize.pkl     its observation/reward normalization statistics
-    DIR/checkpoints/         model_<steps>.zip, vecnormalize_<steps>.pkl (+ replay buffer for
+    DIR/vecnormalize.json    its observation/reward normalization statistics (numbers only: what
+                             SB3Policy and --resume read); vecnormalize.pkl the same for SB3's tools
+    DIR/checkpoints/         model_<steps>.zip, vecnormalize_<steps>.json|pkl (+ replay buffer for
                              SAC/TD3) and latest.json, all written atomically (temp file + rename)
     DIR/tb/                  TensorBoard logs
     DIR/evaluations.csv|json the learning curve: the shared evaluator (baselines.eval.metrics.
                              evaluate_policy) on the parallel env every ``eval.freq`` timesteps
     DIR/timing.json          wall time (over every resume) and the share spent inside the env
     DIR/.lock                the pid of the process training there (empty when none)
+
+Trust: ``--resume`` loads the run's own SB3 ``model.zip`` (and replay buffer), whose cloudpickle
+entries run code when loaded; resume only folders you trained yourself. Loading a model folder to
+score it (``SB3Policy``, ``compare``, ``sweep``, ``seeds``) runs no code from it.
 """
 
 from __future__ import annotations
@@ -898,7 +903,8 @@ def build_parser():
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config entry, e.g. algo_kwargs.learning_rate=1e-4 (repeatable; default: none)")
     p.add_argument("--residual", action="store_true", help="learn a correction added to PaperController's torques")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint "
+                   "(loads SB3's pickled model.zip and replay buffer: only folders you trained yourself)")
     p.add_argument("--overwrite", action="store_true", help="delete the run held in --out and start afresh")
     p.add_argument("--n-formations", type=int, default=None, help="formations stepped side by side (default: the config's)")
     p.add_argument("--eval-freq", type=int, default=None,
