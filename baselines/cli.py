@@ -121,7 +121,9 @@ def check_writable_dir(path: str, arg: str = "--out") -> str:
             raise CLIError(f"{arg} {path}: exists and is not a folder")
         os.makedirs(path, exist_ok=True)
         probe = os.path.join(path, f".write_test.{os.getpid()}")
-        with open(probe, "wb") as fh:
+        if os.path.lexists(probe):  # left by a dead process with our pid, or planted: unlinking never follows a link
+            os.remove(probe)
+        with os.fdopen(open_nofollow(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL), "wb") as fh:
             fh.write(b"ok")
             fh.flush()
             os.fsync(fh.fileno())

@@ -30,7 +30,7 @@ import numpy as np
 from fftenv.config import EnvConfig, make_config
 
 __all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_json", "open_nofollow", "read_nofollow",
-           "confined", "file_sha256", "content_key", "dump_part", "load_part", "MAX_PART_BYTES"]
+           "confined", "file_sha256", "content_key", "dump_part", "load_part", "save_figure", "MAX_PART_BYTES"]
 
 #: a result part (metrics plus a policy's trajectories over its seeds) larger than this is refused
 MAX_PART_BYTES = 1 << 30
@@ -234,3 +234,11 @@ def content_key(env_kwargs: dict | None = None, models=()) -> dict:
         key["models"] = {os.path.abspath(d): {f: file_sha256(os.path.join(d, f)) for f in MODEL_FILES
                                               if os.path.isfile(os.path.join(d, f))} for d in models}
     return key
+
+
+def save_figure(fig, path: str, **kwargs) -> str:
+    """``fig.savefig`` through :func:`atomic_write` (a planted symlink at ``path`` is replaced, not
+    written through); the format from the file's extension. Returns ``path``."""
+    fmt = os.path.splitext(path)[1].lstrip(".").lower() or "png"
+    atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, **kwargs))
+    return path

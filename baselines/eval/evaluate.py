@@ -48,7 +48,7 @@ from baselines.cli import (ResultParts, atomic_write_bytes, atomic_write_json, c
 from baselines.control.controller import PaperController, auto_gains, make_gains
 from baselines.eval.metrics import INDICES, episode_metrics, rollout, summarize_trees
 from baselines.control.observers import OBSERVERS, canonical_observer
-from baselines.safeio import content_key
+from baselines.safeio import content_key, save_figure
 
 __all__ = ["PAPER_TABLES", "ClockAfterFirstUpdate", "main", "run_policy", "run_evaluation", "write_tables", "make_figures", "plot_trajectories", "trajectory_legend", "dt_sweep"]
 
@@ -389,7 +389,7 @@ def make_figures(trajs: dict, out: str) -> list[str]:
     def save(fig, fname, rect=None):
         p = os.path.join(out, fname)
         fig.tight_layout(rect=rect)
-        fig.savefig(p, dpi=150)
+        save_figure(fig, p, dpi=150)
         written.append(p)
 
     with matplotlib.rc_context(paper_rc()):

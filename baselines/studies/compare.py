@@ -63,7 +63,7 @@ from baselines.control.controller import PaperController
 from baselines.control.observers import canonical_observer
 from baselines.eval import metrics  # called as metrics.<name>: a patched evaluator is seen
 from baselines.rl.policies import SB3Policy, check_model_fits, read_run_config
-from baselines.safeio import content_key
+from baselines.safeio import content_key, save_figure
 
 __all__ = ["SETTINGS", "setting_env_kwargs", "compare", "main", "METRICS"]
 
@@ -367,7 +367,7 @@ def plot_learning_curves(models, names, result, path, setting="rl_rate"):
         axes[1].set_yscale("symlog")
         axes[0].legend(fontsize=7)
         fig.tight_layout()
-        fig.savefig(path, dpi=130)
+        save_figure(fig, path, dpi=130)
 
 
 def plot_episode(trajs: dict, path, title=""):
@@ -399,7 +399,7 @@ def plot_episode(trajs: dict, path, title=""):
         if title:
             fig.suptitle(title, fontsize=9)
         fig.tight_layout()
-        fig.savefig(path, dpi=130)
+        save_figure(fig, path, dpi=130)
 
 
 def build_parser():

@@ -26,6 +26,7 @@ from baselines.control.controller import PaperController
 from baselines.eval.metrics import evaluate_policy, mean_ci
 from baselines.rl.policies import SB3Policy
 from baselines.studies.compare import SETTINGS, setting_env_kwargs
+from baselines.safeio import save_figure
 
 __all__ = ["summarize_runs", "across_seeds", "main"]
 
@@ -162,7 +163,7 @@ def plot_curves(res: dict, path: str) -> None:
     ax.legend(fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
 
 
 def build_parser():

@@ -42,7 +42,7 @@ from baselines.cli import (CLIError, ResultParts, add_trust_pickle, atomic_write
 from baselines.control.controller import PaperController
 from baselines.eval import metrics  # called as metrics.<name>: a patched evaluator is seen
 from baselines.rl.policies import SB3Policy, check_model_fits, read_run_config
-from baselines.safeio import content_key
+from baselines.safeio import content_key, save_figure
 
 #: env steps per second and policy at the RL rate on the shared 2-core machine (for the
 #: expected duration printed at the start)
@@ -162,7 +162,7 @@ def plot_sweep(result: dict, path: str) -> str:
         axs[0].legend(fontsize=7)
         fig.suptitle(f"robustness on scenario {result['scenario']!r} ({len(result['seeds'])} seeds)", fontsize=9)
         fig.tight_layout()
-        fig.savefig(path, dpi=130)
+        save_figure(fig, path, dpi=130)
     return path
 
 

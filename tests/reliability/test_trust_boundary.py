@@ -387,3 +387,23 @@ def test_evaluate_names_horizons_and_periods_over_the_limits(args, named, tmp_pa
     assert evaluate.main(["--out", str(tmp_path / "o"), "--no-figures", "--no-progress"] + args) == 2
     line = _err_line(capsys)
     assert named in line, line
+
+
+def test_figures_and_the_write_probe_never_write_through_a_planted_link(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    victim = tmp_path / "victim"
+    victim.write_text("keep")
+    out = tmp_path / "out"
+    out.mkdir()
+    os.symlink(victim, out / "comparison.png")
+    os.symlink(victim, out / f".write_test.{os.getpid()}")
+    cli.check_writable_dir(str(out))
+    fig = plt.figure()
+    safeio.save_figure(fig, str(out / "comparison.png"))
+    plt.close(fig)
+    assert victim.read_text() == "keep"
+    assert not os.path.islink(out / "comparison.png") and open(out / "comparison.png", "rb").read(4) == b"\x89PNG"
