@@ -37,7 +37,7 @@ test: $(VENV)/.train
 test-slow: $(VENV)/.train
 	$(PY) -m pytest -q -m slow
 
-# The fault tier (tests/reliability/test_fault_tier.py): kill -9 and resume, concurrent runs, bad --out, corrupt files.
+# The fault tier (tests/reliability/test_fault_tier.py, test_attack_tier.py): kill -9 and resume, concurrent runs, bad --out, corrupt files, attacks.
 test-faults: $(VENV)/.train
 	$(PY) -m pytest -q -m faults
 

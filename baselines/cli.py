@@ -24,6 +24,8 @@ import stat
 import sys
 import traceback
 
+from fftenv.files import read_regular_file
+
 from baselines.safeio import atomic_write_bytes, atomic_write_json, dump_part, load_part, open_nofollow
 
 __all__ = ["CLIError", "CorruptFileError", "RunLockedError", "make_parser", "run_main", "run_cli", "check_writable_dir",
@@ -136,14 +138,18 @@ def check_writable_dir(path: str, arg: str = "--out") -> str:
     return path
 
 
+#: a side file (config, learning curve, timing, manifest) larger than this is refused
+MAX_JSON_BYTES = 64 << 20
+
+
 def read_json(path: str, what: str | None = None):
     """``json.load`` of ``path``; a missing or corrupt file raises an error naming it."""
     label = f"{what} {path}" if what else path
     if not os.path.exists(path):
         raise FileNotFoundError(errno.ENOENT, f"{label} not found", path)
+    raw = read_regular_file(path, MAX_JSON_BYTES, what or "file")  # no FIFO, device or folder
     try:
-        with open(path, encoding="utf-8") as fh:
-            return json.load(fh)
+        return json.loads(raw.decode("utf-8"))
     except (ValueError, UnicodeDecodeError) as exc:
         raise CorruptFileError(f"{label} is corrupt ({type(exc).__name__}: {exc}); "
                                "restore it or start afresh") from exc

@@ -25,8 +25,10 @@ import zipfile
 
 import numpy as np
 
+from fftenv.files import read_regular_file
+
 from baselines.rl.algos import ALGOS
-from baselines.safeio import atomic_write_json, read_nofollow
+from baselines.safeio import atomic_write_json
 
 __all__ = ["policy_kwargs_from_spec", "load_policy_weights", "NormStats", "save_norm_stats", "load_norm_stats",
            "norm_stats_of", "write_safe_stats", "MAX_MODEL_BYTES"]
@@ -59,7 +61,7 @@ def load_policy_weights(path: str, algo: str, algo_kwargs: dict, obs_dim: int, a
     import torch as th
 
     try:
-        raw = read_nofollow(path, MAX_MODEL_BYTES, "model")
+        raw = read_regular_file(path, MAX_MODEL_BYTES, "model")
         with zipfile.ZipFile(io.BytesIO(raw)) as zf:
             info = zf.getinfo("policy.pth")
             if info.file_size > MAX_MODEL_BYTES:
@@ -146,7 +148,7 @@ def load_norm_stats(path: str, obs_dim: int | None = None) -> NormStats:
         raise FileNotFoundError(f"VecNormalize statistics not found: {path} (a run trained before the JSON "
                                 "statistics existed: load it with trusted=True / --trust-pickle)")
     try:
-        d = json.loads(read_nofollow(path, 64 << 20, "VecNormalize statistics").decode("utf-8"))
+        d = json.loads(read_regular_file(path, 64 << 20, "VecNormalize statistics").decode("utf-8"))
         o = d["obs_rms"]
         mean = _finite(o["mean"], "obs_rms.mean", path)
         var = _finite(o["var"], "obs_rms.var", path, positive=True)

@@ -407,3 +407,24 @@ def test_figures_and_the_write_probe_never_write_through_a_planted_link(tmp_path
     plt.close(fig)
     assert victim.read_text() == "keep"
     assert not os.path.islink(out / "comparison.png") and open(out / "comparison.png", "rb").read(4) == b"\x89PNG"
+
+
+@pytest.mark.parametrize("name", ["config.json", "evaluations.json", "vecnormalize.json", "model.zip"])
+def test_a_fifo_in_a_received_model_folder_is_refused_without_blocking(run, name):
+    import signal
+
+    os.remove(os.path.join(run, name))
+    os.mkfifo(os.path.join(run, name))
+
+    def blocked(*_):
+        raise TimeoutError("the read blocked on the FIFO")
+
+    old = signal.signal(signal.SIGALRM, blocked)
+    signal.alarm(20)  # a blocking open is interrupted: the test fails instead of hanging
+    try:
+        with pytest.raises(ValueError, match=rf"{name}: is a FIFO"):
+            compare._load_models([run], {"x": fftenv.make_config("paper", control_dt=0.02, physics_dt=0.01)},
+                                 plot=False)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
