@@ -204,7 +204,7 @@ def attacks(R, run):
         open(victim, "w").write("precious\n")
         os.symlink(victim, os.path.join(out, ".lock"))
         R.cli("train", "--out", out, "--timesteps", "64", "--no-progress", *SETS)
-        return open(victim).read() == "precious\n"
+        return open(victim, "rb").read() == b"precious\n"
 
     @add("lost", "tune rerun that fails while writing study.json (file size limit)")
     def _():
@@ -222,7 +222,7 @@ def attacks(R, run):
         open(victim, "w").write("precious\n")
         os.symlink(victim, os.path.join(out, "sweep.png"))
         R.cli("sweep", "--out", out, "--axes", "dropout", "--levels", "0", "--seeds", "1", "--horizon", "0.1")
-        return open(victim).read() == "precious\n"
+        return open(victim, "rb").read() == b"precious\n"
 
     # hang
     @add("hang", "env control_dt=1.0, physics_dt=1e-9")
