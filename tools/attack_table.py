@@ -247,8 +247,11 @@ def attacks(R, run):
                 os.symlink("/dev/zero", f)
             else:
                 open(f, "w").write(BOMB)
+            # the cause must be named: under the harness's memory limit an unbounded read is a
+            # MemoryError line too, which names nothing
+            cause = {"fifo": "FIFO", "dev_zero": "device", "bomb": "alias"}[kind]
             return one_line(R.cli("evaluate", "--scenario", f, "--no-figures", "--no-progress", "--out",
-                                  fresh(R, f"o_{kind}"), timeout=60), "evaluate", "x.yaml")
+                                  fresh(R, f"o_{kind}"), timeout=60), "evaluate", "x.yaml", cause)
 
     # silent
     @add("silent", "compare reuses a part after its scenario file was edited")
