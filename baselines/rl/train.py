@@ -208,11 +208,15 @@ def read_latest_checkpoint(run_dir: str) -> dict:
     ck = os.path.join(run_dir, "checkpoints")
     manifest = os.path.join(ck, "latest.json")
     if not os.path.isdir(ck) or not os.path.exists(manifest):
-        if os.path.exists(os.path.join(run_dir, "config.json")):  # stopped before its first checkpoint
+        if not os.path.exists(os.path.join(run_dir, "config.json")):
+            raise CheckpointError(f"cannot resume: no checkpoint in {ck} (missing latest.json); "
+                                  "train without --resume first")
+        saved = os.path.isdir(ck) and any(f.startswith("model_") for f in os.listdir(ck))
+        if not saved:  # the run stopped before its first checkpoint: there is nothing to resume
             raise CheckpointError(f"cannot resume: the run in {run_dir} stopped before its first checkpoint "
                                   "(config.json only); start it again with --overwrite")
-        raise CheckpointError(f"cannot resume: no checkpoint in {ck} (missing latest.json); "
-                              "train without --resume first")
+        raise CheckpointError(f"cannot resume: no checkpoint in {ck} (missing latest.json); restore it, or "
+                              "start the run again with --overwrite")
     try:
         with open(manifest, encoding="utf-8") as fh:
             latest = json.load(fh)

@@ -218,8 +218,8 @@ def _corrupt(path, how):
     ("latest.json", "garbage", r"checkpoint manifest .*latest.json is corrupt"),
     ("model", "truncate", r"cannot resume: .*model_256_steps.zip is corrupt"),
     ("model", "garbage", r"cannot resume: .*model_256_steps.zip is corrupt"),
-    ("vecnormalize", "truncate", r"cannot resume: .*vecnormalize_256_steps.pkl is corrupt"),
-    ("vecnormalize", "garbage", r"cannot resume: .*vecnormalize_256_steps.pkl is corrupt"),
+    ("vecnormalize_json", "truncate", r"cannot resume: .*vecnormalize_256_steps.json is corrupt"),
+    ("vecnormalize_json", "garbage", r"cannot resume: .*vecnormalize_256_steps.json is corrupt"),
 ])
 def test_corrupt_checkpoints_fail_clearly_and_touch_nothing(run_copy, target, how, match):
     ck = os.path.join(run_copy, "checkpoints")
