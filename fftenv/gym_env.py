@@ -12,9 +12,10 @@ from gymnasium.vector.utils import batch_space
 
 from .config import ENV_KWARGS
 from .infos import INFO_KEYS, TERMINATION_REASONS, info_arrays
+from .limits import MAX_FORMATIONS, check_batch, check_count
 from .parallel_env import PathFormationEnv
 from .simulator import FormationSim
-from .validation import as_real_array, check_kwargs, check_seed
+from .validation import ResetNeeded, as_real_array, check_kwargs, check_options, check_seed
 
 _KWARGS = ("scenario", *ENV_KWARGS)
 _REASON_NAMES = np.array(["", *TERMINATION_REASONS])  # indexed by fftenv.TerminationCode
@@ -76,12 +77,12 @@ class PathFormationGymEnv(gym.Env):
             # one RNG: the parallel env's, seeded from Gymnasium's
             self.par.np_random = self.np_random
             self._seeded = True
-        obs, _ = self.par.reset(options=options)
+        obs, _ = self.par.reset(options=check_options(options) or None)
         return self._pack(obs)
 
     def step(self, action):
         if self.par._needs_reset or not self.par.agents:
-            raise RuntimeError("step() called on an env that is not running; call reset() first")
+            raise ResetNeeded("step() called on an env that is not running; call reset() first")
         a = as_real_array(action, (len(self._agents) * 2,), "action", rows=self._agents)
         acts = {ag: a[2 * i:2 * i + 2] for i, ag in enumerate(self._agents)}
         obs, rew, term, trunc, _ = self.par.step(acts)
@@ -133,6 +134,10 @@ class PathFormationVectorEnv(VectorEnv):
         check_kwargs(f"{type(self).__name__}.__init__", kwargs, (*_KWARGS, "render_mode"))
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        check_count("num_envs", num_envs, MAX_FORMATIONS)
+        if kwargs.get("render_mode") is not None:
+            raise ValueError(f"render_mode must be None for the vector env (it does not render; render one "
+                             f"formation with fftenv.parallel_env(render_mode=...)), got {kwargs['render_mode']!r}")
         try:
             mode = AutoresetMode(autoreset_mode)
         except ValueError:
@@ -147,7 +152,8 @@ class PathFormationVectorEnv(VectorEnv):
         kwargs.pop("render_mode", None)
         proto = PathFormationEnv(**kwargs)
         self.config = proto.config
-        self.num_envs = int(num_envs)
+        obs_size = proto.observation_space(proto.possible_agents[0]).shape[0]
+        self.num_envs = check_batch("num_envs", num_envs, self.config.n_robots, obs_size)
         self._pending = np.zeros(self.num_envs, dtype=bool)  # NEXT_STEP: formations to reset at the next step
         self.sim = FormationSim(self.config, batch_size=self.num_envs)
         self.single_observation_space, self.single_action_space = _central_spaces(proto)
@@ -171,6 +177,7 @@ class PathFormationVectorEnv(VectorEnv):
 
     def reset(self, *, seed=None, options=None):
         seed = check_seed(seed)
+        check_options(options)  # no reset_mask: every formation restarts (autoreset handles finished ones)
         if seed is not None:
             self._rng = np.random.default_rng(seed)
             self._np_random, self._np_random_seed = self._rng, seed
@@ -192,7 +199,7 @@ class PathFormationVectorEnv(VectorEnv):
 
     def step(self, actions):
         if self._needs_reset:
-            raise RuntimeError("step() called before reset(); call reset() first")
+            raise ResetNeeded("step() called before reset(); call reset() first")
         a = as_real_array(actions, (self.num_envs, 2 * self.n), "actions", rows="formations")
         sim = self.sim
         sim.step(a.reshape(self.num_envs, self.n, 2))

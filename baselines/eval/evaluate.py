@@ -40,6 +40,7 @@ import time
 import numpy as np
 
 import fftenv
+from fftenv.limits import cycles_for
 from fftenv.rendering import PATH_STYLE, display_name, new_figure, observer_style, paper_rc, robot_plot, robot_style
 
 from baselines.cli import (ResultParts, atomic_write_bytes, atomic_write_json, check_writable_dir, duration_text, json_arg,
@@ -47,6 +48,7 @@ from baselines.cli import (ResultParts, atomic_write_bytes, atomic_write_json, c
 from baselines.control.controller import PaperController, auto_gains, make_gains
 from baselines.eval.metrics import INDICES, episode_metrics, rollout, summarize_trees
 from baselines.control.observers import OBSERVERS, canonical_observer
+from baselines.safeio import content_key, save_figure
 
 __all__ = ["PAPER_TABLES", "ClockAfterFirstUpdate", "main", "run_policy", "run_evaluation", "write_tables", "make_figures", "plot_trajectories", "trajectory_legend", "dt_sweep"]
 
@@ -114,7 +116,7 @@ def env_kwargs_for(scenario="paper", control_dt=1e-3, physics_dt=None, horizon=2
     """Keyword arguments of ``fftenv.parallel_env`` for one evaluation run. ``tau_max``:
     ``None`` (unsaturated, the paper), ``"env"`` (the env's default limits) or a pair."""
     kw = dict(scenario=scenario, control_dt=control_dt, physics_dt=_physics_dt(control_dt, physics_dt),
-              max_cycles=max(1, int(round(horizon / control_dt))))
+              max_cycles=cycles_for(horizon, control_dt, "--horizon"))
     if tau_max != "env":
         kw["tau_max"] = tau_max
     kw.update(extra or {})
@@ -156,7 +158,7 @@ def run_evaluation(policies: dict, env_kwargs: dict, seeds=(0,), windows=((0.0, 
     for name, make_policy in policies.items():
         key = {"policy": name, "extra": part_key, "env_kwargs": env_kwargs, "seeds": seeds,
                "windows": [list(w) for w in windows], "after": after, "settle_tol": settle_tol,
-               "trajectories": keep_trajectories}
+               "trajectories": keep_trajectories, "content": content_key(env_kwargs)}
         done = parts.get(f"evaluate_{name}", key) if parts is not None else None
         if done is not None:
             metrics[name], trajs[name] = done
@@ -387,7 +389,7 @@ def make_figures(trajs: dict, out: str) -> list[str]:
     def save(fig, fname, rect=None):
         p = os.path.join(out, fname)
         fig.tight_layout(rect=rect)
-        fig.savefig(p, dpi=150)
+        save_figure(fig, p, dpi=150)
         written.append(p)
 
     with matplotlib.rc_context(paper_rc()):
@@ -556,18 +558,19 @@ def dt_sweep(observers, dts, gains="paper", scenario="paper", horizon=20.0, tau_
     ``"coarsest_stable_control_dt"``: the largest dt such that it and every finer dt tried
     converged (:func:`classify` with ``converged_tol``)."""
     out = {}
-    total = sum(int(round(horizon / dt)) for dt in dts) * len(observers)
+    total = sum(cycles_for(horizon, dt, "--horizon") for dt in dts) * len(observers)
     bar = ClockAfterFirstUpdate(total=total, unit="step", desc="dt sweep") if progress else None
     for o in observers:
         out[o] = {}
         for dt in dts:
             kw = env_kwargs_for(scenario, dt, None, horizon, tau_max, extra)
-            key = {"observer": o, "gains": gains, "env_kwargs": kw, "converged_tol": converged_tol}
+            key = {"observer": o, "gains": gains, "env_kwargs": kw, "converged_tol": converged_tol,
+                   "content": content_key(kw)}
             stored = parts.get(f"dt_sweep_{o}_{dt:g}", key) if parts is not None else None
             if stored is not None:
                 out[o][f"{dt:g}"] = stored
                 if bar is not None:
-                    bar.update(int(round(horizon / dt)))
+                    bar.update(cycles_for(horizon, dt, "--horizon"))
                 continue
             if bar is not None:
                 bar.set_description(f"{o} dt={dt:g}")
@@ -770,7 +773,7 @@ def _main_dt_sweep(args, out, gains_name, tau_max, extra, observers, progress, p
     dts = _floats(args.sweep_control_dt, "--sweep-control-dt")
     for dt in dts:  # every env of the sweep is validated before the first one runs
         fftenv.make_config(**env_kwargs_for(args.scenario, dt, None, args.horizon, tau_max, extra))
-    n = sum(int(round(args.horizon / dt)) for dt in dts) * len(observers)
+    n = sum(cycles_for(args.horizon, dt, "--horizon") for dt in dts) * len(observers)
     print(f"[evaluate] {n} env steps: expected about {duration_text(n / STEPS_PER_S)} "
           f"(~{STEPS_PER_S:.0f} steps/s on 2 cores) -> {os.path.abspath(out)}", flush=True)
     res = dt_sweep(observers, dts, gains_name, args.scenario, args.horizon, tau_max, extra, progress,

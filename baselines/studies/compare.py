@@ -54,14 +54,16 @@ import time
 import numpy as np
 
 import fftenv
+from fftenv.limits import cycles_for
 from fftenv.rendering import PATH_STYLE, new_figure, observer_style, paper_rc
 
-from baselines.cli import (ResultParts, atomic_write_bytes, check_writable_dir, duration_text, make_parser, read_json,
-                           run_main)
+from baselines.cli import (ResultParts, add_trust_pickle, atomic_write_bytes, check_writable_dir, duration_text,
+                           make_parser, read_json, run_main)
 from baselines.control.controller import PaperController
 from baselines.control.observers import canonical_observer
 from baselines.eval import metrics  # called as metrics.<name>: a patched evaluator is seen
 from baselines.rl.policies import SB3Policy, check_model_fits, read_run_config
+from baselines.safeio import content_key, save_figure
 
 __all__ = ["SETTINGS", "setting_env_kwargs", "compare", "main", "METRICS"]
 
@@ -100,7 +102,7 @@ def setting_env_kwargs(name: str, scenario="paper", init_noise=(0.2, 0.05), n_ro
         raise ValueError(f"unknown setting {name!r}; choose from {sorted(SETTINGS)}")
     kw = {"scenario": scenario, **SETTINGS[name]["env"]}
     if horizon is not None:
-        kw["max_cycles"] = max(1, int(round(horizon / kw.get("control_dt", 0.02))))
+        kw["max_cycles"] = cycles_for(horizon, kw.get("control_dt", 0.02), "--horizon")
     if n_robots is not None and n_robots != 4 and "robot" in kw:
         r = kw["robot"]
         kw["robot"] = {k: [v[i % len(v)] for i in range(n_robots)] for k, v in r.items()}
@@ -144,7 +146,8 @@ STEPS_PER_S = 1500.0
 
 def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/compare", settings=None,
             observers=("fftESO", "ftESO", "lESO"), seed0: int = 0, init_noise=(0.2, 0.05), progress: bool = True,
-            plot: bool = True, verbose: bool = True, horizon: float | None = None, resume: bool = True) -> dict:
+            plot: bool = True, verbose: bool = True, horizon: float | None = None, resume: bool = True,
+            trusted: bool = False) -> dict:
     """Run the comparison and write the reports; returns the ``comparison.json`` tree.
 
     Before any episode: ``out`` must be writable, and each model is loaded and must fit every
@@ -164,7 +167,7 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
     seeds = [seed0 + k for k in range(int(episodes))]
     kws = {sname: setting_env_kwargs(sname, scenario, init_noise, horizon=horizon) for sname in settings}
     cfgs = {sname: fftenv.make_config(**kw) for sname, kw in kws.items()}  # bad scenario: fails here
-    loaded = _load_models(models, cfgs, plot)
+    loaded = _load_models(models, cfgs, plot, trusted)
     parts = ResultParts(out, enabled=True)
     names = {}
     for d in models:
@@ -215,7 +218,7 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
     return result
 
 
-def _load_models(models, cfgs: dict, plot: bool) -> dict:
+def _load_models(models, cfgs: dict, plot: bool, trusted: bool = False) -> dict:
     """``{folder: (model, vecnorm)}``: each model folder checked (files, run config, learning
     curve) and fitted against every setting's env before any episode, then loaded once."""
     loaded = {}
@@ -234,7 +237,8 @@ def _load_models(models, cfgs: dict, plot: bool) -> dict:
                 check_model_fits(d, train_cfg, cfg, meta.get("mode", "central"))
             except ValueError as exc:
                 raise ValueError(f"--models {d}, setting {sname}: {exc}") from None
-        first = SB3Policy(d, config=next(iter(cfgs.values())))  # loads model.zip and the statistics once
+        # loads model.zip and the statistics once (without unpickling unless trusted)
+        first = SB3Policy(d, config=next(iter(cfgs.values())), trusted=trusted)
         loaded[d] = (first.model, first.vecnorm)
     return loaded
 
@@ -244,8 +248,7 @@ def _score_part(parts, sname, kw, seeds, pname, factory, make, model, plot, resu
     ``resume`` finds one with the same arguments, else the evaluator's run (then stored)."""
     key = {"setting": sname, "env_kwargs": kw, "seeds": seeds,
            "policy": pname, "model": None if model is None else os.path.abspath(model),
-           "model_mtime": None if model is None else os.path.getmtime(os.path.join(model, "model.zip")),
-           "plot": plot}
+           "content": content_key(kw, [model] if model is not None else []), "plot": plot}
     stored = parts.get(f"compare_{sname}__{pname}", key) if resume else None
     if stored is not None:
         res, traj = stored
@@ -364,7 +367,7 @@ def plot_learning_curves(models, names, result, path, setting="rl_rate"):
         axes[1].set_yscale("symlog")
         axes[0].legend(fontsize=7)
         fig.tight_layout()
-        fig.savefig(path, dpi=130)
+        save_figure(fig, path, dpi=130)
 
 
 def plot_episode(trajs: dict, path, title=""):
@@ -396,7 +399,7 @@ def plot_episode(trajs: dict, path, title=""):
         if title:
             fig.suptitle(title, fontsize=9)
         fig.tight_layout()
-        fig.savefig(path, dpi=130)
+        save_figure(fig, path, dpi=130)
 
 
 def build_parser():
@@ -416,6 +419,7 @@ def build_parser():
     p.add_argument("--fresh", action="store_true", help="recompute every part, ignoring OUT/parts/")
     p.add_argument("--torch-threads", type=int, default=1,
                    help="torch threads for the models' forward passes (small MLPs: 1 is fastest on a shared machine)")
+    add_trust_pickle(p)
     return p
 
 
@@ -439,7 +443,8 @@ def main(argv=None) -> int:
             torch.set_num_threads(max(1, a.torch_threads))
         res = compare(models=a.models, scenario=a.scenario, episodes=a.episodes, out=a.out, settings=settings,
                       observers=observers, seed0=a.seed0, init_noise=tuple(a.init_noise),
-                      progress=not a.no_progress, plot=not a.no_plots, horizon=a.horizon, resume=not a.fresh)
+                      progress=not a.no_progress, plot=not a.no_plots, horizon=a.horizon, resume=not a.fresh,
+                      trusted=a.trust_pickle)
         print(f"[compare] wrote {os.path.join(a.out, 'comparison.md')} and comparison.json ({res['wall_s']:.0f} s)")
 
     return run_main(p.prog, body, argv)
