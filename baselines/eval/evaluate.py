@@ -730,7 +730,9 @@ def _main(args, argv) -> int:
     print(f"[evaluate] {len(policies)} policies x {len(seeds)} seeds = {n} env steps: expected about "
           f"{duration_text(n / STEPS_PER_S)} (~{STEPS_PER_S:.0f} steps/s on 2 cores; a fresh install adds ~45 s of "
           f"numba compilation) -> {os.path.abspath(out)}", flush=True)
-    part_key = {"policy_spec": args.policy, "gains": gains.to_dict(), "observer_init": args.observer_init}
+    # "auto" resolves per env and observer inside the controller: the name is the key
+    part_key = {"policy_spec": args.policy, "gains": gains if isinstance(gains, str) else gains.to_dict(),
+                "observer_init": args.observer_init}
     metrics, trajs = run_evaluation(policies, kw, seeds=seeds, windows=windows, settle_tol=args.settle_tol,
                                     progress=progress, parts=parts, part_key=part_key,
                                     keep_trajectories=not args.no_figures)

@@ -107,6 +107,14 @@ def test_cli_seeds_any_policy_and_scenario(tmp_path):
     assert m2["zero_factory"]["estimation"] == {} and "robot_4" in m2["zero_factory"]["formation"]
 
 
+def test_cli_gains_auto(tmp_path):
+    """``--gains auto`` (the README's recommended set) runs and records what it resolved to."""
+    assert main(["--gains", "auto", "--horizon", "0.5", "--observers", "fftESO", "--no-figures", "--no-progress",
+                 "--out", str(tmp_path)]) == 0
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["run"]["gains"]["name"] == "auto:tuned_20ms" and m["run"]["control_dt"] == 0.02
+
+
 def test_cli_control_dt_sweep(tmp_path):
     assert main(["--sweep-control-dt", "0.001,0.02", "--observers", "lESO", "--horizon", "0.3", "--no-progress",
                  "--out", str(tmp_path)]) == 0
