@@ -340,6 +340,8 @@ class PaperController:
         self.a1, self.a2 = p["a1"], p["a2"]  # (N,) nominal model knowledge of (5)-(6)
         self.observer_init = observer_init
         self._consts_cache = None  # the step's constants (see _consts)
+        # the env's simulator, to see a new episode start when act() gets no infos
+        self._sim = getattr(getattr(env, "unwrapped", env), "sim", None) if env is not None else None
         self.reset()
 
     # ---------------------------------------------------------------- state
@@ -364,6 +366,7 @@ class PaperController:
         self._rec = None  # the record of the last call: (ESO state at t_k, RECORD_DTYPE array)
         self._thp = None  # (_theta_prev, _theta_id_prev) stacked (2, B, N), and the two views
         self._no_fresh = None
+        self._t_act = None  # the env time of the last act() call
 
     # ---------------------------------------------------------------- the control step
     def _field(self, obs, name):
@@ -510,11 +513,28 @@ class PaperController:
                 "q_hat": z[0, 1], "v_hat": z[1, 1], "sigma_v_hat": z[2, 1]}
 
     def act(self, observations: dict, infos: dict | None = None) -> dict:
-        """``{agent: obs (D,)} -> {agent: action (2,)}`` for a single env. ``infos`` is not used:
-        the controller never sees the truth."""
+        """``{agent: obs (D,)} -> {agent: action (2,)}`` for a single env. Of ``infos`` only the
+        time ``t`` is read (the controller never sees the true state): when it does not advance
+        past the last call's (the env was reset), the controller resets itself, so one controller
+        can drive episode after episode. Without infos, the time of the env given at construction
+        is read."""
+        t = self._episode_time(infos)
+        if t is not None and self._t_act is not None and t <= self._t_act:
+            self.reset()  # a new episode: the state of the last one must not carry over
         obs = np.stack([np.asarray(observations[a], dtype=float) for a in self.agents])[None]
         act = self.act_batch(obs)[0]
+        self._t_act = t
         return {a: act[i] for i, a in enumerate(self.agents)}
+
+    def _episode_time(self, infos) -> float | None:
+        if infos:
+            first = infos.get(self.agents[0])
+            if isinstance(first, dict) and "t" in first:
+                return float(first["t"])
+        sim = self._sim
+        if sim is not None and getattr(sim, "t", None) is not None and np.size(sim.t) == 1:
+            return float(np.reshape(sim.t, -1)[0])
+        return None
 
     __call__ = act
 

@@ -84,6 +84,22 @@ def test_controller_ignores_infos():
     assert all(np.array_equal(a[k], b[k]) for k in a)
 
 
+def test_a_reused_controller_starts_each_episode_afresh():
+    """Two ``record_episode`` runs in a row with one controller (no ``reset`` in between) give
+    the same full-length episode: the controller sees the env's time go back and resets."""
+    env = fftenv.parallel_env(scenario="paper")
+    ctrl = PaperController("fftESO", env=env)
+    first = fftenv.record_episode(env, ctrl, seed=0)
+    second = fftenv.record_episode(env, ctrl, seed=0)
+    assert first["termination_reason"] is None and len(first["t"]) == env.config.max_cycles + 1
+    assert np.array_equal(first["state"], second["state"]) and second["termination_reason"] is None
+    # without infos the env's own clock is read
+    obs, _ = env.reset(seed=0)
+    a = ctrl.act(obs, None)
+    fresh = PaperController("fftESO", env=env).act(obs, None)
+    assert all(np.array_equal(a[k], fresh[k]) for k in a)
+
+
 # ---------------------------------------------------------------- batching
 
 
