@@ -6,6 +6,8 @@ Every CLI (``train``, ``evaluate``, ``compare``, ``sweep``, ``train_rllib``) bui
 ``--debug`` flag) and runs through :func:`run_main`: an expected error (bad argument, unwritable
 ``--out``, corrupt file, missing module, model that does not fit the env) is printed as ONE line
 ``python -m baselines.X: error: ...`` and the exit status is 2; ``--debug`` shows the traceback.
+Ctrl-C ends a CLI with one line saying what was kept and the command that continues (exit status
+130, the shell's for SIGINT): the CLI states it with :func:`interrupt_note`.
 
 This module imports nothing heavy (no torch, no stable-baselines3): it is used before them.
 """
@@ -20,13 +22,14 @@ import importlib
 import json
 import os
 import pickle
+import shlex
 import socket
 import sys
 import traceback
 
 __all__ = ["CLIError", "CorruptFileError", "RunLockedError", "make_parser", "run_main", "run_cli", "check_writable_dir",
            "read_json", "json_arg", "load_factory", "atomic_write_bytes", "atomic_write_json", "ResultParts",
-           "RunLock", "EXPECTED_ERRORS", "duration_text"]
+           "RunLock", "EXPECTED_ERRORS", "duration_text", "interrupt_note", "command_line", "parts_kept"]
 
 
 class CLIError(ValueError):
@@ -77,26 +80,69 @@ def one_line(exc: BaseException) -> str:
     return msg
 
 
-def run_main(prog: str, body, argv) -> int:
+#: what a Ctrl-C now would leave behind and how to continue (see :func:`interrupt_note`)
+_INTERRUPT_NOTE: list = [None]
+
+
+def interrupt_note(note) -> None:
+    """Say what a Ctrl-C from now on keeps and which command continues: a string, or a callable
+    returning one (read when the interrupt comes, so it can name the latest checkpoint)."""
+    _INTERRUPT_NOTE[0] = note
+
+
+def command_line(prog: str, argv=None, drop=(), add=()) -> str:
+    """The shell command that ran ``prog`` with ``argv`` (default ``sys.argv[1:]``), without the
+    flags in ``drop`` and with the flags in ``add`` (once)."""
+    args = [x for x in (sys.argv[1:] if argv is None else list(argv)) if x not in drop]
+    args += [x for x in add if x not in args]
+    return shlex.join([*prog.split(), *args])
+
+
+def run_main(prog: str, body, argv, kept=None) -> int:
     """``body()`` with expected errors as one line on stderr and exit status 2 (``--debug`` in
-    ``argv``: the traceback too)."""
+    ``argv``: the traceback too). Ctrl-C (``KeyboardInterrupt``) prints one line, ``kept`` or
+    what the body stated with :func:`interrupt_note`, and returns 130."""
     debug = "--debug" in (sys.argv[1:] if argv is None else list(argv))
+    _INTERRUPT_NOTE[0] = kept
     try:
         rc = body()
+    except KeyboardInterrupt:
+        if debug:
+            traceback.print_exc()
+        note = _INTERRUPT_NOTE[0]
+        try:
+            note = note() if callable(note) else note
+        except Exception:  # noqa: BLE001 - the note must not hide the interrupt
+            note = None
+        note = note or f"nothing was kept; rerun: {command_line(prog, argv)}"
+        print(f"{prog}: interrupted: {' '.join(str(note).split())}", file=sys.stderr, flush=True)
+        return 130
     except EXPECTED_ERRORS as exc:
         if debug:
             traceback.print_exc()
         print(f"{prog}: error: {one_line(exc)}", file=sys.stderr, flush=True)
         return 2
+    finally:
+        _INTERRUPT_NOTE[0] = None
     return 0 if rc is None else int(rc)
 
 
-def run_cli(build_parser, body, argv=None) -> int:
+def parts_kept(prog: str, argv, out: str, written: bool = True) -> str:
+    """The interrupt note of a command that keeps its finished parts in ``OUT/parts/``
+    (``written=False``: it was told not to write them)."""
+    if not written:
+        return f"nothing was kept (--fresh writes no parts); rerun: {command_line(prog, argv)}"
+    return (f"the finished parts are kept in {os.path.join(out, 'parts')}; continue (they are skipped): "
+            f"{command_line(prog, argv, drop=('--fresh',))}")
+
+
+def run_cli(build_parser, body, argv=None, kept=None) -> int:
     """A CLI's ``main``: parse ``argv`` with ``build_parser()``, then ``body(args)`` through
-    :func:`run_main` (one-line errors, exit status 2)."""
+    :func:`run_main` (one-line errors, exit status 2; Ctrl-C: one line, exit status 130).
+    ``kept(args)``: the Ctrl-C note (what is kept, the command that continues)."""
     p = build_parser()
     a = p.parse_args(argv)
-    return run_main(p.prog, lambda: body(a), argv)
+    return run_main(p.prog, lambda: body(a), argv, kept=None if kept is None else (lambda: kept(a)))
 
 
 def check_writable_dir(path: str, arg: str = "--out") -> str:

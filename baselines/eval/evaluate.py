@@ -43,7 +43,7 @@ import fftenv
 from fftenv.rendering import PATH_STYLE, display_name, new_figure, observer_style, paper_rc, robot_plot, robot_style
 
 from baselines.cli import (ResultParts, atomic_write_bytes, atomic_write_json, check_writable_dir, duration_text, json_arg,
-                           load_factory, make_parser, run_cli)
+                           load_factory, make_parser, parts_kept, run_cli)
 from baselines.control.controller import PaperController, auto_gains, make_gains
 from baselines.eval.metrics import INDICES, episode_metrics, rollout, summarize_trees
 from baselines.control.observers import OBSERVERS, canonical_observer
@@ -694,7 +694,8 @@ def build_parser():
 
 
 def main(argv=None) -> int:
-    return run_cli(build_parser, lambda args: _main(args, argv), argv)
+    return run_cli(build_parser, lambda args: _main(args, argv), argv,
+                   kept=lambda a: parts_kept("python -m baselines.evaluate", argv, a.out, written=not a.fresh))
 
 
 def _main(args, argv) -> int:

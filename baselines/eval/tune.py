@@ -40,7 +40,7 @@ import fftenv
 from baselines.control.controller import GAIN_SETS, BaselineGains, PaperController, auto_gains
 from baselines.control.differentiator import TDParams
 from baselines.control.laws import ControlGains
-from baselines.cli import CLIError, check_writable_dir, duration_text, json_arg, make_parser, run_cli
+from baselines.cli import CLIError, check_writable_dir, command_line, duration_text, json_arg, make_parser, run_cli
 from baselines.eval.metrics import evaluate_policy, mean_ci
 from baselines.control.observers import ObserverGains, canonical_observer
 
@@ -276,7 +276,9 @@ def build_parser():
 
 
 def main(argv=None) -> int:
-    return run_cli(build_parser, _main, argv)
+    return run_cli(build_parser, _main, argv, kept=lambda a: (
+        "nothing was kept (the study lives in memory); rerun, shorter with --trials or --timeout: "
+        f"{command_line('python -m baselines.tune', argv)}"))
 
 
 def _main(a) -> int:

@@ -28,6 +28,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
 import fftenv
+from baselines.cli import run_main
 
 __all__ = ["FFTEnvClass", "FFTEnvTask", "DEFAULT_YAML", "main"]
 
@@ -81,11 +82,7 @@ class FFTEnvTask(Task):
 ALGORITHMS = ("mappo", "ippo", "masac", "maddpg", "iddpg", "isac")
 
 
-def main(argv=None) -> None:
-    from benchmarl import algorithms
-    from benchmarl.experiment import Experiment, ExperimentConfig
-    from benchmarl.models.mlp import MlpConfig
-
+def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m baselines.benchmarl_task", description=(
         "Train a BenchMARL algorithm on fftenv (the task of baselines/configs/benchmarl_path_formation.yaml)."))
     p.add_argument("--algo", choices=ALGORITHMS, default="mappo", help="BenchMARL algorithm (default: mappo)")
@@ -94,6 +91,14 @@ def main(argv=None) -> None:
     p.add_argument("--seed", type=int, default=0, help="experiment seed (default: 0)")
     p.add_argument("--out", default="runs/benchmarl", help="BenchMARL save folder (default: runs/benchmarl)")
     a = p.parse_args(argv)
+    return run_main(p.prog, lambda: _run(a), argv)
+
+
+def _run(a) -> None:
+    from benchmarl import algorithms
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models.mlp import MlpConfig
+
     names = {"mappo": "MappoConfig", "ippo": "IppoConfig", "masac": "MasacConfig", "maddpg": "MaddpgConfig",
              "iddpg": "IddpgConfig", "isac": "IsacConfig"}
     cfg = ExperimentConfig.get_from_yaml()
@@ -114,4 +119,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

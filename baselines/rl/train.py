@@ -52,6 +52,7 @@ import pickle
 import platform
 import re
 import shutil
+import signal
 import sys
 import time
 
@@ -65,7 +66,8 @@ try:
 except ImportError as exc:  # the train extra
     raise ImportError("baselines.rl.train needs stable-baselines3: pip install -e '.[train]'") from exc
 
-from baselines.cli import CLIError, RunLock, check_writable_dir, duration_text, make_parser, read_json, run_main
+from baselines.cli import (CLIError, RunLock, check_writable_dir, command_line, duration_text, interrupt_note, make_parser,
+                           read_json, run_main)
 from baselines.eval.metrics import evaluate_policy
 from baselines.rl.algos import ALGO_NAMES, ALGOS
 from baselines.rl.policies import SB3Policy
@@ -262,6 +264,14 @@ def read_curve(path: str) -> list:
 
 
 # ------------------------------------------------------------------ callbacks
+def _say(text: str) -> None:
+    """A line on stdout that does not break the progress bar (tqdm clears and redraws it)."""
+    from tqdm.auto import tqdm
+
+    tqdm.write(text, file=sys.stdout)
+    sys.stdout.flush()
+
+
 class ProgressBar(BaseCallback):
     """A tqdm bar over timesteps (SB3's own bar needs ``rich``)."""
 
@@ -414,9 +424,9 @@ class Evaluate(BaseCallback):
         if self.timers is not None:
             self.timers.add("evaluation", time.perf_counter() - t0)
         if self.verbose:
-            print(f"[eval] {row['timesteps']:>9d} steps: return {row['return_per_agent']:.3f}/robot, "
-                  f"final ||e_p|| {row['final_formation_error']:.3f} m, path-speed err "
-                  f"{row['path_speed_error']:.4f}, failure {row['failure']:.2f}", flush=True)
+            _say(f"[eval] {row['timesteps']:>9d} steps: return {row['return_per_agent']:.3f}/robot, "
+                 f"final ||e_p|| {row['final_formation_error']:.3f} m, path-speed err "
+                 f"{row['path_speed_error']:.4f}, failure {row['failure']:.2f}")
 
 
 class EnvStats(BaseCallback):
@@ -744,8 +754,10 @@ def _resumed_model(Algo, venv, latest: dict, tb_dir: str):
 
 
 def _print_start(algo, mode, meta, model, core, start, stages, out) -> None:
-    print(f"[train] {algo} {mode}{' residual' if meta['residual'] else ''}: {core.B} formations x "
-          f"{core.N} robots = {core.num_envs} slots, obs {core.observation_space.shape}, "
+    # shared: one slot per robot; central: one per formation (its policy acts for all its robots)
+    team = (f"{core.B} formations x {core.N} robots = {core.num_envs} slots" if core.num_envs == core.B * core.N
+            else f"{core.B} formations of {core.N} robots, one centralized policy each = {core.num_envs} slots")
+    print(f"[train] {algo} {mode}{' residual' if meta['residual'] else ''}: {team}, obs {core.observation_space.shape}, "
           f"{max(0, meta['timesteps'] - start)} timesteps from {start} -> {out}", flush=True)
     reach, chunk = _rounded_total(algo, model, core.num_envs, start, stages)
     if reach != meta["timesteps"]:
@@ -779,24 +791,58 @@ def _learn_stages(model, meta, stages, stage_lr, envs: _StageEnvs, cb_list, verb
             model.learning_rate = stage_lr[k]
             model.lr_schedule = get_schedule_fn(stage_lr[k])
         if verbose and len(stages) > 1:
-            print(f"[train] stage {k + 1}/{len(stages)} until {until} timesteps: env_kwargs {stage_kwargs}, "
-                  f"learning rate {model.learning_rate}", flush=True)
+            _say(f"[train] stage {k + 1}/{len(stages)} until {until} timesteps: env_kwargs {stage_kwargs}, "
+                 f"learning rate {model.learning_rate}")
         model.learn(total_timesteps=until - model.num_timesteps, callback=cb_list, reset_num_timesteps=False,
                     tb_log_name="run", progress_bar=False)
 
 
-def _timing(model, start, learn_s, wall_total, env_s, timers, threads) -> dict:
+def _timing(model, start, learn_s, wall_total, env_s, timers, threads, ckpt_in_learn_s=None) -> dict:
+    """``timing.json``. ``ckpt_in_learn_s``: the checkpoint time inside the learn window (the
+    final checkpoint is written after it, so the timers' total overcounts); the training time is
+    the learn window less its evaluations and checkpoints, and the shares and rates are ``None``
+    when nothing of it is left to measure."""
     eval_s = timers.total.get("evaluation", 0.0)
     ckpt_s = timers.total.get("checkpoint", 0.0)
+    ckpt_learn = ckpt_s if ckpt_in_learn_s is None else ckpt_in_learn_s
+    train_s = learn_s - eval_s - ckpt_learn
+    measurable = train_s > 1e-3 and train_s > 1e-3 * learn_s
     return {
         "timesteps": int(model.num_timesteps), "timesteps_this_run": int(model.num_timesteps - start),
         "wall_total_s": wall_total, "wall_learn_s": learn_s, "env_s": env_s,
-        "evaluation_s": eval_s, "checkpoint_s": ckpt_s,
+        "evaluation_s": eval_s, "checkpoint_s": ckpt_s, "training_s": max(train_s, 0.0),
         "env_share": env_s / learn_s if learn_s > 0 else None,
-        "env_share_excluding_eval": env_s / max(learn_s - eval_s - ckpt_s, 1e-9),
-        "timesteps_per_s": (model.num_timesteps - start) / max(learn_s - eval_s - ckpt_s, 1e-9),
+        "env_share_excluding_eval": min(1.0, env_s / train_s) if measurable else None,
+        "timesteps_per_s": (model.num_timesteps - start) / train_s if measurable else None,
         "torch_threads": threads, "cpu_count": os.cpu_count(), "timers": timers.as_dict(),
     }
+
+
+def _timing_text(timing: dict) -> str:
+    share, rate = timing["env_share_excluding_eval"], timing["timesteps_per_s"]
+    if share is None or rate is None:
+        return (f"training itself too short to time ({timing['training_s']:.2f} s besides evaluations and "
+                f"checkpoints)")
+    return (f"time inside the env: {timing['env_s']:.1f} s = {100 * share:.1f} % of training (excluding "
+            f"evaluation), {rate:.0f} timesteps/s")
+
+
+def _checkpoint_on_interrupt(cb_ck, out: str) -> None:
+    """Ctrl-C during training: a checkpoint at the current timestep (so ``--resume`` continues
+    from there, not from the last periodic one), and the note the CLI prints."""
+    if getattr(cb_ck, "model", None) is None:  # interrupted before the first step: the last checkpoint (if any) stands
+        return
+    try:  # a second Ctrl-C must not stop the save half-way (the files are written atomically anyway)
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        old = None
+    try:
+        cb_ck.save()
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGINT, old)
+    interrupt_note(f"checkpoint at {cb_ck.num_timesteps} timesteps saved in {os.path.join(out, 'checkpoints')}; "
+                   f"continue: {command_line('python -m baselines.train', ['--resume', '--out', out])}")
 
 
 def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residual, resume, eval_freq,
@@ -855,22 +901,25 @@ def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residu
     if verbose:
         _print_start(algo, mode, meta, model, envs.core, start, stages, out)
     t_learn = time.perf_counter()
-    _learn_stages(model, meta, stages, stage_lr, envs, CallbackList(callbacks), verbose)
+    try:
+        _learn_stages(model, meta, stages, stage_lr, envs, CallbackList(callbacks), verbose)
+    except KeyboardInterrupt:
+        _checkpoint_on_interrupt(cb_ck, out)
+        raise
     learn_s = time.perf_counter() - t_learn
+    ckpt_in_learn = timers.total.get("checkpoint", 0.0)
     cb_ck.save()
     save_model(model, os.path.join(out, "model.zip"))
     save_vecnormalize(model.get_vec_normalize_env(), os.path.join(out, "vecnormalize.pkl"))
 
     env_s = envs.core.env_seconds  # shared timers: every stage's env time
     timing = _timing(model, start, learn_s, prior_wall + time.perf_counter() - wall0, env_s, timers,
-                     th.get_num_threads())
+                     th.get_num_threads(), ckpt_in_learn)
     atomic_json(timing_path, timing)
     final = cb_eval.rows[-1] if cb_eval.rows else None
     if verbose:
         print(f"[train] done: {timing['timesteps']} timesteps, learn {learn_s:.1f} s "
-              f"(eval {timing['evaluation_s']:.1f} s); "
-              f"time inside the env: {env_s:.1f} s = {100 * timing['env_share_excluding_eval']:.1f} % of "
-              f"training (excluding evaluation), {timing['timesteps_per_s']:.0f} timesteps/s", flush=True)
+              f"(eval {timing['evaluation_s']:.1f} s); {_timing_text(timing)}", flush=True)
     model.get_env().close()
     if verbose:
         print(f"[train] wrote {os.path.join(out, 'model.zip')}, vecnormalize.pkl, evaluations.csv/json, timing.json "
@@ -919,7 +968,17 @@ def main(argv=None) -> int:
               eval_freq=a.eval_freq, eval_episodes=a.eval_episodes, checkpoint_freq=a.checkpoint_freq,
               n_formations=a.n_formations, progress=not a.no_progress)
 
-    return run_main(p.prog, body, argv)
+    def kept():
+        ck = os.path.join(a.out, "checkpoints", "latest.json")
+        if os.path.exists(ck):
+            return (f"the last checkpoint in {os.path.dirname(ck)} is kept; continue: "
+                    f"{command_line(p.prog, ['--resume', '--out', a.out])}")
+        if os.path.exists(os.path.join(a.out, "config.json")):  # the folder now holds a run that never trained
+            return (f"no checkpoint was written yet; start afresh: "
+                    f"{command_line(p.prog, argv, drop=('--resume',), add=('--overwrite',))}")
+        return f"no checkpoint was written yet; rerun: {command_line(p.prog, argv)}"
+
+    return run_main(p.prog, body, argv, kept=kept)
 
 
 if __name__ == "__main__":

@@ -57,7 +57,7 @@ import fftenv
 from fftenv.rendering import PATH_STYLE, new_figure, observer_style, paper_rc
 
 from baselines.cli import (ResultParts, atomic_write_bytes, check_writable_dir, duration_text, make_parser, read_json,
-                           run_main)
+                           parts_kept, run_main)
 from baselines.control.controller import PaperController
 from baselines.control.observers import canonical_observer
 from baselines.eval import metrics  # called as metrics.<name>: a patched evaluator is seen
@@ -442,7 +442,7 @@ def main(argv=None) -> int:
                       progress=not a.no_progress, plot=not a.no_plots, horizon=a.horizon, resume=not a.fresh)
         print(f"[compare] wrote {os.path.join(a.out, 'comparison.md')} and comparison.json ({res['wall_s']:.0f} s)")
 
-    return run_main(p.prog, body, argv)
+    return run_main(p.prog, body, argv, kept=lambda: parts_kept(p.prog, argv, a.out))
 
 
 if __name__ == "__main__":

@@ -20,7 +20,8 @@ import os
 
 import numpy as np
 
-from baselines.cli import CLIError, atomic_write_bytes, atomic_write_json, check_writable_dir, make_parser, read_json, run_cli
+from baselines.cli import (CLIError, atomic_write_bytes, atomic_write_json, check_writable_dir, command_line, make_parser,
+                           read_json, run_cli)
 from baselines.control.controller import PaperController
 from baselines.eval.metrics import evaluate_policy, mean_ci
 from baselines.rl.policies import SB3Policy
@@ -182,7 +183,9 @@ def build_parser():
 
 
 def main(argv=None) -> int:
-    return run_cli(build_parser, _main, argv)
+    return run_cli(build_parser, _main, argv, kept=lambda a: (
+        f"nothing was kept (the runs are scored in one pass, in a few minutes); rerun: "
+        f"{command_line('python -m baselines.seeds', argv)}"))
 
 
 def _main(a) -> int:

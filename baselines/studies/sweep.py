@@ -37,7 +37,7 @@ import fftenv
 from fftenv.rendering import ROBOT_MARKERS, new_figure, observer_style, paper_rc
 
 from baselines.cli import (CLIError, ResultParts, atomic_write_json, check_writable_dir, duration_text, make_parser,
-                           run_cli)
+                           parts_kept, run_cli)
 from baselines.control.controller import PaperController
 from baselines.eval import metrics  # called as metrics.<name>: a patched evaluator is seen
 from baselines.rl.policies import SB3Policy, check_model_fits, read_run_config
@@ -180,7 +180,8 @@ def build_parser():
 
 
 def main(argv=None) -> int:
-    return run_cli(build_parser, _main, argv)
+    return run_cli(build_parser, _main, argv,
+                   kept=lambda a: parts_kept("python -m baselines.sweep", argv, a.out, written=not a.fresh))
 
 
 def _main(a) -> int:

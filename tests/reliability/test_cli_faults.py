@@ -230,8 +230,10 @@ def test_evaluate_keeps_finished_policies_and_a_rerun_skips_them(tmp_path, monke
     argv = ["--gains", "rl", "--horizon", "0.1", "--no-figures", "--no-progress", "--out", out]
     wrapped, calls = _crash_on(2, evaluate.run_policy)
     monkeypatch.setattr(evaluate, "run_policy", wrapped)
-    with pytest.raises(KeyboardInterrupt):
-        evaluate.main(argv)
+    assert evaluate.main(argv) == 130  # Ctrl-C: one line, what was kept and the command that continues
+    line = _interrupt_line(capsys)
+    assert line.startswith("python -m baselines.evaluate: interrupted: the finished parts are kept in")
+    assert line.endswith("python -m baselines.evaluate " + " ".join(argv))
     assert os.listdir(os.path.join(out, "parts")) == ["evaluate_fftESO.pkl"]  # the finished policy survived
     wrapped, calls = _crash_on(0, evaluate.run_policy)
     monkeypatch.setattr(evaluate, "run_policy", wrapped)
@@ -262,20 +264,79 @@ def test_compare_keeps_finished_parts_and_a_rerun_skips_them(tmp_path, monkeypat
     assert json.load(open(os.path.join(out, "comparison.json")))["settings"].keys() == {"rl_rate", "plant_rl_rate"}
 
 
-def test_sweep_keeps_finished_levels_and_a_rerun_skips_them(tmp_path, monkeypatch):
+def test_sweep_keeps_finished_levels_and_a_rerun_skips_them(tmp_path, monkeypatch, capsys):
     out = str(tmp_path / "s")
     argv = ["--out", out, "--axes", "dropout", "--levels", "0,0.3,0.6", "--seeds", "1", "--horizon", "0.1",
             "--no-plot"]
     wrapped, calls = _crash_on(3, metrics.evaluate_policy)
     monkeypatch.setattr(metrics, "evaluate_policy", wrapped)
-    with pytest.raises(KeyboardInterrupt):
-        sweep.main(argv)
+    assert sweep.main(argv) == 130
+    line = _interrupt_line(capsys)
+    assert "interrupted: the finished parts are kept in" in line and line.endswith("baselines.sweep " + " ".join(argv))
     assert len(os.listdir(os.path.join(out, "parts"))) == 2
     wrapped, calls = _crash_on(0, metrics.evaluate_policy)
     monkeypatch.setattr(metrics, "evaluate_policy", wrapped)
     assert sweep.main(argv) == 0 and calls["n"] == 1
     rows = json.load(open(os.path.join(out, "sweep.json")))["axes"]["dropout"]["policies"]["baseline_fftESO"]
     assert [r["level"] for r in rows] == [0.0, 0.3, 0.6]
+
+
+def _interrupt_line(capsys):
+    """The one line of a Ctrl-C (the one-time numba compilation notices aside)."""
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if not ln.startswith("fftenv: compiling")]
+    assert len(err) == 1, err
+    return err[0]
+
+
+def _interrupt(*_, **__):
+    raise KeyboardInterrupt
+
+
+@pytest.mark.parametrize("tool", ["compare", "seeds", "tune", "evaluate_fresh"])
+def test_ctrl_c_is_one_line_with_what_was_kept_and_the_command(tool, run, tmp_path, monkeypatch, capsys):
+    from baselines.studies import seeds
+
+    monkeypatch.setattr(metrics, "evaluate_policy", _interrupt)
+    monkeypatch.setattr(seeds, "evaluate_policy", _interrupt)
+    monkeypatch.setattr(tune, "run_study", _interrupt)
+    monkeypatch.setattr(evaluate, "run_policy", _interrupt)
+    out = str(tmp_path / "o")
+    argv, main, kept = {
+        "compare": (["--settings", "rl_rate", "--episodes", "1", "--no-plots", "--out", out], compare.main,
+                    "the finished parts are kept in"),
+        "seeds": (["--runs", run, "--episodes", "1", "--out", out], None, "nothing was kept"),
+        "tune": (["--trials", "1", "--out", out], tune.main, "nothing was kept"),
+        "evaluate_fresh": (["--horizon", "0.1", "--fresh", "--no-progress", "--out", out], evaluate.main,
+                           "nothing was kept (--fresh writes no parts)"),
+    }[tool]
+    main = main or seeds.main
+    assert main(argv) == 130
+    line = _interrupt_line(capsys)
+    name = tool.partition("_")[0]
+    assert line.startswith(f"python -m baselines.{name}: interrupted: {kept}")
+    assert line.endswith(f"python -m baselines.{name} " + " ".join(argv))
+
+
+def test_ctrl_c_in_train_checkpoints_where_it_stopped_and_resume_continues(tmp_path, monkeypatch, capsys):
+    out = str(tmp_path / "r")
+    real = train.Checkpoint._on_step
+
+    def on_step(self):
+        if self.num_timesteps >= 192:
+            raise KeyboardInterrupt
+        return real(self)
+
+    monkeypatch.setattr(train.Checkpoint, "_on_step", on_step)
+    assert train.main(["--out", out, "--timesteps", "512"] + TINY_ARGS) == 130
+    line = _interrupt_line(capsys)
+    latest = json.load(open(os.path.join(out, "checkpoints", "latest.json")))
+    assert latest["timesteps"] == 192  # not the periodic checkpoint at 128
+    assert line == (f"python -m baselines.train: interrupted: checkpoint at 192 timesteps saved in "
+                    f"{os.path.join(out, 'checkpoints')}; continue: python -m baselines.train --resume --out {out}")
+    monkeypatch.setattr(train.Checkpoint, "_on_step", real)
+    res = train.train(out=out, resume=True, progress=False, verbose=0)
+    t = res["timing"]  # from 192 on, in whole rollouts of 128 timesteps
+    assert t["timesteps"] == 192 + 3 * 128 and t["timesteps_this_run"] == 3 * 128
 
 
 def test_result_parts_recompute_a_torn_or_foreign_part(tmp_path):

@@ -124,6 +124,42 @@ def test_kill_9_at_random_points_then_resume(tmp_path):
     SB3Policy(out)  # the final model loads
 
 
+# ------------------------------------------------------------------ Ctrl-C
+def _sigint_after(cmd, ready, timeout=120.0):
+    """Start ``cmd``, send SIGINT once ``ready()``; returns (returncode, stdout, stderr lines
+    without the one-time compilation notices)."""
+    p = subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert _wait_for(lambda: ready() or p.poll() is not None, timeout)
+    assert p.poll() is None, p.communicate()
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    return p.returncode, out, [ln for ln in err.strip().splitlines() if not ln.startswith("fftenv: compiling")]
+
+
+def test_sigint_of_train_saves_a_checkpoint_and_resume_continues_from_it(tmp_path):
+    out = str(tmp_path / "run")
+    rc, _, err = _sigint_after(_train_cmd(out, "--timesteps", "1000000"),
+                               lambda: (_latest(out) or {"timesteps": 0})["timesteps"] >= 512)
+    latest = _latest(out)
+    assert rc == 130 and len(err) == 1, err
+    assert err[0] == (f"python -m baselines.train: interrupted: checkpoint at {latest['timesteps']} timesteps saved in "
+                      f"{os.path.join(out, 'checkpoints')}; continue: python -m baselines.train --resume --out {out}")
+    p = subprocess.run(_train_cmd(out, "--resume", "--timesteps", str(latest["timesteps"] + 1)), env=ENV,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0 and f"timesteps from {latest['timesteps']} ->" in p.stdout, p.stdout + p.stderr
+
+
+def test_sigint_of_evaluate_keeps_the_finished_parts_and_names_the_command(tmp_path):
+    out = str(tmp_path / "e")
+    args = ["--horizon", "20", "--no-figures", "--no-progress", "--out", out]
+    rc, _, err = _sigint_after([sys.executable, "-m", "baselines.evaluate", *args],
+                               lambda: os.path.exists(os.path.join(out, "parts", "evaluate_fftESO.pkl")))
+    assert rc == 130 and len(err) == 1, err
+    assert err[0] == (f"python -m baselines.evaluate: interrupted: the finished parts are kept in "
+                      f"{os.path.join(out, 'parts')}; continue (they are skipped): python -m baselines.evaluate "
+                      + " ".join(args))
+
+
 # ------------------------------------------------------------------ two trainings on one folder
 def test_two_trainings_started_together_on_one_folder(tmp_path):
     out = str(tmp_path / "run")

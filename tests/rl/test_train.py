@@ -45,10 +45,40 @@ def _check_run_dir(out, algo):
     assert meta["algo"] == algo and meta["scenario"] == "paper" and "env_kwargs" in meta and "seed" in meta
     timing = json.load(open(os.path.join(out, "timing.json")))
     assert 0 < timing["env_share"] < 1 and timing["env_s"] > 0
+    _check_timing(timing)
     rows = json.load(open(os.path.join(out, "evaluations.json")))
     assert rows[0]["timesteps"] == 0 and len(rows) >= 2
     assert all(np.isfinite(r["final_formation_error"]) for r in rows)
     assert not any(f.endswith(".tmp") or ".tmp" in f for f in os.listdir(os.path.join(out, "checkpoints")))
+
+
+def _check_timing(t):
+    """The timing report is sane: a share in (0, 1], a rate no faster than the work allows."""
+    assert 0 <= t["training_s"] <= t["wall_learn_s"]
+    if t["timesteps_per_s"] is not None:
+        assert 0 < t["env_share_excluding_eval"] <= 1
+        assert t["timesteps_this_run"] / t["wall_learn_s"] <= t["timesteps_per_s"] < 1e6
+        assert t["timesteps_per_s"] == pytest.approx(t["timesteps_this_run"] / t["training_s"])
+
+
+def test_timing_counts_only_the_checkpoints_inside_the_learn_window():
+    from baselines.rl.train import _timing, _timing_text
+    from baselines.rl.vec_env import Timers
+
+    class Model:
+        num_timesteps = 1000
+
+    timers = Timers()
+    timers.add("evaluation", 0.7)
+    timers.add("checkpoint", 0.5)  # 0.2 s during learning, 0.3 s for the final one after it
+    t = _timing(Model(), 0, 1.0, 2.0, 0.05, timers, 1, ckpt_in_learn_s=0.2)
+    assert t["training_s"] == pytest.approx(0.1) and t["timesteps_per_s"] == pytest.approx(1e4)
+    assert t["env_share_excluding_eval"] == pytest.approx(0.5)
+    _check_timing(t)
+    # a run whose learn window is all evaluation: nothing to time, said so
+    t = _timing(Model(), 0, 0.9, 2.0, 0.05, timers, 1, ckpt_in_learn_s=0.2)
+    assert t["timesteps_per_s"] is None and t["env_share_excluding_eval"] is None
+    assert "too short to time" in _timing_text(t)
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
