@@ -8,8 +8,14 @@ __all__ = ["env", "parallel_env", "raw_env"]
 
 
 def parallel_env(**kwargs) -> PathFormationEnv:
-    """The ParallelEnv; see :class:`~fftenv.parallel_env.PathFormationEnv` for the arguments."""
     return PathFormationEnv(**kwargs)
+
+
+# help(fftenv.parallel_env) is the env's reference; the package attribute ``fftenv.parallel_env`` is
+# this function (it hides the module of that name), so it also carries the class
+parallel_env.__doc__ = ("The PettingZoo ParallelEnv ``PathFormationEnv(**kwargs)`` (``from fftenv.parallel_env "
+                        "import PathFormationEnv``).\n\n" + (PathFormationEnv.__doc__ or "").lstrip("\n"))
+parallel_env.PathFormationEnv = PathFormationEnv
 
 
 def raw_env(**kwargs):

@@ -225,6 +225,19 @@ def test_the_env_docstring_has_the_metadata_table():
     assert "{" + "arguments_table}" not in doc
 
 
+def test_help_of_parallel_env_is_the_env_reference_and_the_documented_class_path_works():
+    import pydoc
+
+    import fftenv
+
+    text = pydoc.render_doc(fftenv.parallel_env, renderer=pydoc.plaintext)
+    for part in ("## Observation Space", "## Rewards", "## Episode End", "| Parameter | Type | Default | Description |",
+                 "## Version History"):
+        assert part in text, part
+    assert fftenv.parallel_env.PathFormationEnv is PathFormationEnv  # the path docs/api.md names
+    assert "fftenv.parallel_env.PathFormationEnv" in (ROOT / "docs" / "api.md").read_text()
+
+
 def test_the_versioned_module_only_reexports():
     assert sorted(path_formation_v0.__all__) == ["env", "parallel_env", "raw_env"]
     tree = ast.parse(Path(path_formation_v0.__file__).read_text())
