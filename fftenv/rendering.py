@@ -3,6 +3,8 @@ episode animation, and the one figure style every plot of the project shares."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 __all__ = ["Renderer", "plot_timeseries", "save_animation", "robot_style", "robot_plot", "observer_style",
@@ -45,10 +47,32 @@ def robot_plot(ax, x, y, i: int, n_markers: int = 8, n_robots: int = 4, **kw):
 
 def display_name(name: str) -> str:
     """The typeset name of a policy or observer: ``"fftESO"`` -> ``"FFTESO"``,
-    ``"baseline_lESO"`` -> ``"baseline, LESO"``, others unchanged."""
+    ``"baseline_lESO"`` -> ``"baseline, LESO"`` (the controller with its default gains),
+    ``"controller_fftESO_rl"`` -> ``'controller, FFTESO, "rl" gains'`` (any other gain set),
+    a training folder's name ``"ppo_shared_s2"`` -> ``"PPO, shared, seed 2"``, others unchanged."""
     if name.startswith("baseline_"):
         return "baseline, " + display_name(name[len("baseline_"):])
+    obs, gains = _controller_parts(name)
+    if obs is not None:
+        return f'controller, {display_name(obs)}, "{gains}" gains'
+    m = _RUN_NAME.match(name)
+    if m:
+        algo, mode, residual, seed = m.groups()
+        return f"{algo.upper()}, {mode}{', residual' if residual else ''}{f', seed {seed}' if seed else ''}"
     return _OBSERVERS[name][0] if name in _OBSERVERS else name
+
+
+#: the training folders' names of the Makefile and docs/rl.md (``runs/ppo_shared_s2``, ``ppo_residual``)
+_RUN_NAME = re.compile(r"^(ppo|sac|td3)_(shared|central|residual)(_residual)?(?:_s(\d+))?$")
+
+
+def _controller_parts(name: str):
+    """``"controller_<observer>_<gains>"`` -> ``(observer, gains)``, else ``(None, None)``."""
+    if name.startswith("controller_"):
+        obs, _, gains = name[len("controller_"):].partition("_")
+        if obs in _OBSERVERS and gains:
+            return obs, gains
+    return None, None
 
 
 def observer_style(name: str, k: int = 0) -> dict:
@@ -58,7 +82,9 @@ def observer_style(name: str, k: int = 0) -> dict:
     if key in _OBSERVERS:
         _, c, ls = _OBSERVERS[key]
         return {"label": display_name(name), "color": c, "ls": ls}
-    return {"label": name, "color": OTHER_COLORS[k % len(OTHER_COLORS)], "ls": "-"}
+    if _controller_parts(name)[0] is not None:  # another gain set: grey, dotted, beside the baseline
+        return {"label": display_name(name), "color": "0.45", "ls": ":"}
+    return {"label": display_name(name), "color": OTHER_COLORS[k % len(OTHER_COLORS)], "ls": "-"}
 
 
 def paper_rc() -> dict:

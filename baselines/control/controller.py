@@ -45,7 +45,7 @@ from baselines.control.observers import INJECTION_NAMES, ExtendedStateObserver, 
 from baselines.control import step as _step_module
 from baselines.control.step import RECORD_DTYPE, ROBOT_DTYPE, StepConsts, as_record, control_step, readable
 
-__all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "auto_gains", "leader_speed", "PAPER_DT_MAX", "V_MAX_FACTOR",
+__all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "auto_gains", "policy_name", "leader_speed", "PAPER_DT_MAX", "V_MAX_FACTOR",
            "OMEGA_MAX", "Mailbox", "PaperController"]
 
 
@@ -143,8 +143,12 @@ def make_gains(spec="paper") -> BaselineGains:
     if isinstance(spec, BaselineGains):
         return spec
     if isinstance(spec, str):
+        if spec == "auto":  # resolved from an env's config, which this function does not see
+            raise ValueError("gains: 'auto' picks a set for an env: PaperController(gains='auto', env=env) or "
+                             "auto_gains(env.config, observer)")
         if spec not in GAIN_SETS:
-            raise ValueError(f"gains: unknown gain set {spec!r}; known: {sorted(GAIN_SETS)}")
+            raise ValueError(f"gains: unknown gain set {spec!r}; known: ['auto' (the default: chosen for the env), "
+                             f"{', '.join(repr(k) for k in sorted(GAIN_SETS))}]")
         return GAIN_SETS[spec]
     if isinstance(spec, dict):
         spec = dict(spec)
@@ -206,6 +210,16 @@ def _study_gains(name: str) -> BaselineGains:
 GAIN_SETS["tuned_20ms"] = _study_gains("tuned_20ms")
 #: ``"tuned_noisy_20ms"``: the same search on ``paper_noisy`` (1 cm / 0.005 rad pose noise), started from ``"noisy"``
 GAIN_SETS["tuned_noisy_20ms"] = _study_gains("tuned_noisy_20ms")
+
+
+def policy_name(observer: str = "fftESO", gains="auto") -> str:
+    """The name the studies and figures give the controller: ``"baseline_<observer>"`` with the
+    default ``gains="auto"`` (what "the baseline" means throughout), ``"controller_<observer>_<gains>"``
+    with any other named set (``fftenv.rendering.display_name`` typesets both)."""
+    obs = canonical_observer(observer)
+    if isinstance(gains, str) and gains == "auto":
+        return f"baseline_{obs}"
+    return f"controller_{obs}_{gains if isinstance(gains, str) else make_gains(gains).name}"
 
 
 def auto_gains(config, observer="fftESO") -> BaselineGains:

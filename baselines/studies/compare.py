@@ -92,6 +92,13 @@ SETTINGS = {
 }
 
 
+#: the settings' names in figure titles
+SETTING_TITLES = {"rl_rate": "the RL rate (20 ms, torque limits)", "paper_1khz": "the paper's 1 kHz loop, no torque limits",
+                  "plant_rl_rate": "plant mismatch at the RL rate", "plant_1khz": "plant mismatch at 1 kHz",
+                  "mismatch_rl_rate": "plant mismatch and pose noise at the RL rate",
+                  "mismatch_1khz": "plant mismatch and pose noise at 1 kHz"}
+
+
 def setting_env_kwargs(name: str, scenario="paper", init_noise=(0.2, 0.05), n_robots: int | None = None,
                        horizon: float | None = None) -> dict:
     """``fftenv.parallel_env`` keyword arguments of a setting (``horizon`` [s] shortens the
@@ -273,7 +280,7 @@ def _write_reports(result: dict, out: str, models, names: dict, trajectories: di
     if trajectories is not None:
         plot_learning_curves(models, names, result, os.path.join(out, "learning_curves.png"))
         for sname, trajs in trajectories.items():
-            plot_episode(trajs, os.path.join(out, f"episode_{sname}.png"), title=f"{sname}, seed {result['seeds'][0]}")
+            plot_episode(trajs, os.path.join(out, f"episode_{sname}.png"), title=f"{SETTING_TITLES.get(sname, sname)}, seed {result['seeds'][0]}")
 
 
 def _for_plot(traj: dict) -> dict:
@@ -372,7 +379,8 @@ def plot_episode(trajs: dict, path, title=""):
     import matplotlib
 
     with matplotlib.rc_context(paper_rc()):
-        fig = new_figure((7.16, 3.0))
+        rows = -(-(len(trajs) + 1) // 3)  # the legend's rows (policies and the path, 3 a row)
+        fig = new_figure((7.16, 3.0 + 0.22 * rows))
         axes = fig.subplots(1, 2)
         for j, (p, tr) in enumerate(trajs.items()):
             s = tr["state"]
@@ -392,10 +400,11 @@ def plot_episode(trajs: dict, path, title=""):
         axes[0].set_ylabel("$y$ [m]")
         axes[1].set_xlabel("$t$ [s]")
         axes[1].set_ylabel(r"mean over robots of $\|e_i^p\|$ [m]")
-        axes[1].legend(fontsize=7)
+        # one legend for both panels (the paths' colours are the curves' colours), below them
+        fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=3, fontsize=7, frameon=False)
         if title:
             fig.suptitle(title, fontsize=9)
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0.075 * rows, 1, 1))
         fig.savefig(path, dpi=130)
 
 
@@ -441,6 +450,9 @@ def main(argv=None) -> int:
                       observers=observers, seed0=a.seed0, init_noise=tuple(a.init_noise),
                       progress=not a.no_progress, plot=not a.no_plots, horizon=a.horizon, resume=not a.fresh)
         print(f"[compare] wrote {os.path.join(a.out, 'comparison.md')} and comparison.json ({res['wall_s']:.0f} s)")
+        if not a.no_plots:
+            pngs = ["learning_curves.png"] + [f"episode_{s}.png" for s in settings]
+            print("[compare] figures: " + ", ".join(os.path.join(a.out, f) for f in pngs))
 
     return run_main(p.prog, body, argv, kept=lambda: parts_kept(p.prog, argv, a.out))
 

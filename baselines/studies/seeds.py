@@ -20,9 +20,11 @@ import os
 
 import numpy as np
 
+from fftenv.rendering import display_name
+
 from baselines.cli import (CLIError, atomic_write_bytes, atomic_write_json, check_writable_dir, command_line, make_parser,
                            read_json, run_cli)
-from baselines.control.controller import PaperController
+from baselines.control.controller import PaperController, policy_name
 from baselines.eval.metrics import evaluate_policy, mean_ci
 from baselines.rl.policies import SB3Policy
 from baselines.studies.compare import SETTINGS, setting_env_kwargs
@@ -135,7 +137,7 @@ def write_markdown(res: dict) -> str:
     lines.append("| IQM [95 % bootstrap] | " + " | ".join(
         f"{_fmt(agg[m]['iqm'])} [{_fmt(agg[m]['lo'], 2)}, {_fmt(agg[m]['hi'], 2)}]" for m in METRICS) + " |")
     for g, b in res["baselines"].items():
-        lines.append(f"| baseline FFTESO (gains {g!r}), mean ± 95 % CI over episodes | " + " | ".join(
+        lines.append(f"| {display_name(policy_name('fftESO', g))}, mean ± 95 % CI over episodes | " + " | ".join(
             f"{_fmt(b[m]['mean'])} ± {_fmt(b[m]['ci95'], 2)}" for m in METRICS) + " |")
     out = agg["final_formation_error"].get("outliers") or []
     lines += ["", f"Runs whose final formation error is more than twice the median: {out or 'none'}."]
@@ -155,7 +157,7 @@ def plot_curves(res: dict, path: str) -> None:
     for s in res["stage_ends"]:
         ax.axvline(s / 1e6, color="0.5", ls=":", lw=1)
     for (g, b), ls in zip(res["baselines"].items(), ("--", "-.", ":")):
-        ax.axhline(b["final_formation_error"]["mean"], color="k", ls=ls, lw=1, label=f"baseline FFTESO ({g})")
+        ax.axhline(b["final_formation_error"]["mean"], color="k", ls=ls, lw=1, label=display_name(policy_name("fftESO", g)))
     ax.set_yscale("log")
     ax.set_xlabel("robot transitions [millions]")
     ax.set_ylabel(r"final $\|e_i^p\|$, mean over robots [m]")

@@ -1,5 +1,5 @@
-"""Robustness sweep: formation error of the baseline (and of trained policies) against sensor
-noise level, communication delay and packet-dropout probability.
+"""Robustness sweep: the formation error of the baseline (and of trained policies) against
+sensor noise level, communication delay and packet-dropout probability.
 
     python -m baselines.sweep --out results/sweep                 # baseline, 3 axes, 3 seeds
     python -m baselines.sweep --out results/sweep --models runs/ppo_shared --seeds 5
@@ -12,9 +12,10 @@ start-pose noise 0.2 m, 0.05 rad so seeds differ) and keeps the others ideal:
 * ``delay``: ``comm.delay = level`` control steps (neighbour data and messages);
 * ``dropout``: ``comm.dropout = level`` (per edge and step).
 
-On the noise axis the baseline also runs with ``gains="auto"`` (:data:`NOISE_FILTER_POLICY`),
-which under pose noise picks the low-bandwidth ``"noisy"`` set with the anchored q channel
-(docs/paper-notes.md B21, B22): the before/after curve of the noise option.
+The baseline is the paper's controller with its default ``gains="auto"`` (named ``baseline_<observer>``),
+which under pose noise picks a low-bandwidth set with the anchored q channel (docs/paper-notes.md
+B21-B23). ``--gains NAME`` scores another set instead (named ``controller_<observer>_<NAME>``); the
+noise axis then runs the baseline beside it, the before/after curve of the noise option.
 
 Every policy is scored by :func:`baselines.eval.metrics.evaluate_policy` on the same seeds (the
 common evaluator). Writes ``sweep.json`` (per axis, level and policy: the summary of the
@@ -38,7 +39,7 @@ from fftenv.rendering import ROBOT_MARKERS, new_figure, observer_style, paper_rc
 
 from baselines.cli import (CLIError, ResultParts, atomic_write_json, check_writable_dir, duration_text, make_parser,
                            parts_kept, run_cli)
-from baselines.control.controller import PaperController
+from baselines.control.controller import PaperController, policy_name
 from baselines.eval import metrics  # called as metrics.<name>: a patched evaluator is seen
 from baselines.rl.policies import SB3Policy, check_model_fits, read_run_config
 
@@ -66,18 +67,15 @@ def axis_kwargs(axis: str, level) -> dict:
     raise ValueError(f"axis must be one of {sorted(DEFAULT_LEVELS)}, got {axis!r}")
 
 
-def baseline_factory(observer="fftESO", gains="rl"):
+def baseline_factory(observer="fftESO", gains="auto"):
     return lambda env: PaperController(observer, gains=gains, env=env)
 
 
-#: the noise axis's "after" curve: the baseline with gains="auto" (B21 anchored q channel, B22 "noisy" set)
-NOISE_FILTER_POLICY = "baseline_fftESO_auto (noise option)"
-
-
 def noise_filter_policies(policies: dict, observer: str = "fftESO") -> dict:
-    """``policies`` plus the noise option's baseline (:data:`NOISE_FILTER_POLICY`), for the noise axis."""
-    return {**policies, NOISE_FILTER_POLICY: baseline_factory(observer, "auto")} if NOISE_FILTER_POLICY not in policies \
-        else dict(policies)
+    """``policies`` plus the baseline (``gains="auto"``, whose noise option is the B21 anchored q
+    channel and the B22/B23 low-bandwidth sets) if it is not among them, for the noise axis."""
+    name = policy_name(observer, "auto")
+    return dict(policies) if name in policies else {**policies, name: baseline_factory(observer, "auto")}
 
 
 def model_factory(run_dir):
@@ -102,7 +100,7 @@ def run_sweep(axes=("noise", "delay", "dropout"), levels=None, policies=None, sc
     baseline, with ``noise_filter``); with ``parts``, each finished (axis, level, policy) is stored
     at once and reused by a rerun with the same settings."""
 
-    policies = policies or {"baseline_fftESO": baseline_factory()}
+    policies = policies or {policy_name("fftESO", "auto"): baseline_factory()}
     out = {"scenario": scenario, "seeds": list(seeds), "axes": {}}
     for axis in axes:
         lv = list(levels if levels is not None else DEFAULT_LEVELS[axis])
@@ -141,8 +139,10 @@ def plot_sweep(result: dict, path: str) -> str:
     import matplotlib
 
     axes = list(result["axes"])
+    n_pol = len({name for a in result["axes"].values() for name in a["policies"]})
+    legend_rows = -(-n_pol // 2)
     with matplotlib.rc_context(paper_rc()):
-        fig = new_figure((max(3.5, min(7.16, 2.6 * len(axes))), 2.9))
+        fig = new_figure((max(3.5, min(7.16, 2.6 * len(axes))), 2.7 + 0.2 * legend_rows))
         axs = np.atleast_1d(fig.subplots(1, len(axes), squeeze=False)[0])
         for ax, axis in zip(axs, axes):
             a = result["axes"][axis]
@@ -156,15 +156,20 @@ def plot_sweep(result: dict, path: str) -> str:
             ax.set_xlabel(a["label"])
             ax.set_yscale("log")
         axs[0].set_ylabel(r"time-averaged mean $\|e_i^p\|$ [m]")
-        axs[0].legend(fontsize=7)
-        fig.suptitle(f"robustness on scenario {result['scenario']!r} ({len(result['seeds'])} seeds)", fontsize=9)
-        fig.tight_layout()
+        handles, labels = {}, []
+        for ax in axs:  # one legend below the panels: inside one it would hide points
+            for h, lab in zip(*ax.get_legend_handles_labels()):
+                handles.setdefault(lab, h)
+        fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=2, fontsize=7, frameon=False)
+        fig.suptitle(f"robustness on the {result['scenario']} scenario ({len(result['seeds'])} seeds, "
+                     f"mean and 95 % CI)", fontsize=9)
+        fig.tight_layout(rect=(0, 0.1 * legend_rows / (1 + 0.1 * legend_rows) + 0.02, 1, 1))
         fig.savefig(path, dpi=130)
     return path
 
 
 def build_parser():
-    p = make_parser("sweep", __doc__.split("\n")[0])
+    p = make_parser("sweep", __doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--scenario", default="paper", help="fftenv scenario name or file")
     p.add_argument("--axes", default="noise,delay,dropout", help=f"comma-separated, from {sorted(DEFAULT_LEVELS)}")
@@ -172,7 +177,8 @@ def build_parser():
     p.add_argument("--seeds", type=int, default=3, help="seeds 0..K-1 per level and policy")
     p.add_argument("--horizon", type=float, default=None, help="simulated seconds (default: the env's)")
     p.add_argument("--observer", default="fftESO", help="the baseline's observer")
-    p.add_argument("--gains", default="rl", help="the baseline's gain set")
+    p.add_argument("--gains", default="auto", help="the controller's gain set: auto (the baseline) or a named set, "
+                   "e.g. rl (scored beside the baseline on the noise axis)")
     p.add_argument("--models", nargs="*", default=[], help="training output folders (baselines.train --out)")
     p.add_argument("--no-plot", action="store_true", help="no figure")
     p.add_argument("--fresh", action="store_true", help="recompute every part, ignoring OUT/parts/")
@@ -207,7 +213,7 @@ def _main(a) -> int:
     kws = [sweep_env_kwargs(x, lv, a.scenario, a.horizon) for x in axes
            for lv in (levels if levels is not None else DEFAULT_LEVELS[x])]
     cfgs = [fftenv.make_config(**kw) for kw in kws]
-    policies = {f"baseline_{a.observer}": baseline_factory(a.observer, a.gains)}
+    policies = {policy_name(a.observer, a.gains): baseline_factory(a.observer, a.gains)}
     for m in a.models:
         meta = read_run_config(m)
         train_cfg = fftenv.make_config(meta["scenario"], **meta.get("env_kwargs", {}))

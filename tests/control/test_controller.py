@@ -53,8 +53,10 @@ def test_rejects_velocity_mode_and_bad_arguments():
     env = fftenv.parallel_env(**PAPER_KW)
     with pytest.raises(ValueError, match="observer must be one of"):
         PaperController("ekf", env=env)
-    with pytest.raises(ValueError, match="unknown gain set"):
+    with pytest.raises(ValueError, match=r"unknown gain set 'fast'; known: \['auto' \(the default.*'rl'"):
         PaperController(gains="fast", env=env)
+    with pytest.raises(ValueError, match=r"'auto' picks a set for an env"):
+        make_gains("auto")
     with pytest.raises(TypeError, match="env="):
         PaperController()
 

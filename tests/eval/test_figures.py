@@ -27,7 +27,10 @@ def test_typeset_names():
     assert [rendering.display_name(n) for n in ("fftESO", "ftESO", "lESO")] == ["FFTESO", "FTESO", "LESO"]
     assert rendering.display_name("baseline_lESO") == "baseline, LESO"
     assert rendering.observer_style("baseline_ftESO")["color"] == rendering.observer_style("ftESO")["color"]
-    assert rendering.display_name("ppo_shared") == "ppo_shared"
+    assert rendering.display_name("ppo_shared") == "PPO, shared"
+    assert rendering.display_name("ppo_shared_s2") == "PPO, shared, seed 2"
+    assert rendering.display_name("controller_fftESO_rl") == 'controller, FFTESO, "rl" gains'
+    assert rendering.display_name("my_model") == "my_model"
 
 
 def test_rendered_frame_has_a_legend_and_the_path_reaches_the_leader():
