@@ -94,6 +94,12 @@ class Path:
     def point(self, phi):
         return self.evaluate(phi)[..., :2]
 
+    def period(self) -> float | None:
+        """The ``phi`` length of one lap of a closed path (``None``: an open path), so a plot can
+        draw the whole of it."""
+        k = getattr(self, "k", None)
+        return 2.0 * np.pi / k if self.name in ("paper", "circle", "figure_eight") and k else None
+
     def tangent(self, phi):
         return self.evaluate(phi)[..., 2:]
 

@@ -8,7 +8,7 @@ import re
 import numpy as np
 
 __all__ = ["Renderer", "plot_timeseries", "save_animation", "robot_style", "robot_plot", "observer_style",
-           "display_name", "paper_rc", "new_figure", "PATH_STYLE", "ROBOT_COLORS", "ROBOT_MARKERS"]
+           "display_name", "running_max", "paper_rc", "new_figure", "PATH_STYLE", "ROBOT_COLORS", "ROBOT_MARKERS"]
 
 # ------------------------------------------------------------------ shared figure style
 #: Okabe-Ito colour-blind-safe colours (robot i has colour i and marker i in every figure)
@@ -87,6 +87,21 @@ def observer_style(name: str, k: int = 0) -> dict:
     return {"label": display_name(name), "color": OTHER_COLORS[k % len(OTHER_COLORS)], "ls": "-"}
 
 
+def running_max(t, y, window: float = 0.5):
+    """The envelope ``max y`` over a centred window of ``window`` seconds (``y``: ``(T,)`` or
+    ``(T, N)``), for log-scale plots: an oscillating norm dips towards 0 at every zero crossing
+    and, drawn raw, becomes a tangle of spikes."""
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    if len(t) < 3:
+        return y
+    w = max(1, int(round(window / max(float(t[1] - t[0]), 1e-12))))
+    if w <= 1:
+        return y
+    pad = [(w // 2, w - 1 - w // 2)] + [(0, 0)] * (y.ndim - 1)
+    win = np.lib.stride_tricks.sliding_window_view(np.pad(y, pad, mode="edge"), w, axis=0)
+    return win.max(axis=-1)
+
+
 def paper_rc() -> dict:
     """rcParams of the project's figures (``matplotlib.rc_context(paper_rc())``): serif STIX text
     and mathtext as in a journal, small fonts, light grid."""
@@ -128,7 +143,8 @@ class Renderer:
         self.trail: list[np.ndarray] = []
         self.fig = None
         self._path_to = -np.inf
-        self._path_range(cfg.init_phi + 1.2 * cfg.leader.v_s * cfg.horizon + 1e-6)
+        lap = cfg.path.period() if hasattr(cfg.path, "period") else None  # a closed path: all of it
+        self._path_range(max(cfg.init_phi + 1.2 * cfg.leader.v_s * cfg.horizon, cfg.init_phi + (lap or 0.0)) + 1e-6)
 
     def __getstate__(self):
         # a pickled Figure comes back without its Agg canvas: copies draw on a new one
@@ -156,7 +172,7 @@ class Renderer:
             else:
                 self.fig = new_figure(self.size, self.dpi)
             w, h = self.size  # fixed margins in inches: legend and x label below, title above
-            left, bottom, top = 0.6 / w, 1.0 / h, 0.35 / h
+            left, bottom, top = 0.6 / w, 1.3 / h, 0.35 / h
             self.ax = self.fig.add_axes((left, bottom, 1 - left - 0.25 / w, 1 - bottom - top))
         return self.ax
 
@@ -221,8 +237,9 @@ class Renderer:
                  Line2D([], [], color="k", ls=":", lw=0.9, label="leader link")]
         if disturbance is not None:
             extra.append(Line2D([], [], color="#C1272D", lw=1.5, label="disturbance $d_i^v$"))
-        self.fig.legend(handles=robots + extra, loc="lower center", ncol=4, fontsize=7, frameon=False,
-                        bbox_to_anchor=(0.5, 0.0), handlelength=2.0, columnspacing=1.0)
+        # 9 pt: legible where the frame is shown at its own size (the README's animation, 360 px)
+        self.fig.legend(handles=robots + extra, loc="lower center", ncol=3, fontsize=9, frameon=False,
+                        bbox_to_anchor=(0.5, 0.0), handlelength=1.6, columnspacing=0.8, labelspacing=0.25)
 
     def render(self, sim, index=0):
         d = sim.disturbance(sim.t)[index] if self.show_disturbance else None
@@ -320,14 +337,14 @@ def plot_timeseries(history: dict, path=None):
         e = np.linalg.norm(np.asarray(history["e_p"]), axis=-1)
         s, tau = np.asarray(history["state"]), np.asarray(history["tau"])
         n = e.shape[1]
-        series = [e, s[:, :, 2], s[:, :, 3], s[:, :, 4], tau[:, :, 0], tau[:, :, 1]]
-        labels = [r"$\|e_i^p\|$ [m]", r"$\theta_i$ [rad]", r"$v_i$ [m/s]", r"$\omega_i$ [rad/s]",
+        series = [running_max(t, e), s[:, :, 2], s[:, :, 3], s[:, :, 4], tau[:, :, 0], tau[:, :, 1]]
+        labels = [r"$\|e_i^p\|$, max over 0.5 s [m]", r"$\theta_i$ [rad]", r"$v_i$ [m/s]", r"$\omega_i$ [rad/s]",
                   r"$\tau_i^v$ [N m]", r"$\tau_i^\omega$ [N m]"]
         for ax, y, lab in zip(axes.flat, series, labels):
             for i in range(n):
                 robot_plot(ax, t, y[:, i], i, n_robots=n)
             ax.set_ylabel(lab)
-        axes[0, 0].set_yscale("symlog", linthresh=1e-2)
+        axes[0, 0].set_yscale("log")
         handles, labs = axes[0, 0].get_legend_handles_labels()
         fig.legend(handles[:8], labs[:8], loc="upper center", ncol=min(n, 8), frameon=False)
         for ax in axes[-1]:

@@ -40,7 +40,8 @@ import time
 import numpy as np
 
 import fftenv
-from fftenv.rendering import PATH_STYLE, display_name, new_figure, observer_style, paper_rc, robot_plot, robot_style
+from fftenv.rendering import (PATH_STYLE, display_name, new_figure, observer_style, paper_rc, robot_plot, robot_style,
+                              running_max)
 
 from baselines.cli import (ResultParts, atomic_write_bytes, atomic_write_json, check_writable_dir, duration_text, json_arg,
                            load_factory, make_parser, parts_kept, run_cli)
@@ -234,7 +235,7 @@ def write_tables(metrics: dict, path: str, run: dict) -> str:
          f"seeds {run['seeds']}.", "",
          "Robot 1's estimation errors (estimate minus truth). `paper`: the paper's table; `[0, 5] s` and "
          "`[0, T] s`: this run, integrals over that window with the time weight measured from 0. "
-         "The [0, 5] s window is the one that matches the paper's magnitudes (docs/paper-notes.md, B12).", ""]
+         "The [0, 5] s window is the one that matches the paper's magnitudes (docs/paper-notes.md, B13).", ""]
     if len(run["seeds"]) > 1:
         L += [f"Values are means over {len(run['seeds'])} seeds (95 % CI half-widths in metrics.json).", ""]
     for sig, (num, title, sym, scale) in TABLE_INFO.items():
@@ -262,7 +263,7 @@ def write_tables(metrics: dict, path: str, run: dict) -> str:
                      f"{c.get('fft_within_tol_of_ft', '-')} (tol {c.get('tolerance', RANKING_TOLERANCE):g}) |")
         L += ["", "The velocity-estimate ranking (v~, omega~) is the one a faithful implementation reproduces; "
               "for the disturbance estimates the FFTESO's g2 = g3 gives the LESO's quasi-steady lag "
-              "(docs/paper-notes.md, B13).", ""]
+              "(docs/paper-notes.md, B14).", ""]
     L += ["## Formation (all robots)", "",
           f"||e_i^p|| (22) at the end and its maximum over t >= {run['after']:g} s; settling time: the first t after "
           f"which ||e_i^p|| <= {run['settle_tol']:g} m for good; peak torques over the whole run.", "",
@@ -334,7 +335,8 @@ def plot_trajectories(ax, tr, snapshots=(5.0, 15.0)):
         st = robot_style(i)
         robot_plot(ax, s[:, i, 0], s[:, i, 1], i, n_markers=6, n_robots=n, zorder=3)
         ax.plot(s[0, i, 0], s[0, i, 1], "*", color=st["color"], mec="k", mew=0.5, ms=10, zorder=8)
-    phis = np.linspace(min(0.0, tr["phi"][0]), max(tr["phi"][-1], 1e-3), 600)
+    lo, lap = min(0.0, tr["phi"][0]), cfg.path.period() or 0.0  # a closed path is drawn whole
+    phis = np.linspace(lo, max(tr["phi"][-1], lo + lap, 1e-3), 600)
     pr = cfg.path.point(phis)
     centre = pr.mean(0)
     for ts in snapshots:
@@ -431,17 +433,19 @@ def _formation_errors_figure(first, names, save, n_r):
     for j, n in enumerate(names):
         tr = first[n]
         t, e = tr["t"], np.linalg.norm(tr["e_p"], axis=-1)
+        e = running_max(t, e)  # the envelope: the raw norms dip towards 0 at each zero crossing
         for i in range(e.shape[1]):
             robot_plot(axes[0][j], t, np.maximum(e[:, i], 1e-6), i, n_robots=n_r)
         axes[0][j].set_yscale("log")
         axes[0][j].set_title(display_name(n))
         st = observer_style(n, j)
-        axes[1][j].semilogy(t, np.maximum(np.abs(tr["omega_s"]), 1e-9), color=st["color"], ls=st["ls"], lw=1.0)
+        axes[1][j].semilogy(t, np.maximum(running_max(t, np.abs(tr["omega_s"])), 1e-9), color=st["color"],
+                            ls=st["ls"], lw=1.0)
         axes[1][j].set_xlabel("$t$ [s]")
         axes[0][j].grid(alpha=0.3, which="major")
         axes[1][j].grid(alpha=0.3, which="major")
-    axes[0][0].set_ylabel(r"$\|e_i^p\|$ [m]")
-    axes[1][0].set_ylabel(r"$|\dot\varphi - v_s|$ [1/s]")
+    axes[0][0].set_ylabel(r"$\|e_i^p\|$, max over 0.5 s [m]")
+    axes[1][0].set_ylabel(r"$|\dot\varphi - v_s|$, max over 0.5 s [1/s]")
     h, lab = axes[0][0].get_legend_handles_labels()
     fig.legend(h[:8], lab[:8], loc="upper center", ncol=min(8, n_r), frameon=False)
     save(fig, "formation_errors.png", rect=(0, 0, 1, 0.94))

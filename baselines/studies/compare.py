@@ -54,7 +54,7 @@ import time
 import numpy as np
 
 import fftenv
-from fftenv.rendering import PATH_STYLE, new_figure, observer_style, paper_rc
+from fftenv.rendering import PATH_STYLE, new_figure, observer_style, paper_rc, running_max
 
 from baselines.cli import (ResultParts, atomic_write_bytes, check_writable_dir, duration_text, make_parser, read_json,
                            parts_kept, run_main)
@@ -388,18 +388,19 @@ def plot_episode(trajs: dict, path, title=""):
             for i in range(s.shape[1]):
                 axes[0].plot(s[:, i, 0], s[:, i, 1], color=st["color"], ls=st["ls"], lw=0.8,
                              label=st["label"] if i == 0 else None)
-            e = np.linalg.norm(tr["e_p"], axis=-1).mean(axis=1)
+            e = running_max(tr["t"], np.linalg.norm(tr["e_p"], axis=-1).mean(axis=1))  # no zero-crossing spikes
             axes[1].semilogy(tr["t"], np.maximum(e, 1e-6), lw=1, **st)
         first = next(iter(trajs.values()))
         if first.get("config") is not None:
             phi = first["phi"]
-            pr = first["config"].path.point(np.linspace(phi[0], phi[-1], 400))
+            lap = first["config"].path.period() or 0.0  # a closed path is drawn whole
+            pr = first["config"].path.point(np.linspace(phi[0], max(phi[-1], phi[0] + lap), 400))
             axes[0].plot(pr[:, 0], pr[:, 1], **PATH_STYLE)
         axes[0].set_aspect("equal", adjustable="datalim")
         axes[0].set_xlabel("$x$ [m]")
         axes[0].set_ylabel("$y$ [m]")
         axes[1].set_xlabel("$t$ [s]")
-        axes[1].set_ylabel(r"mean over robots of $\|e_i^p\|$ [m]")
+        axes[1].set_ylabel(r"mean over robots of $\|e_i^p\|$, max over 0.5 s [m]")
         # one legend for both panels (the paths' colours are the curves' colours), below them
         fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=3, fontsize=7, frameon=False)
         if title:

@@ -22,8 +22,8 @@ import numpy as np
 
 from fftenv.rendering import display_name
 
-from baselines.cli import (CLIError, atomic_write_bytes, atomic_write_json, check_writable_dir, command_line, make_parser,
-                           read_json, run_cli)
+from baselines.cli import (CLIError, atomic_write_bytes, atomic_write_json, check_writable_dir, command_line,
+                           duration_text, make_parser, read_json, run_cli)
 from baselines.control.controller import PaperController, policy_name
 from baselines.eval.metrics import evaluate_policy, mean_ci
 from baselines.rl.policies import SB3Policy
@@ -181,6 +181,8 @@ def build_parser():
     p.add_argument("--baseline-gains", default="auto,rl", help="comma-separated PaperController gain sets scored "
                    "on the same episodes ('' for none)")
     p.add_argument("--out", default="results/seeds", help="output folder")
+    p.add_argument("--torch-threads", type=int, default=1,
+                   help="torch threads for the models' forward passes (small MLPs: 1 is fastest, by far on a shared machine)")
     return p
 
 
@@ -194,10 +196,16 @@ def _main(a) -> int:
     out = check_writable_dir(a.out, "--out")
     if a.episodes < 1:
         raise CLIError(f"--episodes must be >= 1, got {a.episodes}")
-    print(f"[seeds] {len(a.runs)} runs x {a.episodes} episodes, plus the baseline: about "
-          f"{(len(a.runs) + 1) * a.episodes * 3} s on 2 cores", flush=True)
+    import torch
+
+    torch.set_num_threads(max(1, a.torch_threads))
+    gains = [g for g in a.baseline_gains.split(",") if g]
+    # per 20 s episode on 2 shared cores: 1-5 s (a model or a baseline), ~15 s to load torch and the models
+    eta = 15 + 3.0 * a.episodes * (len(a.runs) + len(gains))
+    print(f"[seeds] {len(a.runs)} runs x {a.episodes} episodes, plus {len(gains)} baselines: about "
+          f"{duration_text(eta)} on 2 cores", flush=True)
     res = summarize_runs(a.runs, episodes=a.episodes, seed0=a.seed0, random_disturbance=a.random_disturbance,
-                         baseline_gains=[g for g in a.baseline_gains.split(",") if g], scenario=a.scenario,
+                         baseline_gains=gains, scenario=a.scenario,
                          setting=a.setting)
     atomic_write_json(os.path.join(out, "seeds.json"), res, indent=1, default=str)
     md = write_markdown(res)

@@ -214,6 +214,10 @@ def _main(a) -> int:
            for lv in (levels if levels is not None else DEFAULT_LEVELS[x])]
     cfgs = [fftenv.make_config(**kw) for kw in kws]
     policies = {policy_name(a.observer, a.gains): baseline_factory(a.observer, a.gains)}
+    if a.models:  # small MLPs: one torch thread is fastest, by far on a shared machine
+        import torch
+
+        torch.set_num_threads(1)
     for m in a.models:
         meta = read_run_config(m)
         train_cfg = fftenv.make_config(meta["scenario"], **meta.get("env_kwargs", {}))

@@ -104,6 +104,8 @@ def test_paper_figures_typeset_units_insets(paper_figures):
     dashed = [ln for ln in ax.get_lines() if ln.get_label() == rendering.PATH_STYLE["label"]]
     robot1 = [ln for ln in ax.get_lines() if ln.get_label() == "robot 1"]
     assert dashed and robot1 and dashed[0].get_zorder() > robot1[0].get_zorder()  # the path on top
+    xy = dashed[0].get_xydata()  # the whole circle, though the short run's leader covers a fraction of it
+    assert np.linalg.norm(xy[0] - xy[-1]) < 0.1 and np.ptp(xy[:, 0]) > 19.9
     # the formation snapshots (5 s and 15 s in the paper's run) carry the robots' colours and markers
     ax = rendering.new_figure((3, 3)).subplots()
     evaluate.plot_trajectories(ax, trajs["fftESO"][0], snapshots=(1.0,))
@@ -131,3 +133,22 @@ def test_compare_and_sweep_plots(tmp_path):
     for f in ("ep.png", "lc.png", "sw.png"):
         assert (tmp_path / f).stat().st_size > 5000
     json.dumps(res)
+
+
+def test_log_scale_curves_are_envelopes_without_zero_crossing_spikes():
+    t = np.arange(0.0, 10.0, 0.01)
+    y = np.abs(np.sin(2 * np.pi * t))[:, None] * np.array([1.0, 1e-2])  # (T, 2): dips to 0 twice a second
+    env = rendering.running_max(t, y, 0.5)
+    assert env.shape == y.shape and np.all(env >= y)
+    assert np.all(env.min(axis=0) > 0.99 * y.max(axis=0))  # every window holds a crest: no dip left
+    assert np.array_equal(rendering.running_max(t[:2], y[:2]), y[:2])
+
+
+def test_rendered_frames_draw_the_whole_closed_path():
+    for path, lap in (("paper", 4 * np.pi), ("figure_eight", 8 * np.pi)):
+        cfg = fftenv.make_config("paper", path=path, max_cycles=50)  # a 1 s episode: the leader covers 0.5 rad
+        assert cfg.path.period() == pytest.approx(lap)
+        r = rendering.Renderer(cfg)
+        assert r._path_to - cfg.init_phi >= lap
+        assert np.linalg.norm(r.path_xy[0] - cfg.path.point(cfg.init_phi + lap)) < 1e-9
+    assert fftenv.make_config("paper", path="line").path.period() is None
