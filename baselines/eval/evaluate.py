@@ -733,7 +733,7 @@ def _main(args, argv) -> int:
     windows = _windows(args.horizon)
     n = kw["max_cycles"] * len(seeds) * len(policies)
     print(f"[evaluate] {len(policies)} policies x {len(seeds)} seeds = {n} env steps: expected about "
-          f"{duration_text(n / STEPS_PER_S)} (~{STEPS_PER_S:.0f} steps/s on 2 cores; a fresh install adds ~45 s of "
+          f"{duration_text(n / STEPS_PER_S)} (~{STEPS_PER_S:.0f} steps/s on 2 cores; a fresh install adds up to 2 min of "
           f"numba compilation) -> {os.path.abspath(out)}", flush=True)
     # "auto" resolves per env and observer inside the controller: the name is the key
     part_key = {"policy_spec": args.policy, "gains": gains if isinstance(gains, str) else gains.to_dict(),
