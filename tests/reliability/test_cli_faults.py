@@ -77,6 +77,13 @@ def _err_line(capsys):
     return err[0]
 
 
+def _interrupt_line(capsys):
+    """The one line of a Ctrl-C (the one-time numba compilation notices aside)."""
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if not ln.startswith("fftenv: compiling")]
+    assert len(err) == 1, err
+    return err[0]
+
+
 # ------------------------------------------------------------------ 1. one run per folder, lock
 def test_second_train_refuses_the_folder_resume_continues_overwrite_replaces(run, capsys):
     before = _digest(run)
@@ -279,13 +286,6 @@ def test_sweep_keeps_finished_levels_and_a_rerun_skips_them(tmp_path, monkeypatc
     assert sweep.main(argv) == 0 and calls["n"] == 1
     rows = json.load(open(os.path.join(out, "sweep.json")))["axes"]["dropout"]["policies"]["baseline_fftESO"]
     assert [r["level"] for r in rows] == [0.0, 0.3, 0.6]
-
-
-def _interrupt_line(capsys):
-    """The one line of a Ctrl-C (the one-time numba compilation notices aside)."""
-    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if not ln.startswith("fftenv: compiling")]
-    assert len(err) == 1, err
-    return err[0]
 
 
 def _interrupt(*_, **__):
