@@ -345,7 +345,7 @@ def plot_learning_curves(models, names, result, path, setting="rl_rate"):
             x, ys = read_curve_csv(p, [k for k, _ in keys])
             st = observer_style(names[d], k_m)
             for ax, y in zip(axes, ys):
-                ax.plot(x, y, marker="o", ms=3, color=st["color"], label=st["label"])
+                ax.plot(x / 1e6, y, marker="o", ms=3, color=st["color"], label=st["label"])
             if d == models[0]:  # curriculum stage ends of the first model
                 try:
                     with open(os.path.join(d, "config.json"), encoding="utf-8") as fh:
@@ -354,7 +354,7 @@ def plot_learning_curves(models, names, result, path, setting="rl_rate"):
                     stages = []
                 for stg in stages:
                     for ax in axes:
-                        ax.axvline(float(stg["until"]), color="0.6", lw=0.8, ls=":")
+                        ax.axvline(float(stg["until"]) / 1e6, color="0.6", lw=0.8, ls=":")
         entry = result["settings"].get(setting) or next(iter(result["settings"].values()), None)
         if entry:
             for j, (p, r) in enumerate(entry["policies"].items()):
@@ -365,7 +365,7 @@ def plot_learning_curves(models, names, result, path, setting="rl_rate"):
                         if m is not None:
                             ax.axhline(m, lw=1, **st)
         for ax, (k, lab) in zip(axes, keys):
-            ax.set_xlabel("timesteps [robot transitions]")
+            ax.set_xlabel("robot transitions [millions]")
             ax.set_ylabel(lab)
         axes[0].set_yscale("log")
         axes[1].set_yscale("symlog")

@@ -21,17 +21,20 @@ import shutil
 import sys
 import tempfile
 
-import matplotlib
-import matplotlib.image
-
-import fftenv
-from baselines import PaperController
-from baselines.control.controller import make_gains
-from baselines.eval.evaluate import env_kwargs_for, make_figures, plot_trajectories, run_evaluation, trajectory_legend
-from fftenv.rendering import new_figure, paper_rc, plot_timeseries
-
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
+sys.path.insert(0, ROOT)  # the code beside this file, not whichever checkout the venv installed
+
+import matplotlib  # noqa: E402
+import matplotlib.image  # noqa: E402
+
+import fftenv  # noqa: E402
+from baselines import PaperController  # noqa: E402
+from baselines.control.controller import make_gains  # noqa: E402
+from baselines.eval.evaluate import (env_kwargs_for, make_figures, plot_trajectories, run_evaluation,  # noqa: E402
+                                     trajectory_legend)
+from fftenv.rendering import new_figure, paper_rc, plot_timeseries  # noqa: E402
+
 PRETRAINED = os.path.join(ROOT, "baselines", "pretrained")
 
 
