@@ -20,7 +20,7 @@ import os
 
 import numpy as np
 
-from fftenv.rendering import display_name
+from fftenv.rendering import display_name, new_figure, paper_rc
 
 from baselines.cli import (CLIError, atomic_write_bytes, atomic_write_json, check_writable_dir, command_line,
                            duration_text, make_parser, read_json, run_cli)
@@ -145,26 +145,27 @@ def write_markdown(res: dict) -> str:
 
 
 def plot_curves(res: dict, path: str) -> None:
-    from matplotlib.figure import Figure
+    import matplotlib
 
-    fig = Figure(figsize=(7.0, 3.2), dpi=120)
-    ax = fig.add_subplot(1, 1, 1)
-    for r in res["runs"]:
-        c = res["curves"][r]
-        t = np.array([e["timesteps"] for e in c]) / 1e6
-        y = np.array([e["final_formation_error"] for e in c])
-        ax.plot(t, y, marker="o", ms=3, lw=1.2, label=f"seed {res['train_seeds'][r]}")
-    for s in res["stage_ends"]:
-        ax.axvline(s / 1e6, color="0.5", ls=":", lw=1)
-    for (g, b), ls in zip(res["baselines"].items(), ("--", "-.", ":")):
-        ax.axhline(b["final_formation_error"]["mean"], color="k", ls=ls, lw=1, label=display_name(policy_name("fftESO", g)))
-    ax.set_yscale("log")
-    ax.set_xlabel("robot transitions [millions]")
-    ax.set_ylabel(r"final $\|e_i^p\|$, mean over robots [m]")
-    ax.legend(fontsize=7, ncol=2)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path)
+    with matplotlib.rc_context(paper_rc()):  # the project's figure style
+        fig = new_figure((7.0, 3.2), dpi=120)
+        ax = fig.add_subplot(1, 1, 1)
+        for r in res["runs"]:
+            c = res["curves"][r]
+            t = np.array([e["timesteps"] for e in c]) / 1e6
+            y = np.array([e["final_formation_error"] for e in c])
+            ax.plot(t, y, marker="o", ms=3, lw=1.2, label=f"seed {res['train_seeds'][r]}")
+        for s in res["stage_ends"]:
+            ax.axvline(s / 1e6, color="0.5", ls=":", lw=1)
+        for (g, b), ls in zip(res["baselines"].items(), ("--", "-.", ":")):
+            ax.axhline(b["final_formation_error"]["mean"], color="k", ls=ls, lw=1,
+                       label=display_name(policy_name("fftESO", g)))
+        ax.set_yscale("log")
+        ax.set_xlabel("robot transitions [millions]")
+        ax.set_ylabel(r"final $\|e_i^p\|$, mean over robots [m]")
+        ax.legend(fontsize=7, ncol=2)
+        fig.tight_layout()
+        fig.savefig(path)
 
 
 def build_parser():
