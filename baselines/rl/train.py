@@ -904,6 +904,9 @@ def _train(algo, mode, scenario, timesteps, seed, out, config, overrides, residu
     try:
         _learn_stages(model, meta, stages, stage_lr, envs, CallbackList(callbacks), verbose)
     except KeyboardInterrupt:
+        for cb in callbacks:  # the bar ends its line: the interrupt's note starts a new one
+            if isinstance(cb, ProgressBar) and cb.bar is not None:
+                cb.bar.close()
         _checkpoint_on_interrupt(cb_ck, out)
         raise
     learn_s = time.perf_counter() - t_learn
