@@ -170,6 +170,7 @@ class SB3Policy:
         """Start new episodes (all formations, or those in the boolean ``index``)."""
         if index is None or self._B is None:
             self._B = None
+            self._t_act = None  # the env time of the last act() call
             return
         mask = np.asarray(index, dtype=bool)
         self.features.reset(mask)
@@ -226,9 +227,16 @@ class SB3Policy:
         return u
 
     def act(self, observations: dict, infos: dict | None = None) -> dict:
-        """``{agent: obs (D,)} -> {agent: action (2,)}`` for one env."""
+        """``{agent: obs (D,)} -> {agent: action (2,)}`` for one env. When the time ``t`` of
+        ``infos`` does not advance past the last call's (the env was reset), the policy starts a new
+        episode itself (feature history, held action), so one policy can drive episode after episode."""
+        first = (infos or {}).get(self.agents[0])
+        t = float(first["t"]) if isinstance(first, dict) and "t" in first else None
+        if t is not None and self._t_act is not None and t <= self._t_act:
+            self.reset()
         obs = np.stack([np.asarray(observations[a], dtype=float) for a in self.agents])[None]
         u = self.act_batch(obs)[0]
+        self._t_act = t
         return {a: u[i].astype(np.float32) for i, a in enumerate(self.agents)}
 
     __call__ = act

@@ -65,3 +65,16 @@ def test_shipped_model_scores_as_recorded(name):
     ref, tol = ulp_tolerances(run)
     assert ref["final_formation_error"] < 0.5  # the formation holds (the baseline: 0.105 m)
     assert_close_within(ref, {k: rec[k] for k in KEYS}, tol)
+
+
+def test_a_reused_policy_starts_each_episode_afresh():
+    """Two ``record_episode`` runs in a row with one policy (no ``reset`` in between) are the same
+    episode: the policy sees the env's time go back and drops the last one's features."""
+    import fftenv
+
+    env = fftenv.parallel_env(scenario="paper", max_cycles=100)
+    policy = SB3Policy(os.path.join(PRETRAINED, "ppo_shared_s2"), env=env)
+    first = fftenv.record_episode(env, policy, seed=0)
+    second = fftenv.record_episode(env, policy, seed=0)
+    assert len(first["t"]) == len(second["t"]) == 101
+    assert np.array_equal(first["state"], second["state"])
