@@ -3,10 +3,12 @@ episode animation, and the one figure style every plot of the project shares."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 __all__ = ["Renderer", "plot_timeseries", "save_animation", "robot_style", "robot_plot", "observer_style",
-           "display_name", "paper_rc", "new_figure", "PATH_STYLE", "ROBOT_COLORS", "ROBOT_MARKERS"]
+           "display_name", "running_max", "paper_rc", "new_figure", "PATH_STYLE", "ROBOT_COLORS", "ROBOT_MARKERS"]
 
 # ------------------------------------------------------------------ shared figure style
 #: Okabe-Ito colour-blind-safe colours (robot i has colour i and marker i in every figure)
@@ -45,10 +47,32 @@ def robot_plot(ax, x, y, i: int, n_markers: int = 8, n_robots: int = 4, **kw):
 
 def display_name(name: str) -> str:
     """The typeset name of a policy or observer: ``"fftESO"`` -> ``"FFTESO"``,
-    ``"baseline_lESO"`` -> ``"baseline, LESO"``, others unchanged."""
+    ``"baseline_lESO"`` -> ``"baseline, LESO"`` (the controller with its default gains),
+    ``"controller_fftESO_rl"`` -> ``'controller, FFTESO, "rl" gains'`` (any other gain set),
+    a training folder's name ``"ppo_shared_s2"`` -> ``"PPO, shared, seed 2"``, others unchanged."""
     if name.startswith("baseline_"):
         return "baseline, " + display_name(name[len("baseline_"):])
+    obs, gains = _controller_parts(name)
+    if obs is not None:
+        return f'controller, {display_name(obs)}, "{gains}" gains'
+    m = _RUN_NAME.match(name)
+    if m:
+        algo, mode, residual, seed = m.groups()
+        return f"{algo.upper()}, {mode}{', residual' if residual else ''}{f', seed {seed}' if seed else ''}"
     return _OBSERVERS[name][0] if name in _OBSERVERS else name
+
+
+#: the training folders' names of the Makefile and docs/rl.md (``runs/ppo_shared_s2``, ``ppo_residual``)
+_RUN_NAME = re.compile(r"^(ppo|sac|td3)_(shared|central|residual)(_residual)?(?:_s(\d+))?$")
+
+
+def _controller_parts(name: str):
+    """``"controller_<observer>_<gains>"`` -> ``(observer, gains)``, else ``(None, None)``."""
+    if name.startswith("controller_"):
+        obs, _, gains = name[len("controller_"):].partition("_")
+        if obs in _OBSERVERS and gains:
+            return obs, gains
+    return None, None
 
 
 def observer_style(name: str, k: int = 0) -> dict:
@@ -58,7 +82,24 @@ def observer_style(name: str, k: int = 0) -> dict:
     if key in _OBSERVERS:
         _, c, ls = _OBSERVERS[key]
         return {"label": display_name(name), "color": c, "ls": ls}
-    return {"label": name, "color": OTHER_COLORS[k % len(OTHER_COLORS)], "ls": "-"}
+    if _controller_parts(name)[0] is not None:  # another gain set: grey, dotted, beside the baseline
+        return {"label": display_name(name), "color": "0.45", "ls": ":"}
+    return {"label": display_name(name), "color": OTHER_COLORS[k % len(OTHER_COLORS)], "ls": "-"}
+
+
+def running_max(t, y, window: float = 0.5):
+    """The envelope ``max y`` over a centred window of ``window`` seconds (``y``: ``(T,)`` or
+    ``(T, N)``), for log-scale plots: an oscillating norm dips towards 0 at every zero crossing
+    and, drawn raw, becomes a tangle of spikes."""
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    if len(t) < 3:
+        return y
+    w = max(1, int(round(window / max(float(t[1] - t[0]), 1e-12))))
+    if w <= 1:
+        return y
+    pad = [(w // 2, w - 1 - w // 2)] + [(0, 0)] * (y.ndim - 1)
+    win = np.lib.stride_tricks.sliding_window_view(np.pad(y, pad, mode="edge"), w, axis=0)
+    return win.max(axis=-1)
 
 
 def paper_rc() -> dict:
@@ -102,7 +143,8 @@ class Renderer:
         self.trail: list[np.ndarray] = []
         self.fig = None
         self._path_to = -np.inf
-        self._path_range(cfg.init_phi + 1.2 * cfg.leader.v_s * cfg.horizon + 1e-6)
+        lap = cfg.path.period() if hasattr(cfg.path, "period") else None  # a closed path: all of it
+        self._path_range(max(cfg.init_phi + 1.2 * cfg.leader.v_s * cfg.horizon, cfg.init_phi + (lap or 0.0)) + 1e-6)
 
     def __getstate__(self):
         # a pickled Figure comes back without its Agg canvas: copies draw on a new one
@@ -130,7 +172,7 @@ class Renderer:
             else:
                 self.fig = new_figure(self.size, self.dpi)
             w, h = self.size  # fixed margins in inches: legend and x label below, title above
-            left, bottom, top = 0.6 / w, 1.0 / h, 0.35 / h
+            left, bottom, top = 0.6 / w, 1.3 / h, 0.35 / h
             self.ax = self.fig.add_axes((left, bottom, 1 - left - 0.25 / w, 1 - bottom - top))
         return self.ax
 
@@ -195,8 +237,9 @@ class Renderer:
                  Line2D([], [], color="k", ls=":", lw=0.9, label="leader link")]
         if disturbance is not None:
             extra.append(Line2D([], [], color="#C1272D", lw=1.5, label="disturbance $d_i^v$"))
-        self.fig.legend(handles=robots + extra, loc="lower center", ncol=4, fontsize=7, frameon=False,
-                        bbox_to_anchor=(0.5, 0.0), handlelength=2.0, columnspacing=1.0)
+        # 9 pt: legible where the frame is shown at its own size (the README's animation, 360 px)
+        self.fig.legend(handles=robots + extra, loc="lower center", ncol=3, fontsize=9, frameon=False,
+                        bbox_to_anchor=(0.5, 0.0), handlelength=1.6, columnspacing=0.8, labelspacing=0.25)
 
     def render(self, sim, index=0):
         d = sim.disturbance(sim.t)[index] if self.show_disturbance else None
@@ -294,14 +337,14 @@ def plot_timeseries(history: dict, path=None):
         e = np.linalg.norm(np.asarray(history["e_p"]), axis=-1)
         s, tau = np.asarray(history["state"]), np.asarray(history["tau"])
         n = e.shape[1]
-        series = [e, s[:, :, 2], s[:, :, 3], s[:, :, 4], tau[:, :, 0], tau[:, :, 1]]
-        labels = [r"$\|e_i^p\|$ [m]", r"$\theta_i$ [rad]", r"$v_i$ [m/s]", r"$\omega_i$ [rad/s]",
+        series = [running_max(t, e), s[:, :, 2], s[:, :, 3], s[:, :, 4], tau[:, :, 0], tau[:, :, 1]]
+        labels = [r"$\|e_i^p\|$, max over 0.5 s [m]", r"$\theta_i$ [rad]", r"$v_i$ [m/s]", r"$\omega_i$ [rad/s]",
                   r"$\tau_i^v$ [N m]", r"$\tau_i^\omega$ [N m]"]
         for ax, y, lab in zip(axes.flat, series, labels):
             for i in range(n):
                 robot_plot(ax, t, y[:, i], i, n_robots=n)
             ax.set_ylabel(lab)
-        axes[0, 0].set_yscale("symlog", linthresh=1e-2)
+        axes[0, 0].set_yscale("log")
         handles, labs = axes[0, 0].get_legend_handles_labels()
         fig.legend(handles[:8], labs[:8], loc="upper center", ncol=min(n, 8), frameon=False)
         for ax in axes[-1]:

@@ -45,7 +45,7 @@ from baselines.control.observers import INJECTION_NAMES, ExtendedStateObserver, 
 from baselines.control import step as _step_module
 from baselines.control.step import RECORD_DTYPE, ROBOT_DTYPE, StepConsts, as_record, control_step, readable
 
-__all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "auto_gains", "leader_speed", "PAPER_DT_MAX", "V_MAX_FACTOR",
+__all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "auto_gains", "policy_name", "leader_speed", "PAPER_DT_MAX", "V_MAX_FACTOR",
            "OMEGA_MAX", "Mailbox", "PaperController"]
 
 
@@ -143,8 +143,12 @@ def make_gains(spec="paper") -> BaselineGains:
     if isinstance(spec, BaselineGains):
         return spec
     if isinstance(spec, str):
+        if spec == "auto":  # resolved from an env's config, which this function does not see
+            raise ValueError("gains: 'auto' picks a set for an env: PaperController(gains='auto', env=env) or "
+                             "auto_gains(env.config, observer)")
         if spec not in GAIN_SETS:
-            raise ValueError(f"gains: unknown gain set {spec!r}; known: {sorted(GAIN_SETS)}")
+            raise ValueError(f"gains: unknown gain set {spec!r}; known: ['auto' (the default: chosen for the env), "
+                             f"{', '.join(repr(k) for k in sorted(GAIN_SETS))}]")
         return GAIN_SETS[spec]
     if isinstance(spec, dict):
         spec = dict(spec)
@@ -206,6 +210,16 @@ def _study_gains(name: str) -> BaselineGains:
 GAIN_SETS["tuned_20ms"] = _study_gains("tuned_20ms")
 #: ``"tuned_noisy_20ms"``: the same search on ``paper_noisy`` (1 cm / 0.005 rad pose noise), started from ``"noisy"``
 GAIN_SETS["tuned_noisy_20ms"] = _study_gains("tuned_noisy_20ms")
+
+
+def policy_name(observer: str = "fftESO", gains="auto") -> str:
+    """The name the studies and figures give the controller: ``"baseline_<observer>"`` with the
+    default ``gains="auto"`` (what "the baseline" means throughout), ``"controller_<observer>_<gains>"``
+    with any other named set (``fftenv.rendering.display_name`` typesets both)."""
+    obs = canonical_observer(observer)
+    if isinstance(gains, str) and gains == "auto":
+        return f"baseline_{obs}"
+    return f"controller_{obs}_{gains if isinstance(gains, str) else make_gains(gains).name}"
 
 
 def auto_gains(config, observer="fftESO") -> BaselineGains:
@@ -340,6 +354,8 @@ class PaperController:
         self.a1, self.a2 = p["a1"], p["a2"]  # (N,) nominal model knowledge of (5)-(6)
         self.observer_init = observer_init
         self._consts_cache = None  # the step's constants (see _consts)
+        # the env's simulator, to see a new episode start when act() gets no infos
+        self._sim = getattr(getattr(env, "unwrapped", env), "sim", None) if env is not None else None
         self.reset()
 
     # ---------------------------------------------------------------- state
@@ -364,6 +380,7 @@ class PaperController:
         self._rec = None  # the record of the last call: (ESO state at t_k, RECORD_DTYPE array)
         self._thp = None  # (_theta_prev, _theta_id_prev) stacked (2, B, N), and the two views
         self._no_fresh = None
+        self._t_act = None  # the env time of the last act() call
 
     # ---------------------------------------------------------------- the control step
     def _field(self, obs, name):
@@ -523,11 +540,28 @@ class PaperController:
                 "q_hat": z[0, 1], "v_hat": z[1, 1], "sigma_v_hat": z[2, 1]}
 
     def act(self, observations: dict, infos: dict | None = None) -> dict:
-        """``{agent: obs (D,)} -> {agent: action (2,)}`` for a single env. ``infos`` is not used:
-        the controller never sees the truth."""
+        """``{agent: obs (D,)} -> {agent: action (2,)}`` for a single env. Of ``infos`` only the
+        time ``t`` is read (the controller never sees the true state): when it does not advance
+        past the last call's (the env was reset), the controller resets itself, so one controller
+        can drive episode after episode. Without infos, the time of the env given at construction
+        is read."""
+        t = self._episode_time(infos)
+        if t is not None and self._t_act is not None and t <= self._t_act:
+            self.reset()  # a new episode: the state of the last one must not carry over
         obs = np.stack([np.asarray(observations[a], dtype=float) for a in self.agents])[None]
         act = self.act_batch(obs)[0]
+        self._t_act = t
         return {a: act[i] for i, a in enumerate(self.agents)}
+
+    def _episode_time(self, infos) -> float | None:
+        if infos:
+            first = infos.get(self.agents[0])
+            if isinstance(first, dict) and "t" in first:
+                return float(first["t"])
+        sim = self._sim
+        if sim is not None and getattr(sim, "t", None) is not None and np.size(sim.t) == 1:
+            return float(np.reshape(sim.t, -1)[0])
+        return None
 
     __call__ = act
 

@@ -41,10 +41,11 @@ import numpy as np
 
 import fftenv
 from fftenv.limits import cycles_for
-from fftenv.rendering import PATH_STYLE, display_name, new_figure, observer_style, paper_rc, robot_plot, robot_style
+from fftenv.rendering import (PATH_STYLE, display_name, new_figure, observer_style, paper_rc, robot_plot, robot_style,
+                              running_max)
 
 from baselines.cli import (ResultParts, atomic_write_bytes, atomic_write_json, check_writable_dir, duration_text, json_arg,
-                           load_factory, make_parser, run_cli)
+                           load_factory, make_parser, parts_kept, run_cli)
 from baselines.control.controller import PaperController, auto_gains, make_gains
 from baselines.eval.metrics import INDICES, episode_metrics, rollout, summarize_trees
 from baselines.control.observers import OBSERVERS, canonical_observer
@@ -236,7 +237,7 @@ def write_tables(metrics: dict, path: str, run: dict) -> str:
          f"seeds {run['seeds']}.", "",
          "Robot 1's estimation errors (estimate minus truth). `paper`: the paper's table; `[0, 5] s` and "
          "`[0, T] s`: this run, integrals over that window with the time weight measured from 0. "
-         "The [0, 5] s window is the one that matches the paper's magnitudes (docs/paper-notes.md, B12).", ""]
+         "The [0, 5] s window is the one that matches the paper's magnitudes (docs/paper-notes.md, B13).", ""]
     if len(run["seeds"]) > 1:
         L += [f"Values are means over {len(run['seeds'])} seeds (95 % CI half-widths in metrics.json).", ""]
     for sig, (num, title, sym, scale) in TABLE_INFO.items():
@@ -264,7 +265,7 @@ def write_tables(metrics: dict, path: str, run: dict) -> str:
                      f"{c.get('fft_within_tol_of_ft', '-')} (tol {c.get('tolerance', RANKING_TOLERANCE):g}) |")
         L += ["", "The velocity-estimate ranking (v~, omega~) is the one a faithful implementation reproduces; "
               "for the disturbance estimates the FFTESO's g2 = g3 gives the LESO's quasi-steady lag "
-              "(docs/paper-notes.md, B13).", ""]
+              "(docs/paper-notes.md, B14).", ""]
     L += ["## Formation (all robots)", "",
           f"||e_i^p|| (22) at the end and its maximum over t >= {run['after']:g} s; settling time: the first t after "
           f"which ||e_i^p|| <= {run['settle_tol']:g} m for good; peak torques over the whole run.", "",
@@ -336,7 +337,8 @@ def plot_trajectories(ax, tr, snapshots=(5.0, 15.0)):
         st = robot_style(i)
         robot_plot(ax, s[:, i, 0], s[:, i, 1], i, n_markers=6, n_robots=n, zorder=3)
         ax.plot(s[0, i, 0], s[0, i, 1], "*", color=st["color"], mec="k", mew=0.5, ms=10, zorder=8)
-    phis = np.linspace(min(0.0, tr["phi"][0]), max(tr["phi"][-1], 1e-3), 600)
+    lo, lap = min(0.0, tr["phi"][0]), cfg.path.period() or 0.0  # a closed path is drawn whole
+    phis = np.linspace(lo, max(tr["phi"][-1], lo + lap, 1e-3), 600)
     pr = cfg.path.point(phis)
     centre = pr.mean(0)
     for ts in snapshots:
@@ -433,17 +435,19 @@ def _formation_errors_figure(first, names, save, n_r):
     for j, n in enumerate(names):
         tr = first[n]
         t, e = tr["t"], np.linalg.norm(tr["e_p"], axis=-1)
+        e = running_max(t, e)  # the envelope: the raw norms dip towards 0 at each zero crossing
         for i in range(e.shape[1]):
             robot_plot(axes[0][j], t, np.maximum(e[:, i], 1e-6), i, n_robots=n_r)
         axes[0][j].set_yscale("log")
         axes[0][j].set_title(display_name(n))
         st = observer_style(n, j)
-        axes[1][j].semilogy(t, np.maximum(np.abs(tr["omega_s"]), 1e-9), color=st["color"], ls=st["ls"], lw=1.0)
+        axes[1][j].semilogy(t, np.maximum(running_max(t, np.abs(tr["omega_s"])), 1e-9), color=st["color"],
+                            ls=st["ls"], lw=1.0)
         axes[1][j].set_xlabel("$t$ [s]")
         axes[0][j].grid(alpha=0.3, which="major")
         axes[1][j].grid(alpha=0.3, which="major")
-    axes[0][0].set_ylabel(r"$\|e_i^p\|$ [m]")
-    axes[1][0].set_ylabel(r"$|\dot\varphi - v_s|$ [1/s]")
+    axes[0][0].set_ylabel(r"$\|e_i^p\|$, max over 0.5 s [m]")
+    axes[1][0].set_ylabel(r"$|\dot\varphi - v_s|$, max over 0.5 s [1/s]")
     h, lab = axes[0][0].get_legend_handles_labels()
     fig.legend(h[:8], lab[:8], loc="upper center", ncol=min(8, n_r), frameon=False)
     save(fig, "formation_errors.png", rect=(0, 0, 1, 0.94))
@@ -697,7 +701,8 @@ def build_parser():
 
 
 def main(argv=None) -> int:
-    return run_cli(build_parser, lambda args: _main(args, argv), argv)
+    return run_cli(build_parser, lambda args: _main(args, argv), argv,
+                   kept=lambda a: parts_kept("python -m baselines.evaluate", argv, a.out, written=not a.fresh))
 
 
 def _main(args, argv) -> int:
@@ -731,9 +736,11 @@ def _main(args, argv) -> int:
     windows = _windows(args.horizon)
     n = kw["max_cycles"] * len(seeds) * len(policies)
     print(f"[evaluate] {len(policies)} policies x {len(seeds)} seeds = {n} env steps: expected about "
-          f"{duration_text(n / STEPS_PER_S)} (~{STEPS_PER_S:.0f} steps/s on 2 cores; a fresh install adds ~45 s of "
+          f"{duration_text(n / STEPS_PER_S)} (~{STEPS_PER_S:.0f} steps/s on 2 cores; a fresh install adds up to 2 min of "
           f"numba compilation) -> {os.path.abspath(out)}", flush=True)
-    part_key = {"policy_spec": args.policy, "gains": gains.to_dict(), "observer_init": args.observer_init}
+    # "auto" resolves per env and observer inside the controller: the name is the key
+    part_key = {"policy_spec": args.policy, "gains": gains if isinstance(gains, str) else gains.to_dict(),
+                "observer_init": args.observer_init}
     metrics, trajs = run_evaluation(policies, kw, seeds=seeds, windows=windows, settle_tol=args.settle_tol,
                                     progress=progress, parts=parts, part_key=part_key,
                                     keep_trajectories=not args.no_figures)

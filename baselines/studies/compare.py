@@ -55,10 +55,10 @@ import numpy as np
 
 import fftenv
 from fftenv.limits import cycles_for
-from fftenv.rendering import PATH_STYLE, new_figure, observer_style, paper_rc
+from fftenv.rendering import PATH_STYLE, new_figure, observer_style, paper_rc, running_max
 
 from baselines.cli import (ResultParts, add_trust_pickle, atomic_write_bytes, check_writable_dir, duration_text,
-                           make_parser, read_json, run_main)
+                           make_parser, parts_kept, read_json, run_main)
 from baselines.control.controller import PaperController
 from baselines.control.observers import canonical_observer
 from baselines.eval import metrics  # called as metrics.<name>: a patched evaluator is seen
@@ -92,6 +92,13 @@ SETTINGS = {
     "mismatch_1khz": {"env": {"control_dt": 1e-3, "physics_dt": 1e-3, "tau_max": None, **_PLANT, **_NOISE},
                       "gains": "auto"},
 }
+
+
+#: the settings' names in figure titles
+SETTING_TITLES = {"rl_rate": "the RL rate (20 ms, torque limits)", "paper_1khz": "the paper's 1 kHz loop, no torque limits",
+                  "plant_rl_rate": "plant mismatch at the RL rate", "plant_1khz": "plant mismatch at 1 kHz",
+                  "mismatch_rl_rate": "plant mismatch and pose noise at the RL rate",
+                  "mismatch_1khz": "plant mismatch and pose noise at 1 kHz"}
 
 
 def setting_env_kwargs(name: str, scenario="paper", init_noise=(0.2, 0.05), n_robots: int | None = None,
@@ -276,7 +283,7 @@ def _write_reports(result: dict, out: str, models, names: dict, trajectories: di
     if trajectories is not None:
         plot_learning_curves(models, names, result, os.path.join(out, "learning_curves.png"))
         for sname, trajs in trajectories.items():
-            plot_episode(trajs, os.path.join(out, f"episode_{sname}.png"), title=f"{sname}, seed {result['seeds'][0]}")
+            plot_episode(trajs, os.path.join(out, f"episode_{sname}.png"), title=f"{SETTING_TITLES.get(sname, sname)}, seed {result['seeds'][0]}")
 
 
 def _for_plot(traj: dict) -> dict:
@@ -341,7 +348,7 @@ def plot_learning_curves(models, names, result, path, setting="rl_rate"):
             x, ys = read_curve_csv(p, [k for k, _ in keys])
             st = observer_style(names[d], k_m)
             for ax, y in zip(axes, ys):
-                ax.plot(x, y, marker="o", ms=3, color=st["color"], label=st["label"])
+                ax.plot(x / 1e6, y, marker="o", ms=3, color=st["color"], label=st["label"])
             if d == models[0]:  # curriculum stage ends of the first model
                 try:
                     with open(os.path.join(d, "config.json"), encoding="utf-8") as fh:
@@ -350,7 +357,7 @@ def plot_learning_curves(models, names, result, path, setting="rl_rate"):
                     stages = []
                 for stg in stages:
                     for ax in axes:
-                        ax.axvline(float(stg["until"]), color="0.6", lw=0.8, ls=":")
+                        ax.axvline(float(stg["until"]) / 1e6, color="0.6", lw=0.8, ls=":")
         entry = result["settings"].get(setting) or next(iter(result["settings"].values()), None)
         if entry:
             for j, (p, r) in enumerate(entry["policies"].items()):
@@ -361,7 +368,7 @@ def plot_learning_curves(models, names, result, path, setting="rl_rate"):
                         if m is not None:
                             ax.axhline(m, lw=1, **st)
         for ax, (k, lab) in zip(axes, keys):
-            ax.set_xlabel("timesteps [robot transitions]")
+            ax.set_xlabel("robot transitions [millions]")
             ax.set_ylabel(lab)
         axes[0].set_yscale("log")
         axes[1].set_yscale("symlog")
@@ -375,7 +382,8 @@ def plot_episode(trajs: dict, path, title=""):
     import matplotlib
 
     with matplotlib.rc_context(paper_rc()):
-        fig = new_figure((7.16, 3.0))
+        rows = -(-(len(trajs) + 1) // 3)  # the legend's rows (policies and the path, 3 a row)
+        fig = new_figure((7.16, 3.0 + 0.22 * rows))
         axes = fig.subplots(1, 2)
         for j, (p, tr) in enumerate(trajs.items()):
             s = tr["state"]
@@ -383,22 +391,24 @@ def plot_episode(trajs: dict, path, title=""):
             for i in range(s.shape[1]):
                 axes[0].plot(s[:, i, 0], s[:, i, 1], color=st["color"], ls=st["ls"], lw=0.8,
                              label=st["label"] if i == 0 else None)
-            e = np.linalg.norm(tr["e_p"], axis=-1).mean(axis=1)
+            e = running_max(tr["t"], np.linalg.norm(tr["e_p"], axis=-1).mean(axis=1))  # no zero-crossing spikes
             axes[1].semilogy(tr["t"], np.maximum(e, 1e-6), lw=1, **st)
         first = next(iter(trajs.values()))
         if first.get("config") is not None:
             phi = first["phi"]
-            pr = first["config"].path.point(np.linspace(phi[0], phi[-1], 400))
+            lap = first["config"].path.period() or 0.0  # a closed path is drawn whole
+            pr = first["config"].path.point(np.linspace(phi[0], max(phi[-1], phi[0] + lap), 400))
             axes[0].plot(pr[:, 0], pr[:, 1], **PATH_STYLE)
         axes[0].set_aspect("equal", adjustable="datalim")
         axes[0].set_xlabel("$x$ [m]")
         axes[0].set_ylabel("$y$ [m]")
         axes[1].set_xlabel("$t$ [s]")
-        axes[1].set_ylabel(r"mean over robots of $\|e_i^p\|$ [m]")
-        axes[1].legend(fontsize=7)
+        axes[1].set_ylabel(r"mean over robots of $\|e_i^p\|$, max over 0.5 s [m]")
+        # one legend for both panels (the paths' colours are the curves' colours), below them
+        fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=3, fontsize=7, frameon=False)
         if title:
             fig.suptitle(title, fontsize=9)
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0.075 * rows, 1, 1))
         save_figure(fig, path, dpi=130)
 
 
@@ -446,8 +456,11 @@ def main(argv=None) -> int:
                       progress=not a.no_progress, plot=not a.no_plots, horizon=a.horizon, resume=not a.fresh,
                       trusted=a.trust_pickle)
         print(f"[compare] wrote {os.path.join(a.out, 'comparison.md')} and comparison.json ({res['wall_s']:.0f} s)")
+        if not a.no_plots:
+            pngs = ["learning_curves.png"] + [f"episode_{s}.png" for s in settings]
+            print("[compare] figures: " + ", ".join(os.path.join(a.out, f) for f in pngs))
 
-    return run_main(p.prog, body, argv)
+    return run_main(p.prog, body, argv, kept=lambda: parts_kept(p.prog, argv, a.out))
 
 
 if __name__ == "__main__":

@@ -20,9 +20,11 @@ import os
 
 import numpy as np
 
+from fftenv.rendering import display_name, new_figure, paper_rc
+
 from baselines.cli import (CLIError, add_trust_pickle, atomic_write_bytes, atomic_write_json, check_writable_dir,
-                           make_parser, read_json, run_cli)
-from baselines.control.controller import PaperController
+                           command_line, duration_text, make_parser, read_json, run_cli)
+from baselines.control.controller import PaperController, policy_name
 from baselines.eval.metrics import evaluate_policy, mean_ci
 from baselines.rl.policies import SB3Policy
 from baselines.studies.compare import SETTINGS, setting_env_kwargs
@@ -136,7 +138,7 @@ def write_markdown(res: dict) -> str:
     lines.append("| IQM [95 % bootstrap] | " + " | ".join(
         f"{_fmt(agg[m]['iqm'])} [{_fmt(agg[m]['lo'], 2)}, {_fmt(agg[m]['hi'], 2)}]" for m in METRICS) + " |")
     for g, b in res["baselines"].items():
-        lines.append(f"| baseline FFTESO (gains {g!r}), mean ± 95 % CI over episodes | " + " | ".join(
+        lines.append(f"| {display_name(policy_name('fftESO', g))}, mean ± 95 % CI over episodes | " + " | ".join(
             f"{_fmt(b[m]['mean'])} ± {_fmt(b[m]['ci95'], 2)}" for m in METRICS) + " |")
     out = agg["final_formation_error"].get("outliers") or []
     lines += ["", f"Runs whose final formation error is more than twice the median: {out or 'none'}."]
@@ -144,26 +146,27 @@ def write_markdown(res: dict) -> str:
 
 
 def plot_curves(res: dict, path: str) -> None:
-    from matplotlib.figure import Figure
+    import matplotlib
 
-    fig = Figure(figsize=(7.0, 3.2), dpi=120)
-    ax = fig.add_subplot(1, 1, 1)
-    for r in res["runs"]:
-        c = res["curves"][r]
-        t = np.array([e["timesteps"] for e in c]) / 1e6
-        y = np.array([e["final_formation_error"] for e in c])
-        ax.plot(t, y, marker="o", ms=3, lw=1.2, label=f"seed {res['train_seeds'][r]}")
-    for s in res["stage_ends"]:
-        ax.axvline(s / 1e6, color="0.5", ls=":", lw=1)
-    for (g, b), ls in zip(res["baselines"].items(), ("--", "-.", ":")):
-        ax.axhline(b["final_formation_error"]["mean"], color="k", ls=ls, lw=1, label=f"baseline FFTESO ({g})")
-    ax.set_yscale("log")
-    ax.set_xlabel("robot transitions [millions]")
-    ax.set_ylabel(r"final $\|e_i^p\|$, mean over robots [m]")
-    ax.legend(fontsize=7, ncol=2)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    save_figure(fig, path)
+    with matplotlib.rc_context(paper_rc()):  # the project's figure style
+        fig = new_figure((7.0, 3.2), dpi=120)
+        ax = fig.add_subplot(1, 1, 1)
+        for r in res["runs"]:
+            c = res["curves"][r]
+            t = np.array([e["timesteps"] for e in c]) / 1e6
+            y = np.array([e["final_formation_error"] for e in c])
+            ax.plot(t, y, marker="o", ms=3, lw=1.2, label=f"seed {res['train_seeds'][r]}")
+        for s in res["stage_ends"]:
+            ax.axvline(s / 1e6, color="0.5", ls=":", lw=1)
+        for (g, b), ls in zip(res["baselines"].items(), ("--", "-.", ":")):
+            ax.axhline(b["final_formation_error"]["mean"], color="k", ls=ls, lw=1,
+                       label=display_name(policy_name("fftESO", g)))
+        ax.set_yscale("log")
+        ax.set_xlabel("robot transitions [millions]")
+        ax.set_ylabel(r"final $\|e_i^p\|$, mean over robots [m]")
+        ax.legend(fontsize=7, ncol=2)
+        fig.tight_layout()
+        save_figure(fig, path)
 
 
 def build_parser():
@@ -181,21 +184,31 @@ def build_parser():
                    "on the same episodes ('' for none)")
     p.add_argument("--out", default="results/seeds", help="output folder")
     add_trust_pickle(p)
+    p.add_argument("--torch-threads", type=int, default=1,
+                   help="torch threads for the models' forward passes (small MLPs: 1 is fastest, by far on a shared machine)")
     return p
 
 
 def main(argv=None) -> int:
-    return run_cli(build_parser, _main, argv)
+    return run_cli(build_parser, _main, argv, kept=lambda a: (
+        f"nothing was kept (the runs are scored in one pass, in a few minutes); rerun: "
+        f"{command_line('python -m baselines.seeds', argv)}"))
 
 
 def _main(a) -> int:
     out = check_writable_dir(a.out, "--out")
     if a.episodes < 1:
         raise CLIError(f"--episodes must be >= 1, got {a.episodes}")
-    print(f"[seeds] {len(a.runs)} runs x {a.episodes} episodes, plus the baseline: about "
-          f"{(len(a.runs) + 1) * a.episodes * 3} s on 2 cores", flush=True)
+    import torch
+
+    torch.set_num_threads(max(1, a.torch_threads))
+    gains = [g for g in a.baseline_gains.split(",") if g]
+    # per 20 s episode on 2 shared cores: 1-5 s (a model or a baseline), ~15 s to load torch and the models
+    eta = 15 + 3.0 * a.episodes * (len(a.runs) + len(gains))
+    print(f"[seeds] {len(a.runs)} runs x {a.episodes} episodes, plus {len(gains)} baselines: about "
+          f"{duration_text(eta)} on 2 cores", flush=True)
     res = summarize_runs(a.runs, episodes=a.episodes, seed0=a.seed0, random_disturbance=a.random_disturbance,
-                         baseline_gains=[g for g in a.baseline_gains.split(",") if g], scenario=a.scenario,
+                         baseline_gains=gains, scenario=a.scenario,
                          setting=a.setting, trusted=a.trust_pickle)
     atomic_write_json(os.path.join(out, "seeds.json"), res, indent=1, default=str)
     md = write_markdown(res)
