@@ -40,12 +40,15 @@ _BUDGET_KEYS = {"env_steps", "wall_s", "hardware", "tuning_trials", "budget_trac
 
 
 def git_commit(root: str | None = None) -> str | None:
-    """The fftenv checkout's commit (with ``-dirty`` if the tree has changes), None outside git."""
+    """The fftenv checkout's commit (with ``-dirty`` if tracked files outside ``submissions/`` and
+    ``docs/`` have changes), None outside git."""
     root = root or os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     try:
         rev = subprocess.run(["git", "-C", root, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
                              check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", root, "status", "--porcelain", "--untracked-files=no"],
+        # results and docs being written do not make the code dirty
+        dirty = subprocess.run(["git", "-C", root, "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                ":!submissions", ":!docs"],
                                capture_output=True, text=True, timeout=10, check=True).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return None
