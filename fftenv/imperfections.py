@@ -12,8 +12,9 @@ applies them through the stateful models of :mod:`fftenv.sensing`.
 * :class:`CommModel` (``comm``): neighbour data (the in-neighbours' poses in the observation and
   the ``e_p`` built from them, and the controller's messages through
   :class:`fftenv.messages.LinkMailbox`) arrive after a per-edge delay (control steps), are
-  lost with a seeded probability (the receiver keeps the last value it received), and flow only
-  over the edges of the active graph of a switching schedule.
+  lost with a seeded probability (the receiver keeps the last value it received), independently
+  per step or in bursts (:class:`GilbertElliott`, a two-state Markov channel per edge), and flow
+  only over the edges of the active graph of a switching schedule.
 * :class:`ActuatorModel` (``actuation``): torque rate limits and a first-order actuator lag, at
   the control rate (torque action mode).
 * :class:`RobotRandomization` (``randomize_robot``): per-robot multiplicative factors on m, I, r, R
@@ -33,7 +34,7 @@ import numpy as np
 
 from .graph import Graph, make_graph
 
-__all__ = ["SensorModel", "CommModel", "ActuatorModel", "RobotRandomization", "MAX_DELAY_STEPS"]
+__all__ = ["SensorModel", "CommModel", "GilbertElliott", "ActuatorModel", "RobotRandomization", "MAX_DELAY_STEPS"]
 
 #: the largest sensing or communication delay [control steps]; the history buffers hold
 #: ``delay + 1`` poses per robot, so the limit is checked before they are allocated
@@ -118,14 +119,69 @@ class SensorModel:
                 "delay": self.delay}
 
 
+@dataclass(frozen=True)
+class GilbertElliott:
+    """Bursty packet loss (``comm.gilbert_elliott``): a two-state Markov channel per edge.
+
+    Each control step every edge's channel first moves good -> bad with probability ``p_gb`` and
+    bad -> good with ``p_bg``; then the step's message is lost with probability ``loss_good`` or
+    ``loss_bad`` of the new state. With ``loss_good = 0`` and ``loss_bad = 1`` (Gilbert's channel)
+    the lost runs are the bad sojourns: geometric, of mean ``1 / p_bg`` steps.
+    """
+
+    p_gb: float  # per step, good -> bad
+    p_bg: float  # per step, bad -> good
+    loss_good: float = 0.0  # loss probability in the good state
+    loss_bad: float = 1.0  # loss probability in the bad state
+
+    KEYS = ("p_gb", "p_bg", "loss_good", "loss_bad")
+
+    @classmethod
+    def from_spec(cls, spec):
+        if spec is None or isinstance(spec, cls):
+            return spec
+        _check_keys("comm.gilbert_elliott", spec, cls.KEYS)
+        for k in ("p_gb", "p_bg"):
+            if k not in spec:
+                raise ValueError(f"comm.gilbert_elliott.{k} is required (a transition probability in (0, 1])")
+        vals = {k: _float(f"comm.gilbert_elliott.{k}", spec.get(k, d)) for k, d in
+                (("p_gb", None), ("p_bg", None), ("loss_good", 0.0), ("loss_bad", 1.0))}
+        for k in ("p_gb", "p_bg"):
+            if not (0.0 < vals[k] <= 1.0):
+                raise ValueError(f"comm.gilbert_elliott.{k} must be a transition probability in (0, 1], got {spec[k]!r}")
+        if not (0.0 <= vals["loss_good"] < 1.0):
+            raise ValueError(f"comm.gilbert_elliott.loss_good must be a probability in [0, 1), got {spec['loss_good']!r}")
+        if not (0.0 <= vals["loss_bad"] <= 1.0):
+            raise ValueError(f"comm.gilbert_elliott.loss_bad must be a probability in [0, 1], got {spec['loss_bad']!r}")
+        if vals["loss_bad"] < vals["loss_good"]:
+            raise ValueError(f"comm.gilbert_elliott: loss_bad >= loss_good violated (the bad state loses more), got "
+                             f"loss_good = {vals['loss_good']!r}, loss_bad = {vals['loss_bad']!r}")
+        return cls(**vals)
+
+    @property
+    def stationary_bad(self) -> float:
+        """The long-run share of steps in the bad state, ``p_gb / (p_gb + p_bg)``."""
+        return self.p_gb / (self.p_gb + self.p_bg)
+
+    @property
+    def loss_rate(self) -> float:
+        """The long-run share of lost messages."""
+        pb = self.stationary_bad
+        return (1.0 - pb) * self.loss_good + pb * self.loss_bad
+
+    def to_spec(self):
+        return {k: getattr(self, k) for k in self.KEYS}
+
+
 @dataclass(frozen=True, eq=False)
 class CommModel:
     delay: np.ndarray  # (N, N) int, control steps of the message j -> i (used where a_ij > 0)
     dropout: float = 0.0  # probability that a message is lost, per edge and control step
     topologies: tuple = ()  # Graphs of a switching schedule (each keeps Assumption 1)
     switch_period: float = 0.0  # s; graph k is active on [k T, (k+1) T), cyclically
+    gilbert_elliott: GilbertElliott | None = None  # bursty losses instead of dropout's independent ones
 
-    KEYS = ("delay", "dropout", "topologies", "switch_period")
+    KEYS = ("delay", "dropout", "topologies", "switch_period", "gilbert_elliott")
 
     @classmethod
     def from_spec(cls, spec, n_robots, base_graph):
@@ -168,20 +224,28 @@ class CommModel:
         T = _float("comm.switch_period", spec.get("switch_period", 0.0))
         if graphs and not (np.isfinite(T) and T > 0):
             raise ValueError(f"comm.switch_period must be > 0 s with topologies, got {spec.get('switch_period')!r}")
-        m = cls(delay=d, dropout=p, topologies=tuple(graphs), switch_period=T)
+        ge = GilbertElliott.from_spec(spec.get("gilbert_elliott"))
+        if ge is not None and p > 0:
+            raise ValueError("comm: dropout and gilbert_elliott exclude each other (dropout is the memoryless case, "
+                             "gilbert_elliott with loss_good = loss_bad = dropout)")
+        m = cls(delay=d, dropout=p, topologies=tuple(graphs), switch_period=T, gilbert_elliott=ge)
         return m if m.active else None
 
     @property
     def active(self) -> bool:
-        return bool(np.any(self.delay > 0)) or self.dropout > 0 or bool(self.topologies)
+        return bool(np.any(self.delay > 0)) or self.dropout > 0 or bool(self.topologies) or \
+            self.gilbert_elliott is not None
 
     @property
     def max_delay(self) -> int:
         return int(self.delay.max(initial=0))
 
     def to_spec(self):
-        return {"delay": self.delay.tolist(), "dropout": self.dropout,
-                "topologies": [g.to_dict() for g in self.topologies], "switch_period": self.switch_period}
+        out = {"delay": self.delay.tolist(), "dropout": self.dropout,
+               "topologies": [g.to_dict() for g in self.topologies], "switch_period": self.switch_period}
+        if self.gilbert_elliott is not None:
+            out["gilbert_elliott"] = self.gilbert_elliott.to_spec()
+        return out
 
 
 @dataclass(frozen=True)

@@ -49,7 +49,8 @@ ENV_PARAMETERS = (
     ("sensing", "dict", "None", 'pose measurement: `{"noise": [m, rad] std per step, "bias": [m, rad] std per '
                                 'episode, "quantization": [m, rad], "delay": steps}`'),
     ("comm", "dict", "None", 'neighbour data and messages: `{"delay": steps or (N, N), "dropout": p, '
-                             '"topologies": [graphs], "switch_period": s}`'),
+                             '"topologies": [graphs], "switch_period": s, "gilbert_elliott": {"p_gb": p, "p_bg": p, '
+                             '"loss_good": p, "loss_bad": p}}` (bursty losses per edge, instead of dropout)'),
     ("actuation", "dict", "None", 'torque mode: `{"rate_limit": [N m/s, N m/s], "lag": s}`'),
     ("randomize_robot", "dict", "None", 'per-robot factors drawn at reset: `{"m": [lo, hi], "I": ..., "r": ..., '
                                         '"R": ...}`'),

@@ -5,7 +5,8 @@ formations: what the robots measure (:class:`Sensor`), what reaches them over th
 Each holds the per-episode state of one model of :mod:`fftenv.imperfections` and has one job
 method (``measure``, ``deliver``, ``apply``), called once per control step by the simulator.
 Random draws come from the ``rng`` the simulator passes (its per-episode noise generator), in
-a fixed order: sensor noise, then packet losses.
+a fixed order: sensor noise, then packet losses (with bursty losses: the channels' transitions,
+then the losses; at a reset, the reset channels' start states).
 """
 
 from __future__ import annotations
@@ -65,7 +66,9 @@ class Links:
     """The communication links (``comm``, a :class:`~fftenv.imperfections.CommModel`): robot i's
     slot k (sender ``slots[i, k]``) receives that robot's measurement after the edge's delay,
     over the edges of the graph active at time t, unless the packet is lost (then the slot keeps
-    the last value it received). ``weights`` (the slots' a_ij in each graph of the schedule)."""
+    the last value it received). ``weights`` (the slots' a_ij in each graph of the schedule).
+    Losses are independent per step (``dropout``) or bursty (``gilbert_elliott``: ``bad (B, N, K)``
+    is each slot's channel state, started from the stationary distribution at a reset)."""
 
     def __init__(self, model, graph, slots, mask, batch_size: int):
         self.model, self.B, self.slots = model, batch_size, slots
@@ -76,15 +79,22 @@ class Links:
         self.delay = np.where(mask > 0, model.delay[rows, slots], 0)  # (N, K) control steps
         self._b = np.arange(batch_size)[:, None, None]
 
-    def reset(self, meas, idx, full: bool) -> None:
-        """Start formations ``idx`` with every slot holding the sender's measurement ``meas``."""
+    def reset(self, meas, idx, full: bool, rng=None) -> None:
+        """Start formations ``idx`` with every slot holding the sender's measurement ``meas``
+        (``rng``: the noise stream, for the start states of bursty channels)."""
         if full:
             self._hist = np.zeros((self.model.max_delay + 1, self.B, meas.shape[1], 3))  # sent measurements
             self._head = 0
             self.recv = np.zeros((self.B,) + self.slots.shape + (3,))
             self.delivered = np.ones((self.B,) + self.slots.shape, dtype=bool)
+            self.bad = np.zeros((self.B,) + self.slots.shape, dtype=bool)
         self._hist[:, idx] = meas
         self.recv[idx] = meas[:, self.slots]
+        ge = self.model.gilbert_elliott
+        if ge is not None:
+            if rng is None:
+                raise ValueError("Links.reset: rng is required with comm.gilbert_elliott (the channels' start states)")
+            self.bad[idx] = rng.random((len(idx),) + self.slots.shape) < ge.stationary_bad
 
     def weights(self, t) -> np.ndarray:
         """``(B, N, K)`` slot weights a_ij of the graph active at each formation's time ``t (B,)``."""
@@ -105,6 +115,11 @@ class Links:
         ok = self.weights(t) > 0
         if self.model.dropout > 0:
             ok &= rng.random(ok.shape) >= self.model.dropout
+        ge = self.model.gilbert_elliott
+        if ge is not None:
+            u = rng.random((2,) + ok.shape)
+            self.bad = np.where(self.bad, u[0] >= ge.p_bg, u[0] < ge.p_gb)  # the channel's transition
+            ok &= u[1] >= np.where(self.bad, ge.loss_bad, ge.loss_good)  # then the loss in its new state
         self.delivered = ok
         self.recv = np.where(ok[..., None], cand, self.recv)
         return self.recv

@@ -192,7 +192,7 @@ class FormationSim:
             self._noise_rng = np.random.default_rng(rng.integers(2 ** 63))  # per-step noise and packet losses
         meas = self.sensor.reset(self._noise_rng, self.s[idx, :, :3], idx, full)
         if self.links_model is not None:
-            self.links_model.reset(meas, idx, full)
+            self.links_model.reset(meas, idx, full, self._noise_rng)
         if len(idx) == self.B:
             self._meas = meas
         else:
