@@ -16,7 +16,8 @@ applies them through the stateful models of :mod:`fftenv.sensing`.
   per step or in bursts (:class:`GilbertElliott`, a two-state Markov channel per edge), and flow
   only over the edges of the active graph of a switching schedule.
 * :class:`ActuatorModel` (``actuation``): torque rate limits and a first-order actuator lag, at
-  the control rate (torque action mode).
+  the control rate (torque action mode), and an actuator fault (:class:`ActuatorFault`): one
+  robot's torque effectiveness drops to a fraction at a random time of the episode.
 * :class:`RobotRandomization` (``randomize_robot``): per-robot multiplicative factors on m, I, r, R
   drawn uniformly at every reset (domain randomization); controllers keep the nominal model.
 
@@ -34,7 +35,8 @@ import numpy as np
 
 from .graph import Graph, make_graph
 
-__all__ = ["SensorModel", "CommModel", "GilbertElliott", "ActuatorModel", "RobotRandomization", "MAX_DELAY_STEPS"]
+__all__ = ["SensorModel", "CommModel", "GilbertElliott", "ActuatorModel", "ActuatorFault", "RobotRandomization",
+           "MAX_DELAY_STEPS"]
 
 #: the largest sensing or communication delay [control steps]; the history buffers hold
 #: ``delay + 1`` poses per robot, so the limit is checked before they are allocated
@@ -249,11 +251,50 @@ class CommModel:
 
 
 @dataclass(frozen=True)
+class ActuatorFault:
+    """A loss of actuator effectiveness (``actuation.fault``): in every episode one robot, drawn
+    uniformly, applies ``fraction`` times the torques (both channels) its actuators would apply,
+    from a time drawn uniformly in ``window`` [s] to the episode's end. Both are drawn at reset
+    from the episode's seed."""
+
+    fraction: float  # torque effectiveness after the fault, in [0, 1)
+    window: tuple[float, float]  # s, [earliest, latest] fault time
+
+    KEYS = ("fraction", "window")
+
+    @classmethod
+    def from_spec(cls, spec):
+        if spec is None or isinstance(spec, cls):
+            return spec
+        _check_keys("actuation.fault", spec, cls.KEYS)
+        for k in cls.KEYS:
+            if k not in spec:
+                raise ValueError(f"actuation.fault.{k} is required")
+        f = _float("actuation.fault.fraction", spec["fraction"])
+        if not (0.0 <= f < 1.0):
+            raise ValueError(f"actuation.fault.fraction must be an effectiveness in [0, 1), got {spec['fraction']!r}")
+        w = _floats("actuation.fault.window", spec["window"]).reshape(-1)
+        if w.shape != (2,) or not np.all(np.isfinite(w)) or not (0.0 <= w[0] <= w[1]):
+            raise ValueError(f"actuation.fault.window must be two times [t0, t1] with 0 <= t0 <= t1 s, "
+                             f"got {spec['window']!r}")
+        return cls(fraction=f, window=(float(w[0]), float(w[1])))
+
+    def sample(self, rng, n_robots: int, n_formations: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(robot (n,), time (n,))`` of the fault in ``n_formations`` episodes."""
+        robot = rng.integers(n_robots, size=n_formations)
+        return robot, rng.uniform(self.window[0], self.window[1], size=n_formations)
+
+    def to_spec(self):
+        return {"fraction": self.fraction, "window": list(self.window)}
+
+
+@dataclass(frozen=True)
 class ActuatorModel:
     rate_limit: tuple[float, float] | None = None  # N m / s on (tau_v, tau_omega)
     lag: float = 0.0  # s, time constant of tau' = (tau_cmd - tau) / lag
+    fault: ActuatorFault | None = None  # one robot's effectiveness drop per episode
 
-    KEYS = ("rate_limit", "lag")
+    KEYS = ("rate_limit", "lag", "fault")
 
     @classmethod
     def from_spec(cls, spec, action_mode):
@@ -268,17 +309,20 @@ class ActuatorModel:
         lag = _float("actuation.lag", spec.get("lag", 0.0))
         if not (np.isfinite(lag) and lag >= 0):
             raise ValueError(f"actuation.lag must be a finite time constant >= 0 s, got {spec.get('lag')!r}")
-        m = cls(rate_limit=rl, lag=lag)
+        m = cls(rate_limit=rl, lag=lag, fault=ActuatorFault.from_spec(spec.get("fault")))
         if m.active and action_mode != "torque":
-            raise ValueError("actuation: rate limits and lag act on torques; use action_mode='torque'")
+            raise ValueError("actuation: rate limits, lag and faults act on torques; use action_mode='torque'")
         return m if m.active else None
 
     @property
     def active(self) -> bool:
-        return self.rate_limit is not None or self.lag > 0
+        return self.rate_limit is not None or self.lag > 0 or self.fault is not None
 
     def to_spec(self):
-        return {"rate_limit": None if self.rate_limit is None else list(self.rate_limit), "lag": self.lag}
+        out = {"rate_limit": None if self.rate_limit is None else list(self.rate_limit), "lag": self.lag}
+        if self.fault is not None:
+            out["fault"] = self.fault.to_spec()
+        return out
 
 
 @dataclass(frozen=True)

@@ -51,7 +51,8 @@ ENV_PARAMETERS = (
     ("comm", "dict", "None", 'neighbour data and messages: `{"delay": steps or (N, N), "dropout": p, '
                              '"topologies": [graphs], "switch_period": s, "gilbert_elliott": {"p_gb": p, "p_bg": p, '
                              '"loss_good": p, "loss_bad": p}}` (bursty losses per edge, instead of dropout)'),
-    ("actuation", "dict", "None", 'torque mode: `{"rate_limit": [N m/s, N m/s], "lag": s}`'),
+    ("actuation", "dict", "None", 'torque mode: `{"rate_limit": [N m/s, N m/s], "lag": s, "fault": {"fraction": f, '
+                                  '"window": [s, s]}}` (one robot\'s torques x f from a time drawn in the window)'),
     ("randomize_robot", "dict", "None", 'per-robot factors drawn at reset: `{"m": [lo, hi], "I": ..., "r": ..., '
                                         '"R": ...}`'),
 )

@@ -127,18 +127,45 @@ class Links:
 
 class Actuator:
     """The actuators (``actuation``, a :class:`~fftenv.imperfections.ActuatorModel`): a
-    first-order lag, then a rate limit, at the control rate ``dt``, on the torques."""
+    first-order lag, then a rate limit, at the control rate ``dt``, on the torques; with a fault,
+    the faulty robot's torques are then scaled by the fault's fraction from its fault time on
+    (the lag and the rate limit act on the healthy actuator's torque, kept in ``healthy``)."""
 
-    def __init__(self, model, dt: float):
-        self.model, self.dt = model, dt
+    def __init__(self, model, dt: float, batch_size: int = 1, n_robots: int = 1):
+        self.model, self.dt, self.B, self.N = model, dt, batch_size, n_robots
         self._alpha = (1.0 - np.exp(-dt / model.lag)) if model.lag > 0 else None
         self._lim = None if model.rate_limit is None else dt * np.asarray(model.rate_limit)
+        self.fault = model.fault
+        if self.fault is not None:
+            self.fault_robot = np.zeros(batch_size, dtype=np.int64)  # which robot fails in each formation
+            self.fault_time = np.full(batch_size, np.inf)  # [s] from when
+            self.healthy = np.zeros((batch_size, n_robots, 2))
 
-    def apply(self, u, prev) -> np.ndarray:
-        """The torques ``(B, N, 2)`` applied over the next step for the command ``u``, given the
-        torques ``prev`` applied over the last one."""
+    def reset(self, rng, idx) -> None:
+        """Start formations ``idx`` (ints): draw their faults from the reset ``rng``."""
+        if self.fault is None:
+            return
+        self.fault_robot[idx], self.fault_time[idx] = self.fault.sample(rng, self.N, len(idx))
+        self.healthy[idx] = 0.0
+
+    def effectiveness(self, t) -> np.ndarray:
+        """``(B, N)``: the share of its torques each robot applies over the step from time ``t (B,)``."""
+        eff = np.ones((self.B, self.N))
+        if self.fault is not None:
+            hit = np.flatnonzero(np.asarray(t) >= self.fault_time - 1e-9)
+            eff[hit, self.fault_robot[hit]] = self.fault.fraction
+        return eff
+
+    def apply(self, u, prev, t=None) -> np.ndarray:
+        """The torques ``(B, N, 2)`` applied over the next step (from time ``t (B,)``) for the
+        command ``u``, given the torques ``prev`` applied over the last one."""
+        if self.fault is not None:
+            prev = self.healthy
         if self._alpha is not None:
             u = prev + self._alpha * (u - prev)
         if self._lim is not None:
             u = prev + np.clip(u - prev, -self._lim, self._lim)
+        if self.fault is not None:
+            self.healthy = u
+            u = u * self.effectiveness(t)[..., None]
         return u

@@ -105,7 +105,7 @@ class FormationSim:
         self.sensor = Sensor(cfg.sensing, self.B, self.N) if self._imperfect else None
         self.links_model = None if cfg.comm is None else \
             Links(cfg.comm, cfg.graph, self._nbr, self.obs_builder.nbr_mask, self.B)
-        self.actuator = None if cfg.actuation is None else Actuator(cfg.actuation, cfg.control_dt)
+        self.actuator = None if cfg.actuation is None else Actuator(cfg.actuation, cfg.control_dt, self.B, self.N)
         self._rel_off = np.ascontiguousarray(cfg.formation[self._nbr] - cfg.formation[:, None, :])  # p_jd - p_id
         self._no_recv = np.zeros((1, 1, 1, 3))
         B, N = self.B, self.N
@@ -159,6 +159,8 @@ class FormationSim:
             for k in self.p:
                 self.p[k][idx] = p[k]
             self._k.set_robot(p, idx)
+        if self.actuator is not None:  # an actuator fault's robot and time
+            self.actuator.reset(rng, idx)
         if self._imperfect:
             self._reset_sensing(rng, idx)
 
@@ -259,7 +261,7 @@ class FormationSim:
         u, clipped = self.scale_action(np.asarray(action, dtype=float))
         self.n_clipped += clipped
         if self.actuator is not None:  # actuator lag, then rate limit, from the torque applied last step
-            u = self.actuator.apply(u, self.tau)
+            u = self.actuator.apply(u, self.tau, self.t)
         s_new, lead_new, tau_new = self._integrate(u)
         self.steps += 1
         self.t = self.cfg.control_dt * self.steps  # exact multiples: no drift from repeated sums
