@@ -12,7 +12,7 @@ import os
 from baselines.cli import read_json
 from baselines.bench.policies import describe_spec
 
-__all__ = ["CONTROLLER_BUDGETS", "run_name", "default_budget", "default_information", "BUDGET_TRACKS"]
+__all__ = ["CONTROLLER_BUDGETS", "ADDON_BUDGETS", "run_name", "default_budget", "default_information", "BUDGET_TRACKS"]
 
 #: the budget tracks of docs/benchmark.md: training or tuning transitions (robot transitions)
 BUDGET_TRACKS = ("3M", "unlimited")
@@ -25,6 +25,22 @@ CONTROLLER_BUDGETS = {
               "how": "the paper's published gains (Section 4), for 1 ms without torque limits"},
     "rl": {"tuning_trials": 0, "wall_s": None, "env_steps": 0, "budget_track": "3M",
            "how": "hand-designed for 20 ms with torque limits (docs/paper-notes.md)"},
+    "tuned_energy_20ms": {"tuning_trials": 60, "wall_s": 305.0, "env_steps": 628_400, "budget_track": "unlimited",
+                          "how": "Optuna TPE from 'tuned_20ms' (itself 18.3M robot transitions) on energy-aware-v1's J "
+                                 "(baselines/configs/tuned_energy_20ms.md: 60 trials, 3 142 simulated s = 0.63M robot "
+                                 "transitions, training seeds 0-2)"},
+    "tuned_fault_20ms": {"tuning_trials": 110, "wall_s": 656.0, "env_steps": 1_598_600, "budget_track": "unlimited",
+                         "how": "Optuna TPE from 'tuned_20ms' (itself 18.3M robot transitions) under actuator-fault-v1's "
+                                "fault, two studies, the better on the validation seeds kept "
+                                "(baselines/configs/tuned_fault_20ms.md: 110 trials, 7 993 simulated s = 1.60M robot "
+                                "transitions, training seeds 0-4)"},
+}
+#: what an add-on's design cost beyond its gain set's tuning (baselines.bench.policies.ADDONS)
+ADDON_BUDGETS = {
+    "predictor": {"tuning_trials": 0, "env_steps": 0, "how": "no parameters (dead reckoning over the packets' age)"},
+    "governor": {"tuning_trials": 16, "env_steps": 2_048_000, "wall_s": 220.0,
+                 "how": "a 4 x 4 grid of (v_margin, t_omega) on torque-starved-v1's training seeds 0-31 (512 episodes, "
+                        "10 240 simulated s = 2.05M robot transitions; baselines.control.governor.GOVERNOR)"},
 }
 _CONTROLLER_INFO = {"observation": "fftenv observation (measured own pose, path feed-forward, neighbours' received poses)",
                     "messages": "in-neighbours' v_hat_j, theta_hat_j through the env's links (LinkMailbox)"}
@@ -50,6 +66,14 @@ def default_budget(spec: str, hw: str) -> dict:
         b = dict(CONTROLLER_BUDGETS.get(d["gains"], {"tuning_trials": None, "wall_s": None, "env_steps": None,
                                                       "budget_track": "unlimited", "how": "not declared"}))
         b["hardware"] = "2 shared cores (Intel Xeon, AVX-512)" if d["gains"] == "auto" else None
+        if d["gains"].startswith("tuned_") and d["gains"] != "tuned_20ms":
+            b["hardware"] = "AMD EPYC, 2 cores shared with other jobs"
+        for a in d.get("add_ons", {}):
+            extra = ADDON_BUDGETS[a]
+            b["how"] = f"{b.get('how')}; + {a}: {extra['how']}"
+            for k in ("tuning_trials", "env_steps", "wall_s"):
+                if k in extra and b.get(k) is not None:
+                    b[k] = b[k] + extra[k]
         return b
     if d["kind"] == "sb3":
         cfg = _run_cfg(d["run_dir"])
@@ -70,7 +94,10 @@ def default_information(spec: str) -> dict:
     if d["kind"] in ("zero", "random"):
         return {"observation": "none", "messages": None}
     if d["kind"] == "controller":
-        return dict(_CONTROLLER_INFO)
+        info = dict(_CONTROLLER_INFO)
+        if "predictor" in d.get("add_ons", {}):
+            info["messages"] += ", and each packet's age (the link's delay and the steps since its last delivery)"
+        return info
     if d["kind"] == "sb3":
         cfg = _run_cfg(d["run_dir"])
         info = {"observation": f"features {cfg.get('features', 'body')!r} (baselines.rl.features) of the fftenv observation",

@@ -8,7 +8,9 @@ spec                            policy
 ``controller:GAINS[:OBSERVER]`` :class:`~baselines.control.controller.PaperController` with a
                                 gain set (``auto``, ``paper``, ``rl``, ...; observer ``fftESO``),
                                 its messages routed through the env's links
-                                (:class:`fftenv.messages.LinkMailbox`)
+                                (:class:`fftenv.messages.LinkMailbox`); ``GAINS+ADDON``
+                                adds a classical add-on (:data:`ADDONS`), e.g.
+                                ``controller:auto+predictor``
 ``sb3:DIR`` or ``DIR``          a training folder of ``python -m baselines.train``
                                 (:class:`~baselines.rl.policies.SB3Policy`, deterministic)
 ``pkg.module:factory``          ``factory(config, batch_size)`` returning an object with
@@ -29,11 +31,31 @@ import numpy as np
 from fftenv.messages import LinkMailbox
 
 from baselines.cli import load_factory
-from baselines.control.controller import PaperController
+from baselines.control.controller import PaperController, auto_gains, make_gains
+from baselines.control.governor import command_governor
+from baselines.control.predictor import PredictorMailbox
 from baselines.rl.algos import set_torch_threads
 from baselines.rl.policies import ModelDoesNotFit, SB3Policy
 
-__all__ = ["ModelDoesNotFit", "ZeroPolicy", "RandomPolicy", "make_policy", "describe_spec"]
+__all__ = ["ADDONS", "ModelDoesNotFit", "ZeroPolicy", "RandomPolicy", "make_policy", "describe_spec"]
+
+#: the controller's classical add-ons (``controller:GAINS+ADDON``)
+ADDONS = {
+    "predictor": "delay and loss compensation: the neighbours' positions propagated over the packets' age "
+                 "(baselines.control.predictor.PredictorMailbox)",
+    "governor": "command governor: speed and turn-rate commands bounded by the torque limits "
+                "(baselines.control.governor.command_governor)",
+}
+
+
+def _controller_spec(spec: str, rest: str) -> tuple[str, list[str], str]:
+    """``(gains, add-ons, observer)`` of ``controller:GAINS[+ADDON...][:OBSERVER]``."""
+    gains, _, observer = rest.partition(":")
+    gains, *addons = (gains or "auto").split("+")
+    bad = [a for a in addons if a not in ADDONS]
+    if bad or len(set(addons)) != len(addons):
+        raise ValueError(f"--policy {spec!r}: add-ons must be distinct names of {sorted(ADDONS)}, got {addons}")
+    return gains or "auto", addons, observer or "fftESO"
 
 
 class ZeroPolicy:
@@ -81,8 +103,10 @@ def describe_spec(spec: str) -> dict:
     kind, rest = _kind(spec)
     out = {"kind": kind, "spec": spec}
     if kind == "controller":
-        gains, _, observer = rest.partition(":")
-        out.update(gains=gains or "auto", observer=observer or "fftESO")
+        gains, addons, observer = _controller_spec(spec, rest)
+        out.update(gains=gains, observer=observer)
+        if addons:
+            out["add_ons"] = {a: ADDONS[a] for a in addons}
     elif kind == "sb3":
         out["run_dir"] = rest
     return out
@@ -100,9 +124,13 @@ def make_policy(spec: str, config, sim):
             raise ValueError(f"--policy {spec!r}: random's seed must be an integer") from None
         return RandomPolicy(seed)
     if kind == "controller":
-        gains, _, observer = rest.partition(":")
+        gains, addons, observer = _controller_spec(spec, rest)
         mailbox = (lambda adjacency: LinkMailbox(sim)) if config.comm is not None else None
-        return PaperController(observer or "fftESO", gains=gains or "auto", config=config, mailbox=mailbox)
+        if "predictor" in addons:
+            mailbox = lambda adjacency: PredictorMailbox(sim)  # noqa: E731
+        if "governor" in addons:
+            gains = command_governor(auto_gains(config, observer) if gains == "auto" else make_gains(gains), config)
+        return PaperController(observer, gains=gains, config=config, mailbox=mailbox)
     if kind == "sb3":
         if not os.path.isdir(rest):
             raise ValueError(f"--policy {spec!r}: {rest!r} is not a folder")

@@ -206,6 +206,10 @@ def _study_gains(name: str) -> BaselineGains:
 GAIN_SETS["tuned_20ms"] = _study_gains("tuned_20ms")
 #: ``"tuned_noisy_20ms"``: the same search on ``paper_noisy`` (1 cm / 0.005 rad pose noise), started from ``"noisy"``
 GAIN_SETS["tuned_noisy_20ms"] = _study_gains("tuned_noisy_20ms")
+#: ``"tuned_energy_20ms"``: the same search for the energy-aware J (IAE + 0.25 normalized effort; Track B)
+GAIN_SETS["tuned_energy_20ms"] = _study_gains("tuned_energy_20ms")
+#: ``"tuned_fault_20ms"``: the same search under an actuator fault (one robot's torques x 0.3 from 5-15 s; Track B)
+GAIN_SETS["tuned_fault_20ms"] = _study_gains("tuned_fault_20ms")
 
 
 def auto_gains(config, observer="fftESO") -> BaselineGains:
@@ -293,7 +297,9 @@ class PaperController:
     :mod:`baselines.control.differentiator`. Its state stays in ``eso`` and ``td``, so code outside
     may read and correct it (``eso.correct``). The ideal :class:`Mailbox` is routed inside the
     step; any other (e.g. ``LinkMailbox`` with delays and dropouts) has its ``deliver`` called
-    once per step and the inbox passed in.
+    once per step and the inbox passed in; a mailbox with ``correct_observation(obs, layout)``
+    (:class:`~baselines.control.predictor.PredictorMailbox`) also rewrites the step's observation
+    after its ``deliver``.
 
     Examples
     --------
@@ -474,6 +480,9 @@ class PaperController:
             slots, mask, wts, in_v, in_th, c_ = mb.slots, mb.mask, mb.weights[None], dummy3, dummy3, sc_route
         else:  # any other mailbox (delays, dropouts, ...): its deliver, once per step
             inbox = mb.deliver({"v_hat": z[1, 1], "theta_hat": z[0, 0]})
+            correct = getattr(mb, "correct_observation", None)  # a mailbox that compensates the links' delays
+            if correct is not None:
+                obs = np.ascontiguousarray(correct(obs, L))
             in_v, in_th = c(inbox["v_hat"], dtype=float), c(inbox["theta_hat"], dtype=float)
             wts = c(np.broadcast_to(np.asarray(mb.weights, dtype=float), in_v.shape), dtype=float)
             slots, mask, c_ = dummy_slots, dummy3[0], sc

@@ -24,7 +24,7 @@ def board():
 def test_every_submission_validates_and_covers_the_frozen_tasks(board):
     assert {"zero", "random", "controller-auto", "controller-rl", "controller-paper", "ppo-shared",
             "ppo-residual"} <= set(board["entries"])
-    assert set(board["tasks"]) == set(task_ids("A"))
+    assert set(board["tasks"]) == set(task_ids())  # every shipped task has frozen references
 
 
 def test_references_score_zero_and_one(board):
