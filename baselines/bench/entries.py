@@ -34,6 +34,11 @@ CONTROLLER_BUDGETS = {
                                 "fault, two studies, the better on the validation seeds kept "
                                 "(baselines/configs/tuned_fault_20ms.md: 110 trials, 7 993 simulated s = 1.60M robot "
                                 "transitions, training seeds 0-4)"},
+    "tuned_starved_20ms": {"tuning_trials": 50, "wall_s": 185.0, "env_steps": 870_000, "budget_track": "unlimited",
+                           "how": "Optuna TPE from 'tuned_fault_20ms' (itself from 'tuned_20ms') under torque-starved-v1's "
+                                  "actuators, gains and command saturation (the governor) together "
+                                  "(baselines/configs/tuned_starved_20ms.md: 50 trials, 4 350 simulated s = 0.87M robot "
+                                  "transitions, training seeds 0-4)"},
 }
 #: what an add-on's design cost beyond its gain set's tuning (baselines.bench.policies.ADDONS)
 ADDON_BUDGETS = {

@@ -210,6 +210,8 @@ GAIN_SETS["tuned_noisy_20ms"] = _study_gains("tuned_noisy_20ms")
 GAIN_SETS["tuned_energy_20ms"] = _study_gains("tuned_energy_20ms")
 #: ``"tuned_fault_20ms"``: the same search under an actuator fault (one robot's torques x 0.3 from 5-15 s; Track B)
 GAIN_SETS["tuned_fault_20ms"] = _study_gains("tuned_fault_20ms")
+#: ``"tuned_starved_20ms"``: the same search with torque limits (60, 30) N m, a rate limit and a lag (Track B)
+GAIN_SETS["tuned_starved_20ms"] = _study_gains("tuned_starved_20ms")
 
 
 def auto_gains(config, observer="fftESO") -> BaselineGains:
