@@ -28,7 +28,7 @@ def test_every_submission_validates_and_covers_the_frozen_tasks(board):
 
 
 def test_references_score_zero_and_one(board):
-    for t in board["tasks"]:
+    for t in task_ids("A"):  # controller-auto is Track A's reference (Track B's are its add-ons)
         assert board["entries"]["controller-auto"]["tasks"][t]["score"]["value"] == pytest.approx(1.0, abs=1e-12)
         assert board["entries"]["zero"]["tasks"][t]["score"]["value"] == pytest.approx(0.0, abs=1e-12)
     a = board["entries"]["controller-auto"]["tracks"]["A"]
