@@ -5,7 +5,8 @@ formations: what the robots measure (:class:`Sensor`), what reaches them over th
 Each holds the per-episode state of one model of :mod:`fftenv.imperfections` and has one job
 method (``measure``, ``deliver``, ``apply``), called once per control step by the simulator.
 Random draws come from the ``rng`` the simulator passes (its per-episode noise generator), in
-a fixed order: sensor noise, then packet losses.
+a fixed order: sensor noise, then packet losses (with bursty losses: the channels' transitions,
+then the losses; at a reset, the reset channels' start states).
 """
 
 from __future__ import annotations
@@ -65,7 +66,9 @@ class Links:
     """The communication links (``comm``, a :class:`~fftenv.imperfections.CommModel`): robot i's
     slot k (sender ``slots[i, k]``) receives that robot's measurement after the edge's delay,
     over the edges of the graph active at time t, unless the packet is lost (then the slot keeps
-    the last value it received). ``weights`` (the slots' a_ij in each graph of the schedule)."""
+    the last value it received). ``weights`` (the slots' a_ij in each graph of the schedule).
+    Losses are independent per step (``dropout``) or bursty (``gilbert_elliott``: ``bad (B, N, K)``
+    is each slot's channel state, started from the stationary distribution at a reset)."""
 
     def __init__(self, model, graph, slots, mask, batch_size: int):
         self.model, self.B, self.slots = model, batch_size, slots
@@ -76,15 +79,22 @@ class Links:
         self.delay = np.where(mask > 0, model.delay[rows, slots], 0)  # (N, K) control steps
         self._b = np.arange(batch_size)[:, None, None]
 
-    def reset(self, meas, idx, full: bool) -> None:
-        """Start formations ``idx`` with every slot holding the sender's measurement ``meas``."""
+    def reset(self, meas, idx, full: bool, rng=None) -> None:
+        """Start formations ``idx`` with every slot holding the sender's measurement ``meas``
+        (``rng``: the noise stream, for the start states of bursty channels)."""
         if full:
             self._hist = np.zeros((self.model.max_delay + 1, self.B, meas.shape[1], 3))  # sent measurements
             self._head = 0
             self.recv = np.zeros((self.B,) + self.slots.shape + (3,))
             self.delivered = np.ones((self.B,) + self.slots.shape, dtype=bool)
+            self.bad = np.zeros((self.B,) + self.slots.shape, dtype=bool)
         self._hist[:, idx] = meas
         self.recv[idx] = meas[:, self.slots]
+        ge = self.model.gilbert_elliott
+        if ge is not None:
+            if rng is None:
+                raise ValueError("Links.reset: rng is required with comm.gilbert_elliott (the channels' start states)")
+            self.bad[idx] = rng.random((len(idx),) + self.slots.shape) < ge.stationary_bad
 
     def weights(self, t) -> np.ndarray:
         """``(B, N, K)`` slot weights a_ij of the graph active at each formation's time ``t (B,)``."""
@@ -105,6 +115,11 @@ class Links:
         ok = self.weights(t) > 0
         if self.model.dropout > 0:
             ok &= rng.random(ok.shape) >= self.model.dropout
+        ge = self.model.gilbert_elliott
+        if ge is not None:
+            u = rng.random((2,) + ok.shape)
+            self.bad = np.where(self.bad, u[0] >= ge.p_bg, u[0] < ge.p_gb)  # the channel's transition
+            ok &= u[1] >= np.where(self.bad, ge.loss_bad, ge.loss_good)  # then the loss in its new state
         self.delivered = ok
         self.recv = np.where(ok[..., None], cand, self.recv)
         return self.recv
@@ -112,18 +127,45 @@ class Links:
 
 class Actuator:
     """The actuators (``actuation``, a :class:`~fftenv.imperfections.ActuatorModel`): a
-    first-order lag, then a rate limit, at the control rate ``dt``, on the torques."""
+    first-order lag, then a rate limit, at the control rate ``dt``, on the torques; with a fault,
+    the faulty robot's torques are then scaled by the fault's fraction from its fault time on
+    (the lag and the rate limit act on the healthy actuator's torque, kept in ``healthy``)."""
 
-    def __init__(self, model, dt: float):
-        self.model, self.dt = model, dt
+    def __init__(self, model, dt: float, batch_size: int = 1, n_robots: int = 1):
+        self.model, self.dt, self.B, self.N = model, dt, batch_size, n_robots
         self._alpha = (1.0 - np.exp(-dt / model.lag)) if model.lag > 0 else None
         self._lim = None if model.rate_limit is None else dt * np.asarray(model.rate_limit)
+        self.fault = model.fault
+        if self.fault is not None:
+            self.fault_robot = np.zeros(batch_size, dtype=np.int64)  # which robot fails in each formation
+            self.fault_time = np.full(batch_size, np.inf)  # [s] from when
+            self.healthy = np.zeros((batch_size, n_robots, 2))
 
-    def apply(self, u, prev) -> np.ndarray:
-        """The torques ``(B, N, 2)`` applied over the next step for the command ``u``, given the
-        torques ``prev`` applied over the last one."""
+    def reset(self, rng, idx) -> None:
+        """Start formations ``idx`` (ints): draw their faults from the reset ``rng``."""
+        if self.fault is None:
+            return
+        self.fault_robot[idx], self.fault_time[idx] = self.fault.sample(rng, self.N, len(idx))
+        self.healthy[idx] = 0.0
+
+    def effectiveness(self, t) -> np.ndarray:
+        """``(B, N)``: the share of its torques each robot applies over the step from time ``t (B,)``."""
+        eff = np.ones((self.B, self.N))
+        if self.fault is not None:
+            hit = np.flatnonzero(np.asarray(t) >= self.fault_time - 1e-9)
+            eff[hit, self.fault_robot[hit]] = self.fault.fraction
+        return eff
+
+    def apply(self, u, prev, t=None) -> np.ndarray:
+        """The torques ``(B, N, 2)`` applied over the next step (from time ``t (B,)``) for the
+        command ``u``, given the torques ``prev`` applied over the last one."""
+        if self.fault is not None:
+            prev = self.healthy
         if self._alpha is not None:
             u = prev + self._alpha * (u - prev)
         if self._lim is not None:
             u = prev + np.clip(u - prev, -self._lim, self._lim)
+        if self.fault is not None:
+            self.healthy = u
+            u = u * self.effectiveness(t)[..., None]
         return u
