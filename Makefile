@@ -70,23 +70,25 @@ SEED_RUNS ?= $(or $(wildcard runs/ppo_shared_s*),$(wildcard baselines/pretrained
 seeds: $(VENV)/.train
 	$(PY) -m baselines.seeds --runs $(SEED_RUNS) --episodes 10 --out results/seeds
 
-# The benchmark (docs/benchmark.md): the seeded entries scored on Track A (about 10 min on 2 idle cores),
-# then the leaderboard from submissions/ (every reproducible entry re-scored; about 4 min).
-BENCH := $(PY) -m baselines.bench run --tasks A
+# The benchmark (docs/benchmark.md): the seeded entries scored on their tasks (about 10 min on 2 idle cores),
+# then the leaderboard from submissions/ (every reproducible entry re-scored; about 5 min). The learned
+# entries follow the robustness protocol: trained once on nominal-v1's training settings, scored everywhere.
+BENCH := $(PY) -m baselines.bench run
 PPO_SHARED_RUNS   ?= $(foreach s,0 1 2 3 4,--policy baselines/pretrained/ppo_shared_s$(s))
 PPO_RESIDUAL_RUNS ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residual_s$(s))
 PPO_SHARED_2SLOT_RUNS   ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_shared_2slot_s$(s))
 PPO_RESIDUAL_2SLOT_RUNS ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residual_2slot_s$(s))
 submissions: $(VENV)/.train
-	$(BENCH) --policy zero --entry zero --description "zero torque (the score-0 reference)" --out submissions/zero
-	$(BENCH) --policy random:0 --entry random --description "uniform random normalized torques (seed 0)" --out submissions/random
-	$(BENCH) --policy controller:auto --entry controller-auto --description "the paper's controller (FFTESO), gains auto = tuned_20ms (the score-1 reference)" --out submissions/controller-auto
-	$(BENCH) --policy controller:rl --entry controller-rl --description "the paper's controller (FFTESO), the hand-designed rl gains" --out submissions/controller-rl
-	$(BENCH) --policy controller:paper --entry controller-paper --description "the paper's controller (FFTESO), the paper's Section 4 gains (designed for 1 ms, no torque limits)" --out submissions/controller-paper
-	$(BENCH) $(PPO_SHARED_RUNS) --entry ppo-shared --description "SB3 PPO, one policy shared by the robots, curriculum, 3M robot transitions, one neighbour slot (baselines/configs/ppo.yaml)" --out submissions/ppo-shared
-	$(BENCH) $(PPO_RESIDUAL_RUNS) --entry ppo-residual --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.5 a_policy), 3M robot transitions, one neighbour slot" --out submissions/ppo-residual
-	$(BENCH) $(PPO_SHARED_2SLOT_RUNS) --entry ppo-shared-2slot --description "SB3 PPO, one shared policy, the ppo.yaml recipe on nominal-v1's training settings (two neighbour slots), 3M robot transitions" --out submissions/ppo-shared-2slot
-	$(BENCH) $(PPO_RESIDUAL_2SLOT_RUNS) --entry ppo-residual-2slot --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.5 a_policy), nominal-v1's training settings (two neighbour slots), 3M robot transitions" --out submissions/ppo-residual-2slot
+	$(BENCH) --tasks all --policy zero --entry zero --description "zero torque (the score-0 reference)" --out submissions/zero
+	$(BENCH) --tasks all --policy random:0 --entry random --description "uniform random normalized torques (seed 0)" --out submissions/random
+	$(BENCH) --tasks all --policy controller:auto --entry controller-auto --description "the paper's controller (FFTESO), gains auto = tuned_20ms (Track A's score-1 reference; bare on Track B)" --out submissions/controller-auto
+	$(BENCH) --tasks B --policy reference --entry classical-reference --description "each Track-B task's classical reference: the controller with the task's add-on, tuned (score 1)" --out submissions/classical-reference
+	$(BENCH) --tasks A --policy controller:rl --entry controller-rl --description "the paper's controller (FFTESO), the hand-designed rl gains" --out submissions/controller-rl
+	$(BENCH) --tasks A --policy controller:paper --entry controller-paper --description "the paper's controller (FFTESO), the paper's Section 4 gains (designed for 1 ms, no torque limits)" --out submissions/controller-paper
+	$(BENCH) --tasks all $(PPO_SHARED_RUNS) --entry ppo-shared --description "SB3 PPO, one policy shared by the robots, curriculum, 3M robot transitions, one neighbour slot (baselines/configs/ppo.yaml)" --out submissions/ppo-shared
+	$(BENCH) --tasks all $(PPO_RESIDUAL_RUNS) --entry ppo-residual --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.5 a_policy), 3M robot transitions, one neighbour slot" --out submissions/ppo-residual
+	$(BENCH) --tasks all $(PPO_SHARED_2SLOT_RUNS) --entry ppo-shared-2slot --description "SB3 PPO, one shared policy, the ppo.yaml recipe on nominal-v1's training settings (two neighbour slots), 3M robot transitions" --out submissions/ppo-shared-2slot
+	$(BENCH) --tasks all $(PPO_RESIDUAL_2SLOT_RUNS) --entry ppo-residual-2slot --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.5 a_policy), nominal-v1's training settings (two neighbour slots), 3M robot transitions" --out submissions/ppo-residual-2slot
 
 leaderboard: $(VENV)/.train
 	$(PY) -m baselines.bench leaderboard --verify all

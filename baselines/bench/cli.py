@@ -141,7 +141,7 @@ def measure_references(tasks, out, refs=None) -> dict:
 def _reproducible(spec: str) -> str | None:
     """The tolerance class of a spec this repository can rebuild, else None."""
     d = describe_spec(spec)
-    if d["kind"] in ("zero", "random", "controller"):
+    if d["kind"] in ("zero", "random", "controller", "reference"):
         return "float64"
     if d["kind"] == "sb3":
         path = os.path.realpath(os.path.join(REPO, d["run_dir"]))

@@ -67,6 +67,9 @@ def default_budget(spec: str, hw: str) -> dict:
     d = describe_spec(spec)
     if d["kind"] in ("zero", "random"):
         return {"env_steps": 0, "wall_s": 0.0, "hardware": None, "tuning_trials": 0, "budget_track": "3M"}
+    if d["kind"] == "reference":
+        return {"env_steps": None, "wall_s": None, "hardware": None, "tuning_trials": None, "budget_track": "unlimited",
+                "how": "per task: the reference.policy and reference.tuning_budget of each task file"}
     if d["kind"] == "controller":
         b = dict(CONTROLLER_BUDGETS.get(d["gains"], {"tuning_trials": None, "wall_s": None, "env_steps": None,
                                                       "budget_track": "unlimited", "how": "not declared"}))
@@ -98,6 +101,8 @@ def default_information(spec: str) -> dict:
     d = describe_spec(spec)
     if d["kind"] in ("zero", "random"):
         return {"observation": "none", "messages": None}
+    if d["kind"] == "reference":
+        return dict(_CONTROLLER_INFO)
     if d["kind"] == "controller":
         info = dict(_CONTROLLER_INFO)
         if "predictor" in d.get("add_ons", {}):

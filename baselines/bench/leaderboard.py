@@ -21,10 +21,12 @@ from baselines.bench.results import ENV_NAME, load_submission
 from baselines.bench.scoring import episode_scores, references_hash
 from baselines.bench.tasks import TRACKS, list_tasks
 
-__all__ = ["REFERENCE_ENTRY", "build", "to_markdown", "plot"]
+__all__ = ["REFERENCE_ENTRIES", "REFERENCE_ENTRY", "build", "to_markdown", "plot"]
 
-#: the entry whose runs define score 1 on Track A (its J1 is the frozen reference)
-REFERENCE_ENTRY = "controller-auto"
+#: per track, the entry whose runs are the score-1 reference (its J1 is the frozen one): the tuned
+#: controller on Track A, each task's controller with its classical add-on on Track B
+REFERENCE_ENTRIES = {"A": "controller-auto", "B": "classical-reference"}
+REFERENCE_ENTRY = REFERENCE_ENTRIES["A"]
 _ATOL_SCORE = 1e-9  # a stored score is the same formula on the same floats: only rounding may differ
 
 
@@ -77,8 +79,7 @@ def build(submissions_dir: str, refs: dict) -> dict:
             raise ValueError(f"{folder}: the folder is {name!r}, meta.json's entry {meta['entry']!r}")
         entries[name] = {"meta": meta, "tasks": _entry_scores(meta, results, refs, tasks, folder),
                          "curves": _curves(results)}
-    ref = entries.get(REFERENCE_ENTRY)
-    board = {"suite": refs["suite"], "references_sha256": references_hash(refs), "reference_entry": REFERENCE_ENTRY,
+    board = {"suite": refs["suite"], "references_sha256": references_hash(refs), "reference_entries": REFERENCE_ENTRIES,
              "tasks": {t: {"track": tasks[t].track, "J0": refs["tasks"][t]["J0"], "J1": refs["tasks"][t]["J1"]}
                        for t in sorted(refs["tasks"])},
              "entries": {}}
@@ -89,7 +90,9 @@ def build(submissions_dir: str, refs: dict) -> dict:
             eps = np.concatenate([np.asarray(x) for x in row["episodes"].values()])
             cell = {"score": _ci(v, stats.aggregate_mean), "runs": row["runs"], "tail": stats.tail_mean(eps, 0.5),
                     "failure_rate": float(np.mean(np.asarray(list(row["J"].values())) >= tasks[tid].metric["failure_cap"]))}
-            if ref is not None and tid in ref["tasks"] and name != REFERENCE_ENTRY:
+            rname = REFERENCE_ENTRIES[tasks[tid].track]
+            ref = entries.get(rname)
+            if ref is not None and tid in ref["tasks"] and name != rname:
                 (jref,) = ref["tasks"][tid]["J"].values()
                 cell["win_rate_vs_reference"] = float(np.mean([stats.paired_win_rate(j, jref) for j in row["J"].values()]))
             rows[tid] = cell
@@ -105,7 +108,8 @@ def build(submissions_dir: str, refs: dict) -> dict:
             mat = np.array([[e["tasks"][t]["runs"][r] for t in ids] for r in runs])
             agg = {k: _ci(mat, fn) for k, fn in stats.AGGREGATES.items()}
             agg["n_runs"] = len(runs)
-            if ref is not None and name != REFERENCE_ENTRY and all(t in ref["tasks"] for t in ids):
+            ref = entries.get(REFERENCE_ENTRIES[tr])
+            if ref is not None and name != REFERENCE_ENTRIES[tr] and all(t in ref["tasks"] for t in ids):
                 rmat = np.array([[list(ref["tasks"][t]["runs"].values())[0] for t in ids]])
                 agg["probability_of_improvement_vs_reference"] = stats.probability_of_improvement(mat, rmat)
             tracks[tr] = agg
@@ -151,7 +155,7 @@ def to_markdown(board: dict) -> str:
             continue
         lines += [f"## Track {tr}", "", "IQM, mean and optimality gap over runs (stratified bootstrap 95 % CI; "
                   "— where an entry misses a task or has one run); P(impr.): probability of improvement over the "
-                  f"reference entry `{board['reference_entry']}`.", "",
+                  f"reference entry `{board['reference_entries'][tr]}`.", "",
                   "| entry | runs | protocol | verified | IQM | mean | median | optimality gap | P(impr.) |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for n in order:
@@ -166,7 +170,7 @@ def to_markdown(board: dict) -> str:
             lines.append(f"| {n} | {a['n_runs']} | {e['protocol']} | {ver} | {_fmt(a['iqm'])} | {_fmt(a['mean'])} | "
                          f"{_fmt(a['median'])} | {_fmt(a['optimality_gap'])} | {'—' if p is None else f'{p:.2f}'} |")
         lines += ["", f"Per task: mean score over runs [95 % CI over runs]; win: paired per-episode win rate against "
-                  f"`{board['reference_entry']}`; fail: share of failed episodes.", "",
+                  f"`{board['reference_entries'][tr]}`; fail: share of failed episodes.", "",
                   "| task | J0 | J1 | " + " | ".join(order) + " |", "|---|---|---|" + "---|" * len(order)]
         for t in sorted(tids):
             cells = []

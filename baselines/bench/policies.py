@@ -4,6 +4,7 @@
 spec                            policy
 =============================== ===============================================================
 ``zero``                        zero torque (the J0 reference)
+``reference``                   each task's score-1 reference (``reference.policy`` of its file)
 ``random[:SEED]``               uniform normalized torques, seeded (default seed 0)
 ``controller:GAINS[:OBSERVER]`` :class:`~baselines.control.controller.PaperController` with a
                                 gain set (``auto``, ``paper``, ``rl``, ...; observer ``fftESO``),
@@ -88,6 +89,8 @@ def _kind(spec: str) -> tuple[str, str]:
         raise ValueError(f"--policy must be a non-empty spec (zero, random, controller:GAINS, sb3:DIR, DIR or "
                          f"pkg.module:factory), got {spec!r}")
     head, _, rest = spec.partition(":")
+    if spec == "reference":
+        return "reference", ""
     if head in ("zero", "random", "controller", "sb3"):
         return head, rest
     if os.path.isdir(spec):
@@ -115,6 +118,8 @@ def describe_spec(spec: str) -> dict:
 def make_policy(spec: str, config, sim):
     """The batched policy of ``spec`` for the task's ``config``, acting in simulator ``sim``."""
     kind, rest = _kind(spec)
+    if kind == "reference":
+        raise ValueError("--policy reference: the runner resolves it to each task's reference.policy")
     if kind == "zero":
         return ZeroPolicy()
     if kind == "random":

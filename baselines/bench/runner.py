@@ -52,6 +52,8 @@ def run_task(task, spec: str, split: str = "test", seeds=None, policy=None) -> d
     Returns ``{"seeds", "episodes": {field: list}, "termination_reason": list, "wall_s",
     "env_steps"}`` with the fields of :data:`EPISODE_FIELDS`. ``policy``: an already built batched
     policy instead of ``spec`` (tests)."""
+    if spec == "reference":
+        spec = task.reference["policy"]
     cfg = task.config(split="test")
     seeds = task.seeds(split) if seeds is None else [int(s) for s in seeds]
     B, N, dt, T = len(seeds), cfg.n_robots, float(cfg.control_dt), int(cfg.max_cycles)
