@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import builtins
+
 import contextlib
 import warnings
 
@@ -123,3 +125,31 @@ def assert_close_within(ref, got, tol):
             raise AssertionError(f"{k}: {int(bad.sum())} of {a.size} entries beyond the 1-ulp-derived tolerance; "
                                  f"first at {tuple(i)}: got {a[tuple(i)]!r}, reference {b[tuple(i)]!r}, "
                                  f"tolerance {np.broadcast_to(tol[k], a.shape)[tuple(i)]:.3g}")
+
+
+#: the smallest real PPO run (``baselines.train``'s overrides and CLI flags): 256 timesteps, 2 formations
+TINY_TRAIN = ["env_kwargs.control_dt=0.02", "env_kwargs.physics_dt=0.01", "env_kwargs.max_cycles=20",
+              "algo_kwargs.n_steps=16", "algo_kwargs.batch_size=64", "algo_kwargs.n_epochs=1",
+              "algo_kwargs.policy_kwargs.net_arch=[8]"]
+TINY_TRAIN_ARGS = [a for kv in TINY_TRAIN for a in ("--set", kv)] + ["--n-formations", "2", "--eval-freq", "0",
+                                                                   "--eval-episodes", "1", "--checkpoint-freq", "128",
+                                                                   "--no-progress"]
+
+
+def train_tiny_run(out: str) -> str:
+    """Train the :data:`TINY_TRAIN` run into ``out`` (needs the train extra) and return ``out``."""
+    from baselines.rl import train
+
+    train.train(algo="ppo", timesteps=256, out=out, n_formations=2, eval_freq=0, eval_episodes=1,
+                checkpoint_freq=128, progress=False, verbose=0, overrides=TINY_TRAIN)
+    return out
+
+
+class Payload:
+    """Unpickling it calls ``open(marker, "w")``: proof that loading ran code."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (builtins.open, (self.marker, "w"))

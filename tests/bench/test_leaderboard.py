@@ -22,8 +22,8 @@ def board():
 
 
 def test_every_submission_validates_and_covers_the_frozen_tasks(board):
-    assert {"zero", "random", "controller-auto", "controller-rl", "controller-paper", "ppo-shared",
-            "ppo-residual"} <= set(board["entries"])
+    assert {"zero", "random", "controller-auto", "controller-rl", "controller-paper", "classical-reference",
+            "ppo-shared", "ppo-residual", "ppo-shared-2slot", "ppo-residual-2slot"} <= set(board["entries"])
     assert set(board["tasks"]) == set(task_ids())  # every shipped task has frozen references
 
 
@@ -33,6 +33,16 @@ def test_references_score_zero_and_one(board):
         assert board["entries"]["zero"]["tasks"][t]["score"]["value"] == pytest.approx(0.0, abs=1e-12)
     a = board["entries"]["controller-auto"]["tracks"]["A"]
     assert a["iqm"]["value"] == pytest.approx(1.0) and a["optimality_gap"]["value"] == pytest.approx(0.0, abs=1e-12)
+    for t in task_ids("B"):  # each Track-B task's reference: the controller with its add-on
+        assert board["entries"]["classical-reference"]["tasks"][t]["score"]["value"] == pytest.approx(1.0, abs=1e-12)
+        assert board["entries"]["zero"]["tasks"][t]["score"]["value"] == pytest.approx(0.0, abs=1e-12)
+    assert board["entries"]["classical-reference"]["tracks"]["B"]["iqm"]["value"] == pytest.approx(1.0)
+
+
+def test_models_trained_with_two_slots_cover_track_a(board):
+    for name in ("ppo-shared-2slot", "ppo-residual-2slot"):
+        e = board["entries"][name]
+        assert set(e["tasks"]) == set(task_ids()) and e["tracks"]["A"]["n_runs"] == 3
 
 
 def test_a_missing_task_leaves_the_track_aggregate_empty(board, tmp_path):

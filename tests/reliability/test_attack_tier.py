@@ -11,7 +11,6 @@ everything outside ``--out`` as it was.
 
 from __future__ import annotations
 
-import builtins
 import os
 import pickle
 import resource
@@ -24,32 +23,14 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from baselines.rl import train  # noqa: E402
+from fftenv_helpers import TINY_TRAIN as TINY, Payload as _Payload  # noqa: E402
 
 pytestmark = [pytest.mark.slow, pytest.mark.faults, pytest.mark.train]
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 ENV = {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")}
-TINY = ["env_kwargs.control_dt=0.02", "env_kwargs.physics_dt=0.01", "env_kwargs.max_cycles=20",
-        "algo_kwargs.n_steps=16", "algo_kwargs.batch_size=64", "algo_kwargs.n_epochs=1",
-        "algo_kwargs.policy_kwargs.net_arch=[8]"]
 BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
     f"{c}: &{c} [" + ", ".join([f"*{p}"] * 9) + "]\n" for p, c in zip("abcdefgh", "bcdefghi"))
-
-
-class _Payload:
-    def __init__(self, marker):
-        self.marker = str(marker)
-
-    def __reduce__(self):
-        return (builtins.open, (self.marker, "w"))
-
-
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    out = str(tmp_path_factory.mktemp("runs") / "ppo")
-    train.train(algo="ppo", timesteps=256, out=out, n_formations=2, eval_freq=0, eval_episodes=1,
-                checkpoint_freq=128, progress=False, verbose=0, overrides=TINY)
-    return out
 
 
 def _poisoned(tiny_run, tmp_path, marker):

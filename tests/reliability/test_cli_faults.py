@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
 import subprocess
 import sys
 
@@ -27,16 +26,11 @@ from baselines.rl import policies, train, train_rllib  # noqa: E402
 from baselines.studies import compare, sweep  # noqa: E402
 from baselines.cli import RunLock, RunLockedError  # noqa: E402
 from baselines.rl.policies import SB3Policy  # noqa: E402
+from fftenv_helpers import TINY_TRAIN as TINY, TINY_TRAIN_ARGS as TINY_ARGS  # noqa: E402
 
 pytestmark = pytest.mark.train
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-TINY = ["env_kwargs.control_dt=0.02", "env_kwargs.physics_dt=0.01", "env_kwargs.max_cycles=20",
-        "algo_kwargs.n_steps=16", "algo_kwargs.batch_size=64", "algo_kwargs.n_epochs=1",
-        "algo_kwargs.policy_kwargs.net_arch=[8]"]
-TINY_ARGS = [a for kv in TINY for a in ("--set", kv)] + ["--n-formations", "2", "--eval-freq", "0",
-                                                        "--eval-episodes", "1", "--checkpoint-freq", "128",
-                                                        "--no-progress"]
 #: a path no one can create a folder under (even root): its parent is a regular file
 def _blocked(tmp_path):
     f = tmp_path / "a_file"
@@ -54,21 +48,6 @@ def _digest(folder):
             with open(p, "rb") as fh:
                 out[os.path.relpath(p, folder)] = hashlib.sha256(fh.read()).hexdigest()
     return out
-
-
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    out = str(tmp_path_factory.mktemp("runs") / "ppo")
-    train.train(algo="ppo", timesteps=256, out=out, n_formations=2, eval_freq=0, eval_episodes=1,
-                checkpoint_freq=128, progress=False, verbose=0, overrides=TINY)
-    return out
-
-
-@pytest.fixture
-def run(tiny_run, tmp_path):
-    dst = str(tmp_path / "ppo")
-    shutil.copytree(tiny_run, dst)
-    return dst
 
 
 def _err_line(capsys):

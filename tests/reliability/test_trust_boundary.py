@@ -11,7 +11,6 @@ on the safe path and present on the trusted one (so each test can fail).
 from __future__ import annotations
 
 import base64
-import builtins
 import io
 import json
 import os
@@ -34,41 +33,11 @@ from baselines.rl import safe_load, train  # noqa: E402
 from baselines.rl.features import FeatureBuilder  # noqa: E402
 from baselines.rl.policies import SB3Policy  # noqa: E402
 from baselines.studies import compare, seeds, sweep  # noqa: E402
+from fftenv_helpers import TINY_TRAIN as TINY, TINY_TRAIN_ARGS as TINY_ARGS, Payload as _Payload  # noqa: E402
 
 pytestmark = pytest.mark.train
 
 PRETRAINED = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "baselines", "pretrained")
-TINY = ["env_kwargs.control_dt=0.02", "env_kwargs.physics_dt=0.01", "env_kwargs.max_cycles=20",
-        "algo_kwargs.n_steps=16", "algo_kwargs.batch_size=64", "algo_kwargs.n_epochs=1",
-        "algo_kwargs.policy_kwargs.net_arch=[8]"]
-TINY_ARGS = [a for kv in TINY for a in ("--set", kv)] + ["--n-formations", "2", "--eval-freq", "0",
-                                                        "--eval-episodes", "1", "--checkpoint-freq", "128",
-                                                        "--no-progress"]
-
-
-class _Payload:
-    """Unpickling it calls ``open(marker, "w")``: proof that loading ran code."""
-
-    def __init__(self, marker):
-        self.marker = str(marker)
-
-    def __reduce__(self):
-        return (builtins.open, (self.marker, "w"))
-
-
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    out = str(tmp_path_factory.mktemp("runs") / "ppo")
-    train.train(algo="ppo", timesteps=256, out=out, n_formations=2, eval_freq=0, eval_episodes=1,
-                checkpoint_freq=128, progress=False, verbose=0, overrides=TINY)
-    return out
-
-
-@pytest.fixture
-def run(tiny_run, tmp_path):
-    dst = str(tmp_path / "ppo")
-    shutil.copytree(tiny_run, dst)
-    return dst
 
 
 def _err_line(capsys):
