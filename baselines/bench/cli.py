@@ -42,7 +42,7 @@ from baselines.bench.scoring import (REFERENCES_PATH, SUITE_VERSION, episode_sco
                                      load_references, references_hash)
 from baselines.bench.tasks import TRACKS, list_tasks, load_task, task_ids
 
-__all__ = ["main", "resolve_tasks", "run_entry", "measure_references", "verify_entry"]
+__all__ = ["main", "build_parser", "resolve_tasks", "run_entry", "measure_references", "verify_entry"]
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 #: re-scoring tolerance on a task's geometric-mean J. float64 policies (the controller): the
@@ -176,7 +176,7 @@ def verify_entry(folder: str, tasks=None, runs=None) -> dict:
     return out
 
 
-def _build_parser():
+def build_parser():
     p = make_parser("bench", __doc__)
     sub = p.add_subparsers(dest="command", required=True, metavar="{list,run,leaderboard,references}")
     ls = sub.add_parser("list", help="print the tasks")
@@ -271,4 +271,4 @@ def _body(args):
 
 
 def main(argv=None) -> int:
-    return run_cli(_build_parser, _body, argv)
+    return run_cli(build_parser, _body, argv)

@@ -26,7 +26,7 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 CLI_MODULES = {"evaluate": "baselines.eval.evaluate", "tune": "baselines.eval.tune", "train": "baselines.rl.train",
                "train_rllib": "baselines.rl.train_rllib", "compare": "baselines.studies.compare",
                "sweep": "baselines.studies.sweep", "seeds": "baselines.studies.seeds",
-               "benchmarl_task": "baselines.rl.benchmarl_task"}
+               "benchmarl_task": "baselines.rl.benchmarl_task", "bench": "baselines.bench.cli"}
 #: the docs' placeholders, as a user would fill them in
 PLACEHOLDERS = {"DIR": "results/x", "K": "2", "S": "0", "G": "rl", "HOST:PORT": "127.0.0.1:6379"}
 
