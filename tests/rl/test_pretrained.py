@@ -46,8 +46,8 @@ class _Nudged:
 def test_every_shipped_model_has_a_recorded_score():
     folders = sorted(d for d in os.listdir(PRETRAINED) if os.path.isdir(os.path.join(PRETRAINED, d)))
     assert folders and folders == sorted(SCORES["models"])
-    for d in folders:
-        for f in ("model.zip", "vecnormalize.json", "vecnormalize.pkl", "config.json"):
+    for d in folders:  # what the safe load path reads (the weights-only models ship no pickle)
+        for f in ("model.zip", "vecnormalize.json", "config.json"):
             assert os.path.getsize(os.path.join(PRETRAINED, d, f)) > 0, (d, f)
 
 
