@@ -153,7 +153,7 @@ def test_sigint_of_evaluate_keeps_the_finished_parts_and_names_the_command(tmp_p
     out = str(tmp_path / "e")
     args = ["--horizon", "20", "--no-figures", "--no-progress", "--out", out]
     rc, _, err = _sigint_after([sys.executable, "-m", "baselines.evaluate", *args],
-                               lambda: os.path.exists(os.path.join(out, "parts", "evaluate_fftESO.pkl")))
+                               lambda: os.path.exists(os.path.join(out, "parts", "evaluate_fftESO.npz")))
     assert rc == 130 and len(err) == 1, err
     assert err[0] == (f"python -m baselines.evaluate: interrupted: the finished parts are kept in "
                       f"{os.path.join(out, 'parts')}; continue (they are skipped): python -m baselines.evaluate "
