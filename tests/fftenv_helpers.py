@@ -153,3 +153,20 @@ class Payload:
 
     def __reduce__(self):
         return (builtins.open, (self.marker, "w"))
+
+
+def poison_zip(path, marker) -> None:
+    """Rewrite SB3's ``model.zip`` at ``path`` with a :class:`Payload` in the cloudpickle entry its ``load`` decodes."""
+    import base64
+    import json
+    import pickle
+    import zipfile
+
+    with zipfile.ZipFile(path) as zf:
+        members = {n: zf.read(n) for n in zf.namelist()}
+    data = json.loads(members["data"])
+    data["policy_class"][":serialized:"] = base64.b64encode(pickle.dumps(Payload(marker))).decode()
+    members["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(path, "w") as zf:
+        for n, b in members.items():
+            zf.writestr(n, b)

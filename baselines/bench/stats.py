@@ -16,7 +16,6 @@ current ``arch`` (8.0).
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import mannwhitneyu, trim_mean
 
 __all__ = ["AGGREGATES", "aggregate_mean", "aggregate_median", "aggregate_iqm", "aggregate_optimality_gap",
            "stratified_bootstrap_ci", "probability_of_improvement", "performance_profile", "paired_win_rate",
@@ -44,8 +43,11 @@ def aggregate_median(scores) -> float:
 
 
 def aggregate_iqm(scores) -> float:
-    """Interquartile mean (25 % trimmed mean) over all runs and tasks."""
-    return float(trim_mean(_m(scores), proportiontocut=0.25, axis=None))
+    """Interquartile mean (25 % trimmed mean) over all runs and tasks: ``int(n / 4)`` values cut at
+    each end of the sorted scores, as ``scipy.stats.trim_mean`` cuts them."""
+    v = np.sort(_m(scores), axis=None)
+    cut = int(0.25 * v.size)
+    return float(np.mean(v[cut:v.size - cut]))
 
 
 def aggregate_optimality_gap(scores, gamma: float = 1.0) -> float:
@@ -83,8 +85,8 @@ def probability_of_improvement(x, y) -> float:
         if np.array_equal(x[:, m], y[:, m]):
             out.append(0.5)
             continue
-        u = mannwhitneyu(x[:, m], y[:, m], alternative="greater").statistic
-        out.append(u / (x.shape[0] * y.shape[0]))
+        a, b = x[:, m][:, None], y[:, m][None, :]  # Mann-Whitney's U of x over y, over all pairs of runs
+        out.append(float(np.mean((a > b) + 0.5 * (a == b))))
     return float(np.mean(out))
 
 

@@ -23,7 +23,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from baselines.rl import train  # noqa: E402
-from fftenv_helpers import TINY_TRAIN as TINY, Payload as _Payload  # noqa: E402
+from fftenv_helpers import TINY_TRAIN as TINY, Payload as _Payload, poison_zip  # noqa: E402
 
 pytestmark = [pytest.mark.slow, pytest.mark.faults, pytest.mark.train]
 
@@ -42,15 +42,7 @@ def _poisoned(tiny_run, tmp_path, marker):
     shutil.copytree(tiny_run, d)
     with open(os.path.join(d, "vecnormalize.pkl"), "wb") as fh:
         pickle.dump(_Payload(marker), fh)
-    path = os.path.join(d, "model.zip")
-    with zipfile.ZipFile(path) as zf:
-        members = {n: zf.read(n) for n in zf.namelist()}
-    data = json.loads(members["data"])
-    data["policy_class"][":serialized:"] = base64.b64encode(pickle.dumps(_Payload(marker))).decode()
-    members["data"] = json.dumps(data).encode()
-    with zipfile.ZipFile(path, "w") as zf:
-        for n, b in members.items():
-            zf.writestr(n, b)
+    poison_zip(os.path.join(d, "model.zip"), marker)
     return d
 
 

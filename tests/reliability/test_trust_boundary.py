@@ -10,7 +10,6 @@ on the safe path and present on the trusted one (so each test can fail).
 
 from __future__ import annotations
 
-import base64
 import io
 import json
 import os
@@ -33,7 +32,7 @@ from baselines.rl import safe_load, train  # noqa: E402
 from baselines.rl.features import FeatureBuilder  # noqa: E402
 from baselines.rl.policies import SB3Policy  # noqa: E402
 from baselines.studies import compare, seeds, sweep  # noqa: E402
-from fftenv_helpers import TINY_TRAIN as TINY, TINY_TRAIN_ARGS as TINY_ARGS, Payload as _Payload  # noqa: E402
+from fftenv_helpers import TINY_TRAIN as TINY, TINY_TRAIN_ARGS as TINY_ARGS, Payload as _Payload, poison_zip as _poison_zip  # noqa: E402
 
 pytestmark = pytest.mark.train
 
@@ -44,18 +43,6 @@ def _err_line(capsys):
     err = [ln for ln in capsys.readouterr().err.strip().splitlines() if ln.strip()]
     assert len(err) == 1, err
     return err[0]
-
-
-def _poison_zip(path, marker):
-    """``model.zip`` with a payload in the cloudpickle entry SB3's ``load`` decodes."""
-    with zipfile.ZipFile(path) as zf:
-        members = {n: zf.read(n) for n in zf.namelist()}
-    data = json.loads(members["data"])
-    data["policy_class"][":serialized:"] = base64.b64encode(pickle.dumps(_Payload(marker))).decode()
-    members["data"] = json.dumps(data).encode()
-    with zipfile.ZipFile(path, "w") as zf:
-        for n, b in members.items():
-            zf.writestr(n, b)
 
 
 def _actions(policy, seed=0):
