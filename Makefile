@@ -37,7 +37,7 @@ test: $(VENV)/.train
 test-slow: $(VENV)/.train
 	$(PY) -m pytest -q -m slow
 
-# The fault tier (tests/reliability/test_fault_tier.py, test_attack_tier.py): kill -9 and resume, concurrent runs, bad --out, corrupt files, attacks.
+# The fault tier (tests/cli/test_fault_tier.py, test_attack_tier.py): kill -9 and resume, concurrent runs, bad --out, corrupt files, attacks.
 test-faults: $(VENV)/.train
 	$(PY) -m pytest -q -m faults
 
@@ -78,6 +78,8 @@ PPO_SHARED_RUNS   ?= $(foreach s,0 1 2 3 4,--policy baselines/pretrained/ppo_sha
 PPO_RESIDUAL_RUNS ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residual_s$(s))
 PPO_SHARED_2SLOT_RUNS   ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_shared_2slot_s$(s))
 PPO_RESIDUAL_2SLOT_RUNS ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residual_2slot_s$(s))
+BENCHMARL_MAPPO_RUNS ?= $(foreach s,0 1 2,--policy benchmarl:baselines/pretrained/benchmarl_mappo_s$(s))
+BENCHMARL_IPPO_RUNS  ?= $(foreach s,0 1 2,--policy benchmarl:baselines/pretrained/benchmarl_ippo_s$(s))
 submissions: $(VENV)/.train
 	$(BENCH) --tasks all --policy zero --entry zero --description "zero torque (the score-0 reference)" --out submissions/zero
 	$(BENCH) --tasks all --policy random:0 --entry random --description "uniform random normalized torques (seed 0)" --out submissions/random
@@ -89,6 +91,9 @@ submissions: $(VENV)/.train
 	$(BENCH) --tasks all $(PPO_RESIDUAL_RUNS) --entry ppo-residual --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.5 a_policy), 3M robot transitions, one neighbour slot" --out submissions/ppo-residual
 	$(BENCH) --tasks all $(PPO_SHARED_2SLOT_RUNS) --entry ppo-shared-2slot --description "SB3 PPO, one shared policy, the ppo.yaml recipe on nominal-v1's training settings (two neighbour slots), 3M robot transitions" --out submissions/ppo-shared-2slot
 	$(BENCH) --tasks all $(PPO_RESIDUAL_2SLOT_RUNS) --entry ppo-residual-2slot --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.5 a_policy), nominal-v1's training settings (two neighbour slots), 3M robot transitions" --out submissions/ppo-residual-2slot
+	$(BENCH) --tasks A $(BENCHMARL_MAPPO_RUNS) --entry benchmarl-mappo --description "BenchMARL 1.5.2 MAPPO (shared 64x64 tanh actor, centralised critic on state()), nominal-v1's training settings, 420k frames = 1.68M robot transitions, about 16 min a seed on 2 shared cores (exported, benchmarl:DIR)" --out submissions/benchmarl-mappo
+	$(BENCH) --tasks A $(BENCHMARL_IPPO_RUNS) --entry benchmarl-ippo --description "BenchMARL 1.5.2 IPPO (shared 64x64 tanh actor, decentralised critic), nominal-v1's training settings, 420k frames = 1.68M robot transitions a seed (exported, benchmarl:DIR)" --out submissions/benchmarl-ippo
+	$(BENCH) --tasks A --policy rllib:baselines/pretrained/rllib_ppo_s0 --entry rllib-ppo --description "RLlib 2.61 PPO (one shared 64x64 tanh policy, MeanStdFilter per robot), nominal-v1's training settings, 64k env steps = 256k robot transitions, one seed (exported, rllib:DIR; 4-robot teams only)" --out submissions/rllib-ppo
 
 leaderboard: $(VENV)/.train
 	$(PY) -m baselines.bench leaderboard --verify all

@@ -7,7 +7,9 @@ Every CLI (``train``, ``evaluate``, ``compare``, ``sweep``, ``train_rllib``) bui
 ``--out``, corrupt file, missing module, model that does not fit the env) is printed as ONE line
 ``python -m baselines.X: error: ...`` and the exit status is 2; ``--debug`` shows the traceback.
 Ctrl-C ends a CLI with one line saying what was kept and the command that continues (exit status
-130, the shell's for SIGINT): the CLI states it with :func:`interrupt_note`.
+130, the shell's for SIGINT): the CLI states it with :func:`interrupt_note`. Comma-separated
+values (``--observers fftESO,lESO``, ``--levels 0,0.2``) are read by :func:`parse_list`; long runs
+show :class:`ClockAfterFirstUpdate` and announce their duration at :data:`STEPS_PER_S`.
 
 This module imports nothing heavy (no torch, no stable-baselines3): it is used before them.
 """
@@ -34,7 +36,7 @@ from baselines.safeio import atomic_write_bytes, atomic_write_json, dump_part, l
 __all__ = ["CLIError", "CorruptFileError", "RunLockedError", "make_parser", "run_main", "run_cli", "check_writable_dir",
            "read_json", "json_arg", "load_factory", "atomic_write_bytes", "atomic_write_json", "ResultParts",
            "RunLock", "EXPECTED_ERRORS", "duration_text", "add_trust_pickle", "interrupt_note", "command_line",
-           "parts_kept"]
+           "parts_kept", "parse_list", "ClockAfterFirstUpdate", "STEPS_PER_S"]
 
 
 class CLIError(ValueError):
@@ -215,6 +217,29 @@ def json_arg(text: str | None, arg: str, default=None, kind=dict):
     return v
 
 
+_KIND_NAMES = {float: ("number", "numbers"), int: ("integer", "integers"), str: ("name", "names")}
+
+
+def parse_list(text: str, arg: str, kind=str, choices=None, allow_empty: bool = False) -> list:
+    """A comma-separated command-line value as a list: items stripped, blanks dropped, each one
+    converted by ``kind`` (``str``, ``float`` or ``int``) and, with ``choices``, one of them.
+    An empty list is refused unless ``allow_empty`` (``--baseline-gains ''``: none). Every error
+    is a :class:`CLIError` naming the argument and the value."""
+    one, many = _KIND_NAMES.get(kind, ("value", "values"))
+    items = [x.strip() for x in (text or "").split(",") if x.strip()]
+    try:
+        vals = [kind(x) for x in items]
+    except ValueError:
+        raise CLIError(f"{arg} must be comma-separated {many}, got {text!r}") from None
+    if not vals and not allow_empty:
+        raise CLIError(f"{arg} must list at least one {one}, got {text!r}")
+    if choices is not None:
+        for v in vals:
+            if v not in choices:
+                raise CLIError(f"{arg}: unknown {v!r}; choose from {list(choices)}")
+    return vals
+
+
 def load_factory(spec: str, arg: str = "--policy"):
     """``"pkg.module:factory"`` -> the callable; errors name the argument and the module."""
     mod, _, attr = (spec or "").partition(":")
@@ -268,9 +293,19 @@ class ResultParts:
         return load_part(self._path(name), self._digest(key))
 
     def put(self, name: str, key, value) -> None:
-        if self.enabled:
-            self._check_dir()  # a concurrent run may have cleaned up meanwhile
-            atomic_write_bytes(self._path(name), dump_part(self._digest(key), value))
+        if not self.enabled:
+            return
+        data = dump_part(self._digest(key), value)
+        for attempt in range(5):
+            # a concurrent run's discard removes the folder whenever it is empty, also between this
+            # check and the temp file's creation; once the temp file is in it, it stays
+            self._check_dir()
+            try:
+                atomic_write_bytes(self._path(name), data)
+                return
+            except FileNotFoundError:
+                if attempt == 4:
+                    raise
 
     def discard(self, names) -> None:
         """Remove these parts (once the complete result is written) and the folder if empty."""
@@ -339,6 +374,47 @@ class RunLock:
 
     def __exit__(self, *exc):
         self.release()
+
+
+#: env steps per second and policy on the shared 2-core machine: the rate behind the expected
+#: duration a long command prints at its start (README: the 1 kHz reproduction, 3 x 20 000 steps,
+#: in 30-50 s; the RL rate runs about as fast per step, so one rate serves every CLI)
+STEPS_PER_S = 1500.0
+
+
+class ClockAfterFirstUpdate:
+    """The progress bar of every long command: a tqdm bar (on stderr) that appears at its first
+    ``update``, so its rate and ETA start after the first steps: those carry the one-time numba
+    compilation (tens of seconds for 100 steps), after which tqdm's ETA read hours.
+    :func:`fftenv.numerics.compile_notice` prints a notice during that compilation instead."""
+
+    def __init__(self, **kw):
+        self.kw = {"mininterval": 0.5, "file": sys.stderr, **kw}
+        self.bar = None
+
+    def set_description(self, desc):
+        self.kw["desc"] = desc
+        if self.bar is not None:
+            self.bar.set_description(desc)
+
+    def update(self, n=1):
+        if self.bar is None:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(initial=n, **self.kw)  # tqdm's rate counts from `initial`
+        else:
+            self.bar.update(n)
+
+    def write(self, text: str) -> None:
+        """A line on stderr that does not break the bar."""
+        if self.bar is None:
+            print(text, file=sys.stderr, flush=True)
+        else:
+            self.bar.write(text, file=sys.stderr)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
 
 
 def duration_text(seconds: float) -> str:

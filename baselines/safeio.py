@@ -2,10 +2,12 @@
 file is created or locked, paths from run files kept inside their folder, content hashes for
 keys, and result parts in a format that runs no code when read.
 
-* :func:`atomic_write` (and ``_bytes``/``_json``): the one durability rule. The data goes to a
-  temp file beside the target (created exclusively, never through a symlink), is fsynced, renamed
-  over the target, and the folder is fsynced: a reader or a concurrent writer sees the old file or
-  the new one, and a crash or a full disk leaves the old one.
+* :func:`atomic_write` (and ``_bytes``/``_json``, :func:`save_figure`): the one durability rule,
+  **fsync the file, then rename**. The data goes to a temp file beside the target (created
+  exclusively, never through a symlink), is fsynced, renamed over the target, and the folder is
+  fsynced: a reader or a concurrent writer sees the old file or the new one, and a crash or a full
+  disk leaves the old one. Every result file of ``baselines`` is written here;
+  :func:`fftenv.scenarios.save_scenario` follows the same rule (the env imports nothing of ``baselines``).
 * :func:`open_nofollow`: ``os.open`` with ``O_NOFOLLOW`` and without ``O_TRUNC``, so a planted
   symlink (``OUT/.lock -> victim``) is refused rather than written through.
 * :func:`confined`: a relative path read from a run file, resolved inside its folder; absolute
@@ -29,7 +31,7 @@ import numpy as np
 
 from fftenv.config import EnvConfig, make_config
 
-__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_json", "open_nofollow", "read_nofollow",
+__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_json", "atomic_write_npz", "open_nofollow", "read_nofollow",
            "confined", "file_sha256", "content_key", "dump_part", "load_part", "save_figure", "MAX_PART_BYTES"]
 
 #: a result part (metrics plus a policy's trajectories over its seeds) larger than this is refused
@@ -187,6 +189,14 @@ def _decode(v, arrays):
 
 def _hashable(k):
     return tuple(_hashable(x) for x in k) if isinstance(k, list) else k
+
+
+def atomic_write_npz(path: str, arrays: dict) -> None:
+    """Numeric ``arrays`` as an ``.npz`` at ``path`` (:func:`atomic_write`); object arrays are refused,
+    so the file never needs a pickle to read."""
+    buf = io.BytesIO()
+    np.savez(buf, allow_pickle=False, **arrays)
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def dump_part(key: str, value) -> bytes:

@@ -13,9 +13,7 @@ integrated by fftenv at fixed steps vs the same closed loop integrated as one OD
   ``baselines.control.sampled.run_sampled`` (all 20 000 control steps in one compiled call) and, for
   the record, as the Python loop ``sim.step(ctrl.act_batch(sim.observe()))`` (the same numbers).
 * solve_ivp: ``baselines.control.continuous.ClosedLoop``, the same right-hand side as the RK4's (one
-  compiled call per evaluation: ``solve_ivp``'s own Python overhead is most of its cost). Before
-  issue 13 this was a NumPy right-hand side, 17x slower (20 s run: RK45 19.3 s against 1.16 s on the
-  compiled one); it no longer exists, so the ratios below are against the compiled one.
+  compiled call per evaluation: ``solve_ivp``'s own Python overhead is most of its cost).
 
 Printed: wall times and their ratios to RK45 (same process); the final-state errors (positions and headings, velocities) of the sampled-data
 loop, the continuous RK4 and RK45 against a tight reference, ``solve_ivp`` DOP853 (rtol 1e-8,
@@ -26,8 +24,7 @@ the sampled-data loop's two error sources: its distance to the continuous loop a
 2 ms ... 1/32 ms (forward-Euler observers and differentiators, held torques) and its
 plant/leader integration error at 1 ms control (physics_dt 1 ms vs 0.1 ms).
 Target: the continuous RK4 at least 3x faster than RK45 on the same compiled right-hand side at equal or
-better accuracy (measured about 5x). Before issue 13 the target was 20x against the NumPy right-hand
-side (measured 80x), which no longer exists.
+better accuracy (measured 5-7.5x).
 """
 
 from __future__ import annotations

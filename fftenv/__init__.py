@@ -11,30 +11,36 @@ from __future__ import annotations
 import gymnasium
 import numpy as np
 
-from . import path_formation_v0
+from . import path_formation_v0, path_formation_v1
 from .config import EnvConfig, make_config
-from .infos import TERMINATION_REASONS, TerminationCode, termination_reason
-from .path_formation_v0 import env, parallel_env, raw_env
+from .termination import TERMINATION_REASONS, TerminationCode, termination_reason
+from .path_formation_v1 import env, parallel_env, raw_env
 from .rendering import Renderer, save_animation
 from .validation import ResetNeeded
 
-__all__ = ["parallel_env", "env", "raw_env", "path_formation_v0", "make_config", "EnvConfig",
+__all__ = ["parallel_env", "env", "raw_env", "path_formation_v1", "path_formation_v0", "make_config", "EnvConfig",
            "TerminationCode", "TERMINATION_REASONS", "termination_reason", "record_episode", "Episode", "save_animation",
            "ResetNeeded", "__version__"]
 __version__ = "0.1.0"
 
-if "fftenv/PathFormation-v0" not in gymnasium.registry:
+if "fftenv/PathFormation-v1" not in gymnasium.registry:
     gymnasium.register(
-        id="fftenv/PathFormation-v0",
+        id="fftenv/PathFormation-v1",
         entry_point="fftenv.gym_env:PathFormationGymEnv",
         vector_entry_point="fftenv.gym_env:PathFormationVectorEnv",
         order_enforce=False,  # the env enforces the call order itself, raising fftenv.ResetNeeded
     )
+# the retired id stays known, so making it says what changed instead of "not found"
+if "fftenv/PathFormation-v0" not in gymnasium.registry:
+    gymnasium.register(id="fftenv/PathFormation-v0", entry_point="fftenv.path_formation_v0:gym_env",
+                       vector_entry_point="fftenv.path_formation_v0:gym_env")
 
 try:  # PettingZoo >= 1.27 has its own registry
     import pettingzoo
 
-    if hasattr(pettingzoo, "parallel_registry") and "fftenv/PathFormation-v0" not in pettingzoo.parallel_registry:
+    if hasattr(pettingzoo, "parallel_registry") and "fftenv/PathFormation-v1" not in pettingzoo.parallel_registry:
+        pettingzoo.register("parallel", "fftenv/PathFormation-v1", "fftenv.path_formation_v1:parallel_env")
+        pettingzoo.register("aec", "fftenv/PathFormation-v1", "fftenv.path_formation_v1:env")
         pettingzoo.register("parallel", "fftenv/PathFormation-v0", "fftenv.path_formation_v0:parallel_env")
         pettingzoo.register("aec", "fftenv/PathFormation-v0", "fftenv.path_formation_v0:env")
 except Exception:  # pragma: no cover - older PettingZoo
@@ -58,7 +64,7 @@ class Episode(dict):
         for k in rows:  # the trail: every recorded step, not only the drawn ones
             d = self["disturbance"][k] if show_disturbance else None
             trail = self["state"][max(0, k + 1 - self.config.render_trail * every):k + 1, :, :2]
-            out.append(r.frame_rgb(self["state"][k], self["phi"][k], self["t"][k], d, trail))
+            out.append(r.frame_rgb(self["state"][k], self["phi"][k], self["t"][k], d, trail, self.get("obstacles")))
         r.close()
         return [np.asarray(f) for f in out]
 
@@ -77,7 +83,8 @@ def record_episode(env, policy, seed=None, max_steps=None, *, on_reset=None, on_
     """Run one episode of a parallel env under ``policy(observations, infos) -> actions`` and
     return the time series as arrays: ``t``, ``state``, ``e_p``, ``slot_error``, ``tau``,
     ``disturbance``, ``sigma``, ``phi``, ``omega_s``, ``reward`` ``(T, N)``, plus
-    ``termination_reason`` (``None`` if not terminated). Row 0 is the state after ``reset``. The
+    ``termination_reason`` (``None`` if not terminated) and, with obstacles, the episode's discs
+    ``obstacles (M, 3)``. Row 0 is the state after ``reset``. The
     result is an :class:`Episode`: ``.save("episode.gif")`` animates it.
 
     Hooks (the evaluator's ``baselines.eval.metrics.rollout`` records through them):
@@ -115,4 +122,7 @@ def record_episode(env, policy, seed=None, max_steps=None, *, on_reset=None, on_
         code = infos[agents[0]]["termination_code"]
     out = {k: np.asarray(v) for k, v in hist.items()}
     out["termination_reason"] = termination_reason(code)
-    return Episode(out, getattr(env, "unwrapped", env).config)
+    base = getattr(env, "unwrapped", env)
+    if getattr(base.config, "obstacles", None) is not None:  # the episode's discs (M, 3), for the animation
+        out["obstacles"] = base.sim.obstacles[0]
+    return Episode(out, base.config)

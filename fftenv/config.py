@@ -20,19 +20,18 @@ from .formation import formation_offsets
 from .graph import Graph, make_graph
 from .disturbances import DISTURBANCE_TYPES
 from .imperfections import MAX_DELAY_STEPS, ActuatorModel, CommModel, RobotRandomization, SensorModel
-from .keywords import ENV_KWARGS
+from .keywords import ACTION_MODES, DEFAULT_EPISODE_S, ENV_KWARGS, OBS_MODES, checked, default
 from .leader import LeaderParams
+from .obstacles import ContactSpec, ObstacleLayout, parse_contact, parse_obstacles
 from .limits import MAX_CYCLES, MAX_SUBSTEPS, MIN_DT, check_count
 from .paths import PATH_TYPES, Path, make_path
 from .rewards import RewardWeights
 from .scenarios import load_scenario
-from .validation import check_kwargs
+from .validation import as_float_array as _array, check_kwargs, check_number as _num, check_positive as _pos, short as _short
 
-__all__ = ["EnvConfig", "make_config", "ENV_KWARGS", "MAX_ROBOTS", "MAX_NEIGHBOUR_SLOTS", "MAX_DELAY_STEPS",
+__all__ = ["EnvConfig", "make_config", "ENV_KWARGS", "MAX_ROBOTS", "MAX_NEIGHBOUR_SLOTS", "MAX_OBJECT_SLOTS", "MAX_DELAY_STEPS",
            "MAX_COORDINATE", "MAX_GRAPH_WEIGHT"]
 
-ACTION_MODES = ("torque", "velocity")
-OBS_MODES = ("output", "full")
 #: Documented size limits, checked before anything is allocated (a team of MAX_ROBOTS with
 #: MAX_NEIGHBOUR_SLOTS slots has observations of ~20 MB per formation; larger is a typo, not a study).
 MAX_ROBOTS = 1024
@@ -42,6 +41,8 @@ MAX_NEIGHBOUR_SLOTS = 1024
 #: position differences; these bounds keep them finite (far beyond any physical arena).
 MAX_COORDINATE = 1e6
 MAX_GRAPH_WEIGHT = 1e6
+#: the most nearest-object slots in an observation (``object_slots``)
+MAX_OBJECT_SLOTS = 64
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,12 +73,16 @@ class EnvConfig:
     reward_weights: RewardWeights
     arena_radius: float  # m, a robot farther than this from its slot ends the episode
     max_speed: float  # |v| or |omega| above this is a divergence
-    render_trail: int = 200  # frames of trail drawn by the renderer
+    render_trail: int = default("render_trail")  # frames of trail drawn by the renderer
     # imperfections (fftenv.imperfections); None: ideal, as in the paper
     sensing: SensorModel | None = None
     comm: CommModel | None = None
     actuation: ActuatorModel | None = None
     randomize_robot: RobotRandomization | None = None
+    # static obstacles and the footprint contact test (fftenv.obstacles); None: none, as in the paper
+    obstacles: ObstacleLayout | None = None
+    contact: ContactSpec | None = None
+    object_slots: int = 0  # K nearest objects at the end of each robot's observation
 
     @property
     def comm_adjacency(self) -> np.ndarray:
@@ -132,8 +137,9 @@ class EnvConfig:
             "obs_mode": self.obs_mode, "neighbour_slots": self.neighbour_slots,
             "reward_weights": dataclasses.asdict(self.reward_weights), "arena_radius": self.arena_radius,
             "max_speed": self.max_speed, "render_trail": self.render_trail,
-            **{k: getattr(self, k).to_spec() for k in ("sensing", "comm", "actuation", "randomize_robot")
-               if getattr(self, k) is not None},
+            **{k: getattr(self, k).to_spec() for k in ("sensing", "comm", "actuation", "randomize_robot", "obstacles",
+                                                       "contact") if getattr(self, k) is not None},
+            **({"object_slots": self.object_slots} if self.object_slots else {}),
         }
 
 
@@ -145,50 +151,6 @@ def _spec_of(obj, kind: str) -> dict:
     args = {k: (v.tolist() if isinstance(v, np.ndarray) else list(v) if isinstance(v, tuple) else v)
             for k, v in vars(obj).items() if not k.startswith("_") and k != "random"}
     return {"type": obj.name, **args}
-
-
-def _short(value, n=80) -> str:
-    r = repr(value)
-    return r if len(r) <= n else r[:n - 3] + "..."
-
-
-def _array(name, value) -> np.ndarray:
-    """``np.array(value, dtype=float)`` with an error that names the parameter and the value."""
-    try:
-        return np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be numeric (a number or a regular array of numbers), got {_short(value)}") from None
-
-
-def _num(name, value) -> float:
-    if isinstance(value, (bool, np.bool_)):
-        raise TypeError(f"{name} must be a number, got {value!r}")
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a number, got {_short(value)}") from None
-
-
-def _pos(name, value, integer=False):
-    v = _num(name, value)
-    if not (np.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-    if integer:
-        if v != int(v):
-            raise ValueError(f"{name} must be an integer, got {value!r}")
-        return int(v)
-    return v
-
-
-def _pair(name, value, allow_none=False):
-    if value is None and allow_none:
-        return None
-    arr = _array(name, value).reshape(-1)
-    if arr.size == 1:
-        arr = np.repeat(arr, 2)
-    if arr.shape != (2,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ValueError(f"{name} must be one or two finite values > 0, got {value!r}")
-    return (float(arr[0]), float(arr[1]))
 
 
 def _bounded(name, value) -> None:
@@ -224,36 +186,50 @@ def _make_config(scenario="paper", **kwargs) -> EnvConfig:
     name, spec, n = _resolve_spec(scenario, kwargs)
     robot = _robot(spec, n)
     graph = _graph(spec, n)
-    comm = CommModel.from_spec(spec.get("comm"), n, graph)
-    sensing = SensorModel.from_spec(spec.get("sensing"))
-    randomize_robot = RobotRandomization.from_spec(spec.get("randomize_robot"))
-    path = make_path(spec.get("path", "paper"))
-    offsets = formation_offsets(spec.get("formation", "square"), n)
+    comm = CommModel.from_spec(spec.get("comm", default("comm")), n, graph)
+    sensing = SensorModel.from_spec(spec.get("sensing", default("sensing")))
+    randomize_robot = RobotRandomization.from_spec(spec.get("randomize_robot", default("randomize_robot")))
+    path = make_path(spec.get("path", default("path")))
+    offsets = formation_offsets(spec.get("formation", default("formation")), n)
     _bounded("formation", offsets)
     offsets.setflags(write=False)
-    disturbance = make_disturbance(spec.get("disturbance", "paper"))
+    disturbance = make_disturbance(spec.get("disturbance", default("disturbance")))
     disturbance.sample(np.random.default_rng(0), n)  # a dry draw: per-robot shapes fail here, not at reset
     leader = _leader(spec)
     init_phi, init_pose, noise = _start(spec, path, offsets, n)
     control_dt, physics_dt, max_cycles = _timing(spec)
     action_mode, tau_max, obs_mode = _modes(spec)
     k_slots = _neighbour_slots(spec, graph, comm)
+    obstacles, contact, object_slots = _objects(spec, robot, n)
     return EnvConfig(
         scenario=name, n_robots=n, robot=robot, graph=graph, path=path, formation=offsets,
         disturbance=disturbance, leader=leader, init_pose=init_pose,
         init_pose_noise=(float(noise[0]), float(noise[1])), init_phi=init_phi,
         control_dt=control_dt, physics_dt=physics_dt, max_cycles=max_cycles, action_mode=action_mode,
-        tau_max=tau_max, tau_ref=tau_max if tau_max is not None else (200.0, 100.0),
-        velocity_limits=_pair("velocity_limits", spec.get("velocity_limits", (3.0, 3.0))),
-        inner_loop_gain=_pos("inner_loop_gain", spec.get("inner_loop_gain", 20.0)),
+        tau_max=tau_max, tau_ref=tau_max if tau_max is not None else default("tau_max"),
+        velocity_limits=checked(spec, "velocity_limits"), inner_loop_gain=checked(spec, "inner_loop_gain"),
         obs_mode=obs_mode, neighbour_slots=k_slots,
-        reward_weights=RewardWeights.from_any(spec.get("reward_weights")),
-        arena_radius=_pos("arena_radius", spec.get("arena_radius", 50.0)),
-        max_speed=_pos("max_speed", spec.get("max_speed", 1e3)),
-        render_trail=_pos("render_trail", spec.get("render_trail", 200), integer=True),
-        sensing=sensing, comm=comm, actuation=ActuatorModel.from_spec(spec.get("actuation"), action_mode),
-        randomize_robot=randomize_robot,
+        reward_weights=RewardWeights.from_any(spec.get("reward_weights", default("reward_weights"))),
+        arena_radius=checked(spec, "arena_radius"), max_speed=checked(spec, "max_speed"),
+        render_trail=checked(spec, "render_trail"),
+        sensing=sensing, comm=comm, actuation=ActuatorModel.from_spec(spec.get("actuation", default("actuation")), action_mode),
+        randomize_robot=randomize_robot, obstacles=obstacles, contact=contact, object_slots=object_slots,
     )
+
+
+def _objects(spec, robot, n):
+    """``(obstacles, contact, object_slots)``: the layout, the contact test (on by default with
+    obstacles: Table 1's ``R`` as footprint) and the observation's nearest-object slots."""
+    obstacles = parse_obstacles(spec.get("obstacles", default("obstacles")))
+    contact = parse_contact(spec.get("contact", default("contact")), robot.arrays(n)["R"], obstacles is not None)
+    k = spec.get("object_slots", default("object_slots"))
+    if k is None:
+        k = 4 if obstacles is not None or contact is not None else 0
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k <= MAX_OBJECT_SLOTS:
+        raise ValueError(f"object_slots must be an integer in [0, {MAX_OBJECT_SLOTS}], got {_short(k)}")
+    if k and obstacles is None and contact is None:
+        raise ValueError(f"object_slots={k} needs obstacles or contact (there are no objects to observe)")
+    return obstacles, contact, int(k)
 
 
 def _resolve_spec(scenario, kwargs) -> tuple[str, dict, int]:
@@ -262,8 +238,8 @@ def _resolve_spec(scenario, kwargs) -> tuple[str, dict, int]:
     poses behind the path's start (documented in the env)."""
     name, base = load_scenario(scenario)
     spec = {**base, **kwargs}
-    n_default = _pos("n_robots", base.get("n_robots", 4), integer=True)
-    n = _pos("n_robots", spec.get("n_robots", n_default), integer=True)
+    n_default = checked(base, "n_robots")
+    n = checked({"n_robots": n_default, **spec}, "n_robots")
     if n > MAX_ROBOTS:
         raise ValueError(f"n_robots must be at most {MAX_ROBOTS} (the documented limit), got {n}")
     if n != n_default:
@@ -276,7 +252,8 @@ def _resolve_spec(scenario, kwargs) -> tuple[str, dict, int]:
 
 
 def _robot(spec, n) -> RobotParams:
-    robot = spec.get("robot", RobotParams())
+    robot = spec.get("robot", default("robot"))
+    robot = RobotParams() if robot is None else robot  # Table 1
     if isinstance(robot, dict):
         unknown_r = set(robot) - {"m", "I", "r", "R", "c_v", "c_omega"}
         if unknown_r:
@@ -290,11 +267,11 @@ def _robot(spec, n) -> RobotParams:
 
 def _graph(spec, n) -> Graph:
     """The graph (``graph``, ``seed_graph``, ``pinned``), its weights bounded."""
-    seed_graph = spec.get("seed_graph", 0)
+    seed_graph = spec.get("seed_graph", default("seed_graph"))
     if isinstance(seed_graph, bool) or not isinstance(seed_graph, (int, np.integer)) or seed_graph < 0:
         raise ValueError(f"seed_graph must be an integer >= 0, got {_short(seed_graph)}")
-    graph = make_graph(spec.get("graph", "chain"), n, rng=np.random.default_rng(seed_graph))
-    pinned = spec.get("pinned")
+    graph = make_graph(spec.get("graph", default("graph")), n, rng=np.random.default_rng(seed_graph))
+    pinned = spec.get("pinned", default("pinned"))
     if pinned is not None:  # the robots (numbered 1..N) that hear the leader
         idx = np.atleast_1d(np.asarray(pinned))
         if idx.size == 0 or idx.dtype.kind not in "iu" or np.any(idx < 1) or np.any(idx > n) or len(set(idx.tolist())) != idx.size:
@@ -309,7 +286,7 @@ def _graph(spec, n) -> Graph:
 
 
 def _leader(spec) -> LeaderParams:
-    leader = spec.get("leader", "adaptive")
+    leader = spec.get("leader", default("leader"))
     if isinstance(leader, str):
         leader = LeaderParams(mode=leader)
     elif isinstance(leader, dict):
@@ -320,17 +297,17 @@ def _leader(spec) -> LeaderParams:
     if not isinstance(leader, LeaderParams):
         raise TypeError(f"leader: expected 'fixed', 'adaptive', a dict or LeaderParams, got {type(leader).__name__}")
     if "v_s" in spec:
-        leader = dataclasses.replace(leader, v_s=_num("v_s", spec["v_s"]))
+        leader = dataclasses.replace(leader, v_s=checked(spec, "v_s"))
     return leader
 
 
 def _start(spec, path, offsets, n):
     """``(init_phi, init_pose (N, 3) read-only, init_pose_noise (2,))``."""
-    init_phi = _num("init_phi", spec.get("init_phi", 0.0))
+    init_phi = checked(spec, "init_phi")
     if not np.isfinite(init_phi):
         raise ValueError(f"init_phi must be finite, got {init_phi!r}")
     _bounded("init_phi", init_phi)
-    init_pose = spec.get("init_pose")
+    init_pose = spec.get("init_pose", default("init_pose"))
     if init_pose is None:
         init_pose = default_start_poses(path, offsets, init_phi)
     init_pose = _array("init_pose", init_pose)
@@ -338,7 +315,7 @@ def _start(spec, path, offsets, n):
         raise ValueError(f"init_pose must be a finite ({n}, 3) array of [x, y, theta], got shape {init_pose.shape}")
     _bounded("init_pose", init_pose)
     init_pose.setflags(write=False)
-    noise = _array("init_pose_noise", spec.get("init_pose_noise", (0.0, 0.0))).reshape(-1)
+    noise = _array("init_pose_noise", spec.get("init_pose_noise", default("init_pose_noise"))).reshape(-1)
     if noise.shape != (2,) or np.any(noise < 0) or not np.all(np.isfinite(noise)):
         raise ValueError(f"init_pose_noise must be two values >= 0 (position m, heading rad), got {noise.tolist()}")
     _bounded("init_pose_noise", noise)
@@ -347,8 +324,7 @@ def _start(spec, path, offsets, n):
 
 def _timing(spec):
     """``(control_dt, physics_dt, max_cycles)``; control_dt a whole multiple of physics_dt."""
-    physics_dt = _pos("physics_dt", spec.get("physics_dt", 1e-3))
-    control_dt = _pos("control_dt", spec.get("control_dt", 0.02))
+    physics_dt, control_dt = checked(spec, "physics_dt"), checked(spec, "control_dt")
     for name, dt in (("physics_dt", physics_dt), ("control_dt", control_dt)):
         if dt < MIN_DT:
             raise ValueError(f"{name} must be at least {MIN_DT:g} s (fftenv.limits.MIN_DT), got {dt!r}")
@@ -358,11 +334,11 @@ def _timing(spec):
                          f"(fftenv.limits.MAX_SUBSTEPS), got {control_dt} / {physics_dt} = {ratio:.6g}")
     if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio):
         raise ValueError(f"control_dt must be a whole multiple of physics_dt, got {control_dt} / {physics_dt} = {ratio:.6g}")
-    max_cycles = spec.get("max_cycles")
-    if max_cycles is None:  # derived: 20 s of episode, under the same rule as an explicit value
-        steps = 20.0 / control_dt
+    max_cycles = spec.get("max_cycles", default("max_cycles"))
+    if max_cycles is None:  # derived: DEFAULT_EPISODE_S of episode, under the same rule as an explicit value
+        steps = DEFAULT_EPISODE_S / control_dt
         if steps < 0.5:
-            raise ValueError(f"control_dt={control_dt} is longer than the default episode of 20 s "
+            raise ValueError(f"control_dt={control_dt} is longer than the default episode of {DEFAULT_EPISODE_S:g} s "
                              "(max_cycles would be 0); pass max_cycles, or a shorter control_dt")
         max_cycles = int(round(steps)) if steps <= MAX_CYCLES else steps
     else:
@@ -373,15 +349,11 @@ def _timing(spec):
 
 def _modes(spec):
     """``(action_mode, tau_max, obs_mode)``."""
-    action_mode = spec.get("action_mode", "torque")
-    if action_mode not in ACTION_MODES:
-        raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
-    tau_max = _pair("tau_max", spec.get("tau_max", (200.0, 100.0)), allow_none=True)
+    action_mode = checked(spec, "action_mode")
+    tau_max = checked(spec, "tau_max")
     if tau_max is None and action_mode == "velocity":
         raise ValueError("tau_max: the velocity action mode needs torque limits (tau_max=None is for torque mode)")
-    obs_mode = spec.get("obs_mode", "output")
-    if obs_mode not in OBS_MODES:
-        raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
+    obs_mode = checked(spec, "obs_mode")
     return action_mode, tau_max, obs_mode
 
 
@@ -397,7 +369,7 @@ def min_neighbour_slots(graph, comm) -> int:
 
 def _neighbour_slots(spec, graph, comm) -> int:
     """K: ``neighbour_slots``, at least the largest in-degree over the graph and its schedule."""
-    k_slots = spec.get("neighbour_slots")
+    k_slots = spec.get("neighbour_slots", default("neighbour_slots"))
     max_in = min_neighbour_slots(graph, comm)
     k_slots = max(1, max_in) if k_slots is None else _pos("neighbour_slots", k_slots, integer=True)
     if k_slots > MAX_NEIGHBOUR_SLOTS:

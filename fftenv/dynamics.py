@@ -14,12 +14,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from .numerics import jit, readable
 
-__all__ = ["RobotParams", "STATE_DIM", "ROBOT_DTYPE", "plant", "lumped", "velocity_loop", "robot_records", "unicycle_rhs", "lumped_disturbance"]
+__all__ = ["RobotParams", "STATE_DIM", "ROBOT_DTYPE", "RobotConsts", "InnerLoop", "plant", "lumped", "velocity_loop", "robot_records", "unicycle_rhs", "lumped_disturbance"]
 
 STATE_DIM = 5  # x, y, theta, v, omega
 
@@ -87,6 +88,26 @@ ROBOT_DTYPE = np.dtype([("a1", "f8"), ("a2", "f8"), ("inv_m", "f8"), ("inv_I", "
                         ("c_omega", "f8")])
 
 
+class RobotConsts(NamedTuple):
+    """One robot's constants in compiled code: the fields of :data:`ROBOT_DTYPE` (a record of it reads the same)."""
+
+    a1: float  # r/(2m), (5)
+    a2: float  # r/(2 I R), (6)
+    inv_m: float  # [1/kg]
+    inv_I: float  # [1/(kg m^2)]
+    c_v: float  # [N s/m] f_v = -c_v v
+    c_omega: float  # [N m s] f_omega = -c_omega omega
+
+
+class InnerLoop(NamedTuple):
+    """The velocity mode's inner loop (:func:`velocity_loop`) for compiled code."""
+
+    velocity: bool  # action_mode == "velocity"; else the action is the torque itself
+    k_inner: float  # [1/s] the loop's bandwidth
+    lim_v: float  # [N m] tau_max (inf: none)
+    lim_omega: float
+
+
 def robot_records(p: dict[str, np.ndarray], out: np.ndarray | None = None) -> np.ndarray:
     """The :data:`ROBOT_DTYPE` records of :meth:`RobotParams.arrays` ``p`` (arrays of any shape ``S``)."""
     shape = np.shape(p["m"])
@@ -98,32 +119,37 @@ def robot_records(p: dict[str, np.ndarray], out: np.ndarray | None = None) -> np
 
 
 @jit(inline=True)
-def lumped(v, omega, d_v, d_omega, inv_m, inv_I, c_v, c_omega):
+def lumped(v, omega, d_v, d_omega, p):
     """(5)-(6): the lumped disturbances ``sigma_v = (f_v + d_v)/m``, ``sigma_omega = (f_omega + d_omega)/I``
-    with ``f_v = -c_v v``, ``f_omega = -c_omega omega``."""
+    with ``f_v = -c_v v``, ``f_omega = -c_omega omega``; ``p``: a :class:`RobotConsts` (or a
+    :data:`ROBOT_DTYPE` record)."""
+    inv_m, inv_I, c_v, c_omega = p.inv_m, p.inv_I, p.c_v, p.c_omega
     return inv_m * (d_v - c_v * v), inv_I * (d_omega - c_omega * omega)
 
 
 @jit(inline=True)
-def plant(c, s, v, omega, tau_v, tau_omega, d_v, d_omega, a1, a2, inv_m, inv_I, c_v, c_omega):
-    """The robot model (1)-(2) at one state: ``(x', y', v', omega')``; ``theta' = omega``.
+def plant(c, s, v, omega, tau_v, tau_omega, d_v, d_omega, p):
+    """The robot model (1)-(2) at one state: ``(x', y', v', omega')``; ``theta' = omega``; ``p``: a
+    :class:`RobotConsts` (or a :data:`ROBOT_DTYPE` record).
 
     The heading enters as ``c, s = cos theta, sin theta`` (the integrator carries that unit vector,
     ``(c, s)' = omega (-s, c)``, so a step needs no trigonometry). (2) is written as (5)-(6):
     ``v' = a1 tau_v + sigma_v``, ``omega' = a2 tau_omega + sigma_omega``."""
-    sigma_v, sigma_omega = lumped(v, omega, d_v, d_omega, inv_m, inv_I, c_v, c_omega)
+    a1, a2 = p.a1, p.a2
+    sigma_v, sigma_omega = lumped(v, omega, d_v, d_omega, p)
     return v * c, v * s, a1 * tau_v + sigma_v, a2 * tau_omega + sigma_omega  # (1), (1), (2), (2)
 
 
 @jit(inline=True)
-def velocity_loop(velocity, u_v, u_omega, v, omega, a1, a2, k_inner, lim_v, lim_omega):
+def velocity_loop(loop, u_v, u_omega, v, omega, p):
     """The torques ``(tau_v, tau_omega)`` applied: the action itself (``action_mode="torque"``) or, in
     velocity mode, the inner loop on the true velocities ``tau = k_inner (u - v) / a``, saturated at
-    ``tau_max`` (``a = a1, a2`` of (5)-(6), so the loop's bandwidth is ``k_inner``)."""
-    if not velocity:
+    ``tau_max`` (``a = a1, a2`` of (5)-(6) from ``p``, so the loop's bandwidth is ``k_inner``).
+    ``loop``: an :class:`InnerLoop`."""
+    if not loop.velocity:
         return u_v, u_omega
-    return (min(max(k_inner * (u_v - v) / a1, -lim_v), lim_v),
-            min(max(k_inner * (u_omega - omega) / a2, -lim_omega), lim_omega))
+    return (min(max(loop.k_inner * (u_v - v) / p.a1, -loop.lim_v), loop.lim_v),
+            min(max(loop.k_inner * (u_omega - omega) / p.a2, -loop.lim_omega), loop.lim_omega))
 
 
 @jit
@@ -131,8 +157,7 @@ def _rhs_rows(S, TAU, D, P, out):
     for r in range(S.shape[0]):
         th, v, om = S[r, 2], S[r, 3], S[r, 4]
         p = P[r]
-        xd, yd, vd, wd = plant(math.cos(th), math.sin(th), v, om, TAU[r, 0], TAU[r, 1], D[r, 0], D[r, 1],
-                               p.a1, p.a2, p.inv_m, p.inv_I, p.c_v, p.c_omega)
+        xd, yd, vd, wd = plant(math.cos(th), math.sin(th), v, om, TAU[r, 0], TAU[r, 1], D[r, 0], D[r, 1], p)
         out[r, 0], out[r, 1], out[r, 2], out[r, 3], out[r, 4] = xd, yd, om, vd, wd
 
 
@@ -161,8 +186,7 @@ def unicycle_rhs(s: np.ndarray, tau: np.ndarray, d: np.ndarray, p: dict[str, np.
 @jit
 def _lumped_rows(S, D, P, out):
     for r in range(S.shape[0]):
-        p = P[r]
-        out[r, 0], out[r, 1] = lumped(S[r, 3], S[r, 4], D[r, 0], D[r, 1], p.inv_m, p.inv_I, p.c_v, p.c_omega)
+        out[r, 0], out[r, 1] = lumped(S[r, 3], S[r, 4], D[r, 0], D[r, 1], P[r])
 
 
 def lumped_disturbance(s: np.ndarray, d: np.ndarray, p: dict[str, np.ndarray]) -> np.ndarray:

@@ -6,35 +6,26 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .config import ENV_KWARGS
-from .infos import INFO_KEYS, TERMINATION_REASONS, info_arrays
+from .config import ENV_KWARGS, make_config
+from .infos import INFO_KEYS, info_arrays
 from .limits import MAX_FORMATIONS, check_batch, check_count
 from .parallel_env import PathFormationEnv
 from .simulator import FormationSim
+from .spaces import central_spaces
+from .termination import REASON_NAMES
 from .validation import ResetNeeded, as_real_array, check_kwargs, check_options, check_seed
 
 _KWARGS = ("scenario", *ENV_KWARGS)
-_REASON_NAMES = np.array(["", *TERMINATION_REASONS])  # indexed by fftenv.TerminationCode
 
 __all__ = ["PathFormationGymEnv", "PathFormationVectorEnv"]
 
 
-def _central_spaces(par: PathFormationEnv):
-    n = par.config.n_robots
-    o = par.observation_space(par.possible_agents[0])
-    a = par.action_space(par.possible_agents[0])
-    obs = spaces.Box(np.tile(o.low, n), np.tile(o.high, n), (n * o.shape[0],), np.float32)
-    act = spaces.Box(np.tile(a.low, n), np.tile(a.high, n), (n * 2,), np.float32)
-    return obs, act
-
-
 class PathFormationGymEnv(gym.Env):
     """Centralized single-agent view of :class:`~fftenv.parallel_env.PathFormationEnv`
-    (registered as ``fftenv/PathFormation-v0``).
+    (registered as ``fftenv/PathFormation-v1``).
 
     Observation: the robots' observations concatenated, ``Box((N * D,), float32)`` (robot 1
     first). Action: the robots' actions concatenated, ``Box((N * 2,), float32)``. Reward: the
@@ -54,12 +45,12 @@ class PathFormationGymEnv(gym.Env):
         self.par = PathFormationEnv(render_mode=render_mode, **kwargs)
         self.render_mode = render_mode
         self.config = self.par.config
-        self.observation_space, self.action_space = _central_spaces(self.par)
+        self.observation_space, self.action_space = central_spaces(self.config)
         self._agents = list(self.par.possible_agents)
 
     def _pack(self, obs):
         o = np.concatenate([obs[a] for a in self._agents]).astype(np.float32)
-        return o, {k: v.copy() for k, v in self.par._info_arrays.items()}  # (N, ...), not shared with par's infos
+        return o, self.par.stacked_infos()  # (N, ...), not shared with par's infos
 
     @property
     def termination_reason(self) -> str | None:
@@ -81,7 +72,7 @@ class PathFormationGymEnv(gym.Env):
         return self._pack(obs)
 
     def step(self, action):
-        if self.par._needs_reset or not self.par.agents:
+        if not self.par.running:
             raise ResetNeeded("step() called on an env that is not running; call reset() first")
         a = as_real_array(action, (len(self._agents) * 2,), "action", rows=self._agents)
         acts = {ag: a[2 * i:2 * i + 2] for i, ag in enumerate(self._agents)}
@@ -150,13 +141,12 @@ class PathFormationVectorEnv(VectorEnv):
             raise ValueError(f"info_keys must be a collection of keys of {list(INFO_KEYS)}, got {info_keys!r}")
         self.info_keys = tuple(k for k in INFO_KEYS if k in set(info_keys))
         kwargs.pop("render_mode", None)
-        proto = PathFormationEnv(**kwargs)
-        self.config = proto.config
-        obs_size = proto.observation_space(proto.possible_agents[0]).shape[0]
+        self.config = make_config(**kwargs)
+        self.single_observation_space, self.single_action_space = central_spaces(self.config)
+        obs_size = self.single_observation_space.shape[0] // self.config.n_robots
         self.num_envs = check_batch("num_envs", num_envs, self.config.n_robots, obs_size)
         self._pending = np.zeros(self.num_envs, dtype=bool)  # NEXT_STEP: formations to reset at the next step
         self.sim = FormationSim(self.config, batch_size=self.num_envs)
-        self.single_observation_space, self.single_action_space = _central_spaces(proto)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.n = self.config.n_robots
@@ -167,10 +157,20 @@ class PathFormationVectorEnv(VectorEnv):
     @property
     def termination_reasons(self) -> np.ndarray:
         """``(num_envs,)`` names of the last step's terminations (``""`` for none)."""
-        return _REASON_NAMES[self._last_codes]
+        return REASON_NAMES[self._last_codes].astype(str)
 
-    def _infos(self, e_p, terms) -> dict:
-        infos = info_arrays(self.sim, e_p, terms, keys=self.info_keys)
+    def truncate_at(self, steps) -> None:
+        """End the running episodes early: formation b's current episode is truncated once it has run
+        ``steps[b]`` steps (``(num_envs,)`` integers in 1..max_cycles; the next episodes have max_cycles
+        again). E.g. desynchronised first episodes in training."""
+        steps = np.asarray(steps)
+        if steps.shape != (self.num_envs,) or steps.dtype.kind not in "iu" or np.any(steps < 1) \
+                or np.any(steps > self.config.max_cycles):
+            raise ValueError(f"steps must be ({self.num_envs},) integers in 1..max_cycles={self.config.max_cycles}")
+        self.sim.limit[:] = steps
+
+    def _infos(self, res) -> dict:
+        infos = info_arrays(self.sim, res.e_p, res.terms, keys=self.info_keys)
         for k in list(infos):
             infos["_" + k] = np.ones(self.num_envs, dtype=bool)
         return infos
@@ -185,31 +185,28 @@ class PathFormationVectorEnv(VectorEnv):
         self._pending[:] = False
         self._needs_reset = False
         self._last_codes[:] = 0
-        e, obs, terms = self.sim.outputs(obs_dtype=np.float32)
-        return obs.reshape(self.num_envs, -1), self._infos(e, terms)
+        res = self.sim.result(obs_dtype=np.float32)
+        return res.obs.reshape(self.num_envs, -1), self._infos(res)
 
     def _reset_rows(self, mask, obs, infos):
         """Reset the formations of ``mask``; write their first observation and infos in place."""
         sim = self.sim
         sim.reset(self._rng, mask)
-        e, o, terms = sim.outputs(mask, np.float32)  # only the reset formations
-        obs[mask] = o.reshape(int(mask.sum()), -1)
-        for k, v in info_arrays(sim, e, terms, mask, self.info_keys).items():
+        res = sim.result(mask, np.float32)  # only the reset formations
+        obs[mask] = res.obs.reshape(int(mask.sum()), -1)
+        for k, v in info_arrays(sim, res.e_p, res.terms, mask, self.info_keys).items():
             infos[k][mask] = v
 
     def step(self, actions):
         if self._needs_reset:
             raise ResetNeeded("step() called before reset(); call reset() first")
         a = as_real_array(actions, (self.num_envs, 2 * self.n), "actions", rows="formations")
-        sim = self.sim
-        sim.step(a.reshape(self.num_envs, self.n, 2))
-        e_p, obs, terms = sim.outputs(obs_dtype=np.float32)  # formation_error, observe, reward_terms in one call
-        obs = obs.reshape(self.num_envs, -1)
-        rew = sim.rewards(terms).mean(axis=1)
-        term = sim.terminated.copy()
-        trunc = ~term & (sim.steps >= self.config.max_cycles)
-        self._last_codes = sim.code.copy()
-        infos = self._infos(e_p, terms)
+        res = self.sim.step(a.reshape(self.num_envs, self.n, 2), obs_dtype=np.float32)
+        obs = res.obs.reshape(self.num_envs, -1)
+        rew = res.rewards.mean(axis=1)
+        term, trunc = res.terminated, res.truncated
+        self._last_codes = res.code
+        infos = self._infos(res)
         done = term | trunc
         if self.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP:
             reset = self._pending.copy()

@@ -1,4 +1,4 @@
-"""The info contract shared by the four views, the termination codes and the global state.
+"""The info contract shared by the four views and the global state.
 
 Every per-agent info value is a number or a fixed-shape numeric array (what TorchRL, BenchMARL
 and Tianshou stack into tensors). One rule links the views: for a per-agent key ``k`` of shape
@@ -9,33 +9,13 @@ the Gymnasium env ``info[k]`` of shape ``(N, *S)`` (robot 1 first) and the vecto
 
 from __future__ import annotations
 
-from enum import IntEnum
-
 import numpy as np
 
 from .rewards import TERM_NAMES
-from .termination import TERMINATION_REASONS
+from .termination import TERMINATION_REASONS, Termination, TerminationCode, termination_reason
 
 __all__ = ["TerminationCode", "TERMINATION_REASONS", "termination_reason", "INFO_FIELDS", "INFO_KEYS",
            "info_arrays", "STATE_ROBOT_FIELDS", "STATE_GLOBAL_FIELDS", "state_layout", "state_bounds", "global_state"]
-
-
-class TerminationCode(IntEnum):
-    """``infos[agent]["termination_code"]``: why the episode terminated (0: it did not)."""
-
-    NONE = 0
-    NON_FINITE_STATE = 1  # a state stopped being finite or exceeded 1e12 in magnitude
-    SPEED_LIMIT = 2  # |v| or |omega| above max_speed
-    LEFT_ARENA = 3  # a robot farther than arena_radius from its slot
-
-
-assert tuple(c.name.lower() for c in TerminationCode)[1:] == TERMINATION_REASONS
-
-
-def termination_reason(code) -> str | None:
-    """The readable name of a termination code (``None`` for 0): ``termination_reason(3) == "left_arena"``."""
-    code = int(code)
-    return None if code == 0 else TERMINATION_REASONS[code - 1]
 
 
 _F, _I = np.dtype(np.float64), np.dtype(np.int64)
@@ -52,7 +32,7 @@ INFO_FIELDS = (
     ("omega_s", (), _F, "the leader's path-speed correction of (27) [1/s]"),
     ("n_clipped", (), _I, "actions of this agent clipped so far in the episode"),
     *((f"reward_{k}", (), _F, f"cost term c_{k} of the reward (unweighted)") for k in TERM_NAMES),
-    ("termination_code", (), _I, "TerminationCode: 0 none, 1 non_finite_state, 2 speed_limit, 3 left_arena"),
+    ("termination_code", (), _I, "TerminationCode: " + ", ".join(f"{c.value} {c.reason or 'none'}" for c in Termination)),
 )
 INFO_KEYS = tuple(k for k, *_ in INFO_FIELDS)
 

@@ -30,6 +30,12 @@ The method, exact for the coupled RK4:
   branch, and LLVM vectorizes it (4 robots per instruction); so does the leaders' loop for the
   paper's ``beta_s = 1/2`` (:func:`_leaders`). Tried and slower: each robot over all substeps with
   its state in registers (scalar, 2x slower at B = 4096).
+* Every argument is named: :func:`control_step` takes five tuples laid out as :class:`StepState`,
+  :class:`Coefficients`, :class:`Constants`, :class:`Carried` and :class:`StepOut` (plain tuples: numba
+  types them at a call in about the time of their arrays; NamedTuples would take twice that) and
+  hands them on as those NamedTuples; inside a chunk a robot is a :class:`RobotState`, the robots'
+  rows :class:`RobotRows` and :class:`PlantRows`, the leaders :class:`LeaderRows` and their pull
+  :class:`StageSums`. After inlining these are the same loads and stores as separate arrays.
 """
 
 from __future__ import annotations
@@ -45,32 +51,172 @@ except ImportError:  # interpreted
     prange = range
 
 from .disturbances import advance
-from .dynamics import lumped, plant, robot_records, velocity_loop
+from .dynamics import InnerLoop, RobotConsts, lumped, plant, robot_records, velocity_loop
 from .leader import LeaderConsts, leader_rhs, pinned_coupling
 from .numerics import as_record, jit
 from .paths import CIRCLE, FIGURE_EIGHT, LINE, PAPER, SINE, PathSpec, path_eval
 
-__all__ = ["StepConsts", "KernelConsts", "leader_coupling", "control_step", "control_step_parallel",
-           "disturbance_rotation", "CHUNK"]
+__all__ = ["IntegratorConsts", "LeaderCoupling", "StepState", "Coefficients", "Constants", "Carried", "StepOut",
+           "KernelConsts", "leader_coupling", "control_step", "control_step_parallel", "disturbance_rotation", "CHUNK"]
 
 CHUNK = 64  # formations per chunk: the chunk's arrays stay in the L1/L2 caches
 
 
-class StepConsts(NamedTuple):
-    """The integrator's constants. ``h``: the RK4 step (``physics_dt``); ``n_sub`` steps per control
-    step; ``velocity``: ``action_mode="velocity"`` (then ``k_inner``, ``lim_v``, ``lim_omega`` of
-    :func:`~fftenv.dynamics.velocity_loop`); ``cq_x, cq_y, pp``: the leader coupling of
-    :func:`leader_coupling`."""
+class LeaderCoupling(NamedTuple):
+    """The robots' pull on the leader (27), from :func:`leader_coupling`: ``cq = cw^T p_d`` and ``pp = a_0^T a_0``."""
 
-    h: float
-    n_sub: int
-    velocity: bool
-    k_inner: float
-    lim_v: float
-    lim_omega: float
     cq_x: float
     cq_y: float
     pp: float
+
+
+class IntegratorConsts(NamedTuple):
+    """The integrator's constants. ``h``: the RK4 step (``physics_dt``); ``n_sub`` steps per control
+    step; ``loop``: the velocity mode's inner loop (:class:`~fftenv.dynamics.InnerLoop`);
+    ``coupling``: the leader's (:class:`LeaderCoupling`)."""
+
+    h: float
+    n_sub: int
+    loop: InnerLoop
+    coupling: LeaderCoupling
+
+
+# The arguments of :func:`control_step`, each a tuple in the order of one of these (plain tuples type
+# fastest at a call from Python; the compiled code reads them by these names).
+class StepState(NamedTuple):
+    """The state a control step starts from: ``s (B, N, 5)``, ``lead (B, 2)``, ``t0 (B,)`` and the held
+    actions ``u (B, N, 2)``."""
+
+    s: np.ndarray
+    lead: np.ndarray
+    t0: np.ndarray
+    u: np.ndarray
+
+
+class Coefficients(NamedTuple):
+    """The disturbance coefficients (:mod:`fftenv.disturbances`): ``c (B, N, 2)``, ``A, w, phi (B, N, 2, K)``
+    and the sinusoids' half-step rotation ``rot (2, B, N, 2, K)`` (:func:`disturbance_rotation`)."""
+
+    c: np.ndarray
+    A: np.ndarray
+    w: np.ndarray
+    phi: np.ndarray
+    rot: np.ndarray
+
+
+class Constants(NamedTuple):
+    """Per-config constants (:class:`KernelConsts`): robot records ``rob (B, N)``, ``cw (N,)`` and the
+    one-record arrays ``sc`` (:class:`IntegratorConsts`), ``lc`` (:class:`~fftenv.leader.LeaderConsts`),
+    ``ps`` (:class:`~fftenv.paths.PathSpec`)."""
+
+    rob: np.ndarray
+    cw: np.ndarray
+    sc: np.ndarray
+    lc: np.ndarray
+    ps: np.ndarray
+
+
+class Carried(NamedTuple):
+    """The unit vectors carried from step to step, read and written in place: ``hv (B, N, 3)``
+    ``[theta, cos theta, sin theta]``, ``lv (B, 3)`` ``[phi, cos k phi, sin k phi]`` and ``ph (B, N, 2, K, 2)``
+    each sinusoid's ``[sin, cos]`` of its phase at the times ``ph_t (B,)``."""
+
+    hv: np.ndarray
+    lv: np.ndarray
+    ph: np.ndarray
+    ph_t: np.ndarray
+
+
+class StepOut(NamedTuple):
+    """What a control step writes: ``s (B, N, 5)``, ``lead (B, 2)``, ``tau (B, N, 2)`` (the torques applied)."""
+
+    s: np.ndarray
+    lead: np.ndarray
+    tau: np.ndarray
+
+
+# Inside a chunk: one robot's numbers, and the chunk's rows (one 1-D array per quantity).
+class RobotState(NamedTuple):
+    """One robot at one time: ``[x, y, theta, v, omega]`` and the heading as ``(c, s) = (cos, sin) theta``."""
+
+    x: float
+    y: float
+    theta: float
+    c: float
+    s: float
+    v: float
+    omega: float
+
+
+class Rates(NamedTuple):
+    """A stage's derivatives ``(x', y', c', s', v', omega')`` and the torques ``(tau_v, tau_omega)`` applied."""
+
+    x: float
+    y: float
+    c: float
+    s: float
+    v: float
+    omega: float
+    tau_v: float
+    tau_omega: float
+
+
+class Forces(NamedTuple):
+    """``(d_v, d_omega)`` at a substep's start, midpoint and end (or the lumped ``sigma`` of (5)-(6))."""
+
+    v0: float
+    omega0: float
+    v_mid: float
+    omega_mid: float
+    v_end: float
+    omega_end: float
+
+
+class RobotRows(NamedTuple):
+    """The chunk's robots' :class:`RobotState`, one array per field, robot-major rows ``r = i F + f``."""
+
+    x: np.ndarray
+    y: np.ndarray
+    theta: np.ndarray
+    c: np.ndarray
+    s: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+
+
+class PlantRows(NamedTuple):
+    """The chunk's held actions ``(u_v, u_omega)`` and the :class:`~fftenv.dynamics.RobotConsts` fields, by row."""
+
+    u_v: np.ndarray
+    u_omega: np.ndarray
+    a1: np.ndarray
+    a2: np.ndarray
+    inv_m: np.ndarray
+    inv_I: np.ndarray
+    c_v: np.ndarray
+    c_omega: np.ndarray
+
+
+class LeaderRows(NamedTuple):
+    """The chunk's leaders: ``phi``, ``omega_s`` and the path angle ``(c, s) = (cos, sin)(k phi)``."""
+
+    phi: np.ndarray
+    omega_s: np.ndarray
+    c: np.ndarray
+    s: np.ndarray
+
+
+class StageSums(NamedTuple):
+    """``P = sum_j cw_j p_j`` of each formation at the four RK4 stages, the robots' stage positions' pull on (27)."""
+
+    x1: np.ndarray
+    y1: np.ndarray
+    x2: np.ndarray
+    y2: np.ndarray
+    x3: np.ndarray
+    y3: np.ndarray
+    x4: np.ndarray
+    y4: np.ndarray
 
 
 def leader_coupling(H: np.ndarray, pinning: np.ndarray, p_d: np.ndarray):
@@ -88,13 +234,12 @@ def disturbance_rotation(w: np.ndarray, h: float) -> np.ndarray:
 
 
 @jit(inline=True)
-def _stage(velocity, k_inner, lim_v, lim_w, uv, uw, c, s, v, om, dv, dw, a1, a2, im, ii, cv, co):
-    """The derivatives ``(x', y', c', s', v', omega', tau_v, tau_omega)`` at one RK4 stage: the applied
-    torques (:func:`~fftenv.dynamics.velocity_loop`), (1)-(2) (:func:`~fftenv.dynamics.plant`) and the
-    heading's ``(c, s)' = omega (-s, c)``."""
-    tv, tw = velocity_loop(velocity, uv, uw, v, om, a1, a2, k_inner, lim_v, lim_w)
-    xd, yd, vd, wd = plant(c, s, v, om, tv, tw, dv, dw, a1, a2, im, ii, cv, co)
-    return xd, yd, -om * s, om * c, vd, wd, tv, tw
+def _stage(loop, uv, uw, p, st, dv, dw):
+    """The :class:`Rates` at one RK4 stage ``st``: the applied torques (:func:`~fftenv.dynamics.velocity_loop`),
+    (1)-(2) (:func:`~fftenv.dynamics.plant`) and the heading's ``(c, s)' = omega (-s, c)``."""
+    tv, tw = velocity_loop(loop, uv, uw, st.v, st.omega, p)
+    xd, yd, vd, wd = plant(st.c, st.s, st.v, st.omega, tv, tw, dv, dw, p)
+    return Rates(xd, yd, -st.omega * st.s, st.omega * st.c, vd, wd, tv, tw)
 
 
 #: ``|omega| h`` above which a robot's substep takes its stage headings from ``theta`` by ``cos``/``sin``
@@ -104,71 +249,76 @@ TRIG_ABOVE = 0.5
 
 
 @jit(inline=True)
-def _stage_state(a, x, y, th, c, s, v, om, kx, ky, kc, ks, kv, kw, kt, trig):
-    """RK4's stage state ``y + a k``; with ``trig`` the heading vector is ``cos, sin`` of ``theta + a kt``."""
+def _stage_state(a, st, k, kt, trig):
+    """RK4's stage state ``st + a k`` (``theta`` moved by ``a kt``); with ``trig`` the heading vector is
+    ``cos, sin`` of ``theta + a kt``."""
     if trig:
-        return x + a * kx, y + a * ky, math.cos(th + a * kt), math.sin(th + a * kt), v + a * kv, om + a * kw
-    return x + a * kx, y + a * ky, c + a * kc, s + a * ks, v + a * kv, om + a * kw
+        return RobotState(st.x + a * k.x, st.y + a * k.y, st.theta + a * kt, math.cos(st.theta + a * kt),
+                          math.sin(st.theta + a * kt), st.v + a * k.v, st.omega + a * k.omega)
+    return RobotState(st.x + a * k.x, st.y + a * k.y, st.theta + a * kt, st.c + a * k.c, st.s + a * k.s,
+                      st.v + a * k.v, st.omega + a * k.omega)
 
 
 @jit(inline=True)
-def _substep(sc, uv, uw, a1, a2, im, ii, cv, co, x, y, th, c, sn, v, om, dv0, dw0, dvm, dwm, dve, dwe, trig):
-    """One RK4 step of (1)-(2) of one robot (disturbances at the step's start, midpoint and end): the
-    new state, the stage positions (for the leader's ``P``) and the stage-1 torques. The heading is
-    carried as the unit vector ``(c, s)``, ``(c, s)' = omega (-s, c)``; with ``trig`` (a robot spinning
-    faster than :data:`TRIG_ABOVE` ``/ h``) the stage headings are ``cos``/``sin`` of the stage angles."""
+def _substep(sc, uv, uw, p, st, d, trig):
+    """One RK4 step of (1)-(2) of one robot ``st`` (:class:`RobotState`; ``p`` its
+    :class:`~fftenv.dynamics.RobotConsts`, ``uv, uw`` the held action, ``d`` the :class:`Forces`):
+    ``(new state, stage positions (x2, y2, x3, y3, x4, y4) for the leader's P, stage-1 torques)``. The
+    heading is carried as the unit vector ``(c, s)``, ``(c, s)' = omega (-s, c)``; with ``trig`` (a robot
+    spinning faster than :data:`TRIG_ABOVE` ``/ h``) the stage headings are ``cos``/``sin`` of the stage angles."""
     h = sc.h
     hh = 0.5 * h
     h6 = h / 6.0
-    velocity, k_inner, lim_v, lim_w = sc.velocity, sc.k_inner, sc.lim_v, sc.lim_omega
-    k1x, k1y, k1c, k1s, k1v, k1w, tv, tw = _stage(velocity, k_inner, lim_v, lim_w, uv, uw, c, sn, v, om,
-                                                  dv0, dw0, a1, a2, im, ii, cv, co)
-    x2, y2, c2, s2, v2, om2 = _stage_state(hh, x, y, th, c, sn, v, om, k1x, k1y, k1c, k1s, k1v, k1w, om, trig)
-    k2x, k2y, k2c, k2s, k2v, k2w, _, _ = _stage(velocity, k_inner, lim_v, lim_w, uv, uw, c2, s2, v2, om2,
-                                                dvm, dwm, a1, a2, im, ii, cv, co)
-    x3, y3, c3, s3, v3, om3 = _stage_state(hh, x, y, th, c, sn, v, om, k2x, k2y, k2c, k2s, k2v, k2w, om2, trig)
-    k3x, k3y, k3c, k3s, k3v, k3w, _, _ = _stage(velocity, k_inner, lim_v, lim_w, uv, uw, c3, s3, v3, om3,
-                                                dvm, dwm, a1, a2, im, ii, cv, co)
-    x4, y4, c4, s4, v4, om4 = _stage_state(h, x, y, th, c, sn, v, om, k3x, k3y, k3c, k3s, k3v, k3w, om3, trig)
-    k4x, k4y, k4c, k4s, k4v, k4w, _, _ = _stage(velocity, k_inner, lim_v, lim_w, uv, uw, c4, s4, v4, om4,
-                                                dve, dwe, a1, a2, im, ii, cv, co)
-    th_new = th + h6 * (om + 2.0 * om2 + 2.0 * om3 + om4)  # theta' = omega, (1)
+    loop = sc.loop
+    k1 = _stage(loop, uv, uw, p, st, d.v0, d.omega0)
+    s2 = _stage_state(hh, st, k1, st.omega, trig)
+    k2 = _stage(loop, uv, uw, p, s2, d.v_mid, d.omega_mid)
+    s3 = _stage_state(hh, st, k2, s2.omega, trig)
+    k3 = _stage(loop, uv, uw, p, s3, d.v_mid, d.omega_mid)
+    s4 = _stage_state(h, st, k3, s3.omega, trig)
+    k4 = _stage(loop, uv, uw, p, s4, d.v_end, d.omega_end)
+    th_new = st.theta + h6 * (st.omega + 2.0 * s2.omega + 2.0 * s3.omega + s4.omega)  # theta' = omega, (1)
     if trig:
         c_new, s_new = math.cos(th_new), math.sin(th_new)
     else:
-        c_new = c + h6 * (k1c + 2.0 * k2c + 2.0 * k3c + k4c)
-        s_new = sn + h6 * (k1s + 2.0 * k2s + 2.0 * k3s + k4s)
-    return (x + h6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x), y + h6 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y), th_new,
-            c_new, s_new, v + h6 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v), om + h6 * (k1w + 2.0 * k2w + 2.0 * k3w + k4w),
-            x2, y2, x3, y3, x4, y4, tv, tw)
+        c_new = st.c + h6 * (k1.c + 2.0 * k2.c + 2.0 * k3.c + k4.c)
+        s_new = st.s + h6 * (k1.s + 2.0 * k2.s + 2.0 * k3.s + k4.s)
+    new = RobotState(st.x + h6 * (k1.x + 2.0 * k2.x + 2.0 * k3.x + k4.x), st.y + h6 * (k1.y + 2.0 * k2.y + 2.0 * k3.y + k4.y),
+                     th_new, c_new, s_new, st.v + h6 * (k1.v + 2.0 * k2.v + 2.0 * k3.v + k4.v),
+                     st.omega + h6 * (k1.omega + 2.0 * k2.omega + 2.0 * k3.omega + k4.omega))
+    return new, (s2.x, s2.y, s3.x, s3.y, s4.x, s4.y), k1.tau_v, k1.tau_omega
 
 
 @jit(inline=True)
-def _leader_stage(lc, ps, cq_x, cq_y, pp, ph, w, cu, su, Px, Py):
-    """``(phi', omega_s', cu', su')`` at one stage: the path (:func:`~fftenv.paths.path_eval`), (27)
-    (:func:`~fftenv.leader.leader_rhs`) and the path angle's ``(cu, su)' = k phi' (-su, cu)``."""
+def _leader_stage(lc, ps, cp, ph, w, cu, su, P):
+    """``(phi', omega_s', cu', su')`` at one stage (``P = (P_x, P_y)``, ``cp`` the :class:`LeaderCoupling`): the
+    path (:func:`~fftenv.paths.path_eval`), (27) (:func:`~fftenv.leader.leader_rhs`) and the path angle's
+    ``(cu, su)' = k phi' (-su, cu)``."""
     px, py, tx, ty = path_eval(ps, ph, cu, su)
-    a, b = leader_rhs(lc, w, pinned_coupling(tx, ty, px, py, Px, Py, cq_x, cq_y, pp))
+    a, b = leader_rhs(lc, w, pinned_coupling(tx, ty, px, py, P[0], P[1], cp.cq_x, cp.cq_y, cp.pp))
     ka = ps.k * a
     return a, b, -ka * su, ka * cu
 
 
 @jit(inline=True)
-def _leaders_loop(F, h, lc, ps, cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y):
-    """One RK4 step of the F leaders (``phi`` in ``LP``, ``omega_s`` in ``LW``, (27)) from the robots'
-    stage sums ``P``; the path angle carried as ``(LC, LS) = (cos, sin)(k phi)``. One array per
-    quantity (no two views of one array), so LLVM can vectorize the loop over the leaders."""
+def _leaders_loop(F, sc, lc, ps, L, P):
+    """One RK4 step of the F leaders :class:`LeaderRows` ``L`` ((27)) from the robots' :class:`StageSums`
+    ``P``; the path angle carried as ``(L.c, L.s) = (cos, sin)(k phi)``. One array per quantity (no two
+    views of one array), so LLVM can vectorize the loop over the leaders."""
+    h = sc.h
+    cp = sc.coupling
     hh = 0.5 * h
     h6 = h / 6.0
+    LP, LW, LC, LS = L
     for f in range(F):
         ph, w, cu, su = LP[f], LW[f], LC[f], LS[f]
-        a1, b1, c1, s1 = _leader_stage(lc, ps, cq_x, cq_y, pp, ph, w, cu, su, P1X[f], P1Y[f])
-        a2, b2, c2, s2 = _leader_stage(lc, ps, cq_x, cq_y, pp, ph + hh * a1, w + hh * b1, cu + hh * c1, su + hh * s1,
-                                       P2X[f], P2Y[f])
-        a3, b3, c3, s3 = _leader_stage(lc, ps, cq_x, cq_y, pp, ph + hh * a2, w + hh * b2, cu + hh * c2, su + hh * s2,
-                                       P3X[f], P3Y[f])
-        a4, b4, c4, s4 = _leader_stage(lc, ps, cq_x, cq_y, pp, ph + h * a3, w + h * b3, cu + h * c3, su + h * s3,
-                                       P4X[f], P4Y[f])
+        a1, b1, c1, s1 = _leader_stage(lc, ps, cp, ph, w, cu, su, (P.x1[f], P.y1[f]))
+        a2, b2, c2, s2 = _leader_stage(lc, ps, cp, ph + hh * a1, w + hh * b1, cu + hh * c1, su + hh * s1,
+                                       (P.x2[f], P.y2[f]))
+        a3, b3, c3, s3 = _leader_stage(lc, ps, cp, ph + hh * a2, w + hh * b2, cu + hh * c2, su + hh * s2,
+                                       (P.x3[f], P.y3[f]))
+        a4, b4, c4, s4 = _leader_stage(lc, ps, cp, ph + h * a3, w + h * b3, cu + h * c3, su + h * s3,
+                                       (P.x4[f], P.y4[f]))
         cu = cu + h6 * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
         su = su + h6 * (s1 + 2.0 * s2 + 2.0 * s3 + s4)
         if abs(ps.k * a4) * h > 1.0:  # back onto the unit circle (as for the robots' heading)
@@ -179,46 +329,64 @@ def _leaders_loop(F, h, lc, ps, cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P
         LC[f], LS[f] = cu, su
 
 
+@jit(inline=True)
+def _on_path(code, ps):
+    """``ps`` with its path code ``code`` (a literal at the call, so the inlined path has no branch)."""
+    return PathSpec(code, ps.k, ps.a, ps.b, ps.cx, ps.cy)
+
+
 @jit
-def _leaders(F, h, lc, ps, cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y):
+def _leaders(F, sc, lc, ps, L, P):
     """:func:`_leaders_loop`; for the adaptive leader with the paper's ``beta_s = 1/2`` with the path's
     code and ``beta_s`` as literals, so that the loop's body has no branch (and no ``pow``) and LLVM
     vectorizes it."""
     if lc.adaptive and lc.beta_s == 0.5:
         l2 = LeaderConsts(True, lc.v_s, lc.rho1, lc.rho2, 0.5)
         if ps.code == PAPER:
-            _leaders_loop(F, h, l2, PathSpec(PAPER, ps.k, ps.a, ps.b, ps.cx, ps.cy), cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+            _leaders_loop(F, sc, l2, _on_path(PAPER, ps), L, P)
         elif ps.code == CIRCLE:
-            _leaders_loop(F, h, l2, PathSpec(CIRCLE, ps.k, ps.a, ps.b, ps.cx, ps.cy), cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+            _leaders_loop(F, sc, l2, _on_path(CIRCLE, ps), L, P)
         elif ps.code == FIGURE_EIGHT:
-            _leaders_loop(F, h, l2, PathSpec(FIGURE_EIGHT, ps.k, ps.a, ps.b, ps.cx, ps.cy), cq_x, cq_y, pp, LP, LW, LC,
-                          LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+            _leaders_loop(F, sc, l2, _on_path(FIGURE_EIGHT, ps), L, P)
         elif ps.code == SINE:
-            _leaders_loop(F, h, l2, PathSpec(SINE, ps.k, ps.a, ps.b, ps.cx, ps.cy), cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+            _leaders_loop(F, sc, l2, _on_path(SINE, ps), L, P)
         else:
-            _leaders_loop(F, h, l2, PathSpec(LINE, ps.k, ps.a, ps.b, ps.cx, ps.cy), cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+            _leaders_loop(F, sc, l2, _on_path(LINE, ps), L, P)
     else:
-        _leaders_loop(F, h, lc, ps, cq_x, cq_y, pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+        _leaders_loop(F, sc, lc, ps, L, P)
+
+
+@jit(inline=True)
+def _integrator_consts(rec):
+    """The :class:`IntegratorConsts` record ``rec`` as the NamedTuple: a value, held in registers (LLVM
+    does not vectorize a loop that reads a nested record)."""
+    lp, cp = rec.loop, rec.coupling
+    return IntegratorConsts(rec.h, rec.n_sub, InnerLoop(lp.velocity, lp.k_inner, lp.lim_v, lp.lim_omega),
+                            LeaderCoupling(cp.cq_x, cp.cq_y, cp.pp))
 
 
 @jit
-def _chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, hv, lv, ph, ph_t, s_out, lead_out,
-           tau_out):
-    """Formations ``b0..b1``, their robots in 1-D arrays (robot-major rows ``r = i F + f``), one substep
-    at a time: the disturbances, the pinned robots' stage sums for (27), the robots, the leaders. The
-    unit vectors carried from the last step (``hv``, ``lv``, ``ph``, see :func:`control_step`) are
-    taken where their key equals the state's, else rebuilt by ``cos``/``sin``; the step writes them back."""
+def _chunk(b0, b1, st, co, kc, cv, out):
+    """Formations ``b0..b1`` (:func:`control_step`'s named arguments), their robots in 1-D arrays
+    (robot-major rows ``r = i F + f``), one substep at a time: the disturbances, the pinned robots' stage
+    sums for (27), the robots, the leaders. The carried unit vectors (:class:`Carried`) are taken where
+    their key equals the state's, else rebuilt by ``cos``/``sin``; the step writes them back."""
+    s, t0, u = st.s, st.t0, st.u
+    hv, lv, ph, ph_t = cv.hv, cv.lv, cv.ph, cv.ph_t
+    sc, lc, ps, cw = _integrator_consts(kc.sc[0]), kc.lc[0], kc.ps[0], kc.cw
     N = s.shape[1]
-    K = dA.shape[3]
+    K = co.A.shape[3]
     F = b1 - b0
     R = F * N
     n_sub = sc.n_sub
-    fast = not sc.velocity  # torque mode: the torque term a1 tau is held over the step
+    fast = not sc.loop.velocity  # torque mode: the torque term a1 tau is held over the step
     undamped = True
     Z = np.empty((21, R))
-    X, Y, TH, C, S, V, W = Z[0], Z[1], Z[2], Z[3], Z[4], Z[5], Z[6]
-    UV, UW, A1, A2, IM, II, CV, CO = Z[7], Z[8], Z[9], Z[10], Z[11], Z[12], Z[13], Z[14]
-    TV, TW, FV, FW, DCV, DCW = Z[15], Z[16], Z[17], Z[18], Z[19], Z[20]
+    rows = RobotRows(Z[0], Z[1], Z[2], Z[3], Z[4], Z[5], Z[6])
+    pr = PlantRows(Z[7], Z[8], Z[9], Z[10], Z[11], Z[12], Z[13], Z[14])
+    TV, TW = Z[15], Z[16]  # the torques applied, summed over the substeps (velocity mode)
+    FV, FW = Z[17], Z[18]  # a1 tau_v, a2 tau_omega of (5)-(6), held (torque mode)
+    DCV, DCW = Z[19], Z[20]  # the disturbances' constant terms
     D = np.empty((6, R))  # (d_v, d_omega) at the substep's start, midpoint and end
     G = np.empty((6, R))  # the same as the lumped disturbances (5)-(6) (torque mode without damping)
     PH = np.empty((2, K, 2, R))  # each sinusoid's phase: sin, cos
@@ -228,19 +396,21 @@ def _chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, h
         for f in range(F):
             r = i * F + f
             b = b0 + f
-            X[r], Y[r], TH[r], V[r], W[r] = s[b, i, 0], s[b, i, 1], s[b, i, 2], s[b, i, 3], s[b, i, 4]
-            if hv[b, i, 0] == TH[r]:
-                C[r], S[r] = hv[b, i, 1], hv[b, i, 2]
+            th = s[b, i, 2]
+            rows.x[r], rows.y[r], rows.theta[r], rows.v[r], rows.omega[r] = s[b, i, 0], s[b, i, 1], th, s[b, i, 3], s[b, i, 4]
+            if hv[b, i, 0] == th:
+                rows.c[r], rows.s[r] = hv[b, i, 1], hv[b, i, 2]
             else:  # a reset, or a state set from outside
-                C[r], S[r] = math.cos(TH[r]), math.sin(TH[r])
-            UV[r], UW[r] = u[b, i, 0], u[b, i, 1]
-            p = rob[b, i]
-            A1[r], A2[r], IM[r], II[r], CV[r], CO[r] = p.a1, p.a2, p.inv_m, p.inv_I, p.c_v, p.c_omega
-            if CV[r] != 0.0 or CO[r] != 0.0:
+                rows.c[r], rows.s[r] = math.cos(th), math.sin(th)
+            pr.u_v[r], pr.u_omega[r] = u[b, i, 0], u[b, i, 1]
+            p = kc.rob[b, i]
+            pr.a1[r], pr.a2[r], pr.inv_m[r], pr.inv_I[r], pr.c_v[r], pr.c_omega[r] = (p.a1, p.a2, p.inv_m, p.inv_I,
+                                                                                      p.c_v, p.c_omega)
+            if p.c_v != 0.0 or p.c_omega != 0.0:
                 undamped = False
-            FV[r], FW[r] = A1[r] * UV[r], A2[r] * UW[r]  # (5)-(6): a1 tau_v, a2 tau_omega
+            FV[r], FW[r] = p.a1 * u[b, i, 0], p.a2 * u[b, i, 1]  # (5)-(6): a1 tau_v, a2 tau_omega
             TV[r], TW[r] = 0.0, 0.0
-            DCV[r], DCW[r] = dc[b, i, 0], dc[b, i, 1]
+            DCV[r], DCW[r] = co.c[b, i, 0], co.c[b, i, 1]
             carried = ph_t[b] == t0[b]
             for ch in range(2):
                 acc = 0.0
@@ -248,76 +418,76 @@ def _chunk(b0, b1, s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, h
                     if carried:
                         PH[ch, q, 0, r], PH[ch, q, 1, r] = ph[b, i, ch, q, 0], ph[b, i, ch, q, 1]
                     else:
-                        ang = dw[b, i, ch, q] * t0[b] + dphi[b, i, ch, q]
+                        ang = co.w[b, i, ch, q] * t0[b] + co.phi[b, i, ch, q]
                         PH[ch, q, 0, r], PH[ch, q, 1, r] = math.sin(ang), math.cos(ang)
-                    RT[ch, q, 0, r], RT[ch, q, 1, r] = rot[0, b, i, ch, q], rot[1, b, i, ch, q]
-                    AMP[ch, q, r] = dA[b, i, ch, q]
+                    RT[ch, q, 0, r], RT[ch, q, 1, r] = co.rot[0, b, i, ch, q], co.rot[1, b, i, ch, q]
+                    AMP[ch, q, r] = co.A[b, i, ch, q]
                     acc += AMP[ch, q, r] * PH[ch, q, 0, r]
-                D[ch, r] = dc[b, i, ch] + acc
+                D[ch, r] = co.c[b, i, ch] + acc
     fast = fast and undamped
-    LP, LW, LC, LS = np.empty(F), np.empty(F), np.empty(F), np.empty(F)  # the leaders: phi, omega_s, (cos, sin)(k phi)
-    P1X, P1Y, P2X, P2Y = np.zeros(F), np.zeros(F), np.zeros(F), np.zeros(F)  # P = sum_j cw_j p_j at the stages
-    P3X, P3Y, P4X, P4Y = np.zeros(F), np.zeros(F), np.zeros(F), np.zeros(F)
-    PP = (P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+    L = LeaderRows(np.empty(F), np.empty(F), np.empty(F), np.empty(F))
+    P = StageSums(np.zeros(F), np.zeros(F), np.zeros(F), np.zeros(F), np.zeros(F), np.zeros(F), np.zeros(F),
+                  np.zeros(F))
     for f in range(F):
-        LP[f], LW[f] = lead[b0 + f, 0], lead[b0 + f, 1]
-        if lv[b0 + f, 0] == LP[f]:
-            LC[f], LS[f] = lv[b0 + f, 1], lv[b0 + f, 2]
+        L.phi[f], L.omega_s[f] = st.lead[b0 + f, 0], st.lead[b0 + f, 1]
+        if lv[b0 + f, 0] == L.phi[f]:
+            L.c[f], L.s[f] = lv[b0 + f, 1], lv[b0 + f, 2]
         else:
-            LC[f], LS[f] = math.cos(ps.k * LP[f]), math.sin(ps.k * LP[f])
+            L.c[f], L.s[f] = math.cos(ps.k * L.phi[f]), math.sin(ps.k * L.phi[f])
     for sub in range(n_sub):
-        _disturbances(R, K, DCV, DCW, AMP, PH, RT, D)
+        _disturbances(R, DCV, DCW, AMP, PH, RT, D)
         wmax = 0.0
         for r in range(R):
-            wmax = max(wmax, abs(W[r]))
+            wmax = max(wmax, abs(rows.omega[r]))
         fast_sub = fast and wmax * sc.h <= TRIG_ABOVE  # v', omega' do not depend on the state
         if fast_sub:
-            _lumped_rows(R, IM, II, D, G)  # G = sigma of (5)-(6)
+            _lumped_rows(R, pr, D, G)  # G = sigma of (5)-(6)
         if lc.adaptive:  # the pinned robots' stage states enter (27) through P
             for j in range(8):
-                PP[j][:] = 0.0
+                P[j][:] = 0.0
             for i in range(N):
                 if cw[i] == 0.0:
                     continue
                 if fast_sub:
-                    _pinned_fast(i * F, F, cw[i], sc, X, Y, TH, C, S, V, W, FV, FW, G[0], G[1], G[2], G[3], G[4], G[5],
-                                 P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+                    _pinned_fast(i * F, F, cw[i], sc, rows, (FV, FW), G, P)
                 else:
-                    _pinned(i * F, F, cw[i], sc, X, Y, TH, C, S, V, W, UV, UW, A1, A2, IM, II, CV, CO, D, PP)
+                    _pinned(i * F, F, cw[i], sc, rows, pr, D, P)
         if fast_sub:
-            _robots_fast(R, sc, X, Y, TH, C, S, V, W, FV, FW, G[0], G[1], G[2], G[3], G[4], G[5])
+            _robots_fast(R, sc, rows, (FV, FW), G)
         else:
-            _robots(R, sc, X, Y, TH, C, S, V, W, UV, UW, A1, A2, IM, II, CV, CO, D, TV, TW)
+            _robots(R, sc, rows, pr, D, TV, TW)
         for r in range(R):
             D[0, r], D[1, r] = D[4, r], D[5, r]
-        _leaders(F, sc.h, lc, ps, sc.cq_x, sc.cq_y, sc.pp, LP, LW, LC, LS, P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y)
+        _leaders(F, sc, lc, ps, L, P)
     for i in range(N):
         for f in range(F):
             r = i * F + f
             b = b0 + f
-            s_out[b, i, 0], s_out[b, i, 1], s_out[b, i, 2], s_out[b, i, 3], s_out[b, i, 4] = X[r], Y[r], TH[r], V[r], W[r]
-            hv[b, i, 0], hv[b, i, 1], hv[b, i, 2] = TH[r], C[r], S[r]
+            out.s[b, i, 0], out.s[b, i, 1], out.s[b, i, 2] = rows.x[r], rows.y[r], rows.theta[r]
+            out.s[b, i, 3], out.s[b, i, 4] = rows.v[r], rows.omega[r]
+            hv[b, i, 0], hv[b, i, 1], hv[b, i, 2] = rows.theta[r], rows.c[r], rows.s[r]
             for ch in range(2):
                 for q in range(K):
                     ph[b, i, ch, q, 0], ph[b, i, ch, q, 1] = PH[ch, q, 0, r], PH[ch, q, 1, r]
-            if sc.velocity:
-                tau_out[b, i, 0], tau_out[b, i, 1] = TV[r] / n_sub, TW[r] / n_sub
+            if sc.loop.velocity:
+                out.tau[b, i, 0], out.tau[b, i, 1] = TV[r] / n_sub, TW[r] / n_sub
             else:
-                tau_out[b, i, 0], tau_out[b, i, 1] = UV[r], UW[r]
+                out.tau[b, i, 0], out.tau[b, i, 1] = pr.u_v[r], pr.u_omega[r]
     for f in range(F):
-        lead_out[b0 + f, 0], lead_out[b0 + f, 1] = LP[f], LW[f]
-        lv[b0 + f, 0], lv[b0 + f, 1], lv[b0 + f, 2] = LP[f], LC[f], LS[f]
+        out.lead[b0 + f, 0], out.lead[b0 + f, 1] = L.phi[f], L.omega_s[f]
+        lv[b0 + f, 0], lv[b0 + f, 1], lv[b0 + f, 2] = L.phi[f], L.c[f], L.s[f]
 
 
 @jit
-def _disturbances(R, K, DCV, DCW, AMP, PH, RT, D):
-    """``D[2:6]``: the disturbances at the substep's midpoint and end, each sinusoid's phase advanced
-    by ``w h / 2`` twice (:func:`~fftenv.disturbances.advance`)."""
+def _disturbances(R, DCV, DCW, AMP, PH, RT, D):
+    """``D[2:6]``: the disturbances at the substep's midpoint and end (constant terms ``DCV, DCW``, the
+    sinusoids' amplitudes ``AMP``, phases ``PH`` and half-step rotations ``RT``), each sinusoid's phase
+    advanced by ``w h / 2`` twice (:func:`~fftenv.disturbances.advance`)."""
     for r in range(R):
         D[2, r], D[4, r] = DCV[r], DCV[r]
         D[3, r], D[5, r] = DCW[r], DCW[r]
     for ch in range(2):
-        for q in range(K):
+        for q in range(AMP.shape[1]):
             Pn, Pc, Rc, Rs, A = PH[ch, q, 0], PH[ch, q, 1], RT[ch, q, 0], RT[ch, q, 1], AMP[ch, q]
             Dm, De = D[2 + ch], D[4 + ch]
             for r in range(R):
@@ -329,48 +499,59 @@ def _disturbances(R, K, DCV, DCW, AMP, PH, RT, D):
 
 
 @jit
-def _lumped_rows(R, IM, II, D, G):
+def _lumped_rows(R, pr, D, G):
     """``G``: the lumped disturbances (5)-(6) of ``D`` at the three times (no damping: ``v`` drops out)."""
+    IM, II = pr.inv_m, pr.inv_I
     for j in range(3):
         Dv, Dw, Gv, Gw = D[2 * j], D[2 * j + 1], G[2 * j], G[2 * j + 1]
         for r in range(R):
-            Gv[r], Gw[r] = lumped(0.0, 0.0, Dv[r], Dw[r], IM[r], II[r], 0.0, 0.0)
+            Gv[r], Gw[r] = lumped(0.0, 0.0, Dv[r], Dw[r], RobotConsts(1.0, 1.0, IM[r], II[r], 0.0, 0.0))
 
 
 @jit
-def _robots_fast(R, sc, X, Y, TH, C, S, V, W, FV, FW, GV0, GW0, GVm, GWm, GVe, GWe):
+def _robots_fast(R, sc, rows, held, G):
     """:func:`_substep` of rows ``0..R`` in torque mode without damping, where (2) reads
-    ``v' = a1 tau_v + sigma_v`` with both terms known: ``plant`` with ``a1 = 1, tau = a1 tau`` and
-    ``1/m = 1, d = sigma``. Few arrays and no branch, so LLVM vectorizes the loop."""
+    ``v' = a1 tau_v + sigma_v`` with both terms known: ``plant`` with ``a1 = 1, tau = a1 tau`` (``held``)
+    and ``1/m = 1, d = sigma`` (the rows of ``G``). Few arrays and no branch, so LLVM vectorizes the loop
+    (over plain arrays: the rows are unpacked first)."""
+    X, Y, TH, C, S, V, W = rows
+    G0, G1, G2, G3, G4, G5 = G[0], G[1], G[2], G[3], G[4], G[5]
+    FV, FW = held
+    unit = RobotConsts(1.0, 1.0, 1.0, 1.0, 0.0, 0.0)
     for r in range(R):
-        x, y, th, c, s_, v, w, _, _, _, _, _, _, _, _ = _substep(
-            sc, FV[r], FW[r], 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, X[r], Y[r], TH[r], C[r], S[r], V[r], W[r],
-            GV0[r], GW0[r], GVm[r], GWm[r], GVe[r], GWe[r], False)
-        X[r], Y[r], TH[r], C[r], S[r], V[r], W[r] = x, y, th, c, s_, v, w
+        new = _substep(sc, FV[r], FW[r], unit, RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
+                       Forces(G0[r], G1[r], G2[r], G3[r], G4[r], G5[r]), False)[0]
+        X[r], Y[r], TH[r], C[r], S[r], V[r], W[r] = new
 
 
 @jit
-def _robots(R, sc, X, Y, TH, C, S, V, W, UV, UW, A1, A2, IM, II, CV, CO, D, TV, TW):
-    """:func:`_substep` of rows ``0..R``, every mode (velocity loop, damping, fast spin)."""
+def _robots(R, sc, rows, pr, D, TV, TW):
+    """:func:`_substep` of rows ``0..R``, every mode (velocity loop, damping, fast spin); ``TV, TW`` sum
+    the torques applied."""
+    X, Y, TH, C, S, V, W = rows
+    UV, UW, A1, A2, IM, II, CV, CO = pr
     for r in range(R):
-        x, y, th, c, s_, v, w, _, _, _, _, _, _, tv, tw = _substep(
-            sc, UV[r], UW[r], A1[r], A2[r], IM[r], II[r], CV[r], CO[r], X[r], Y[r], TH[r], C[r], S[r], V[r], W[r],
-            D[0, r], D[1, r], D[2, r], D[3, r], D[4, r], D[5, r], abs(W[r]) * sc.h > TRIG_ABOVE)
-        X[r], Y[r], TH[r], C[r], S[r], V[r], W[r] = x, y, th, c, s_, v, w
+        new, _, tv, tw = _substep(sc, UV[r], UW[r], RobotConsts(A1[r], A2[r], IM[r], II[r], CV[r], CO[r]),
+                                  RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
+                                  Forces(D[0, r], D[1, r], D[2, r], D[3, r], D[4, r], D[5, r]),
+                                  abs(W[r]) * sc.h > TRIG_ABOVE)
+        X[r], Y[r], TH[r], C[r], S[r], V[r], W[r] = new
         TV[r] += tv
         TW[r] += tw
 
 
 @jit
-def _pinned_fast(o, F, cwi, sc, X, Y, TH, C, S, V, W, FV, FW, GV0, GW0, GVm, GWm, GVe, GWe,
-                 P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y):
-    """:func:`_pinned` in torque mode without damping, as :func:`_robots_fast` calls :func:`_substep`
-    (one array per quantity: LLVM vectorizes the loop)."""
+def _pinned_fast(o, F, cwi, sc, rows, held, G, P):
+    """:func:`_pinned` in torque mode without damping, as :func:`_robots_fast` calls :func:`_substep`."""
+    X, Y, TH, C, S, V, W = rows
+    G0, G1, G2, G3, G4, G5 = G[0], G[1], G[2], G[3], G[4], G[5]
+    FV, FW = held
+    P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y = P
+    unit = RobotConsts(1.0, 1.0, 1.0, 1.0, 0.0, 0.0)
     for f in range(F):
         r = o + f
-        _, _, _, _, _, _, _, x2, y2, x3, y3, x4, y4, _, _ = _substep(
-            sc, FV[r], FW[r], 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, X[r], Y[r], TH[r], C[r], S[r], V[r], W[r],
-            GV0[r], GW0[r], GVm[r], GWm[r], GVe[r], GWe[r], False)
+        x2, y2, x3, y3, x4, y4 = _substep(sc, FV[r], FW[r], unit, RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
+                                          Forces(G0[r], G1[r], G2[r], G3[r], G4[r], G5[r]), False)[1]
         P1X[f] += cwi * X[r]
         P1Y[f] += cwi * Y[r]
         P2X[f] += cwi * x2
@@ -382,56 +563,62 @@ def _pinned_fast(o, F, cwi, sc, X, Y, TH, C, S, V, W, FV, FW, GV0, GW0, GVm, GWm
 
 
 @jit
-def _pinned(o, F, cwi, sc, X, Y, TH, C, S, V, W, UV, UW, A1, A2, IM, II, CV, CO, D, PP):
+def _pinned(o, F, cwi, sc, rows, pr, D, P):
     """Add the stage positions of rows ``o..o+F`` (one pinned robot of each formation), weighted by
-    ``cwi``, to ``PP``: the same :func:`_substep` as the robots' (its new state unused here)."""
+    ``cwi``, to the :class:`StageSums` ``P``: the same :func:`_substep` as the robots' (its new state unused here)."""
+    X, Y, TH, C, S, V, W = rows
+    UV, UW, A1, A2, IM, II, CV, CO = pr
     for f in range(F):
         r = o + f
-        _, _, _, _, _, _, _, x2, y2, x3, y3, x4, y4, _, _ = _substep(
-            sc, UV[r], UW[r], A1[r], A2[r], IM[r], II[r], CV[r], CO[r], X[r], Y[r], TH[r], C[r], S[r], V[r], W[r],
-            D[0, r], D[1, r], D[2, r], D[3, r], D[4, r], D[5, r], abs(W[r]) * sc.h > TRIG_ABOVE)
-        PP[0][f] += cwi * X[r]
-        PP[1][f] += cwi * Y[r]
-        PP[2][f] += cwi * x2
-        PP[3][f] += cwi * y2
-        PP[4][f] += cwi * x3
-        PP[5][f] += cwi * y3
-        PP[6][f] += cwi * x4
-        PP[7][f] += cwi * y4
+        x2, y2, x3, y3, x4, y4 = _substep(sc, UV[r], UW[r], RobotConsts(A1[r], A2[r], IM[r], II[r], CV[r], CO[r]),
+                                          RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
+                                          Forces(D[0, r], D[1, r], D[2, r], D[3, r], D[4, r], D[5, r]),
+                                          abs(W[r]) * sc.h > TRIG_ABOVE)[1]
+        P.x1[f] += cwi * X[r]
+        P.y1[f] += cwi * Y[r]
+        P.x2[f] += cwi * x2
+        P.y2[f] += cwi * y2
+        P.x3[f] += cwi * x3
+        P.y3[f] += cwi * y3
+        P.x4[f] += cwi * x4
+        P.y4[f] += cwi * y4
 
 
 @jit
-def control_step(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, hv, lv, ph, ph_t, s_out, lead_out,
-                 tau_out):
-    """One control step of every formation: ``s (B, N, 5)``, ``lead (B, 2)``, ``t0 (B,)``, held actions
-    ``u (B, N, 2)``, the disturbance coefficients ``dc (B, N, 2)``, ``dA, dw, dphi (B, N, 2, K)`` and
-    their half-step rotation ``rot (2, B, N, 2, K)`` (:func:`disturbance_rotation`), robot records
-    ``rob (B, N)``, ``cw (N,)``; writes ``s_out``, ``lead_out``, ``tau_out`` (the torques applied).
+def control_step(step, coeffs, consts, carried, out):
+    """One control step of every formation. Each argument is a tuple in the order of a NamedTuple
+    (plain tuples type fastest at a call from Python): ``step`` :class:`StepState` ``(s, lead, t0, u)``,
+    ``coeffs`` :class:`Coefficients` ``(c, A, w, phi, rot)``, ``consts`` :class:`Constants`
+    ``(rob, cw, sc, lc, ps)``, ``carried`` :class:`Carried` ``(hv, lv, ph, ph_t)`` and ``out``
+    :class:`StepOut` ``(s, lead, tau)``, written.
 
-    The unit vectors the integrator carries from step to step, read and written in place:
-    ``hv (B, N, 3)`` ``[theta, cos theta, sin theta]``, ``lv (B, 3)`` ``[phi, cos k phi, sin k phi]``
-    and ``ph (B, N, 2, K, 2)`` each sinusoid's ``[sin, cos]`` of its phase at the times ``ph_t (B,)``.
-    Each is used only where its key (``theta``, ``phi``, ``ph_t``) equals the state's (``s[..., 2]``,
-    ``lead[:, 0]``, ``t0``); a NaN key means: rebuild it by ``cos``/``sin``."""
-    B = s.shape[0]
+    The carried unit vectors are read and written in place; each is used only where its key
+    (``theta``, ``phi``, ``ph_t``) equals the state's (``s[..., 2]``, ``lead[:, 0]``, ``t0``); a NaN key
+    means: rebuild it by ``cos``/``sin``."""
+    st, co, kc, cv, o = StepState(*step), Coefficients(*coeffs), Constants(*consts), Carried(*carried), StepOut(*out)
+    B = st.s.shape[0]
     for c in range((B + CHUNK - 1) // CHUNK):
-        _chunk(c * CHUNK, min(B, (c + 1) * CHUNK), s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc[0], lc[0], ps[0],
-               hv, lv, ph, ph_t, s_out, lead_out, tau_out)
+        _chunk(c * CHUNK, min(B, (c + 1) * CHUNK), st, co, kc, cv, o)
 
 
 @jit(parallel=True)
-def control_step_parallel(s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, hv, lv, ph, ph_t, s_out,
-                          lead_out, tau_out):
-    """:func:`control_step` with the chunks on numba's threads (the same chunks: the same numbers)."""
+def control_step_parallel(step, coeffs, consts, carried, out):
+    """:func:`control_step` with the chunks on numba's threads (the same chunks: the same numbers). numba's
+    parallel loop takes no tuple from outside: the arrays are unpacked and the tuples built in the loop."""
+    s, lead, t0, u = step
+    dc, dA, dw, dphi, rot = coeffs
+    rob, cw, sc, lc, ps = consts
+    hv, lv, ph, ph_t = carried
+    s_out, lead_out, tau_out = out
     B = s.shape[0]
     n = (B + CHUNK - 1) // CHUNK
     for c in prange(n):
-        _chunk(c * CHUNK, min(B, (c + 1) * CHUNK), s, lead, t0, u, dc, dA, dw, dphi, rot, rob, cw, sc[0], lc[0], ps[0],
-               hv, lv, ph, ph_t, s_out, lead_out, tau_out)
+        _chunk(c * CHUNK, min(B, (c + 1) * CHUNK), StepState(s, lead, t0, u), Coefficients(dc, dA, dw, dphi, rot),
+               Constants(rob, cw, sc, lc, ps), Carried(hv, lv, ph, ph_t), StepOut(s_out, lead_out, tau_out))
 
 
 class KernelConsts:
-    """Per-config constants of the integrator, computed once: :class:`StepConsts`,
+    """Per-config constants of the integrator, computed once: :class:`IntegratorConsts`,
     :class:`~fftenv.leader.LeaderConsts`, :class:`~fftenv.paths.PathSpec`, ``cw (N,)`` and the robot
     records ``rob (B, N)`` (:data:`fftenv.dynamics.ROBOT_DTYPE`; per formation under domain
     randomization, see :meth:`set_robot`)."""
@@ -440,14 +627,18 @@ class KernelConsts:
         lim = cfg.tau_max if cfg.tau_max is not None else (np.inf, np.inf)
         cw, cq, pp = leader_coupling(H, pin, p_d)
         self.cw = np.ascontiguousarray(cw, dtype=float)
-        self.consts = StepConsts(float(cfg.physics_dt), int(cfg.n_substeps), cfg.action_mode == "velocity",
-                             float(cfg.inner_loop_gain), float(lim[0]), float(lim[1]), float(cq[0]), float(cq[1]),
-                             float(pp))
+        loop = InnerLoop(cfg.action_mode == "velocity", float(cfg.inner_loop_gain), float(lim[0]), float(lim[1]))
+        self.consts = IntegratorConsts(float(cfg.physics_dt), int(cfg.n_substeps), loop,
+                                       LeaderCoupling(float(cq[0]), float(cq[1]), float(pp)))
         # as one-record arrays: numba types those at a call in a third of a NamedTuple's time
         self.sc, self.lc, self.ps = (as_record(x) for x in (self.consts, cfg.leader.consts(), cfg.path.spec()))
         self.rob = robot_records({k: np.broadcast_to(v, (int(batch_size), cfg.n_robots)) for k, v in p.items()})
         if not self.rob.flags.c_contiguous:
             self.rob = np.ascontiguousarray(self.rob).view(type(self.rob))
+
+    def arrays(self) -> tuple:
+        """The :class:`Constants` argument of :func:`control_step`, as a plain tuple."""
+        return (self.rob, self.cw, self.sc, self.lc, self.ps)
 
     def set_robot(self, p, index=slice(None)):
         """Write the per-robot parameters ``p`` (arrays ``(N,)`` or ``(len(index), N)``, keys of

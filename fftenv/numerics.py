@@ -7,6 +7,12 @@ Every equation of the paper is written once, as a plain Python function, and com
 ``FFTENV_DISABLE_NUMBA=1``) the same functions run interpreted: slow, correct, no second
 implementation. ``fastmath={"contract"}`` everywhere: fused multiply-adds only, no reassociation,
 IEEE NaN/inf semantics kept.
+
+numba's cache keys a compiled function on its own file only, but compiled functions inline each
+other's across files: an edit of an inlined function would leave a stale cached caller. So the cache
+of fftenv's and the baseline's compiled code lives in a folder named for a digest of all their
+sources (:func:`cache_root`): an edit moves it to a new folder, a stale cache is never read, and
+nothing is ever deleted (old folders stay until removed by hand: ``rm -r fftenv/__pycache__/numba-*``).
 """
 
 from __future__ import annotations
@@ -16,12 +22,11 @@ import glob
 import hashlib
 import math
 import os
-import pickle
 import sys
 
 import numpy as np
 
-__all__ = ["jit", "elementwise", "numba_enabled", "compile_notice", "drop_stale_cache", "as_record", "readable", "sig",
+__all__ = ["jit", "elementwise", "numba_enabled", "compile_notice", "cache_root", "as_record", "readable", "sig",
            "wrap_angle", "numba_cache_dirs", "numba_cache_is_warm", "FASTMATH"]
 
 #: numba's fastmath flags for every compiled function: fused multiply-add only
@@ -45,8 +50,7 @@ def numba_enabled() -> bool:
     return _numba() is not None and os.environ.get("NUMBA_DISABLE_JIT", "") in ("", "0")
 
 
-#: the packages whose compiled functions inline each other's (numba's cache keys a function on its
-#: own file only: an edit of an inlined function elsewhere would leave a stale cached caller)
+#: the packages whose compiled functions inline each other's: their sources make the cache's digest
 _COMPILED_PACKAGES = ("fftenv", os.path.join("baselines", "control"))
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -60,49 +64,61 @@ def _sources_digest() -> str:
     return h.hexdigest()
 
 
+def _writable(d: str) -> bool:
+    try:
+        os.makedirs(d, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(d, os.W_OK)
+
+
 @functools.cache
-def drop_stale_cache() -> bool:
-    """Once per process, before the first compilation: if any source of :data:`_COMPILED_PACKAGES`
-    changed since numba's cache was written, delete that cache (every file of theirs), so no compiled
-    function keeps an old copy of a function it inlined. Returns whether it deleted anything."""
-    digest = _sources_digest()
-    dropped = False
-    for pkg in _COMPILED_PACKAGES:
-        for d in numba_cache_dirs(os.path.join(_ROOT, pkg, "__init__.py")):
-            stamp = os.path.join(d, "fftenv-sources.sha256")
-            try:
-                with open(stamp) as fh:
-                    if fh.read() == digest:
-                        continue
-            except OSError:
-                pass
-            old = glob.glob(os.path.join(glob.escape(d), "*.nb[ic]"))
-            try:
-                for f in old:
-                    os.remove(f)
-                os.makedirs(d, exist_ok=True)
-                with open(stamp, "w") as fh:
-                    fh.write(digest)
-            except OSError:  # not writable: numba falls back to its user-wide folder, checked too
-                continue
-            dropped |= bool(old)
-    return dropped
+def cache_root() -> str | None:
+    """The folder of numba's cache for this version of the compiled sources (once per process):
+    ``numba-<numba version>-<digest>`` under ``NUMBA_CACHE_DIR`` if set, else under
+    ``fftenv/__pycache__``, else (not writable) under the user's cache folder (``XDG_CACHE_HOME`` or
+    ``~/.cache``, then ``fftenv/``). None when none is writable: then nothing is cached."""
+    nb = _numba()
+    name = f"numba-{nb.__version__ if nb is not None else 'none'}-{_sources_digest()[:16]}"
+    user = os.environ.get("NUMBA_CACHE_DIR", "")
+    cache_home = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    bases = [user] if user else [os.path.join(_ROOT, "fftenv", "__pycache__"), os.path.join(cache_home, "fftenv")]
+    for base in bases:
+        d = os.path.join(base, name) if not user else os.path.join(base, "fftenv-" + name)
+        if _writable(d):
+            return d
+    return None
+
+
+def _cached(make):
+    """``make(cache)`` with numba's cache folder set to :func:`cache_root` (numba reads
+    ``numba.config.CACHE_DIR``, the setting of ``NUMBA_CACHE_DIR``, when a function is decorated)."""
+    import numba
+
+    root = cache_root()
+    if root is None:
+        return make(False)
+    old = numba.config.CACHE_DIR
+    numba.config.CACHE_DIR = root
+    try:
+        return make(True)
+    finally:
+        numba.config.CACHE_DIR = old
 
 
 def jit(fn=None, *, inline: bool = False, parallel: bool = False):
-    """Compile ``fn`` with numba (``cache=True``, :data:`FASTMATH`; ``inline``: inlined into its
+    """Compile ``fn`` with numba (cached in :func:`cache_root`, :data:`FASTMATH`; ``inline``: inlined into its
     compiled callers, for the small functions of the equations). Without numba: ``fn`` itself."""
     def wrap(f):
         nb = _numba()
         if nb is None:
             return f
-        drop_stale_cache()
-        opts = dict(cache=True, fastmath=set(FASTMATH), error_model="numpy")  # IEEE division: inf, NaN
+        opts = dict(fastmath=set(FASTMATH), error_model="numpy")  # IEEE division: inf, NaN
         if inline:
             opts["inline"] = "always"
         if parallel:
             opts["parallel"] = True
-        return nb.njit(**opts)(f)
+        return _cached(lambda cache: nb.njit(cache=cache, **opts)(f))
 
     return wrap if fn is None else wrap(fn)
 
@@ -114,9 +130,8 @@ def elementwise(fn):
     nin = fn.__code__.co_argcount
     nb = _numba()
     if nb is not None:
-        drop_stale_cache()
         sig_ = "float64(" + ", ".join(["float64"] * nin) + ")"
-        return nb.vectorize([sig_], cache=True)(fn)
+        return _cached(lambda cache: nb.vectorize([sig_], cache=cache)(fn))
     uf = np.frompyfunc(fn, nin, 1)
 
     @functools.wraps(fn)
@@ -176,49 +191,23 @@ def as_record(consts) -> np.ndarray:
 
 
 def numba_cache_dirs(py_file: str) -> list[str]:
-    """The folders in which numba's ``cache=True`` keeps the code compiled from ``py_file``, in
-    numba's order (``numba.core.caching``): ``NUMBA_CACHE_DIR`` if set, else the ``__pycache__``
-    beside the file, then the user-wide cache (used when ``__pycache__`` is not writable)."""
+    """The folders in which :func:`jit` keeps the code compiled from ``py_file``: numba's subfolder
+    ``<folder>_<sha1 of the folder's path>`` of :func:`cache_root` (empty: nothing is cached)."""
+    root = cache_root()
+    if root is None:
+        return []
     src_dir = os.path.dirname(os.path.abspath(py_file))
-    sub = os.path.basename(src_dir) + "_" + hashlib.sha1(src_dir.encode()).hexdigest()
-    user_dir = os.environ.get("NUMBA_CACHE_DIR", "")
-    if user_dir:
-        return [os.path.join(user_dir, sub)]
-    cache_home = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return [os.path.join(src_dir, "__pycache__"), os.path.join(cache_home, "numba", sub)]
+    return [os.path.join(root, os.path.basename(src_dir) + "_" + hashlib.sha1(src_dir.encode()).hexdigest())]
 
 
-def _source_stamps(py_file: str) -> list:
-    # numba's freshness stamp of a source file: its SHA-256 (numba >= 0.61) or (mtime, size) before
-    st = os.stat(py_file)
-    with open(py_file, "rb") as fh:
-        digest = hashlib.sha256(fh.read()).digest()
-    return [digest, (st.st_mtime, st.st_size)]
-
-
-def numba_cache_is_warm(py_file: str, cache_dirs=None, numba_version: str | None = None) -> bool:
-    """Whether numba's cache holds code compiled from ``py_file`` as it is now: some index
-    (``<module>.<function>-<line>.pyXY.nbi``) written by this numba version with the file's
-    current source stamp and at least one compiled signature (the test numba's own loader applies)."""
-    if numba_version is None:
-        import numba
-
-        numba_version = numba.__version__
+def numba_cache_is_warm(py_file: str, cache_dirs=None) -> bool:
+    """Whether the cache holds code compiled from ``py_file`` as it is now: some numba index
+    (``<module>.<function>-<line>.pyXY.nbi``) in its folder (:func:`numba_cache_dirs`, named for the
+    sources' digest, so any index there is current; numba writes one with a compiled signature)."""
     stem = os.path.splitext(os.path.basename(py_file))[0]
-    stamps = _source_stamps(py_file)
     for d in cache_dirs if cache_dirs is not None else numba_cache_dirs(py_file):
-        for index in glob.glob(os.path.join(glob.escape(d), glob.escape(stem) + ".*.nbi")):
-            try:
-                with open(index, "rb") as fh:
-                    version = pickle.load(fh)
-                    data = fh.read()
-                if version != numba_version:
-                    continue
-                stamp, overloads = pickle.loads(data)
-            except Exception:  # unreadable or foreign index: numba recompiles, so does this test
-                continue
-            if overloads and any(stamp == s for s in stamps):
-                return True
+        if glob.glob(os.path.join(glob.escape(d), glob.escape(stem) + ".*.nbi")):
+            return True
     return False
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .numerics import jit, wrap_angle
+from .obstacles import OBJECT_DIM, OBJECT_FIELDS
 
 __all__ = ["OWN_FIELDS", "SLOT_FIELDS", "layout", "obs_dim", "neighbour_table", "write_own", "write_slot"]
 
@@ -39,12 +40,13 @@ OWN_DIM = sum(w for _, w, _ in OWN_FIELDS)
 SLOT_DIM = sum(w for _, w, _ in SLOT_FIELDS)
 
 
-def obs_dim(n_slots: int, obs_mode: str) -> int:
-    return OWN_DIM + n_slots * SLOT_DIM + (2 if obs_mode == "full" else 0)
+def obs_dim(n_slots: int, obs_mode: str, object_slots: int = 0) -> int:
+    return OWN_DIM + n_slots * SLOT_DIM + (2 if obs_mode == "full" else 0) + object_slots * OBJECT_DIM
 
 
-def layout(n_slots: int, obs_mode: str) -> dict[str, slice]:
-    """``{name: slice}``; neighbour fields are named ``nbr{k}_{field}`` for k = 0..K-1."""
+def layout(n_slots: int, obs_mode: str, object_slots: int = 0) -> dict[str, slice]:
+    """``{name: slice}``; neighbour fields are named ``nbr{k}_{field}`` for k = 0..K-1, the nearest-object
+    slots (:data:`fftenv.obstacles.OBJECT_FIELDS`, at the end) ``obj{k}_{field}``."""
     out, i = {}, 0
     for name, w, _ in OWN_FIELDS:
         out[name] = slice(i, i + w)
@@ -56,6 +58,10 @@ def layout(n_slots: int, obs_mode: str) -> dict[str, slice]:
     if obs_mode == "full":
         for name, w, _ in FULL_FIELDS:
             out[name] = slice(i, i + w)
+            i += w
+    for k in range(object_slots):
+        for name, w, _ in OBJECT_FIELDS:
+            out[f"obj{k}_{name}"] = slice(i, i + w)
             i += w
     return out
 
@@ -113,10 +119,12 @@ class ObservationBuilder:
         self.cfg = cfg
         self.K = cfg.neighbour_slots
         self.full = cfg.obs_mode == "full"
-        self.dim = obs_dim(self.K, cfg.obs_mode)
+        self.n_objects = getattr(cfg, "object_slots", 0)
+        self.base_dim = obs_dim(self.K, cfg.obs_mode)  # what fftenv.outputs writes; the object slots follow
+        self.dim = obs_dim(self.K, cfg.obs_mode, self.n_objects)
         # slots on the union of every graph the robots may use (a switching schedule's too)
         self.nbr_idx, self.nbr_mask = neighbour_table(getattr(cfg, "comm_adjacency", cfg.graph.adjacency), self.K)
         self.pin = cfg.graph.pinning
         self.hear = (self.pin > 0).astype(float)
         self.rel_offset = (cfg.formation[self.nbr_idx] - cfg.formation[:, None, :]) * self.nbr_mask[..., None]
-        self.L = layout(self.K, cfg.obs_mode)
+        self.L = layout(self.K, cfg.obs_mode, self.n_objects)

@@ -11,6 +11,7 @@ the true states: then the observation's ``e_p`` is the true one, bit for bit).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -24,12 +25,64 @@ from .numerics import jit
 from .observations import write_own, write_slot
 from .rewards import reward_terms_i
 
-__all__ = ["outputs", "outputs_parallel"]
+__all__ = ["outputs", "outputs_parallel", "OutputState", "OutputGraph", "OutputConsts", "OutputArrays"]
+
+
+# The arguments of :func:`outputs`, each a tuple in the order of one of these (plain tuples type fastest at
+# a call from Python; the compiled code reads them by these names).
+class OutputState(NamedTuple):
+    """The state: ``s (B, N, 5)``; ``meas (B, N, 3)`` the measured poses (or ``s`` itself: ideal sensing);
+    ``p_r, T (B, 2)`` the path and its tangent at ``phi``; ``om_s (B,)``; ``tau (B, N, 2)`` the applied
+    torques; ``term (B,)`` faults."""
+
+    s: np.ndarray
+    meas: np.ndarray
+    p_r: np.ndarray
+    T: np.ndarray
+    om_s: np.ndarray
+    tau: np.ndarray
+    term: np.ndarray
+
+
+class OutputGraph(NamedTuple):
+    """What the robots receive, over which graph: ``recv (B, N, K, 3)`` the neighbours' poses as received
+    (if ``received``; else the slots' robots' ``meas``); ``nbr (N, K)`` the slots' robots, ``W (N, K)`` the
+    graph's weights on them, ``Wo (1 or B, N, K)`` the links' active ones; ``pin (N,)``; ``p_d (N, 2)``;
+    ``rel_off (N, K, 2)``: ``p_jd - p_id``."""
+
+    recv: np.ndarray
+    received: bool
+    nbr: np.ndarray
+    W: np.ndarray
+    Wo: np.ndarray
+    pin: np.ndarray
+    p_d: np.ndarray
+    rel_off: np.ndarray
+
+
+class OutputConsts(NamedTuple):
+    """``v_s`` the path speed, ``tau_ref (2,)`` the reward's torque scale, ``full``: the observation has ``v, omega``."""
+
+    v_s: float
+    tau_ref: np.ndarray
+    full: bool
+
+
+class OutputArrays(NamedTuple):
+    """What :func:`outputs` writes: ``e (B, N, 2)``, ``obs (B, N, D)``, ``terms (B, N, 6)``."""
+
+    e: np.ndarray
+    obs: np.ndarray
+    terms: np.ndarray
 
 
 @jit
-def _range(b0, b1, s, meas, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, T, om_s, tau, term, v_s, tau_ref,
-           full, e_out, obs_out, terms_out):
+def _range(b0, b1, st, gr, cn, out):
+    """Formations ``b0..b1`` of :func:`outputs` (its arguments as the named tuples)."""
+    s, meas, p_r, T, om_s, tau, term = st
+    recv, received, nbr, W, Wo, pin, p_d, rel_off = gr
+    v_s, tau_ref, full = cn
+    e_out, obs_out, terms_out = out
     N = s.shape[1]
     K = nbr.shape[1]
     D = obs_out.shape[2]
@@ -93,24 +146,26 @@ def _range(b0, b1, s, meas, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, 
 
 
 @jit
-def outputs(s, meas, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, T, om_s, tau, term, v_s, tau_ref, full,
-            e_out, obs_out, terms_out):
-    """``e_out (B, N, 2)``, ``obs_out (B, N, D)``, ``terms_out (B, N, 6)`` of the state ``s (B, N, 5)``.
-    ``meas (B, N, 3)``: the measured poses (or ``s`` itself: ideal sensing); ``recv (B, N, K, 3)``: the
-    neighbours' poses as received (if ``received``; else the slots' robots' ``meas``); ``nbr (N, K)``
-    the slots' robots, ``W (N, K)`` the graph's weights on them, ``Wo (1 or B, N, K)`` the links'
-    active ones; ``rel_off (N, K, 2)``: ``p_jd - p_id``; ``p_r, T (B, 2)`` the path and its tangent,
-    ``om_s (B,)``, ``tau (B, N, 2)`` the applied torques, ``term (B,)`` faults."""
-    _range(0, s.shape[0], s, meas, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, T, om_s, tau, term, v_s,
-           tau_ref, full, e_out, obs_out, terms_out)
+def outputs(state, graph, consts, out):
+    """``out`` :class:`OutputArrays` ``(e, obs, terms)`` of the :class:`OutputState` ``state``
+    ``(s, meas, p_r, T, om_s, tau, term)``, over the :class:`OutputGraph` ``graph`` ``(recv, received, nbr,
+    W, Wo, pin, p_d, rel_off)`` with the :class:`OutputConsts` ``consts`` ``(v_s, tau_ref, full)``; each a
+    tuple in that order."""
+    st, gr, cn, o = OutputState(*state), OutputGraph(*graph), OutputConsts(*consts), OutputArrays(*out)
+    _range(0, st.s.shape[0], st, gr, cn, o)
 
 
 @jit(parallel=True)
-def outputs_parallel(s, meas, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, T, om_s, tau, term, v_s, tau_ref,
-                     full, e_out, obs_out, terms_out):
-    """:func:`outputs` on numba's threads (the same numbers)."""
+def outputs_parallel(state, graph, consts, out):
+    """:func:`outputs` on numba's threads (the same numbers). numba's parallel loop takes no tuple from
+    outside: the arrays are unpacked and the tuples built in the loop."""
+    s, meas, p_r, T, om_s, tau, term = state
+    recv, received, nbr, W, Wo, pin, p_d, rel_off = graph
+    v_s, tau_ref, full = consts
+    e_out, obs_out, terms_out = out
     B = s.shape[0]
     n = min(B, 64)
     for c in prange(n):
-        _range(c * B // n, (c + 1) * B // n, s, meas, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, T, om_s, tau,
-               term, v_s, tau_ref, full, e_out, obs_out, terms_out)
+        _range(c * B // n, (c + 1) * B // n, OutputState(s, meas, p_r, T, om_s, tau, term),
+               OutputGraph(recv, received, nbr, W, Wo, pin, p_d, rel_off), OutputConsts(v_s, tau_ref, full),
+               OutputArrays(e_out, obs_out, terms_out))

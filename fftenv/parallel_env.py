@@ -11,10 +11,13 @@ from pettingzoo import ParallelEnv
 from .config import ENV_KWARGS, make_config
 from .infos import INFO_FIELDS, STATE_GLOBAL_FIELDS, STATE_ROBOT_FIELDS, info_arrays, global_state, state_bounds, \
     state_layout, termination_reason
-from .keywords import arguments_table
+from .keywords import arguments_table, param
 from .observations import OWN_FIELDS, SLOT_FIELDS, layout
 from .rendering import Renderer
 from .simulator import FormationSim
+from .spaces import action_space, observation_space
+from .obstacles import OBJECT_FIELDS
+from .termination import termination_table
 from .validation import ResetNeeded, as_real_array, check_kwargs, check_options, check_seed
 
 __all__ = ["PathFormationEnv", "check_actions"]
@@ -35,7 +38,7 @@ def check_actions(actions, agents, out: np.ndarray) -> np.ndarray:
 
 class PathFormationEnv(ParallelEnv):
     """
-    | Import             | `from fftenv import path_formation_v0` |
+    | Import             | `from fftenv import path_formation_v1` |
     |--------------------|----------------------------------------|
     | Actions            | Continuous |
     | Parallel API       | Yes |
@@ -44,7 +47,7 @@ class PathFormationEnv(ParallelEnv):
     | Agents             | N |
     | Action Shape       | (2,) |
     | Action Values      | [-1, 1] (`tau_max=None`: (-inf, inf), torques in N m) |
-    | Observation Shape  | (15 + 7 K,), K = neighbour_slots (+2 with `obs_mode="full"`) |
+    | Observation Shape  | (15 + 7 K,), K = neighbour_slots (+2 with `obs_mode="full"`, +5 per object slot) |
     | Observation Values | (-inf, inf); theta in [-pi, pi], cos/sin in [-1, 1], masks in [0, 1] |
     | State Shape        | (10 N + 3,) |
     | State Values       | (-inf, inf); cos/sin in [-1, 1], time_fraction in [0, 1] |
@@ -66,9 +69,9 @@ class PathFormationEnv(ParallelEnv):
 
     Per agent a ``Box(-1, 1, (2,), float32)``.
     ``action_mode="torque"`` (default): ``(tau_v, tau_omega) = a * tau_max`` with
-    ``tau_max = (200, 100)`` N m; with ``tau_max=None`` the action is the raw torque in N m,
+    ``tau_max = {tau_max}`` N m; with ``tau_max=None`` the action is the raw torque in N m,
     ``Box(-inf, inf)``, unsaturated (the paper's reproduction). ``action_mode="velocity"``:
-    ``(v_cmd, omega_cmd) = a * velocity_limits`` (default ``(3 m/s, 3 rad/s)``), tracked by an
+    ``(v_cmd, omega_cmd) = a * velocity_limits`` (default ``{velocity_limits}``: m/s, rad/s), tracked by an
     inner loop ``tau = k (cmd - vel) / a_{1,2}`` (``k = inner_loop_gain``, on the true
     velocities, saturated at ``tau_max``) evaluated at every physics step.
     Out-of-range finite actions are clipped to ``[-1, 1]`` and counted in
@@ -77,7 +80,7 @@ class PathFormationEnv(ParallelEnv):
 
     ## Observation Space
 
-    Per agent a ``Box(..., (D,), float32)`` with ``D = 15 + 7 K (+ 2 in "full" mode)``, where
+    Per agent a ``Box(..., (D,), float32)`` with ``D = 15 + 7 K (+ 2 in "full" mode) (+ 5 object_slots)``, where
     ``K = neighbour_slots`` (default: the graph's largest in-degree, at least 1). Robot i sees
     only what the graph lets it know: its own measurement, the leader's data if ``a_i0 = 1``
     and its in-neighbours' relative poses. ``env.obs_layout`` maps every name to its slice.
@@ -87,10 +90,15 @@ class PathFormationEnv(ParallelEnv):
     {own_rows}
     | 15 + 7k + ... | nbr{k}_... | neighbour slot k = 0..K-1 (in-neighbours in increasing index, then padding): |
     {slot_rows}
-    | D-2, D-1 | v, omega | true ``v_i, omega_i`` (only with ``obs_mode="full"``) |
+    | 15 + 7K + 0-1 | v, omega | true ``v_i, omega_i`` (only with ``obs_mode="full"``) |
+    | D0 + 5k + ... | obj{k}_... | nearest-object slot k = 0..object_slots-1 (after the rest, ``D0 = 15 + 7 K (+ 2)``; nearest first): |
+    {object_rows}
 
     In ``obs_mode="output"`` (default) the velocities are not observed, as in the paper: the
-    observer's job is left to the policy.
+    observer's job is left to the policy. With ``obstacles`` or ``contact`` each robot also sees its
+    ``object_slots`` (default 4) nearest objects, the obstacles' discs and (with ``contact.robots``)
+    the other robots' footprints, from its measured position; ``env.sim.obstacles`` holds the
+    episode's discs ``(1, M, 3)`` (docs/scenarios.md).
 
     ## Rewards
 
@@ -99,7 +107,8 @@ class PathFormationEnv(ParallelEnv):
     ``formation = ||e_i^p||`` (22); ``slot = ||p_i - p_r - p_id||``;
     ``path_speed = |phi' - v_s| = |omega_s|`` (the leader's); ``along_speed = |t . p_i' - |dp_r/dphi| phi'|``
     (t the unit tangent: the robot's own along-path speed error); ``effort = ||tau / tau_ref||^2``;
-    ``failure = 1`` on a fault termination. Default weights ``w = (1.0, 0.5, 1.0, 0.2, 0.01, 10.0)``
+    ``failure = 1`` on a fault termination. With ``contact`` in mode ``"penalty"`` the reward also
+    gets ``-control_dt * penalty`` per step in contact (outside the terms: ``env.sim.contacts``). Default weights ``w = (1.0, 0.5, 1.0, 0.2, 0.01, 10.0)``
     (``reward_weights`` overrides any of them). Multiplying by ``control_dt`` makes a return a
     time integral, comparable between control rates.
 
@@ -114,15 +123,12 @@ class PathFormationEnv(ParallelEnv):
     * Termination: a robot's state stops being finite or exceeds ``1e12`` in magnitude
       (``"non_finite_state"``; the last finite state is returned, and that step's torques are
       discarded), a speed exceeds ``max_speed`` (``"speed_limit"``), or a robot is
-      farther than ``arena_radius`` from its slot (``"left_arena"``); the reason is
+      farther than ``arena_radius`` from its slot (``"left_arena"``), or, with ``contact`` in mode
+      ``"fail"`` (the default with obstacles), a robot's footprint overlaps an obstacle or another
+      robot's (``"collision"``, tested on the true positions after the step); the reason is
       ``infos[agent]["termination_code"]``, a :class:`fftenv.TerminationCode`:
 
-      | code | name |
-      |------|------|
-      | 0 | none (running or truncated) |
-      | 1 | non_finite_state |
-      | 2 | speed_limit |
-      | 3 | left_arena |
+      {termination_table}
 
       ``fftenv.termination_reason(code)`` and ``env.termination_reason`` give the name
       (``None`` for 0). All robots end together.
@@ -178,26 +184,16 @@ class PathFormationEnv(ParallelEnv):
 
     ## Version History
 
-    * v0: Initial version.
-    * v0, infos revision (issue 17): infos are numeric only: ``reward_terms`` became the flat
-      ``reward_<term>`` keys, ``termination_reason`` the ``termination_code`` (the name is
-      ``env.termination_reason``); ``state()`` and ``state_space`` added; one set of checks for
-      seeds, actions and call order in every view. Observations, actions, rewards and dynamics
-      are unchanged, so the id stays ``-v0``.
-    * v0, layout revision (issue 14): the Arguments table is generated from
-      ``fftenv.keywords.ENV_PARAMETERS`` (it lists every accepted keyword), the metadata table
-      added, ``LinkMailbox`` moved to ``fftenv.messages``; numbers unchanged.
-    * v0, one implementation per equation (issue 13): the integrator carries the heading as the
-      unit vector ``(cos theta, sin theta)`` in its RK4 (no NumPy backend, no hand-written sin/cos);
-      trajectories differ from before within RK4's error (the baseline on the paper task, 20 s at
-      20 ms: 2e-12 m, 4e-11 rad); the equations, spaces, rewards and episode ends are unchanged, so
-      the id stays ``-v0``. A robot
-      spinning faster than ``0.5 / physics_dt`` rad/s integrates on ``theta`` with ``cos``/``sin``
-      at every stage (a runaway spin ends as ``speed_limit``). Custom ``Path`` subclasses without a
-      ``spec()`` are refused by the simulator.
+    * v1: the integrator carries the heading, the path angle and the disturbance phases as unit
+      vectors (the same equations; trajectories differ from v0's within RK4's error, 2e-12 m over
+      the paper's 20 s at 20 ms); infos are numbers only (``reward_<term>``, ``termination_code``;
+      the name is ``env.termination_reason``); ``state()`` and ``state_space``. Spaces, rewards and
+      episode ends are v0's. New keywords only add options (their defaults change nothing).
+    * v0: initial version; retired (``path_formation_v0`` and ``fftenv/PathFormation-v0`` raise,
+      saying what changed).
     """
 
-    metadata = {"name": "path_formation_v0", "render_modes": ["human", "rgb_array"], "render_fps": 25,
+    metadata = {"name": "path_formation_v1", "render_modes": ["human", "rgb_array"], "render_fps": 25,
                 "is_parallelizable": True}
 
     def __init__(self, scenario="paper", render_mode=None, **kwargs):
@@ -210,16 +206,16 @@ class PathFormationEnv(ParallelEnv):
         n = self.config.n_robots
         self.possible_agents = [f"robot_{i + 1}" for i in range(n)]
         self.agents = []
-        self.obs_layout = layout(self.config.neighbour_slots, self.config.obs_mode)
-        self._obs_space = self._make_obs_space()
-        bound = np.inf if self.config.tau_max is None else 1.0
-        self._act_space = spaces.Box(-bound, bound, (2,), np.float32)
+        self.obs_layout = layout(self.config.neighbour_slots, self.config.obs_mode, self.config.object_slots)
+        self._obs_space = observation_space(self.config)
+        self._act_space = action_space(self.config)
         self._obs_spaces = {a: self._obs_space for a in self.possible_agents}
         self._act_spaces = {a: self._act_space for a in self.possible_agents}
         self._action_buf = np.zeros((1, n, 2))
         self.np_random, self._np_random_seed = seeding.np_random(None)
         self._renderer = None
         self._needs_reset = True
+        self._info_arrays = {}
         self.state_layout = state_layout(n)
         self.state_space = spaces.Box(*state_bounds(n), dtype=np.float32)
 
@@ -234,19 +230,15 @@ class PathFormationEnv(ParallelEnv):
         """Why the last episode terminated (``None`` if running or truncated); not in infos."""
         return termination_reason(self.sim.code[0])
 
-    def _make_obs_space(self) -> spaces.Box:
-        L = self.obs_layout
-        dim = max(s.stop for s in L.values())
-        low, high = np.full(dim, -np.inf, np.float32), np.full(dim, np.inf, np.float32)
-        for name, sl in L.items():
-            base = name.split("_", 1)[1] if name.startswith("nbr") else name
-            if base in ("cos_theta", "sin_theta", "rel_heading"):
-                low[sl], high[sl] = -1.0, 1.0
-            elif base in ("mask", "hears_leader"):
-                low[sl], high[sl] = 0.0, 1.0
-            elif base == "theta":
-                low[sl], high[sl] = -np.pi, np.pi
-        return spaces.Box(low, high, (dim,), np.float32)
+    @property
+    def running(self) -> bool:
+        """Whether ``step()`` may be called: reset, and the episode not ended."""
+        return not self._needs_reset and bool(self.agents)
+
+    def stacked_infos(self) -> dict[str, np.ndarray]:
+        """The last ``reset``/``step``'s infos stacked over the robots, ``{key: (N, ...)}`` (fresh copies:
+        what the Gymnasium view returns)."""
+        return {k: v.copy() for k, v in self._info_arrays.items()}
 
     # PettingZoo returns the same space object every call
     def observation_space(self, agent):
@@ -270,33 +262,29 @@ class PathFormationEnv(ParallelEnv):
         self._needs_reset = False
         if self._renderer is not None:
             self._renderer.clear()
-        obs, infos, _ = self._outputs()
+        obs, infos = self._split(self.sim.result(obs_dtype=np.float32))
         if self.render_mode == "human":
             self.render()
         return obs, infos
 
-    def _outputs(self):
-        sim = self.sim
-        e_p, obs_arr, terms = sim.outputs()  # formation_error, observe, reward_terms in one call
-        obs_arr = obs_arr[0].astype(np.float32)
-        rew = sim.rewards(terms)[0]
-        arrs = {k: v[0] for k, v in info_arrays(sim, e_p, terms).items()}  # (N, ...) fresh arrays
-        self._info_arrays = arrs  # the Gymnasium view stacks nothing: it copies these
+    def _split(self, res):
+        """The simulator's :class:`~fftenv.simulator.StepResult` (of the batch of one) as per-agent dicts."""
+        arrs = {k: v[0] for k, v in info_arrays(self.sim, res.e_p, res.terms).items()}  # (N, ...) fresh arrays
+        self._info_arrays = arrs  # the Gymnasium view copies these (stacked_infos)
         # per robot: Python numbers for the scalar keys (tolist is the cheapest split), row views for the others
         keys, rows = list(arrs), zip(*[v.tolist() if v.ndim == 1 else list(v) for v in arrs.values()])
-        obs = dict(zip(self.agents, obs_arr))
+        obs = dict(zip(self.agents, res.obs[0]))
         infos = {a: dict(zip(keys, row)) for a, row in zip(self.agents, rows)}
-        return obs, infos, rew
+        return obs, infos
 
     def step(self, actions):
-        if self._needs_reset or not self.agents:
+        if not self.running:
             raise ResetNeeded("step() called on an env that is not running; call reset() first")
         check_actions(actions, self.agents, self._action_buf[0])
-        self.sim.step(self._action_buf)
-        obs, infos, rew = self._outputs()
-        terminated = bool(self.sim.terminated[0])
-        truncated = (not terminated) and int(self.sim.steps[0]) >= self.config.max_cycles
-        rewards = {a: float(rew[i]) for i, a in enumerate(self.agents)}
+        res = self.sim.step(self._action_buf, obs_dtype=np.float32)
+        obs, infos = self._split(res)
+        terminated, truncated = bool(res.terminated[0]), bool(res.truncated[0])
+        rewards = dict(zip(self.agents, res.rewards[0].tolist()))
         terminations = dict.fromkeys(self.agents, terminated)
         truncations = dict.fromkeys(self.agents, truncated)
         if self.render_mode == "human":
@@ -337,7 +325,11 @@ def _info_rows():
 PathFormationEnv.__doc__ = (
     PathFormationEnv.__doc__.replace("{own_rows}", _table_rows(OWN_FIELDS))
     .replace("{slot_rows}", _table_rows(SLOT_FIELDS, prefix="15 + 7k + "))
+    .replace("{object_rows}", _table_rows(OBJECT_FIELDS, prefix="D0 + 5k + "))
     .replace("{info_rows}", _info_rows())
     .replace("{arguments_table}", arguments_table(indent="    ").lstrip())
+    .replace("{tau_max}", param("tau_max").default_text)
+    .replace("{velocity_limits}", param("velocity_limits").default_text)
+    .replace("{termination_table}", termination_table(indent="      ").lstrip())
     .replace("{state_rows}", _table_rows(STATE_ROBOT_FIELDS, prefix="10 (i-1) + ") + "\n    "
              + _table_rows(STATE_GLOBAL_FIELDS, prefix="10 N + ")))

@@ -1,27 +1,26 @@
-"""Versioned module of the path-guided formation env (PettingZoo convention): it only
-re-exports ``env``, ``parallel_env`` and ``raw_env``."""
+"""The retired ``-v0`` of the env: every entry point raises, saying what changed (PettingZoo's and
+Gymnasium's convention for an old version). Use :mod:`fftenv.path_formation_v1`."""
 
-from .aec import make_aec
-from .parallel_env import PathFormationEnv
+import gymnasium
+from pettingzoo.utils.deprecated_module import DeprecatedEnv
 
-__all__ = ["env", "parallel_env", "raw_env"]
+__all__ = ["env", "parallel_env", "raw_env", "gym_env", "CHANGES"]
 
-
-def parallel_env(**kwargs) -> PathFormationEnv:
-    return PathFormationEnv(**kwargs)
-
-
-# help(fftenv.parallel_env) is the env's reference; the package attribute ``fftenv.parallel_env`` is
-# this function (it hides the module of that name), so it also carries the class
-parallel_env.__doc__ = ("The PettingZoo ParallelEnv ``PathFormationEnv(**kwargs)`` (``from fftenv.parallel_env "
-                        "import PathFormationEnv``).\n\n" + (PathFormationEnv.__doc__ or "").lstrip("\n"))
-parallel_env.PathFormationEnv = PathFormationEnv
+#: what a user of -v0 finds different in -v1
+CHANGES = ("path_formation_v0 / fftenv/PathFormation-v0 is retired; use path_formation_v1 / fftenv/PathFormation-v1. "
+           "v1 integrates the same equations with the heading, the path angle and the disturbance phases carried as "
+           "unit vectors (trajectories differ from v0's within RK4's error, 2e-12 m over 20 s), and its infos are "
+           "numbers only (reward_<term> and termination_code keys; the name is env.termination_reason). Spaces, "
+           "rewards and episode ends are unchanged.")
 
 
-def raw_env(**kwargs):
-    """The AEC form (agents act in turn; the parallel step runs when the last one has acted),
-    order enforcing included. ``state()`` and ``state_space`` are the parallel env's."""
-    return make_aec(parallel_env(**kwargs))
+def parallel_env(*args, **kwargs):
+    raise DeprecatedEnv(CHANGES)
 
 
-env = raw_env  # like parallel_to_aec, raw_env already applies the order enforcing
+env = raw_env = parallel_env
+
+
+def gym_env(*args, **kwargs):
+    """The entry point of ``gymnasium.make("fftenv/PathFormation-v0")``."""
+    raise gymnasium.error.DeprecatedEnv(CHANGES)

@@ -1,14 +1,13 @@
 """Matplotlib rendering (imported lazily): frames of a formation run, time-series plots, the
-episode animation, and the one figure style every plot of the project shares."""
+episode animation, and the figure style every plot of the project shares (robots, path, fonts;
+the policies' and observers' names and styles are the caller's: ``baselines.eval.styles``)."""
 
 from __future__ import annotations
 
-import re
 
 import numpy as np
 
-__all__ = ["Renderer", "plot_timeseries", "save_animation", "robot_style", "robot_plot", "observer_style",
-           "display_name", "running_max", "paper_rc", "new_figure", "PATH_STYLE", "ROBOT_COLORS", "ROBOT_MARKERS"]
+__all__ = ["Renderer", "plot_timeseries", "save_animation", "robot_style", "robot_plot", "running_max", "paper_rc", "new_figure", "PATH_STYLE", "ROBOT_COLORS", "ROBOT_MARKERS"]
 
 # ------------------------------------------------------------------ shared figure style
 #: Okabe-Ito colour-blind-safe colours (robot i has colour i and marker i in every figure)
@@ -16,13 +15,6 @@ ROBOT_COLORS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9"
 ROBOT_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "h")
 #: the reference path: black dashes drawn above the robots, so robot 1 tracking it cannot hide it
 PATH_STYLE = {"color": "k", "ls": (0, (5, 3)), "lw": 1.2, "zorder": 10, "label": r"path $p_r(\varphi)$"}
-#: trained policies and other non-observer curves (dark, apart from the observers' and robots' hues)
-OTHER_COLORS = ("#000000", "#7F3C8D", "#11A579", "#3969AC", "#E68310", "#80BA5A")
-_OBSERVERS = {  # code name -> (typeset name, colour, line style); distinct from the robot colours
-    "fftESO": ("FFTESO", "#C1272D", "-"),
-    "ftESO": ("FTESO", "#1F3A93", (0, (6, 2))),
-    "lESO": ("LESO", "#6B8E23", (0, (1.5, 1.5))),
-}
 
 
 def robot_style(i: int) -> dict:
@@ -43,48 +35,6 @@ def robot_plot(ax, x, y, i: int, n_markers: int = 8, n_robots: int = 4, **kw):
     opts = {"color": st["color"], "marker": st["marker"], "ms": 4, "mfc": "white", "mew": 1.0,
             "markevery": (offset, every), "lw": 1.0, "label": st["label"], **kw}
     return ax.plot(x, y, **opts)
-
-
-def display_name(name: str) -> str:
-    """The typeset name of a policy or observer: ``"fftESO"`` -> ``"FFTESO"``,
-    ``"baseline_lESO"`` -> ``"baseline, LESO"`` (the controller with its default gains),
-    ``"controller_fftESO_rl"`` -> ``'controller, FFTESO, "rl" gains'`` (any other gain set),
-    a training folder's name ``"ppo_shared_s2"`` -> ``"PPO, shared, seed 2"``, others unchanged."""
-    if name.startswith("baseline_"):
-        return "baseline, " + display_name(name[len("baseline_"):])
-    obs, gains = _controller_parts(name)
-    if obs is not None:
-        return f'controller, {display_name(obs)}, "{gains}" gains'
-    m = _RUN_NAME.match(name)
-    if m:
-        algo, mode, residual, seed = m.groups()
-        return f"{algo.upper()}, {mode}{', residual' if residual else ''}{f', seed {seed}' if seed else ''}"
-    return _OBSERVERS[name][0] if name in _OBSERVERS else name
-
-
-#: the training folders' names of the Makefile and docs/rl.md (``runs/ppo_shared_s2``, ``ppo_residual``)
-_RUN_NAME = re.compile(r"^(ppo|sac|td3)_(shared|central|residual)(_residual)?(?:_s(\d+))?$")
-
-
-def _controller_parts(name: str):
-    """``"controller_<observer>_<gains>"`` -> ``(observer, gains)``, else ``(None, None)``."""
-    if name.startswith("controller_"):
-        obs, _, gains = name[len("controller_"):].partition("_")
-        if obs in _OBSERVERS and gains:
-            return obs, gains
-    return None, None
-
-
-def observer_style(name: str, k: int = 0) -> dict:
-    """Line style of observer ``name`` or ``"baseline_<observer>"`` (label, colour, dashes);
-    another policy name gets colour ``k`` of :data:`OTHER_COLORS` and a solid line."""
-    key = name[len("baseline_"):] if name.startswith("baseline_") else name
-    if key in _OBSERVERS:
-        _, c, ls = _OBSERVERS[key]
-        return {"label": display_name(name), "color": c, "ls": ls}
-    if _controller_parts(name)[0] is not None:  # another gain set: grey, dotted, beside the baseline
-        return {"label": display_name(name), "color": "0.45", "ls": ":"}
-    return {"label": display_name(name), "color": OTHER_COLORS[k % len(OTHER_COLORS)], "ls": "-"}
 
 
 def running_max(t, y, window: float = 0.5):
@@ -176,10 +126,11 @@ class Renderer:
             self.ax = self.fig.add_axes((left, bottom, 1 - left - 0.25 / w, 1 - bottom - top))
         return self.ax
 
-    def draw_frame(self, state, phi, t, disturbance=None, trail=None):
+    def draw_frame(self, state, phi, t, disturbance=None, trail=None, obstacles=None):
         """Draw one frame from arrays: ``state (N, 5)``, the path parameter ``phi``, the time ``t``,
-        the disturbance ``(N, 2)`` (arrows; None: none) and the trail ``(K, N, 2)`` (None: the
-        positions of the frames drawn so far)."""
+        the disturbance ``(N, 2)`` (arrows; None: none), the trail ``(K, N, 2)`` (None: the
+        positions of the frames drawn so far) and the obstacles ``(M, 3)`` discs ``[x, y, r]`` (None:
+        none). With ``contact`` on, each robot's footprint (radius ``R_b``) is drawn too."""
         from matplotlib.lines import Line2D
         from matplotlib.patches import Circle, Polygon
 
@@ -207,6 +158,10 @@ class Renderer:
         hi = np.maximum(self.path_xy.max(0), p.max(0)) + 1.5
         scale = max(0.6, 0.04 * float((hi - lo).max()))  # bodies stay visible in a wide view
         body = np.array([[1.0, 0.0], [-0.6, 0.5], [-0.6, -0.5]]) * scale
+        obst = np.zeros((0, 3)) if obstacles is None else np.asarray(obstacles, dtype=float).reshape(-1, 3)
+        for x, y, r in obst:
+            ax.add_patch(Circle((x, y), r, fc="0.55", ec="0.2", lw=0.6, alpha=0.85, zorder=3.5))
+        contact = getattr(cfg, "contact", None)
         for i in range(cfg.n_robots):
             st = robot_style(i)
             c = st["color"]
@@ -216,6 +171,8 @@ class Renderer:
             ax.add_patch(Polygon(p[i] + body @ rot.T, closed=True, fc=c, ec="k", lw=0.5, zorder=5))
             ax.plot(*p[i], marker=st["marker"], ms=3.0, color="white", mec="white", ls="none", zorder=6)
             ax.add_patch(Circle(slots[i], 0.5 * scale, fill=False, ls="--", lw=0.9, ec=c, zorder=4))
+            if contact is not None:  # the footprint of the contact test
+                ax.add_patch(Circle(p[i], contact.radius[i], fill=False, lw=0.8, ec=c, alpha=0.9, zorder=5))
             if disturbance is not None:
                 dv = disturbance[i][0] / 5.0
                 ax.arrow(p[i, 0], p[i, 1], dv * np.cos(th), dv * np.sin(th), color="#C1272D", width=0.02,
@@ -237,13 +194,16 @@ class Renderer:
                  Line2D([], [], color="k", ls=":", lw=0.9, label="leader link")]
         if disturbance is not None:
             extra.append(Line2D([], [], color="#C1272D", lw=1.5, label="disturbance $d_i^v$"))
+        if len(obst):
+            extra.append(Line2D([], [], color="0.55", marker="o", mec="0.2", ls="none", ms=8, label="obstacle"))
         # 9 pt: legible where the frame is shown at its own size (the README's animation, 360 px)
         self.fig.legend(handles=robots + extra, loc="lower center", ncol=3, fontsize=9, frameon=False,
                         bbox_to_anchor=(0.5, 0.0), handlelength=1.6, columnspacing=0.8, labelspacing=0.25)
 
     def render(self, sim, index=0):
         d = sim.disturbance(sim.t)[index] if self.show_disturbance else None
-        self.draw_frame(sim.s[index], sim.lead[index, 0], sim.t[index], d)
+        obst = sim.obstacles[index] if getattr(sim, "obstacles", np.zeros((1, 0, 3))).shape[1] else None
+        self.draw_frame(sim.s[index], sim.lead[index, 0], sim.t[index], d, obstacles=obst)
         self._clear_legends()
         return self._output()
 
@@ -260,9 +220,9 @@ class Renderer:
         buf = np.asarray(self.fig.canvas.buffer_rgba())
         return buf[..., :3].copy()
 
-    def frame_rgb(self, state, phi, t, disturbance=None, trail=None) -> np.ndarray:
+    def frame_rgb(self, state, phi, t, disturbance=None, trail=None, obstacles=None) -> np.ndarray:
         """``draw_frame`` and return the picture as an ``(H, W, 3)`` uint8 array."""
-        self.draw_frame(state, phi, t, disturbance, trail)
+        self.draw_frame(state, phi, t, disturbance, trail, obstacles)
         self._clear_legends()
         self.fig.canvas.draw()
         return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()

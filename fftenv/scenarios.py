@@ -179,8 +179,9 @@ def save_scenario(cfg, path) -> None:
     """Write a config (an :class:`~fftenv.config.EnvConfig` or a dict of env keyword arguments)
     to a ``.yaml`` or ``.json`` file that :func:`load_scenario` reads back into the same config.
 
-    The file is written to a temporary file in the same directory and renamed, so an
-    interrupted save never leaves a half-written scenario behind.
+    The file is written by the durability rule of :mod:`baselines.safeio` (a temporary file in the
+    same directory, fsynced, then renamed over ``path``; the env imports nothing of the baselines),
+    so an interrupted save or a crash never leaves a half-written scenario behind.
     """
     import tempfile
 
@@ -196,6 +197,8 @@ def save_scenario(cfg, path) -> None:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())  # the data on disk before the rename makes it the file
         os.replace(tmp, path)
     except BaseException:
         os.unlink(tmp)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import sys
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,12 +32,27 @@ from .kernels import KernelConsts, control_step, control_step_parallel, disturba
 from .limits import MAX_FORMATIONS, check_count
 from .numerics import compile_notice, numba_enabled
 from .observations import ObservationBuilder
+from .obstacles import OBJECT_DIM, contact_flags, nearest_objects
 from .outputs import outputs, outputs_parallel
 from .rewards import TERM_NAMES
 from .sensing import Actuator, Links, Sensor
-from .termination import NON_FINITE, STATE_BOUND, TERMINATION_REASONS, flag_events, record, step_checks
+from .termination import (NON_FINITE, REASON_NAMES, STATE_BOUND, TERMINATION_REASONS, Termination, flag_events, record,
+                          step_checks)
 
-__all__ = ["FormationSim", "TERMINATION_REASONS", "STATE_BOUND"]
+__all__ = ["FormationSim", "StepResult", "TERMINATION_REASONS", "STATE_BOUND"]
+
+
+class StepResult(NamedTuple):
+    """What :meth:`FormationSim.step` (and :meth:`FormationSim.result`) give for B formations: every
+    view (parallel, Gymnasium, vector, SB3) only reshapes it. Fresh arrays, not kept by the simulator."""
+
+    obs: np.ndarray  # (B, N, D) observations (layout of fftenv.observations), dtype as asked
+    e_p: np.ndarray  # (B, N, 2) formation error (22) of the true state [m]
+    terms: np.ndarray  # (B, N, 6) reward cost terms, in fftenv.rewards.TERM_NAMES order
+    rewards: np.ndarray  # (B, N) -control_dt * w . terms - w_failure * [fault]
+    terminated: np.ndarray  # (B,) bool: the episode ended on a fault (code != 0)
+    truncated: np.ndarray  # (B,) bool: not terminated and steps >= limit (max_cycles unless shortened)
+    code: np.ndarray  # (B,) int64 fftenv.termination.Termination codes (0: none)
 
 
 def _threads() -> int:
@@ -121,8 +137,10 @@ class FormationSim:
         self.tau = np.zeros((B, N, 2))  # torques applied over the last control step (mean in velocity mode)
         self.coeffs: SinusoidCoeffs | None = None
         self.terminated = np.zeros(B, dtype=bool)
-        self.reason = np.full(B, "", dtype=object)
-        self.code = np.zeros(B, dtype=np.int64)  # fftenv.infos.TerminationCode: 0 = none, else 1 + TERMINATION_REASONS.index
+        self.code = np.zeros(B, dtype=np.int64)  # fftenv.termination.Termination codes: 0 = none
+        # the step count at which each formation's current episode is truncated: max_cycles from every reset; a
+        # caller may shorten a running episode (e.g. desynchronised first episodes in training)
+        self.limit = np.full(B, cfg.max_cycles, dtype=np.int64)
         # Part of the state: the unit vectors the integrator carries from one step to the next (no trigonometry at
         # a step's start), each with its key: [theta, cos theta, sin theta] per robot, [phi, cos k phi, sin k phi]
         # per leader, the sinusoids' [sin, cos] of their phases at the times _ph_t. A key that differs from the
@@ -131,6 +149,26 @@ class FormationSim:
         self._lv = np.full((B, 3), np.nan)
         self._ph = np.zeros((B, N, 2, 0, 2))
         self._ph_t = np.full(B, np.nan)
+        # static obstacles and the footprint contact test (fftenv.obstacles): the discs (B, M, 3) of each
+        # formation's episode and the contacts (B, N) of the last step
+        self._layout, self.contact = cfg.obstacles, cfg.contact
+        M = 0 if self._layout is None else self._layout.n_obstacles
+        self._obst = np.zeros((B, M, 3))
+        self._R_b = np.ascontiguousarray(cfg.contact.radius if cfg.contact is not None
+                                         else self.p["R"] * np.ones(self.N), dtype=float)
+        self._robots_collide = cfg.contact is not None and cfg.contact.robots
+        self.contacts = np.zeros((B, N), dtype=np.int8)
+        self._centre = np.asarray(cfg.formation, dtype=float).mean(axis=0)
+
+    @property
+    def obstacles(self) -> np.ndarray:
+        """``(B, M, 3)`` the discs ``[x, y, r]`` of each formation's episode (``M = 0`` without obstacles)."""
+        return self._obst.copy()
+
+    @property
+    def footprint(self) -> np.ndarray:
+        """``(N,)`` the robots' footprint radii ``R_b`` [m] of the contact test and the object slots."""
+        return self._R_b.copy()
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator, index=None) -> None:
@@ -159,8 +197,8 @@ class FormationSim:
         self.n_clipped[idx] = 0
         self.tau[idx] = 0.0
         self.terminated[idx] = False
-        self.reason[idx] = ""
         self.code[idx] = 0
+        self.limit[idx] = cfg.max_cycles
         c = self._pcache
         if c is not None and len(idx) < self.B:  # patch the path cache: every reset formation starts at init_phi
             c[0][idx], c[1][idx], c[2][idx] = self._p0
@@ -178,6 +216,25 @@ class FormationSim:
             self.actuator.reset(rng, idx)
         if self._imperfect:
             self._reset_sensing(rng, idx)
+        if self._layout is not None:  # after every other draw: without obstacles the episodes are unchanged
+            for b in idx:
+                self._obst[b] = self._layout.draw(rng, cfg.path, self._centre)
+        if self.contact is not None:
+            self._contact_test(idx, record_events=False)  # a contact at the start counts from the first step
+
+    def _contact_test(self, idx=None, record_events=True):
+        """The footprint contact test on the true positions (of formations ``idx``, or all); in mode
+        ``"fail"`` a contact terminates the formation with :attr:`Termination.COLLISION`."""
+        sel = slice(None) if idx is None else idx
+        flags = np.empty(self.contacts[sel].shape, dtype=np.int8)
+        contact_flags(np.ascontiguousarray(self.s[sel, :, :2]), np.ascontiguousarray(self._obst[sel]), self._R_b,
+                      self._robots_collide, flags)
+        self.contacts[sel] = flags
+        if record_events and self.contact.mode == "fail":
+            hit = np.zeros(self.B, dtype=bool)
+            hit[sel] = flags.any(axis=1)
+            if hit.any():
+                record(self.terminated, None, self.code, ((hit, Termination.COLLISION),))
 
     def _set_coeffs(self, idx, drawn):
         """The sinusoid coefficients of formations ``idx``; a formation with fewer sinusoids than
@@ -244,8 +301,8 @@ class FormationSim:
         return evaluate(self.coeffs, t)
 
     def integrator_inputs(self) -> tuple:
-        """The arguments of :func:`fftenv.kernels.control_step` that follow ``(s, lead, t0, u)``, up to the
-        outputs: the disturbance coefficients and their rotation, the robot records, the constants and the
+        """The arguments of :func:`fftenv.kernels.control_step` between the step's state and its outputs:
+        ``(coeffs, consts, carried)``, the disturbance coefficients and their rotation, the constants and the
         carried unit vectors (updated in place by the call). For compiled loops that compose the integrator."""
         co = self.coeffs
         if self._rot is None or self._rot[0] is not co.w or self._rot[1] is not co.phi:  # new coefficient arrays
@@ -255,9 +312,7 @@ class FormationSim:
         elif self._fresh.any():  # formations reset since the last step: their coefficients as they are now
             self._rot[2][:, self._fresh] = disturbance_rotation(co.w[self._fresh], self.h)
         self._fresh[:] = False
-        k = self._k
-        return (co.c, co.A, co.w, co.phi, self._rot[2], k.rob, k.cw, k.sc, k.lc, k.ps, self._hv, self._lv, self._ph,
-                self._ph_t)
+        return (co.c, co.A, co.w, co.phi, self._rot[2]), self._k.arrays(), (self._hv, self._lv, self._ph, self._ph_t)
 
     def _integrate(self, u):
         """One control step of every formation: ``(s_new, lead_new, tau)`` (not yet checked)."""
@@ -265,7 +320,7 @@ class FormationSim:
         s_new, lead_new, tau = np.empty_like(self.s), np.empty_like(self.lead), np.empty(u.shape)
         step = control_step_parallel if self._threaded(self.B) else control_step
         with self._quiet():  # interpreted, a blow-up would warn; compiled code follows IEEE silently
-            step(self.s, self.lead, self.t, np.ascontiguousarray(u, dtype=float), *args, s_new, lead_new, tau)
+            step((self.s, self.lead, self.t, np.ascontiguousarray(u, dtype=float)), *args, (s_new, lead_new, tau))
         return s_new, lead_new, tau
 
     def _threaded(self, B) -> bool:
@@ -282,9 +337,15 @@ class FormationSim:
         u *= self._act_scale
         return u, ne[..., 0] | ne[..., 1]  # faster than any(axis=-1) over the pair
 
-    def step(self, action: np.ndarray) -> None:
+    @property
+    def reason(self) -> np.ndarray:
+        """``(B,)`` names of the formations' terminations (``""`` for none), from :attr:`code`."""
+        return REASON_NAMES[self.code]
+
+    def step(self, action: np.ndarray, obs_dtype=np.float64) -> StepResult:
         """Advance every formation by one control step under the (held) action ``(B, N, 2)``:
-        actuators, integration, termination, then what the robots measure and receive."""
+        actuators, integration, termination, then what the robots measure and receive. Returns the
+        step's :class:`StepResult` (observation in ``obs_dtype``), truncation included."""
         u, clipped = self.scale_action(np.asarray(action, dtype=float))
         self.n_clipped += clipped
         if self.actuator is not None:  # actuator lag, then rate limit, from the torque applied last step
@@ -295,9 +356,21 @@ class FormationSim:
         self._ph_t[:] = self.t  # the carried phases are those of the new time
         events = self._step_flags(s_new, lead_new, tau_new)
         if events:
-            record(self.terminated, self.reason, self.code, events)
+            record(self.terminated, None, self.code, events)
+        if self.contact is not None:  # after the compiled checks: their faults come first
+            self._contact_test()
         if self._imperfect:
             self._advance_sensing()
+        return self.result(obs_dtype=obs_dtype)
+
+    def result(self, index=None, obs_dtype=np.float64) -> StepResult:
+        """The :class:`StepResult` of the current state (after a reset: no termination or truncation),
+        of the formations in ``index`` (ints or a boolean mask) or all: one compiled pass (:meth:`outputs`)."""
+        e_p, obs, terms = self.outputs(index, obs_dtype)
+        sel = slice(None) if index is None else np.arange(self.B)[index]
+        terminated, code = self.terminated[sel].copy(), self.code[sel].copy()
+        truncated = ~terminated & (self.steps[sel] >= self.limit[sel])
+        return StepResult(obs, e_p, terms, self.rewards(terms, sel), terminated, truncated, code)
 
     def _step_flags(self, s_new, lead_new, tau_new):
         """One compiled call (:func:`fftenv.termination.step_checks`) over the new states; keeps them
@@ -356,10 +429,10 @@ class FormationSim:
         or with ``sensing`` its delayed, biased, noisy, quantized measurement."""
         return self._meas if self._imperfect else self.s[..., :3]
 
-    def observe(self, e_p=None) -> np.ndarray:
+    def observe(self) -> np.ndarray:
         """The observation ``(B, N, D)`` of every robot (layout of :mod:`fftenv.observations`): what
         the robot knows (its measurement and its neighbours' received ones; ``e_p`` of (22) is
-        rebuilt from them over the active graph). ``e_p`` is accepted for compatibility and unused."""
+        rebuilt from them over the active graph)."""
         return self.outputs()[1]
 
     def outputs(self, index=None, obs_dtype=np.float64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -376,32 +449,49 @@ class FormationSim:
         Wo = np.ascontiguousarray(lm.weights(self.t)[sel]) if lm is not None else self._nbr_w[None]
         ob = self.obs_builder
         B, N = s.shape[0], self.N
-        e, obs, terms = np.empty((B, N, 2)), np.empty((B, N, ob.dim), obs_dtype), np.empty((B, N, len(TERM_NAMES)))
+        e, obs, terms = np.empty((B, N, 2)), np.empty((B, N, ob.base_dim), obs_dtype), np.empty((B, N, len(TERM_NAMES)))
         c = np.ascontiguousarray
         fn = outputs_parallel if self._threaded(B) else outputs
-        fn(c(s), c(meas), c(recv), lm is not None, self._nbr, self._nbr_w, Wo, self.pin, self.p_d, self._rel_off,
-           c(p_r[sel]), c(tan[sel]), c(om), c(tau), c(term), float(self.cfg.leader.v_s), self.tau_ref, ob.full,
-           e, obs, terms)
+        fn((c(s), c(meas), c(p_r[sel]), c(tan[sel]), c(om), c(tau), c(term)),
+           (c(recv), lm is not None, self._nbr, self._nbr_w, Wo, self.pin, self.p_d, self._rel_off),
+           (float(self.cfg.leader.v_s), self.tau_ref, ob.full), (e, obs, terms))
+        if ob.n_objects:
+            obs = np.concatenate([obs, self.object_slots(meas, sel).reshape(B, N, -1).astype(obs_dtype)], axis=-1)
         return e, obs, terms
 
+    def object_slots(self, meas=None, index=None) -> np.ndarray:
+        """``(B, N, K, 5)`` each robot's ``K = object_slots`` nearest objects
+        (:data:`fftenv.obstacles.OBJECT_FIELDS`) seen from the measured positions ``meas`` (default: the
+        current measurement): the obstacles and, with ``contact.robots``, the other robots."""
+        sel = slice(None) if index is None else index
+        meas = self.measurement()[sel] if meas is None else meas
+        out = np.empty(meas.shape[:2] + (self.obs_builder.n_objects, OBJECT_DIM))
+        nearest_objects(np.ascontiguousarray(meas[..., :2], dtype=float), np.ascontiguousarray(self._obst[sel]),
+                        self._R_b, self._robots_collide, out)
+        return out
+
     def outputs_inputs(self) -> tuple:
-        """With ideal sensing and links: the arguments of :func:`fftenv.outputs.outputs` that do not change
-        from step to step, ``(recv, received, nbr, W, Wo, pin, p_d, rel_off)`` and ``(v_s, tau_ref, full)``
-        (for compiled loops that compose the outputs pass)."""
-        if self._imperfect:
-            raise ValueError("outputs_inputs: ideal sensing and links only (sensing and comm None)")
+        """With ideal sensing and links: the arguments of :func:`fftenv.outputs.outputs` that stay the
+        same every step, its ``graph`` ``(recv, received, nbr, W, Wo, pin, p_d, rel_off)`` and ``consts``
+        ``(v_s, tau_ref, full)`` (for compiled loops that compose the outputs pass)."""
+        if self._imperfect or self.obs_builder.n_objects or self.contact is not None:
+            raise ValueError("outputs_inputs: ideal sensing and links only (sensing and comm None), no obstacles or contact")
         return ((self._no_recv, False, self._nbr, self._nbr_w, self._nbr_w[None], self.pin, self.p_d, self._rel_off),
                 (float(self.cfg.leader.v_s), self.tau_ref, self.obs_builder.full))
 
-    def reward_terms(self, e_p=None) -> np.ndarray:
-        """Cost terms ``(B, N, len(TERM_NAMES))`` in the order of :data:`fftenv.rewards.TERM_NAMES`
-        (``e_p`` accepted for compatibility and unused)."""
+    def reward_terms(self) -> np.ndarray:
+        """Cost terms ``(B, N, len(TERM_NAMES))`` in the order of :data:`fftenv.rewards.TERM_NAMES`."""
         return self.outputs()[2]
 
-    def rewards(self, terms: np.ndarray) -> np.ndarray:
-        """``-control_dt * sum_k w_k term_k`` plus ``-w_failure`` on a fault, ``(B, N)``."""
+    def rewards(self, terms: np.ndarray, index=slice(None)) -> np.ndarray:
+        """``-control_dt * sum_k w_k term_k`` plus ``-w_failure`` on a fault, ``(B, N)``; in contact mode
+        ``"penalty"`` also ``-control_dt * penalty`` per robot in contact (:attr:`contacts`; ``index``: the
+        formations of ``terms``)."""
         c = self._rw  # one 2-D product: NumPy's stacked (B, N, 6) @ (6,) is 6x slower
-        return (np.ascontiguousarray(terms).reshape(-1, c.size) @ c).reshape(terms.shape[:-1])
+        r = (np.ascontiguousarray(terms).reshape(-1, c.size) @ c).reshape(terms.shape[:-1])
+        if self.contact is not None and self.contact.mode == "penalty":  # outside the terms: see docs/scenarios.md
+            r -= self.cfg.control_dt * self.contact.penalty * self.contacts[index]
+        return r
 
     def lumped_disturbance(self, d=None) -> np.ndarray:
         """True ``(sigma_v, sigma_omega)`` of (5)-(6) at the current time, ``(B, N, 2)``

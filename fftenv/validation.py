@@ -10,7 +10,8 @@ import difflib
 import gymnasium
 import numpy as np
 
-__all__ = ["check_seed", "check_kwargs", "as_real_array", "check_options", "ResetNeeded"]
+__all__ = ["check_seed", "check_kwargs", "as_real_array", "check_options", "ResetNeeded", "check_number",
+           "check_positive", "check_pair", "check_choice"]
 
 
 class ResetNeeded(RuntimeError, gymnasium.error.ResetNeeded):
@@ -83,3 +84,58 @@ def as_real_array(x, shape: tuple, name: str, rows=None) -> np.ndarray:
             raise ValueError(f"{name} is not finite for {bad}")
         raise ValueError(f"{name} is not finite: {arr.tolist()}")
     return arr
+
+
+# ------------------------------------------------------------------ values of the config keywords
+def short(value, n=80) -> str:
+    r = repr(value)
+    return r if len(r) <= n else r[:n - 3] + "..."
+
+
+def as_float_array(name, value) -> np.ndarray:
+    """``np.array(value, dtype=float)`` with an error that names the parameter and the value."""
+    try:
+        return np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be numeric (a number or a regular array of numbers), got {short(value)}") from None
+
+
+def check_number(name, value) -> float:
+    if isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be a number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a number, got {short(value)}") from None
+
+
+def check_positive(name, value, integer=False):
+    v = check_number(name, value)
+    if not (np.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    if integer:
+        if v != int(v):
+            raise ValueError(f"{name} must be an integer, got {value!r}")
+        return int(v)
+    return v
+
+
+def check_pair(name, value, allow_none=False, low: float = 0.0, strict: bool = True):
+    """One or two finite numbers above ``low`` (``>= low`` without ``strict``) as a pair of floats
+    (one number stands for both; ``None`` passes with ``allow_none``); else ``ValueError`` naming
+    ``name`` and the rule."""
+    if value is None and allow_none:
+        return None
+    arr = as_float_array(name, value).reshape(-1)
+    if arr.size == 1:
+        arr = np.repeat(arr, 2)
+    ok = arr > low if strict else arr >= low
+    if arr.shape != (2,) or not np.all(np.isfinite(arr)) or not np.all(ok):
+        raise ValueError(f"{name} must be one or two finite values {'>' if strict else '>='} {low:g}, got {value!r}")
+    return (float(arr[0]), float(arr[1]))
+
+
+def check_choice(name, value, choices):
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{name} must be one of {tuple(choices)}, got {value!r}")
+    return value

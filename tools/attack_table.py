@@ -304,7 +304,7 @@ def attacks(R, run):
 
     @add("silent", "gym reset(options={'bogus': 1})")
     def _():
-        r = R.py("import fftenv, gymnasium as gym\ngym.make('fftenv/PathFormation-v0').reset(seed=0, options={'bogus': 1})")
+        r = R.py("import fftenv, gymnasium as gym\ngym.make('fftenv/PathFormation-v1').reset(seed=0, options={'bogus': 1})")
         return named_error(r, "option")
 
     for ext, text in (("yaml", "n_robots: 4\nn_robots: 5\n"), ("json", '{"n_robots": 4, "n_robots": 5}')):
@@ -332,14 +332,14 @@ def attacks(R, run):
 
     @add("silent", "make_vec(render_mode='bogus')")
     def _():
-        r = R.py("import fftenv, gymnasium as gym\ngym.make_vec('fftenv/PathFormation-v0', num_envs=2, render_mode='bogus')")
+        r = R.py("import fftenv, gymnasium as gym\ngym.make_vec('fftenv/PathFormation-v1', num_envs=2, render_mode='bogus')")
         return named_error(r, "render_mode")
 
     # unnamed
     ENV_UNNAMED = [
         ("n_components=10**9", "fftenv.make_config(disturbance={'type': 'random', 'n_components': 10**9})",
          "n_components"),
-        ("make_vec(num_envs=10**9)", "import gymnasium as gym\ngym.make_vec('fftenv/PathFormation-v0', num_envs=10**9)",
+        ("make_vec(num_envs=10**9)", "import gymnasium as gym\ngym.make_vec('fftenv/PathFormation-v1', num_envs=10**9)",
          "num_envs"),
         ("control_dt=1e308", "fftenv.make_config(control_dt=1e308)", "control_dt"),
         ("max_cycles=10**12", "e = fftenv.parallel_env(max_cycles=10**12); e.reset(seed=0); e.state()", "max_cycles"),
@@ -353,11 +353,11 @@ def attacks(R, run):
         ("parallel render() before reset", "fftenv.parallel_env(render_mode='rgb_array').render()"),
         ("AEC render() before reset", "fftenv.env(render_mode='rgb_array').render()"),
         ("gym.make(...).step() before reset",
-         "import gymnasium as gym\ng = gym.make('fftenv/PathFormation-v0'); g.step(g.action_space.sample())"),
+         "import gymnasium as gym\ng = gym.make('fftenv/PathFormation-v1'); g.step(g.action_space.sample())"),
         ("gym.make(...).render() before reset",
-         "import gymnasium as gym\ngym.make('fftenv/PathFormation-v0', render_mode='rgb_array').render()"),
+         "import gymnasium as gym\ngym.make('fftenv/PathFormation-v1', render_mode='rgb_array').render()"),
         ("vector step() before reset",
-         "import gymnasium as gym\nv = gym.make_vec('fftenv/PathFormation-v0', num_envs=2); v.step(v.action_space.sample())"),
+         "import gymnasium as gym\nv = gym.make_vec('fftenv/PathFormation-v1', num_envs=2); v.step(v.action_space.sample())"),
         ("parallel step() before reset", "e = fftenv.parallel_env(); e.step({a: [0, 0] for a in e.possible_agents})"),
     ]
     for label, code in ORDER:

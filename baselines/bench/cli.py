@@ -31,7 +31,7 @@ import time
 
 import numpy as np
 
-from baselines.cli import CLIError, atomic_write_bytes, check_writable_dir, json_arg, make_parser, run_cli
+from baselines.cli import CLIError, atomic_write_bytes, check_writable_dir, json_arg, make_parser, parse_list, run_cli
 from baselines.bench import leaderboard as lb
 from baselines.bench.entries import default_budget, default_information, run_name, training_curve
 from baselines.bench.policies import ModelDoesNotFit, describe_spec
@@ -62,9 +62,7 @@ def resolve_tasks(text: str) -> list[str]:
         if not ids:
             raise CLIError(f"--tasks {text}: track {text} has no tasks yet")
         return ids
-    ids = [t.strip() for t in text.split(",") if t.strip()]
-    if not ids:
-        raise CLIError(f"--tasks must be all, A, B or task ids, got {text!r}")
+    ids = parse_list(text, "--tasks")
     for t in ids:
         load_task(t)
     return ids
@@ -143,8 +141,8 @@ def _reproducible(spec: str) -> str | None:
     d = describe_spec(spec)
     if d["kind"] in ("zero", "random", "controller", "reference"):
         return "float64"
-    if d["kind"] == "sb3":
-        path = os.path.realpath(os.path.join(REPO, d["run_dir"]))
+    if d["kind"] in ("sb3", "benchmarl", "rllib"):  # a shipped model (float32 weights: the torch tolerance)
+        path = os.path.realpath(os.path.join(REPO, d["run_dir"] if d["kind"] == "sb3" else d["folder"]))
         if path.startswith(os.path.join(REPO, "baselines", "pretrained") + os.sep) and os.path.isdir(path):
             return "torch"
     return None
@@ -169,8 +167,9 @@ def verify_entry(folder: str, tasks=None, runs=None) -> dict:
                 continue
             old = geometric_mean(runs_data[run]["absolute_metrics"]["J"])
             spec = r["policy"]["spec"]
-            if describe_spec(spec)["kind"] == "sb3":
-                spec = "sb3:" + os.path.join(REPO, describe_spec(spec)["run_dir"])
+            d = describe_spec(spec)
+            if d["kind"] in ("sb3", "benchmarl", "rllib"):
+                spec = f"{d['kind']}:" + os.path.join(REPO, d["run_dir"] if d["kind"] == "sb3" else d["folder"])
             new = geometric_mean(run_task(load_task(tid), spec)["episodes"]["J"])
             out[f"{run}/{tid}"] = (old, new, bool(abs(new - old) <= VERIFY_RTOL[tol] * abs(old)))
     return out

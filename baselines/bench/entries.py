@@ -7,9 +7,11 @@ cannot see (an external library's checkpoint, a hand-tuned set).
 
 from __future__ import annotations
 
+import json
 import os
 
 from baselines.cli import read_json
+from baselines.bench.adapters import load_exported
 from baselines.bench.policies import describe_spec
 
 __all__ = ["CONTROLLER_BUDGETS", "ADDON_BUDGETS", "run_name", "default_budget", "default_information", "BUDGET_TRACKS"]
@@ -46,6 +48,10 @@ ADDON_BUDGETS = {
     "governor": {"tuning_trials": 16, "env_steps": 2_048_000, "wall_s": 220.0,
                  "how": "a 4 x 4 grid of (v_margin, t_omega) on torque-starved-v1's training seeds 0-31 (512 episodes, "
                         "10 240 simulated s = 2.05M robot transitions; baselines.control.governor.GOVERNOR)"},
+    "cbf": {"tuning_trials": 109, "env_steps": 31_744_000, "wall_s": 361.0,
+            "how": "a grid of 104 (lookahead, lam, margin) sets on obstacle-corridor-v1's training seeds 0-63, the best 5 "
+                   "on training seeds 64-319 (7 936 episodes, at most 158 720 simulated s = 31.7M robot transitions; "
+                   "baselines.control.cbf.CBF_PARAMS)"},
 }
 _CONTROLLER_INFO = {"observation": "fftenv observation (measured own pose, path feed-forward, neighbours' received poses)",
                     "messages": "in-neighbours' v_hat_j, theta_hat_j through the env's links (LinkMailbox)"}
@@ -55,11 +61,27 @@ def _run_cfg(run_dir):
     return read_json(os.path.join(run_dir, "config.json"), "run config")
 
 
+def _exported_training(d: dict) -> dict:
+    """``training`` of an exported folder's ``policy.json`` (``{}`` when it has none)."""
+    t = load_exported(d["folder"], d["kind"])[0].get("training")
+    return t if isinstance(t, dict) else {}
+
+
+_EXPORT_INFO = {"benchmarl": "the fftenv observation as the env returns it (no normalisation)",
+                "rllib": "the fftenv observation through RLlib's MeanStdFilter (running statistics per robot, "
+                         "frozen at export)"}
+
+
 def run_name(spec: str, index: int) -> str:
-    """``seed_K``: a training folder's seed, else the spec's position on the command line."""
+    """``seed_K``: a training folder's seed (or an exported policy's training seed), else the
+    spec's position on the command line."""
     d = describe_spec(spec)
     if d["kind"] == "sb3":
         return f"seed_{int(_run_cfg(d['run_dir'])['seed'])}"
+    if d["kind"] in ("benchmarl", "rllib"):
+        seed = _exported_training(d).get("seed")
+        if isinstance(seed, int) and not isinstance(seed, bool):
+            return f"seed_{seed}"
     return f"seed_{index}"
 
 
@@ -93,6 +115,17 @@ def default_budget(spec: str, hw: str) -> dict:
                 "tuning_trials": 0, "budget_track": "3M" if steps <= 3_100_000 else "unlimited",
                 "how": f"{cfg.get('algo')} {cfg.get('mode')}{' residual' if cfg.get('residual') else ''}, hyper-parameters "
                        f"set by hand (baselines/configs/{cfg.get('algo')}.yaml), trained on the nominal task's training settings"}
+    if d["kind"] in ("benchmarl", "rllib"):
+        t = _exported_training(d)
+        steps = t.get("robot_transitions")
+        if not isinstance(steps, int):
+            return {"env_steps": None, "wall_s": None, "hardware": hw, "tuning_trials": None,
+                    "budget_track": "unlimited", "how": "not declared in policy.json's training (pass --budget)"}
+        return {"env_steps": steps, "wall_s": t.get("wall_s"), "hardware": t.get("hardware") or hw, "tuning_trials": 0,
+                "budget_track": "3M" if steps <= 3_100_000 else "unlimited",
+                "how": f"{d['kind']} {t.get('algorithm')}, {t.get('frames')} env frames ({steps} robot transitions), "
+                       f"hyper-parameters set by hand ({json.dumps(t.get('config', {}), sort_keys=True)}), trained on "
+                       f"the nominal task's training settings"}
     return {"env_steps": None, "wall_s": None, "hardware": hw, "tuning_trials": None, "budget_track": "unlimited",
             "how": "not declared (pass --budget)"}
 
@@ -107,6 +140,8 @@ def default_information(spec: str) -> dict:
         info = dict(_CONTROLLER_INFO)
         if "predictor" in d.get("add_ons", {}):
             info["messages"] += ", and each packet's age (the link's delay and the steps since its last delivery)"
+        if "cbf" in d.get("add_ons", {}):
+            info["observation"] += ", and the nearest-object slots (obstacles and the other robots' footprints)"
         return info
     if d["kind"] == "sb3":
         cfg = _run_cfg(d["run_dir"])
@@ -115,6 +150,8 @@ def default_information(spec: str) -> dict:
         if cfg.get("residual"):
             info["messages"] = "its base controller's: " + _CONTROLLER_INFO["messages"]
         return info
+    if d["kind"] in ("benchmarl", "rllib"):
+        return {"observation": _EXPORT_INFO[d["kind"]], "messages": None}
     return {"observation": "not declared (pass --information)", "messages": "not declared"}
 
 
@@ -123,9 +160,10 @@ def training_curve(spec: str, failure_cap: float) -> dict:
     ``evaluations.json`` (the shared evaluator during training: 2 episodes on the training
     scenario at the evaluation arena, seeds 10000-10001, not the test seeds). J of a point is
     ``failure * failure_cap + (1 - failure) * formation_iae`` of the logged means: exact when both
-    episodes failed or neither did (the log keeps no per-episode IAE). The log's wall clock restarts at
-    each curriculum stage; the stage's first point continues from the previous stage's last. Empty
-    for other specs."""
+    episodes failed or neither did (the log keeps no per-episode IAE). The log's wall clock is the
+    run's; logs written before it was restarted it at each curriculum stage, and such a stage's first
+    point continues from the previous stage's last (a monotone log is read as it is). Empty for
+    other specs."""
     d = describe_spec(spec)
     path = os.path.join(d.get("run_dir") or "", "evaluations.json")
     if d["kind"] != "sb3" or not os.path.exists(path):
@@ -133,7 +171,7 @@ def training_curve(spec: str, failure_cap: float) -> dict:
     out, offset, last = {}, 0.0, 0.0
     for k, row in enumerate(read_json(path, "learning curve")):
         f, w = float(row["failure"]), float(row["wall_s"])
-        if w + offset < last:  # a curriculum stage's clock started again from the run's start
+        if w + offset < last:  # an older log: the curriculum stage's clock started again at 0
             offset = last
         last = w + offset
         out[f"step_{k}"] = {"step_count": int(row["timesteps"]), "wall_s": last,

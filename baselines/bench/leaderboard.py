@@ -20,6 +20,7 @@ from baselines.bench import stats
 from baselines.bench.results import ENV_NAME, load_submission
 from baselines.bench.scoring import episode_scores, references_hash
 from baselines.bench.tasks import TRACKS, list_tasks
+from baselines.safeio import save_figure
 
 __all__ = ["REFERENCE_ENTRIES", "REFERENCE_ENTRY", "build", "to_markdown", "plot"]
 
@@ -217,7 +218,7 @@ def plot(board: dict, out_dir: str) -> list[str]:
     ax.legend(fontsize=8, loc="lower left", framealpha=0.9)
     fig.tight_layout()
     p = os.path.join(out_dir, "leaderboard_profile.png")
-    fig.savefig(p, dpi=110)
+    save_figure(fig, p, dpi=110)
     paths.append(p)
     curves = {n: e["curves"].get("nominal-v1") for n, e in ents.items() if e["curves"].get("nominal-v1")}
     if curves:
@@ -240,6 +241,6 @@ def plot(board: dict, out_dir: str) -> list[str]:
                      fontsize=9)
         fig.tight_layout()
         p = os.path.join(out_dir, "leaderboard_curves.png")
-        fig.savefig(p, dpi=110)
+        save_figure(fig, p, dpi=110)
         paths.append(p)
     return paths

@@ -14,6 +14,11 @@ spec                            policy
                                 ``controller:auto+predictor``
 ``sb3:DIR`` or ``DIR``          a training folder of ``python -m baselines.train``
                                 (:class:`~baselines.rl.policies.SB3Policy`, deterministic)
+``benchmarl:DIR``               a BenchMARL MAPPO/IPPO policy exported by ``python -m
+                                baselines.benchmarl_task ... --export DIR``
+                                (:class:`~baselines.bench.adapters.ExportedPolicy`, NumPy only)
+``rllib:DIR``                   an RLlib PPO policy exported by ``python -m baselines.train_rllib
+                                ... --export DIR`` (the same adapter)
 ``pkg.module:factory``          ``factory(config, batch_size)`` returning an object with
                                 ``act_batch(obs (B, N, D)) -> (B, N, 2)`` (and optionally
                                 ``reset()``); e.g. an adapter around another library's checkpoint
@@ -31,7 +36,9 @@ import numpy as np
 
 from fftenv.messages import LinkMailbox
 
+from baselines.bench.adapters import ExportedPolicy
 from baselines.cli import load_factory
+from baselines.control.cbf import CBFController
 from baselines.control.controller import PaperController, auto_gains, make_gains
 from baselines.control.governor import command_governor
 from baselines.control.predictor import PredictorMailbox
@@ -46,6 +53,8 @@ ADDONS = {
                  "(baselines.control.predictor.PredictorMailbox)",
     "governor": "command governor: speed and turn-rate commands bounded by the torque limits "
                 "(baselines.control.governor.command_governor)",
+    "cbf": "obstacle and robot avoidance: an exponential control-barrier-function filter on a look-ahead point, "
+           "an exact 2-variable QP on the torques (baselines.control.cbf.CBFController)",
 }
 
 
@@ -86,19 +95,19 @@ class RandomPolicy:
 
 def _kind(spec: str) -> tuple[str, str]:
     if not isinstance(spec, str) or not spec.strip():
-        raise ValueError(f"--policy must be a non-empty spec (zero, random, controller:GAINS, sb3:DIR, DIR or "
-                         f"pkg.module:factory), got {spec!r}")
+        raise ValueError(f"--policy must be a non-empty spec (zero, random, controller:GAINS, sb3:DIR, DIR, "
+                         f"benchmarl:DIR, rllib:DIR or pkg.module:factory), got {spec!r}")
     head, _, rest = spec.partition(":")
     if spec == "reference":
         return "reference", ""
-    if head in ("zero", "random", "controller", "sb3"):
+    if head in ("zero", "random", "controller", "sb3", "benchmarl", "rllib"):
         return head, rest
     if os.path.isdir(spec):
         return "sb3", spec
     if rest:
         return "factory", spec
     raise ValueError(f"--policy {spec!r}: not a known spec (zero, random[:SEED], controller:GAINS[:OBSERVER], "
-                     "sb3:DIR, an existing training folder, or pkg.module:factory)")
+                     "sb3:DIR, an existing training folder, benchmarl:DIR, rllib:DIR, or pkg.module:factory)")
 
 
 def describe_spec(spec: str) -> dict:
@@ -112,6 +121,8 @@ def describe_spec(spec: str) -> dict:
             out["add_ons"] = {a: ADDONS[a] for a in addons}
     elif kind == "sb3":
         out["run_dir"] = rest
+    elif kind in ("benchmarl", "rllib"):
+        out["folder"] = rest
     return out
 
 
@@ -135,7 +146,8 @@ def make_policy(spec: str, config, sim):
             mailbox = lambda adjacency: PredictorMailbox(sim)  # noqa: E731
         if "governor" in addons:
             gains = command_governor(auto_gains(config, observer) if gains == "auto" else make_gains(gains), config)
-        return PaperController(observer, gains=gains, config=config, mailbox=mailbox)
+        ctrl = PaperController(observer, gains=gains, config=config, mailbox=mailbox)
+        return CBFController(ctrl, config) if "cbf" in addons else ctrl
     if kind == "sb3":
         if not os.path.isdir(rest):
             raise ValueError(f"--policy {spec!r}: {rest!r} is not a folder")
@@ -144,6 +156,10 @@ def make_policy(spec: str, config, sim):
         if pol.residual and config.comm is not None:  # the base controller's messages share the env's links
             pol.ctrl_kwargs["mailbox"] = lambda adjacency: LinkMailbox(sim)
         return pol
+    if kind in ("benchmarl", "rllib"):
+        if not rest:
+            raise ValueError(f"--policy {spec!r}: {kind}:DIR needs the exported policy's folder")
+        return ExportedPolicy(rest, config, library=kind)
     pol = load_factory(rest if kind == "factory" else spec)(config, sim.B)
     if not callable(getattr(pol, "act_batch", None)):
         raise TypeError(f"--policy {spec!r}: the factory must return an object with act_batch(obs) -> actions, "

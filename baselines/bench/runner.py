@@ -80,8 +80,8 @@ def run_task(task, spec: str, split: str = "test", seeds=None, policy=None) -> d
             raise ValueError(f"policy {spec!r}: act_batch returned shape {a.shape}, expected {(B, N, 2)}")
         if not np.all(np.isfinite(a[alive])):
             raise ValueError(f"policy {spec!r}: non-finite action (NaN or inf) in a running episode")
-        sim.step(a)
-        e_p, obs, _ = sim.outputs()
+        res = sim.step(a)  # the step's record: (22) and the observation of the new state
+        e_p, obs = res.e_p, res.obs
         err_new, om_new = np.linalg.norm(e_p, axis=-1).mean(axis=1), np.abs(sim.lead[:, 1])
         tau = sim.tau
         w = alive * dt

@@ -2,7 +2,8 @@
 # Timesteps are robot transitions in shared mode (n_formations * n_robots per env step).
 # This is the configuration of the measured run in docs/rl.md (make train-ppo).
 timesteps: 3000000
-n_formations: 32          # formations stepped in one simulator call (x 4 robots = 128 SB3 slots)
+n_formations: 32          # formations stepped in one simulator call (x 4 robots = 128 SB3 slots;
+                          # more than TrainConfig's default: PPO's rollouts are cheap per slot)
 features: body            # baselines.rl.features.FeatureBuilder: body frame, finite differences, target velocity
 desync: true              # spread the first episodes over the horizon
 env_kwargs:               # fftenv.parallel_env arguments on top of --scenario (the task learned)
@@ -20,7 +21,8 @@ curriculum:
     env_kwargs: {leader: fixed, disturbance: {type: paper, scale: 0.25}}
   - until: 2000000
     env_kwargs: {leader: fixed}
-residual_scale: 0.5       # --residual: a = clip(a_ctrl + residual_scale * a_policy)
+# --residual: a = clip(a_ctrl + residual_scale * a_policy); residual_scale and every setting
+# not listed here take baselines.rl.config.TrainConfig's defaults
 controller_kwargs: {observer: fftESO}
 # stage_count: null carries VecNormalize's statistics into the next stage with their full weight.
 # Re-weighting them at a stage switch (stage_count: 100000, the earlier default) let them jump to the
@@ -46,6 +48,5 @@ eval: {freq: 250000, episodes: 2, seed0: 10000, env_kwargs: {arena_radius: 50.0}
 checkpoint: {freq: 250000, keep: 3}
 torch_threads: 1
 modes:
-  central:                # fftenv/PathFormation-v0: one slot per formation
-    n_formations: 32
+  central:                # fftenv/PathFormation-v1: one slot per formation
     algo_kwargs: {n_steps: 512, batch_size: 2048}

@@ -1,7 +1,6 @@
 # SAC, one policy shared by the robots (python -m baselines.train --algo sac).
 timesteps: 1000000
-n_formations: 8           # x 4 robots = 32 SB3 slots
-features: body
+features: body            # n_formations: TrainConfig's default (baselines.rl.config.DEFAULT_N_FORMATIONS)
 desync: true
 env_kwargs:
   init_pose_noise: [0.2, 0.05]
@@ -11,7 +10,6 @@ curriculum:               # as ppo.yaml
     env_kwargs: {leader: fixed, disturbance: {type: paper, scale: 0.25}}
   - until: 600000
     env_kwargs: {leader: fixed}
-residual_scale: 0.5
 controller_kwargs: {observer: fftESO}
 normalize: {obs: true, reward: true, clip_obs: 10.0, clip_reward: 10.0, stage_count: null}  # as ppo.yaml
 algo_kwargs:
@@ -30,6 +28,3 @@ algo_kwargs:
 eval: {freq: 100000, episodes: 2, seed0: 10000, env_kwargs: {arena_radius: 50.0}}
 checkpoint: {freq: 100000, keep: 2, replay_buffer: true}
 torch_threads: 1
-modes:
-  central:
-    n_formations: 8

@@ -59,7 +59,7 @@ from baselines.control.differentiator import TDConsts, td_rhs
 from baselines.control.laws import (ControlConsts, clip, guidance, heading_and_speed, neighbour_term, omega_id_law,
                                     tau_omega_law, tau_v_law)
 from baselines.control.observers import EsoConsts, canonical_observer, eso_rates, injections, q_and_lever, q_output
-from baselines.control.step import ROBOT_DTYPE as CONTROL_ROBOT_DTYPE
+from baselines.control.step import CONTROLLER_ROBOT_DTYPE
 from baselines.control.step import as_record, readable
 
 __all__ = ["ClosedLoop", "ContinuousRun", "LoopConsts", "loop_rhs", "integrate", "simulate_continuous"]
@@ -104,7 +104,7 @@ def loop_rhs(lcs, plant_rob, ctrl_rob, p_d, slots, w, dist, b, t, y, out, ex, ey
     of a :class:`LoopConsts`).
 
     ``plant_rob (N,)``: :data:`fftenv.dynamics.ROBOT_DTYPE` (the simulated robots);
-    ``ctrl_rob (N,)``: :data:`baselines.control.step.ROBOT_DTYPE` (pinning, ``s_i`` and the
+    ``ctrl_rob (N,)``: :data:`baselines.control.step.CONTROLLER_ROBOT_DTYPE` (pinning, ``s_i`` and the
     controller's nominal ``a1, a2``); ``p_d (N, 2)`` the formation offsets; ``slots, w (N, K)``
     the in-neighbour table and its weights ``a_ij``; ``dist``: :class:`Disturbances`. ``ex, ey
     (N,)`` scratch; ``cmd (N, 5)`` gets ``v_id, theta_id, omega_id, tau_v, tau_omega``.
@@ -158,9 +158,7 @@ def loop_rhs(lcs, plant_rob, ctrl_rob, p_d, slots, w, dist, b, t, y, out, ex, ey
         tau_v, tau_w = clip(tau_v, lc.tau_max_v), clip(tau_w, lc.tau_max_omega)
         d_v = sinusoids(dist.c[b, i, 0], dist.A[b, i, 0], dist.w[b, i, 0], dist.phi[b, i, 0], t)
         d_w = sinusoids(dist.c[b, i, 1], dist.A[b, i, 1], dist.w[b, i, 1], dist.phi[b, i, 1], t)
-        p = plant_rob[i]
-        xd, yd, vd, wd = plant(c, s, v, om, tau_v, tau_w, d_v, d_w, p.a1, p.a2, p.inv_m, p.inv_I, p.c_v,
-                               p.c_omega)  # (1)-(2)
+        xd, yd, vd, wd = plant(c, s, v, om, tau_v, tau_w, d_v, d_w, plant_rob[i])  # (1)-(2)
         out[5 * i], out[5 * i + 1], out[5 * i + 2], out[5 * i + 3], out[5 * i + 4] = xd, yd, om, vd, wd
         out[oE + i], out[oE + N + i], out[oE + 2 * N + i] = eso_rates(
             ec.b1, ec.b2, ec.b3, g1t, g2t, g3t, om_h, sw_h, r.a2 * tau_w, 0.0)  # (7)
@@ -252,7 +250,7 @@ class ClosedLoop:
         lc = LoopConsts(eso=g.observer.consts(self.obs), ctl=g.control.consts(), td=g.td.consts(),
                         leader=cfg.leader.consts(), path=cfg.path.spec(), v_eps=float(g.v_eps),
                         tau_max_v=float(tm[0]), tau_max_omega=float(tm[1]))
-        ctrl_rob = np.empty(self.N, CONTROL_ROBOT_DTYPE)
+        ctrl_rob = np.empty(self.N, CONTROLLER_ROBOT_DTYPE)
         ctrl_rob["a_i0"], ctrl_rob["s_i"], ctrl_rob["a1"], ctrl_rob["a2"] = self.pin, self.s_i, self.a1, self.a2
         c = np.ascontiguousarray
         dist = Disturbances(*(c(np.asarray(getattr(coeffs, k), float)) for k in ("c", "A", "w", "phi")))

@@ -43,7 +43,8 @@ from baselines.control.differentiator import TDParams, TrackingDifferentiator
 from baselines.control.laws import ControlGains
 from baselines.control.observers import INJECTION_NAMES, ExtendedStateObserver, ObserverGains, canonical_observer
 from baselines.control import step as _step_module
-from baselines.control.step import RECORD_DTYPE, ROBOT_DTYPE, StepConsts, as_record, control_step, readable
+from baselines.control.step import (CONTROLLER_ROBOT_DTYPE, RECORD_DTYPE, ControllerConsts, as_record, controller_step,
+                                    readable)
 
 __all__ = ["BaselineGains", "GAIN_SETS", "make_gains", "auto_gains", "policy_name", "leader_speed", "PAPER_DT_MAX", "V_MAX_FACTOR",
            "OMEGA_MAX", "Mailbox", "PaperController"]
@@ -221,7 +222,7 @@ GAIN_SETS["tuned_starved_20ms"] = _study_gains("tuned_starved_20ms")
 def policy_name(observer: str = "fftESO", gains="auto") -> str:
     """The name the studies and figures give the controller: ``"baseline_<observer>"`` with the
     default ``gains="auto"`` (what "the baseline" means throughout), ``"controller_<observer>_<gains>"``
-    with any other named set (``fftenv.rendering.display_name`` typesets both)."""
+    with any other named set (``baselines.eval.styles.display_name`` typesets both)."""
     obs = canonical_observer(observer)
     if isinstance(gains, str) and gains == "auto":
         return f"baseline_{obs}"
@@ -290,7 +291,10 @@ class PaperController:
         ``"auto"`` (default): chosen from the env's ``control_dt``, ``tau_max`` and the leader's
         speed (:func:`auto_gains`; ``"paper"`` itself for the paper's 1 ms, unlimited run);
         ``"paper"`` (Section 4), ``"rl"`` (for control_dt = 0.02 s with torque limits), another
-        name in :data:`GAIN_SETS`, or overrides (see :func:`make_gains`).
+        name in :data:`GAIN_SETS`, or overrides (see :func:`make_gains`). A list or tuple of such
+        sets gives per-formation gains: formation b of :meth:`act_batch` runs set b (so B must be
+        the list's length; the sets must agree on ``q_anchor``); ``gains`` is then the first set and
+        ``formation_gains`` the tuple (``None`` with one set for all formations).
     env, config
         The fftenv env (or its ``EnvConfig``): the graph, the observation layout, ``control_dt``
         and ``tau_max`` are read from it. The env must be in ``action_mode="torque"``.
@@ -307,7 +311,7 @@ class PaperController:
         when the env has a ``comm`` model (delay, dropout, switching) and ``env`` is given,
         :class:`fftenv.messages.LinkMailbox`, which replays the env's link realization.
 
-    The control step is one call of :func:`baselines.control.step.control_step` (compiled by numba;
+    The control step is one call of :func:`baselines.control.step.controller_step` (compiled by numba;
     interpreted, slowly, without it), which composes the functions of
     :mod:`baselines.control.observers`, :mod:`baselines.control.laws` and
     :mod:`baselines.control.differentiator`. Its state stays in ``eso`` and ``td``, so code outside
@@ -336,9 +340,21 @@ class PaperController:
         self.config = cfg
         compile_notice("the paper's controller", "5-20", _step_module)
         self.observer_name = canonical_observer(observer)
-        self.gains = auto_gains(cfg, self.observer_name) if isinstance(gains, str) and gains == "auto" \
-            else make_gains(gains)
-        self.gains.observer.check(self.observer_name)
+        resolve = lambda g: auto_gains(cfg, self.observer_name) if isinstance(g, str) and g == "auto" \
+            else make_gains(g)  # noqa: E731
+        self.formation_gains = None
+        if isinstance(gains, (list, tuple)):
+            if not gains:
+                raise ValueError("gains: a per-formation list needs at least one gain set, got []")
+            self.formation_gains = tuple(resolve(g) for g in gains)
+            if len({g.q_anchor for g in self.formation_gains}) > 1:  # the anchor rewrites the step's inputs
+                raise ValueError("gains: per-formation gain sets must agree on q_anchor, got "
+                                 f"{sorted({g.q_anchor for g in self.formation_gains})}")
+            self.gains = self.formation_gains[0]
+        else:
+            self.gains = resolve(gains)
+        for g in self.formation_gains or (self.gains,):
+            g.observer.check(self.observer_name)
         self.N = cfg.n_robots
         self.agents = [f"robot_{i + 1}" for i in range(self.N)]
         if env is not None and getattr(env, "possible_agents", None):
@@ -432,51 +448,64 @@ class PaperController:
         return obs
 
     def _consts(self):
-        """``(StepConsts, robot records, StepConsts with route = True, and two placeholders for the
+        """``(ControllerConsts, robot records, ControllerConsts with route = True, and two placeholders for the
         unused array arguments)``; rebuilt when one of the attributes they come from was reassigned."""
         cached = self._consts_cache
         if cached is not None:
             s = cached[0]
             if (s[0] is self.gains and s[1] is self.dt and s[2] is self.tau_max and s[3] is self.a1 and s[4] is self.a2
-                    and s[5] is self.a_i0 and s[6] is self.s and s[7] is self.observer_name and s[8] is self.L):
+                    and s[5] is self.a_i0 and s[6] is self.s and s[7] is self.observer_name and s[8] is self.L
+                    and s[9] is self.formation_gains):
                 return cached[1]
-        src = (self.gains, self.dt, self.tau_max, self.a1, self.a2, self.a_i0, self.s, self.observer_name, self.L)
-        g = self.gains
+        src = (self.gains, self.dt, self.tau_max, self.a1, self.a2, self.a_i0, self.s, self.observer_name, self.L,
+               self.formation_gains)
         lim = self.tau_max is not None
         tm = self.tau_max if lim else np.full(2, np.inf)
         L = self.L
-        sc = StepConsts(eso=g.observer.consts(self.observer_name), ctl=g.control.consts(), td=g.td.consts(),
-                        v_eps=float(g.v_eps), v_max=np.inf if g.v_max is None else float(g.v_max),
-                        omega_max=np.inf if g.omega_max is None else float(g.omega_max), dt=float(self.dt),
-                        limited=bool(lim), tau_max_v=float(tm[0]), tau_max_omega=float(tm[1]), route=False,
-                        i_x=L["x"].start, i_y=L["y"].start, i_theta=L["theta"].start, i_e_p=L["e_p"].start,
-                        i_leader_ff=L["leader_ff"].start)
-        rob = np.empty(self.N, ROBOT_DTYPE)
+
+        def step_consts(g):
+            return ControllerConsts(eso=g.observer.consts(self.observer_name), ctl=g.control.consts(), td=g.td.consts(),
+                              v_eps=float(g.v_eps), v_max=np.inf if g.v_max is None else float(g.v_max),
+                              omega_max=np.inf if g.omega_max is None else float(g.omega_max), dt=float(self.dt),
+                              limited=bool(lim), tau_max_v=float(tm[0]), tau_max_omega=float(tm[1]), route=False,
+                              i_x=L["x"].start, i_y=L["y"].start, i_theta=L["theta"].start, i_e_p=L["e_p"].start,
+                              i_leader_ff=L["leader_ff"].start)
+
+        rob = np.empty(self.N, CONTROLLER_ROBOT_DTYPE)
         for name, v in (("a_i0", self.a_i0), ("s_i", self.s), ("a1", self.a1), ("a2", self.a2)):
             rob[name] = np.broadcast_to(np.asarray(v, dtype=float), (self.N,))
         rob = readable(rob)
-        consts = (as_record(sc), rob, as_record(sc._replace(route=True)), np.zeros((1, 1, 1)),
-                  np.zeros((1, 1), dtype=np.int64))
+        if self.formation_gains is None:
+            sc = step_consts(self.gains)
+            plain, routed = as_record(sc), as_record(sc._replace(route=True))
+        else:  # (B,) records: formation b reads record b
+            scs = [step_consts(g) for g in self.formation_gains]
+            plain = readable(np.concatenate([as_record(sc) for sc in scs]))
+            routed = readable(np.concatenate([as_record(sc._replace(route=True)) for sc in scs]))
+        consts = (plain, rob, routed, np.zeros((1, 1, 1)), np.zeros((1, 1), dtype=np.int64))
         self._consts_cache = (src, consts)
         return consts
 
     def _step(self, obs: np.ndarray) -> np.ndarray:
         """The control step: (re-)initialise the observers of new formations, then one call of
-        :func:`~baselines.control.step.control_step`; the state stays in ``eso``, ``td``,
+        :func:`~baselines.control.step.controller_step`; the state stays in ``eso``, ``td``,
         ``_theta_prev`` and ``_theta_id_prev``."""
         args = self.step_inputs(obs)
-        control_step(*args)
+        controller_step(*args)
         self.step_commit(*args[3:7], *args[13:])
         return args[-1]
 
     def step_inputs(self, obs: np.ndarray) -> tuple:
-        """The arguments of :func:`~baselines.control.step.control_step` for observations ``(B, N, D)``
+        """The arguments of :func:`~baselines.control.step.controller_step` for observations ``(B, N, D)``
         (new formations' observers initialised from them), its outputs freshly allocated:
         ``(consts, rob, obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, in_th, zn, tdn, stn, rec, inj,
         act)``. With an ideal :class:`Mailbox` ``consts`` routes the messages itself (``route``)."""
         sc, rob, sc_route, dummy3, dummy_slots = self._consts()
         obs = np.ascontiguousarray(obs)
         B, N = obs.shape[0], self.N
+        if self.formation_gains is not None and B != len(self.formation_gains):
+            raise ValueError(f"act_batch: {len(self.formation_gains)} per-formation gain sets need B = "
+                             f"{len(self.formation_gains)} formations, got B = {B}")
         L = self.L
         fresh = None
         if self._B is None or B != self._B:
@@ -525,7 +554,7 @@ class PaperController:
                 in_th, zn, tdn, stn, rec, inj, act)
 
     def step_commit(self, z, tz1, tz2, thp, zn, tdn, stn, rec, inj, act=None) -> None:
-        """Take the new state of a :func:`~baselines.control.step.control_step` call (``z .. thp``: its
+        """Take the new state of a :func:`~baselines.control.step.controller_step` call (``z .. thp``: its
         inputs, ``zn .. inj``: its outputs; arrays the controller keeps)."""
         self.eso.load_state(zn, injections=lambda: dict(zip(INJECTION_NAMES, inj)))  # built when read
         self.td.load_state(tdn[0], tdn[1])
@@ -598,6 +627,7 @@ class PaperController:
         return dict(self._record())
 
     def __repr__(self):
-        return (f"PaperController(observer={self.observer_name!r}, gains={self.gains.name!r}, N={self.N}, "
+        names = self.gains.name if self.formation_gains is None else [g.name for g in self.formation_gains]
+        return (f"PaperController(observer={self.observer_name!r}, gains={names!r}, N={self.N}, "
                 f"control_dt={self.dt}, tau_max={None if self.tau_max is None else self.tau_max.tolist()})")
 

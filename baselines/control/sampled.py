@@ -3,7 +3,7 @@ driving a :class:`~fftenv.simulator.FormationSim` for many control steps in one 
 
 :func:`run_sampled` does what ``for _ in range(n): sim.step(ctrl.act_batch(sim.observe()))`` does, with
 the same numbers: each control step composes the env's outputs pass (:func:`fftenv.outputs.outputs`,
-the observation), the controller's step (:func:`baselines.control.step.control_step`), the env's
+the observation), the controller's step (:func:`baselines.control.step.controller_step`), the env's
 integrator (:func:`fftenv.kernels.control_step`) and its checks (:func:`fftenv.termination.step_checks`).
 A step that the compiled loop does not model goes through the Python path: one that terminates a
 formation (the simulator records it), or an action outside ``[-1, 1]`` (the simulator clips and counts
@@ -17,14 +17,14 @@ import sys
 
 import numpy as np
 
-from fftenv.kernels import control_step as integrate
+from fftenv.kernels import control_step
 from fftenv.numerics import jit
 from fftenv.outputs import outputs
 from fftenv.numerics import compile_notice
 from fftenv.termination import record, step_checks
 
 from baselines.control.controller import Mailbox
-from baselines.control.step import control_step
+from baselines.control.step import controller_step
 
 __all__ = ["run_sampled", "compiled_loop_supported"]
 
@@ -41,18 +41,16 @@ def _loop(n, dt, obs, fresh, ctl, out_c, sim_c, chk, cons, buf, state):
     s, lead, tau, steps, t, p_r, T, term, z, zp, tz1, tz2, thp = state
     s2, lead2, tau2, p_r2, T2, flags, om, u, e, terms, no_fresh = buf
     cc, crob, slots, mask, wts, dummy, zn, tdn, stn, rec, inj, act = ctl
-    recv, received, nbr, W, Wo, pin, p_d, rel_off = out_c
-    v_s, tau_ref, full = cons
-    dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, hv, lv, ph, ph_t, limited, scale = sim_c
+    coeffs, consts, carried, limited, scale = sim_c
+    ph_t = carried[3]
     p_dc, ps_c, vmax, arena2, bound = chk
     B, N = s.shape[0], s.shape[1]
     for k in range(n):
         if k > 0:  # the observation of the current state (the first one comes from the caller)
             for b in range(B):
                 om[b] = lead[b, 1]
-            outputs(s, s, recv, received, nbr, W, Wo, pin, p_d, rel_off, p_r, T, om, tau, term, v_s, tau_ref, full,
-                    e, obs, terms)
-        control_step(cc, crob, obs, z, tz1, tz2, thp, fresh if k == 0 else no_fresh, slots, mask, wts, dummy,
+            outputs((s, s, p_r, T, om, tau, term), out_c, cons, (e, obs, terms))
+        controller_step(cc, crob, obs, z, tz1, tz2, thp, fresh if k == 0 else no_fresh, slots, mask, wts, dummy,
                      dummy, zn, tdn, stn, rec, inj, act)
         zp[...] = z
         z[...] = zn
@@ -71,7 +69,7 @@ def _loop(n, dt, obs, fresh, ctl, out_c, sim_c, chk, cons, buf, state):
                         u[b, i, j] = a
         if not inside:
             return k, _OUT_OF_RANGE
-        integrate(s, lead, t, u, dc, dA, dw, dphi, rot, rob, cw, sc, lc, ps, hv, lv, ph, ph_t, s2, lead2, tau2)
+        control_step((s, lead, t, u), coeffs, consts, carried, (s2, lead2, tau2))
         for b in range(B):
             steps[b] += 1
             t[b] = dt * steps[b]
@@ -90,11 +88,8 @@ def compiled_loop_supported(sim, ctrl) -> bool:
     """Whether :func:`run_sampled` runs ``sim`` and ``ctrl`` in the compiled loop (else: the Python one)."""
     cfg = sim.cfg
     return (cfg.sensing is None and cfg.comm is None and cfg.actuation is None and cfg.action_mode == "torque"
+            and cfg.obstacles is None and cfg.contact is None
             and type(ctrl.mailbox) is Mailbox and not ctrl.gains.q_anchor)
-
-
-def _python_step(sim, ctrl):
-    sim.step(ctrl.act_batch(sim.observe()))
 
 
 def run_sampled(sim, ctrl, n_steps: int) -> None:
@@ -105,8 +100,9 @@ def run_sampled(sim, ctrl, n_steps: int) -> None:
     if n_steps <= 0:
         return
     if not compiled_loop_supported(sim, ctrl):
+        obs = sim.observe()
         for _ in range(n_steps):
-            _python_step(sim, ctrl)
+            obs = sim.step(ctrl.act_batch(obs)).obs  # the step record's observation: one outputs pass a step
         return
     compile_notice("the sampled-data loop", "10-40", sys.modules[__name__])
     done = 0

@@ -7,7 +7,7 @@ Every equation comes from the module named for it (:mod:`~baselines.control.obse
 formations and robots, reads the observation and writes the new state. Without numba
 (``NUMBA_DISABLE_JIT=1`` or ``FFTENV_DISABLE_NUMBA=1``) the same code runs interpreted.
 
-Messages. With an ideal :class:`~fftenv.messages.Mailbox` (``StepConsts.route``) the step routes
+Messages. With an ideal :class:`~fftenv.messages.Mailbox` (``ControllerConsts.route``) the step routes
 ``(v-hat_j, theta-hat_j)`` itself over the mailbox's ``slots``, ``mask`` and ``weights``. For any
 other mailbox (e.g. :class:`fftenv.messages.LinkMailbox` with delays and dropouts) the controller
 calls its ``deliver`` and passes the inbox.
@@ -27,11 +27,11 @@ from baselines.control.laws import (ControlConsts, clip, guidance, heading_and_s
                                     omega_id_law, tau_omega_law, tau_v_law)
 from baselines.control.observers import EsoConsts, eso_rates, injections, q_and_lever
 
-__all__ = ["StepConsts", "as_record", "readable", "ROBOT_DTYPE", "RECORD_DTYPE", "control_step"]
+__all__ = ["ControllerConsts", "as_record", "readable", "CONTROLLER_ROBOT_DTYPE", "RECORD_DTYPE", "controller_step"]
 
 
-class StepConsts(NamedTuple):
-    """Everything constant over a run of :func:`control_step` (which receives it as :func:`as_record`)."""
+class ControllerConsts(NamedTuple):
+    """Everything constant over a run of :func:`controller_step` (which receives it as :func:`as_record`)."""
 
     eso: EsoConsts  # (7), (15)
     ctl: ControlConsts  # (24), (30), (33), (35)
@@ -52,7 +52,7 @@ class StepConsts(NamedTuple):
 
 
 #: per robot: pinning ``a_i0``, ``s_i = sum_j a_ij + a_i0`` and the model knowledge ``a1, a2`` of (5)-(6)
-ROBOT_DTYPE = np.dtype([("a_i0", "f8"), ("s_i", "f8"), ("a1", "f8"), ("a2", "f8")])
+CONTROLLER_ROBOT_DTYPE = np.dtype([("a_i0", "f8"), ("s_i", "f8"), ("a1", "f8"), ("a2", "f8")])
 
 #: what one call records per robot (``PaperController.commands()``)
 RECORD_DTYPE = np.dtype([(k, "f8") for k in (
@@ -61,9 +61,9 @@ RECORD_DTYPE = np.dtype([(k, "f8") for k in (
 
 
 @jit
-def control_step(consts, rob, obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, in_th, zn, tdn, stn, rec, inj, act):
-    """One control step of B formations (``consts``: :func:`as_record` of a :class:`StepConsts`, ``rob (N,)``:
-    :data:`ROBOT_DTYPE`).
+def controller_step(consts, rob, obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in_v, in_th, zn, tdn, stn, rec, inj, act):
+    """One control step of B formations (``consts``: :func:`as_record` of a :class:`ControllerConsts`, or ``(B,)``
+    such records, one per formation (per-formation gains); ``rob (N,)``: :data:`CONTROLLER_ROBOT_DTYPE`).
 
     In: ``obs (B, N, D)``; ``z (3, 2, B, N)`` the ESO state (already initialised for the ``fresh (B,)``
     formations); ``tz1, tz2 (3, B, N)`` the differentiators of ``v_id, theta_id, omega_id`` and
@@ -73,12 +73,13 @@ def control_step(consts, rob, obs, z, tz1, tz2, thp, fresh, slots, mask, wts, in
     ``stn (2, B, N)`` (the new ``thp``), ``rec (B, N)`` :data:`RECORD_DTYPE`, ``inj (8, B, N)``
     (:data:`~baselines.control.observers.INJECTION_NAMES`), ``act (B, N, 2)``.
     """
-    c = consts[0]
     B, N = obs.shape[0], obs.shape[1]
     K = wts.shape[2]
-    ec, cg, dt = c.eso, c.ctl, c.dt
+    cb_step = 1 if consts.shape[0] > 1 else 0  # one record for all formations, or one per formation
     wb_step = 1 if wts.shape[0] > 1 else 0
     for b in range(B):
+        c = consts[b * cb_step]
+        ec, cg, dt = c.eso, c.ctl, c.dt
         new = fresh[b] != 0
         for i in range(N):
             x, y, th_w = obs[b, i, c.i_x], obs[b, i, c.i_y], obs[b, i, c.i_theta]

@@ -24,9 +24,11 @@ import numpy as np
 import fftenv
 from fftenv import disturbances as _disturbances
 
+from baselines.cli import ClockAfterFirstUpdate
+
 __all__ = ["ESTIMATION_SIGNALS", "INDICES", "random_sources", "rollout", "integral_indices", "settling_time", "window_key",
-           "estimation_metrics", "formation_metrics", "episode_metrics", "mean_ci", "summarize_trees",
-           "evaluate_policy", "episode_summary"]
+           "estimation_metrics", "formation_metrics", "episode_metrics", "mean_ci", "paired_difference",
+           "summarize_trees", "evaluate_policy", "episode_summary"]
 
 #: estimation-error signals of Tables 2-5: name -> (estimate key, truth column)
 ESTIMATION_SIGNALS = {
@@ -290,6 +292,16 @@ def mean_ci(values) -> dict:
     return out
 
 
+def paired_difference(a_rows, b_rows, key: str) -> dict:
+    """:func:`mean_ci` of the paired difference ``a - b`` of one score over the seeds both ran:
+    rows are :func:`evaluate_policy`'s ``per_seed`` (matched by ``"seed"``); a seed with a missing
+    (None) score on either side is left out. The paired statistic of the studies (compare's
+    differences against its reference): the seed's shared start poses and disturbances cancel in it."""
+    by_seed = {r["seed"]: r[key] for r in b_rows}
+    return mean_ci([r[key] - by_seed[r["seed"]] for r in a_rows
+                    if r["seed"] in by_seed and r[key] is not None and by_seed[r["seed"]] is not None])
+
+
 def summarize_trees(trees: list) -> tuple:
     """Element-wise mean and 95 % CI half-width of a list of same-shaped metric trees.
     Returns ``(mean_tree, ci95_tree)``; non-numeric leaves keep the first tree's value (mean)
@@ -318,8 +330,8 @@ def _make_env(env_fn_or_kwargs):
 def random_sources(cfg) -> list[str]:
     """What a scenario draws from the seed (``reset(seed)``): a subset of ``"init_pose_noise"``,
     ``"disturbance"``, ``"sensing"`` (noise or bias), ``"comm.dropout"``, ``"randomize_robot"``.
-    Empty: every seed gives the same episode under a deterministic policy. A disturbance class
-    from outside :mod:`fftenv.disturbances` counts as random (it may draw at ``sample``)."""
+    Empty: every seed gives the same episode under a deterministic policy. A disturbance class not
+    defined in :mod:`fftenv.disturbances` counts as random (it may draw at ``sample``)."""
     out = []
     if any(float(x) > 0 for x in cfg.init_pose_noise):
         out.append("init_pose_noise")
@@ -349,6 +361,10 @@ def evaluate_policy(env_fn_or_kwargs, policy, seeds=(0,), max_steps: int | None 
         called once with the first env.
     seeds : iterable of int
         One episode per seed; ``env.reset(seed)`` and ``policy.reset(seed)``.
+    progress : bool or object
+        ``True``: a bar over the episodes (:class:`baselines.cli.ClockAfterFirstUpdate`); an
+        object with ``update(n)``: the caller's bar, advanced by env steps (a bar over several
+        evaluations, as the reproduction's).
 
     Returns
     -------
@@ -375,22 +391,21 @@ def evaluate_policy(env_fn_or_kwargs, policy, seeds=(0,), max_steps: int | None 
     seeds = list(seeds)
     env = _make_env(env_fn_or_kwargs)
     pol = policy if hasattr(policy, "act") else policy(env)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=len(seeds), desc="evaluate", unit="episode")
+    steps = progress if hasattr(progress, "update") else None
+    bar = ClockAfterFirstUpdate(total=len(seeds), desc="evaluate", unit="episode") if progress is True else None
     per_seed, trajs = [], []
-    for seed in seeds:
-        traj = rollout(env, pol, seed=seed, max_steps=max_steps)
-        row = {"seed": int(seed), **episode_summary(traj), "termination_reason": traj["termination_reason"]}
-        per_seed.append(row)
-        if return_trajectories:
-            trajs.append(traj)
+    try:
+        for seed in seeds:
+            traj = rollout(env, pol, seed=seed, max_steps=max_steps, progress=steps)
+            row = {"seed": int(seed), **episode_summary(traj), "termination_reason": traj["termination_reason"]}
+            per_seed.append(row)
+            if return_trajectories:
+                trajs.append(traj)
+            if bar is not None:
+                bar.update(1)
+    finally:
         if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
+            bar.close()
     keys = [k for k in per_seed[0] if k not in ("seed", "termination_reason")]
     summary = {k: mean_ci([r[k] for r in per_seed]) for k in keys}
     cfg = getattr(getattr(env, "unwrapped", env), "config", None)

@@ -80,7 +80,7 @@ class FeatureBuilder:
         self.dim = self.D + 2 if kind == "raw" else 23 + 10 * self.K
         self.layout = self._layout()
         nominal = RobotParams().arrays(self.N)  # the model knowledge of the controller: Table 1
-        tmax = np.asarray(cfg.tau_max if cfg.tau_max is not None else (200.0, 100.0), dtype=float)
+        tmax = np.asarray(cfg.tau_ref, dtype=float)  # tau_max, or its default when None
         self._gain = np.stack((nominal["a1"] * tmax[0], nominal["a2"] * tmax[1]), axis=-1)  # (N, 2)
         self._prev_act = np.zeros((self.B, self.N, 2))
         self._prev = np.zeros((self.B, self.N, self.D))

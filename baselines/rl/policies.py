@@ -37,10 +37,10 @@ from fftenv.observations import OWN_DIM, SLOT_DIM, obs_dim
 from baselines.cli import read_json
 from baselines.rl.algos import ALGO_NAMES, ALGOS
 from baselines.rl.features import FeatureBuilder
-from baselines.rl.residual import BatchedResidualController, default_gains
+from baselines.rl.residual import RESIDUAL_SCALE, BatchedResidualController
 from baselines.rl.safe_load import load_norm_stats, load_policy_weights
 
-__all__ = ["BatchedResidualController", "ModelDoesNotFit", "SB3Policy", "load_policy", "default_gains", "check_model_fits",
+__all__ = ["BatchedResidualController", "ModelDoesNotFit", "SB3Policy", "load_policy", "check_model_fits",
            "read_run_config"]
 
 
@@ -70,7 +70,7 @@ MODES = ("shared", "central")
 
 #: what the trained network's input and rate depend on: the env must match the training env here
 #: (a parameter-shared policy acts per robot: any team size with the same neighbour slots)
-FIT_FIELDS = ("n_robots", "neighbour_slots", "obs_mode")
+FIT_FIELDS = ("n_robots", "neighbour_slots", "obs_mode", "object_slots")
 
 
 class ModelDoesNotFit(ValueError):
@@ -130,7 +130,7 @@ class SB3Policy:
         Use the policy's mean action (default) rather than sampling.
     observer, gains
         Residual models only: the controller under the correction (default: the training
-        controller's observer and the gains of :func:`default_gains` for the env's rate).
+        controller's observer and the ``"auto"`` gains for the env's rate).
     """
 
     def __init__(self, run_dir: str, env=None, config=None, model_path=None, vecnormalize_path=None,
@@ -166,7 +166,7 @@ class SB3Policy:
         self.hold = int(round(ratio))
         self.features_kind = m.get("features", "body")
         self.residual = bool(m.get("residual", False))
-        self.residual_scale = float(m.get("residual_scale", 0.5))
+        self.residual_scale = float(m.get("residual_scale", RESIDUAL_SCALE))
         self.deterministic = deterministic
         self.name = name or m.get("name") or os.path.basename(os.path.normpath(run_dir))
         self.trusted = bool(trusted)
@@ -189,7 +189,7 @@ class SB3Policy:
             ctrl_kw = dict(m.get("controller_kwargs", {}))
             if observer is not None:
                 ctrl_kw["observer"] = observer
-            ctrl_kw["gains"] = gains  # the env's rate decides (None -> default_gains)
+            ctrl_kw["gains"] = gains  # the env's rate decides (None -> "auto")
             self.ctrl_kwargs = ctrl_kw
         self._B = None
         self.reset()

@@ -13,15 +13,11 @@ import numpy as np
 
 from baselines.control.controller import PaperController
 
-__all__ = ["BatchedResidualController", "default_gains"]
+__all__ = ["BatchedResidualController", "RESIDUAL_SCALE"]
 
-
-def default_gains(control_dt: float) -> str:
-    """The controller's gain set under a residual policy: ``"auto"``, which
-    :class:`~baselines.control.controller.PaperController` resolves from the env it drives (``"paper"`` at
-    the paper's 1 ms without limits, ``"tuned_20ms"`` at the RL rate; docs/paper-notes.md B23), for
-    every ``control_dt``."""
-    return "auto"
+#: the residual policy's share of the torque range: ``a = clip(a_ctrl + RESIDUAL_SCALE * a_policy, -1, 1)``
+#: (normalized torques), so a correction can move the controller's action by at most half the range
+RESIDUAL_SCALE = 0.5
 
 
 class BatchedResidualController:
@@ -36,7 +32,9 @@ class BatchedResidualController:
     observer : str
         ``"fftESO"`` (default), ``"ftESO"`` or ``"lESO"``.
     gains : str, dict or None
-        Controller gains; None picks :func:`default_gains` for ``cfg.control_dt``.
+        Controller gains; None: ``"auto"``, which :class:`~baselines.control.controller.PaperController`
+        resolves from ``cfg`` (``"paper"`` at the paper's 1 ms without limits, ``"tuned_20ms"`` at the RL
+        rate; docs/paper-notes.md B23).
     inform : bool
         After each step, correct the observers' velocity estimates for the difference between the
         applied torque and the controller's own (the ESO's input is the applied torque).
@@ -49,7 +47,7 @@ class BatchedResidualController:
                  mailbox=None):
         self.cfg = cfg
         self.B = int(batch_size)
-        self.gains = default_gains(cfg.control_dt) if gains is None else gains
+        self.gains = "auto" if gains is None else gains
         self.ctrl = PaperController(observer, gains=self.gains, config=cfg, mailbox=mailbox)
         self.inform = bool(inform)
         self.tau_max = None if cfg.tau_max is None else np.asarray(cfg.tau_max, dtype=float)

@@ -21,7 +21,8 @@ Needs the ``rllib`` extra (``ray[rllib]`` with the CPU torch). ``ray[rllib]`` 2.
 Writes ``OUT/progress.json`` (per iteration: env steps, episode returns per module and per robot,
 iteration time, RLlib's (smoothed) sampling and learner timers, env steps per second), ``OUT/summary.json`` (also the
 policies, the robot -> module map, cluster CPUs, package versions) and ``OUT/checkpoint/``
-(``Algorithm.save_to_path``).
+(``Algorithm.save_to_path``); with ``--export DIR`` also, after every iteration, the policy as a
+weights-only folder for the benchmark's ``rllib:DIR`` spec (:mod:`baselines.rl.rllib_export`).
 """
 
 from __future__ import annotations
@@ -86,12 +87,15 @@ def build_config(scenario="paper", env_kwargs=None, num_env_runners: int = 2, nu
 
 
 def train(scenario="paper", env_kwargs=None, num_env_runners: int = 2, iterations: int = 10, address: str | None = None,
-          out: str = "runs/rllib", verbose: bool = True, num_cpus: int | None = None, **kwargs) -> dict:
+          out: str = "runs/rllib", verbose: bool = True, num_cpus: int | None = None, export: str | None = None,
+          **kwargs) -> dict:
     """Build the algorithm, run ``iterations`` training iterations, save; returns the summary.
 
     Without ``address`` (and no Ray already up in this process) a local Ray cluster is started
     with ``num_cpus`` logical CPUs (default: enough for every env runner, at least the machine's
     cores) and shut down at the end; with ``address`` the run joins that cluster and leaves it up.
+    ``export``: also write the policy as a weights-only folder for the benchmark's ``rllib:DIR``
+    spec (:mod:`baselines.rl.rllib_export`).
     """
     if not address:
         _local_on_loopback()
@@ -146,7 +150,11 @@ def train(scenario="paper", env_kwargs=None, num_env_runners: int = 2, iteration
                       f"(sampling {row['sample_s'] or 0:.1f} s, learner {row['learn_s'] or 0:.1f} s; "
                       f"total {row['wall_s']:.0f} s)", flush=True)
             atomic_write_json(os.path.join(out, "progress.json"), rows, default=str)
+            if export:  # every iteration (a few KB): an interrupted run keeps its last policy
+                _export(algo, export, agents, rows, scenario, env_kwargs, num_env_runners, kwargs, t_setup)
         ckpt = algo.save_to_path(os.path.abspath(os.path.join(out, "checkpoint")))
+        if export and verbose:
+            print(f"[rllib] exported the policy to {export}", flush=True)
         algo.stop()
         summary = {"iterations": rows, "checkpoint": str(ckpt), "num_env_runners": num_env_runners,
                    "address": address, "scenario": scenario, "env_kwargs": env_kwargs or {},
@@ -161,6 +169,18 @@ def train(scenario="paper", env_kwargs=None, num_env_runners: int = 2, iteration
     finally:
         if started_here:
             ray.shutdown()
+
+
+def _export(algo, export, agents, rows, scenario, env_kwargs, num_env_runners, kwargs, t_setup) -> None:
+    from baselines.rl.rllib_export import export_algorithm
+
+    steps = rows[-1]["env_steps"] if rows else 0
+    export_algorithm(algo, export, agents, meta={"training": {
+        "library": "rllib", "algorithm": "ppo", "seed": kwargs.get("seed", 0), "frames": steps,
+        "robot_transitions": steps * len(agents), "iterations": len(rows),
+        "wall_s": round(time.perf_counter() - t_setup, 1), "env_kwargs": {"scenario": scenario, **(env_kwargs or {})},
+        "config": {k: v for k, v in kwargs.items() if k != "seed"} | {"num_env_runners": num_env_runners},
+        "versions": _versions()}})
 
 
 def _local_on_loopback() -> None:
@@ -212,7 +232,10 @@ def build_parser():
                         "(RAY_ADDRESS, or the cluster `ray start` left on this machine); default: a new local one")
     p.add_argument("--num-cpus", type=int, default=None,
                    help="logical CPUs of the local Ray cluster (default: max(cores, env runners)); ignored with --address")
+    p.add_argument("--hidden", default="128,128", help="MLP widths of the policy and value nets (default: 128,128)")
     p.add_argument("--out", default="runs/rllib", help="output folder")
+    p.add_argument("--export", default=None, metavar="DIR",
+                   help="also write the trained policy as a weights-only folder for the benchmark's --policy rllib:DIR")
     return p
 
 
@@ -229,6 +252,12 @@ def _main(a) -> int:
             raise CLIError(f"--{name.replace('_', '-')} must be >= {lo}, got {getattr(a, name)}")
     if not (a.lr > 0):
         raise CLIError(f"--lr must be > 0, got {a.lr}")
+    try:
+        hidden = tuple(int(x) for x in a.hidden.split(","))
+    except ValueError:
+        hidden = ()
+    if not hidden or min(hidden) < 1:
+        raise CLIError(f"--hidden must be comma-separated widths >= 1, e.g. 64,64, got {a.hidden!r}")
     fftenv.make_config(a.scenario, **env_kwargs)  # a bad scenario or --env-kwargs fails before Ray starts
     check_writable_dir(a.out, "--out")
     if not a.address:
@@ -244,7 +273,7 @@ def _main(a) -> int:
     train(scenario=a.scenario, env_kwargs=env_kwargs, num_env_runners=a.num_env_runners,
           iterations=a.iterations, address=a.address, out=a.out, num_envs_per_env_runner=a.num_envs_per_env_runner,
           train_batch_size=a.train_batch_size, minibatch_size=a.minibatch_size, num_epochs=a.num_epochs, lr=a.lr,
-          seed=a.seed, num_cpus=a.num_cpus)
+          seed=a.seed, num_cpus=a.num_cpus, hidden=hidden, export=a.export)
     return 0
 
 

@@ -6,7 +6,7 @@
     robots. ``num_envs = B * N``, observation ``(F,)`` per robot, action ``(2,)`` per robot, reward
     the robot's own reward of the parallel env.
 :class:`CentralFormationVecEnv` (``--mode central``)
-    The Gymnasium vector env of ``fftenv/PathFormation-v0`` (``gym.make_vec`` with its
+    The Gymnasium vector env of ``fftenv/PathFormation-v1`` (``gym.make_vec`` with its
     ``vector_entry_point``): one slot per formation, observation the ``N`` robots' features
     concatenated, action ``(2 N,)``, reward the mean of the robots' rewards.
 
@@ -49,16 +49,17 @@ try:
 except ImportError as exc:  # the train extra
     raise ImportError("baselines.rl.vec_env needs stable-baselines3: pip install -e '.[train]'") from exc
 
-import fftenv  # noqa: F401  (registers the gymnasium id fftenv/PathFormation-v0)
+import fftenv  # noqa: F401  (registers the gymnasium id fftenv/PathFormation-v1)
 from fftenv.config import make_config
 from fftenv.limits import MAX_FORMATIONS, check_count
 from fftenv.rewards import TERM_NAMES
-from fftenv.simulator import TERMINATION_REASONS, FormationSim
+from fftenv.simulator import FormationSim
+from fftenv.termination import REASON_NAMES
 
+from baselines.rl.config import DEFAULT_N_FORMATIONS
 from baselines.rl.features import FeatureBuilder
-from baselines.rl.residual import BatchedResidualController
+from baselines.rl.residual import RESIDUAL_SCALE, BatchedResidualController
 
-_REASON_NAMES = np.array(("", *TERMINATION_REASONS), dtype=object)  # by fftenv.TerminationCode
 _INFO_KEYS = (*(f"reward_{k}" for k in TERM_NAMES), "termination_code")  # all the vector env's infos this adapter reads
 
 __all__ = ["FeatureBuilder", "SharedFormationVecEnv", "CentralFormationVecEnv", "make_vec_env", "Timers"]
@@ -124,8 +125,8 @@ class _FormationVecEnvBase(VecEnv):
 
     central = False
 
-    def __init__(self, scenario="paper", n_formations: int = 8, env_kwargs: dict | None = None,
-                 features: str = "body", residual: bool = False, residual_scale: float = 0.5,
+    def __init__(self, scenario="paper", n_formations: int = DEFAULT_N_FORMATIONS, env_kwargs: dict | None = None,
+                 features: str = "body", residual: bool = False, residual_scale: float = RESIDUAL_SCALE,
                  controller_kwargs: dict | None = None, seed: int | None = None,
                  desync: bool = True):
         self.scenario = scenario
@@ -149,7 +150,6 @@ class _FormationVecEnvBase(VecEnv):
         self._rng = np.random.default_rng(seed)
         self._pending_seed = seed
         self.desync = bool(desync)
-        self._limit = np.full(self.B, self.cfg.max_cycles, dtype=np.int64)
         self._last_action = np.zeros((self.B, self.N, 2))
         self._ep_terms = np.zeros((self.B, self.N, len(TERM_NAMES)))
         self._actions = None
@@ -176,8 +176,12 @@ class _FormationVecEnvBase(VecEnv):
     def _backend_step(self, a):
         """Step all formations under normalized actions ``(B, N, 2)``; return a dict of the raw
         last observation ``raw (B, N, D)``, cost ``terms (B, N, T)``, rewards ``rew (B, N)``,
-        ``term (B,)``, ``steps (B,)`` and ``reason (B,)`` of the step, and, if the backend reset
-        formations itself, ``reset_mask (B,)`` and ``reset_raw (B, N, D)``."""
+        ``term (B,)``, ``trunc (B,)`` (the simulator's), ``steps (B,)`` and ``reason (B,)`` of the step, and,
+        if the backend reset formations itself, ``reset_mask (B,)`` and ``reset_raw (B, N, D)``."""
+        raise NotImplementedError
+
+    def _backend_truncate_at(self, steps):
+        """Truncate the running episodes after ``steps (B,)`` steps (the desynchronised first episodes)."""
         raise NotImplementedError
 
     # -- helpers --------------------------------------------------------------------------
@@ -195,7 +199,6 @@ class _FormationVecEnvBase(VecEnv):
         self.features.reset(mask)
         self._last_action[mask] = 0.0
         self._ep_terms[mask] = 0.0
-        self._limit[mask] = self.cfg.max_cycles
         if self.controller is not None:
             self.controller.reset(mask)
 
@@ -222,8 +225,9 @@ class _FormationVecEnvBase(VecEnv):
         if self.desync and self.B > 1:
             # spread the first episodes over the horizon (truncated early, so they bootstrap):
             # otherwise every formation is at the same time of its episode in every rollout
-            self._limit[:] = self._rng.integers(self.cfg.max_cycles // 4, self.cfg.max_cycles + 1, self.B)
-            self._limit[0] = self.cfg.max_cycles
+            limit = self._rng.integers(max(1, self.cfg.max_cycles // 4), self.cfg.max_cycles + 1, self.B)
+            limit[0] = self.cfg.max_cycles
+            self._backend_truncate_at(limit)
         if self.controller is not None:
             self._ctrl_action = self.controller.act(raw)
         feat = self.features(raw, self._last_action, update=False)
@@ -245,10 +249,9 @@ class _FormationVecEnvBase(VecEnv):
         else:
             applied = a
         out = self._backend_step(applied)
-        raw, terms, rew, term, steps, reasons = (out["raw"], out["terms"], out["rew"], out["term"],
-                                                   out["steps"], out["reason"])
+        raw, terms, rew, term, trunc, steps, reasons = (out["raw"], out["terms"], out["rew"], out["term"],
+                                                          out["trunc"], out["steps"], out["reason"])
         self._ep_terms += terms
-        trunc = ~term & (steps >= self._limit)
         done = term | trunc
         self._last_action = applied.copy()
         feat = self.features(raw, self._last_action)
@@ -357,12 +360,12 @@ class SharedFormationVecEnv(_FormationVecEnvBase):
         return self.sim.observe().astype(np.float32).astype(float)
 
     def _backend_step(self, a):
-        sim = self.sim
-        sim.step(a)
-        _, raw, terms = sim.outputs(obs_dtype=np.float32)  # one compiled pass: (22), observation, reward terms
-        raw = raw.astype(float)
-        return {"raw": raw, "terms": terms, "rew": sim.rewards(terms), "term": sim.terminated.copy(),
-                "steps": sim.steps.copy(), "reason": sim.reason.copy()}
+        res = self.sim.step(a, obs_dtype=np.float32)
+        return {"raw": res.obs.astype(float), "terms": res.terms, "rew": res.rewards, "term": res.terminated,
+                "trunc": res.truncated, "steps": self.sim.steps.copy(), "reason": REASON_NAMES[res.code]}
+
+    def _backend_truncate_at(self, steps):
+        self.sim.limit[:] = steps
 
     def _slot_range(self, b):
         return range(b * self.N, (b + 1) * self.N)
@@ -381,21 +384,22 @@ class SharedFormationVecEnv(_FormationVecEnvBase):
 
 
 class CentralFormationVecEnv(_FormationVecEnvBase):
-    """A centralized policy on ``fftenv/PathFormation-v0``: one slot per formation.
+    """A centralized policy on ``fftenv/PathFormation-v1``: one slot per formation.
 
-    Built on ``gym.make_vec("fftenv/PathFormation-v0", num_envs=B, vectorization_mode=
+    Built on ``gym.make_vec("fftenv/PathFormation-v1", num_envs=B, vectorization_mode=
     "vector_entry_point")`` (the registered batched :class:`fftenv.gym_env.PathFormationVectorEnv`).
     Observation: the robots' features (:class:`FeatureBuilder`) concatenated, robot 1 first;
     action ``(2 N,)``; reward: the mean of the robots' rewards, as in the Gymnasium env. The
     vector env's same-step autoreset (``final_obs``) is translated into SB3's
-    ``terminal_observation``; the ``desync`` first-episode limits are applied by this adapter.
+    ``terminal_observation``; the ``desync`` first-episode limits are the vector env's
+    (``truncate_at``), so every episode end and reset is the vector env's own.
     """
 
     central = True
 
     def _build_backend(self):
         kw = dict(self.env_kwargs)
-        self.gym_vec = gym.make_vec("fftenv/PathFormation-v0", num_envs=self.B,
+        self.gym_vec = gym.make_vec("fftenv/PathFormation-v1", num_envs=self.B,
                                     vectorization_mode="vector_entry_point", scenario=self.scenario,
                                     info_keys=_INFO_KEYS, **kw)
         self.sim = self.gym_vec.unwrapped.sim
@@ -408,17 +412,14 @@ class CentralFormationVecEnv(_FormationVecEnvBase):
 
     def _backend_reset(self, index, reset_raw=None, reset_mask=None):
         if index is None:
-            self.gym_vec.reset(seed=int(self._rng.integers(2**31)))
-            return self.sim.observe().astype(np.float32).astype(float)
-        todo = index.copy()
-        if reset_mask is not None:
-            todo &= ~reset_mask
-        if todo.any():
-            self.sim.reset(self.gym_vec.unwrapped.np_random, todo)  # the generator its seeded reset set
-        raw = self.sim.observe().astype(np.float32).astype(float)
-        if reset_mask is not None:
-            raw[reset_mask] = reset_raw[reset_mask]
-        return raw
+            obs, _ = self.gym_vec.reset(seed=int(self._rng.integers(2**31)))
+            return obs.reshape(self.B, self.N, self._D).astype(float)
+        # every episode that ended (time limit, desync limit or fault) was reset by the vector env itself
+        assert reset_mask is not None and not (index & ~reset_mask).any()
+        return reset_raw
+
+    def _backend_truncate_at(self, steps):
+        self.gym_vec.unwrapped.truncate_at(steps)
 
     def _backend_step(self, a):
         sim = self.sim
@@ -430,10 +431,10 @@ class CentralFormationVecEnv(_FormationVecEnvBase):
             m, fin = np.asarray(info["_final_info"], dtype=bool), info["final_info"]
             terms[m] = np.stack([fin[f"reward_{k}"][m] for k in TERM_NAMES], axis=-1)
             code = np.where(m, fin["termination_code"][:, 0], code)
-        reason = _REASON_NAMES[code]
+        reason = REASON_NAMES[code]
         shape = (self.B, self.N, self._D)
-        out = {"terms": terms, "term": np.asarray(term, dtype=bool), "steps": steps,
-               "reason": reason}
+        out = {"terms": terms, "term": np.asarray(term, dtype=bool), "trunc": np.asarray(trunc, dtype=bool),
+               "steps": steps, "reason": reason}
         out["rew"] = sim.rewards(out["terms"])
         if "final_obs" in info:  # SAME_STEP autoreset: final_obs is the last obs, obs the new one
             mask = np.asarray(info["_final_obs"], dtype=bool)

@@ -55,13 +55,15 @@ import numpy as np
 
 import fftenv
 from fftenv.limits import cycles_for
-from fftenv.rendering import PATH_STYLE, new_figure, observer_style, paper_rc, running_max
+from fftenv.rendering import PATH_STYLE, new_figure, paper_rc, running_max
+from fftenv.validation import check_pair, check_positive
 
-from baselines.cli import (ResultParts, add_trust_pickle, atomic_write_bytes, check_writable_dir, duration_text,
-                           make_parser, parts_kept, read_json, run_main)
+from baselines.cli import (STEPS_PER_S, ResultParts, add_trust_pickle, atomic_write_bytes, check_writable_dir,
+                           duration_text, make_parser, parse_list, parts_kept, read_json, run_main)
 from baselines.control.controller import PaperController
 from baselines.control.observers import canonical_observer
 from baselines.eval import metrics  # called as metrics.<name>: a patched evaluator is seen
+from baselines.eval.styles import observer_style
 from baselines.rl.policies import SB3Policy, check_model_fits, read_run_config
 from baselines.safeio import content_key, save_figure
 
@@ -122,14 +124,6 @@ def _env_factory(kw: dict):
     return lambda: fftenv.parallel_env(**kw)
 
 
-def _paired(a: list, b: list, key: str) -> dict:
-    """Mean and 95 % CI of the per-seed difference ``a - b`` (paired seeds)."""
-
-    by_b = {r["seed"]: r[key] for r in b}
-    d = [r[key] - by_b[r["seed"]] for r in a if r["seed"] in by_b and r[key] is not None and by_b[r["seed"]] is not None]
-    return metrics.mean_ci(d)
-
-
 def _fmt(s: dict, digits=3) -> str:
     m, ci = s.get("mean"), s.get("ci95")
     if m is None:
@@ -144,11 +138,6 @@ def _fmt(s: dict, digits=3) -> str:
         return f"{x:.{max(0, digits - 1 - int(math.floor(math.log10(ax))))}f}" if ax < 100 else f"{x:.1f}"
 
     return f(m) if ci is None else f"{f(m)} ± {f(ci)}"
-
-
-#: env steps per second and policy on the shared 2-core machine, for the expected duration
-#: printed at the start (the 1 kHz settings dominate: 20 000 steps per episode)
-STEPS_PER_S = 1500.0
 
 
 def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/compare", settings=None,
@@ -167,8 +156,7 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
     for sname in settings:
         if sname not in SETTINGS:
             raise ValueError(f"--settings: unknown setting {sname!r}; choose from {list(SETTINGS)}")
-    if int(episodes) < 1:
-        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    check_positive("--episodes", episodes, integer=True)
     for ob in observers:
         canonical_observer(ob)
     seeds = [seed0 + k for k in range(int(episodes))]
@@ -216,8 +204,9 @@ def compare(models=(), scenario="paper", episodes: int = 5, out: str = "results/
             entry["policies"][pname] = res
         ref = result["reference"]
         if ref in entry["policies"]:
+            ref_rows = entry["policies"][ref]["per_seed"]
             entry["paired_vs_reference"] = {
-                p: {k: _paired(r["per_seed"], entry["policies"][ref]["per_seed"], k) for k in METRICS}
+                p: {k: metrics.paired_difference(r["per_seed"], ref_rows, k) for k in METRICS}
                 for p, r in entry["policies"].items() if p != ref}
         result["settings"][sname] = entry
     result["wall_s"] = time.perf_counter() - t_all
@@ -438,15 +427,11 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
 
     def body():
-        settings = [s.strip() for s in a.settings.split(",") if s.strip()]
-        for s in settings:
-            if s not in SETTINGS:
-                p.error(f"--settings: unknown setting {s!r}; choose from {list(SETTINGS)}")
-        if a.horizon is not None and not (np.isfinite(a.horizon) and a.horizon > 0):
-            raise ValueError(f"--horizon must be finite and > 0 s, got {a.horizon}")
-        if not all(np.isfinite(x) and x >= 0 for x in a.init_noise):
-            raise ValueError(f"--init-noise must be two finite values >= 0, got {list(a.init_noise)}")
-        observers = tuple(o.strip() for o in a.observers.split(",") if o.strip())
+        settings = parse_list(a.settings, "--settings", choices=SETTINGS)
+        if a.horizon is not None:
+            check_positive("--horizon", a.horizon)
+        check_pair("--init-noise", a.init_noise, strict=False)
+        observers = tuple(parse_list(a.observers, "--observers"))
         if a.models:
             import torch
 

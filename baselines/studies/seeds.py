@@ -20,12 +20,14 @@ import os
 
 import numpy as np
 
-from fftenv.rendering import display_name, new_figure, paper_rc
+from fftenv.rendering import new_figure, paper_rc
+from fftenv.validation import check_positive
 
 from baselines.cli import (CLIError, add_trust_pickle, atomic_write_bytes, atomic_write_json, check_writable_dir,
-                           command_line, duration_text, make_parser, read_json, run_cli)
+                           command_line, duration_text, make_parser, parse_list, read_json, run_cli)
 from baselines.control.controller import PaperController, policy_name
 from baselines.eval.metrics import evaluate_policy, mean_ci
+from baselines.eval.styles import display_name
 from baselines.rl.policies import SB3Policy
 from baselines.studies.compare import SETTINGS, setting_env_kwargs
 from baselines.safeio import save_figure
@@ -197,12 +199,11 @@ def main(argv=None) -> int:
 
 def _main(a) -> int:
     out = check_writable_dir(a.out, "--out")
-    if a.episodes < 1:
-        raise CLIError(f"--episodes must be >= 1, got {a.episodes}")
+    check_positive("--episodes", a.episodes, integer=True)
     import torch
 
     torch.set_num_threads(max(1, a.torch_threads))
-    gains = [g for g in a.baseline_gains.split(",") if g]
+    gains = parse_list(a.baseline_gains, "--baseline-gains", allow_empty=True)
     # per 20 s episode on 2 shared cores: 1-5 s (a model or a baseline), ~15 s to load torch and the models
     eta = 15 + 3.0 * a.episodes * (len(a.runs) + len(gains))
     print(f"[seeds] {len(a.runs)} runs x {a.episodes} episodes, plus {len(gains)} baselines: about "

@@ -36,18 +36,16 @@ import numpy as np
 
 import fftenv
 from fftenv.limits import cycles_for
-from fftenv.rendering import ROBOT_MARKERS, new_figure, observer_style, paper_rc
+from fftenv.rendering import ROBOT_MARKERS, new_figure, paper_rc
+from fftenv.validation import check_positive
 
-from baselines.cli import (CLIError, ResultParts, add_trust_pickle, atomic_write_json, check_writable_dir,
-                           duration_text, make_parser, parts_kept, run_cli)
+from baselines.cli import (STEPS_PER_S, CLIError, ResultParts, add_trust_pickle, atomic_write_json,
+                           check_writable_dir, duration_text, make_parser, parse_list, parts_kept, run_cli)
 from baselines.control.controller import PaperController, policy_name
 from baselines.eval import metrics  # called as metrics.<name>: a patched evaluator is seen
+from baselines.eval.styles import observer_style
 from baselines.rl.policies import SB3Policy, check_model_fits, read_run_config
 from baselines.safeio import content_key, save_figure
-
-#: env steps per second and policy at the RL rate on the shared 2-core machine (for the
-#: expected duration printed at the start)
-STEPS_PER_S = 1500.0
 
 DEFAULT_LEVELS = {
     "noise": (0.0, 0.005, 0.01, 0.02, 0.05),
@@ -196,22 +194,15 @@ def main(argv=None) -> int:
 
 def _main(a) -> int:
     out = check_writable_dir(a.out, "--out")
-    axes = [x for x in a.axes.split(",") if x]
-    for x in axes:
-        if x not in DEFAULT_LEVELS:
-            raise CLIError(f"--axes: unknown axis {x!r}; choose from {sorted(DEFAULT_LEVELS)}")
-    if a.seeds < 1:
-        raise CLIError(f"--seeds must be >= 1, got {a.seeds}")
-    if a.horizon is not None and not (np.isfinite(a.horizon) and a.horizon > 0):
-        raise CLIError(f"--horizon must be finite and > 0 s, got {a.horizon}")
+    axes = parse_list(a.axes, "--axes", choices=sorted(DEFAULT_LEVELS))
+    check_positive("--seeds", a.seeds, integer=True)
+    if a.horizon is not None:
+        check_positive("--horizon", a.horizon)
     levels = None
     if a.levels is not None:
         if len(axes) != 1:
             raise CLIError("--levels needs exactly one --axes")
-        try:
-            levels = [float(x) for x in a.levels.split(",")]
-        except ValueError:
-            raise CLIError(f"--levels must be comma-separated numbers, got {a.levels!r}") from None
+        levels = parse_list(a.levels, "--levels", float)
     PaperController(a.observer, gains=a.gains, config=fftenv.make_config(a.scenario))  # bad observer/gains: now
     # every env of the sweep, and every model against it, before the first run
     kws = [sweep_env_kwargs(x, lv, a.scenario, a.horizon) for x in axes

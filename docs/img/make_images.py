@@ -31,8 +31,8 @@ import matplotlib.image  # noqa: E402
 import fftenv  # noqa: E402
 from baselines import PaperController  # noqa: E402
 from baselines.control.controller import make_gains  # noqa: E402
-from baselines.eval.evaluate import (env_kwargs_for, make_figures, plot_trajectories, run_evaluation,  # noqa: E402
-                                     trajectory_legend)
+from baselines.eval.figures import make_figures, plot_trajectories, trajectory_legend  # noqa: E402
+from baselines.eval.paper import env_kwargs_for, run_evaluation  # noqa: E402
 from fftenv.rendering import new_figure, paper_rc, plot_timeseries  # noqa: E402
 
 PRETRAINED = os.path.join(ROOT, "baselines", "pretrained")

@@ -42,7 +42,8 @@ def test_references_score_zero_and_one(board):
 def test_models_trained_with_two_slots_cover_track_a(board):
     for name in ("ppo-shared-2slot", "ppo-residual-2slot"):
         e = board["entries"][name]
-        assert set(e["tasks"]) == set(task_ids()) and e["tracks"]["A"]["n_runs"] == 3
+        # trained without object slots, they cannot see the corridor's obstacles: not scored there
+        assert set(e["tasks"]) == set(task_ids()) - {"obstacle-corridor-v1"} and e["tracks"]["A"]["n_runs"] == 3
 
 
 def test_a_missing_task_leaves_the_track_aggregate_empty(board, tmp_path):
@@ -95,7 +96,8 @@ def test_the_published_leaderboard_is_the_submissions(board):
             assert pub["entries"][name]["tasks"][t]["score"]["value"] == pytest.approx(c["score"]["value"], rel=1e-12)
 
 
-@pytest.mark.parametrize("entry, run", [("controller-auto", "seed_0"), ("ppo-shared", "seed_2")])
+@pytest.mark.parametrize("entry, run", [("controller-auto", "seed_0"), ("ppo-shared", "seed_2"), ("benchmarl-mappo", "seed_1"),
+                                        ("rllib-ppo", "seed_0")])
 def test_shipped_entries_rescore(entry, run):
     res = cli.verify_entry(os.path.join(SUBS, entry), tasks=["nominal-v1"], runs=[run])
     assert res, f"{entry} {run} should be reproducible here"

@@ -11,7 +11,7 @@ from baselines.bench.runner import run_task
 from baselines.bench.scoring import load_references
 from baselines.bench.tasks import load_task, task_ids
 
-TRACK_B = {"bursty-links-v1", "torque-starved-v1", "energy-aware-v1", "actuator-fault-v1"}
+TRACK_B = {"bursty-links-v1", "torque-starved-v1", "energy-aware-v1", "actuator-fault-v1", "obstacle-corridor-v1"}
 
 
 def test_track_b_holds_the_tasks_beyond_the_controllers_design():
@@ -36,6 +36,9 @@ def test_the_task_files_switch_on_the_env_features():
     starved = load_task("torque-starved-v1").config()
     assert starved.tau_max == (60.0, 30.0) and starved.actuation.lag > 0 and starved.actuation.rate_limit
     assert load_task("energy-aware-v1").metric["effort_weight"] == 0.25
+    corridor = load_task("obstacle-corridor-v1").config()
+    assert corridor.obstacles.kind == "corridor" and corridor.obstacles.n_obstacles == 6
+    assert corridor.contact.mode == "fail" and corridor.object_slots == 4
 
 
 def test_the_energy_aware_cost_adds_the_priced_effort():
@@ -51,6 +54,8 @@ def test_add_on_specs_parse_and_declare_their_budget_and_information():
     b = default_budget("controller:auto+governor", "x")
     assert b["tuning_trials"] == 908 + 16 and "grid" in b["how"]
     assert default_budget("controller:tuned_fault_20ms", "x")["tuning_trials"] == 110
+    assert default_budget("controller:auto+cbf", "x")["tuning_trials"] == 908 + 109
+    assert "nearest-object" in default_information("controller:auto+cbf")["observation"]
     for bad in ("controller:auto+smith", "controller:auto+governor+governor"):
         with pytest.raises(ValueError, match="add-ons must be distinct names"):
             policies.describe_spec(bad)

@@ -1,7 +1,7 @@
 """The ``clients`` tier: fftenv unchanged under the MARL libraries researchers train with, one
 short real run each. TorchRL: ``PettingZooWrapper`` over the parallel and the AEC env with
 ``check_env_specs`` and a MAPPO-style collection (centralised critic on ``state()``);
-``GymEnv("fftenv/PathFormation-v0")`` and ``GymWrapper`` over ``gym.make_vec``. BenchMARL:
+``GymEnv("fftenv/PathFormation-v1")`` and ``GymWrapper`` over ``gym.make_vec``. BenchMARL:
 MAPPO (3000 frames), IPPO and MASAC (1000 each) on the task of :mod:`baselines.rl.benchmarl_task`. Tianshou: PPO on the Gymnasium id and a
 PettingZoo collector.
 
@@ -110,9 +110,9 @@ def test_torchrl_gym_env_and_vector_env():
     from torchrl.envs.libs.gym import GymEnv, GymWrapper
     from torchrl.envs.utils import check_env_specs
 
-    single = GymEnv("fftenv/PathFormation-v0", **KW, max_cycles=6)  # TorchRL drops frameskip on our TypeError
+    single = GymEnv("fftenv/PathFormation-v1", **KW, max_cycles=6)  # TorchRL drops frameskip on our TypeError
     check_env_specs(single, seed=0)
-    vec = GymWrapper(gym.make_vec("fftenv/PathFormation-v0", num_envs=3, vectorization_mode="vector_entry_point",
+    vec = GymWrapper(gym.make_vec("fftenv/PathFormation-v1", num_envs=3, vectorization_mode="vector_entry_point",
                                   **KW, max_cycles=5))
     check_env_specs(vec, seed=0)
     r = vec.rollout(8, break_when_any_done=False)
@@ -181,7 +181,7 @@ def test_tianshou_ppo_on_the_gym_id():
     from tianshou.utils.net.continuous import ContinuousCritic
 
     torch.manual_seed(0)
-    make = lambda: gym.make("fftenv/PathFormation-v0", **KW, max_cycles=50)  # noqa: E731
+    make = lambda: gym.make("fftenv/PathFormation-v1", **KW, max_cycles=50)  # noqa: E731
     env = make()
     _, policy = _tianshou_actor(env.observation_space, env.action_space)
     critic = ContinuousCritic(preprocess_net=Net(state_shape=env.observation_space.shape, hidden_sizes=[32]))

@@ -1,4 +1,4 @@
-"""The baseline holds by default, handles saturation and noise, and can be tuned (issue 16).
+"""The baseline holds by default, handles saturation and noise, and can be tuned.
 
 * ``gains="auto"`` is exactly ``"paper"`` for the paper's reproduction (1 ms, no torque limits);
   under torque limits it adds the command saturation (B20) and the anchored q channel (B21);

@@ -254,7 +254,7 @@ def test_paper_scenario_full_horizon(observer):
 
 
 def test_act_batch_drives_a_batched_simulator():
-    """B formations in one call (issue 5): the batched controller on a batched FormationSim gives
+    """B formations in one call: the batched controller on a batched FormationSim gives
     every formation the trajectory of a single env driven through the dict interface."""
     from fftenv.simulator import FormationSim
 

@@ -59,7 +59,7 @@ def test_mp4_needs_ffmpeg_and_unknown_formats_fail(tmp_path, monkeypatch):
 def test_frames_of_the_gymnasium_view_save_as_a_gif(tmp_path):
     import gymnasium as gym
 
-    genv = gym.make("fftenv/PathFormation-v0", max_cycles=5, render_mode="rgb_array")
+    genv = gym.make("fftenv/PathFormation-v1", max_cycles=5, render_mode="rgb_array")
     genv.reset(seed=0)
     frames = [genv.render()]
     for _ in range(2):
@@ -96,7 +96,7 @@ def test_gymnasium_record_video_drives_the_env(tmp_path, monkeypatch):
                       ("moviepy.video.io", types.ModuleType("moviepy.video.io")),
                       ("moviepy.video.io.ImageSequenceClip", clip_mod)):
         monkeypatch.setitem(sys.modules, name, mod)
-    env = RecordVideo(gym.make("fftenv/PathFormation-v0", max_cycles=4, render_mode="rgb_array"), str(tmp_path / "v"),
+    env = RecordVideo(gym.make("fftenv/PathFormation-v1", max_cycles=4, render_mode="rgb_array"), str(tmp_path / "v"),
                       episode_trigger=lambda k: True)
     env.reset(seed=0)
     done = False

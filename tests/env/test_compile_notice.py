@@ -1,22 +1,39 @@
-"""The one-time compilation notice: numba's cache is read correctly (cold, stale, warm), the
-notice appears only on a cold cache, every numba function is cached, and the progress bar's
-clock starts after the compiling first steps."""
+"""The cache of the compiled code and the one-time compilation notice: the cache lives in a folder
+named for the compiled sources' digest (cold, warm, stale read correctly; nothing deleted, also not by
+``import fftenv``), the notice appears only on a cold cache, every numba function is cached, and the
+progress bar's clock starts after the compiling first steps."""
 
+import hashlib
 import importlib
+import os
 import pathlib
-import pickle
 import re
 import sys
 import time
 
 import pytest
 
-from baselines.eval import evaluate
+from baselines.cli import ClockAfterFirstUpdate
 from fftenv import numerics
 
 numba = pytest.importorskip("numba")
 REPO = pathlib.Path(__file__).resolve().parents[2]
-SRC = "from numba import njit\n\n@njit(cache=True)\ndef f(x):\n    return 2 * x + {k}\n"
+SRC = "from fftenv.numerics import jit\n\n@jit\ndef f(x):\n    return 2 * x + {k}\n"
+
+
+@pytest.fixture
+def own_cache(tmp_path, monkeypatch):
+    """numba's cache under ``tmp_path/c`` and the compiled sources' digest over ``tmp_path/repo/fftenv``
+    (``repo/fftenv/a.py``, returned); the real cache folder is restored afterwards."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "c"))
+    src = tmp_path / "repo" / "fftenv" / "a.py"
+    src.parent.mkdir(parents=True)
+    src.write_text("x = 1\n")
+    monkeypatch.setattr(numerics, "_ROOT", str(tmp_path / "repo"))
+    monkeypatch.setattr(numerics, "_COMPILED_PACKAGES", ("fftenv",))
+    numerics.cache_root.cache_clear()
+    yield src
+    numerics.cache_root.cache_clear()
 
 
 def _module(tmp_path, name, k=1):
@@ -29,41 +46,50 @@ def _module(tmp_path, name, k=1):
         sys.path.remove(str(tmp_path))
 
 
-def test_cache_state_follows_numba_cold_warm_stale(tmp_path, monkeypatch):
-    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+def test_the_cache_folder_is_keyed_by_the_sources_and_nothing_is_deleted(tmp_path, own_cache):
+    first = pathlib.Path(numerics.cache_root())
+    assert first.is_dir() and first.parent == tmp_path / "c" and numba.__version__ in first.name
+    (first / "kept.nbi").write_text("old")
+    numerics.cache_root.cache_clear()
+    assert pathlib.Path(numerics.cache_root()) == first  # the same sources: the same folder
+    own_cache.write_text("x = 2\n")  # an edited compiled source: a new folder, the old one untouched
+    numerics.cache_root.cache_clear()
+    assert pathlib.Path(numerics.cache_root()) != first and (first / "kept.nbi").read_text() == "old"
+
+
+def test_jit_caches_in_the_sources_folder_cold_warm_stale(tmp_path, own_cache):
     mod = _module(tmp_path, "nc_cold_warm")
     assert not numerics.numba_cache_is_warm(mod.__file__)  # nothing compiled yet
-    assert mod.f(1) == 3  # numba compiles and writes its cache beside the file
-    assert list((tmp_path / "__pycache__").glob("nc_cold_warm.f-*.nbi"))
+    assert mod.f(1) == 3  # numba compiles and writes its cache into cache_root()
+    (d,) = numerics.numba_cache_dirs(mod.__file__)
+    assert pathlib.Path(d).parent == pathlib.Path(numerics.cache_root()) and list(pathlib.Path(d).glob("nc_cold_warm.f-*.nbi"))
+    assert not list(tmp_path.glob("__pycache__/*.nbi"))  # not numba's default folder beside the file
     assert numerics.numba_cache_is_warm(mod.__file__)
-    assert not numerics.numba_cache_is_warm(mod.__file__, numba_version="0.0.0")  # another numba
-    time.sleep(0.01)
-    (tmp_path / "nc_cold_warm.py").write_text(SRC.format(k=2))  # edited source: the cache is stale
+    own_cache.write_text("x = 2\n")  # an edited compiled source: the cache of every module is cold
+    numerics.cache_root.cache_clear()
     assert not numerics.numba_cache_is_warm(mod.__file__)
+    assert list(pathlib.Path(d).glob("nc_cold_warm.f-*.nbi"))  # and the old one is still there
 
 
-def test_cache_dirs_follow_numba_cache_dir(tmp_path, monkeypatch):
-    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "c"))
-    (d,) = numerics.numba_cache_dirs(str(tmp_path / "m.py"))
-    assert d.startswith(str(tmp_path / "c")) and pathlib.Path(d).name.startswith(tmp_path.name + "_")
-    monkeypatch.delenv("NUMBA_CACHE_DIR")
-    assert numerics.numba_cache_dirs(str(tmp_path / "m.py"))[0] == str(tmp_path / "__pycache__")
+def test_importing_fftenv_deletes_no_cache_file(tmp_path):
+    """A cache file where the compiled modules' caches could be (stale or not) survives ``import fftenv``."""
+    import subprocess
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    planted = []
+    for pkg in ("fftenv", "baselines/control"):
+        d = REPO / pkg
+        sub = tmp_path / (d.name + "_" + hashlib.sha1(str(d).encode()).hexdigest())
+        sub.mkdir(parents=True)
+        planted += [sub / "kernels.control_step-1.py311.nbi", sub / "kernels.control_step-1.py311.1.nbc"]
+    for f in planted:
+        f.write_text("old")
+    subprocess.run([sys.executable, "-c", "import fftenv, fftenv.simulator, baselines.control.sampled"], env=env,
+                   cwd=REPO, check=True, timeout=600)
+    assert all(f.read_text() == "old" for f in planted)
 
 
-def test_an_index_without_signatures_is_cold(tmp_path):
-    src = tmp_path / "m.py"
-    src.write_text("x = 1\n")
-    stamp = numerics._source_stamps(str(src))[0]
-    idx = tmp_path / "m.f-1.py311.nbi"
-    for overloads, warm in (({}, False), ({"sig": "m.f-1.py311.1.nbc"}, True)):
-        with open(idx, "wb") as fh:
-            pickle.dump(numba.__version__, fh)
-            fh.write(pickle.dumps((stamp, overloads)))
-        assert numerics.numba_cache_is_warm(str(src), cache_dirs=[str(tmp_path)]) is warm
-
-
-def test_notice_only_on_a_cold_cache(tmp_path, monkeypatch, capsys):
-    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+def test_notice_only_on_a_cold_cache(tmp_path, own_cache, monkeypatch, capsys):
     monkeypatch.setattr(numerics, "_NOTICED", set())
     mod = _module(tmp_path, "nc_notice", k=3)
     numerics.compile_notice("the test module", "1-2", mod)
@@ -100,30 +126,8 @@ def test_every_numba_function_is_cached():
     assert type(f._cache).__name__ != "NullCache"  # numba's dispatcher caches
 
 
-def test_stale_cache_is_dropped_when_any_compiled_source_changes(tmp_path, monkeypatch):
-    """numba keys a cached function on its own file only; an edited inlined callee elsewhere must
-    drop the cache (fftenv.numerics.drop_stale_cache)."""
-    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
-    root = tmp_path / "repo"
-    (root / "fftenv").mkdir(parents=True)
-    (root / "fftenv" / "a.py").write_text("x = 1\n")
-    monkeypatch.setattr(numerics, "_ROOT", str(root))
-    monkeypatch.setattr(numerics, "_COMPILED_PACKAGES", ("fftenv",))
-    (d,) = numerics.numba_cache_dirs(str(root / "fftenv" / "__init__.py"))
-    pathlib.Path(d).mkdir(parents=True)
-    (pathlib.Path(d) / "a.f-1.py311.nbi").write_text("old")
-    numerics.drop_stale_cache.cache_clear()
-    assert numerics.drop_stale_cache()  # no stamp yet: dropped, stamp written
-    (pathlib.Path(d) / "a.f-1.py311.nbi").write_text("new")
-    numerics.drop_stale_cache.cache_clear()
-    assert not numerics.drop_stale_cache()  # same sources: kept
-    (root / "fftenv" / "a.py").write_text("x = 2\n")
-    numerics.drop_stale_cache.cache_clear()
-    assert numerics.drop_stale_cache() and not list(pathlib.Path(d).glob("*.nbi"))
-
-
 def test_progress_clock_starts_after_the_first_update(capsys):
-    bar = evaluate.ClockAfterFirstUpdate(total=1000, unit="step", desc="x")
+    bar = ClockAfterFirstUpdate(total=1000, unit="step", desc="x")
     bar.set_description("first")
     time.sleep(0.3)  # stands for the compiling first steps
     assert bar.bar is None

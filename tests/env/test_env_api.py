@@ -43,7 +43,7 @@ def test_aec_api_test():
 
 def test_max_cycles_test():
     with strict_warnings():
-        max_cycles_test(fftenv.path_formation_v0)
+        max_cycles_test(fftenv.path_formation_v1)
 
 
 def test_render_test():
@@ -58,9 +58,9 @@ def test_pettingzoo_seed_tests():
 
 
 def test_pettingzoo_registry():
-    par = pettingzoo.make("parallel", "fftenv/PathFormation-v0", max_cycles=5, **FAST)
+    par = pettingzoo.make("parallel", "fftenv/PathFormation-v1", max_cycles=5, **FAST)
     assert isinstance(par, fftenv.parallel_env().__class__) and par.config.max_cycles == 5
-    aec = pettingzoo.make("aec", "fftenv/PathFormation-v0", max_cycles=5, **FAST)
+    aec = pettingzoo.make("aec", "fftenv/PathFormation-v1", max_cycles=5, **FAST)
     assert isinstance(aec, pettingzoo.AECEnv)
     aec.reset(seed=0)
     assert aec.agent_selection == "robot_1"

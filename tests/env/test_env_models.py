@@ -1,5 +1,5 @@
 """The env's model pieces on their own (fftenv.sensing, fftenv.termination, fftenv.messages,
-fftenv.keywords) and the layout rules of issue 14 (the generated Arguments table, the versioned
+fftenv.keywords) and the layout rules (the generated Arguments table, the versioned
 module's exports)."""
 
 import ast
@@ -13,16 +13,18 @@ import numpy as np
 import pytest
 
 import fftenv
-from fftenv import path_formation_v0
+from fftenv import path_formation_v1
 from fftenv.config import ENV_KWARGS, make_config
 from fftenv.graph import make_graph
 from fftenv.imperfections import ActuatorModel, CommModel, SensorModel
+from fftenv import keywords
 from fftenv.keywords import ENV_PARAMETERS, arguments_table
 from fftenv.messages import LinkMailbox, Mailbox
 from fftenv.observations import neighbour_table
 from fftenv.parallel_env import PathFormationEnv
 from fftenv.sensing import Actuator, Links, Sensor
 from fftenv.simulator import FormationSim
+from fftenv.termination import REASON_NAMES, Termination
 from fftenv.termination import CODE, FAR, NON_FINITE, SPEED, STATE_BOUND, TERMINATION_REASONS, flag_events, step_checks, \
     record
 
@@ -150,6 +152,19 @@ def test_record_keeps_the_first_reason_of_each_formation():
     assert term.tolist() == [True, True, True, False]
     assert reason.tolist() == ["non_finite_state", "left_arena", "speed_limit", ""]
     assert code.tolist() == [1, 3, 2, 0]
+    code2 = np.zeros(4, np.int64)  # the simulator's form: codes only (Termination members), names derived
+    record(np.zeros(4, bool), None, code2, ((np.array([False, True, False, False]), Termination.SPEED_LIMIT),))
+    assert code2.tolist() == [0, 2, 0, 0] and REASON_NAMES[code2].tolist() == ["", "speed_limit", "", ""]
+
+
+def test_one_termination_type_gives_codes_names_and_flags():
+    assert [(int(c), c.reason, c.flag) for c in Termination] == [
+        (0, "", 0), (1, "non_finite_state", 1), (2, "speed_limit", 2), (3, "left_arena", 4), (4, "collision", 8)]
+    assert (NON_FINITE, SPEED, FAR) == (1, 2, 4)
+    assert TERMINATION_REASONS == ("non_finite_state", "speed_limit", "left_arena", "collision")
+    assert CODE == {"non_finite_state": 1, "speed_limit": 2, "left_arena": 3, "collision": 4}
+    assert fftenv.TerminationCode is Termination and fftenv.termination_reason(2) == "speed_limit"
+    assert fftenv.termination_reason(0) is None
 
 
 def _checks(s, lead, max_speed=10.0, arena_radius=5.0):
@@ -172,7 +187,7 @@ def test_step_checks_flag_speed_and_arena_and_events_follow_the_flags():
     assert n == 3 and flags.tolist() == [0, SPEED, FAR, SPEED | FAR]
     np.testing.assert_array_equal(p_r, 0.0)
     (bad, w0), (speed, w1), (far, w2) = flag_events(flags)
-    assert (w0, w1, w2) == TERMINATION_REASONS
+    assert (w0.reason, w1.reason, w2.reason) == TERMINATION_REASONS[:3]  # collision: recorded by the simulator
     assert not bad.any()
     assert speed.tolist() == [False, True, False, True] and far.tolist() == [False, False, True, True]
     assert _checks(np.zeros((4, 2, 5)), np.zeros((4, 2)))[0] == 0
@@ -206,10 +221,54 @@ def _table_names(text):
 
 def test_the_generated_arguments_table_lists_every_accepted_keyword():
     assert tuple(name for name, *_ in ENV_PARAMETERS) == ENV_KWARGS
-    assert len(set(ENV_KWARGS)) == len(ENV_KWARGS) == 30
+    assert len(set(ENV_KWARGS)) == len(ENV_KWARGS) == 33
     for text in (arguments_table(), PathFormationEnv.__doc__, (ROOT / "docs" / "api.md").read_text()):
         names = _table_names(text)
         assert names == ["scenario", *ENV_KWARGS, "render_mode"]
+
+
+def test_the_defaults_make_config_uses_are_the_registrys():
+    """A scenario that sets nothing: every field comes from ``fftenv.keywords.PARAMS``' defaults (the
+    scenario-dependent ones by their rule)."""
+    from fftenv.dynamics import RobotParams
+    from fftenv.leader import LeaderParams
+    from fftenv.rewards import RewardWeights
+
+    cfg, d = make_config({}), keywords.DEFAULTS
+    for name in ("n_robots", "control_dt", "physics_dt", "action_mode", "tau_max", "velocity_limits", "inner_loop_gain",
+                 "obs_mode", "arena_radius", "max_speed", "render_trail", "init_phi", "init_pose_noise",
+                 "sensing", "comm", "actuation", "randomize_robot"):
+        assert getattr(cfg, name) == d[name], name
+    assert cfg.graph.name == d["graph"] and cfg.path.name == d["path"] and cfg.leader.mode == d["leader"]
+    assert cfg.leader.v_s == d["v_s"] == LeaderParams().v_s and cfg.tau_ref == d["tau_max"]
+    assert cfg.max_cycles == round(keywords.DEFAULT_EPISODE_S / d["control_dt"])
+    assert cfg.neighbour_slots == cfg.graph.max_in_degree and cfg.reward_weights == RewardWeights()
+    assert cfg.robot == RobotParams() and cfg.graph.pinning.tolist() == [1.0, 0.0, 0.0, 0.0]
+
+
+@pytest.mark.parametrize("name,value", [("arena_radius", 7.0), ("tau_max", (50.0, 20.0)), ("control_dt", 0.04),
+                                        ("obs_mode", "full"), ("n_robots", 3)])
+def test_make_config_reads_its_defaults_from_the_registry(monkeypatch, name, value):
+    import dataclasses
+
+    monkeypatch.setitem(keywords._BY_NAME, name, dataclasses.replace(keywords.param(name), default=value))
+    assert getattr(make_config({}), name) == value
+
+
+def test_the_registry_checks_values_with_the_parameters_name():
+    with pytest.raises(ValueError, match="arena_radius must be finite and > 0"):
+        make_config(arena_radius=-1.0)
+    with pytest.raises(ValueError, match=r"obs_mode must be one of \('output', 'full'\)"):
+        make_config(obs_mode="pixels")
+    assert all(p.check is None or callable(p.check) for p in keywords.PARAMS)
+    assert [p.default_text for p in keywords.PARAMS if p.name in ("tau_max", "max_cycles", "physics_dt")] == \
+        ["0.001", "20 s / control_dt", "(200, 100)"]
+
+
+def test_the_docstring_table_is_generated_from_the_registry():
+    doc = PathFormationEnv.__doc__
+    for p in keywords.PARAMS:
+        assert f"| {p.name} | {p.type} | {p.default_text} | {p.doc} |" in doc, p.name
 
 
 def test_the_api_doc_table_is_current():
@@ -239,11 +298,11 @@ def test_help_of_parallel_env_is_the_env_reference_and_the_documented_class_path
 
 
 def test_the_versioned_module_only_reexports():
-    assert sorted(path_formation_v0.__all__) == ["env", "parallel_env", "raw_env"]
-    tree = ast.parse(Path(path_formation_v0.__file__).read_text())
+    assert sorted(path_formation_v1.__all__) == ["env", "parallel_env", "raw_env"]
+    tree = ast.parse(Path(path_formation_v1.__file__).read_text())
     assert not [n.name for n in tree.body if isinstance(n, ast.ClassDef)]
     assert {n.name for n in tree.body if isinstance(n, ast.FunctionDef)} <= {"env", "parallel_env", "raw_env"}
-    aec = path_formation_v0.env()
+    aec = path_formation_v1.env()
     aec.reset(seed=0)
     assert type(aec).__module__ == "fftenv.aec"
 

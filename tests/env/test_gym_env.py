@@ -9,11 +9,11 @@ import pytest
 from gymnasium.utils.env_checker import check_env, data_equivalence
 from gymnasium.vector import AutoresetMode
 
-import fftenv  # noqa: F401  (registers fftenv/PathFormation-v0)
+import fftenv  # noqa: F401  (registers fftenv/PathFormation-v1)
 from fftenv.gym_env import PathFormationGymEnv, PathFormationVectorEnv
 from fftenv_helpers import FAST, strict_warnings
 
-ID = "fftenv/PathFormation-v0"
+ID = "fftenv/PathFormation-v1"
 KW = dict(FAST, max_cycles=12)
 RANDOM = dict(KW, disturbance="random", init_pose_noise=(0.3, 0.1))
 
@@ -290,3 +290,47 @@ def test_async_vector_env():
     obs, *_ = vec.step(vec.action_space.sample())
     assert obs.shape == (2, 88)
     vec.close()
+
+
+def test_spaces_are_functions_of_the_config(monkeypatch):
+    """The vector env builds its spaces from the config alone (no prototype parallel env), and they
+    equal the parallel and Gymnasium envs' (unbounded raw torques with ``tau_max=None`` included)."""
+    from fftenv import gym_env
+    from fftenv.spaces import action_space, central_spaces, observation_space
+
+    for kw in (dict(FAST), dict(FAST, tau_max=None, obs_mode="full", graph="complete")):
+        par, genv = fftenv.parallel_env(**kw), PathFormationGymEnv(**kw)
+        assert par.observation_space("robot_1") == observation_space(par.config)
+        assert par.action_space("robot_1") == action_space(par.config)
+        assert (genv.observation_space, genv.action_space) == central_spaces(par.config)
+        with monkeypatch.context() as m:
+            m.setattr(gym_env, "PathFormationEnv", None)  # building one would fail
+            venv = PathFormationVectorEnv(num_envs=2, **kw)
+        assert (venv.single_observation_space, venv.single_action_space) == central_spaces(venv.config)
+
+
+def test_vector_env_truncate_at_ends_those_episodes_only():
+    venv = PathFormationVectorEnv(num_envs=3, **dict(FAST, max_cycles=5))
+    venv.reset(seed=0)
+    venv.truncate_at(np.array([5, 1, 2]))
+    a = np.zeros(venv.action_space.shape, np.float32)
+    assert venv.step(a)[3].tolist() == [False, True, False]  # formation 1 restarts with max_cycles
+    assert venv.step(a)[3].tolist() == [False, False, True]
+    for bad in (np.array([0, 1, 1]), np.array([6, 1, 1]), np.array([1.0, 1.0, 1.0]), np.array([1, 1])):
+        with pytest.raises(ValueError, match="steps must be"):
+            venv.truncate_at(bad)
+
+
+def test_no_view_reads_another_objects_private_attributes():
+    """The views (parallel, AEC, Gymnasium, vector, SB3) touch only their own private attributes:
+    ``obj._name`` for an ``obj`` other than ``self`` does not occur in them."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    for rel in ("fftenv/parallel_env.py", "fftenv/aec.py", "fftenv/gym_env.py", "baselines/rl/vec_env.py"):
+        tree = ast.parse((root / rel).read_text())
+        bad = [f"{rel}:{n.lineno} {ast.unparse(n)}" for n in ast.walk(tree)
+               if isinstance(n, ast.Attribute) and n.attr.startswith("_") and not n.attr.startswith("__")
+               and not (isinstance(n.value, ast.Name) and n.value.id in ("self", "cls"))]
+        assert not bad, bad

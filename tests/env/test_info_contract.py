@@ -117,7 +117,7 @@ def test_infos_are_fresh_arrays():
 
 
 def test_termination_code_table():
-    assert [c.value for c in TerminationCode] == [0, 1, 2, 3]
+    assert [c.value for c in TerminationCode] == [0, 1, 2, 3, 4]
     assert [termination_reason(c) for c in TerminationCode] == [None, *TERMINATION_REASONS]
     assert fftenv.TerminationCode is TerminationCode and fftenv.termination_reason is termination_reason
     api = (ROOT / "docs" / "api.md").read_text()
@@ -144,7 +144,7 @@ def test_a_fault_gives_its_code_in_every_view(view):
             env.step(np.zeros(2))
         assert {i["termination_code"] for i in env.infos.values()} == {code}
     elif view == "gym":
-        env = gym.make("fftenv/PathFormation-v0", **kw)
+        env = gym.make("fftenv/PathFormation-v1", **kw)
         env.reset(seed=0)
         _, _, term, _, info = env.step(np.zeros(2 * N, np.float32))
         assert term and info["termination_code"].tolist() == [code] * N
@@ -196,7 +196,7 @@ def test_aec_state():
 
 
 def test_vector_env_follows_gymnasium_1x():
-    venv = gym.make_vec("fftenv/PathFormation-v0", num_envs=3, vectorization_mode="vector_entry_point", **KW)
+    venv = gym.make_vec("fftenv/PathFormation-v1", num_envs=3, vectorization_mode="vector_entry_point", **KW)
     assert venv.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP is venv.unwrapped.autoreset_mode
     obs, infos = venv.reset(seed=0)
     vec_infos(infos, 3)
@@ -234,8 +234,8 @@ def test_vector_env_info_keys_subset():
 
 @pytest.mark.parametrize("factory, owner", [
     (fftenv.parallel_env, "PathFormationEnv"), (fftenv.env, "PathFormationEnv"),
-    (lambda **kw: gym.make("fftenv/PathFormation-v0", **kw), "PathFormationGymEnv"),
-    (lambda **kw: gym.make_vec("fftenv/PathFormation-v0", num_envs=2, vectorization_mode="vector_entry_point", **kw),
+    (lambda **kw: gym.make("fftenv/PathFormation-v1", **kw), "PathFormationGymEnv"),
+    (lambda **kw: gym.make_vec("fftenv/PathFormation-v1", num_envs=2, vectorization_mode="vector_entry_point", **kw),
      "PathFormationVectorEnv"),
 ])
 def test_unknown_keyword_is_pythons_own_type_error(factory, owner):
@@ -246,10 +246,10 @@ def test_unknown_keyword_is_pythons_own_type_error(factory, owner):
 
 
 def test_gym_make_by_module_qualified_id_without_import():
-    """Gymnasium 1.x has no plugin entry points any more; ``"fftenv:fftenv/PathFormation-v0"``
+    """Gymnasium 1.x has no plugin entry points any more; ``"fftenv:fftenv/PathFormation-v1"``
     imports the package and makes the env in a fresh interpreter."""
     code = ("import sys, gymnasium as gym; assert 'fftenv' not in sys.modules; "
-            "e = gym.make('fftenv:fftenv/PathFormation-v0', control_dt=0.05, physics_dt=0.01); "
+            "e = gym.make('fftenv:fftenv/PathFormation-v1', control_dt=0.05, physics_dt=0.01); "
             "o, i = e.reset(seed=0); print(o.shape, sorted(i)[0])")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
@@ -257,7 +257,7 @@ def test_gym_make_by_module_qualified_id_without_import():
     assert out.stdout.split() == ["(88,)", "disturbance"]
 
 
-# ----------------------------------------------------------------------------- the views agree (issue 15)
+# ----------------------------------------------------------------------------- the views agree
 
 
 class View:
@@ -266,7 +266,7 @@ class View:
     def __init__(self, kind):
         self.kind = kind
         self.env = {"parallel": lambda: fftenv.parallel_env(**KW), "aec": lambda: fftenv.env(**KW),
-                    "gym": lambda: gym.make("fftenv/PathFormation-v0", **KW).unwrapped,
+                    "gym": lambda: gym.make("fftenv/PathFormation-v1", **KW).unwrapped,
                     "vector": lambda: PathFormationVectorEnv(num_envs=1, **KW)}[kind]()
 
     def reset(self, seed):
@@ -348,17 +348,21 @@ def test_step_before_reset_is_a_runtime_error(view):
 
 @pytest.mark.parametrize("kw", [dict(), dict(disturbance="random", randomize_robot={"m": [0.8, 1.2]}, robot={"c_v": 0.1}),
                                 dict(disturbance="none"), dict(disturbance="sinusoid", n_robots=6)])
-def test_compiled_diagnostics_equal_numpys(kw):
-    """``disturbance``, ``sigma``, ``slot_error`` of the vector env (one compiled pass for
-    num_envs >= 16) are the simulator's NumPy ones."""
-    from fftenv import infos
-
-    pytest.importorskip("numba")
+def test_vector_infos_follow_their_definitions(kw):
+    """``sigma`` and ``slot_error`` of the vector env against their definitions, written out here from the
+    infos' state and disturbance: (5)-(6) ``sigma = ((d_v - c_v v) / m, (d_omega - c_omega omega) / I)`` and
+    ``p_i - p_r(phi) - p_id``."""
     v = PathFormationVectorEnv(num_envs=17, **dict(KW, max_cycles=50), **kw)
     v.reset(seed=1)
     for _ in range(4):
-        v.step(np.random.default_rng(0).uniform(-1, 1, v.action_space.shape).astype(np.float32))
-    sim = v.sim
-    d = sim.disturbance(sim.t)
-    for got, want in zip(infos._diagnostics(sim), (d, sim.lumped_disturbance(d), sim.slot_error())):
-        np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13)
+        infos = v.step(np.random.default_rng(0).uniform(-1, 1, v.action_space.shape).astype(np.float32))[4]
+    cfg, sim = v.config, v.sim
+    s, phi = infos["state"], infos["phi"][:, 0]
+    slot = s[..., :2] - cfg.path.point(phi)[:, None, :] - cfg.formation[None]
+    np.testing.assert_allclose(infos["slot_error"], slot, rtol=1e-12, atol=1e-12)
+    p = {k: np.broadcast_to(x, (v.num_envs, cfg.n_robots)) for k, x in sim.p.items()}
+    m, I, c_v, c_om = p["m"], p["I"], p["c_v"], p["c_omega"]
+    d = infos["disturbance"]
+    sigma = np.stack([(-c_v * s[..., 3] + d[..., 0]) / m, (-c_om * s[..., 4] + d[..., 1]) / I], axis=-1)
+    np.testing.assert_allclose(infos["sigma"], sigma, rtol=1e-12, atol=1e-12)
+    assert np.abs(d).max() > 0 if kw.get("disturbance") != "none" else np.all(d == 0)

@@ -88,7 +88,7 @@ def test_compare_writes_reports(tmp_path, tiny_model):
     assert res["settings"]["rl_rate"]["baseline_gains"] == "auto"
 
 
-def test_cli_rejects_bad_input(tmp_path):
-    with pytest.raises(SystemExit):
-        main(["--out", str(tmp_path), "--settings", "bogus"])
+def test_cli_rejects_bad_input(tmp_path, capsys):
+    assert main(["--out", str(tmp_path), "--settings", "bogus"]) == 2
+    assert "--settings: unknown 'bogus'; choose from" in capsys.readouterr().err  # one line naming the argument
     assert main(["--out", str(tmp_path), "--models", str(tmp_path / "missing"), "--episodes", "1"]) == 2

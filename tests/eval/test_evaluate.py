@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib
 import json
+import re
 
 import numpy as np
 import pytest
@@ -82,6 +84,8 @@ def test_cli_reproduction_short_horizon(tmp_path, capsys):
         assert {"final_path_speed_error", "max_path_speed_error"} <= set(m[obs]["leader"])
     assert m["run"]["tau_max"] is None and m["run"]["control_dt"] == 1e-3  # the paper's setting
     assert m["paper"]["v_tilde"]["fftESO"]["IAE"] == 0.244
+    mod, fn = re.search(r"see (baselines\.[\w.]+)\.(\w+) for every key", m["about"]).groups()
+    assert callable(getattr(importlib.import_module(mod), fn))  # the schema's reference exists
     tables = (out / "tables.md").read_text()
     for n in (2, 3, 4, 5):
         assert f"## Table {n}" in tables

@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("matplotlib")
 
 import fftenv
-from baselines.eval import evaluate
+from baselines.eval import figures, paper
 from baselines.studies import compare, sweep
 from baselines.control.controller import PaperController, make_gains
 from fftenv import rendering
@@ -24,13 +24,15 @@ def test_robot_styles_are_distinct_up_to_64_robots():
 
 
 def test_typeset_names():
-    assert [rendering.display_name(n) for n in ("fftESO", "ftESO", "lESO")] == ["FFTESO", "FTESO", "LESO"]
-    assert rendering.display_name("baseline_lESO") == "baseline, LESO"
-    assert rendering.observer_style("baseline_ftESO")["color"] == rendering.observer_style("ftESO")["color"]
-    assert rendering.display_name("ppo_shared") == "PPO, shared"
-    assert rendering.display_name("ppo_shared_s2") == "PPO, shared, seed 2"
-    assert rendering.display_name("controller_fftESO_rl") == 'controller, FFTESO, "rl" gains'
-    assert rendering.display_name("my_model") == "my_model"
+    from baselines.eval.styles import display_name, observer_style
+
+    assert [display_name(n) for n in ("fftESO", "ftESO", "lESO")] == ["FFTESO", "FTESO", "LESO"]
+    assert display_name("baseline_lESO") == "baseline, LESO"
+    assert observer_style("baseline_ftESO")["color"] == observer_style("ftESO")["color"]
+    assert display_name("ppo_shared") == "PPO, shared"
+    assert display_name("ppo_shared_s2") == "PPO, shared, seed 2"
+    assert display_name("controller_fftESO_rl") == 'controller, FFTESO, "rl" gains'
+    assert display_name("my_model") == "my_model"
 
 
 def test_rendered_frame_has_a_legend_and_the_path_reaches_the_leader():
@@ -55,7 +57,7 @@ def test_rendered_frame_has_a_legend_and_the_path_reaches_the_leader():
 def paper_figures(tmp_path_factory):
     """make_figures on a 2 s run of the three observers, with every Figure it made."""
     made = []
-    real = evaluate.new_figure
+    real = figures.new_figure
 
     def spy(*a, **k):
         made.append(real(*a, **k))
@@ -63,13 +65,13 @@ def paper_figures(tmp_path_factory):
 
     g = make_gains("paper")
     pols = {o: (lambda env, o=o: PaperController(o, g, env=env)) for o in ("fftESO", "ftESO", "lESO")}
-    kw = evaluate.env_kwargs_for("paper", 1e-3, None, 2.0, None, {})
-    _, trajs = evaluate.run_evaluation(pols, kw, progress=False)
+    kw = paper.env_kwargs_for("paper", 1e-3, None, 2.0, None, {})
+    _, trajs = paper.run_evaluation(pols, kw, progress=False)
     out = tmp_path_factory.mktemp("figs")
     mp = pytest.MonkeyPatch()
-    mp.setattr(evaluate, "new_figure", spy)
+    mp.setattr(figures, "new_figure", spy)
     try:
-        paths = evaluate.make_figures(trajs, str(out))
+        paths = figures.make_figures(trajs, str(out))
     finally:
         mp.undo()
     return paths, made, trajs
@@ -108,7 +110,7 @@ def test_paper_figures_typeset_units_insets(paper_figures):
     assert np.linalg.norm(xy[0] - xy[-1]) < 0.1 and np.ptp(xy[:, 0]) > 19.9
     # the formation snapshots (5 s and 15 s in the paper's run) carry the robots' colours and markers
     ax = rendering.new_figure((3, 3)).subplots()
-    evaluate.plot_trajectories(ax, trajs["fftESO"][0], snapshots=(1.0,))
+    figures.plot_trajectories(ax, trajs["fftESO"][0], snapshots=(1.0,))
     for i in range(4):
         st = rendering.robot_style(i)
         assert [ln for ln in ax.get_lines() if ln.get_marker() == st["marker"] and ln.get_linestyle() == "None"

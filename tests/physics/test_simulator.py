@@ -546,3 +546,52 @@ def test_carried_unit_vectors_are_part_of_the_state():
     for x in (moved, fresh):
         x.step(acts[0])
     np.testing.assert_array_equal(moved.s, fresh.s)
+
+
+# ----------------------------------------------------------------------------- the step record
+def test_step_returns_the_record_of_the_new_state():
+    """``step`` returns obs, e_p, reward terms, rewards, terminated, truncated and code of the state it
+    leaves: the same numbers as asking the simulator after the step; float32 observations are the
+    float64 ones rounded; fresh arrays (the next step changes none of them)."""
+    from fftenv.simulator import StepResult
+
+    cfg = make_config("paper", max_cycles=3, disturbance="random", init_pose_noise=(0.1, 0.05))
+    sim = FormationSim(cfg, 2)
+    sim.reset(np.random.default_rng(0))
+    a = np.random.default_rng(1).uniform(-1, 1, (2, cfg.n_robots, 2))
+    res = sim.step(a)
+    assert isinstance(res, StepResult) and res._fields == ("obs", "e_p", "terms", "rewards", "terminated",
+                                                            "truncated", "code")
+    e_p, obs, terms = sim.outputs()
+    for got, want in ((res.obs, obs), (res.e_p, e_p), (res.terms, terms), (res.rewards, sim.rewards(terms))):
+        np.testing.assert_array_equal(got, want)
+    assert res.obs.dtype == np.float64 and res.rewards.shape == (2, cfg.n_robots)
+    kept = [x.copy() for x in res]
+    f32 = sim.result(obs_dtype=np.float32)
+    np.testing.assert_array_equal(f32.obs, obs.astype(np.float32))
+    assert not res.terminated.any() and not res.truncated.any() and res.code.tolist() == [0, 0]
+    sim.step(a)
+    last = sim.step(a)  # the third step: max_cycles
+    assert last.truncated.tolist() == [True, True] and not last.terminated.any()
+    for x, y in zip(res, kept):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_truncation_and_termination_are_decided_in_the_simulator():
+    """A shortened limit truncates that formation only; a fault terminates (and is not a truncation);
+    reset restores max_cycles; ``result(index)`` is the record of those formations."""
+    cfg = make_config("paper", max_cycles=5)
+    sim = FormationSim(cfg, 3)
+    sim.reset(np.random.default_rng(0))
+    sim.limit[1] = 2
+    a = np.zeros((3, cfg.n_robots, 2))
+    assert sim.step(a).truncated.tolist() == [False, False, False]
+    sim.s[2, 0, 3] = 2 * cfg.max_speed  # formation 2 above the speed limit at the next step's check
+    res = sim.step(a)
+    assert res.truncated.tolist() == [False, True, False]
+    assert res.terminated.tolist() == [False, False, True] and res.code.tolist() == [0, 0, 2]
+    assert sim.reason.tolist() == ["", "", "speed_limit"]
+    sim.reset(np.random.default_rng(0), [1, 2])
+    assert sim.limit.tolist() == [5, 5, 5]
+    part = sim.result(np.array([False, True, True]))
+    assert part.obs.shape[0] == 2 and part.code.tolist() == [0, 0] and not part.truncated.any()

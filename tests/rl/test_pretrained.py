@@ -44,7 +44,9 @@ class _Nudged:
 
 
 def test_every_shipped_model_has_a_recorded_score():
-    folders = sorted(d for d in os.listdir(PRETRAINED) if os.path.isdir(os.path.join(PRETRAINED, d)))
+    # the SB3 models; the exported BenchMARL/RLlib policies (policy.json) are re-scored by the leaderboard's --verify
+    folders = sorted(d for d in os.listdir(PRETRAINED) if os.path.isdir(os.path.join(PRETRAINED, d))
+                     and not os.path.exists(os.path.join(PRETRAINED, d, "policy.json")))
     assert folders and folders == sorted(SCORES["models"])
     for d in folders:  # what the safe load path reads (the weights-only models ship no pickle)
         for f in ("model.zip", "vecnormalize.json", "config.json"):

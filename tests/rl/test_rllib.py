@@ -105,3 +105,66 @@ def test_rllib_cli_joins_existing_cluster(tmp_path):
             os.killpg(head.pid, signal.SIGKILL)
             head.wait()
         shutil.rmtree(temp_dir, ignore_errors=True)
+
+
+def test_rllib_export_equals_rllib_deterministic_action(tmp_path):
+    """``export_algorithm``'s folder, read by the NumPy adapter (``rllib:DIR``), acts as RLlib's own
+    ``explore=False`` pipeline: the MeanStdFilter of each robot (frozen), the module's
+    ``forward_inference``, the deterministic ``TorchDiagGaussian`` sample and ``unsquash_action``."""
+    import numpy as np
+    import ray
+    import torch
+    from ray.rllib.core.columns import Columns
+    from ray.rllib.utils.spaces.space_utils import unsquash_action
+
+    import fftenv
+    from baselines.bench.adapters import ExportedPolicy
+    from baselines.bench.tasks import load_task
+    from baselines.rl.rllib_export import export_algorithm, mean_std_filter
+    from baselines.rl.train_rllib import build_config
+
+    kw = load_task("nominal-v1").env_kwargs("train")
+    scenario = kw.pop("scenario")
+    kw["max_cycles"] = 100
+    ray.init(address="local", num_cpus=1, include_dashboard=False)
+    try:
+        config = build_config(scenario, kw, num_env_runners=0, train_batch_size=500, minibatch_size=250,
+                              num_epochs=1, hidden=(16, 16), seed=0)
+        algo = config.build_algo()
+        algo.train()
+        module = algo.get_module("shared")
+        with torch.no_grad():  # a steeper head, so that the action clip acts on some robots
+            for m in module.pi.modules():
+                if isinstance(m, torch.nn.Linear):
+                    m.weight.mul_(4.0)
+        out = tmp_path / "export"
+        spec = export_algorithm(algo, str(out), ROBOTS, meta={"training": {"seed": 0, "env_kwargs": {
+            "scenario": scenario, **kw}}})
+        assert spec["obs_normalization"]["agents"] == ROBOTS and min(spec["obs_normalization"]["counts"]) >= 500
+        par = fftenv.parallel_env(scenario=scenario, **kw)
+        rows = []
+        for s in range(3):
+            o, _ = par.reset(seed=s)
+            rows.append(np.stack([o[a] for a in ROBOTS]))
+        obs = np.stack(rows).astype(np.float32)  # (3, 4, 29)
+        obs[2] *= 30.0  # far off: the filter's clip acts
+        filters = algo.env_runner._env_to_module
+        from ray.rllib.connectors.env_to_module.mean_std_filter import MeanStdFilter
+
+        flt = [c for c in filters.connectors if isinstance(c, MeanStdFilter)][0]._filters
+        space = par.action_space(ROBOTS[0])
+        ref = np.zeros((3, 4, 2))
+        for i, agent in enumerate(ROBOTS):
+            x = flt[agent](obs[:, i], update=False)
+            with torch.no_grad():
+                logits = module.forward_inference({Columns.OBS: torch.as_tensor(x)})[Columns.ACTION_DIST_INPUTS]
+            dist = module.get_inference_action_dist_cls().from_logits(logits).to_deterministic()
+            ref[:, i] = unsquash_action(dist.sample().numpy(), space)
+        assert mean_std_filter(algo.env_runner)["robot_1"]["n"] >= 500
+        algo.stop()
+    finally:
+        ray.shutdown()
+    pol = ExportedPolicy(str(out), fftenv.make_config(scenario, **kw), library="rllib")
+    got = pol.act_batch(obs.astype(np.float64))
+    np.testing.assert_allclose(got, ref, atol=1e-5, rtol=0)
+    assert (np.abs(ref) == 1.0).any() and (np.abs(ref) < 1.0).any()  # clipped and unclipped actions

@@ -4,8 +4,10 @@ The README's real run is opt-in: ``pytest -m slow`` (or ``make train-ppo``)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
+import re
 
 import numpy as np
 import pytest
@@ -62,7 +64,7 @@ def _check_timing(t):
 
 
 def test_timing_counts_only_the_checkpoints_inside_the_learn_window():
-    from baselines.rl.train import _timing, _timing_text
+    from baselines.rl.trainer import timing_report as _timing, timing_text as _timing_text
     from baselines.rl.vec_env import Timers
 
     class Model:
@@ -71,12 +73,12 @@ def test_timing_counts_only_the_checkpoints_inside_the_learn_window():
     timers = Timers()
     timers.add("evaluation", 0.7)
     timers.add("checkpoint", 0.5)  # 0.2 s during learning, 0.3 s for the final one after it
-    t = _timing(Model(), 0, 1.0, 2.0, 0.05, timers, 1, ckpt_in_learn_s=0.2)
+    t = _timing(Model(), timers, start=0, learn_s=1.0, wall_total=2.0, env_s=0.05, threads=1, ckpt_in_learn_s=0.2)
     assert t["training_s"] == pytest.approx(0.1) and t["timesteps_per_s"] == pytest.approx(1e4)
     assert t["env_share_excluding_eval"] == pytest.approx(0.5)
     _check_timing(t)
     # a run whose learn window is all evaluation: nothing to time, said so
-    t = _timing(Model(), 0, 0.9, 2.0, 0.05, timers, 1, ckpt_in_learn_s=0.2)
+    t = _timing(Model(), timers, start=0, learn_s=0.9, wall_total=2.0, env_s=0.05, threads=1, ckpt_in_learn_s=0.2)
     assert t["timesteps_per_s"] is None and t["env_share_excluding_eval"] is None
     assert "too short to time" in _timing_text(t)
 
@@ -165,34 +167,99 @@ def test_resume_continues_and_bad_checkpoints_fail(tmp_path):
 
 
 def test_config_files_and_overrides():
+    from baselines.rl.config import DEFAULT_N_FORMATIONS, TrainConfig
+    from baselines.rl.residual import RESIDUAL_SCALE
+
     for algo in ("ppo", "sac", "td3"):
         cfg = load_config(algo)
-        assert cfg["algo_kwargs"]["gamma"] == 0.99 and cfg["features"] == "body"
-        assert cfg["normalize"]["obs"] and "init_pose_noise" in cfg["env_kwargs"]
+        assert cfg.algo_kwargs["gamma"] == 0.99 and cfg.features == "body"
+        assert cfg.normalize.obs and "init_pose_noise" in cfg.env_kwargs
+        assert cfg.residual_scale == RESIDUAL_SCALE == TrainConfig().residual_scale  # no config file sets it
+    assert load_config("sac").n_formations == DEFAULT_N_FORMATIONS == TrainConfig().n_formations
+    assert load_config("ppo").n_formations == 32  # ppo.yaml's own
     cfg = load_config("ppo", mode="central", overrides=["algo_kwargs.learning_rate=1e-4", "n_formations=3"])
-    assert cfg["algo_kwargs"]["learning_rate"] == 1e-4 and cfg["n_formations"] == 3
-    assert cfg["algo_kwargs"]["n_steps"] == 512  # the central section
+    assert cfg.algo_kwargs["learning_rate"] == 1e-4 and cfg.n_formations == 3
+    assert cfg.algo_kwargs["n_steps"] == 512  # the central section
+    # typed values: 1e5 is an integral number of timesteps, a flag must be a bool
+    assert load_config("ppo", overrides=["eval.freq=1e5"]).eval.freq == 100_000
     with pytest.raises(ValueError):
         load_config("a2c")
     with pytest.raises(ValueError):
         load_config("ppo", overrides=["no_equals_sign"])
 
 
+@pytest.mark.parametrize("override, named", [
+    ("eval.freqq=10", "unknown config key 'eval.freqq'"),
+    ("n_formation=4", "unknown config key 'n_formation'"),
+    ("curriculum=[{until: 10, env_kwarg: {}}]", "unknown config key 'curriculum[0].env_kwarg'"),
+    ("normalize.obs=yes please", "normalize.obs must be true or false"),
+    ("checkpoint.freq=-1", "checkpoint.freq must be an integer >= 0"),
+    ("residual_scale=0", "residual_scale must be a number > 0"),
+    ("curriculum=[{until: 20}, {until: 10}]", "increasing 'until'"),
+    ("curriculum=[{until: 10, learning_rate: -1}]", "learning_rate must be a number > 0"),
+])
+def test_bad_config_entries_name_their_key_path(override, named):
+    with pytest.raises(ValueError, match=re.escape(named)):
+        load_config("ppo", overrides=[override])
+
+
 def test_curriculum_switches_stages(tmp_path):
-    from baselines.rl.train import curriculum_stages
+    from baselines.rl.config import RunSpec, curriculum_stages
 
     out, res = _train(tmp_path, "ppo", name="cur", timesteps=1536, eval_freq=0, checkpoint_freq=0,
                       extra=["curriculum=[{until: 512, env_kwargs: {leader: fixed, disturbance: none}}, "
                              "{until: 1024, env_kwargs: {leader: fixed}}]"])
-    meta = json.load(open(os.path.join(out, "config.json")))
-    st = curriculum_stages(meta)
+    cfg = RunSpec.from_meta(json.load(open(os.path.join(out, "config.json")))).config
+    st = curriculum_stages(cfg)
     assert [u for u, _ in st] == [512, 1024, 1536]
     assert st[0][1]["disturbance"] == "none" and "leader" not in st[2][1]
     assert res["timing"]["timesteps"] >= 1536
-    assert curriculum_stages({**meta, "timesteps": 700}) == [(512, st[0][1]), (700, st[1][1])]
-    assert curriculum_stages({**meta, "timesteps": 300}) == [(300, st[0][1])]
+    assert curriculum_stages(dataclasses.replace(cfg, timesteps=700)) == [(512, st[0][1]), (700, st[1][1])]
+    assert curriculum_stages(dataclasses.replace(cfg, timesteps=300)) == [(300, st[0][1])]
     with pytest.raises(ValueError, match="may not change"):
-        curriculum_stages({**meta, "curriculum": [{"until": 10, "env_kwargs": {"control_dt": 0.01}}]})
+        load_config("ppo", overrides=["curriculum=[{until: 10, env_kwargs: {control_dt: 0.01}}]"])
+
+
+def test_wall_time_of_the_curve_grows_over_stages_and_resumes(tmp_path):
+    """evaluations.json's wall_s is the run's clock: it does not restart at a curriculum stage, and
+    a resume continues from the wall time stored with the checkpoint."""
+    out, _ = _train(tmp_path, "ppo", name="wall", timesteps=1024, eval_freq=256, checkpoint_freq=256,
+                    extra=["curriculum=[{until: 512, env_kwargs: {leader: fixed}}]"])
+    rows = json.load(open(os.path.join(out, "evaluations.json")))
+    assert any(r["timesteps"] > 512 for r in rows) and any(0 < r["timesteps"] <= 512 for r in rows)
+    walls = [r["wall_s"] for r in rows]
+    assert walls == sorted(walls) and walls[0] > 0
+    latest = json.load(open(os.path.join(out, "checkpoints", "latest.json")))
+    train(out=out, resume=True, timesteps=1536, progress=False, verbose=0)
+    rows2 = json.load(open(os.path.join(out, "evaluations.json")))
+    walls2 = [r["wall_s"] for r in rows2]
+    assert rows2[:len(rows)] == rows and len(rows2) > len(rows)
+    assert walls2 == sorted(walls2) and walls2[len(rows)] > latest["wall_s"]
+
+
+def test_trainer_lifecycle_step_by_step(tmp_path):
+    """The Trainer's steps one by one, as train() runs them: the config.json it writes is the spec's."""
+    from baselines.rl.config import RunSpec
+    from baselines.rl.run_folder import RunFolder
+    from baselines.rl.trainer import Trainer
+
+    cfg = load_config("ppo", overrides=FAST_SET + SMALL["ppo"] + ["curriculum=[]"],
+                      settings={"timesteps": 512, "n_formations": 2, "eval": {"freq": 0, "episodes": 1}})
+    spec = RunSpec(algo="ppo", mode="shared", scenario="paper", seed=5, config=cfg)
+    assert spec.config.checkpoint.replay_buffer is False  # PPO keeps no replay buffer
+    out = str(tmp_path / "t")
+    os.makedirs(out)
+    trainer = Trainer(spec, RunFolder(out), progress=False, verbose=0)
+    trainer.setup()
+    assert trainer.state.start == 0 and [u for u, _ in trainer.state.stages] == [512]
+    assert json.load(open(os.path.join(out, "config.json"))) == spec.to_meta()
+    trainer.learn()
+    assert trainer.state.done and trainer.model.num_timesteps >= 512
+    res = trainer.save()
+    trainer.close()
+    assert res["status"] == "trained" and res["timing"]["timesteps"] == trainer.model.num_timesteps
+    assert json.load(open(os.path.join(out, "checkpoints", "latest.json")))["timesteps"] == res["timing"]["timesteps"]
+    assert RunSpec.from_meta(json.load(open(os.path.join(out, "config.json")))) == spec
 
 
 @pytest.mark.slow

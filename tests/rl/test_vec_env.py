@@ -197,13 +197,13 @@ def test_sigma_feature_estimates_the_disturbance():
 
 
 def test_central_mode_matches_gym_env():
-    """Central slots are formations of fftenv/PathFormation-v0; reward is the robots' mean."""
+    """Central slots are formations of fftenv/PathFormation-v1; reward is the robots' mean."""
     import gymnasium as gym
 
     v = CentralFormationVecEnv(n_formations=2, env_kwargs={**FAST, "max_cycles": 3}, features="raw", seed=0,
                                desync=False)
     sh = _venv(B=2, features="raw", max_cycles=3)
-    g = gym.make("fftenv/PathFormation-v0", **FAST, max_cycles=3)
+    g = gym.make("fftenv/PathFormation-v1", **FAST, max_cycles=3)
     assert v.num_envs == 2 and v.action_space.shape == (8,)
     assert v.observation_space.shape == (4 * sh.features.dim,)
     obs_c, obs_s = v.reset(), sh.reset()

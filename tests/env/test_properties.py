@@ -25,6 +25,8 @@ from fftenv.paths import PATH_NAMES
 from fftenv.scenarios import SCENARIOS
 from fftenv_helpers import assert_outputs_equal, run_episode, strict_warnings
 
+pytestmark = pytest.mark.robustness
+
 # ----------------------------------------------------------------------------- valid configs
 
 

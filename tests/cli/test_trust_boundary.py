@@ -28,13 +28,13 @@ import torch  # noqa: E402
 
 from baselines import cli, safeio  # noqa: E402
 from baselines.eval import evaluate, metrics, tune  # noqa: E402
-from baselines.rl import safe_load, train  # noqa: E402
+from baselines.rl import callbacks, run_folder, safe_load, train, trainer  # noqa: E402
 from baselines.rl.features import FeatureBuilder  # noqa: E402
 from baselines.rl.policies import SB3Policy  # noqa: E402
 from baselines.studies import compare, seeds, sweep  # noqa: E402
 from fftenv_helpers import TINY_TRAIN as TINY, TINY_TRAIN_ARGS as TINY_ARGS, Payload as _Payload, poison_zip as _poison_zip  # noqa: E402
 
-pytestmark = pytest.mark.train
+pytestmark = [pytest.mark.train, pytest.mark.robustness]
 
 PRETRAINED = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "baselines", "pretrained")
 
@@ -258,9 +258,17 @@ def test_atomic_write_keeps_the_old_file_and_never_follows_a_planted_temp_link(t
 
 def test_one_atomic_write_for_every_result_file():
     assert cli.atomic_write_bytes is safeio.atomic_write_bytes and cli.atomic_write_json is safeio.atomic_write_json
-    assert train.atomic_write is safeio.atomic_write
-    src = open(tune.__file__).read() + open(evaluate.__file__).read()
-    assert '"w", encoding' not in src.replace("'w', encoding", '"w", encoding')
+    assert run_folder.atomic_write is safeio.atomic_write and callbacks.atomic_write is safeio.atomic_write
+    assert run_folder.atomic_write_json is safeio.atomic_write_json is trainer.atomic_write_json
+    # no module of baselines writes a file but through safeio (a temp file, fsync, rename)
+    import pathlib
+    import re
+
+    root = pathlib.Path(safeio.__file__).parent
+    writes = re.compile(r"""open\([^)]*["'](w|wb|a|ab|x)["']|\.savefig\(|np\.save[z]?\(|\.write_text\(|\.write_bytes\(""")
+    found = [f"{p.relative_to(root)}:{i}" for p in root.rglob("*.py") if p.name != "safeio.py"
+             for i, line in enumerate(p.read_text().splitlines(), 1) if writes.search(line)]
+    assert found == [], found
 
 
 def test_a_failed_tune_rerun_keeps_the_previous_study(tmp_path):
@@ -339,7 +347,7 @@ def test_tune_names_a_bad_reference_before_the_search(args, named, tmp_path, mon
                                          (["--control-dt", "1e-300"], "control_dt=1e-300 s is 2e+301 control steps"),
                                          (["--sweep-control-dt", "1e-300", "--horizon", "1"], "--horizon=1")])
 def test_evaluate_names_horizons_and_periods_over_the_limits(args, named, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(evaluate, "run_policy", _forbid)
+    monkeypatch.setattr(metrics, "evaluate_policy", _forbid)
     assert evaluate.main(["--out", str(tmp_path / "o"), "--no-figures", "--no-progress"] + args) == 2
     line = _err_line(capsys)
     assert named in line, line

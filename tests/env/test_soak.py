@@ -1,4 +1,4 @@
-"""Soak test (opt-in: ``pytest -m slow tests/reliability/test_soak.py -s``): 10^6 env steps across
+"""Soak test (opt-in: ``pytest -m slow tests/env/test_soak.py -s``): 10^6 env steps across
 resets with the resident memory measured after a warm-up and at the end, under warnings as
 errors. Bound: the resident set may grow by at most ``RSS_BOUND_MB`` between the two.
 

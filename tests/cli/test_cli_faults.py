@@ -1,9 +1,9 @@
-"""Issue 15 in the default suite: no result lost, every CLI error one named line.
+"""Faults in the default suite: no result lost, every CLI error one named line.
 
 One tiny PPO run (module fixture, ~2 s) is copied into each test that needs a run folder. The CLIs
 run as functions (``main(argv)``) with their output captured; a subprocess is used only where the
 exit status and the exact stderr of a real process matter. The fault tier (kill -9, concurrent
-processes) is tests/reliability/test_fault_tier.py (``make test-faults``).
+processes) is tests/cli/test_fault_tier.py (``make test-faults``).
 """
 
 from __future__ import annotations
@@ -22,13 +22,13 @@ pytest.importorskip("stable_baselines3")
 
 from baselines import cli  # noqa: E402
 from baselines.eval import evaluate, metrics, tune  # noqa: E402
-from baselines.rl import policies, train, train_rllib  # noqa: E402
+from baselines.rl import callbacks, policies, train, train_rllib  # noqa: E402
 from baselines.studies import compare, sweep  # noqa: E402
 from baselines.cli import RunLock, RunLockedError  # noqa: E402
 from baselines.rl.policies import SB3Policy  # noqa: E402
 from fftenv_helpers import TINY_TRAIN as TINY, TINY_TRAIN_ARGS as TINY_ARGS  # noqa: E402
 
-pytestmark = pytest.mark.train
+pytestmark = [pytest.mark.train, pytest.mark.robustness]
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 #: a path no one can create a folder under (even root): its parent is a regular file
@@ -184,9 +184,8 @@ def _forbid(*_, **__):
 
 @pytest.mark.parametrize("tool", ["evaluate", "compare", "sweep", "train", "train_rllib"])
 def test_unwritable_out_fails_before_any_work(tool, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(evaluate, "run_evaluation", _forbid)
     monkeypatch.setattr(metrics, "evaluate_policy", _forbid)
-    monkeypatch.setattr(train, "_train", _forbid)
+    monkeypatch.setattr(train, "Trainer", _forbid)
     bad = _blocked(tmp_path)
     mains = {"evaluate": evaluate.main, "compare": compare.main, "sweep": sweep.main, "train": train.main,
              "train_rllib": train_rllib.main}
@@ -214,15 +213,15 @@ def _crash_on(n_calls, real):
 def test_evaluate_keeps_finished_policies_and_a_rerun_skips_them(tmp_path, monkeypatch, capsys):
     out = str(tmp_path / "e")
     argv = ["--gains", "rl", "--horizon", "0.1", "--no-figures", "--no-progress", "--out", out]
-    wrapped, calls = _crash_on(2, evaluate.run_policy)
-    monkeypatch.setattr(evaluate, "run_policy", wrapped)
+    wrapped, calls = _crash_on(2, metrics.evaluate_policy)
+    monkeypatch.setattr(metrics, "evaluate_policy", wrapped)
     assert evaluate.main(argv) == 130  # Ctrl-C: one line, what was kept and the command that continues
     line = _interrupt_line(capsys)
     assert line.startswith("python -m baselines.evaluate: interrupted: the finished parts are kept in")
     assert line.endswith("python -m baselines.evaluate " + " ".join(argv))
     assert os.listdir(os.path.join(out, "parts")) == ["evaluate_fftESO.npz"]  # the finished policy survived
-    wrapped, calls = _crash_on(0, evaluate.run_policy)
-    monkeypatch.setattr(evaluate, "run_policy", wrapped)
+    wrapped, calls = _crash_on(0, metrics.evaluate_policy)
+    monkeypatch.setattr(metrics, "evaluate_policy", wrapped)
     assert evaluate.main(argv) == 0
     assert calls["n"] == 2  # fftESO reused; ftESO, lESO run
     assert "reused the finished part" in capsys.readouterr().err
@@ -278,7 +277,6 @@ def test_ctrl_c_is_one_line_with_what_was_kept_and_the_command(tool, run, tmp_pa
     monkeypatch.setattr(metrics, "evaluate_policy", _interrupt)
     monkeypatch.setattr(seeds, "evaluate_policy", _interrupt)
     monkeypatch.setattr(tune, "run_study", _interrupt)
-    monkeypatch.setattr(evaluate, "run_policy", _interrupt)
     out = str(tmp_path / "o")
     argv, main, kept = {
         "compare": (["--settings", "rl_rate", "--episodes", "1", "--no-plots", "--out", out], compare.main,
@@ -298,21 +296,21 @@ def test_ctrl_c_is_one_line_with_what_was_kept_and_the_command(tool, run, tmp_pa
 
 def test_ctrl_c_in_train_checkpoints_where_it_stopped_and_resume_continues(tmp_path, monkeypatch, capsys):
     out = str(tmp_path / "r")
-    real = train.Checkpoint._on_step
+    real = callbacks.Checkpoint._on_step
 
     def on_step(self):
         if self.num_timesteps >= 192:
             raise KeyboardInterrupt
         return real(self)
 
-    monkeypatch.setattr(train.Checkpoint, "_on_step", on_step)
+    monkeypatch.setattr(callbacks.Checkpoint, "_on_step", on_step)
     assert train.main(["--out", out, "--timesteps", "512"] + TINY_ARGS) == 130
     line = _interrupt_line(capsys)
     latest = json.load(open(os.path.join(out, "checkpoints", "latest.json")))
     assert latest["timesteps"] == 192  # not the periodic checkpoint at 128
     assert line == (f"python -m baselines.train: interrupted: checkpoint at 192 timesteps saved in "
                     f"{os.path.join(out, 'checkpoints')}; continue: python -m baselines.train --resume --out {out}")
-    monkeypatch.setattr(train.Checkpoint, "_on_step", real)
+    monkeypatch.setattr(callbacks.Checkpoint, "_on_step", real)
     res = train.train(out=out, resume=True, progress=False, verbose=0)
     t = res["timing"]  # from 192 on, in whole rollouts of 128 timesteps
     assert t["timesteps"] == 192 + 3 * 128 and t["timesteps_this_run"] == 3 * 128
@@ -373,7 +371,6 @@ BAD_INPUTS = [
 @pytest.mark.parametrize("tool, args, named", BAD_INPUTS, ids=[f"{t}-{' '.join(a)}" for t, a, _ in BAD_INPUTS])
 def test_bad_input_is_one_named_line_with_status_2(tool, args, named, tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(metrics, "evaluate_policy", _forbid)
-    monkeypatch.setattr(evaluate, "run_evaluation", _forbid)
     mod = {"evaluate": evaluate, "compare": compare, "sweep": sweep, "train": train, "train_rllib": train_rllib,
            "tune": tune}[tool]
     rc = mod.main(["--out", str(tmp_path / "o")] + args)
@@ -384,7 +381,7 @@ def test_bad_input_is_one_named_line_with_status_2(tool, args, named, tmp_path, 
 
 def test_a_model_that_does_not_fit_is_named_before_any_baseline_runs(run, tmp_path, monkeypatch, capsys):
     """A parameter-shared policy acts per robot: a 16-robot team with the same neighbour slots fits
-    (issue 16's transfer setting); two slots per robot (``switching``) do not, named before any run."""
+    (the transfer setting); two slots per robot (``switching``) do not, named before any run."""
     monkeypatch.setattr(metrics, "evaluate_policy", _forbid)
     rc = compare.main(["--models", run, "--scenario", "switching", "--settings", "rl_rate", "--out",
                        str(tmp_path / "c"), "--episodes", "1"])
@@ -461,3 +458,23 @@ def test_a_kill_between_the_final_checkpoint_and_the_final_files_loses_nothing(r
     with open(torn, "w") as fh:
         fh.write('{"timesteps": 99')
     assert train.main(["--out", run, "--resume"]) == 0 and not os.path.exists(torn)
+
+
+def test_a_part_survives_a_concurrent_cleanup(tmp_path, monkeypatch):
+    """Another run's discard may remove the empty parts/ folder between put's folder check and its
+    temp file: the part is written all the same."""
+    from baselines import cli
+
+    parts = cli.ResultParts(str(tmp_path))
+    real = cli.atomic_write_bytes
+    calls = []
+
+    def racing(path, data):
+        calls.append(path)
+        if len(calls) == 1:  # the other run's discard wins the race once
+            os.rmdir(os.path.dirname(path))
+        return real(path, data)
+
+    monkeypatch.setattr(cli, "atomic_write_bytes", racing)
+    parts.put("p", {"k": 1}, {"x": 1.0})
+    assert len(calls) == 2 and parts.get("p", {"k": 1}) == {"x": 1.0}

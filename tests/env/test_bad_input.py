@@ -20,6 +20,8 @@ from fftenv.paths import Path
 from fftenv.scenarios import SCENARIOS, save_scenario
 from fftenv_helpers import FAST, assert_outputs_equal, run_episode, strict_warnings
 
+pytestmark = pytest.mark.robustness
+
 # ----------------------------------------------------------------------------- keywords
 
 
@@ -27,8 +29,8 @@ from fftenv_helpers import FAST, assert_outputs_equal, run_episode, strict_warni
     (fftenv.parallel_env, "PathFormationEnv.__init__"), (fftenv.env, "PathFormationEnv.__init__"),
     (make_config, "make_config"), (PathFormationGymEnv, "PathFormationGymEnv.__init__"),
     (PathFormationVectorEnv, "PathFormationVectorEnv.__init__"),
-    (lambda **kw: gym.make("fftenv/PathFormation-v0", **kw), "PathFormationGymEnv.__init__"),
-    (lambda **kw: gym.make_vec("fftenv/PathFormation-v0", num_envs=2, vectorization_mode="vector_entry_point", **kw),
+    (lambda **kw: gym.make("fftenv/PathFormation-v1", **kw), "PathFormationGymEnv.__init__"),
+    (lambda **kw: gym.make_vec("fftenv/PathFormation-v1", num_envs=2, vectorization_mode="vector_entry_point", **kw),
      "PathFormationVectorEnv.__init__"),
 ], ids=["parallel_env", "aec_env", "make_config", "gym_env", "vector_env", "gym.make", "gym.make_vec"])
 def test_unknown_keyword_is_a_type_error(factory, owner):

@@ -19,6 +19,8 @@ from fftenv import limits
 from fftenv.files import MAX_YAML_NODES, load_yaml, read_regular_file
 from fftenv.gym_env import PathFormationGymEnv, PathFormationVectorEnv
 
+pytestmark = pytest.mark.robustness
+
 NAN, BIG = float("nan"), 1e308
 
 #: (kwargs, exception, the message names ...): each would allocate GBs, never return, or overflow
@@ -54,12 +56,12 @@ def test_vector_env_sizes_are_checked_before_the_simulator_allocates(num_envs, e
     with pytest.raises(ValueError, match=match):
         PathFormationVectorEnv(num_envs=num_envs, **extra)
     with pytest.raises(ValueError, match=match):
-        gym.make_vec("fftenv/PathFormation-v0", num_envs=num_envs, **extra)
+        gym.make_vec("fftenv/PathFormation-v1", num_envs=num_envs, **extra)
 
 
 def test_make_vec_refuses_a_render_mode():
     with pytest.raises(ValueError, match=r"render_mode must be None for the vector env.*'bogus'"):
-        gym.make_vec("fftenv/PathFormation-v0", num_envs=2, render_mode="bogus")
+        gym.make_vec("fftenv/PathFormation-v1", num_envs=2, render_mode="bogus")
     with pytest.raises(ValueError, match=r"render_mode must be one of"):
         fftenv.parallel_env(render_mode="bogus")
 
@@ -203,11 +205,11 @@ def _views():
         "parallel_rgb": fftenv.parallel_env(render_mode="rgb_array", **FAST),
         "aec": fftenv.env(**FAST),
         "aec_rgb": fftenv.env(render_mode="rgb_array", **FAST),
-        "gym_make": gym.make("fftenv/PathFormation-v0", **FAST),
-        "gym_make_rgb": gym.make("fftenv/PathFormation-v0", render_mode="rgb_array", **FAST),
+        "gym_make": gym.make("fftenv/PathFormation-v1", **FAST),
+        "gym_make_rgb": gym.make("fftenv/PathFormation-v1", render_mode="rgb_array", **FAST),
         "gym_class": PathFormationGymEnv(**FAST),
         "vector": PathFormationVectorEnv(num_envs=2, **FAST),
-        "make_vec": gym.make_vec("fftenv/PathFormation-v0", num_envs=2, **FAST),
+        "make_vec": gym.make_vec("fftenv/PathFormation-v1", num_envs=2, **FAST),
     }
 
 

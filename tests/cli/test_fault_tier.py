@@ -1,4 +1,4 @@
-"""The fault tier of issue 15 (opt-in: ``make test-faults`` = ``pytest -m faults``; also ``-m slow``).
+"""The fault tier (opt-in: ``make test-faults`` = ``pytest -m faults``; also ``-m slow``).
 
 Real processes under real faults: ``kill -9`` of training at random points and resume, two
 trainings started together on one folder, unwritable and read-only ``--out`` for every CLI,

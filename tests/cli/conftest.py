@@ -1,4 +1,4 @@
-"""The reliability tests' shared fixtures: one tiny real training run per module, and a fresh copy of
+"""The command tests' shared fixtures: one tiny real training run per module, and a fresh copy of
 it per test (tests corrupt, poison or resume it)."""
 
 import shutil

@@ -1,4 +1,4 @@
-"""Issue 15, the env side: nested specs named by their full key path (and the file they came
+"""Bad input, the env side: nested specs named by their full key path (and the file they came
 from), documented size limits checked before allocation, extreme values rejected at construction,
 and scenario files (relative bases, cycles, a changed team size, empty and oversized files)."""
 
@@ -13,6 +13,8 @@ import yaml
 import fftenv
 from fftenv import scenarios
 from fftenv.config import MAX_COORDINATE, MAX_DELAY_STEPS, MAX_GRAPH_WEIGHT, MAX_NEIGHBOUR_SLOTS, MAX_ROBOTS
+
+pytestmark = pytest.mark.robustness
 
 NESTED = [
     (dict(sensing={"delay": float("inf")}), "sensing.delay"),
