@@ -7,6 +7,8 @@
     python -m baselines.bench run --policy mypkg.agents:factory --tasks nominal-v1 --entry mine --out /tmp/mine
     python -m baselines.bench leaderboard                            # docs/leaderboard.{md,json}, docs/img/leaderboard_*.png
     python -m baselines.bench references --out FILE                  # measure J0/J1 (a new suite only)
+    python -m baselines.bench train --task torque-starved-v1 --init baselines/pretrained/ppo_shared_2slot_s0 \
+        --timesteps 500000 --seed 0 --out runs/starved_s0              # SB3 on a task's training settings
 
 ``run`` scores each ``--policy`` (one run each: a training seed) on the 100 test episodes of every
 task, batched (``baselines.bench.runner``), and writes ``OUT/results.json`` (per-episode numbers,
@@ -20,6 +22,11 @@ aggregates over runs (IQM, mean, median, optimality gap with stratified-bootstra
 of improvement, performance profile) and, with ``--verify``, re-scores the entries that this
 repository can rebuild (the controller, zero, random, the shipped models) and marks them verified.
 Rules and the metric: docs/benchmark.md.
+
+``train`` runs :func:`baselines.rl.train.train` on a task's training env (``env_kwargs("train")``:
+the evaluation env plus the task's training-only overrides), records the task in ``config.json``,
+and with ``--init DIR`` starts from a training folder's weights and observation statistics (a warm
+start, whose budget the entry adds to its own).
 """
 
 from __future__ import annotations
@@ -177,7 +184,7 @@ def verify_entry(folder: str, tasks=None, runs=None) -> dict:
 
 def build_parser():
     p = make_parser("bench", __doc__)
-    sub = p.add_subparsers(dest="command", required=True, metavar="{list,run,leaderboard,references}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{list,run,leaderboard,references,train}")
     ls = sub.add_parser("list", help="print the tasks")
     ls.add_argument("--track", choices=TRACKS, default=None, help="only this track (default: all)")
     r = sub.add_parser("run", help="score policies on tasks")
@@ -195,6 +202,18 @@ def build_parser():
     b.add_argument("--out", default=os.path.join(REPO, "docs"), help="folder of leaderboard.md/json (figures in OUT/img)")
     b.add_argument("--verify", choices=("none", "sample", "all"), default="all",
                    help="re-score the reproducible entries: all their runs and tasks, or nominal-v1 of one run each")
+    t = sub.add_parser("train", help="train an SB3 policy on a task's training settings (python -m baselines.train)")
+    t.add_argument("--task", required=True, help="the task id (python -m baselines.bench list)")
+    t.add_argument("--init", default=None, help="warm start from this training folder: its policy weights and "
+                                                "observation statistics (read as tensors and numbers only)")
+    t.add_argument("--algo", default="ppo", help="SB3 algorithm")
+    t.add_argument("--residual", action="store_true", help="learn a correction added to the controller's torques")
+    t.add_argument("--seed", type=int, default=0, help="seed of the env, the policy and SB3")
+    t.add_argument("--timesteps", type=int, default=None, help="robot transitions (default: the config's)")
+    t.add_argument("--config", default=None, help="YAML/JSON config (default: baselines/configs/<algo>.yaml)")
+    t.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config entry after the task's settings (repeatable)")
+    t.add_argument("--out", required=True, help="output folder (one run per folder)")
     f = sub.add_parser("references", help="measure J0/J1 of new tasks (frozen once written)")
     f.add_argument("--tasks", default="all", help="all, a track or task ids")
     f.add_argument("--out", required=True, help="the references file; an existing one only gains the references of "
@@ -264,9 +283,31 @@ def _cmd_references(args):
     return 0
 
 
+def task_training_overrides(task, init=None) -> tuple[str, list[str]]:
+    """The scenario and the ``--set`` entries that put a training run on ``task``'s training env
+    (and warm-start it from ``init``); they come before the user's own."""
+    kw = task.env_kwargs("train")
+    scenario = kw.pop("scenario")
+    sets = [f"env_kwargs={json.dumps(kw)}", f"task={task.id}"]
+    if init is not None:
+        sets.append(f"init_from={init}")
+    return scenario, sets
+
+
+def _cmd_train(args):
+    from baselines.rl.train import train  # the train extra (SB3, torch): only for this command
+
+    task = load_task(args.task)
+    scenario, sets = task_training_overrides(task, args.init)
+    result = train(algo=args.algo, scenario=scenario, timesteps=args.timesteps, seed=args.seed, out=args.out,
+                   config=args.config, overrides=sets + list(args.overrides), residual=args.residual)
+    print(f"[bench] trained {result['out']} on {task.id}'s training settings")
+    return 0
+
+
 def _body(args):
     return {"list": _cmd_list, "run": _cmd_run, "leaderboard": _cmd_leaderboard,
-            "references": _cmd_references}[args.command](args)
+            "references": _cmd_references, "train": _cmd_train}[args.command](args)
 
 
 def main(argv=None) -> int:

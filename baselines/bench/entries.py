@@ -109,12 +109,20 @@ def default_budget(spec: str, hw: str) -> dict:
         cfg = _run_cfg(d["run_dir"])
         timing_path = os.path.join(d["run_dir"], "timing.json")
         timing = read_json(timing_path, "timing") if os.path.exists(timing_path) else {}
-        steps = int(cfg.get("timesteps", 0))
-        return {"env_steps": steps, "wall_s": timing.get("wall_total_s"),
+        steps, wall = int(cfg.get("timesteps", 0)), timing.get("wall_total_s")
+        task = cfg.get("task") or "the nominal task"
+        how = (f"{cfg.get('algo')} {cfg.get('mode')}{' residual' if cfg.get('residual') else ''}, hyper-parameters "
+               f"set by hand (baselines/configs/{cfg.get('algo')}.yaml), trained on {task}'s training settings")
+        warm_path = os.path.join(d["run_dir"], "warm_start.json")  # the run's own record, in its folder
+        if os.path.exists(warm_path):
+            warm = read_json(warm_path, "warm start")
+            how += (f", {steps} robot transitions warm-started from {warm.get('from')} (itself "
+                    f"{warm.get('timesteps')} robot transitions)")
+            steps += int(warm.get("timesteps") or 0)
+            wall = None if wall is None or warm.get("wall_s") is None else wall + float(warm["wall_s"])
+        return {"env_steps": steps, "wall_s": wall,
                 "hardware": timing.get("hardware") or f"{timing.get('cpu_count', '?')} cores (recorded by train)",
-                "tuning_trials": 0, "budget_track": "3M" if steps <= 3_100_000 else "unlimited",
-                "how": f"{cfg.get('algo')} {cfg.get('mode')}{' residual' if cfg.get('residual') else ''}, hyper-parameters "
-                       f"set by hand (baselines/configs/{cfg.get('algo')}.yaml), trained on the nominal task's training settings"}
+                "tuning_trials": 0, "budget_track": "3M" if steps <= 3_100_000 else "unlimited", "how": how}
     if d["kind"] in ("benchmarl", "rllib"):
         t = _exported_training(d)
         steps = t.get("robot_transitions")

@@ -203,6 +203,8 @@ class TrainConfig:
     torch_threads: int = 1  # one thread: no contention on shared cores, and a fixed reduction order
     curriculum: list = field(default_factory=list)  # [CurriculumStage], increasing ``until``
     final_learning_rate: float | None = None  # the run's own env after the curriculum; None: the last stage's
+    init_from: str | None = None  # warm start: a run folder whose policy weights and observation statistics start this run
+    task: str | None = None  # the benchmark task whose training settings env_kwargs are (a record; python -m baselines.bench train)
 
     def __post_init__(self):
         last = 0
@@ -241,6 +243,9 @@ class TrainConfig:
                 raise ValueError(f"{_at(path, 'curriculum')} must be a list of stages, got {stages!r}")
             kw["curriculum"] = [CurriculumStage.from_mapping(st, f"{_at(path, 'curriculum')}[{i}]")
                                 for i, st in enumerate(stages)]
+        for k in ("init_from", "task"):
+            if d.get(k) is not None:
+                kw[k] = _text(_at(path, k), d[k])
         lr = d.get("final_learning_rate")
         if lr is not None:
             if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not 0 < lr < float("inf"):

@@ -58,9 +58,11 @@ class FeatureBuilder:
                                        ``v_slot = vel + d_leader_slot`` (the own slot's velocity)
                                        and ``v_j = vel + d_rel_pos_k`` (neighbour j's), body frame
     last_action                  2     the normalized torque applied over the last step
+    per object slot k: mask,     5     (with ``object_slots`` M > 0, last) the k-th nearest object:
+    rel_pos, clearance, radius         mask, centre - p_i (body), clearance, radius
     ============================ ===== ===========================================================
 
-    ``F = 23 + 10 K``; :attr:`layout` maps each name to its slice. The leader's ``omega_s``
+    ``F = 23 + 10 K + 5 M``; :attr:`layout` maps each name to its slice. The leader's ``omega_s``
     is left out: ``target_vel`` already carries the slot's actual velocity, and ``omega_s`` is
     constant 0 under a ``fixed`` leader (a curriculum stage), where its normalization would
     degenerate. ``last_action`` is what the robot applied (in residual mode: controller
@@ -74,10 +76,11 @@ class FeatureBuilder:
             raise ValueError(f"features must be one of {FEATURE_KINDS}, got {kind!r}")
         self.kind = kind
         self.B, self.N, self.K = int(batch_size), cfg.n_robots, cfg.neighbour_slots
-        self.L = layout(self.K, cfg.obs_mode)
+        self.M = int(cfg.object_slots)
+        self.L = layout(self.K, cfg.obs_mode, self.M)
         self.D = max(s.stop for s in self.L.values())
         self.dt = float(cfg.control_dt if dt is None else dt)
-        self.dim = self.D + 2 if kind == "raw" else 23 + 10 * self.K
+        self.dim = self.D + 2 if kind == "raw" else 23 + 10 * self.K + 5 * self.M
         self.layout = self._layout()
         nominal = RobotParams().arrays(self.N)  # the model knowledge of the controller: Table 1
         tmax = np.asarray(cfg.tau_ref, dtype=float)  # tau_max, or its default when None
@@ -97,6 +100,8 @@ class FeatureBuilder:
         names += [("vel", 2), ("omega", 1), ("accel", 3), ("sigma", 2), ("d_e_p", 2), ("d_leader_slot", 2)]
         names += [(f"nbr{k}_{n}", w) for k in range(self.K) for n, w in (("d_rel_pos", 2), ("d_rel_heading", 1))]
         names += [("target_vel", 2), ("last_action", 2)]
+        names += [(f"obj{k}_{n}", w) for k in range(self.M)
+                  for n, w in (("mask", 1), ("rel_pos", 2), ("clearance", 1), ("radius", 1))]
         out, i = {}, 0
         for n, w in names:
             out[n] = slice(i, i + w)
@@ -159,7 +164,10 @@ class FeatureBuilder:
             dang = np.arctan2(hd[..., 1] * phd[..., 0] - hd[..., 0] * phd[..., 1],
                               hd[..., 0] * phd[..., 0] + hd[..., 1] * phd[..., 1])
             der += [_rot((g(f"nbr{k}_rel_pos") - g(f"nbr{k}_rel_pos", prev)) / dt, c, s), (dang / dt)[..., None]]
-        out = np.concatenate(cur + der + [target, last_action], axis=-1)
+        objs = []
+        for k in range(self.M):  # last, so that a layout without objects is a prefix (a warm start's zero inputs)
+            objs += [g(f"obj{k}_mask"), _rot(g(f"obj{k}_rel_pos"), c, s), g(f"obj{k}_clearance"), g(f"obj{k}_radius")]
+        out = np.concatenate(cur + der + [target, last_action] + objs, axis=-1)
         if update:
             self._have_vel[:] = self._have
             self._prev_vel[:] = vel

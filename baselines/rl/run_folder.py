@@ -10,6 +10,7 @@ Layout (``DIR``)::
                          and latest.json, the manifest naming the newest
     tb/                  TensorBoard logs
     evaluations.csv|json the learning curve; timing.json the wall time and the share inside the env
+    warm_start.json      (a warm-started run) the folder it started from and that folder's whole budget
     .lock                the pid of the process training there (empty when none)
 """
 
@@ -41,7 +42,7 @@ class RunFolderError(ValueError):
 
 #: what a run writes into its folder (``--overwrite`` removes exactly these)
 RUN_FILES = ("config.json", "model.zip", "vecnormalize.pkl", "vecnormalize.json", "checkpoints", "tb", "evaluations.csv",
-             "evaluations.json", "timing.json")
+             "evaluations.json", "timing.json", "warm_start.json")
 #: a torn temp file of :func:`baselines.safeio.atomic_write` (``<name>.tmp<pid>``)
 _TEMP_FILE = re.compile(r"\.tmp\d+$")
 
@@ -157,6 +158,7 @@ class RunFolder:
         self.out = out
         self.config_path = os.path.join(out, "config.json")
         self.timing_path = os.path.join(out, "timing.json")
+        self.warm_start_path = os.path.join(out, "warm_start.json")
         self.curve_path = os.path.join(out, "evaluations.json")
         self.checkpoints = os.path.join(out, "checkpoints")
         self.tb = os.path.join(out, "tb")

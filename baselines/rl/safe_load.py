@@ -30,7 +30,7 @@ from fftenv.files import read_regular_file
 from baselines.rl.algos import ALGOS
 from baselines.safeio import atomic_write_json
 
-__all__ = ["policy_kwargs_from_spec", "load_policy_weights", "NormStats", "save_norm_stats", "load_norm_stats",
+__all__ = ["policy_kwargs_from_spec", "read_policy_state", "load_policy_weights", "NormStats", "save_norm_stats", "load_norm_stats",
            "norm_stats_of", "write_safe_stats", "MAX_MODEL_BYTES"]
 
 #: a model.zip (or one of its members) larger than this is refused
@@ -53,11 +53,9 @@ def policy_kwargs_from_spec(spec: dict | None) -> dict:
     return spec
 
 
-def load_policy_weights(path: str, algo: str, algo_kwargs: dict, obs_dim: int, act_dim: int):
-    """The SB3 policy of ``algo`` (``MlpPolicy``, built from ``algo_kwargs``' ``policy_kwargs``
-    for observations of ``obs_dim`` and actions in ``[-1, 1]^act_dim``) with the weights of
-    ``path``'s ``policy.pth``, read as tensors only. Errors name the file."""
-    import gymnasium as gym
+def read_policy_state(path: str) -> dict:
+    """The state dict in ``path``'s (an SB3 ``model.zip``) ``policy.pth``, read as tensors only.
+    Errors name the file."""
     import torch as th
 
     try:
@@ -73,6 +71,16 @@ def load_policy_weights(path: str, algo: str, algo_kwargs: dict, obs_dim: int, a
         raise ValueError(f"model {path} cannot be loaded ({type(exc).__name__}: {' '.join(str(exc).split())})") from exc
     if not isinstance(state, dict):
         raise ValueError(f"model {path}: policy.pth holds a {type(state).__name__}, not a state dict")
+    return state
+
+
+def load_policy_weights(path: str, algo: str, algo_kwargs: dict, obs_dim: int, act_dim: int):
+    """The SB3 policy of ``algo`` (``MlpPolicy``, built from ``algo_kwargs``' ``policy_kwargs``
+    for observations of ``obs_dim`` and actions in ``[-1, 1]^act_dim``) with the weights of
+    ``path``'s ``policy.pth`` (:func:`read_policy_state`). Errors name the file."""
+    import gymnasium as gym
+
+    state = read_policy_state(path)
     kw = policy_kwargs_from_spec((algo_kwargs or {}).get("policy_kwargs"))
     if algo in ("ppo", "sac") and (algo_kwargs or {}).get("use_sde"):
         kw["use_sde"] = True

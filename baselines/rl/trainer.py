@@ -26,12 +26,16 @@ from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.utils import get_schedule_fn
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-from baselines.cli import command_line, duration_text, interrupt_note
+from fftenv.config import make_config
+
+from baselines.cli import command_line, duration_text, interrupt_note, read_json
 from baselines.rl.algos import ALGOS
 from baselines.rl.callbacks import Checkpoint, EnvStats, Evaluate, ProgressBar, RunClock, say
 from baselines.rl.config import RunSpec, curriculum_stages, stage_learning_rates
+from baselines.rl.features import FeatureBuilder
+from baselines.rl.policies import read_run_config
 from baselines.rl.run_folder import CheckpointError, RunFolder
-from baselines.rl.safe_load import load_norm_stats, policy_kwargs_from_spec
+from baselines.rl.safe_load import load_norm_stats, policy_kwargs_from_spec, read_policy_state
 from baselines.rl.vec_env import Timers, make_vec_env
 from baselines.safeio import atomic_write_json
 
@@ -146,6 +150,83 @@ def _resumed_model(Algo, venv, latest: dict, tb_dir: str):
     return model
 
 
+#: what a warm start's folder must share with the run it starts: the policy's inputs, outputs and shape
+WARM_START_KEYS = ("algo", "mode", "features", "residual", "residual_scale", "controller_kwargs")
+
+
+def _warm_start(model, venv, spec: RunSpec) -> dict:
+    """Start ``model`` from ``spec.config.init_from``'s policy weights (tensors only) and observation
+    statistics (numbers only; the return statistics start afresh, the task's reward scale may differ).
+    The folder must have been trained with the same :data:`WARM_START_KEYS` and network: a
+    ``ValueError`` names ``init_from`` and the difference. Returns ``warm_start.json``: the folder and
+    its whole budget (its own timesteps and wall time plus those of its own warm start, if any)."""
+    src = spec.config.init_from
+    try:
+        theirs = RunSpec.from_meta(read_run_config(src)).to_meta()
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"init_from {src!r}: not a training folder with a readable config.json ({exc})") from exc
+    ours = spec.to_meta()
+    for key in WARM_START_KEYS:
+        if theirs.get(key) != ours.get(key):
+            raise ValueError(f"init_from {src!r}: its {key} is {theirs.get(key)!r}, this run's {ours.get(key)!r} "
+                             "(a warm start needs the same policy inputs and outputs)")
+    net = ("policy_kwargs",)
+    if {k: theirs["algo_kwargs"].get(k) for k in net} != {k: ours["algo_kwargs"].get(k) for k in net}:
+        raise ValueError(f"init_from {src!r}: its algo_kwargs.policy_kwargs differ from this run's")
+    state = _extended_inputs(read_policy_state(os.path.join(src, "model.zip")), model.policy.state_dict(), theirs,
+                             ours, src)
+    try:
+        model.policy.load_state_dict(state, strict=True)
+    except (RuntimeError, ValueError) as exc:
+        raise ValueError(f"init_from {src!r}: its weights do not fit this run's policy "
+                         f"({' '.join(str(exc).split())[:300]})") from exc
+    stats = load_norm_stats(os.path.join(src, "vecnormalize.json"))
+    n_new = venv.observation_space.shape[0] - stats.mean.shape[0]
+    if n_new:  # the new inputs start at SB3's initial statistics (mean 0, variance 1)
+        stats.mean = np.concatenate((stats.mean, np.zeros(n_new)))
+        stats.var = np.concatenate((stats.var, np.ones(n_new)))
+    stats.ret = None
+    stats.apply_to(venv)
+    folder = RunFolder(src)
+    wall = (folder.read_timing() or {}).get("wall_total_s")
+    record = {"from": src, "timesteps": int(theirs["timesteps"]), "wall_s": wall}
+    if os.path.exists(folder.warm_start_path):
+        prior = read_json(folder.warm_start_path, "warm start")
+        record["timesteps"] += int(prior.get("timesteps") or 0)
+        record["wall_s"] = None if wall is None or prior.get("wall_s") is None else wall + float(prior["wall_s"])
+        record["via"] = prior.get("from")
+    return record
+
+
+def _feature_layout(meta: dict) -> list[tuple]:
+    """``[(name, start, stop)]`` of the policy features of a run's ``config.json``."""
+    fb = FeatureBuilder(make_config(meta["scenario"], **meta["env_kwargs"]), 1, meta["features"])
+    return [(n, sl.start, sl.stop) for n, sl in fb.layout.items()]
+
+
+def _extended_inputs(theirs: dict, ours: dict, their_meta: dict, our_meta: dict, src: str) -> dict:
+    """``theirs`` (a state dict) fitted to ``ours``: when this run's features extend the folder's at
+    the end (object slots), the first layers' new input columns are zeros, so that the run starts
+    as the folder's policy, which did not see those inputs. Other shapes are left to
+    ``load_state_dict`` to refuse."""
+    shapes = {k: tuple(v.shape) for k, v in theirs.items() if k in ours and tuple(v.shape) != tuple(ours[k].shape)}
+    if not shapes:
+        return theirs
+    old, new = _feature_layout(their_meta), _feature_layout(our_meta)
+    if new[:len(old)] != old:
+        raise ValueError(f"init_from {src!r}: its features are not the first of this run's (a warm start may only "
+                         "add inputs at the end: object slots)")
+    f_old, f_new = old[-1][2], new[-1][2]
+    out = dict(theirs)
+    for k in shapes:
+        t, o = theirs[k], ours[k]
+        if t.dim() == 2 and t.shape[0] == o.shape[0] and t.shape[1] == f_old and o.shape[1] == f_new:
+            w = th.zeros_like(o)
+            w[:, :f_old] = t
+            out[k] = w
+    return out
+
+
 def _rounded_total(algo: str, model, stages, *, num_envs: int, start: int) -> tuple[int, int]:
     """The timesteps SB3 will actually reach (it trains whole rollouts / whole env steps) and
     the granularity: PPO ``n_steps * num_envs``, SAC/TD3 ``train_freq * num_envs``."""
@@ -206,6 +287,7 @@ class Trainer:
         self.timers = Timers()
         self.envs = _StageEnvs(spec, self.timers)
         self.model = self.state = None
+        self.warm_start = None  # warm_start.json of a run started from another's weights
         self.callbacks = []
         self._ck = self._eval = None
 
@@ -234,6 +316,8 @@ class Trainer:
         else:
             self.model = self._new_model(Algo, venv)
             atomic_write_json(self.folder.config_path, spec.to_meta())
+            if self.warm_start is not None:
+                atomic_write_json(self.folder.warm_start_path, self.warm_start)
         self.state.start = int(self.model.num_timesteps)
         self.state.stage = k0
         self._make_callbacks()
@@ -330,11 +414,14 @@ class Trainer:
             raise ValueError(f"algo_kwargs.n_steps={n_steps} x {venv.num_envs} slots (n_formations="
                              f"{spec.config.n_formations}) is over {MAX_ROLLOUT_TRANSITIONS} transitions per rollout")
         try:
-            return Algo("MlpPolicy", venv, seed=spec.seed, device="cpu", tensorboard_log=self.folder.tb,
-                        verbose=0, **_algo_kwargs(spec, venv))
+            model = Algo("MlpPolicy", venv, seed=spec.seed, device="cpu", tensorboard_log=self.folder.tb,
+                         verbose=0, **_algo_kwargs(spec, venv))
         except AssertionError as exc:  # SB3 checks some settings with assert: name them in one line
             raise ValueError(f"algo_kwargs {spec.config.algo_kwargs}: rejected by SB3's {Algo.__name__} "
                              f"({' '.join(str(exc).split()) or 'assertion failed'})") from exc
+        if spec.config.init_from:
+            self.warm_start = _warm_start(model, venv, spec)
+        return model
 
     def _switch_stage(self, k: int, stage_kwargs: dict) -> None:
         old = self.model.get_vec_normalize_env()

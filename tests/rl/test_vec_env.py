@@ -181,6 +181,31 @@ def test_feature_builder_history_reset():
     assert np.all(f2[0, :, diff] == 0) and np.any(f2[1, :, fb.layout["vel"]] != 0)
 
 
+def test_object_features_are_the_nearest_objects_in_the_body_frame():
+    """With object slots the features end with each slot's mask, centre - p_i rotated by -theta_i,
+    clearance and radius, and the layout without objects is their prefix (a warm start's zero inputs)."""
+    cfg = fftenv.make_config("paper", obstacles={"type": "list", "obstacles": [[3.0, 0.5, 0.3], [6.0, -1.0, 0.4]]},
+                             object_slots=3)
+    fb = FeatureBuilder(cfg, 1, "body")
+    plain = FeatureBuilder(fftenv.make_config("paper"), 1, "body")
+    assert fb.dim == 23 + 10 * fb.K + 5 * 3 and list(fb.layout)[:len(plain.layout)] == list(plain.layout)
+    env = fftenv.parallel_env(scenario="paper", obstacles={"type": "list", "obstacles": [[3.0, 0.5, 0.3],
+                                                                                        [6.0, -1.0, 0.4]]},
+                              object_slots=3)
+    obs, _ = env.reset(seed=0)
+    raw = np.stack([obs[a] for a in env.agents])[None].astype(float)
+    f = fb(raw, np.zeros((1, 4, 2)))[0]
+    L = fb.L
+    for i in range(4):
+        th = raw[0, i, L["theta"]][0]
+        for k in range(3):
+            rel = raw[0, i, L[f"obj{k}_rel_pos"]]
+            body = [np.cos(th) * rel[0] + np.sin(th) * rel[1], -np.sin(th) * rel[0] + np.cos(th) * rel[1]]
+            np.testing.assert_allclose(f[i, fb.layout[f"obj{k}_rel_pos"]], body, rtol=1e-6, atol=1e-6)
+            for n in ("mask", "clearance", "radius"):
+                np.testing.assert_allclose(f[i, fb.layout[f"obj{k}_{n}"]], raw[0, i, L[f"obj{k}_{n}"]], rtol=1e-6)
+
+
 def test_sigma_feature_estimates_the_disturbance():
     """accel minus the nominal torque response is about the true lumped disturbance (5)-(6)."""
     v = _venv(B=1, max_cycles=60, env_kwargs={"control_dt": 0.01, "physics_dt": 0.001})
