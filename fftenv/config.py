@@ -83,6 +83,7 @@ class EnvConfig:
     obstacles: ObstacleLayout | None = None
     contact: ContactSpec | None = None
     object_slots: int = 0  # K nearest objects at the end of each robot's observation
+    obs_messages: bool = False  # each neighbour slot's v_j, after everything else in the observation
 
     @property
     def comm_adjacency(self) -> np.ndarray:
@@ -140,6 +141,7 @@ class EnvConfig:
             **{k: getattr(self, k).to_spec() for k in ("sensing", "comm", "actuation", "randomize_robot", "obstacles",
                                                        "contact") if getattr(self, k) is not None},
             **({"object_slots": self.object_slots} if self.object_slots else {}),
+            **({"obs_messages": True} if self.obs_messages else {}),
         }
 
 
@@ -214,6 +216,7 @@ def _make_config(scenario="paper", **kwargs) -> EnvConfig:
         render_trail=checked(spec, "render_trail"),
         sensing=sensing, comm=comm, actuation=ActuatorModel.from_spec(spec.get("actuation", default("actuation")), action_mode),
         randomize_robot=randomize_robot, obstacles=obstacles, contact=contact, object_slots=object_slots,
+        obs_messages=checked(spec, "obs_messages"),
     )
 
 

@@ -15,7 +15,7 @@ from types import MappingProxyType
 from typing import Any, Callable
 
 from .leader import LeaderParams
-from .validation import check_choice, check_number, check_pair, check_positive
+from .validation import check_choice, check_flag, check_number, check_pair, check_positive
 
 __all__ = ["Param", "PARAMS", "DEFAULTS", "ENV_PARAMETERS", "ENV_KWARGS", "ENV_ONLY_PARAMETERS", "ACTION_MODES",
            "OBS_MODES", "DEFAULT_EPISODE_S", "param", "default", "checked", "arguments_table"]
@@ -92,6 +92,9 @@ PARAMS = (
     Param("inner_loop_gain", "float", 20.0, "velocity mode: inner loop bandwidth [1/s]", _pos),
     Param("obs_mode", "str", "output", '"output" (pose only, as in the paper) or "full" (adds true v, omega)',
           lambda name, v: check_choice(name, v, OBS_MODES)),
+    Param("obs_messages", "bool", False, "true: each neighbour slot also holds the in-neighbour's measured forward "
+          "speed v_j, sent over the links like its pose: what the controller's messages carry (`nbr{k}_v`, at the "
+          "end of the observation)", check_flag),
     Param("neighbour_slots", "int", None, "K, padded neighbour slots; at most 1024 (`MAX_NEIGHBOUR_SLOTS`)",
           shown="max in-degree"),
     Param("reward_weights", "dict", None, "weights of the reward terms", shown="see Rewards"),

@@ -1,7 +1,9 @@
 """Per-robot observations over the graph's in-neighbours, padded to a fixed number of slots.
 
-Layout of robot i's observation (``obs_mode="output"``; ``"full"`` appends ``v, omega``).
-``OBS_FIELDS`` names every slice; :func:`layout` returns ``{name: slice}`` for a config.
+Layout of robot i's observation: the own block, the neighbour slots, ``v, omega`` with
+``obs_mode="full"``, the nearest-object slots, and with ``obs_messages`` each neighbour slot's
+:data:`MESSAGE_FIELDS` last (so every other field keeps its offset with the option on or off).
+:func:`layout` returns ``{name: slice}`` for a config.
 """
 
 from __future__ import annotations
@@ -11,7 +13,8 @@ import numpy as np
 from .numerics import jit, wrap_angle
 from .obstacles import OBJECT_DIM, OBJECT_FIELDS
 
-__all__ = ["OWN_FIELDS", "SLOT_FIELDS", "layout", "obs_dim", "neighbour_table", "write_own", "write_slot"]
+__all__ = ["OWN_FIELDS", "SLOT_FIELDS", "MESSAGE_FIELDS", "layout", "obs_dim", "neighbour_table", "write_own",
+           "write_slot"]
 
 #: (name, width, meaning) of the robot's own block, in order
 OWN_FIELDS = (
@@ -36,17 +39,28 @@ SLOT_FIELDS = (
 )
 FULL_FIELDS = (("v", 1, "true linear velocity v_i [m/s] (obs_mode='full' only)"),
                ("omega", 1, "true angular velocity omega_i [rad/s] (obs_mode='full' only)"))
+#: (name, width, meaning) of each neighbour slot's message fields (``obs_messages``), after the rest: what
+#: the paper's controller receives from an in-neighbour besides its pose. Its messages are (v-hat_j,
+#: theta-hat_j); the heading is already in ``rel_heading``, so the speed is the one field to add. omega_j is
+#: left out: (24) does not use it, and a policy given it would know more than the controller.
+MESSAGE_FIELDS = (
+    ("v", 1, "v_j, neighbour j's forward speed as it measured and sent it (the sensor's delay, the links' "
+             "delay and losses) [m/s]"),
+)
 OWN_DIM = sum(w for _, w, _ in OWN_FIELDS)
 SLOT_DIM = sum(w for _, w, _ in SLOT_FIELDS)
+MESSAGE_DIM = sum(w for _, w, _ in MESSAGE_FIELDS)
 
 
-def obs_dim(n_slots: int, obs_mode: str, object_slots: int = 0) -> int:
-    return OWN_DIM + n_slots * SLOT_DIM + (2 if obs_mode == "full" else 0) + object_slots * OBJECT_DIM
+def obs_dim(n_slots: int, obs_mode: str, object_slots: int = 0, messages: bool = False) -> int:
+    return (OWN_DIM + n_slots * SLOT_DIM + (2 if obs_mode == "full" else 0) + object_slots * OBJECT_DIM
+            + (n_slots * MESSAGE_DIM if messages else 0))
 
 
-def layout(n_slots: int, obs_mode: str, object_slots: int = 0) -> dict[str, slice]:
+def layout(n_slots: int, obs_mode: str, object_slots: int = 0, messages: bool = False) -> dict[str, slice]:
     """``{name: slice}``; neighbour fields are named ``nbr{k}_{field}`` for k = 0..K-1, the nearest-object
-    slots (:data:`fftenv.obstacles.OBJECT_FIELDS`, at the end) ``obj{k}_{field}``."""
+    slots (:data:`fftenv.obstacles.OBJECT_FIELDS`) ``obj{k}_{field}``, then with ``messages`` the neighbour
+    slots' :data:`MESSAGE_FIELDS` ``nbr{k}_{field}``."""
     out, i = {}, 0
     for name, w, _ in OWN_FIELDS:
         out[name] = slice(i, i + w)
@@ -62,6 +76,10 @@ def layout(n_slots: int, obs_mode: str, object_slots: int = 0) -> dict[str, slic
     for k in range(object_slots):
         for name, w, _ in OBJECT_FIELDS:
             out[f"obj{k}_{name}"] = slice(i, i + w)
+            i += w
+    for k in range(n_slots if messages else 0):
+        for name, w, _ in MESSAGE_FIELDS:
+            out[f"nbr{k}_{name}"] = slice(i, i + w)
             i += w
     return out
 
@@ -120,11 +138,12 @@ class ObservationBuilder:
         self.K = cfg.neighbour_slots
         self.full = cfg.obs_mode == "full"
         self.n_objects = getattr(cfg, "object_slots", 0)
+        self.messages = bool(getattr(cfg, "obs_messages", False))
         self.base_dim = obs_dim(self.K, cfg.obs_mode)  # what fftenv.outputs writes; the object slots follow
-        self.dim = obs_dim(self.K, cfg.obs_mode, self.n_objects)
+        self.dim = obs_dim(self.K, cfg.obs_mode, self.n_objects, self.messages)
         # slots on the union of every graph the robots may use (a switching schedule's too)
         self.nbr_idx, self.nbr_mask = neighbour_table(getattr(cfg, "comm_adjacency", cfg.graph.adjacency), self.K)
         self.pin = cfg.graph.pinning
         self.hear = (self.pin > 0).astype(float)
         self.rel_offset = (cfg.formation[self.nbr_idx] - cfg.formation[:, None, :]) * self.nbr_mask[..., None]
-        self.L = layout(self.K, cfg.obs_mode, self.n_objects)
+        self.L = layout(self.K, cfg.obs_mode, self.n_objects, self.messages)

@@ -206,7 +206,8 @@ class PathFormationEnv(ParallelEnv):
         n = self.config.n_robots
         self.possible_agents = [f"robot_{i + 1}" for i in range(n)]
         self.agents = []
-        self.obs_layout = layout(self.config.neighbour_slots, self.config.obs_mode, self.config.object_slots)
+        self.obs_layout = layout(self.config.neighbour_slots, self.config.obs_mode, self.config.object_slots,
+                                 self.config.obs_messages)
         self._obs_space = observation_space(self.config)
         self._act_space = action_space(self.config)
         self._obs_spaces = {a: self._obs_space for a in self.possible_agents}

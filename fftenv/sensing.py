@@ -18,20 +18,25 @@ __all__ = ["Sensor", "Links", "Actuator"]
 
 class Sensor:
     """The pose sensor (``sensing``, a :class:`~fftenv.imperfections.SensorModel` or ``None`` for
-    exact poses): ``quantize(pose(t - delay) + bias + noise)`` of every robot, ``(B, N, 3)``."""
+    exact poses): ``quantize(pose(t - delay) + bias + noise)`` of every robot, ``(B, N, 3)``.
 
-    def __init__(self, model, batch_size: int, n_robots: int):
-        self.model, self.B, self.N = model, batch_size, n_robots
+    ``width=4`` (the env's ``obs_messages``): each record also carries the robot's forward speed v, the one
+    it sends its neighbours, measured at the pose's time (the sensor's delay) but otherwise exact: the
+    model's noise, bias and quantization are the pose's (m, rad), and no speed sensor error is modelled.
+    The random draws are the pose's only, so the option changes no other number."""
+
+    def __init__(self, model, batch_size: int, n_robots: int, width: int = 3):
+        self.model, self.B, self.N, self.W = model, batch_size, n_robots, int(width)
         self.delay = model.delay if model is not None else 0
         self._noise_std = None if model is None else np.array([model.noise[0], model.noise[0], model.noise[1]])
         self._bias_std = None if model is None else np.array([model.bias[0], model.bias[0], model.bias[1]])
 
     def reset(self, rng, pose, idx, full: bool) -> np.ndarray:
-        """Start formations ``idx`` at the true ``pose (len(idx), N, 3)`` (``full``: all of them,
+        """Start formations ``idx`` at the true ``pose (len(idx), N, width)`` (``full``: all of them,
         which clears the history); draws their biases, returns their first measurement."""
         if full:
             self.bias = np.zeros((self.B, self.N, 3))
-            self._hist = np.zeros((self.delay + 1, self.B, self.N, 3))  # true poses, a ring buffer
+            self._hist = np.zeros((self.delay + 1, self.B, self.N, self.W))  # true poses, a ring buffer
             self._head = 0
         m = self.model
         if m is not None and any(m.bias):
@@ -40,7 +45,7 @@ class Sensor:
         return self._corrupt(pose, rng, idx)
 
     def measure(self, pose, rng) -> np.ndarray:
-        """After a step: record the true ``pose (B, N, 3)``, return the (delayed) measurement."""
+        """After a step: record the true ``pose (B, N, width)``, return the (delayed) measurement."""
         L = self._hist.shape[0]
         self._head += 1
         self._hist[self._head % L] = pose
@@ -49,11 +54,12 @@ class Sensor:
     def _corrupt(self, pose, rng, idx=slice(None)):
         """Bias, noise and quantization on a true (delayed) ``pose``."""
         m = self.model
+        out = pose.copy()
         if m is None:
-            return pose.copy()
-        out = pose + self.bias[idx]
+            return out
+        out[..., :3] += self.bias[idx]
         if any(m.noise):
-            out += rng.standard_normal(out.shape) * self._noise_std
+            out[..., :3] += rng.standard_normal(out.shape[:-1] + (3,)) * self._noise_std
         qp, qh = m.quantization
         if qp > 0:
             out[..., :2] = qp * np.round(out[..., :2] / qp)
@@ -83,9 +89,9 @@ class Links:
         """Start formations ``idx`` with every slot holding the sender's measurement ``meas``
         (``rng``: the noise stream, for the start states of bursty channels)."""
         if full:
-            self._hist = np.zeros((self.model.max_delay + 1, self.B, meas.shape[1], 3))  # sent measurements
+            self._hist = np.zeros((self.model.max_delay + 1, self.B) + meas.shape[1:])  # sent measurements
             self._head = 0
-            self.recv = np.zeros((self.B,) + self.slots.shape + (3,))
+            self.recv = np.zeros((self.B,) + self.slots.shape + meas.shape[2:])
             self.delivered = np.ones((self.B,) + self.slots.shape, dtype=bool)
             self.bad = np.zeros((self.B,) + self.slots.shape, dtype=bool)
         self._hist[:, idx] = meas
@@ -105,8 +111,9 @@ class Links:
         return w[g]
 
     def deliver(self, meas, t, rng) -> np.ndarray:
-        """After a step: send every robot's measurement ``meas (B, N, 3)``; returns what each slot
-        holds now, ``(B, N, K, 3)`` (also ``recv``; ``delivered (B, N, K)``: got a fresh one)."""
+        """After a step: send every robot's measurement ``meas (B, N, W)`` (W = 3, the pose, or 4 with
+        its speed); returns what each slot holds now, ``(B, N, K, W)`` (also ``recv``; ``delivered (B, N,
+        K)``: got a fresh one)."""
         L = self._hist.shape[0]
         self._head += 1
         self._hist[self._head % L] = meas

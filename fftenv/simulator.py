@@ -122,7 +122,9 @@ class FormationSim:
         self._rand = cfg.randomize_robot
         self._imperfect = cfg.sensing is not None or cfg.comm is not None
         self._noise_rng = None  # per-episode noise and packet losses, seeded at a full reset
-        self.sensor = Sensor(cfg.sensing, self.B, self.N) if self._imperfect else None
+        # what a robot measures of itself, and sends: its pose [x, y, theta], with obs_messages also its speed v
+        self._W = 4 if self.obs_builder.messages else 3
+        self.sensor = Sensor(cfg.sensing, self.B, self.N, self._W) if self._imperfect else None
         self.links_model = None if cfg.comm is None else \
             Links(cfg.comm, cfg.graph, self._nbr, self.obs_builder.nbr_mask, self.B)
         self.actuator = None if cfg.actuation is None else Actuator(cfg.actuation, cfg.control_dt, self.B, self.N)
@@ -264,7 +266,7 @@ class FormationSim:
         full = self._noise_rng is None or len(idx) == self.B
         if full:
             self._noise_rng = np.random.default_rng(rng.integers(2 ** 63))  # per-step noise and packet losses
-        meas = self.sensor.reset(self._noise_rng, self.s[idx, :, :3], idx, full)
+        meas = self.sensor.reset(self._noise_rng, self.s[idx, :, :self._W], idx, full)
         if self.links_model is not None:
             self.links_model.reset(meas, idx, full, self._noise_rng)
         if len(idx) == self.B:
@@ -275,13 +277,14 @@ class FormationSim:
 
     def _advance_sensing(self):
         """After a step: new measurements (delayed, noisy) and the messages delivered over the links."""
-        self._meas = self.sensor.measure(self.s[..., :3], self._noise_rng)
+        self._meas = self.sensor.measure(self.s[..., :self._W], self._noise_rng)
         if self.links_model is not None:
             self.links_model.deliver(self._meas, self.t, self._noise_rng)
 
     @property
     def _recv(self) -> np.ndarray:
-        """``(B, N, K, 3)``: what each neighbour slot holds (the links' ``recv``)."""
+        """``(B, N, K, 3)`` (``4`` with ``obs_messages``: the speed last): what each neighbour slot holds
+        (the links' ``recv``)."""
         return self.links_model.recv
 
     def links(self) -> dict:
@@ -427,7 +430,7 @@ class FormationSim:
     def measurement(self) -> np.ndarray:
         """The measured output ``(x, y, theta)`` of each robot, ``(B, N, 3)``: the true pose,
         or with ``sensing`` its delayed, biased, noisy, quantized measurement."""
-        return self._meas if self._imperfect else self.s[..., :3]
+        return self._meas[..., :3] if self._imperfect else self.s[..., :3]
 
     def observe(self) -> np.ndarray:
         """The observation ``(B, N, D)`` of every robot (layout of :mod:`fftenv.observations`): what
@@ -457,6 +460,9 @@ class FormationSim:
            (float(self.cfg.leader.v_s), self.tau_ref, ob.full), (e, obs, terms))
         if ob.n_objects:
             obs = np.concatenate([obs, self.object_slots(meas, sel).reshape(B, N, -1).astype(obs_dtype)], axis=-1)
+        if ob.messages:  # the slots' senders' speeds, from what the compiled pass read their poses from
+            sent = recv[..., 3:4] if lm is not None else meas[:, self._nbr, 3:4]
+            obs = np.concatenate([obs, (sent * (Wo > 0.0)[..., None]).reshape(B, N, -1).astype(obs_dtype)], axis=-1)
         return e, obs, terms
 
     def object_slots(self, meas=None, index=None) -> np.ndarray:
@@ -474,8 +480,9 @@ class FormationSim:
         """With ideal sensing and links: the arguments of :func:`fftenv.outputs.outputs` that stay the
         same every step, its ``graph`` ``(recv, received, nbr, W, Wo, pin, p_d, rel_off)`` and ``consts``
         ``(v_s, tau_ref, full)`` (for compiled loops that compose the outputs pass)."""
-        if self._imperfect or self.obs_builder.n_objects or self.contact is not None:
-            raise ValueError("outputs_inputs: ideal sensing and links only (sensing and comm None), no obstacles or contact")
+        if self._imperfect or self.obs_builder.n_objects or self.contact is not None or self.obs_builder.messages:
+            raise ValueError("outputs_inputs: ideal sensing and links only (sensing and comm None), no obstacles, "
+                             "contact or obs_messages")
         return ((self._no_recv, False, self._nbr, self._nbr_w, self._nbr_w[None], self.pin, self.p_d, self._rel_off),
                 (float(self.cfg.leader.v_s), self.tau_ref, self.obs_builder.full))
 

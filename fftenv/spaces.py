@@ -13,7 +13,7 @@ __all__ = ["observation_space", "action_space", "central_spaces"]
 def observation_space(cfg) -> spaces.Box:
     """One robot's ``Box((D,), float32)``: unbounded but for the headings' cos/sin and relative
     headings in [-1, 1], the masks (neighbour and object slots) in [0, 1] and theta in [-pi, pi]."""
-    L = layout(cfg.neighbour_slots, cfg.obs_mode, cfg.object_slots)
+    L = layout(cfg.neighbour_slots, cfg.obs_mode, cfg.object_slots, cfg.obs_messages)
     dim = max(s.stop for s in L.values())
     low, high = np.full(dim, -np.inf, np.float32), np.full(dim, np.inf, np.float32)
     for name, sl in L.items():

@@ -139,3 +139,10 @@ def check_choice(name, value, choices):
     if not isinstance(value, str) or value not in choices:
         raise ValueError(f"{name} must be one of {tuple(choices)}, got {value!r}")
     return value
+
+
+def check_flag(name, value) -> bool:
+    """``True`` or ``False`` (a Python or NumPy bool; not 0/1 or a string, which would hide a typo in a file)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be true or false, got {short(value)}")
+    return bool(value)

@@ -88,7 +88,7 @@ def compiled_loop_supported(sim, ctrl) -> bool:
     """Whether :func:`run_sampled` runs ``sim`` and ``ctrl`` in the compiled loop (else: the Python one)."""
     cfg = sim.cfg
     return (cfg.sensing is None and cfg.comm is None and cfg.actuation is None and cfg.action_mode == "torque"
-            and cfg.obstacles is None and cfg.contact is None
+            and cfg.obstacles is None and cfg.contact is None and not cfg.obs_messages
             and type(ctrl.mailbox) is Mailbox and not ctrl.gains.q_anchor)
 
 
