@@ -13,8 +13,8 @@ import numpy as np
 from .numerics import jit, wrap_angle
 from .obstacles import OBJECT_DIM, OBJECT_FIELDS
 
-__all__ = ["OWN_FIELDS", "SLOT_FIELDS", "MESSAGE_FIELDS", "layout", "obs_dim", "neighbour_table", "write_own",
-           "write_slot"]
+__all__ = ["OWN_FIELDS", "SLOT_FIELDS", "MESSAGE_FIELDS", "layout", "obs_dim", "reslot_index", "neighbour_table",
+           "write_own", "write_slot"]
 
 #: (name, width, meaning) of the robot's own block, in order
 OWN_FIELDS = (
@@ -82,6 +82,20 @@ def layout(n_slots: int, obs_mode: str, object_slots: int = 0, messages: bool = 
             out[f"nbr{k}_{name}"] = slice(i, i + w)
             i += w
     return out
+
+
+def reslot_index(k_from: int, k_to: int, obs_mode: str, object_slots: int = 0,
+                 messages: bool = False) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(src, dst, D_to)``: an observation with ``k_from`` neighbour slots in the layout of ``k_to`` is
+    ``out = zeros(D_to); out[..., dst] = obs[..., src]``. Every field of the same name is copied; slots
+    beyond ``k_from`` stay zero and those beyond ``k_to`` are dropped. This is exact when the dropped slots
+    are empty: used slots come first and empty ones are all zeros."""
+    a = layout(k_from, obs_mode, object_slots, messages)
+    b = layout(k_to, obs_mode, object_slots, messages)
+    pairs = [(i, j) for name, sl in b.items() if name in a
+             for i, j in zip(range(a[name].start, a[name].stop), range(sl.start, sl.stop))]
+    src, dst = (np.array(x, dtype=np.int64) for x in zip(*pairs))
+    return src, dst, obs_dim(k_to, obs_mode, object_slots, messages)
 
 
 _OWN = layout(0, "output")

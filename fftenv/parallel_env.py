@@ -12,7 +12,7 @@ from .config import ENV_KWARGS, make_config
 from .infos import INFO_FIELDS, STATE_GLOBAL_FIELDS, STATE_ROBOT_FIELDS, info_arrays, global_state, state_bounds, \
     state_layout, termination_reason
 from .keywords import arguments_table, param
-from .observations import OWN_FIELDS, SLOT_FIELDS, layout
+from .observations import MESSAGE_FIELDS, OWN_FIELDS, SLOT_FIELDS, layout
 from .rendering import Renderer
 from .simulator import FormationSim
 from .spaces import action_space, observation_space
@@ -47,7 +47,7 @@ class PathFormationEnv(ParallelEnv):
     | Agents             | N |
     | Action Shape       | (2,) |
     | Action Values      | [-1, 1] (`tau_max=None`: (-inf, inf), torques in N m) |
-    | Observation Shape  | (15 + 7 K,), K = neighbour_slots (+2 with `obs_mode="full"`, +5 per object slot) |
+    | Observation Shape  | (15 + 7 K,), K = neighbour_slots (+2 with `obs_mode="full"`, +5 per object slot, +K with `obs_messages`) |
     | Observation Values | (-inf, inf); theta in [-pi, pi], cos/sin in [-1, 1], masks in [0, 1] |
     | State Shape        | (10 N + 3,) |
     | State Values       | (-inf, inf); cos/sin in [-1, 1], time_fraction in [0, 1] |
@@ -80,10 +80,11 @@ class PathFormationEnv(ParallelEnv):
 
     ## Observation Space
 
-    Per agent a ``Box(..., (D,), float32)`` with ``D = 15 + 7 K (+ 2 in "full" mode) (+ 5 object_slots)``, where
-    ``K = neighbour_slots`` (default: the graph's largest in-degree, at least 1). Robot i sees
-    only what the graph lets it know: its own measurement, the leader's data if ``a_i0 = 1``
-    and its in-neighbours' relative poses. ``env.obs_layout`` maps every name to its slice.
+    Per agent a ``Box(..., (D,), float32)`` with ``D = 15 + 7 K (+ 2 in "full" mode) (+ 5 object_slots)
+    (+ K with obs_messages)``, where ``K = neighbour_slots`` (default: the graph's largest in-degree, at
+    least 1). Robot i sees only what the graph lets it know: its own measurement, the leader's data if
+    ``a_i0 = 1`` and its in-neighbours' relative poses (with ``obs_messages`` also their sent speeds, what
+    the paper's controller gets in its messages). ``env.obs_layout`` maps every name to its slice.
 
     | Num | Name | Observation |
     |-----|------|-------------|
@@ -93,6 +94,7 @@ class PathFormationEnv(ParallelEnv):
     | 15 + 7K + 0-1 | v, omega | true ``v_i, omega_i`` (only with ``obs_mode="full"``) |
     | D0 + 5k + ... | obj{k}_... | nearest-object slot k = 0..object_slots-1 (after the rest, ``D0 = 15 + 7 K (+ 2)``; nearest first): |
     {object_rows}
+    | D1 + k | nbr{k}_v | with ``obs_messages=True``: {message_v} (``D1 = D0 + 5 object_slots``; last, so every other field keeps its offset) |
 
     In ``obs_mode="output"`` (default) the velocities are not observed, as in the paper: the
     observer's job is left to the policy. With ``obstacles`` or ``contact`` each robot also sees its
@@ -327,6 +329,7 @@ PathFormationEnv.__doc__ = (
     PathFormationEnv.__doc__.replace("{own_rows}", _table_rows(OWN_FIELDS))
     .replace("{slot_rows}", _table_rows(SLOT_FIELDS, prefix="15 + 7k + "))
     .replace("{object_rows}", _table_rows(OBJECT_FIELDS, prefix="D0 + 5k + "))
+    .replace("{message_v}", MESSAGE_FIELDS[0][2])
     .replace("{info_rows}", _info_rows())
     .replace("{arguments_table}", arguments_table(indent="    ").lstrip())
     .replace("{tau_max}", param("tau_max").default_text)

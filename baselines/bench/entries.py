@@ -145,7 +145,10 @@ def default_information(spec: str) -> dict:
         return info
     if d["kind"] == "sb3":
         cfg = _run_cfg(d["run_dir"])
-        info = {"observation": f"features {cfg.get('features', 'body')!r} (baselines.rl.features) of the fftenv observation",
+        msg = bool((cfg.get("env_kwargs") or {}).get("obs_messages", False))  # the training env's (default off)
+        info = {"observation": f"features {cfg.get('features', 'body')!r} (baselines.rl.features) of the fftenv observation"
+                               + (", with the message fields (obs_messages: each in-neighbour's sent speed v_j, through "
+                                  "the env's links)" if msg else ", without the message fields (obs_messages off)"),
                 "messages": None}
         if cfg.get("residual"):
             info["messages"] = "its base controller's: " + _CONTROLLER_INFO["messages"]

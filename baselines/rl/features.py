@@ -43,7 +43,8 @@ class FeatureBuilder:
     leader_slot, leader_ff       2+2   vector to own slot and the leader's nominal velocity (a_i0)
     hears_leader                 1     a_i0
     per slot k: mask, rel_pos,   7     neighbour j: mask, p_j - p_i (body), cos/sin(theta_j -
-    rel_heading, rel_offset            theta_i), p_jd - p_id (body)
+    rel_heading, rel_offset,     (+1)  theta_i), p_jd - p_id (body), and with the env's
+    (v)                                ``obs_messages`` its sent speed v_j (the controller's message)
     vel                          2     (p_i(t) - p_i(t - dt)) / dt, body frame (about [v_i, 0])
     omega                        1     wrap(theta_i(t) - theta_i(t - dt)) / dt
     accel                        3     (vel, omega)(t) - (vel, omega)(t - dt), over dt
@@ -60,7 +61,7 @@ class FeatureBuilder:
     last_action                  2     the normalized torque applied over the last step
     ============================ ===== ===========================================================
 
-    ``F = 23 + 10 K``; :attr:`layout` maps each name to its slice. The leader's ``omega_s``
+    ``F = 23 + 10 K`` (``+ K`` with ``obs_messages``); :attr:`layout` maps each name to its slice. The leader's ``omega_s``
     is left out: ``target_vel`` already carries the slot's actual velocity, and ``omega_s`` is
     constant 0 under a ``fixed`` leader (a curriculum stage), where its normalization would
     degenerate. ``last_action`` is what the robot applied (in residual mode: controller
@@ -74,10 +75,12 @@ class FeatureBuilder:
             raise ValueError(f"features must be one of {FEATURE_KINDS}, got {kind!r}")
         self.kind = kind
         self.B, self.N, self.K = int(batch_size), cfg.n_robots, cfg.neighbour_slots
-        self.L = layout(self.K, cfg.obs_mode)
+        self.messages = bool(getattr(cfg, "obs_messages", False))
+        self.L = layout(self.K, cfg.obs_mode, getattr(cfg, "object_slots", 0), self.messages)
         self.D = max(s.stop for s in self.L.values())
         self.dt = float(cfg.control_dt if dt is None else dt)
-        self.dim = self.D + 2 if kind == "raw" else 23 + 10 * self.K
+        self._slot_fields = ("mask", "rel_pos", "rel_heading", "rel_offset") + (("v",) if self.messages else ())
+        self.dim = self.D + 2 if kind == "raw" else 23 + (10 + self.messages) * self.K
         self.layout = self._layout()
         nominal = RobotParams().arrays(self.N)  # the model knowledge of the controller: Table 1
         tmax = np.asarray(cfg.tau_ref, dtype=float)  # tau_max, or its default when None
@@ -92,8 +95,8 @@ class FeatureBuilder:
         if self.kind == "raw":
             return {"raw": slice(0, self.D), "last_action": slice(self.D, self.D + 2)}
         names = [("e_p", 2), ("leader_slot", 2), ("leader_ff", 2), ("hears_leader", 1)]
-        names += [(f"nbr{k}_{n}", w) for k in range(self.K)
-                  for n, w in (("mask", 1), ("rel_pos", 2), ("rel_heading", 2), ("rel_offset", 2))]
+        width = {"mask": 1, "rel_pos": 2, "rel_heading": 2, "rel_offset": 2, "v": 1}
+        names += [(f"nbr{k}_{n}", width[n]) for k in range(self.K) for n in self._slot_fields]
         names += [("vel", 2), ("omega", 1), ("accel", 3), ("sigma", 2), ("d_e_p", 2), ("d_leader_slot", 2)]
         names += [(f"nbr{k}_{n}", w) for k in range(self.K) for n, w in (("d_rel_pos", 2), ("d_rel_heading", 1))]
         names += [("target_vel", 2), ("last_action", 2)]
@@ -132,6 +135,8 @@ class FeatureBuilder:
         for k in range(K):
             cur += [g(f"nbr{k}_mask"), _rot(g(f"nbr{k}_rel_pos"), c, s), g(f"nbr{k}_rel_heading"),
                     _rot(g(f"nbr{k}_rel_offset"), c, s)]
+            if self.messages:  # a speed: frame-free
+                cur.append(g(f"nbr{k}_v"))
         pos = raw[..., [L["x"].start, L["y"].start]]
         ppos = prev[..., [L["x"].start, L["y"].start]]
         vel = np.concatenate((_rot((pos - ppos) / dt, c, s),

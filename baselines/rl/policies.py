@@ -32,7 +32,7 @@ from dataclasses import replace
 import numpy as np
 
 from fftenv.config import make_config, min_neighbour_slots
-from fftenv.observations import OWN_DIM, SLOT_DIM, obs_dim
+from fftenv.observations import reslot_index
 
 from baselines.cli import read_json
 from baselines.rl.algos import ALGO_NAMES, ALGOS
@@ -70,7 +70,7 @@ MODES = ("shared", "central")
 
 #: what the trained network's input and rate depend on: the env must match the training env here
 #: (a parameter-shared policy acts per robot: any team size with the same neighbour slots)
-FIT_FIELDS = ("n_robots", "neighbour_slots", "obs_mode", "object_slots")
+FIT_FIELDS = ("n_robots", "neighbour_slots", "obs_mode", "object_slots", "obs_messages")
 
 
 class ModelDoesNotFit(ValueError):
@@ -152,7 +152,7 @@ class SB3Policy:
         self._reslot = None
         k_env, k_train = config.neighbour_slots, self.train_cfg.neighbour_slots
         if m.get("mode") == "shared" and k_env != k_train and min_neighbour_slots(config.graph, config.comm) <= k_train:
-            self._reslot = (obs_dim(k_env, config.obs_mode), obs_dim(k_train, config.obs_mode), k_env, k_train)
+            self._reslot = reslot_index(k_env, k_train, config.obs_mode, config.object_slots, config.obs_messages)
             config = replace(config, neighbour_slots=k_train)
         self.feature_config = config
         check_model_fits(run_dir, self.train_cfg, config, m.get("mode", "central"))
@@ -274,15 +274,11 @@ class SB3Policy:
         return u
 
     def _reslotted(self, obs: np.ndarray) -> np.ndarray:
-        """The env's observation ``(B, N, D_env)`` in the training layout (the own block, the first
-        ``k_train`` slots, zero slots appended, then the ``full`` mode's extra fields)."""
-        d_env, d_train, k_env, k_train = self._reslot
-        head = OWN_DIM + min(k_env, k_train) * SLOT_DIM
+        """The env's observation ``(B, N, D_env)`` in the training layout (:func:`fftenv.observations.reslot_index`:
+        every field by name, the first ``k_train`` slots, zero slots appended)."""
+        src, dst, d_train = self._reslot
         out = np.zeros(obs.shape[:-1] + (d_train,))
-        out[..., :head] = obs[..., :head]
-        tail = d_env - (OWN_DIM + k_env * SLOT_DIM)
-        if tail:
-            out[..., d_train - tail:] = obs[..., d_env - tail:]
+        out[..., dst] = obs[..., src]
         return out
 
     def act(self, observations: dict, infos: dict | None = None) -> dict:
