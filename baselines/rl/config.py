@@ -31,7 +31,7 @@ from baselines.rl.residual import RESIDUAL_SCALE
 
 __all__ = ["TrainConfig", "EvalConfig", "CheckpointConfig", "NormalizeConfig", "CurriculumStage", "RunSpec",
            "load_config", "curriculum_stages", "stage_learning_rates", "CONFIG_DIR", "DEFAULT_N_FORMATIONS",
-           "MODES", "FIXED_BY_STAGE"]
+           "MODES", "FIXED_BY_STAGE", "RESIDUAL_INITS"]
 
 CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
 MODES = ("shared", "central")
@@ -39,8 +39,11 @@ MODES = ("shared", "central")
 #: raises it to 32 (PPO's rollouts are cheap per slot, SAC/TD3 train per env step)
 DEFAULT_N_FORMATIONS = 8
 #: env arguments a curriculum stage may not change (the policy's interface and rate)
-FIXED_BY_STAGE = ("n_robots", "graph", "neighbour_slots", "obs_mode", "action_mode", "control_dt", "physics_dt",
-                  "tau_max", "formation")
+FIXED_BY_STAGE = ("n_robots", "graph", "neighbour_slots", "obs_mode", "obs_messages", "action_mode", "control_dt",
+                  "physics_dt", "tau_max", "formation")
+#: how the residual policy's action-mean layer starts: SB3's initialization, or zero weights and bias (the
+#: deterministic correction is then 0 for every input: the run starts exactly at the controller)
+RESIDUAL_INITS = ("default", "zero")
 
 
 # ------------------------------------------------------------------ typed values
@@ -195,6 +198,7 @@ class TrainConfig:
     desync: bool = True  # spread the first episodes over the horizon
     residual: bool = False  # learn a correction added to PaperController's torques
     residual_scale: float = RESIDUAL_SCALE  # a = clip(a_ctrl + residual_scale * a_policy, -1, 1)
+    residual_init: str = "default"  # RESIDUAL_INITS: "zero" starts the correction's mean at 0 (needs residual)
     controller_kwargs: dict = field(default_factory=dict)  # the residual's PaperController
     normalize: NormalizeConfig = field(default_factory=NormalizeConfig)
     algo_kwargs: dict = field(default_factory=dict)  # SB3 constructor arguments
@@ -205,6 +209,11 @@ class TrainConfig:
     final_learning_rate: float | None = None  # the run's own env after the curriculum; None: the last stage's
 
     def __post_init__(self):
+        if self.residual_init not in RESIDUAL_INITS:
+            raise ValueError(f"residual_init must be one of {RESIDUAL_INITS}, got {self.residual_init!r}")
+        if self.residual_init == "zero" and not self.residual:
+            raise ValueError("residual_init: 'zero' needs residual: true (it starts the correction added to the "
+                             "controller at 0; without a controller the policy would start at zero torques)")
         last = 0
         for st in self.curriculum:
             if st.until <= last:
@@ -226,6 +235,8 @@ class TrainConfig:
                 kw[k] = _mapping(_at(path, k), d[k])
         if "features" in d:
             kw["features"] = _text(_at(path, "features"), d["features"])
+        if "residual_init" in d:  # one of RESIDUAL_INITS: checked with the residual flag by __post_init__
+            kw["residual_init"] = _text(_at(path, "residual_init"), d["residual_init"])
         for k in ("desync", "residual"):
             if k in d:
                 kw[k] = _flag(_at(path, k), d[k])

@@ -94,6 +94,24 @@ def _algo_kwargs(spec: RunSpec, venv) -> dict:
     return kw
 
 
+def zero_action_mean(model) -> None:
+    """Zero the weights and bias of the layer that outputs ``model``'s mean action (PPO:
+    ``policy.action_net``; SAC: ``actor.mu``; TD3: the last linear layer of ``actor.mu``, and its target
+    network): the deterministic action is then exactly 0 for every input, so a residual policy starts at
+    the controller. The gradient still reaches that layer (it is the features times the advantage's
+    gradient), so it learns from the first update; the hidden layers follow once it is nonzero."""
+    pol = model.policy
+    if hasattr(pol, "action_net"):
+        layer = pol.action_net
+    else:
+        layer = [m for m in pol.actor.mu.modules() if isinstance(m, th.nn.Linear)][-1]
+    with th.no_grad():
+        layer.weight.zero_()
+        layer.bias.zero_()
+    if getattr(pol, "actor_target", None) is not None:
+        pol.actor_target.load_state_dict(pol.actor.state_dict())
+
+
 def _normalized(venv, spec: RunSpec):
     norm = spec.config.normalize
     return VecNormalize(venv, norm_obs=norm.obs, norm_reward=norm.reward, clip_obs=norm.clip_obs,
@@ -330,11 +348,14 @@ class Trainer:
             raise ValueError(f"algo_kwargs.n_steps={n_steps} x {venv.num_envs} slots (n_formations="
                              f"{spec.config.n_formations}) is over {MAX_ROLLOUT_TRANSITIONS} transitions per rollout")
         try:
-            return Algo("MlpPolicy", venv, seed=spec.seed, device="cpu", tensorboard_log=self.folder.tb,
-                        verbose=0, **_algo_kwargs(spec, venv))
+            model = Algo("MlpPolicy", venv, seed=spec.seed, device="cpu", tensorboard_log=self.folder.tb,
+                         verbose=0, **_algo_kwargs(spec, venv))
         except AssertionError as exc:  # SB3 checks some settings with assert: name them in one line
             raise ValueError(f"algo_kwargs {spec.config.algo_kwargs}: rejected by SB3's {Algo.__name__} "
                              f"({' '.join(str(exc).split()) or 'assertion failed'})") from exc
+        if spec.config.residual_init == "zero":
+            zero_action_mean(model)
+        return model
 
     def _switch_stage(self, k: int, stage_kwargs: dict) -> None:
         old = self.model.get_vec_normalize_env()

@@ -271,3 +271,84 @@ def test_ppo_readme_run(tmp_path):
     rows = json.load(open(os.path.join(out, "evaluations.json")))
     assert rows[-1]["return"] > rows[0]["return"]
     assert res["timing"]["env_share_excluding_eval"] < 0.5
+
+
+def _residual_trainer(tmp_path, init: str, name: str):
+    """A residual PPO run set up but trained for 0 steps: its Trainer (model built, config.json written)."""
+    from baselines.rl.config import RunSpec
+    from baselines.rl.run_folder import RunFolder
+    from baselines.rl.trainer import Trainer
+
+    cfg = load_config("ppo", overrides=FAST_SET + SMALL["ppo"] + ["curriculum=[]", f"residual_init={init}"],
+                      settings={"timesteps": 512, "n_formations": 2, "residual": True, "eval": {"freq": 0, "episodes": 1}})
+    out = str(tmp_path / name)
+    os.makedirs(out)
+    trainer = Trainer(RunSpec(algo="ppo", mode="shared", scenario="paper", seed=3, config=cfg), RunFolder(out),
+                      progress=False, verbose=0)
+    trainer.setup()
+    return trainer, out
+
+
+def _residual_and_controller_actions(trainer, out, steps=6):
+    import fftenv
+    from baselines.control.controller import PaperController
+    from baselines.rl.policies import SB3Policy
+
+    kw = {"control_dt": 0.05, "physics_dt": 0.01, "max_cycles": 50}
+    env = fftenv.parallel_env(**kw)
+    pol = SB3Policy(out, env=env, model=trainer.model, vecnorm=trainer.model.get_vec_normalize_env())
+    ctrl = PaperController("fftESO", gains="auto", config=env.config)
+    obs, infos = env.reset(seed=0)
+    got, want = [], []
+    for _ in range(steps):
+        a, b = pol.act(obs, infos), ctrl.act(obs, infos)
+        got.append(np.stack([a[ag] for ag in env.possible_agents]))
+        want.append(np.stack([b[ag] for ag in env.possible_agents]).astype(np.float32))
+        obs, _, _, _, infos = env.step(b)
+    return np.array(got), np.array(want)
+
+
+def test_a_zero_initialised_residual_acts_exactly_as_the_controller(tmp_path):
+    trainer, out = _residual_trainer(tmp_path, "zero", "zero")
+    meta = json.load(open(os.path.join(out, "config.json")))
+    assert meta["residual_init"] == "zero" and meta["residual"] is True
+    x = np.random.default_rng(0).standard_normal((5, trainer.model.observation_space.shape[0])).astype(np.float32)
+    assert np.all(trainer.model.predict(x, deterministic=True)[0] == 0.0)
+    got, want = _residual_and_controller_actions(trainer, out)
+    assert np.abs(want).max() > 0.05  # the controller acts
+    np.testing.assert_array_equal(got, want)
+    trainer.close()
+    # SB3's initialization puts the mean elsewhere: the equality above is the option's doing
+    trainer, out = _residual_trainer(tmp_path, "default", "default")
+    got, want = _residual_and_controller_actions(trainer, out, steps=2)
+    assert not np.array_equal(got, want)
+    trainer.close()
+
+
+def test_residual_init_round_trips_through_config_json_and_bad_values_are_refused():
+    from baselines.rl.config import RunSpec, TrainConfig
+
+    cfg = load_config("ppo", overrides=["residual_init=zero"], settings={"residual": True})
+    spec = RunSpec(algo="ppo", mode="shared", scenario="paper", seed=0, config=cfg)
+    back = RunSpec.from_meta(json.loads(json.dumps(spec.to_meta())))
+    assert back == spec and back.config.residual_init == "zero"
+    assert TrainConfig.from_mapping({}).residual_init == "default"  # an older config.json
+    with pytest.raises(ValueError, match=re.escape("residual_init must be one of ('default', 'zero'), got 'half'")):
+        load_config("ppo", overrides=["residual_init=half"], settings={"residual": True})
+    with pytest.raises(ValueError, match="residual_init: 'zero' needs residual: true"):
+        load_config("ppo", overrides=["residual_init=zero"])
+
+
+def test_the_residual_recipe_is_ppo_yaml_with_a_zero_start_a_smaller_scale_and_less_noise():
+    from baselines.rl.config import CONFIG_DIR
+
+    rec = load_config("ppo", os.path.join(CONFIG_DIR, "ppo_residual.yaml")).to_dict()
+    base = load_config("ppo").to_dict()
+    assert (rec["residual"], rec["residual_init"], rec["residual_scale"]) == (True, "zero", 0.2)
+    assert rec["algo_kwargs"]["policy_kwargs"].pop("log_std_init") == -1.0
+    base["algo_kwargs"]["policy_kwargs"].pop("log_std_init")
+    for k in ("residual", "residual_init", "residual_scale"):
+        rec.pop(k), base.pop(k)
+    assert rec == base
+    central = load_config("ppo", os.path.join(CONFIG_DIR, "ppo_residual.yaml"), "central").algo_kwargs
+    assert (central["n_steps"], central["batch_size"]) == (512, 2048)  # ppo.yaml's central section
