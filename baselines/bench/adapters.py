@@ -35,7 +35,7 @@ import os
 import numpy as np
 
 from fftenv.config import make_config, min_neighbour_slots
-from fftenv.observations import OWN_DIM, SLOT_DIM, obs_dim
+from fftenv.observations import MESSAGE_DIM, OWN_DIM, SLOT_DIM, obs_dim, reslot_index
 
 from baselines.rl.policies import ModelDoesNotFit
 from baselines.safeio import read_nofollow
@@ -159,20 +159,22 @@ class ExportedPolicy:
         s, d = self.spec, self.spec["obs_dim"]
         train_kw = (s.get("training") or {}).get("env_kwargs")
         tail = 2 if config.obs_mode == "full" else 0
-        k_train = (d - OWN_DIM - tail) // SLOT_DIM
+        msg = config.obs_messages
+        k_train = (d - OWN_DIM - tail) // (SLOT_DIM + (MESSAGE_DIM if msg else 0))
         if train_kw:
             kw = dict(train_kw)
             tc = make_config(kw.pop("scenario", "paper"), **kw)
-            if tc.obs_mode != config.obs_mode:
-                raise ModelDoesNotFit(f"model {self.folder} does not fit the env: trained with obs_mode={tc.obs_mode}, "
-                                      f"the env has obs_mode={config.obs_mode}")
+            for f in ("obs_mode", "obs_messages"):
+                if getattr(tc, f) != getattr(config, f):
+                    raise ModelDoesNotFit(f"model {self.folder} does not fit the env: trained with {f}="
+                                          f"{getattr(tc, f)}, the env has {f}={getattr(config, f)}")
             if abs(float(tc.control_dt) - float(config.control_dt)) > 1e-12:
                 raise ModelDoesNotFit(f"model {self.folder} does not fit the env: trained with control_dt={tc.control_dt}, "
                                       f"the env has control_dt={config.control_dt}")
             k_train = tc.neighbour_slots
-        if obs_dim(k_train, config.obs_mode) != d:
+        if obs_dim(k_train, config.obs_mode, messages=msg) != d:
             raise ModelDoesNotFit(f"model {self.folder} does not fit the env: its obs_dim {d} is no observation layout "
-                                  f"of obs_mode={config.obs_mode!r}")
+                                  f"of obs_mode={config.obs_mode!r}, obs_messages={msg}")
         if self.norm is not None and config.n_robots != s["n_agents"]:
             raise ModelDoesNotFit(f"model {self.folder} does not fit the env: its observation statistics are per robot "
                                   f"for n_robots={s['n_agents']}, the env has n_robots={config.n_robots}")
@@ -182,18 +184,15 @@ class ExportedPolicy:
         if min_neighbour_slots(config.graph, config.comm) > k_train:
             raise ModelDoesNotFit(f"model {self.folder} does not fit the env: trained with neighbour_slots={k_train}, "
                                   f"the env has neighbour_slots={k_env}")
-        return obs_dim(k_env, config.obs_mode), d, k_env, k_train, tail
+        return reslot_index(k_env, k_train, config.obs_mode, 0, msg)
 
     def reset(self, seed=None, index=None) -> None:
         pass  # memoryless
 
     def _reslotted(self, obs):
-        d_env, d_train, k_env, k_train, tail = self._reslot
-        head = OWN_DIM + min(k_env, k_train) * SLOT_DIM
+        src, dst, d_train = self._reslot  # fftenv.observations.reslot_index: every field by name
         out = np.zeros(obs.shape[:-1] + (d_train,))
-        out[..., :head] = obs[..., :head]
-        if tail:
-            out[..., d_train - tail:] = obs[..., d_env - tail:]
+        out[..., dst] = obs[..., src]
         return out
 
     def forward(self, obs: np.ndarray) -> np.ndarray:
