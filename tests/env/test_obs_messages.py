@@ -193,3 +193,21 @@ def test_the_benchmark_says_whether_an_sb3_entry_had_the_message_fields(tmp_path
         info = default_information(f"sb3:{run}")
         assert ("with the message fields" in info["observation"]) is on
         assert ("without the message fields" in info["observation"]) is not on
+
+
+def test_the_controller_acts_the_same_with_the_option_on():
+    from baselines.control.controller import PaperController
+
+    acts = []
+    for on in (False, True):
+        env = fftenv.parallel_env(obs_messages=on, max_cycles=40, comm={"delay": 2, "dropout": 0.2},
+                                  sensing={"noise": [0.01, 0.01]})
+        ctrl = PaperController("fftESO", config=env.config, env=env)
+        obs, infos = env.reset(seed=1)
+        run = []
+        for _ in range(40):
+            a = ctrl.act(obs, infos)
+            run.append(np.stack([a[ag] for ag in env.possible_agents]))
+            obs, _, _, _, infos = env.step(a)
+        acts.append(np.array(run))
+    np.testing.assert_array_equal(acts[0], acts[1])
