@@ -76,8 +76,10 @@ def resolve_tasks(text: str) -> list[str]:
 
 
 def run_entry(specs, tasks, entry, protocol, out, description="", budget=None, information=None, progress=True,
-              refs=None) -> dict:
-    """Score every spec (one run each) on every task; write ``OUT/results.json`` and ``OUT/meta.json``."""
+              refs=None, split="test") -> dict:
+    """Score every spec (one run each) on every task; write ``OUT/results.json`` and ``OUT/meta.json``.
+    ``split="validation"``: the tasks' validation seeds, for selection (the meta says so; the
+    leaderboard refuses it)."""
     refs = refs or load_references()
     missing = [t for t in tasks if t not in refs["tasks"]]
     if missing:
@@ -94,7 +96,7 @@ def run_entry(specs, tasks, entry, protocol, out, description="", budget=None, i
         for tid in tasks:
             task = load_task(tid)
             try:
-                res = run_task(task, spec)
+                res = run_task(task, spec, split=split)
             except ModelDoesNotFit as exc:  # recorded, so the track's aggregate stays empty for this entry
                 runs_meta[run].setdefault("not_scored", {})[tid] = str(exc)
                 if progress:
@@ -113,7 +115,7 @@ def run_entry(specs, tasks, entry, protocol, out, description="", budget=None, i
     scored = sorted(results.get("fftenv", {}))
     if not scored:
         raise CLIError(f"--policy: no policy could be scored on any of {tasks}")
-    meta = make_meta(entry, protocol, runs_meta, references_hash(refs, scored), refs["suite"], description)
+    meta = make_meta(entry, protocol, runs_meta, references_hash(refs, scored), refs["suite"], description, split)
     for run in runs_meta:
         runs_meta[run]["budget"]["eval_wall_s"] = float(sum(v for k, v in wall.items() if k.startswith(run + "/")))
     os.makedirs(out, exist_ok=True)
@@ -196,6 +198,8 @@ def build_parser():
     r.add_argument("--description", default="", help="one line for the leaderboard")
     r.add_argument("--budget", default=None, help="JSON object overriding the declared budget")
     r.add_argument("--information", default=None, help="JSON object overriding the declared information")
+    r.add_argument("--split", choices=("test", "validation"), default="test",
+                   help="the seeds: test (a submission) or validation (to select a model or setting on; never submitted)")
     r.add_argument("--out", required=True, help="the submission folder (results.json, meta.json)")
     b = sub.add_parser("leaderboard", help="build docs/leaderboard.{md,json} and figures from submissions/")
     b.add_argument("--submissions", default=os.path.join(REPO, "submissions"), help="the submissions folder")
@@ -238,7 +242,8 @@ def _cmd_run(args):
     for s in args.policy:
         describe_spec(s)
     t0 = time.perf_counter()
-    run_entry(args.policy, tasks, args.entry, args.protocol, args.out, args.description, budget, information)
+    run_entry(args.policy, tasks, args.entry, args.protocol, args.out, args.description, budget, information,
+              split=args.split)
     print(f"[bench] wrote {os.path.join(args.out, RESULTS_FILE)} and {META_FILE} ({time.perf_counter() - t0:.1f} s)")
     return 0
 

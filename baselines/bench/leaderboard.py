@@ -72,6 +72,9 @@ def build(submissions_dir: str, refs: dict) -> dict:
         if not os.path.isdir(folder) or os.path.islink(folder):
             continue
         meta, results = load_submission(folder)
+        if meta.get("split", "test") != "test":
+            raise ValueError(f"{folder}: scored on the {meta['split']} seeds; the leaderboard takes test-seed results "
+                             "only (validation results are for selection)")
         want = references_hash(refs, results[ENV_NAME]) if meta["suite"] == refs["suite"] else None
         if meta["references_sha256"] != want:
             raise ValueError(f"{folder}: scored against suite {meta['suite']!r} / references {meta['references_sha256'][:12]}, "

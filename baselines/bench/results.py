@@ -33,6 +33,8 @@ __all__ = ["ENV_NAME", "PROTOCOLS", "RESULTS_FILE", "META_FILE", "add_run", "val
 
 ENV_NAME = "fftenv"
 RESULTS_FILE, META_FILE = "results.json", "meta.json"
+#: the seeds a result may be on: the test seeds (a submission), the validation seeds (selection)
+RESULT_SPLITS = ("test", "validation")
 PROTOCOLS = ("robustness", "per-task")
 _META_KEYS = {"suite", "references_sha256", "entry", "protocol", "fftenv_commit", "date", "runs", "description"}
 _RUN_KEYS = {"policy", "budget", "information"}
@@ -67,10 +69,13 @@ def hardware() -> str:
     return f"{cpu}, {os.cpu_count()} cores"
 
 
-def make_meta(entry: str, protocol: str, runs: dict, references_sha256: str, suite: str, description: str = "") -> dict:
+def make_meta(entry: str, protocol: str, runs: dict, references_sha256: str, suite: str, description: str = "",
+              split: str = "test") -> dict:
     meta = {"suite": suite, "references_sha256": references_sha256, "entry": entry, "protocol": protocol,
             "fftenv_commit": git_commit(), "date": datetime.date.today().isoformat(), "description": description,
             "runs": runs}
+    if split != "test":  # a selection run (validation seeds): never a leaderboard entry
+        meta["split"] = split
     validate_meta(meta, "meta.json")
     return meta
 
@@ -130,9 +135,11 @@ def validate_results(results, where: str, n_episodes: dict | None = None) -> Non
 def validate_meta(meta, where: str) -> None:
     if not isinstance(meta, dict):
         _fail(where, "must be a JSON object")
-    missing, unknown = _META_KEYS - set(meta), set(meta) - _META_KEYS
+    missing, unknown = _META_KEYS - set(meta), set(meta) - _META_KEYS - {"split"}
     if missing or unknown:
         _fail(where, f"missing keys {sorted(missing)}, unknown keys {sorted(unknown)}")
+    if meta.get("split", "test") not in RESULT_SPLITS:
+        _fail(where, f"split must be one of {RESULT_SPLITS}, got {meta['split']!r}")
     if meta["protocol"] not in PROTOCOLS:
         _fail(where, f"protocol must be one of {PROTOCOLS}, got {meta['protocol']!r}")
     if not isinstance(meta["runs"], dict) or not meta["runs"]:

@@ -30,7 +30,7 @@ from fftenv.files import read_regular_file
 from baselines.rl.algos import ALGOS
 from baselines.safeio import atomic_write_json
 
-__all__ = ["policy_kwargs_from_spec", "read_policy_state", "load_policy_weights", "NormStats", "save_norm_stats", "load_norm_stats",
+__all__ = ["policy_kwargs_from_spec", "read_policy_state", "fill_critic", "CRITIC_PREFIXES", "load_policy_weights", "NormStats", "save_norm_stats", "load_norm_stats",
            "norm_stats_of", "write_safe_stats", "MAX_MODEL_BYTES"]
 
 #: a model.zip (or one of its members) larger than this is refused
@@ -51,6 +51,21 @@ def policy_kwargs_from_spec(spec: dict | None) -> dict:
             raise ValueError(f"policy_kwargs.activation_fn must be one of {sorted(table)}, got {act!r}")
         spec["activation_fn"] = table[act.lower()]
     return spec
+
+
+#: the critic's entries of an SB3 actor-critic state dict: acting never reads them, so a shipped
+#: folder may leave them out (tools/ship_model.py --actor-only)
+CRITIC_PREFIXES = ("mlp_extractor.value_net.", "value_net.")
+
+
+def fill_critic(state: dict, fresh: dict) -> dict:
+    """``state`` with the critic entries it lacks taken from ``fresh`` (a new policy's own
+    initialisation); in place. Only a wholly missing critic is filled: a partial one is refused by
+    ``load_state_dict``."""
+    critic = [k for k in fresh if k.startswith(CRITIC_PREFIXES)]
+    if critic and not any(k in state for k in critic):
+        state.update({k: fresh[k] for k in critic})
+    return state
 
 
 def read_policy_state(path: str) -> dict:
@@ -89,6 +104,7 @@ def load_policy_weights(path: str, algo: str, algo_kwargs: dict, obs_dim: int, a
     Policy = ALGOS[algo].policy_aliases["MlpPolicy"]
     policy = Policy(obs_space, act_space, lambda _: 0.0, **kw)
     try:
+        fill_critic(state, policy.state_dict())
         policy.load_state_dict(state, strict=True)
     except (RuntimeError, ValueError) as exc:
         raise ValueError(f"model {path} does not match its config.json ({' '.join(str(exc).split())[:300]})") from exc

@@ -35,7 +35,7 @@ from baselines.rl.config import RunSpec, curriculum_stages, stage_learning_rates
 from baselines.rl.features import FeatureBuilder
 from baselines.rl.policies import read_run_config
 from baselines.rl.run_folder import CheckpointError, RunFolder
-from baselines.rl.safe_load import load_norm_stats, policy_kwargs_from_spec, read_policy_state
+from baselines.rl.safe_load import fill_critic, load_norm_stats, policy_kwargs_from_spec, read_policy_state
 from baselines.rl.vec_env import Timers, make_vec_env
 from baselines.safeio import atomic_write_json
 
@@ -176,7 +176,8 @@ def _warm_start(model, venv, spec: RunSpec) -> dict:
     """Start ``model`` from ``spec.config.init_from``'s policy weights (tensors only) and observation
     statistics (numbers only; the return statistics start afresh, the task's reward scale may differ).
     The folder must have been trained with the same :data:`WARM_START_KEYS` and network: a
-    ``ValueError`` names ``init_from`` and the difference. Returns ``warm_start.json``: the folder and
+    ``ValueError`` names ``init_from`` and the difference. A folder shipped without its critic
+    (``tools/ship_model.py --actor-only``) starts the critic afresh. Returns ``warm_start.json``: the folder and
     its whole budget (its own timesteps and wall time plus those of its own warm start, if any)."""
     src = spec.config.init_from
     try:
@@ -191,7 +192,8 @@ def _warm_start(model, venv, spec: RunSpec) -> dict:
     net = ("policy_kwargs",)
     if {k: theirs["algo_kwargs"].get(k) for k in net} != {k: ours["algo_kwargs"].get(k) for k in net}:
         raise ValueError(f"init_from {src!r}: its algo_kwargs.policy_kwargs differ from this run's")
-    state = _extended_inputs(read_policy_state(os.path.join(src, "model.zip")), model.policy.state_dict(), theirs,
+    fresh = model.policy.state_dict()
+    state = _extended_inputs(fill_critic(read_policy_state(os.path.join(src, "model.zip")), fresh), fresh, theirs,
                              ours, src)
     try:
         model.policy.load_state_dict(state, strict=True)

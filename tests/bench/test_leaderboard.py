@@ -86,6 +86,21 @@ def test_other_references_are_refused(tmp_path):
         lb.build(str(sub), load_references())
 
 
+def test_validation_results_are_for_selection_not_the_leaderboard(tmp_path):
+    """``run --split validation`` scores the validation seeds and says so; the leaderboard refuses it."""
+    from baselines.bench.tasks import load_task
+
+    out = tmp_path / "subs" / "zero-val"
+    cli.main(["run", "--policy", "zero", "--tasks", "nominal-v1", "--entry", "zero-val", "--split", "validation",
+              "--out", str(out)])
+    meta, results = load_submission(str(out))
+    assert meta["split"] == "validation"
+    assert len(results["fftenv"]["nominal-v1"]["zero-val"]["seed_0"]["absolute_metrics"]["J"]) == \
+        len(load_task("nominal-v1").seeds("validation"))
+    with pytest.raises(ValueError, match="validation seeds"):
+        lb.build(str(tmp_path / "subs"), load_references())
+
+
 def test_the_published_leaderboard_is_the_submissions(board):
     with open(os.path.join(ROOT, "docs", "leaderboard.json")) as f:
         pub = json.load(f)

@@ -107,3 +107,39 @@ def test_object_slots_extend_the_inputs_with_zero_weights(source, tmp_path):
     assert np.array_equal(vn.obs_rms.mean[:f_old], stats.mean)
     assert not vn.obs_rms.mean[f_old:].any() and np.all(vn.obs_rms.var[f_old:] == 1.0)
     tr.close()
+
+
+def test_a_shipped_actor_only_folder_acts_as_its_source_and_warm_starts(source, tmp_path):
+    import importlib.util
+
+    import fftenv
+    from baselines.rl.policies import SB3Policy
+
+    spec = importlib.util.spec_from_file_location("ship_model", os.path.join(
+        os.path.dirname(__file__), "..", "..", "tools", "ship_model.py"))
+    ship_model = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ship_model)
+    dst = str(tmp_path / "shipped")
+    ship_model.ship(source, dst, actor_only=True)
+    state = read_policy_state(os.path.join(dst, "model.zip"))
+    assert state and not any(k.startswith(("mlp_extractor.value_net.", "value_net.")) for k in state)
+    assert not os.path.exists(os.path.join(dst, "vecnormalize.pkl"))
+    env_kw = json.load(open(os.path.join(source, "config.json")))["env_kwargs"]
+    acts = []
+    for d in (source, dst):
+        env = fftenv.parallel_env(scenario="paper", **env_kw)
+        pol = SB3Policy(d)
+        obs, _ = env.reset(seed=5)
+        pol.reset()
+        seq = []
+        for _ in range(5):
+            a = pol.act(obs)
+            seq.append(np.stack([a[k] for k in env.agents]))
+            obs, *_ = env.step(a)
+        acts.append(np.stack(seq))
+    np.testing.assert_array_equal(acts[0], acts[1])
+    tr = _setup(str(tmp_path / "from_shipped"), [f"init_from={dst}"])
+    ours = tr.model.policy.state_dict()
+    for k in state:
+        assert np.array_equal(ours[k].numpy(), state[k].numpy()), k
+    tr.close()
