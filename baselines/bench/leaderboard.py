@@ -63,6 +63,13 @@ def _ci(mat, fn):
     return {"value": fn(mat), "lo": lo, "hi": hi}
 
 
+#: the policy kinds of a learned entry (baselines.bench.policies.describe_spec)
+LEARNED_KINDS = ("sb3", "benchmarl", "rllib")
+#: when a learned entry beats its task's reference: over runs, IQM above 1 and a probability of
+#: improvement above 0.75 (rliable's P(X > Y) against the reference's one run)
+BEATS = {"iqm": 1.0, "p_improvement": 0.75}
+
+
 def build(submissions_dir: str, refs: dict) -> dict:
     """The leaderboard tree (written as ``leaderboard.json``)."""
     tasks = {t.id: t for t in list_tasks()}
@@ -96,9 +103,12 @@ def build(submissions_dir: str, refs: dict) -> dict:
                     "failure_rate": float(np.mean(np.asarray(list(row["J"].values())) >= tasks[tid].metric["failure_cap"]))}
             rname = REFERENCE_ENTRIES[tasks[tid].track]
             ref = entries.get(rname)
+            cell["iqm"] = _ci(v, stats.aggregate_iqm)
             if ref is not None and tid in ref["tasks"] and name != rname:
                 (jref,) = ref["tasks"][tid]["J"].values()
                 cell["win_rate_vs_reference"] = float(np.mean([stats.paired_win_rate(j, jref) for j in row["J"].values()]))
+                (sref,) = ref["tasks"][tid]["runs"].values()
+                cell["probability_of_improvement_vs_reference"] = stats.probability_of_improvement(v, np.array([[sref]]))
             rows[tid] = cell
         tracks = {}
         for tr in TRACKS:
@@ -117,9 +127,10 @@ def build(submissions_dir: str, refs: dict) -> dict:
                 rmat = np.array([[list(ref["tasks"][t]["runs"].values())[0] for t in ids]])
                 agg["probability_of_improvement_vs_reference"] = stats.probability_of_improvement(mat, rmat)
             tracks[tr] = agg
+        learned = all(r["policy"].get("kind") in LEARNED_KINDS for r in e["meta"]["runs"].values())
         board["entries"][name] = {"description": e["meta"]["description"], "protocol": e["meta"]["protocol"],
                                   "runs": e["meta"]["runs"], "tasks": rows, "tracks": tracks, "curves": e["curves"],
-                                  "verified": None}
+                                  "learned": learned, "verified": None}
     return board
 
 
@@ -142,6 +153,28 @@ def _fmt(c) -> str:
     v, lo, hi = c["value"] + 0.0, c.get("lo"), c.get("hi")
     v = 0.0 if abs(v) < 5e-4 else v  # no "-0.000"
     return f"{v:.3f}" if lo is None else f"{v:.3f} [{lo:.2f}, {hi:.2f}]"
+
+
+def _claims(board: dict, track: str, tids: list) -> list[str]:
+    """The claim per task: the learned entry with the highest IQM over runs, and whether it beats
+    the reference (:data:`BEATS`: IQM above 1 and probability of improvement above 0.75)."""
+    ents = board["entries"]
+    lines = [f"Does learning beat `{board['reference_entries'][track]}`, per task? The learned entry with the highest "
+             f"IQM over its runs (3 or more); it beats the reference when its IQM > {BEATS['iqm']:g} and its "
+             f"probability of improvement > {BEATS['p_improvement']:g}.", "",
+             "| task | learned entry | runs | IQM | P(impr.) | beats the reference |", "|---|---|---|---|---|---|"]
+    for t in tids:
+        cand = [(c["iqm"]["value"], n, c) for n, e in ents.items() if e.get("learned")
+                for c in [e["tasks"].get(t)] if c is not None and len(c["runs"]) >= 3]
+        if not cand:
+            lines.append(f"| {t} | — | — | — | — | no learned entry with 3 runs |")
+            continue
+        _, n, c = max(cand, key=lambda x: x[0])
+        p = c.get("probability_of_improvement_vs_reference")
+        yes = c["iqm"]["value"] > BEATS["iqm"] and p is not None and p > BEATS["p_improvement"]
+        lines.append(f"| {t} | {n} | {len(c['runs'])} | {_fmt(c['iqm'])} | {'—' if p is None else f'{p:.2f}'} | "
+                     f"{'**yes**' if yes else 'no'} |")
+    return lines + [""]
 
 
 def to_markdown(board: dict) -> str:
@@ -189,7 +222,7 @@ def to_markdown(board: dict) -> str:
                 cells.append(_fmt(c["score"]) + (f" ({', '.join(extra)})" if extra else ""))
             v = board["tasks"][t]
             lines.append(f"| {t} | {v['J0']:.4g} | {v['J1']:.4g} | " + " | ".join(cells) + " |")
-        lines.append("")
+        lines += [""] + _claims(board, tr, sorted(tids))
     lines += ["## Entries", "", "| entry | description | budget (per run) | information |", "|---|---|---|---|"]
     for n in order:
         e = ents[n]

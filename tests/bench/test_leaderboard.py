@@ -128,3 +128,20 @@ def test_marl_eval_layout():
     assert len(am["J"]) == 100 and np.isfinite(am["score"]).all()
     steps = [k for k in runs["seed_0"] if k.startswith("step_")]
     assert steps and all("step_count" in runs["seed_0"][k] for k in steps)
+
+
+def test_the_claim_per_task_names_the_best_learned_entry_and_its_verdict():
+    """IQM > 1 and P(impr.) > 0.75 over runs: "yes"; a classical entry or one with fewer than 3 runs is not a candidate."""
+    def cell(runs, p):
+        v = np.array(runs)[:, None]
+        return {"iqm": lb._ci(v, lb.stats.aggregate_iqm), "runs": {f"seed_{k}": x for k, x in enumerate(runs)},
+                "probability_of_improvement_vs_reference": p}
+
+    board = {"reference_entries": {"B": "classical-reference"}, "entries": {
+        "good": {"learned": True, "tasks": {"t1": cell([1.05, 1.1, 1.02, 1.2], 1.0), "t2": cell([0.9, 1.3, 1.01], 0.67)}},
+        "two-runs": {"learned": True, "tasks": {"t2": cell([2.0, 2.0], 1.0)}},
+        "classical": {"learned": False, "tasks": {"t3": cell([1.5, 1.5, 1.5], 1.0)}}}}
+    rows = {ln.split(" | ")[0][2:]: ln for ln in lb._claims(board, "B", ["t1", "t2", "t3"]) if ln.startswith("| t")}
+    assert "| good |" in rows["t1"] and rows["t1"].endswith("**yes** |")
+    assert "| good |" in rows["t2"] and rows["t2"].endswith("| no |")  # IQM above 1, P(impr.) 0.67
+    assert "no learned entry" in rows["t3"]
