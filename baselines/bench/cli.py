@@ -186,7 +186,7 @@ def verify_entry(folder: str, tasks=None, runs=None) -> dict:
 
 def build_parser():
     p = make_parser("bench", __doc__)
-    sub = p.add_subparsers(dest="command", required=True, metavar="{list,run,leaderboard,references,train}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{list,run,leaderboard,references,train,search}")
     ls = sub.add_parser("list", help="print the tasks")
     ls.add_argument("--track", choices=TRACKS, default=None, help="only this track (default: all)")
     r = sub.add_parser("run", help="score policies on tasks")
@@ -218,6 +218,15 @@ def build_parser():
     t.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config entry after the task's settings (repeatable)")
     t.add_argument("--out", required=True, help="output folder (one run per folder)")
+    se = sub.add_parser("search", help="a learner's hyper-parameter search on a task's validation seeds")
+    se.add_argument("--task", required=True, help="the task id")
+    se.add_argument("--init", required=True, help="the training folder every trial warm-starts from")
+    se.add_argument("--residual", action="store_true", help="a residual learner")
+    se.add_argument("--trials", type=int, default=8, help="Optuna trials")
+    se.add_argument("--trial-steps", type=int, default=100_000, help="robot transitions per trial")
+    se.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="a fixed config entry of every trial (repeatable)")
+    se.add_argument("--out", required=True, help="the search folder (search.json, trial_K/)")
     f = sub.add_parser("references", help="measure J0/J1 of new tasks (frozen once written)")
     f.add_argument("--tasks", default="all", help="all, a track or task ids")
     f.add_argument("--out", required=True, help="the references file; an existing one only gains the references of "
@@ -288,31 +297,34 @@ def _cmd_references(args):
     return 0
 
 
-def task_training_overrides(task, init=None) -> tuple[str, list[str]]:
-    """The scenario and the ``--set`` entries that put a training run on ``task``'s training env
-    (and warm-start it from ``init``); they come before the user's own."""
-    kw = task.env_kwargs("train")
-    scenario = kw.pop("scenario")
-    sets = [f"env_kwargs={json.dumps(kw)}", f"task={task.id}"]
-    if init is not None:
-        sets.append(f"init_from={init}")
-    return scenario, sets
-
-
 def _cmd_train(args):
     from baselines.rl.train import train  # the train extra (SB3, torch): only for this command
 
     task = load_task(args.task)
-    scenario, sets = task_training_overrides(task, args.init)
+    scenario, sets = task.training_overrides(args.init)
     result = train(algo=args.algo, scenario=scenario, timesteps=args.timesteps, seed=args.seed, out=args.out,
                    config=args.config, overrides=sets + list(args.overrides), residual=args.residual)
     print(f"[bench] trained {result['out']} on {task.id}'s training settings")
     return 0
 
 
+def _cmd_search(args):
+    from baselines.bench.search import search
+
+    if args.trials < 1 or args.trial_steps < 1:
+        raise CLIError(f"--trials and --trial-steps must be >= 1, got {args.trials} and {args.trial_steps}")
+    check_writable_dir(args.out)
+    doc = search(args.task, args.init, args.out, residual=args.residual, trials=args.trials,
+                 trial_steps=args.trial_steps, extra_sets=args.overrides)
+    print(f"[bench] best of {len(doc['trials'])} trials: {' '.join('--set ' + s for s in doc['best_sets'])} "
+          f"(validation score {doc['best']['validation_score']:.4f}); wrote {os.path.join(args.out, 'search.json')}")
+    return 0
+
+
 def _body(args):
     return {"list": _cmd_list, "run": _cmd_run, "leaderboard": _cmd_leaderboard,
-            "references": _cmd_references, "train": _cmd_train}[args.command](args)
+            "references": _cmd_references, "train": _cmd_train,
+            "search": _cmd_search}[args.command](args)
 
 
 def main(argv=None) -> int:

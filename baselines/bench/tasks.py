@@ -66,6 +66,16 @@ class Task:
             kw.update(json.loads(json.dumps(self.training.get("env_kwargs", {}))))
         return kw
 
+    def training_overrides(self, init: str | None = None) -> tuple[str, list[str]]:
+        """The scenario and the ``--set`` entries of :mod:`baselines.rl.train` that put a run on this
+        task's training env (and warm-start it from ``init``); they come before a user's own."""
+        kw = self.env_kwargs("train")
+        scenario = kw.pop("scenario")
+        sets = [f"env_kwargs={json.dumps(kw)}", f"task={self.id}"]
+        if init is not None:
+            sets.append(f"init_from={init}")
+        return scenario, sets
+
     def config(self, split: str = "test"):
         """The task's :class:`fftenv.config.EnvConfig`."""
         kw = self.env_kwargs(split)

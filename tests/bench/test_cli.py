@@ -46,3 +46,26 @@ def test_errors_are_one_line(tmp_path, args, msg):
     p = subprocess.run([sys.executable, "-m", "baselines.bench", *args], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2
     assert msg in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.train
+def test_train_runs_on_the_tasks_training_env_and_its_entry_counts_the_warm_start(tmp_path):
+    """``train --task`` trains on ``env_kwargs("train")``, records the task; a warm-started run's entry
+    budget adds the folder's and names the task."""
+    pytest.importorskip("stable_baselines3")
+    from baselines.bench.entries import default_budget
+    from baselines.bench.tasks import load_task
+
+    small = ["--set", "n_formations=2", "--set", "algo_kwargs.n_steps=64", "--set", "algo_kwargs.batch_size=128",
+             "--set", "algo_kwargs.n_epochs=1", "--set", "algo_kwargs.policy_kwargs.net_arch=[16, 16]",
+             "--set", "curriculum=[]", "--set", "eval.freq=0", "--set", "eval.episodes=0", "--set", "checkpoint.freq=0"]
+    src, dst = tmp_path / "src", tmp_path / "dst"
+    assert cli.main(["train", "--task", "link-delay-v1", "--timesteps", "512", *small, "--out", str(src)]) == 0
+    cfg = json.loads((src / "config.json").read_text())
+    want = load_task("link-delay-v1").env_kwargs("train")
+    assert cfg["task"] == "link-delay-v1" and cfg["scenario"] == want.pop("scenario")
+    assert cfg["env_kwargs"] == want  # the task's env and its training-only overrides, nothing else
+    assert cli.main(["train", "--task", "link-delay-v1", "--init", str(src), "--timesteps", "512", "--seed", "1", *small,
+                     "--out", str(dst)]) == 0
+    b = default_budget(str(dst), "test machine")
+    assert b["env_steps"] == 512 + 512 and "link-delay-v1's training settings" in b["how"] and str(src) in b["how"]
