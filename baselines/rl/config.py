@@ -31,7 +31,7 @@ from baselines.rl.residual import RESIDUAL_SCALE
 
 __all__ = ["TrainConfig", "EvalConfig", "CheckpointConfig", "NormalizeConfig", "CurriculumStage", "RunSpec",
            "load_config", "curriculum_stages", "stage_learning_rates", "CONFIG_DIR", "DEFAULT_N_FORMATIONS",
-           "MODES", "FIXED_BY_STAGE", "RESIDUAL_INITS"]
+           "MODES", "FIXED_BY_STAGE", "RESIDUAL_INITS", "MAX_FRAME_STACK"]
 
 CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
 MODES = ("shared", "central")
@@ -44,6 +44,9 @@ FIXED_BY_STAGE = ("n_robots", "graph", "neighbour_slots", "obs_mode", "obs_messa
 #: how the residual policy's action-mean layer starts: SB3's initialization, or zero weights and bias (the
 #: deterministic correction is then 0 for every input: the run starts exactly at the controller)
 RESIDUAL_INITS = ("default", "zero")
+#: the most feature vectors a policy may see at once (``frame_stack``): 16 policy periods of memory,
+#: and a first layer 16 times as wide, is already far beyond what the delayed-link tasks need
+MAX_FRAME_STACK = 16
 
 
 # ------------------------------------------------------------------ typed values
@@ -195,6 +198,7 @@ class TrainConfig:
     env_kwargs: dict = field(default_factory=dict)  # fftenv.parallel_env arguments on top of the scenario
     n_formations: int = DEFAULT_N_FORMATIONS
     features: str = "body"  # baselines.rl.features.FeatureBuilder kind
+    frame_stack: int = 1  # the policy sees its last frame_stack feature vectors (SB3's VecFrameStack); 1: none
     desync: bool = True  # spread the first episodes over the horizon
     residual: bool = False  # learn a correction added to PaperController's torques
     residual_scale: float = RESIDUAL_SCALE  # a = clip(a_ctrl + residual_scale * a_policy, -1, 1)
@@ -211,6 +215,9 @@ class TrainConfig:
     task: str | None = None  # the benchmark task whose training settings env_kwargs are (a record; python -m baselines.bench train)
 
     def __post_init__(self):
+        self.frame_stack = _number("frame_stack", self.frame_stack, "int", 1)
+        if self.frame_stack > MAX_FRAME_STACK:
+            raise ValueError(f"frame_stack must be an integer <= {MAX_FRAME_STACK}, got {self.frame_stack!r}")
         if self.residual_init not in RESIDUAL_INITS:
             raise ValueError(f"residual_init must be one of {RESIDUAL_INITS}, got {self.residual_init!r}")
         if self.residual_init == "zero" and not self.residual:
@@ -237,6 +244,8 @@ class TrainConfig:
                 kw[k] = _mapping(_at(path, k), d[k])
         if "features" in d:
             kw["features"] = _text(_at(path, "features"), d["features"])
+        if "frame_stack" in d:  # an integer in [1, MAX_FRAME_STACK]: checked by __post_init__
+            kw["frame_stack"] = d["frame_stack"]
         if "residual_init" in d:  # one of RESIDUAL_INITS: checked with the residual flag by __post_init__
             kw["residual_init"] = _text(_at(path, "residual_init"), d["residual_init"])
         for k in ("desync", "residual"):

@@ -3,7 +3,8 @@
 :class:`FeatureBuilder` turns the env's raw per-robot observations into the features the SB3
 vector envs (:mod:`baselines.rl.vec_env`) train on and :class:`~baselines.rl.policies.SB3Policy`
 acts on: body-frame geometry, finite differences over the policy period, a disturbance estimate
-and the last applied torque.
+and the last applied torque. :class:`FrameStack` keeps a policy's last feature vectors the way
+SB3's ``VecFrameStack`` stacked them in training.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from fftenv.dynamics import RobotParams
 from fftenv.numerics import wrap_angle
 from fftenv.observations import layout
 
-__all__ = ["FEATURE_KINDS", "FeatureBuilder"]
+__all__ = ["FEATURE_KINDS", "FeatureBuilder", "FrameStack"]
 
 FEATURE_KINDS = ("body", "raw")
 
@@ -192,3 +193,32 @@ class FeatureBuilder:
         for h, s in zip(history, saved):
             h[keep] = s
         return out
+
+
+class FrameStack:
+    """The last ``n`` observation vectors of each of ``rows`` policy inputs, concatenated oldest
+    first and newest last: what SB3's ``VecFrameStack`` (``StackedObservations`` over the last axis
+    of a 1-D ``Box``) fed the model in training, replicated for a policy that acts outside SB3.
+
+    As SB3 does, an episode's stack starts at zeros with its first observation last (:meth:`reset`,
+    then the first :meth:`push`), and each later observation shifts the older ones towards the front
+    and drops the oldest. The stack has the observations' dtype, as SB3's has the space's (float32).
+    """
+
+    def __init__(self, rows: int, dim: int, n: int, dtype=np.float32):
+        self.n, self.dim = int(n), int(dim)
+        self.buf = np.zeros((int(rows), self.n * self.dim), dtype=dtype)
+
+    def reset(self, rows=None) -> None:
+        """Start new episodes in ``rows`` (a boolean mask; all when None): their stacks are zeros."""
+        self.buf[slice(None) if rows is None else np.asarray(rows, dtype=bool)] = 0
+
+    def push(self, x: np.ndarray, rows=None) -> np.ndarray:
+        """Append ``x (rows, dim)`` as the newest frame of ``rows`` (a boolean mask; all when None:
+        the others keep their stacks, a policy that decides at different steps in different
+        formations) and return every row's stack ``(rows, n * dim)`` (a copy)."""
+        x = np.asarray(x).reshape(self.buf.shape[0], self.dim)
+        m = slice(None) if rows is None else np.asarray(rows, dtype=bool)
+        self.buf[m] = np.roll(self.buf[m], -self.dim, axis=-1)
+        self.buf[m, -self.dim:] = x[m]
+        return self.buf.copy()

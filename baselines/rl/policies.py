@@ -8,7 +8,10 @@ statistics); ``trusted=True`` loads SB3's pickles instead (``model.zip``'s cloud
 of ``baselines`` shares: ``reset(seed)`` and ``act(observations, infos) -> actions`` (dicts keyed
 by agent), plus ``act_batch(obs (B, N, D)) -> (B, N, 2)``. It rebuilds the training features
 (:class:`baselines.rl.features.FeatureBuilder`) and the observation normalization, so the shared
-evaluator scores it on exactly the observations it was trained on.
+evaluator scores it on exactly the observations it was trained on. A model trained with
+``frame_stack`` > 1 (SB3's ``VecFrameStack``) sees its last ``frame_stack`` feature vectors;
+:class:`~baselines.rl.features.FrameStack` keeps them per robot (shared) or per formation (central)
+in SB3's order, so the stacked input equals the training's.
 
 Rates. The policy acts at the control period it was trained at (``policy_dt``, the training
 env's ``control_dt``). In an env with a shorter ``control_dt`` (e.g. the paper's 1 kHz setting)
@@ -36,7 +39,7 @@ from fftenv.observations import reslot_index
 
 from baselines.cli import read_json
 from baselines.rl.algos import ALGO_NAMES, ALGOS
-from baselines.rl.features import FeatureBuilder
+from baselines.rl.features import FeatureBuilder, FrameStack
 from baselines.rl.residual import RESIDUAL_SCALE, BatchedResidualController
 from baselines.rl.safe_load import load_norm_stats, load_policy_weights
 
@@ -172,7 +175,9 @@ class SB3Policy:
         self.trusted = bool(trusted)
         n_train = self.train_cfg.n_robots
         dim = FeatureBuilder(self.train_cfg, 1, self.features_kind, dt=self.policy_dt).dim
-        self.obs_dim, self.act_dim = (n_train * dim, 2 * n_train) if self.central else (dim, 2)
+        self.frame_stack = int(m.get("frame_stack", 1))
+        self.frame_dim = n_train * dim if self.central else dim  # one frame of one policy input
+        self.obs_dim, self.act_dim = self.frame_stack * self.frame_dim, (2 * n_train if self.central else 2)
         self.model = model if model is not None else self._load_model(model_path or os.path.join(run_dir, "model.zip"))
         stats = "vecnormalize.pkl" if self.trusted else "vecnormalize.json"
         self.vecnorm = vecnorm if vecnorm is not None else (
@@ -222,8 +227,14 @@ class SB3Policy:
         self._a[mask] = 0.0
         self._applied[mask] = 0.0
         self._n_applied[mask] = 0
+        if self.frames is not None:
+            self.frames.reset(self._input_rows(mask))
         if self.residual:
             self.ctrl.reset(mask)
+
+    def _input_rows(self, mask: np.ndarray) -> np.ndarray:
+        """The policy inputs (rows of the model's batch) of the formations in ``mask``."""
+        return mask if self.central else np.repeat(mask, self.N)
 
     def _setup(self, B):
         self._B = B
@@ -232,6 +243,8 @@ class SB3Policy:
         self._a = np.zeros((B, self.N, 2))  # held normalized policy action
         self._applied = np.zeros((B, self.N, 2))  # sum of the applied torques since the last decision
         self._n_applied = np.zeros(B, dtype=np.int64)
+        self.frames = None if self.frame_stack == 1 else FrameStack(B if self.central else B * self.N,
+                                                                    self.frame_dim, self.frame_stack)
         if self.residual:
             self.ctrl = BatchedResidualController(self.config, B, **self.ctrl_kwargs)
 
@@ -255,6 +268,9 @@ class SB3Policy:
             self._n_applied[decide] = 0
             self.last_features = feat
             x = feat.reshape(B, -1) if self.central else feat.reshape(B * self.N, -1)
+            if self.frames is not None:  # only the deciding formations' stacks advance
+                x = self.frames.push(x, None if decide.all() else self._input_rows(decide))
+            self.last_input = x  # what the normalization and the model get (stacked, before normalization)
             if self.vecnorm is not None:
                 x = self.vecnorm.normalize_obs(x)
             a, _ = self.model.predict(x, deterministic=self.deterministic)

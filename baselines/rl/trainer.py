@@ -24,7 +24,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.utils import get_schedule_fn
-from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+from stable_baselines3.common.vec_env import VecFrameStack, VecMonitor, VecNormalize
 
 from fftenv.config import make_config
 
@@ -124,7 +124,12 @@ def _normalized(venv, spec: RunSpec):
 
 class _StageEnvs:
     """Builds the monitored vector env of a curriculum stage; remembers the current one (its core
-    env, env arguments and stage number). One set of timers over all stages."""
+    env, env arguments and stage number). One set of timers over all stages.
+
+    With ``frame_stack`` > 1 the monitored env is wrapped in SB3's ``VecFrameStack`` here, below the
+    ``VecNormalize`` every caller adds, so every stage, a resume and a warm start get it and the
+    statistics are per stacked feature. It rewrites each ``terminal_observation`` into the stack
+    that ends the episode, which the time-limit bootstrap then evaluates."""
 
     def __init__(self, spec: RunSpec, timers):
         self.spec, self.timers = spec, timers
@@ -137,7 +142,8 @@ class _StageEnvs:
                             controller_kwargs=c.controller_kwargs, seed=s.seed + seed_offset, desync=c.desync)
         core.timers = self.timers
         self.core, self.kwargs, self.stage = core, stage_kwargs, stage_no
-        return VecMonitor(core)
+        venv = VecMonitor(core)
+        return VecFrameStack(venv, n_stack=c.frame_stack) if c.frame_stack > 1 else venv
 
 
 def _resumed_model(Algo, venv, latest: dict, tb_dir: str):
@@ -169,7 +175,7 @@ def _resumed_model(Algo, venv, latest: dict, tb_dir: str):
 
 
 #: what a warm start's folder must share with the run it starts: the policy's inputs, outputs and shape
-WARM_START_KEYS = ("algo", "mode", "features", "residual", "residual_scale", "controller_kwargs")
+WARM_START_KEYS = ("algo", "mode", "features", "frame_stack", "residual", "residual_scale", "controller_kwargs")
 
 
 def _warm_start(model, venv, spec: RunSpec) -> dict:
@@ -474,8 +480,9 @@ class Trainer:
         # shared: one slot per robot; central: one per formation (its policy acts for all its robots)
         team = (f"{core.B} formations x {core.N} robots = {core.num_envs} slots" if core.num_envs == core.B * core.N
                 else f"{core.B} formations of {core.N} robots, one centralized policy each = {core.num_envs} slots")
+        stack = f" x {cfg.frame_stack} frames" if cfg.frame_stack > 1 else ""
         print(f"[train] {algo} {spec.mode}{' residual' if cfg.residual else ''}: {team}, obs "
-              f"{core.observation_space.shape}, {max(0, cfg.timesteps - start)} timesteps from {start} -> "
+              f"{core.observation_space.shape}{stack}, {max(0, cfg.timesteps - start)} timesteps from {start} -> "
               f"{self.folder.out}", flush=True)
         reach, chunk = _rounded_total(algo, model, self.state.stages, num_envs=core.num_envs, start=start)
         if reach != cfg.timesteps:
