@@ -168,3 +168,10 @@ def test_a_warm_start_needs_the_same_frame_stack(tmp_path):
     out, _ = _train(tmp_path, "one", 1, timesteps=256, eval_freq=0)
     with pytest.raises(ValueError, match=re.escape("its frame_stack is 1, this run's 2")):
         _train(tmp_path, "two", 2, timesteps=256, eval_freq=0, extra=[f"init_from={out}"])
+
+
+def test_a_resumed_run_keeps_its_frame_stack(tmp_path):
+    out, res = _train(tmp_path, "resume3", 3, timesteps=512, eval_freq=0)
+    res2 = train(out=out, resume=True, timesteps=1024, progress=False, verbose=0)
+    assert res2["timing"]["timesteps"] >= 1024 > res["timing"]["timesteps"]
+    assert load_norm_stats(os.path.join(out, "vecnormalize.json")).mean.shape == (3 * SB3Policy(out).frame_dim,)
