@@ -158,6 +158,9 @@ def default_information(spec: str) -> dict:
                                + (", with the message fields (obs_messages: each in-neighbour's sent speed v_j, through "
                                   "the env's links)" if msg else ", without the message fields (obs_messages off)"),
                 "messages": None}
+        k = int(cfg.get("frame_stack", 1))
+        if k > 1:  # memory: the model sees its last k feature vectors (SB3's VecFrameStack)
+            info["observation"] += f", its last {k} feature vectors stacked (frame_stack {k})"
         if cfg.get("residual"):
             info["messages"] = "its base controller's: " + _CONTROLLER_INFO["messages"]
         return info

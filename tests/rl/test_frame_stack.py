@@ -175,3 +175,16 @@ def test_a_resumed_run_keeps_its_frame_stack(tmp_path):
     res2 = train(out=out, resume=True, timesteps=1024, progress=False, verbose=0)
     assert res2["timing"]["timesteps"] >= 1024 > res["timing"]["timesteps"]
     assert load_norm_stats(os.path.join(out, "vecnormalize.json")).mean.shape == (3 * SB3Policy(out).frame_dim,)
+
+
+def test_the_benchmark_declares_a_stacked_entry_s_memory(tmp_path):
+    from baselines.bench.entries import default_information
+
+    for k in (1, 3):
+        run = tmp_path / f"run_{k}"
+        run.mkdir()
+        meta = {"algo": "ppo", "mode": "shared", "scenario": "paper", "env_kwargs": {}}
+        (run / "config.json").write_text(json.dumps({**meta, **({"frame_stack": k} if k > 1 else {})}))
+        info = default_information(f"sb3:{run}")
+        assert ("last 3 feature vectors stacked" in info["observation"]) is (k == 3)
+        assert "stacked" not in info["observation"] or k > 1
