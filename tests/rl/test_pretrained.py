@@ -45,12 +45,32 @@ class _Nudged:
 
 def test_every_shipped_model_has_a_recorded_score():
     # the SB3 models; the exported BenchMARL/RLlib policies (policy.json) are re-scored by the leaderboard's --verify
+    # (track_b/TASK/*: the per-task entries' models, re-scored by the leaderboard, test_track_b_models_are_entries)
     folders = sorted(d for d in os.listdir(PRETRAINED) if os.path.isdir(os.path.join(PRETRAINED, d))
-                     and not os.path.exists(os.path.join(PRETRAINED, d, "policy.json")))
+                     and d != "track_b" and not os.path.exists(os.path.join(PRETRAINED, d, "policy.json")))
     assert folders and folders == sorted(SCORES["models"])
     for d in folders:  # what the safe load path reads (the weights-only models ship no pickle)
         for f in ("model.zip", "vecnormalize.json", "config.json"):
             assert os.path.getsize(os.path.join(PRETRAINED, d, f)) > 0, (d, f)
+
+
+def test_track_b_models_are_entries():
+    """Every per-task model ships what the safe load reads and is a run of a submission (which the
+    leaderboard's --verify re-scores)."""
+    import json
+
+    root = os.path.join(PRETRAINED, "track_b")
+    models = sorted(os.path.join("baselines", "pretrained", "track_b", t, m) for t in os.listdir(root)
+                    for m in os.listdir(os.path.join(root, t)))
+    subs = os.path.join(os.path.dirname(PRETRAINED), "..", "submissions")
+    specs = set()
+    for e in os.listdir(subs):
+        with open(os.path.join(subs, e, "meta.json")) as f:
+            specs |= {r["policy"]["spec"] for r in json.load(f)["runs"].values()}
+    assert models and set(models) <= specs, sorted(set(models) - specs)
+    for m in models:
+        for f in ("model.zip", "vecnormalize.json", "config.json", "warm_start.json"):
+            assert os.path.getsize(os.path.join(os.path.dirname(PRETRAINED), "..", m, f)) > 0, (m, f)
 
 
 @pytest.mark.parametrize("name", sorted(SCORES["models"]))
