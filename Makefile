@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
 .PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds seeds compare clean
-.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-learners track-b-submissions
+.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions
 
 $(VENV)/.core: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -95,26 +95,40 @@ submissions: $(VENV)/.train
 	$(BENCH) --tasks A $(BENCHMARL_IPPO_RUNS) --entry benchmarl-ippo --description "BenchMARL 1.5.2 IPPO (shared 64x64 tanh actor, decentralised critic), nominal-v1's training settings, 420k frames = 1.68M robot transitions a seed (exported, benchmarl:DIR)" --out submissions/benchmarl-ippo
 	$(BENCH) --tasks A --policy rllib:baselines/pretrained/rllib_ppo_s0 --entry rllib-ppo --description "RLlib 2.61 PPO (one shared 64x64 tanh policy, MeanStdFilter per robot), nominal-v1's training settings, 64k env steps = 256k robot transitions, one seed (exported, rllib:DIR; 4-robot teams only)" --out submissions/rllib-ppo
 
-# Track B's learners, per task (docs/benchmark.md, "Learned entries per task"): each 2-slot PPO seed
-# warm-started on the task's training settings (0.5M robot transitions; 1M on the corridor), shipped
-# actor-only in baselines/pretrained/track_b/TASK/, then scored (about 1-3 min a run on 2 cores).
-TRACK_B_TASKS ?= torque-starved energy-aware bursty-links actuator-fault obstacle-corridor
+# Track B's learners, per task (docs/benchmark.md, "Learned entries per task"). track-b-search: each
+# learner's Optuna search of the fine-tuning's learning rate and epochs on the task's validation seeds,
+# as many 0.1M-transition trials as the reference's tuning transitions allow (none on bursty-links,
+# whose reference has no tuning); track-b-learners: each 2-slot PPO seed warm-started on the task's
+# training settings with the searched settings (0.5M robot transitions; 1M on the corridor), shipped
+# actor-only in baselines/pretrained/track_b/TASK/; track-b-submissions scores them.
+TRACK_B_TASKS  ?= torque-starved energy-aware bursty-links actuator-fault obstacle-corridor
+TRACK_B_TRIALS := torque-starved:8 energy-aware:6 actuator-fault:16 obstacle-corridor:12
 TB_SET := --set curriculum=[] --set algo_kwargs.learning_rate=3e-4 --set eval.freq=250000
+TB_BEST = $$(test -f submissions/$$t-ppo-$$l/search.json && $(PY) -c "import json,sys; \
+	print(' '.join('--set ' + s for s in json.load(open(sys.argv[1]))['best_sets']))" submissions/$$t-ppo-$$l/search.json)
+TB_EXTRA = $$([ $$l = residual ] && echo --residual) $$([ $$t = energy-aware ] && echo --set env_kwargs.reward_weights.effort=1.0)
+track-b-search: $(VENV)/.train
+	for tn in $(TRACK_B_TRIALS); do t=$${tn%:*}; n=$${tn#*:}; for l in shared residual; do \
+	    nice -n 1 $(PY) -m baselines.bench search --task $$t-v1 --init baselines/pretrained/ppo_$${l}_2slot_s0 $(TB_EXTRA) \
+	        --trials $$n --trial-steps 100000 --out runs/search/$${t}_$$l || exit 1; \
+	    mkdir -p submissions/$$t-ppo-$$l && cp runs/search/$${t}_$$l/search.json submissions/$$t-ppo-$$l/; \
+	done; done
 track-b-learners: $(VENV)/.train
 	for t in $(TRACK_B_TASKS); do for l in shared residual; do for s in 0 1 2; do \
 	    steps=500000; [ $$t = obstacle-corridor ] && steps=1000000; \
-	    extra=""; [ $$l = residual ] && extra=--residual; \
-	    [ $$t = energy-aware ] && extra="$$extra --set env_kwargs.reward_weights.effort=1.0"; \
-	    nice -n 2 $(PY) -m baselines.bench train --task $$t-v1 --init baselines/pretrained/ppo_$${l}_2slot_s$$s $$extra \
-	        --timesteps $$steps --seed $$s $(TB_SET) --out runs/trackb/$${t}_$${l}_s$$s || exit 1; \
+	    nice -n 2 $(PY) -m baselines.bench train --task $$t-v1 --init baselines/pretrained/ppo_$${l}_2slot_s$$s $(TB_EXTRA) \
+	        --timesteps $$steps --seed $$s $(TB_SET) $(TB_BEST) --out runs/trackb/$${t}_$${l}_s$$s || exit 1; \
 	    $(PY) tools/ship_model.py --actor-only runs/trackb/$${t}_$${l}_s$$s baselines/pretrained/track_b/$$t/ppo_$${l}_s$$s; \
 	done; done; done
 track-b-submissions: $(VENV)/.train
 	for t in $(TRACK_B_TASKS); do for l in shared residual; do \
 	    steps=500000; [ $$t = obstacle-corridor ] && steps=1000000; \
 	    why=""; [ $$t = energy-aware ] && why=" (reward: effort weight 1.0, the task's J per robot)"; \
-	    $(BENCH) --tasks $$t-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_b/$$t/ppo_$${l}_s$(s)) \
-	        --entry $$t-ppo-$$l --description "SB3 PPO $$l, ppo-$$l-2slot's seed warm-started and fine-tuned $$steps robot transitions on $$t-v1's training settings (lr 3e-4, no curriculum)$$why" \
+	    hp="lr 3e-4 set by hand"; srch=""; \
+	    if [ -f submissions/$$t-ppo-$$l/search.json ]; then hp="learning rate and epochs from its search.json"; \
+	        srch="--search submissions/$$t-ppo-$$l/search.json"; fi; \
+	    $(BENCH) --tasks $$t-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_b/$$t/ppo_$${l}_s$(s)) $$srch \
+	        --entry $$t-ppo-$$l --description "SB3 PPO $$l, ppo-$$l-2slot's seed warm-started and fine-tuned $$steps robot transitions on $$t-v1's training settings ($$hp, no curriculum)$$why" \
 	        --out submissions/$$t-ppo-$$l || exit 1; \
 	done; done
 

@@ -40,7 +40,8 @@ import numpy as np
 
 from baselines.cli import CLIError, atomic_write_bytes, check_writable_dir, json_arg, make_parser, parse_list, run_cli
 from baselines.bench import leaderboard as lb
-from baselines.bench.entries import default_budget, default_information, run_name, training_curve
+from baselines.bench.entries import (default_budget, default_information, run_name, search_budget, training_curve,
+                                     with_search)
 from baselines.bench.policies import ModelDoesNotFit, describe_spec
 from baselines.bench.results import (META_FILE, PROTOCOLS, RESULTS_FILE, add_run, git_commit, hardware,
                                      load_submission, make_meta, validate_results, write_json)
@@ -89,8 +90,12 @@ def run_entry(specs, tasks, entry, protocol, out, description="", budget=None, i
     if len(set(names)) != len(names):
         raise CLIError(f"--policy: two policies give the same run name ({names}); one run per training seed")
     results, runs_meta, wall = {}, {}, {}
+    budget = dict(budget or {})
+    search = budget.pop("search", None)
     for spec, run in zip(specs, names):
-        b = {**default_budget(spec, hw), **(budget or {})}
+        b = {**default_budget(spec, hw), **budget}
+        if search is not None:
+            b = with_search(b, search)
         info = {**default_information(spec), **(information or {})}
         runs_meta[run] = {"policy": describe_spec(spec), "budget": b, "information": info}
         for tid in tasks:
@@ -198,6 +203,8 @@ def build_parser():
     r.add_argument("--description", default="", help="one line for the leaderboard")
     r.add_argument("--budget", default=None, help="JSON object overriding the declared budget")
     r.add_argument("--information", default=None, help="JSON object overriding the declared information")
+    r.add_argument("--search", default=None, help="the search.json of the runs' hyper-parameter search (python -m "
+                   "baselines.bench search): its trials, robot transitions and wall time join each run's budget")
     r.add_argument("--split", choices=("test", "validation"), default="test",
                    help="the seeds: test (a submission) or validation (to select a model or setting on; never submitted)")
     r.add_argument("--out", required=True, help="the submission folder (results.json, meta.json)")
@@ -247,6 +254,8 @@ def _cmd_run(args):
     check_writable_dir(args.out)
     tasks = resolve_tasks(args.tasks)
     budget = json_arg(args.budget, "--budget", default={})
+    if args.search:
+        budget = {"search": search_budget(args.search), **budget}
     information = json_arg(args.information, "--information", default={})
     for s in args.policy:
         describe_spec(s)

@@ -14,7 +14,7 @@ from baselines.cli import read_json
 from baselines.bench.adapters import load_exported
 from baselines.bench.policies import describe_spec
 
-__all__ = ["CONTROLLER_BUDGETS", "ADDON_BUDGETS", "run_name", "default_budget", "default_information", "BUDGET_TRACKS"]
+__all__ = ["search_budget", "with_search", "CONTROLLER_BUDGETS", "ADDON_BUDGETS", "run_name", "default_budget", "default_information", "BUDGET_TRACKS"]
 
 #: the budget tracks of docs/benchmark.md: training or tuning transitions (robot transitions)
 BUDGET_TRACKS = ("3M", "unlimited")
@@ -192,3 +192,26 @@ def training_curve(spec: str, failure_cap: float) -> dict:
                             "J": [f * failure_cap + (1.0 - f) * float(row["formation_iae"])],
                             "source": "training evaluator, 2 episodes"}
     return out
+
+
+def search_budget(path: str) -> dict:
+    """The budget of a hyper-parameter search (``search.json`` of :mod:`baselines.bench.search`)."""
+    d = read_json(path, "search")
+    try:
+        b = d["budget"]
+        return {"tuning_trials": int(b["tuning_trials"]), "env_steps": int(b["env_steps"]), "wall_s": float(b["wall_s"]),
+                "how": f"{int(b['tuning_trials'])} Optuna trials of {d['space']} on {d['task']}, selected by the "
+                       f"{d['selection']} ({os.path.basename(path)})", "best": d["best_sets"]}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"search {path} is corrupt ({type(exc).__name__}: {exc})") from exc
+
+
+def with_search(budget: dict, search: dict) -> dict:
+    """``budget`` with a search's trials, robot transitions and wall time added, and its ``how``."""
+    b = dict(budget)
+    b["tuning_trials"] = (b.get("tuning_trials") or 0) + search["tuning_trials"]
+    for k in ("env_steps", "wall_s"):
+        b[k] = None if b.get(k) is None else b[k] + search[k]
+    b["budget_track"] = "3M" if b["env_steps"] is not None and b["env_steps"] <= 3_100_000 else "unlimited"
+    b["how"] = f"{b.get('how')}; hyper-parameters {' '.join(search['best'])} from {search['how']}"
+    return b

@@ -69,3 +69,17 @@ def test_train_runs_on_the_tasks_training_env_and_its_entry_counts_the_warm_star
                      "--out", str(dst)]) == 0
     b = default_budget(str(dst), "test machine")
     assert b["env_steps"] == 512 + 512 and "link-delay-v1's training settings" in b["how"] and str(src) in b["how"]
+
+
+def test_run_adds_a_searchs_budget(tmp_path):
+    """``run --search search.json``: the search's trials, transitions and wall time join each run's budget."""
+    search = {"task": "nominal-v1", "space": [["algo_kwargs.learning_rate", "log", 3e-5, 1e-3]],
+              "selection": "mean score on the 32 validation seeds", "best_sets": ["algo_kwargs.learning_rate=0.0003"],
+              "budget": {"tuning_trials": 6, "env_steps": 600000, "wall_s": 120.0}}
+    (tmp_path / "search.json").write_text(json.dumps(search))
+    out = tmp_path / "sub"
+    assert cli.main(["run", "--policy", "zero", "--tasks", "nominal-v1", "--entry", "z", "--search",
+                     str(tmp_path / "search.json"), "--out", str(out)]) == 0
+    b = json.loads((out / "meta.json").read_text())["runs"]["seed_0"]["budget"]
+    assert b["tuning_trials"] == 6 and b["env_steps"] == 600000 and b["wall_s"] == 120.0
+    assert "algo_kwargs.learning_rate=0.0003" in b["how"] and "6 Optuna trials" in b["how"]
