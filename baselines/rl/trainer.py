@@ -175,7 +175,8 @@ def _resumed_model(Algo, venv, latest: dict, tb_dir: str):
 
 
 #: what a warm start's folder must share with the run it starts: the policy's inputs, outputs and shape
-WARM_START_KEYS = ("algo", "mode", "features", "frame_stack", "residual", "residual_scale", "controller_kwargs")
+#: (``frame_stack`` may grow: the folder's frames are the newest of this run's)
+WARM_START_KEYS = ("algo", "mode", "features", "residual", "residual_scale", "controller_kwargs")
 
 
 def _warm_start(model, venv, spec: RunSpec) -> dict:
@@ -191,6 +192,10 @@ def _warm_start(model, venv, spec: RunSpec) -> dict:
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"init_from {src!r}: not a training folder with a readable config.json ({exc})") from exc
     ours = spec.to_meta()
+    k_old, k_new = int(theirs.get("frame_stack", 1)), int(ours.get("frame_stack", 1))
+    if k_new < k_old:
+        raise ValueError(f"init_from {src!r}: its frame_stack is {k_old}, this run's {k_new} (a warm start may "
+                         "only add older frames)")
     for key in WARM_START_KEYS:
         if theirs.get(key) != ours.get(key):
             raise ValueError(f"init_from {src!r}: its {key} is {theirs.get(key)!r}, this run's {ours.get(key)!r} "
@@ -207,6 +212,10 @@ def _warm_start(model, venv, spec: RunSpec) -> dict:
         raise ValueError(f"init_from {src!r}: its weights do not fit this run's policy "
                          f"({' '.join(str(exc).split())[:300]})") from exc
     stats = load_norm_stats(os.path.join(src, "vecnormalize.json"))
+    if k_new > k_old:  # the added older frames are the same features: their statistics are the oldest frame's
+        d = stats.mean.shape[0] // k_old
+        stats.mean = np.concatenate([stats.mean[:d]] * (k_new - k_old) + [stats.mean])
+        stats.var = np.concatenate([stats.var[:d]] * (k_new - k_old) + [stats.var])
     n_new = venv.observation_space.shape[0] - stats.mean.shape[0]
     if n_new:  # the new inputs start at SB3's initial statistics (mean 0, variance 1)
         stats.mean = np.concatenate((stats.mean, np.zeros(n_new)))
@@ -232,12 +241,24 @@ def _feature_layout(meta: dict) -> list[tuple]:
 
 def _extended_inputs(theirs: dict, ours: dict, their_meta: dict, our_meta: dict, src: str) -> dict:
     """``theirs`` (a state dict) fitted to ``ours``: when this run's features extend the folder's at
-    the end (object slots), the first layers' new input columns are zeros, so that the run starts
-    as the folder's policy, which did not see those inputs. Other shapes are left to
-    ``load_state_dict`` to refuse."""
+    the end (object slots), or this run stacks more frames (SB3 puts the newest last), the first
+    layers' new input columns are zeros, so that the run starts as the folder's policy, which did
+    not see those inputs. Other shapes are left to ``load_state_dict`` to refuse."""
     shapes = {k: tuple(v.shape) for k, v in theirs.items() if k in ours and tuple(v.shape) != tuple(ours[k].shape)}
     if not shapes:
         return theirs
+    k_old, k_new = int(their_meta.get("frame_stack", 1)), int(our_meta.get("frame_stack", 1))
+    if k_new != k_old:
+        if _feature_layout(their_meta) != _feature_layout(our_meta):
+            raise ValueError(f"init_from {src!r}: a warm start may add frames or object slots, not both")
+        out = dict(theirs)
+        for k in shapes:
+            t, o = theirs[k], ours[k]
+            if t.dim() == 2 and t.shape[0] == o.shape[0] and o.shape[1] * k_old == t.shape[1] * k_new:
+                w = th.zeros_like(o)
+                w[:, o.shape[1] - t.shape[1]:] = t
+                out[k] = w
+        return out
     old, new = _feature_layout(their_meta), _feature_layout(our_meta)
     if new[:len(old)] != old:
         raise ValueError(f"init_from {src!r}: its features are not the first of this run's (a warm start may only "

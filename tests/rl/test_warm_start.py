@@ -12,6 +12,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+import torch as th  # noqa: E402
 from baselines.rl.config import RunSpec, load_config  # noqa: E402
 from baselines.rl.run_folder import RunFolder  # noqa: E402
 from baselines.rl.safe_load import load_norm_stats, read_policy_state  # noqa: E402
@@ -143,3 +144,36 @@ def test_a_shipped_actor_only_folder_acts_as_its_source_and_warm_starts(source, 
     for k in state:
         assert np.array_equal(ours[k].numpy(), state[k].numpy()), k
     tr.close()
+
+
+def test_more_frames_start_with_zero_weights_on_the_older_ones(source, tmp_path):
+    """A run that stacks 3 frames starts as the folder's 1-frame policy: the newest frame (SB3 stacks
+    it last) has the folder's first-layer columns, the older ones zeros, and every frame the
+    folder's observation statistics; fewer frames than the folder's are refused."""
+    tr = _setup(str(tmp_path / "fs"), [f"init_from={source}", "frame_stack=3"])
+    theirs = read_policy_state(os.path.join(source, "model.zip"))
+    ours = tr.model.policy.state_dict()
+    d = theirs["mlp_extractor.policy_net.0.weight"].shape[1]
+    for k in ("mlp_extractor.policy_net.0.weight", "mlp_extractor.value_net.0.weight"):
+        assert ours[k].shape[1] == 3 * d
+        assert np.array_equal(ours[k][:, 2 * d:].numpy(), theirs[k].numpy())
+        assert not ours[k][:, :2 * d].numpy().any()
+    vn = tr.model.get_vec_normalize_env()
+    stats = load_norm_stats(os.path.join(source, "vecnormalize.json"))
+    assert np.array_equal(vn.obs_rms.mean, np.tile(stats.mean, 3))
+    assert np.array_equal(vn.obs_rms.var, np.tile(stats.var, 3))
+    obs = vn.reset()  # the warm-started policy acts on the stack as the folder's on its newest frame
+    x = th.as_tensor(obs, dtype=th.float32)
+    newest = x[:, 2 * d:]
+    tr.close()
+    src = _setup(str(tmp_path / "src_again"), [f"init_from={source}"])
+    with th.no_grad():
+        a_stack = tr.model.policy.get_distribution(x).distribution.mean.numpy()
+        a_one = src.model.policy.get_distribution(newest).distribution.mean.numpy()
+    src.close()
+    np.testing.assert_allclose(a_stack, a_one, rtol=0, atol=1e-6)
+    mid = str(tmp_path / "stacked")
+    train(algo="ppo", timesteps=1024, out=mid, overrides=FAST + [f"init_from={source}", "frame_stack=3"],
+          n_formations=2, eval_freq=0, eval_episodes=1, checkpoint_freq=0, progress=False, verbose=0)
+    with pytest.raises(ValueError, match="init_from .*frame_stack is 3, this run's 2"):
+        _setup(str(tmp_path / "fewer"), [f"init_from={mid}", "frame_stack=2"])
