@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
 .PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds seeds compare clean
-.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions
+.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory
 
 $(VENV)/.core: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -131,6 +131,21 @@ track-b-submissions: $(VENV)/.train
 	        --entry $$t-ppo-$$l --description "SB3 PPO $$l, ppo-$$l-2slot's seed warm-started and fine-tuned $$steps robot transitions on $$t-v1's training settings ($$hp, no curriculum)$$why" \
 	        --out submissions/$$t-ppo-$$l || exit 1; \
 	done; done
+# Memory on bursty-links-v1 (docs/benchmark.md, "Memory"): track-b-learners' bursty-links runs with
+# the last 8 feature vectors stacked (frame_stack 8; the warm start's older frames start at zero
+# weight), the same budget and hand-set settings, shipped and scored as bursty-links-ppo-L-fs8.
+track-b-memory: $(VENV)/.train
+	for l in shared residual; do for s in 0 1 2; do \
+	    nice -n 2 $(PY) -m baselines.bench train --task bursty-links-v1 --init baselines/pretrained/ppo_$${l}_2slot_s$$s \
+	        $$([ $$l = residual ] && echo --residual) --timesteps 500000 --seed $$s $(TB_SET) --set frame_stack=8 \
+	        --out runs/trackb/bursty-links_$${l}_fs8_s$$s || exit 1; \
+	    $(PY) tools/ship_model.py --actor-only runs/trackb/bursty-links_$${l}_fs8_s$$s \
+	        baselines/pretrained/track_b/bursty-links/ppo_$${l}_fs8_s$$s; \
+	done; \
+	$(BENCH) --tasks bursty-links-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_b/bursty-links/ppo_$${l}_fs8_s$(s)) \
+	    --entry bursty-links-ppo-$$l-fs8 --description "SB3 PPO $$l with memory: its last 8 feature vectors stacked, ppo-$$l-2slot's seed warm-started (the older frames at zero weight) and fine-tuned 500000 robot transitions on bursty-links-v1's training settings (lr 3e-4 set by hand, no curriculum)" \
+	    --out submissions/bursty-links-ppo-$$l-fs8 || exit 1; \
+	done
 
 leaderboard: $(VENV)/.train
 	$(PY) -m baselines.bench leaderboard --verify all
