@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
 .PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds seeds compare clean
-.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory
+.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory track-a-residuals
 
 $(VENV)/.core: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -145,6 +145,22 @@ track-b-memory: $(VENV)/.train
 	$(BENCH) --tasks bursty-links-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_b/bursty-links/ppo_$${l}_fs8_s$(s)) \
 	    --entry bursty-links-ppo-$$l-fs8 --description "SB3 PPO $$l with memory: its last 8 feature vectors stacked, ppo-$$l-2slot's seed warm-started (the older frames at zero weight) and fine-tuned 500000 robot transitions on bursty-links-v1's training settings (lr 3e-4 set by hand, no curriculum)" \
 	    --out submissions/bursty-links-ppo-$$l-fs8 || exit 1; \
+	done
+# Track A, per task (docs/benchmark.md, "Residuals per task"): on the Track-A tasks where
+# ppo-residual-2slot scores below 1, each of its seeds warm-started on the task's own training
+# settings and fine-tuned as track-b-learners' bursty-links runs are (0.5M robot transitions, lr 3e-4
+# and 10 epochs set by hand, no curriculum), shipped in baselines/pretrained/track_a/TASK/ and scored
+# as TASK-ppo-residual.
+TRACK_A_RESIDUAL_TASKS ?= figure-eight switching-graph team16 random-disturbance
+track-a-residuals: $(VENV)/.train
+	for t in $(TRACK_A_RESIDUAL_TASKS); do for s in 0 1 2; do \
+	    nice -n 2 $(PY) -m baselines.bench train --task $$t-v1 --init baselines/pretrained/ppo_residual_2slot_s$$s \
+	        --residual --timesteps 500000 --seed $$s $(TB_SET) --out runs/tracka/$${t}_residual_s$$s || exit 1; \
+	    $(PY) tools/ship_model.py --actor-only runs/tracka/$${t}_residual_s$$s baselines/pretrained/track_a/$$t/ppo_residual_s$$s; \
+	done; \
+	$(BENCH) --tasks $$t-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_a/$$t/ppo_residual_s$(s)) \
+	    --entry $$t-ppo-residual --description "SB3 PPO residual, ppo-residual-2slot's seed warm-started and fine-tuned 500000 robot transitions on $$t-v1's training settings (lr 3e-4 and 10 epochs set by hand, no curriculum)" \
+	    --out submissions/$$t-ppo-residual || exit 1; \
 	done
 
 leaderboard: $(VENV)/.train

@@ -22,6 +22,8 @@ from baselines.eval.metrics import evaluate_policy  # noqa: E402
 from baselines.rl.policies import SB3Policy  # noqa: E402
 
 PRETRAINED = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "baselines", "pretrained")
+#: the per-task entries' models, one folder per task: TRACK/TASK/ppo_LEARNER_sSEED
+PER_TASK = ("track_a", "track_b")
 with open(os.path.join(PRETRAINED, "scores.json"), encoding="utf-8") as fh:
     SCORES = json.load(fh)
 KEYS = ("final_formation_error", "formation_iae", "path_speed_error", "return_per_agent")
@@ -45,22 +47,24 @@ class _Nudged:
 
 def test_every_shipped_model_has_a_recorded_score():
     # the SB3 models; the exported BenchMARL/RLlib policies (policy.json) are re-scored by the leaderboard's --verify
-    # (track_b/TASK/*: the per-task entries' models, re-scored by the leaderboard, test_track_b_models_are_entries)
+    # (track_a/TASK/*, track_b/TASK/*: the per-task entries' models, re-scored by the leaderboard,
+    # test_per_task_models_are_entries)
     folders = sorted(d for d in os.listdir(PRETRAINED) if os.path.isdir(os.path.join(PRETRAINED, d))
-                     and d != "track_b" and not os.path.exists(os.path.join(PRETRAINED, d, "policy.json")))
+                     and d not in PER_TASK and not os.path.exists(os.path.join(PRETRAINED, d, "policy.json")))
     assert folders and folders == sorted(SCORES["models"])
     for d in folders:  # what the safe load path reads (the weights-only models ship no pickle)
         for f in ("model.zip", "vecnormalize.json", "config.json"):
             assert os.path.getsize(os.path.join(PRETRAINED, d, f)) > 0, (d, f)
 
 
-def test_track_b_models_are_entries():
+@pytest.mark.parametrize("track", PER_TASK)
+def test_per_task_models_are_entries(track):
     """Every per-task model ships what the safe load reads and is a run of a submission (which the
     leaderboard's --verify re-scores)."""
     import json
 
-    root = os.path.join(PRETRAINED, "track_b")
-    models = sorted(os.path.join("baselines", "pretrained", "track_b", t, m) for t in os.listdir(root)
+    root = os.path.join(PRETRAINED, track)
+    models = sorted(os.path.join("baselines", "pretrained", track, t, m) for t in os.listdir(root)
                     for m in os.listdir(os.path.join(root, t)))
     subs = os.path.join(os.path.dirname(PRETRAINED), "..", "submissions")
     specs = set()

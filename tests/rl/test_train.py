@@ -339,14 +339,13 @@ def test_residual_init_round_trips_through_config_json_and_bad_values_are_refuse
         load_config("ppo", overrides=["residual_init=zero"])
 
 
-def test_the_residual_recipe_is_ppo_yaml_with_a_zero_start_a_smaller_scale_and_less_noise():
+def test_the_residual_recipe_is_ppo_yaml_with_a_zero_start_a_smaller_scale_and_two_slots():
     from baselines.rl.config import CONFIG_DIR
 
     rec = load_config("ppo", os.path.join(CONFIG_DIR, "ppo_residual.yaml")).to_dict()
     base = load_config("ppo").to_dict()
-    assert (rec["residual"], rec["residual_init"], rec["residual_scale"]) == (True, "zero", 0.2)
-    assert rec["algo_kwargs"]["policy_kwargs"].pop("log_std_init") == -1.0
-    base["algo_kwargs"]["policy_kwargs"].pop("log_std_init")
+    assert (rec["residual"], rec["residual_init"], rec["residual_scale"]) == (True, "zero", 0.1)
+    assert rec["env_kwargs"].pop("neighbour_slots") == 2 and "neighbour_slots" not in base["env_kwargs"]
     for k in ("residual", "residual_init", "residual_scale"):
         rec.pop(k), base.pop(k)
     assert rec == base
