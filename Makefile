@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
-.PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds seeds compare clean
+.PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds train-residual-zero seeds compare clean
 .PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory track-a-residuals
 
 $(VENV)/.core: pyproject.toml
@@ -60,6 +60,13 @@ CMP_MODELS ?= $(if $(wildcard $(PPO_OUT)/model.zip),$(PPO_OUT),baselines/pretrai
 compare: $(VENV)/.train
 	nice -n 10 $(PY) -m baselines.compare --scenario paper --models $(CMP_MODELS) --episodes 10 --out $(CMP_OUT)
 
+# The residual recipe (docs/rl.md, "Residual"): three seeds of baselines/configs/ppo_residual.yaml (about
+# 7 min each on 2 idle cores), shipped weights-only as ppo-residual-zero-2slot's models.
+train-residual-zero: $(VENV)/.train
+	for s in 0 1 2; do nice -n 10 $(PY) -m baselines.train --algo ppo --residual --config baselines/configs/ppo_residual.yaml \
+	    --scenario paper --timesteps 3000000 --seed $$s --out runs/ppo_residual_zero_s$$s $(PPO_FLAGS) || exit 1; \
+	    $(PY) tools/ship_model.py runs/ppo_residual_zero_s$$s baselines/pretrained/ppo_residual_zero_2slot_s$$s; done
+
 # The recipe across training seeds (docs/rl.md "Across seeds"): five PPO-shared runs (about 6 min each
 # on 2 idle cores, 20 min when shared), then their scores on paired held-out episodes.
 PPO_SEEDS ?= 0 1 2 3 4
@@ -78,6 +85,7 @@ PPO_SHARED_RUNS   ?= $(foreach s,0 1 2 3 4,--policy baselines/pretrained/ppo_sha
 PPO_RESIDUAL_RUNS ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residual_s$(s))
 PPO_SHARED_2SLOT_RUNS   ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_shared_2slot_s$(s))
 PPO_RESIDUAL_2SLOT_RUNS ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residual_2slot_s$(s))
+PPO_RESIDUAL_ZERO_RUNS  ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residual_zero_2slot_s$(s))
 BENCHMARL_MAPPO_RUNS ?= $(foreach s,0 1 2,--policy benchmarl:baselines/pretrained/benchmarl_mappo_s$(s))
 BENCHMARL_IPPO_RUNS  ?= $(foreach s,0 1 2,--policy benchmarl:baselines/pretrained/benchmarl_ippo_s$(s))
 submissions: $(VENV)/.train
@@ -91,6 +99,7 @@ submissions: $(VENV)/.train
 	$(BENCH) --tasks all $(PPO_RESIDUAL_RUNS) --entry ppo-residual --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.5 a_policy), 3M robot transitions, one neighbour slot" --out submissions/ppo-residual
 	$(BENCH) --tasks all $(PPO_SHARED_2SLOT_RUNS) --entry ppo-shared-2slot --description "SB3 PPO, one shared policy, the ppo.yaml recipe on nominal-v1's training settings (two neighbour slots), 3M robot transitions" --out submissions/ppo-shared-2slot
 	$(BENCH) --tasks all $(PPO_RESIDUAL_2SLOT_RUNS) --entry ppo-residual-2slot --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.5 a_policy), nominal-v1's training settings (two neighbour slots), 3M robot transitions" --out submissions/ppo-residual-2slot
+	$(BENCH) --tasks A $(PPO_RESIDUAL_ZERO_RUNS) --entry ppo-residual-zero-2slot --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.1 a_policy) starting at zero (baselines/configs/ppo_residual.yaml), nominal-v1's training settings (two neighbour slots), 3M robot transitions" --out submissions/ppo-residual-zero-2slot
 	$(BENCH) --tasks A $(BENCHMARL_MAPPO_RUNS) --entry benchmarl-mappo --description "BenchMARL 1.5.2 MAPPO (shared 64x64 tanh actor, centralised critic on state()), nominal-v1's training settings, 420k frames = 1.68M robot transitions, about 16 min a seed on 2 shared cores (exported, benchmarl:DIR)" --out submissions/benchmarl-mappo
 	$(BENCH) --tasks A $(BENCHMARL_IPPO_RUNS) --entry benchmarl-ippo --description "BenchMARL 1.5.2 IPPO (shared 64x64 tanh actor, decentralised critic), nominal-v1's training settings, 420k frames = 1.68M robot transitions a seed (exported, benchmarl:DIR)" --out submissions/benchmarl-ippo
 	$(BENCH) --tasks A --policy rllib:baselines/pretrained/rllib_ppo_s0 --entry rllib-ppo --description "RLlib 2.61 PPO (one shared 64x64 tanh policy, MeanStdFilter per robot), nominal-v1's training settings, 64k env steps = 256k robot transitions, one seed (exported, rllib:DIR; 4-robot teams only)" --out submissions/rllib-ppo
