@@ -164,10 +164,11 @@ def test_a_residual_run_with_a_frame_stack_acts_and_holds(tmp_path):
     np.testing.assert_array_equal(stacks[10][:, :d], stacks[5][:, d:])
 
 
-def test_a_warm_start_needs_the_same_frame_stack(tmp_path):
+def test_a_warm_start_may_add_frames_but_not_drop_them(tmp_path):
     out, _ = _train(tmp_path, "one", 1, timesteps=256, eval_freq=0)
-    with pytest.raises(ValueError, match=re.escape("its frame_stack is 1, this run's 2")):
-        _train(tmp_path, "two", 2, timesteps=256, eval_freq=0, extra=[f"init_from={out}"])
+    two, _ = _train(tmp_path, "two", 2, timesteps=256, eval_freq=0, extra=[f"init_from={out}"])
+    with pytest.raises(ValueError, match=re.escape("its frame_stack is 2, this run's 1")):
+        _train(tmp_path, "back", 1, timesteps=256, eval_freq=0, extra=[f"init_from={two}"])
 
 
 def test_a_resumed_run_keeps_its_frame_stack(tmp_path):
