@@ -113,6 +113,9 @@ submissions: $(VENV)/.train
 TRACK_B_TASKS  ?= torque-starved energy-aware bursty-links actuator-fault obstacle-corridor
 TRACK_B_TRIALS := torque-starved:8 energy-aware:6 actuator-fault:16 obstacle-corridor:12
 TB_SET := --set curriculum=[] --set algo_kwargs.learning_rate=3e-4 --set eval.freq=250000
+# one per-task fine-tune (a warm start, the hand-set settings above) and its actor-only shipping
+PER_TASK_TRAIN = nice -n 2 $(PY) -m baselines.bench train $(TB_SET)
+SHIP_ACTOR     = $(PY) tools/ship_model.py --actor-only
 TB_BEST = $$(test -f submissions/$$t-ppo-$$l/search.json && $(PY) -c "import json,sys; \
 	print(' '.join('--set ' + s for s in json.load(open(sys.argv[1]))['best_sets']))" submissions/$$t-ppo-$$l/search.json)
 TB_EXTRA = $$([ $$l = residual ] && echo --residual) $$([ $$t = energy-aware ] && echo --set env_kwargs.reward_weights.effort=1.0)
@@ -125,9 +128,9 @@ track-b-search: $(VENV)/.train
 track-b-learners: $(VENV)/.train
 	for t in $(TRACK_B_TASKS); do for l in shared residual; do for s in 0 1 2; do \
 	    steps=500000; [ $$t = obstacle-corridor ] && steps=1000000; \
-	    nice -n 2 $(PY) -m baselines.bench train --task $$t-v1 --init baselines/pretrained/ppo_$${l}_2slot_s$$s $(TB_EXTRA) \
-	        --timesteps $$steps --seed $$s $(TB_SET) $(TB_BEST) --out runs/trackb/$${t}_$${l}_s$$s || exit 1; \
-	    $(PY) tools/ship_model.py --actor-only runs/trackb/$${t}_$${l}_s$$s baselines/pretrained/track_b/$$t/ppo_$${l}_s$$s; \
+	    $(PER_TASK_TRAIN) --task $$t-v1 --init baselines/pretrained/ppo_$${l}_2slot_s$$s $(TB_EXTRA) \
+	        --timesteps $$steps --seed $$s $(TB_BEST) --out runs/trackb/$${t}_$${l}_s$$s || exit 1; \
+	    $(SHIP_ACTOR) runs/trackb/$${t}_$${l}_s$$s baselines/pretrained/track_b/$$t/ppo_$${l}_s$$s; \
 	done; done; done
 track-b-submissions: $(VENV)/.train
 	for t in $(TRACK_B_TASKS); do for l in shared residual; do \
@@ -145,10 +148,10 @@ track-b-submissions: $(VENV)/.train
 # weight), the same budget and hand-set settings, shipped and scored as bursty-links-ppo-L-fs8.
 track-b-memory: $(VENV)/.train
 	for l in shared residual; do for s in 0 1 2; do \
-	    nice -n 2 $(PY) -m baselines.bench train --task bursty-links-v1 --init baselines/pretrained/ppo_$${l}_2slot_s$$s \
-	        $$([ $$l = residual ] && echo --residual) --timesteps 500000 --seed $$s $(TB_SET) --set frame_stack=8 \
+	    $(PER_TASK_TRAIN) --task bursty-links-v1 --init baselines/pretrained/ppo_$${l}_2slot_s$$s \
+	        $$([ $$l = residual ] && echo --residual) --timesteps 500000 --seed $$s --set frame_stack=8 \
 	        --out runs/trackb/bursty-links_$${l}_fs8_s$$s || exit 1; \
-	    $(PY) tools/ship_model.py --actor-only runs/trackb/bursty-links_$${l}_fs8_s$$s \
+	    $(SHIP_ACTOR) runs/trackb/bursty-links_$${l}_fs8_s$$s \
 	        baselines/pretrained/track_b/bursty-links/ppo_$${l}_fs8_s$$s; \
 	done; \
 	$(BENCH) --tasks bursty-links-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_b/bursty-links/ppo_$${l}_fs8_s$(s)) \
@@ -163,9 +166,9 @@ track-b-memory: $(VENV)/.train
 TRACK_A_RESIDUAL_TASKS ?= figure-eight switching-graph team16 random-disturbance
 track-a-residuals: $(VENV)/.train
 	for t in $(TRACK_A_RESIDUAL_TASKS); do for s in 0 1 2; do \
-	    nice -n 2 $(PY) -m baselines.bench train --task $$t-v1 --init baselines/pretrained/ppo_residual_2slot_s$$s \
-	        --residual --timesteps 500000 --seed $$s $(TB_SET) --out runs/tracka/$${t}_residual_s$$s || exit 1; \
-	    $(PY) tools/ship_model.py --actor-only runs/tracka/$${t}_residual_s$$s baselines/pretrained/track_a/$$t/ppo_residual_s$$s; \
+	    $(PER_TASK_TRAIN) --task $$t-v1 --init baselines/pretrained/ppo_residual_2slot_s$$s \
+	        --residual --timesteps 500000 --seed $$s --out runs/tracka/$${t}_residual_s$$s || exit 1; \
+	    $(SHIP_ACTOR) runs/tracka/$${t}_residual_s$$s baselines/pretrained/track_a/$$t/ppo_residual_s$$s; \
 	done; \
 	$(BENCH) --tasks $$t-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_a/$$t/ppo_residual_s$(s)) \
 	    --entry $$t-ppo-residual --description "SB3 PPO residual, ppo-residual-2slot's seed warm-started and fine-tuned 500000 robot transitions on $$t-v1's training settings (lr 3e-4 and 10 epochs set by hand, no curriculum)" \

@@ -192,7 +192,7 @@ def _warm_start(model, venv, spec: RunSpec) -> dict:
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"init_from {src!r}: not a training folder with a readable config.json ({exc})") from exc
     ours = spec.to_meta()
-    k_old, k_new = int(theirs.get("frame_stack", 1)), int(ours.get("frame_stack", 1))
+    k_old, k_new = _frames(theirs), _frames(ours)
     if k_new < k_old:
         raise ValueError(f"init_from {src!r}: its frame_stack is {k_old}, this run's {k_new} (a warm start may "
                          "only add older frames)")
@@ -233,6 +233,11 @@ def _warm_start(model, venv, spec: RunSpec) -> dict:
     return record
 
 
+def _frames(meta: dict) -> int:
+    """The ``frame_stack`` of a run's ``config.json`` (1 where it predates the key)."""
+    return int(meta.get("frame_stack", 1))
+
+
 def _feature_layout(meta: dict) -> list[tuple]:
     """``[(name, start, stop)]`` of the policy features of a run's ``config.json``."""
     fb = FeatureBuilder(make_config(meta["scenario"], **meta["env_kwargs"]), 1, meta["features"])
@@ -247,7 +252,7 @@ def _extended_inputs(theirs: dict, ours: dict, their_meta: dict, our_meta: dict,
     shapes = {k: tuple(v.shape) for k, v in theirs.items() if k in ours and tuple(v.shape) != tuple(ours[k].shape)}
     if not shapes:
         return theirs
-    k_old, k_new = int(their_meta.get("frame_stack", 1)), int(our_meta.get("frame_stack", 1))
+    k_old, k_new = _frames(their_meta), _frames(our_meta)
     if k_new != k_old:
         if _feature_layout(their_meta) != _feature_layout(our_meta):
             raise ValueError(f"init_from {src!r}: a warm start may add frames or object slots, not both")
