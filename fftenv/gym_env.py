@@ -103,7 +103,7 @@ class PathFormationVectorEnv(VectorEnv):
     * ``SAME_STEP`` (default): a finished formation is reset inside ``step``; ``obs`` and
       ``infos`` are its first ones, its last observation is ``infos["final_obs"]`` and its last
       infos ``infos["final_info"]`` (same keys and masks), with the masks ``infos["_final_obs"]``
-      and ``infos["_final_info"]``.
+      and ``infos["_final_info"]``; their rows of formations that did not finish are zeros.
     * ``NEXT_STEP`` (what Gymnasium's vector observation wrappers need): the ``step`` after a
       formation finished resets it, ignores its action and returns its first observation and
       infos with reward 0.
@@ -217,9 +217,18 @@ class PathFormationVectorEnv(VectorEnv):
                 self._last_codes[reset] = 0
             self._pending = (term | trunc) & ~reset
             return obs, rew, term, trunc, infos
-        if done.any():
-            final = {k: v.copy() if k[0] != "_" else done.copy() for k, v in infos.items()}
-            final_obs = obs.copy()
+        if done.any():  # the finished rows only, zeros elsewhere (as Gymnasium's numeric infos): a copy of every
+            # row would map fresh pages each step (at num_envs = 4096 about 0.9 ms of page faults)
+            final = {k: _rows_of(v, done) if k[0] != "_" else done.copy() for k, v in infos.items()}
+            final_obs = _rows_of(obs, done)
             self._reset_rows(done, obs, infos)
             infos.update(final_obs=final_obs, _final_obs=done, final_info=final, _final_info=done.copy())
         return obs, rew, term, trunc, infos
+
+
+def _rows_of(x: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """A fresh array of ``x``'s shape and dtype with ``x``'s rows ``mask`` and zeros elsewhere (``np.zeros``
+    maps its pages on first write: only the rows written cost a page)."""
+    out = np.zeros(x.shape, x.dtype)  # calloc: zeros_like would write every page
+    out[mask] = x[mask]
+    return out

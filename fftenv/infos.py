@@ -44,22 +44,28 @@ def info_arrays(sim, e_p, terms, index=None, keys=INFO_KEYS) -> dict[str, np.nda
     ``index`` (a boolean mask): only those formations; ``keys``: only those infos (in
     :data:`INFO_KEYS` order; ``disturbance``, ``sigma`` and ``slot_error`` cost the most)."""
     N = sim.N
+    want = set(keys)
     sel = slice(None) if index is None else np.flatnonzero(index)
-    lead = sim.lead[sel]
-    scal = np.empty((3, lead.shape[0], N))  # t, phi, omega_s: one fresh buffer, broadcast per robot
-    scal[0] = sim.t[sel, None]
-    scal[1:] = lead.T[:, :, None]
-    terms = np.asarray(terms, dtype=float)  # fresh from sim.outputs(): its slices are handed out, not copied
     fresh = index is not None  # fancy indexing copies; plain slicing gives views of what the simulator keeps
-    out = {"t": scal[0], "phi": scal[1], "omega_s": scal[2],
-           "state": sim.s[sel] if fresh else sim.s.copy(),
-           "tau": sim.tau[sel] if fresh else sim.tau.copy(),
-           "n_clipped": sim.n_clipped[sel] if fresh else sim.n_clipped.copy(),
-           "e_p": np.asarray(e_p, dtype=float),  # fresh from sim.outputs()
-           "termination_code": np.repeat(sim.code[sel, None], N, axis=1)}
+    out = {}
+    if want & {"t", "phi", "omega_s"}:
+        lead = sim.lead[sel]
+        scal = np.empty((3, lead.shape[0], N))  # t, phi, omega_s: one fresh buffer, broadcast per robot
+        scal[0] = sim.t[sel, None]
+        scal[1:] = lead.T[:, :, None]
+        out.update(t=scal[0], phi=scal[1], omega_s=scal[2])
+    for k in ("state", "tau", "n_clipped"):  # only what is asked for is copied (at B = 4096, 0.5 ms a step)
+        if k in want:
+            v = getattr(sim, {"state": "s"}.get(k, k))
+            out[k] = v[sel] if fresh else v.copy()
+    if "e_p" in want:
+        out["e_p"] = np.asarray(e_p, dtype=float)  # fresh from sim.outputs()
+    if "termination_code" in want:
+        out["termination_code"] = np.repeat(sim.code[sel, None], N, axis=1)
+    terms = np.asarray(terms, dtype=float)  # fresh from sim.outputs(): its slices are handed out, not copied
     for j, k in enumerate(TERM_NAMES):
         out[f"reward_{k}"] = terms[..., j]
-    if "disturbance" in keys or "sigma" in keys or "slot_error" in keys:
+    if want & {"disturbance", "sigma", "slot_error"}:
         out["disturbance"], out["sigma"], out["slot_error"] = (x[sel] for x in _diagnostics(sim))
     return {k: out[k] for k in keys}
 

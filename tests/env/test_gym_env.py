@@ -170,6 +170,12 @@ def test_vector_env_terminated_formation_resets_alone():
     assert vec.termination_reasons.tolist() == ["", "non_finite_state"]
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew)) and np.all(np.isfinite(info["final_obs"]))
     assert vec.sim.steps.tolist() == [1, 0]
+    # the finished formation's rows hold its last outputs, the running one's are zeros (as Gymnasium's)
+    assert np.any(info["final_obs"][1] != 0) and not np.any(info["final_obs"][0])
+    for k, v in info["final_info"].items():
+        if k[0] != "_":
+            assert not np.any(v[0]), k
+    assert info["final_info"]["termination_code"][1, 0] == fftenv.TerminationCode.NON_FINITE_STATE
 
 
 def test_vector_env_seeding():
