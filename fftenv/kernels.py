@@ -25,8 +25,7 @@ The method, exact for the coupled RK4:
   classical RK4 on ``theta``, bounded positions, so such a fault reads ``speed_limit``.
 * The robots of a chunk of :data:`CHUNK` formations sit in 1-D arrays (robot-major rows
   ``r = i F + f``) and a control step runs substep by substep over all of them: the disturbances,
-  the robots, the leaders, each one loop (a pinned robot's rows in a loop of their own, which also
-  sums their stage positions for (27): each robot is stepped once). In torque mode without
+  the pinned robots' stage sums, the robots, the leaders, each one loop. In torque mode without
   damping (the paper's case and the RL default) the robots' loop reads 17 arrays and has no
   branch, and LLVM vectorizes it (4 robots per instruction); so does the leaders' loop for the
   paper's ``beta_s = 1/2`` (:func:`_leaders`). Tried and slower: each robot over all substeps with
@@ -446,22 +445,17 @@ def _chunk(b0, b1, st, co, kc, cv, out):
         if lc.adaptive:  # the pinned robots' stage states enter (27) through P
             for j in range(8):
                 P[j][:] = 0.0
-        r0 = 0  # rows r0.. of robots not pinned, stepped in one loop up to the next pinned robot's rows
-        for i in range(N + 1):
-            pinned = i < N and lc.adaptive and cw[i] != 0.0
-            if i < N and not pinned:
-                continue
-            if r0 < i * F:
-                if fast_sub:
-                    _robots_fast(r0, i * F, sc, rows, (FV, FW), G)
-                else:
-                    _robots(r0, i * F, sc, rows, pr, D, TV, TW)
-            if pinned:  # stepped by the same substep, which also gives its stage positions
+            for i in range(N):
+                if cw[i] == 0.0:
+                    continue
                 if fast_sub:
                     _pinned_fast(i * F, F, cw[i], sc, rows, (FV, FW), G, P)
                 else:
-                    _pinned(i * F, F, cw[i], sc, rows, pr, D, TV, TW, P)
-            r0 = (i + 1) * F
+                    _pinned(i * F, F, cw[i], sc, rows, pr, D, P)
+        if fast_sub:
+            _robots_fast(R, sc, rows, (FV, FW), G)
+        else:
+            _robots(R, sc, rows, pr, D, TV, TW)
         for r in range(R):
             D[0, r], D[1, r] = D[4, r], D[5, r]
         _leaders(F, sc, lc, ps, L, P)
@@ -515,8 +509,8 @@ def _lumped_rows(R, pr, D, G):
 
 
 @jit
-def _robots_fast(r0, r1, sc, rows, held, G):
-    """:func:`_substep` of rows ``r0..r1`` in torque mode without damping, where (2) reads
+def _robots_fast(R, sc, rows, held, G):
+    """:func:`_substep` of rows ``0..R`` in torque mode without damping, where (2) reads
     ``v' = a1 tau_v + sigma_v`` with both terms known: ``plant`` with ``a1 = 1, tau = a1 tau`` (``held``)
     and ``1/m = 1, d = sigma`` (the rows of ``G``). Few arrays and no branch, so LLVM vectorizes the loop
     (over plain arrays: the rows are unpacked first)."""
@@ -524,19 +518,19 @@ def _robots_fast(r0, r1, sc, rows, held, G):
     G0, G1, G2, G3, G4, G5 = G[0], G[1], G[2], G[3], G[4], G[5]
     FV, FW = held
     unit = RobotConsts(1.0, 1.0, 1.0, 1.0, 0.0, 0.0)
-    for r in range(r0, r1):
+    for r in range(R):
         new = _substep(sc, FV[r], FW[r], unit, RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
                        Forces(G0[r], G1[r], G2[r], G3[r], G4[r], G5[r]), False)[0]
         X[r], Y[r], TH[r], C[r], S[r], V[r], W[r] = new
 
 
 @jit
-def _robots(r0, r1, sc, rows, pr, D, TV, TW):
-    """:func:`_substep` of rows ``r0..r1``, every mode (velocity loop, damping, fast spin); ``TV, TW`` sum
+def _robots(R, sc, rows, pr, D, TV, TW):
+    """:func:`_substep` of rows ``0..R``, every mode (velocity loop, damping, fast spin); ``TV, TW`` sum
     the torques applied."""
     X, Y, TH, C, S, V, W = rows
     UV, UW, A1, A2, IM, II, CV, CO = pr
-    for r in range(r0, r1):
+    for r in range(R):
         new, _, tv, tw = _substep(sc, UV[r], UW[r], RobotConsts(A1[r], A2[r], IM[r], II[r], CV[r], CO[r]),
                                   RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
                                   Forces(D[0, r], D[1, r], D[2, r], D[3, r], D[4, r], D[5, r]),
@@ -556,9 +550,8 @@ def _pinned_fast(o, F, cwi, sc, rows, held, G, P):
     unit = RobotConsts(1.0, 1.0, 1.0, 1.0, 0.0, 0.0)
     for f in range(F):
         r = o + f
-        new, (x2, y2, x3, y3, x4, y4), _, _ = _substep(sc, FV[r], FW[r], unit,
-                                                       RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
-                                                       Forces(G0[r], G1[r], G2[r], G3[r], G4[r], G5[r]), False)
+        x2, y2, x3, y3, x4, y4 = _substep(sc, FV[r], FW[r], unit, RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
+                                          Forces(G0[r], G1[r], G2[r], G3[r], G4[r], G5[r]), False)[1]
         P1X[f] += cwi * X[r]
         P1Y[f] += cwi * Y[r]
         P2X[f] += cwi * x2
@@ -567,21 +560,20 @@ def _pinned_fast(o, F, cwi, sc, rows, held, G, P):
         P3Y[f] += cwi * y3
         P4X[f] += cwi * x4
         P4Y[f] += cwi * y4
-        X[r], Y[r], TH[r], C[r], S[r], V[r], W[r] = new
 
 
 @jit
-def _pinned(o, F, cwi, sc, rows, pr, D, TV, TW, P):
-    """:func:`_robots` of rows ``o..o+F`` (one pinned robot of each formation), which also adds their stage
-    positions, weighted by ``cwi``, to the :class:`StageSums` ``P``."""
+def _pinned(o, F, cwi, sc, rows, pr, D, P):
+    """Add the stage positions of rows ``o..o+F`` (one pinned robot of each formation), weighted by
+    ``cwi``, to the :class:`StageSums` ``P``: the same :func:`_substep` as the robots' (its new state unused here)."""
     X, Y, TH, C, S, V, W = rows
     UV, UW, A1, A2, IM, II, CV, CO = pr
     for f in range(F):
         r = o + f
-        new, (x2, y2, x3, y3, x4, y4), tv, tw = _substep(
-            sc, UV[r], UW[r], RobotConsts(A1[r], A2[r], IM[r], II[r], CV[r], CO[r]),
-            RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
-            Forces(D[0, r], D[1, r], D[2, r], D[3, r], D[4, r], D[5, r]), abs(W[r]) * sc.h > TRIG_ABOVE)
+        x2, y2, x3, y3, x4, y4 = _substep(sc, UV[r], UW[r], RobotConsts(A1[r], A2[r], IM[r], II[r], CV[r], CO[r]),
+                                          RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
+                                          Forces(D[0, r], D[1, r], D[2, r], D[3, r], D[4, r], D[5, r]),
+                                          abs(W[r]) * sc.h > TRIG_ABOVE)[1]
         P.x1[f] += cwi * X[r]
         P.y1[f] += cwi * Y[r]
         P.x2[f] += cwi * x2
@@ -590,9 +582,6 @@ def _pinned(o, F, cwi, sc, rows, pr, D, TV, TW, P):
         P.y3[f] += cwi * y3
         P.x4[f] += cwi * x4
         P.y4[f] += cwi * y4
-        X[r], Y[r], TH[r], C[r], S[r], V[r], W[r] = new
-        TV[r] += tv
-        TW[r] += tw
 
 
 @jit
