@@ -37,6 +37,9 @@ INFO_FIELDS = (
 INFO_KEYS = tuple(k for k, *_ in INFO_FIELDS)
 
 
+_ALL_KEYS = frozenset(INFO_KEYS)
+
+
 def info_arrays(sim, e_p, terms, index=None, keys=INFO_KEYS) -> dict[str, np.ndarray]:
     """The infos of the formations of ``sim`` as fresh arrays ``(B, N, *shape)`` of
     :data:`INFO_FIELDS`, from the ``e_p`` and ``terms`` that ``sim.outputs(index)`` returned (fresh arrays,
@@ -44,7 +47,7 @@ def info_arrays(sim, e_p, terms, index=None, keys=INFO_KEYS) -> dict[str, np.nda
     ``index`` (a boolean mask): only those formations; ``keys``: only those infos (in
     :data:`INFO_KEYS` order; ``disturbance``, ``sigma`` and ``slot_error`` cost the most)."""
     N = sim.N
-    want = set(keys)
+    want = _ALL_KEYS if keys is INFO_KEYS else frozenset(keys)
     sel = slice(None) if index is None else np.flatnonzero(index)
     fresh = index is not None  # fancy indexing copies; plain slicing gives views of what the simulator keeps
     out = {}
@@ -54,9 +57,8 @@ def info_arrays(sim, e_p, terms, index=None, keys=INFO_KEYS) -> dict[str, np.nda
         scal[0] = sim.t[sel, None]
         scal[1:] = lead.T[:, :, None]
         out.update(t=scal[0], phi=scal[1], omega_s=scal[2])
-    for k in ("state", "tau", "n_clipped"):  # only what is asked for is copied (at B = 4096, 0.5 ms a step)
+    for k, v in (("state", sim.s), ("tau", sim.tau), ("n_clipped", sim.n_clipped)):  # only what is asked for
         if k in want:
-            v = getattr(sim, {"state": "s"}.get(k, k))
             out[k] = v[sel] if fresh else v.copy()
     if "e_p" in want:
         out["e_p"] = np.asarray(e_p, dtype=float)  # fresh from sim.outputs()
