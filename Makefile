@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
 .PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds train-residual-zero seeds compare clean
-.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory track-a-residuals
+.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory track-a-residuals track-a-memory
 
 $(VENV)/.core: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -173,6 +173,22 @@ track-a-residuals: $(VENV)/.train
 	$(BENCH) --tasks $$t-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_a/$$t/ppo_residual_s$(s)) \
 	    --entry $$t-ppo-residual --description "SB3 PPO residual, ppo-residual-2slot's seed warm-started and fine-tuned 500000 robot transitions on $$t-v1's training settings (lr 3e-4 and 10 epochs set by hand, no curriculum)" \
 	    --out submissions/$$t-ppo-residual || exit 1; \
+	done
+
+# Memory on link-delay-v1 (docs/benchmark.md, "Memory"): ppo-shared-2slot's seeds fine-tuned on the
+# task's training settings as track-a-residuals' runs are (0.5M robot transitions, hand-set settings),
+# with the last 4 feature vectors stacked (the links are 2 steps late) and, the control, without;
+# shipped in baselines/pretrained/track_a/link-delay/ and scored as link-delay-ppo-shared(-fs4).
+track-a-memory: $(VENV)/.train
+	for fs in 1 4; do tag=$$([ $$fs = 1 ] || echo _fs$$fs); etag=$$(echo "$$tag" | tr _ -); for s in 0 1 2; do \
+	    $(PER_TASK_TRAIN) --task link-delay-v1 --init baselines/pretrained/ppo_shared_2slot_s$$s \
+	        --timesteps 500000 --seed $$s --set frame_stack=$$fs --out runs/tracka/link-delay_shared$${tag}_s$$s || exit 1; \
+	    $(SHIP_ACTOR) runs/tracka/link-delay_shared$${tag}_s$$s baselines/pretrained/track_a/link-delay/ppo_shared$${tag}_s$$s; \
+	done; \
+	mem=""; [ $$fs = 1 ] || mem=" with memory: its last $$fs feature vectors stacked (the warm start's older frames at zero weight),"; \
+	$(BENCH) --tasks link-delay-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_a/link-delay/ppo_shared$${tag}_s$(s)) \
+	    --entry link-delay-ppo-shared$$etag --description "SB3 PPO shared$$mem ppo-shared-2slot's seed warm-started and fine-tuned 500000 robot transitions on link-delay-v1's training settings (lr 3e-4 and 10 epochs set by hand, no curriculum)" \
+	    --out submissions/link-delay-ppo-shared$$etag || exit 1; \
 	done
 
 leaderboard: $(VENV)/.train
