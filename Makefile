@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
-.PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds train-residual-zero seeds compare clean
+.PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds train-residual-zero train-residual-j seeds compare clean
 .PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory track-a-residuals
 
 $(VENV)/.core: pyproject.toml
@@ -66,6 +66,14 @@ train-residual-zero: $(VENV)/.train
 	for s in 0 1 2; do nice -n 10 $(PY) -m baselines.train --algo ppo --residual --config baselines/configs/ppo_residual.yaml \
 	    --scenario paper --timesteps 3000000 --seed $$s --out runs/ppo_residual_zero_s$$s $(PPO_FLAGS) || exit 1; \
 	    $(PY) tools/ship_model.py runs/ppo_residual_zero_s$$s baselines/pretrained/ppo_residual_zero_2slot_s$$s; done
+
+# The J-aligned residual (docs/rl.md, "Residual"): train-residual-zero's recipe with the reward set to
+# the benchmark's J (baselines/configs/ppo_residual_j.yaml: formation 1, the other terms 0; about 7 min
+# each on 2 cores), three seeds shipped weights-only as ppo-residual-j-2slot's models.
+train-residual-j: $(VENV)/.train
+	for s in 0 1 2; do nice -n 10 $(PY) -m baselines.train --algo ppo --residual --config baselines/configs/ppo_residual_j.yaml \
+	    --scenario paper --timesteps 3000000 --seed $$s --out runs/ppo_residual_j_s$$s $(PPO_FLAGS) || exit 1; \
+	    $(PY) tools/ship_model.py runs/ppo_residual_j_s$$s baselines/pretrained/ppo_residual_j_2slot_s$$s; done
 
 # The recipe across training seeds (docs/rl.md "Across seeds"): five PPO-shared runs (about 6 min each
 # on 2 idle cores, 20 min when shared), then their scores on paired held-out episodes.
