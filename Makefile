@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
-.PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds train-residual-zero seeds compare clean
+.PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds train-residual-zero train-residual-j seeds compare clean
 .PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory track-a-residuals track-a-memory
 
 $(VENV)/.core: pyproject.toml
@@ -67,6 +67,14 @@ train-residual-zero: $(VENV)/.train
 	    --scenario paper --timesteps 3000000 --seed $$s --out runs/ppo_residual_zero_s$$s $(PPO_FLAGS) || exit 1; \
 	    $(PY) tools/ship_model.py runs/ppo_residual_zero_s$$s baselines/pretrained/ppo_residual_zero_2slot_s$$s; done
 
+# The J-aligned residual (docs/rl.md, "Residual"): train-residual-zero's recipe with the reward set to
+# the benchmark's J (baselines/configs/ppo_residual_j.yaml: formation 1, the other terms 0; about 7 min
+# each on 2 cores), three seeds shipped weights-only as ppo-residual-j-2slot's models.
+train-residual-j: $(VENV)/.train
+	for s in 0 1 2; do nice -n 10 $(PY) -m baselines.train --algo ppo --residual --config baselines/configs/ppo_residual_j.yaml \
+	    --scenario paper --timesteps 3000000 --seed $$s --out runs/ppo_residual_j_s$$s $(PPO_FLAGS) || exit 1; \
+	    $(PY) tools/ship_model.py runs/ppo_residual_j_s$$s baselines/pretrained/ppo_residual_j_2slot_s$$s; done
+
 # The recipe across training seeds (docs/rl.md "Across seeds"): five PPO-shared runs (about 6 min each
 # on 2 idle cores, 20 min when shared), then their scores on paired held-out episodes.
 PPO_SEEDS ?= 0 1 2 3 4
@@ -86,6 +94,7 @@ PPO_RESIDUAL_RUNS ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residua
 PPO_SHARED_2SLOT_RUNS   ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_shared_2slot_s$(s))
 PPO_RESIDUAL_2SLOT_RUNS ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residual_2slot_s$(s))
 PPO_RESIDUAL_ZERO_RUNS  ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residual_zero_2slot_s$(s))
+PPO_RESIDUAL_J_RUNS     ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residual_j_2slot_s$(s))
 BENCHMARL_MAPPO_RUNS ?= $(foreach s,0 1 2,--policy benchmarl:baselines/pretrained/benchmarl_mappo_s$(s))
 BENCHMARL_IPPO_RUNS  ?= $(foreach s,0 1 2,--policy benchmarl:baselines/pretrained/benchmarl_ippo_s$(s))
 submissions: $(VENV)/.train
@@ -100,6 +109,7 @@ submissions: $(VENV)/.train
 	$(BENCH) --tasks all $(PPO_SHARED_2SLOT_RUNS) --entry ppo-shared-2slot --description "SB3 PPO, one shared policy, the ppo.yaml recipe on nominal-v1's training settings (two neighbour slots), 3M robot transitions" --out submissions/ppo-shared-2slot
 	$(BENCH) --tasks all $(PPO_RESIDUAL_2SLOT_RUNS) --entry ppo-residual-2slot --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.5 a_policy), nominal-v1's training settings (two neighbour slots), 3M robot transitions" --out submissions/ppo-residual-2slot
 	$(BENCH) --tasks A $(PPO_RESIDUAL_ZERO_RUNS) --entry ppo-residual-zero-2slot --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.1 a_policy) starting at zero (baselines/configs/ppo_residual.yaml), nominal-v1's training settings (two neighbour slots), 3M robot transitions" --out submissions/ppo-residual-zero-2slot
+	$(BENCH) --tasks A $(PPO_RESIDUAL_J_RUNS) --entry ppo-residual-j-2slot --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.1 a_policy) starting at zero, trained on J: reward formation 1, slot, path-speed, along-speed and effort 0, failure 10 (baselines/configs/ppo_residual_j.yaml), nominal-v1's training settings (two neighbour slots), 3M robot transitions; the recipe kept over a 1M-transition J fine-tune of ppo-residual-zero-2slot's seed 0 on the Track-A validation seeds" --budget '{"how": "ppo shared residual, baselines/configs/ppo_residual_j.yaml set by hand (ppo_residual.yaml with the reward set to J), trained on the nominal task'"'"'s training settings; one alternative measured first and dropped on the 9 Track-A tasks'"'"' validation seeds: ppo_residual_zero_2slot_s0 fine-tuned 1M robot transitions on J (lr 3e-4, no curriculum; 178 s), not counted in env_steps"}' --out submissions/ppo-residual-j-2slot
 	$(BENCH) --tasks A $(BENCHMARL_MAPPO_RUNS) --entry benchmarl-mappo --description "BenchMARL 1.5.2 MAPPO (shared 64x64 tanh actor, centralised critic on state()), nominal-v1's training settings, 420k frames = 1.68M robot transitions, about 16 min a seed on 2 shared cores (exported, benchmarl:DIR)" --out submissions/benchmarl-mappo
 	$(BENCH) --tasks A $(BENCHMARL_IPPO_RUNS) --entry benchmarl-ippo --description "BenchMARL 1.5.2 IPPO (shared 64x64 tanh actor, decentralised critic), nominal-v1's training settings, 420k frames = 1.68M robot transitions a seed (exported, benchmarl:DIR)" --out submissions/benchmarl-ippo
 	$(BENCH) --tasks A --policy rllib:baselines/pretrained/rllib_ppo_s0 --entry rllib-ppo --description "RLlib 2.61 PPO (one shared 64x64 tanh policy, MeanStdFilter per robot), nominal-v1's training settings, 64k env steps = 256k robot transitions, one seed (exported, rllib:DIR; 4-robot teams only)" --out submissions/rllib-ppo
