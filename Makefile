@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
 .PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds train-residual-zero train-residual-j seeds compare clean
-.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory track-a-residuals track-a-memory
+.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory track-a-residuals track-a-residuals-j track-a-memory
 
 $(VENV)/.core: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -183,6 +183,23 @@ track-a-residuals: $(VENV)/.train
 	$(BENCH) --tasks $$t-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_a/$$t/ppo_residual_s$(s)) \
 	    --entry $$t-ppo-residual --description "SB3 PPO residual, ppo-residual-2slot's seed warm-started and fine-tuned 500000 robot transitions on $$t-v1's training settings (lr 3e-4 and 10 epochs set by hand, no curriculum)" \
 	    --out submissions/$$t-ppo-residual || exit 1; \
+	done
+
+# The same on the three Track-A tasks where ppo-residual-j-2slot stays below 1: its seeds fine-tuned
+# on the task's training settings with its own recipe and reward (J), 0.5M robot transitions, lr 3e-4
+# and 10 epochs set by hand, no curriculum; scored as TASK-ppo-residual-j.
+TRACK_A_RESIDUAL_J_TASKS ?= figure-eight switching-graph team16
+J_REWARD := $(foreach k,slot path_speed along_speed effort,--set env_kwargs.reward_weights.$(k)=0) --set env_kwargs.reward_weights.formation=1
+track-a-residuals-j: $(VENV)/.train
+	for t in $(TRACK_A_RESIDUAL_J_TASKS); do for s in 0 1 2; do \
+	    $(PER_TASK_TRAIN) --config baselines/configs/ppo_residual_j.yaml --task $$t-v1 \
+	        --init baselines/pretrained/ppo_residual_j_2slot_s$$s --residual $(J_REWARD) --timesteps 500000 --seed $$s \
+	        --out runs/tracka/$${t}_residual_j_s$$s || exit 1; \
+	    $(SHIP_ACTOR) runs/tracka/$${t}_residual_j_s$$s baselines/pretrained/track_a/$$t/ppo_residual_j_s$$s; \
+	done; \
+	$(BENCH) --tasks $$t-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_a/$$t/ppo_residual_j_s$(s)) \
+	    --entry $$t-ppo-residual-j --description "SB3 PPO residual trained on J, ppo-residual-j-2slot's seed warm-started and fine-tuned 500000 robot transitions on $$t-v1's training settings with its reward (J; lr 3e-4 and 10 epochs set by hand, no curriculum)" \
+	    --out submissions/$$t-ppo-residual-j || exit 1; \
 	done
 
 # Memory on link-delay-v1 (docs/benchmark.md, "Memory"): ppo-shared-2slot's seeds fine-tuned on the
