@@ -90,13 +90,15 @@ seeds: $(VENV)/.train
 # entries follow the robustness protocol: trained once on nominal-v1's training settings, scored everywhere.
 BENCH := $(PY) -m baselines.bench run
 PPO_SHARED_RUNS   ?= $(foreach s,0 1 2 3 4,--policy baselines/pretrained/ppo_shared_s$(s))
-PPO_RESIDUAL_RUNS ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residual_s$(s))
-PPO_SHARED_2SLOT_RUNS   ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_shared_2slot_s$(s))
-PPO_RESIDUAL_2SLOT_RUNS ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residual_2slot_s$(s))
-PPO_RESIDUAL_ZERO_RUNS  ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residual_zero_2slot_s$(s))
-PPO_RESIDUAL_J_RUNS     ?= $(foreach s,0 1 2,--policy baselines/pretrained/ppo_residual_j_2slot_s$(s))
-BENCHMARL_MAPPO_RUNS ?= $(foreach s,0 1 2,--policy benchmarl:baselines/pretrained/benchmarl_mappo_s$(s))
-BENCHMARL_IPPO_RUNS  ?= $(foreach s,0 1 2,--policy benchmarl:baselines/pretrained/benchmarl_ippo_s$(s))
+# the --policy arguments of a learner's three seeds, folders PREFIX_s0..s2
+SEEDS = $(foreach s,0 1 2,--policy $(1)_s$(s))
+PPO_RESIDUAL_RUNS ?= $(call SEEDS,baselines/pretrained/ppo_residual)
+PPO_SHARED_2SLOT_RUNS   ?= $(call SEEDS,baselines/pretrained/ppo_shared_2slot)
+PPO_RESIDUAL_2SLOT_RUNS ?= $(call SEEDS,baselines/pretrained/ppo_residual_2slot)
+PPO_RESIDUAL_ZERO_RUNS  ?= $(call SEEDS,baselines/pretrained/ppo_residual_zero_2slot)
+PPO_RESIDUAL_J_RUNS     ?= $(call SEEDS,baselines/pretrained/ppo_residual_j_2slot)
+BENCHMARL_MAPPO_RUNS ?= $(call SEEDS,benchmarl:baselines/pretrained/benchmarl_mappo)
+BENCHMARL_IPPO_RUNS  ?= $(call SEEDS,benchmarl:baselines/pretrained/benchmarl_ippo)
 submissions: $(VENV)/.train
 	$(BENCH) --tasks all --policy zero --entry zero --description "zero torque (the score-0 reference)" --out submissions/zero
 	$(BENCH) --tasks all --policy random:0 --entry random --description "uniform random normalized torques (seed 0)" --out submissions/random
@@ -149,7 +151,7 @@ track-b-submissions: $(VENV)/.train
 	    hp="lr 3e-4 set by hand"; srch=""; \
 	    if [ -f submissions/$$t-ppo-$$l/search.json ]; then hp="learning rate and epochs from its search.json"; \
 	        srch="--search submissions/$$t-ppo-$$l/search.json"; fi; \
-	    $(BENCH) --tasks $$t-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_b/$$t/ppo_$${l}_s$(s)) $$srch \
+	    $(BENCH) --tasks $$t-v1 --protocol per-task $(call SEEDS,baselines/pretrained/track_b/$$t/ppo_$${l}) $$srch \
 	        --entry $$t-ppo-$$l --description "SB3 PPO $$l, ppo-$$l-2slot's seed warm-started and fine-tuned $$steps robot transitions on $$t-v1's training settings ($$hp, no curriculum)$$why" \
 	        --out submissions/$$t-ppo-$$l || exit 1; \
 	done; done
@@ -164,7 +166,7 @@ track-b-memory: $(VENV)/.train
 	    $(SHIP_ACTOR) runs/trackb/bursty-links_$${l}_fs8_s$$s \
 	        baselines/pretrained/track_b/bursty-links/ppo_$${l}_fs8_s$$s; \
 	done; \
-	$(BENCH) --tasks bursty-links-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_b/bursty-links/ppo_$${l}_fs8_s$(s)) \
+	$(BENCH) --tasks bursty-links-v1 --protocol per-task $(call SEEDS,baselines/pretrained/track_b/bursty-links/ppo_$${l}_fs8) \
 	    --entry bursty-links-ppo-$$l-fs8 --description "SB3 PPO $$l with memory: its last 8 feature vectors stacked, ppo-$$l-2slot's seed warm-started (the older frames at zero weight) and fine-tuned 500000 robot transitions on bursty-links-v1's training settings (lr 3e-4 set by hand, no curriculum)" \
 	    --out submissions/bursty-links-ppo-$$l-fs8 || exit 1; \
 	done
@@ -180,7 +182,7 @@ track-a-residuals: $(VENV)/.train
 	        --residual --timesteps 500000 --seed $$s --out runs/tracka/$${t}_residual_s$$s || exit 1; \
 	    $(SHIP_ACTOR) runs/tracka/$${t}_residual_s$$s baselines/pretrained/track_a/$$t/ppo_residual_s$$s; \
 	done; \
-	$(BENCH) --tasks $$t-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_a/$$t/ppo_residual_s$(s)) \
+	$(BENCH) --tasks $$t-v1 --protocol per-task $(call SEEDS,baselines/pretrained/track_a/$$t/ppo_residual) \
 	    --entry $$t-ppo-residual --description "SB3 PPO residual, ppo-residual-2slot's seed warm-started and fine-tuned 500000 robot transitions on $$t-v1's training settings (lr 3e-4 and 10 epochs set by hand, no curriculum)" \
 	    --out submissions/$$t-ppo-residual || exit 1; \
 	done
@@ -189,6 +191,7 @@ track-a-residuals: $(VENV)/.train
 # on the task's training settings with its own recipe and reward (J), 0.5M robot transitions, lr 3e-4
 # and 10 epochs set by hand, no curriculum; scored as TASK-ppo-residual-j.
 TRACK_A_RESIDUAL_J_TASKS ?= figure-eight switching-graph team16
+# the task's training env_kwargs replace the config's, reward weights included: J's weights set again
 J_REWARD := $(foreach k,slot path_speed along_speed effort,--set env_kwargs.reward_weights.$(k)=0) --set env_kwargs.reward_weights.formation=1
 track-a-residuals-j: $(VENV)/.train
 	for t in $(TRACK_A_RESIDUAL_J_TASKS); do for s in 0 1 2; do \
@@ -197,7 +200,7 @@ track-a-residuals-j: $(VENV)/.train
 	        --out runs/tracka/$${t}_residual_j_s$$s || exit 1; \
 	    $(SHIP_ACTOR) runs/tracka/$${t}_residual_j_s$$s baselines/pretrained/track_a/$$t/ppo_residual_j_s$$s; \
 	done; \
-	$(BENCH) --tasks $$t-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_a/$$t/ppo_residual_j_s$(s)) \
+	$(BENCH) --tasks $$t-v1 --protocol per-task $(call SEEDS,baselines/pretrained/track_a/$$t/ppo_residual_j) \
 	    --entry $$t-ppo-residual-j --description "SB3 PPO residual trained on J, ppo-residual-j-2slot's seed warm-started and fine-tuned 500000 robot transitions on $$t-v1's training settings with its reward (J; lr 3e-4 and 10 epochs set by hand, no curriculum)" \
 	    --out submissions/$$t-ppo-residual-j || exit 1; \
 	done
@@ -213,7 +216,7 @@ track-a-memory: $(VENV)/.train
 	    $(SHIP_ACTOR) runs/tracka/link-delay_shared$${tag}_s$$s baselines/pretrained/track_a/link-delay/ppo_shared$${tag}_s$$s; \
 	done; \
 	mem=""; [ $$fs = 1 ] || mem=" with memory: its last $$fs feature vectors stacked (the warm start's older frames at zero weight),"; \
-	$(BENCH) --tasks link-delay-v1 --protocol per-task $(foreach s,0 1 2,--policy baselines/pretrained/track_a/link-delay/ppo_shared$${tag}_s$(s)) \
+	$(BENCH) --tasks link-delay-v1 --protocol per-task $(call SEEDS,baselines/pretrained/track_a/link-delay/ppo_shared$${tag}) \
 	    --entry link-delay-ppo-shared$$etag --description "SB3 PPO shared$$mem ppo-shared-2slot's seed warm-started and fine-tuned 500000 robot transitions on link-delay-v1's training settings (lr 3e-4 and 10 epochs set by hand, no curriculum)" \
 	    --out submissions/link-delay-ppo-shared$$etag || exit 1; \
 	done
