@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
 .PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds train-residual-zero train-residual-j seeds compare clean
-.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory track-a-residuals track-a-residuals-j track-a-memory
+.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory track-a-residuals track-a-residuals-j track-a-memory track-a-gate
 
 $(VENV)/.core: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -97,6 +97,11 @@ PPO_SHARED_2SLOT_RUNS   ?= $(call SEEDS,baselines/pretrained/ppo_shared_2slot)
 PPO_RESIDUAL_2SLOT_RUNS ?= $(call SEEDS,baselines/pretrained/ppo_residual_2slot)
 PPO_RESIDUAL_ZERO_RUNS  ?= $(call SEEDS,baselines/pretrained/ppo_residual_zero_2slot)
 PPO_RESIDUAL_J_RUNS     ?= $(call SEEDS,baselines/pretrained/ppo_residual_j_2slot)
+# the same seeds, each acting with its per-task gate (DIR/gate.json; make track-a-gate)
+PPO_RESIDUAL_J_GATED    ?= $(foreach s,0 1 2,--policy sb3:baselines/pretrained/ppo_residual_j_2slot_s$(s)+gate)
+# its budget on top of the model's: the dropped J fine-tune (1 trial) besides the gate's 45 (5 shares x 9 tasks)
+GATED_BUDGET := '{"tuning_trials": 46}'
+GATED_DESCRIPTION := "SB3 PPO residual trained on J (ppo-residual-j-2slot's seeds), gated per task: the share of its correction in {0, 0.25, 0.5, 0.75, 1} with the best mean score on the task's last 32 training seeds, above 0 only with a paired one-sided 95 % lower bound above the base controller's (baselines.bench.gate); 0 is the controller"
 BENCHMARL_MAPPO_RUNS ?= $(call SEEDS,benchmarl:baselines/pretrained/benchmarl_mappo)
 BENCHMARL_IPPO_RUNS  ?= $(call SEEDS,benchmarl:baselines/pretrained/benchmarl_ippo)
 submissions: $(VENV)/.train
@@ -111,6 +116,7 @@ submissions: $(VENV)/.train
 	$(BENCH) --tasks all $(PPO_SHARED_2SLOT_RUNS) --entry ppo-shared-2slot --description "SB3 PPO, one shared policy, the ppo.yaml recipe on nominal-v1's training settings (two neighbour slots), 3M robot transitions" --out submissions/ppo-shared-2slot
 	$(BENCH) --tasks all $(PPO_RESIDUAL_2SLOT_RUNS) --entry ppo-residual-2slot --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.5 a_policy), nominal-v1's training settings (two neighbour slots), 3M robot transitions" --out submissions/ppo-residual-2slot
 	$(BENCH) --tasks A $(PPO_RESIDUAL_ZERO_RUNS) --entry ppo-residual-zero-2slot --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.1 a_policy) starting at zero (baselines/configs/ppo_residual.yaml), nominal-v1's training settings (two neighbour slots), 3M robot transitions" --out submissions/ppo-residual-zero-2slot
+	$(BENCH) --tasks A --protocol per-task $(PPO_RESIDUAL_J_GATED) --entry ppo-residual-j-gated --description $(GATED_DESCRIPTION) --budget $(GATED_BUDGET) --out submissions/ppo-residual-j-gated
 	$(BENCH) --tasks A $(PPO_RESIDUAL_J_RUNS) --entry ppo-residual-j-2slot --description "SB3 PPO residual on the controller (gains auto), clip(a_ctrl + 0.1 a_policy) starting at zero, trained on J: reward formation 1, slot, path-speed, along-speed and effort 0, failure 10 (baselines/configs/ppo_residual_j.yaml), nominal-v1's training settings (two neighbour slots), 3M robot transitions; the recipe kept over a 1M-transition J fine-tune of ppo-residual-zero-2slot's seed 0 on the Track-A validation seeds" --budget '{"tuning_trials": 1, "how": "ppo shared residual, baselines/configs/ppo_residual_j.yaml set by hand (ppo_residual.yaml with the reward set to J), trained on the nominal task'"'"'s training settings; one alternative measured first and dropped on the 9 Track-A tasks'"'"' validation seeds: ppo_residual_zero_2slot_s0 fine-tuned 1M robot transitions on J (lr 3e-4, no curriculum; 178 s), not counted in env_steps"}' --out submissions/ppo-residual-j-2slot
 	$(BENCH) --tasks A $(BENCHMARL_MAPPO_RUNS) --entry benchmarl-mappo --description "BenchMARL 1.5.2 MAPPO (shared 64x64 tanh actor, centralised critic on state()), nominal-v1's training settings, 420k frames = 1.68M robot transitions, about 16 min a seed on 2 shared cores (exported, benchmarl:DIR)" --out submissions/benchmarl-mappo
 	$(BENCH) --tasks A $(BENCHMARL_IPPO_RUNS) --entry benchmarl-ippo --description "BenchMARL 1.5.2 IPPO (shared 64x64 tanh actor, decentralised critic), nominal-v1's training settings, 420k frames = 1.68M robot transitions a seed (exported, benchmarl:DIR)" --out submissions/benchmarl-ippo
@@ -204,6 +210,13 @@ track-a-residuals-j: $(VENV)/.train
 	    --entry $$t-ppo-residual-j --description "SB3 PPO residual trained on J, ppo-residual-j-2slot's seed warm-started and fine-tuned 500000 robot transitions on $$t-v1's training settings with its reward (J; lr 3e-4 and 10 epochs set by hand, no curriculum)" \
 	    --out submissions/$$t-ppo-residual-j || exit 1; \
 	done
+
+# The J-trained residual gated per task (docs/benchmark.md, "A gate on the residual"): each seed's share
+# of its correction chosen on every Track-A task's last 32 training seeds (baselines.bench.gate; about
+# 2 min a seed), written to the model's gate.json, then scored as ppo-residual-j-gated.
+track-a-gate: $(VENV)/.train
+	$(PY) -m baselines.bench gate --tasks A $(PPO_RESIDUAL_J_RUNS)
+	$(BENCH) --tasks A --protocol per-task $(PPO_RESIDUAL_J_GATED) --entry ppo-residual-j-gated --description $(GATED_DESCRIPTION) --budget $(GATED_BUDGET) --out submissions/ppo-residual-j-gated
 
 # Memory on link-delay-v1 (docs/benchmark.md, "Memory"): ppo-shared-2slot's seeds fine-tuned on the
 # task's training settings as track-a-residuals' runs are (0.5M robot transitions, hand-set settings),

@@ -9,6 +9,7 @@
     python -m baselines.bench references --out FILE                  # measure J0/J1 (a new suite only)
     python -m baselines.bench train --task torque-starved-v1 --init baselines/pretrained/ppo_shared_2slot_s0 \
         --timesteps 500000 --seed 0 --out runs/starved_s0              # SB3 on a task's training settings
+    python -m baselines.bench gate --policy baselines/pretrained/ppo_residual_j_2slot_s0 --tasks A  # a residual's gate
 
 ``run`` scores each ``--policy`` (one run each: a training seed) on the 100 test episodes of every
 task, batched (``baselines.bench.runner``), and writes ``OUT/results.json`` (per-episode numbers,
@@ -27,6 +28,9 @@ Rules and the metric: docs/benchmark.md.
 the evaluation env plus the task's training-only overrides), records the task in ``config.json``,
 and with ``--init DIR`` starts from a training folder's weights and observation statistics (a warm
 start, whose budget the entry adds to its own).
+
+``gate`` chooses a residual's share of its correction on each task from the task's training seeds
+(``baselines.bench.gate``) and writes ``DIR/gate.json``; ``--policy sb3:DIR+gate`` then acts with it.
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ from baselines.cli import CLIError, atomic_write_bytes, check_writable_dir, json
 from baselines.bench import leaderboard as lb
 from baselines.bench.entries import (default_budget, default_information, run_name, search_budget, training_curve,
                                      with_search)
-from baselines.bench.policies import ModelDoesNotFit, describe_spec
+from baselines.bench.policies import GATE_SUFFIX, ModelDoesNotFit, describe_spec
 from baselines.bench.results import (META_FILE, PROTOCOLS, RESULTS_FILE, add_run, git_commit, hardware,
                                      load_submission, make_meta, validate_results, write_json)
 from baselines.bench.runner import run_task
@@ -183,7 +187,9 @@ def verify_entry(folder: str, tasks=None, runs=None) -> dict:
             spec = r["policy"]["spec"]
             d = describe_spec(spec)
             if d["kind"] in ("sb3", "benchmarl", "rllib"):
-                spec = f"{d['kind']}:" + os.path.join(REPO, d["run_dir"] if d["kind"] == "sb3" else d["folder"])
+                gate = d.get("gate")
+                spec = f"{d['kind']}:" + os.path.join(REPO, d["run_dir"] if d["kind"] == "sb3" else d["folder"]) + \
+                    ("" if gate is None else GATE_SUFFIX if gate == "file" else f"{GATE_SUFFIX}={gate!r}")
             new = geometric_mean(run_task(load_task(tid), spec)["episodes"]["J"])
             out[f"{run}/{tid}"] = (old, new, bool(abs(new - old) <= VERIFY_RTOL[tol] * abs(old)))
     return out
@@ -191,7 +197,7 @@ def verify_entry(folder: str, tasks=None, runs=None) -> dict:
 
 def build_parser():
     p = make_parser("bench", __doc__)
-    sub = p.add_subparsers(dest="command", required=True, metavar="{list,run,leaderboard,references,train,search}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{list,run,leaderboard,references,train,search,gate}")
     ls = sub.add_parser("list", help="print the tasks")
     ls.add_argument("--track", choices=TRACKS, default=None, help="only this track (default: all)")
     r = sub.add_parser("run", help="score policies on tasks")
@@ -234,6 +240,10 @@ def build_parser():
     se.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="a fixed config entry of every trial (repeatable)")
     se.add_argument("--out", required=True, help="the search folder (search.json, trial_K/)")
+    g = sub.add_parser("gate", help="a residual's share of its correction per task, chosen on training seeds")
+    g.add_argument("--policy", action="append", required=True, help="a residual's training folder (repeat for seeds); "
+                                                                     "writes DIR/gate.json")
+    g.add_argument("--tasks", default="A", help="all, a track (A, B) or comma-separated task ids")
     f = sub.add_parser("references", help="measure J0/J1 of new tasks (frozen once written)")
     f.add_argument("--tasks", default="all", help="all, a track or task ids")
     f.add_argument("--out", required=True, help="the references file; an existing one only gains the references of "
@@ -330,10 +340,24 @@ def _cmd_search(args):
     return 0
 
 
+def _cmd_gate(args):
+    from baselines.bench.gate import select_gate
+
+    tasks = resolve_tasks(args.tasks)
+    for folder in args.policy:
+        if not os.path.isfile(os.path.join(folder, "config.json")):
+            raise CLIError(f"--policy {folder!r}: not a training folder (no config.json)")
+        check_writable_dir(folder)
+        doc = select_gate(folder, tasks)
+        print(f"[bench] wrote {os.path.join(folder, 'gate.json')}: "
+              + ", ".join(f"{t} {doc['tasks'][t]['alpha']:g}" for t in tasks), flush=True)
+    return 0
+
+
 def _body(args):
     return {"list": _cmd_list, "run": _cmd_run, "leaderboard": _cmd_leaderboard,
             "references": _cmd_references, "train": _cmd_train,
-            "search": _cmd_search}[args.command](args)
+            "search": _cmd_search, "gate": _cmd_gate}[args.command](args)
 
 
 def main(argv=None) -> int:

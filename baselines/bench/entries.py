@@ -12,6 +12,7 @@ import os
 
 from baselines.cli import read_json
 from baselines.bench.adapters import load_exported
+from baselines.bench.gate import read_gate
 from baselines.bench.policies import describe_spec
 
 __all__ = ["search_budget", "with_search", "CONTROLLER_BUDGETS", "ADDON_BUDGETS", "run_name", "default_budget", "default_information", "BUDGET_TRACKS"]
@@ -120,9 +121,18 @@ def default_budget(spec: str, hw: str) -> dict:
                     f"{warm.get('timesteps')} robot transitions)")
             steps += int(warm.get("timesteps") or 0)
             wall = None if wall is None or warm.get("wall_s") is None else wall + float(warm["wall_s"])
+        trials, gate = 0, d.get("gate")
+        if gate == "file":  # the gate's selection episodes are tuning (baselines.bench.gate)
+            g = read_gate(d["run_dir"])
+            trials, steps = int(g.budget.get("tuning_trials", 0)), steps + int(g.budget.get("env_steps", 0))
+            wall = None if wall is None or g.budget.get("wall_s") is None else wall + float(g.budget["wall_s"])
+            how += (f"; gated per task (baselines.bench.gate: shares {g.doc.get('alphas')} on {g.doc.get('seeds')}, "
+                    f"{g.budget.get('env_steps')} robot transitions; {g.doc.get('rule')})")
+        elif gate is not None:
+            how += f"; gate {gate:g} on every task (set by hand)"
         return {"env_steps": steps, "wall_s": wall,
                 "hardware": timing.get("hardware") or f"{timing.get('cpu_count', '?')} cores (recorded by train)",
-                "tuning_trials": 0, "budget_track": "3M" if steps <= 3_100_000 else "unlimited", "how": how}
+                "tuning_trials": trials, "budget_track": "3M" if steps <= 3_100_000 else "unlimited", "how": how}
     if d["kind"] in ("benchmarl", "rllib"):
         t = _exported_training(d)
         steps = t.get("robot_transitions")

@@ -13,7 +13,10 @@ spec                            policy
                                 adds a classical add-on (:data:`ADDONS`), e.g.
                                 ``controller:auto+predictor``
 ``sb3:DIR`` or ``DIR``          a training folder of ``python -m baselines.train``
-                                (:class:`~baselines.rl.policies.SB3Policy`, deterministic)
+                                (:class:`~baselines.rl.policies.SB3Policy`, deterministic);
+                                a residual's ``sb3:DIR+gate=ALPHA`` applies the share ALPHA
+                                of its correction, ``sb3:DIR+gate`` each task's share from
+                                ``DIR/gate.json`` (:mod:`baselines.bench.gate`)
 ``benchmarl:DIR``               a BenchMARL MAPPO/IPPO policy exported by ``python -m
                                 baselines.benchmarl_task ... --export DIR``
                                 (:class:`~baselines.bench.adapters.ExportedPolicy`, NumPy only)
@@ -37,6 +40,7 @@ import numpy as np
 from fftenv.messages import LinkMailbox
 
 from baselines.bench.adapters import ExportedPolicy
+from baselines.bench.gate import read_gate
 from baselines.cli import load_factory
 from baselines.control.cbf import CBFController
 from baselines.control.controller import PaperController, auto_gains, make_gains
@@ -45,7 +49,7 @@ from baselines.control.predictor import PredictorMailbox
 from baselines.rl.algos import set_torch_threads
 from baselines.rl.policies import ModelDoesNotFit, SB3Policy
 
-__all__ = ["ADDONS", "ModelDoesNotFit", "ZeroPolicy", "RandomPolicy", "make_policy", "describe_spec"]
+__all__ = ["ADDONS", "GATE_SUFFIX", "ModelDoesNotFit", "ZeroPolicy", "RandomPolicy", "make_policy", "describe_spec", "sb3_spec"]
 
 #: the controller's classical add-ons (``controller:GAINS+ADDON``)
 ADDONS = {
@@ -110,6 +114,27 @@ def _kind(spec: str) -> tuple[str, str]:
                      "sb3:DIR, an existing training folder, benchmarl:DIR, rllib:DIR, or pkg.module:factory)")
 
 
+#: the suffix of a gated residual's spec (``sb3:DIR+gate`` or ``sb3:DIR+gate=ALPHA``)
+GATE_SUFFIX = "+gate"
+
+
+def sb3_spec(spec: str, rest: str) -> tuple[str, float | str | None]:
+    """``(DIR, gate)`` of ``sb3:DIR[+gate[=ALPHA]]``: gate None (the model as trained), a share in
+    ``[0, 1]``, or ``"file"`` (each task's share from ``DIR/gate.json``)."""
+    head, sep, tail = rest.rpartition(GATE_SUFFIX)
+    if not sep or (tail and not tail.startswith("=")):
+        return rest, None
+    if not tail:
+        return head, "file"
+    try:
+        alpha = float(tail[1:])
+    except ValueError:
+        alpha = float("nan")
+    if not 0.0 <= alpha <= 1.0:
+        raise ValueError(f"--policy {spec!r}: the gate must be a share in [0, 1], got {tail[1:]!r}")
+    return head, alpha
+
+
 def describe_spec(spec: str) -> dict:
     """What the spec is, for ``meta.json``: ``{"kind", "spec", ...}`` (no policy is built)."""
     kind, rest = _kind(spec)
@@ -120,14 +145,17 @@ def describe_spec(spec: str) -> dict:
         if addons:
             out["add_ons"] = {a: ADDONS[a] for a in addons}
     elif kind == "sb3":
-        out["run_dir"] = rest
+        out["run_dir"], gate = sb3_spec(spec, rest)
+        if gate is not None:
+            out["gate"] = gate
     elif kind in ("benchmarl", "rllib"):
         out["folder"] = rest
     return out
 
 
-def make_policy(spec: str, config, sim):
-    """The batched policy of ``spec`` for the task's ``config``, acting in simulator ``sim``."""
+def make_policy(spec: str, config, sim, task_id: str | None = None):
+    """The batched policy of ``spec`` for the task's ``config``, acting in simulator ``sim``
+    (``task_id``: the task, which a gate file's per-task share needs)."""
     kind, rest = _kind(spec)
     if kind == "reference":
         raise ValueError("--policy reference: the runner resolves it to each task's reference.policy")
@@ -149,10 +177,13 @@ def make_policy(spec: str, config, sim):
         ctrl = PaperController(observer, gains=gains, config=config, mailbox=mailbox)
         return CBFController(ctrl, config) if "cbf" in addons else ctrl
     if kind == "sb3":
-        if not os.path.isdir(rest):
-            raise ValueError(f"--policy {spec!r}: {rest!r} is not a folder")
+        folder, gate = sb3_spec(spec, rest)
+        if not os.path.isdir(folder):
+            raise ValueError(f"--policy {spec!r}: {folder!r} is not a folder")
+        if gate == "file":
+            gate = read_gate(folder).alpha(task_id)
         set_torch_threads(1)
-        pol = SB3Policy(rest, config=config)
+        pol = SB3Policy(folder, config=config, gate=1.0 if gate is None else gate)
         if pol.residual and config.comm is not None:  # the base controller's messages share the env's links
             pol.ctrl_kwargs["mailbox"] = lambda adjacency: LinkMailbox(sim)
         return pol

@@ -62,7 +62,7 @@ def run_task(task, spec: str, split: str = "test", seeds=None, policy=None) -> d
     sim.reset(seeding.np_random(seeds[0])[0])  # the per-step noise stream (sensing, packet losses)
     for k, s in enumerate(seeds):  # each formation's start as reset(seed) draws it
         sim.reset(seeding.np_random(s)[0], index=[k])
-    pol = make_policy(spec, cfg, sim) if policy is None else policy
+    pol = make_policy(spec, cfg, sim, task.id) if policy is None else policy
     if callable(getattr(pol, "reset", None)):
         pol.reset()
     tau_ref = np.asarray(cfg.tau_ref, float)

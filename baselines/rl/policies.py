@@ -134,11 +134,15 @@ class SB3Policy:
     observer, gains
         Residual models only: the controller under the correction (default: the training
         controller's observer and the ``"auto"`` gains for the env's rate).
+    gate : float
+        Residual models only: the share ``alpha`` in ``[0, 1]`` of the trained correction that is
+        applied, ``clip(a_ctrl + alpha * residual_scale * a_policy)``; 0 is the base controller
+        exactly, 1 (default) the model as trained (:mod:`baselines.bench.gate` selects it per task).
     """
 
     def __init__(self, run_dir: str, env=None, config=None, model_path=None, vecnormalize_path=None,
                  deterministic: bool = True, observer=None, gains=None, name=None, model=None, vecnorm=None,
-                 trusted: bool = False):
+                 trusted: bool = False, gate: float = 1.0):
         self.run_dir = run_dir
         self.meta = read_run_config(run_dir)
         m = self.meta
@@ -170,6 +174,12 @@ class SB3Policy:
         self.features_kind = m.get("features", "body")
         self.residual = bool(m.get("residual", False))
         self.residual_scale = float(m.get("residual_scale", RESIDUAL_SCALE))
+        gate = float(gate)
+        if not 0.0 <= gate <= 1.0:  # also refuses NaN
+            raise ValueError(f"gate must be in [0, 1] (the applied share of the correction), got {gate}")
+        if gate != 1.0 and not self.residual:
+            raise ValueError(f"gate applies to residual models only; {run_dir} is not one")
+        self.gate = gate
         self.deterministic = deterministic
         self.name = name or m.get("name") or os.path.basename(os.path.normpath(run_dir))
         self.trusted = bool(trusted)
@@ -280,10 +290,11 @@ class SB3Policy:
         u = self._a * self.scale
         if self.residual:
             base = self.ctrl.act(raw)
+            share = self.gate * self.residual_scale  # gate 1: the trained scale, bit for bit
             if self.bounded:
-                u = np.clip(base + self.residual_scale * u, -1.0, 1.0)
+                u = np.clip(base + share * u, -1.0, 1.0)
             else:
-                u = base + self.residual_scale * u
+                u = base + share * u
             self.ctrl.applied(u)
         self._applied += u * self.to_train
         self._n_applied += 1
