@@ -341,7 +341,7 @@ def _cmd_search(args):
 
 
 def _cmd_gate(args):
-    from baselines.bench.gate import select_gate
+    from baselines.bench.search import select_gate
 
     tasks = resolve_tasks(args.tasks)
     for folder in args.policy:

@@ -2,6 +2,8 @@
 
     python -m baselines.bench gate --policy baselines/pretrained/ppo_residual_j_2slot_s0 --tasks A
 
+(the selection runs in :func:`baselines.bench.search.select_gate`; this module holds the file and the rule)
+
 A residual ``clip(a_ctrl + alpha * residual_scale * a_policy)`` with ``alpha = 0`` is its base
 controller exactly (:class:`~baselines.rl.policies.SB3Policy`'s ``gate``). For each task the gate
 scores every share of :data:`ALPHAS` on :data:`SELECTION_SEEDS` of the task's *training* seeds
@@ -18,15 +20,13 @@ from __future__ import annotations
 
 import math
 import os
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from baselines.cli import read_json
-from baselines.safeio import atomic_write_json
 
-__all__ = ["ALPHAS", "GATE_FILE", "SELECTION_SEEDS", "Gate", "read_gate", "select_gate"]
+__all__ = ["ALPHAS", "FORMAT", "GATE_FILE", "SELECTION_SEEDS", "Z_ONE_SIDED_95", "Gate", "choose", "read_gate"]
 
 #: the shares tried on each task (0: the base controller; 1: the model as trained)
 ALPHAS = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -81,47 +81,3 @@ def choose(scores: dict) -> float:
     d = np.asarray(scores[best], float) - np.asarray(scores[0.0], float)
     lower = float(np.mean(d)) - Z_ONE_SIDED_95 * float(np.std(d, ddof=1)) / math.sqrt(d.size)
     return best if lower > 0.0 else 0.0
-
-
-def select_gate(folder: str, tasks, alphas=ALPHAS, verbose: bool = True) -> dict:
-    """Score every share of ``alphas`` on each task's selection seeds; write ``folder/gate.json``
-    (tasks already in it are kept unless selected again) and return its document."""
-    from baselines.bench.runner import run_task
-    from baselines.bench.scoring import episode_scores, load_references
-    from baselines.bench.tasks import load_task
-
-    tasks = list(tasks)
-    if not tasks:
-        raise ValueError("tasks: name at least one task")
-    alphas = sorted({float(a) for a in alphas})
-    if not alphas or alphas[0] != 0.0 or alphas[-1] > 1.0:
-        raise ValueError(f"alphas must include 0 (the base controller) and lie in [0, 1], got {alphas}")
-    refs = load_references()
-    path = os.path.join(folder, GATE_FILE)
-    old = read_gate(folder).doc if os.path.exists(path) else {}
-    rows = dict(old.get("tasks", {}))
-    lo, hi = SELECTION_SEEDS
-    for tid in tasks:
-        task, r = load_task(tid), refs["tasks"][tid]
-        seeds = task.seeds("train")[lo:hi]
-        scores, steps, t0 = {}, 0, time.perf_counter()
-        for a in alphas:
-            res = run_task(task, f"sb3:{folder}+gate={a!r}", seeds=seeds)
-            scores[a] = episode_scores(res["episodes"]["J"], r["J0"], r["J1"])
-            steps += res["env_steps"] * task.config().n_robots
-        alpha = choose(scores)
-        rows[tid] = {"alpha": alpha, "mean_score": {repr(a): float(np.mean(s)) for a, s in scores.items()},
-                     "trials": len(alphas), "robot_transitions": int(steps), "wall_s": time.perf_counter() - t0}
-        if verbose:
-            means = ", ".join(f"{a:g}: {np.mean(s):.4f}" for a, s in scores.items())
-            print(f"[gate] {folder} {tid}: alpha {alpha:g} ({means})", flush=True)
-    doc = {"format": FORMAT, "version": 1, "model": os.path.basename(os.path.normpath(folder)),
-           "alphas": alphas, "seeds": f"each task's training seeds {seeds[0]}-{seeds[-1]} (the last {len(seeds)})",
-           "rule": f"the best mean score; a share above 0 only if its paired per-episode gain over 0 has a one-sided "
-                   f"95 % lower bound (mean - {Z_ONE_SIDED_95} standard errors) above 0",
-           "tasks": dict(sorted(rows.items())),
-           "budget": {"tuning_trials": int(sum(x["trials"] for x in rows.values())),
-                      "env_steps": int(sum(x["robot_transitions"] for x in rows.values())),
-                      "wall_s": float(sum(x["wall_s"] for x in rows.values()))}}
-    atomic_write_json(path, doc)
-    return doc

@@ -10,6 +10,7 @@ from baselines.bench import gate as gate_mod
 from baselines.bench.entries import default_budget
 from baselines.bench.policies import describe_spec
 from baselines.bench.runner import run_task
+from baselines.bench.search import select_gate
 from baselines.bench.tasks import load_task
 from baselines.rl.policies import SB3Policy
 
@@ -61,7 +62,7 @@ def test_select_writes_the_gate_the_spec_then_acts_with(tmp_path, monkeypatch):
     folder = tmp_path / "model"
     shutil.copytree(RESIDUAL, folder, ignore=shutil.ignore_patterns(gate_mod.GATE_FILE))
     monkeypatch.setattr(gate_mod, "SELECTION_SEEDS", (-3, None))
-    doc = gate_mod.select_gate(str(folder), ["nominal-v1"], alphas=(0.0, 1.0), verbose=False)
+    doc = select_gate(str(folder), ["nominal-v1"], alphas=(0.0, 1.0), verbose=False)
     task = load_task("nominal-v1")
     assert doc["seeds"] == "each task's training seeds 99997-99999 (the last 3)"
     row = doc["tasks"]["nominal-v1"]
