@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
 .PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds train-residual-zero train-residual-j seeds compare clean
-.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory track-a-residuals track-a-residuals-j track-a-memory track-a-gate
+.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory track-a-residuals track-a-residuals-j track-a-memory track-a-gate train-residual-j-mix
 
 $(VENV)/.core: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -217,6 +217,20 @@ track-a-residuals-j: $(VENV)/.train
 track-a-gate: $(VENV)/.train
 	$(PY) -m baselines.bench gate --tasks A $(PPO_RESIDUAL_J_RUNS)
 	$(BENCH) --tasks A --protocol per-task $(PPO_RESIDUAL_J_GATED) --entry ppo-residual-j-gated --description $(GATED_DESCRIPTION) --budget $(GATED_BUDGET) --out submissions/ppo-residual-j-gated
+
+# The J-aligned residual on all of Track A's training settings at once (the multi-task protocol;
+# docs/benchmark.md, "Multi-task"): each ppo-residual-j-2slot seed warm-started and trained 2M robot
+# transitions on nominal-v1's formations (8 x 4 robots) beside 32 robot slots of every other Track-A
+# task (hand-set: lr 3e-4, 10 epochs, no curriculum; about 5 min a seed), shipped actor-only in
+# baselines/pretrained/track_a/multi-task/, gated per task and scored as ppo-residual-j-mix(-gated).
+TRACK_A_MIX := dropout-v1,figure-eight-v1,link-delay-v1,mismatch-noise-v1,plant-mismatch-v1,random-disturbance-v1,switching-graph-v1,team16-v1
+MIX_DIR := baselines/pretrained/track_a/multi-task/ppo_residual_j
+train-residual-j-mix: $(VENV)/.train
+	for s in 0 1 2; do \
+	    $(PER_TASK_TRAIN) --task nominal-v1 --mix $(TRACK_A_MIX) --set n_formations=8 --config baselines/configs/ppo_residual_j.yaml \
+	        --init baselines/pretrained/ppo_residual_j_2slot_s$$s --residual $(J_REWARD) --timesteps 2000000 --seed $$s \
+	        --out runs/tracka/multi-task_residual_j_s$$s || exit 1; \
+	    $(SHIP_ACTOR) runs/tracka/multi-task_residual_j_s$$s $(MIX_DIR)_s$$s; done
 
 # Memory on link-delay-v1 (docs/benchmark.md, "Memory"): ppo-shared-2slot's seeds fine-tuned on the
 # task's training settings as track-a-residuals' runs are (0.5M robot transitions, hand-set settings),

@@ -205,7 +205,7 @@ def build_parser():
     r.add_argument("--tasks", default="A", help="all, a track (A, B) or comma-separated task ids")
     r.add_argument("--entry", required=True, help="the entry's name (lower case, dashes)")
     r.add_argument("--protocol", choices=PROTOCOLS, default="robustness",
-                   help="robustness: trained once on nominal-v1's training settings; per-task: on each task's own")
+                   help="robustness: trained once on nominal-v1's training settings; per-task: on each task's own; multi-task: once on the track's tasks' training settings together")
     r.add_argument("--description", default="", help="one line for the leaderboard")
     r.add_argument("--budget", default=None, help="JSON object overriding the declared budget")
     r.add_argument("--information", default=None, help="JSON object overriding the declared information")
@@ -230,6 +230,10 @@ def build_parser():
     t.add_argument("--config", default=None, help="YAML/JSON config (default: baselines/configs/<algo>.yaml)")
     t.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config entry after the task's settings (repeatable)")
+    t.add_argument("--mix", default=None, help="comma-separated task ids whose training settings are trained beside "
+                                               "--task's in every rollout (the config's mixture)")
+    t.add_argument("--mix-robots", type=int, default=32, help="robot slots of each --mix task (its formations: this "
+                                                              "over its team size, at least 1)")
     t.add_argument("--out", required=True, help="output folder (one run per folder)")
     se = sub.add_parser("search", help="a learner's hyper-parameter search on a task's validation seeds")
     se.add_argument("--task", required=True, help="the task id")
@@ -321,9 +325,19 @@ def _cmd_train(args):
 
     task = load_task(args.task)
     scenario, sets = task.training_overrides(args.init)
+    if args.mix:
+        if args.mix_robots < 1:
+            raise CLIError(f"--mix-robots must be >= 1, got {args.mix_robots}")
+        parts = []
+        for tid in parse_list(args.mix, "--mix"):
+            kw = load_task(tid).env_kwargs("train")
+            parts.append({"scenario": kw.pop("scenario"), "env_kwargs": kw, "task": tid,
+                          "n_formations": max(1, args.mix_robots // int(kw["n_robots"]))})
+        sets.append("mixture=" + json.dumps(parts))
     result = train(algo=args.algo, scenario=scenario, timesteps=args.timesteps, seed=args.seed, out=args.out,
                    config=args.config, overrides=sets + list(args.overrides), residual=args.residual)
-    print(f"[bench] trained {result['out']} on {task.id}'s training settings")
+    mixed = f" beside {args.mix}'s" if args.mix else ""
+    print(f"[bench] trained {result['out']} on {task.id}'s training settings{mixed}")
     return 0
 
 

@@ -114,6 +114,9 @@ def default_budget(spec: str, hw: str) -> dict:
         task = cfg.get("task") or "the nominal task"
         how = (f"{cfg.get('algo')} {cfg.get('mode')}{' residual' if cfg.get('residual') else ''}, hyper-parameters "
                f"set by hand (baselines/configs/{cfg.get('algo')}.yaml), trained on {task}'s training settings")
+        mix = [m.get("task") or m.get("scenario") for m in cfg.get("mixture") or [] if isinstance(m, dict)]
+        if mix:  # the multi-task protocol: other tasks' formations in the same rollouts
+            how += f" beside {', '.join(map(str, mix))}'s (a mixture, {len(mix) + 1} tasks in every rollout)"
         warm_path = os.path.join(d["run_dir"], "warm_start.json")  # the run's own record, in its folder
         if os.path.exists(warm_path):
             warm = read_json(warm_path, "warm start")

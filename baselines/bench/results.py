@@ -35,7 +35,7 @@ ENV_NAME = "fftenv"
 RESULTS_FILE, META_FILE = "results.json", "meta.json"
 #: the seeds a result may be on: the test seeds (a submission), the validation seeds (selection)
 RESULT_SPLITS = ("test", "validation")
-PROTOCOLS = ("robustness", "per-task")
+PROTOCOLS = ("robustness", "per-task", "multi-task")
 _META_KEYS = {"suite", "references_sha256", "entry", "protocol", "fftenv_commit", "date", "runs", "description"}
 _RUN_KEYS = {"policy", "budget", "information"}
 _BUDGET_KEYS = {"env_steps", "wall_s", "hardware", "tuning_trials", "budget_track"}

@@ -29,7 +29,7 @@ from fftenv.scenarios import MAX_SCENARIO_BYTES
 from baselines.rl.algos import ALGO_NAMES, check_algo_kwargs
 from baselines.rl.residual import RESIDUAL_SCALE
 
-__all__ = ["TrainConfig", "EvalConfig", "CheckpointConfig", "NormalizeConfig", "CurriculumStage", "RunSpec",
+__all__ = ["TrainConfig", "EvalConfig", "CheckpointConfig", "NormalizeConfig", "CurriculumStage", "MixturePart", "RunSpec",
            "load_config", "curriculum_stages", "stage_learning_rates", "CONFIG_DIR", "DEFAULT_N_FORMATIONS",
            "MODES", "FIXED_BY_STAGE", "RESIDUAL_INITS", "MAX_FRAME_STACK"]
 
@@ -188,6 +188,31 @@ class CurriculumStage:
 
 
 @dataclass
+class MixturePart:
+    """More formations trained beside the run's own, on another scenario: ``n_formations`` of
+    ``scenario`` with the run's (stage's) ``env_kwargs`` updated by ``env_kwargs``; ``task`` records
+    the benchmark task whose training settings they are."""
+
+    scenario: str
+    env_kwargs: dict = field(default_factory=dict)
+    n_formations: int = 1
+    task: str | None = None
+
+    @classmethod
+    def from_mapping(cls, data, path: str) -> MixturePart:
+        d = _fields(cls, data, path)
+        if "scenario" not in d:
+            raise ValueError(f"{path}.scenario is missing (the scenario of the part's formations)")
+        task = d.get("task")
+        return cls(scenario=_text(_at(path, "scenario"), d["scenario"]),
+                   env_kwargs=_mapping(_at(path, "env_kwargs"), d.get("env_kwargs", {})),
+                   n_formations=check_count(_at(path, "n_formations"),
+                                            _number(_at(path, "n_formations"), d.get("n_formations", 1), "int", 1),
+                                            MAX_FORMATIONS),
+                   task=None if task is None else _text(_at(path, "task"), task))
+
+
+@dataclass
 class TrainConfig:
     """Everything of a training run besides its algorithm, mode, scenario and seed (:class:`RunSpec`).
 
@@ -213,6 +238,7 @@ class TrainConfig:
     final_learning_rate: float | None = None  # the run's own env after the curriculum; None: the last stage's
     init_from: str | None = None  # warm start: a run folder whose policy weights and observation statistics start this run
     task: str | None = None  # the benchmark task whose training settings env_kwargs are (a record; python -m baselines.bench train)
+    mixture: list = field(default_factory=list)  # [MixturePart]: formations of other scenarios in the same rollouts (shared mode)
 
     def __post_init__(self):
         self.frame_stack = _number("frame_stack", self.frame_stack, "int", 1)
@@ -263,6 +289,11 @@ class TrainConfig:
                 raise ValueError(f"{_at(path, 'curriculum')} must be a list of stages, got {stages!r}")
             kw["curriculum"] = [CurriculumStage.from_mapping(st, f"{_at(path, 'curriculum')}[{i}]")
                                 for i, st in enumerate(stages)]
+        if d.get("mixture") is not None:
+            parts = d["mixture"]
+            if not isinstance(parts, list):
+                raise ValueError(f"{_at(path, 'mixture')} must be a list of parts, got {parts!r}")
+            kw["mixture"] = [MixturePart.from_mapping(m, f"{_at(path, 'mixture')}[{i}]") for i, m in enumerate(parts)]
         for k in ("init_from", "task"):
             if d.get(k) is not None:
                 kw[k] = _text(_at(path, k), d[k])
@@ -279,6 +310,8 @@ class TrainConfig:
             v = getattr(self, f.name)
             if f.name == "curriculum":
                 v = [st.to_dict() for st in v]
+            elif f.name == "mixture":
+                v = [dataclasses.asdict(m) for m in v]
             elif dataclasses.is_dataclass(v):
                 v = dataclasses.asdict(v)
             out[f.name] = copy.deepcopy(v)

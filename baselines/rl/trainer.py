@@ -36,7 +36,7 @@ from baselines.rl.features import FeatureBuilder
 from baselines.rl.policies import read_run_config
 from baselines.rl.run_folder import CheckpointError, RunFolder
 from baselines.rl.safe_load import fill_critic, load_norm_stats, policy_kwargs_from_spec, read_policy_state
-from baselines.rl.vec_env import Timers, make_vec_env
+from baselines.rl.vec_env import MixtureVecEnv, Timers, make_vec_env
 from baselines.safeio import atomic_write_json
 
 __all__ = ["Trainer", "RunState", "versions", "timing_report", "timing_text", "STAGE_SEED_STRIDE",
@@ -56,6 +56,9 @@ STAGE_SEED_STRIDE = 104729
 #: new episodes, not a replay of those the run trained on before the checkpoint. A prime (the
 #: 1000th) other than the stage stride, for the same reason
 RESUME_SEED_STRIDE = 7919
+#: mixture part k draws its episodes from env seed ``seed + MIXTURE_SEED_STRIDE * (k + 1)`` (the
+#: 100 000th prime, apart from the other strides)
+MIXTURE_SEED_STRIDE = 1299709
 
 
 @dataclass
@@ -137,9 +140,19 @@ class _StageEnvs:
 
     def __call__(self, stage_kwargs: dict, stage_no: int, seed_offset: int):
         s, c = self.spec, self.spec.config
+        common = dict(features=c.features, residual=c.residual, residual_scale=c.residual_scale,
+                      controller_kwargs=c.controller_kwargs, desync=c.desync)
         core = make_vec_env(s.mode, scenario=s.scenario, n_formations=c.n_formations, env_kwargs=stage_kwargs,
-                            features=c.features, residual=c.residual, residual_scale=c.residual_scale,
-                            controller_kwargs=c.controller_kwargs, seed=s.seed + seed_offset, desync=c.desync)
+                            seed=s.seed + seed_offset, **common)
+        if c.mixture:
+            if s.mode != "shared":
+                raise ValueError("mixture: needs mode 'shared' (a central policy's input depends on the team size)")
+            # each part draws its episodes from a stream of its own: seed + MIXTURE_SEED_STRIDE * (k + 1)
+            core = MixtureVecEnv([core] + [make_vec_env("shared", scenario=m.scenario, n_formations=m.n_formations,
+                                                        env_kwargs={**stage_kwargs, **m.env_kwargs},
+                                                        seed=s.seed + seed_offset + MIXTURE_SEED_STRIDE * (k + 1),
+                                                        **common)
+                                           for k, m in enumerate(c.mixture)])
         core.timers = self.timers
         self.core, self.kwargs, self.stage = core, stage_kwargs, stage_no
         venv = VecMonitor(core)
@@ -504,8 +517,12 @@ class Trainer:
         spec, cfg, core, model, start = self.spec, self.spec.config, self.envs.core, self.model, self.state.start
         algo = spec.algo
         # shared: one slot per robot; central: one per formation (its policy acts for all its robots)
-        team = (f"{core.B} formations x {core.N} robots = {core.num_envs} slots" if core.num_envs == core.B * core.N
-                else f"{core.B} formations of {core.N} robots, one centralized policy each = {core.num_envs} slots")
+        if isinstance(core, MixtureVecEnv):
+            team = " + ".join(f"{p.B} x {p.N} robots ({p.scenario})" for p in core.parts) + f" = {core.num_envs} slots"
+        elif core.num_envs == core.B * core.N:
+            team = f"{core.B} formations x {core.N} robots = {core.num_envs} slots"
+        else:
+            team = f"{core.B} formations of {core.N} robots, one centralized policy each = {core.num_envs} slots"
         stack = f" x {cfg.frame_stack} frames" if cfg.frame_stack > 1 else ""
         print(f"[train] {algo} {spec.mode}{' residual' if cfg.residual else ''}: {team}, obs "
               f"{core.observation_space.shape}{stack}, {max(0, cfg.timesteps - start)} timesteps from {start} -> "

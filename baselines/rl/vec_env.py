@@ -62,7 +62,7 @@ from baselines.rl.residual import RESIDUAL_SCALE, BatchedResidualController
 
 _INFO_KEYS = (*(f"reward_{k}" for k in TERM_NAMES), "termination_code")  # all the vector env's infos this adapter reads
 
-__all__ = ["FeatureBuilder", "SharedFormationVecEnv", "CentralFormationVecEnv", "make_vec_env", "Timers"]
+__all__ = ["FeatureBuilder", "SharedFormationVecEnv", "CentralFormationVecEnv", "MixtureVecEnv", "make_vec_env", "Timers"]
 
 class Timers:
     """Accumulated wall time (s) of named sections; ``with timers("env"): ...``."""
@@ -461,6 +461,95 @@ class CentralFormationVecEnv(_FormationVecEnvBase):
 
     def _rewards_to_slots(self, rew):
         return rew.mean(axis=1).astype(np.float32)
+
+
+class MixtureVecEnv(VecEnv):
+    """Parameter-shared vector envs of several scenarios side by side, as one SB3 ``VecEnv``: part
+    k's slots follow part k-1's, so one rollout holds every part's robots (a multi-task batch).
+
+    The parts must share the observation and action spaces (the same features and neighbour slots;
+    the team size may differ: every robot is a slot). Each part keeps its own simulator, RNG,
+    autoreset and residual controller; :attr:`timers` is one set over all parts.
+    """
+
+    def __init__(self, parts):
+        parts = list(parts)
+        if not parts or any(p.central for p in parts):
+            raise ValueError("mixture: needs at least one part, all parameter-shared (mode 'shared')")
+        for p in parts[1:]:
+            if p.observation_space != parts[0].observation_space or p.action_space != parts[0].action_space:
+                raise ValueError(f"mixture: part {p.scenario!r} has observation {p.observation_space.shape} and action "
+                                 f"{p.action_space.shape}, the first part {parts[0].observation_space.shape} and "
+                                 f"{parts[0].action_space.shape} (same features and neighbour_slots needed)")
+        self.parts = parts
+        self.bounds = np.cumsum([0] + [p.num_envs for p in parts])
+        first = parts[0]
+        self.B, self.N, self.cfg = first.B, first.N, first.cfg  # the run's own part (the log's team line)
+        self.central = False
+        super().__init__(int(self.bounds[-1]), first.observation_space, first.action_space)
+
+    @property
+    def timers(self):
+        return self.parts[0].timers
+
+    @timers.setter
+    def timers(self, value):
+        for p in self.parts:
+            p.timers = value
+
+    def _split(self, x):
+        return [x[lo:hi] for lo, hi in zip(self.bounds[:-1], self.bounds[1:])]
+
+    def seed(self, seed: int | None = None):
+        if seed is None:
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
+        return [s for k, p in enumerate(self.parts) for s in p.seed(seed + int(self.bounds[k]))]
+
+    def reset(self):
+        return np.concatenate([p.reset() for p in self.parts])
+
+    def step_async(self, actions: np.ndarray) -> None:
+        for p, a in zip(self.parts, self._split(np.asarray(actions))):
+            p.step_async(a)
+
+    def step_wait(self):
+        out = [p.step_wait() for p in self.parts]
+        return (np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out]),
+                np.concatenate([o[2] for o in out]), [i for o in out for i in o[3]])
+
+    def close(self) -> None:
+        for p in self.parts:
+            p.close()
+
+    def _where(self, indices):
+        ks = range(self.num_envs) if indices is None else [int(indices)] if isinstance(indices, (int, np.integer)) \
+            else indices
+        for k in ks:
+            j = int(np.searchsorted(self.bounds, k, side="right")) - 1
+            yield self.parts[j], k - int(self.bounds[j])
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        return [p.get_attr(attr_name, k)[0] for p, k in self._where(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        for p, k in self._where(indices):
+            p.set_attr(attr_name, value, k)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        return [p.env_method(method_name, *method_args, indices=k, **method_kwargs)[0] for p, k in self._where(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False for _ in self._where(indices)]
+
+    def get_images(self):
+        return [None for _ in range(self.num_envs)]
+
+    @property
+    def env_seconds(self) -> float:
+        return self.parts[0].env_seconds  # the timers are shared: every part's time is in them
+
+    def describe(self) -> dict:
+        return {**self.parts[0].describe(), "mixture": [p.describe() for p in self.parts[1:]]}
 
 
 def make_vec_env(mode: str = "shared", **kwargs) -> _FormationVecEnvBase:

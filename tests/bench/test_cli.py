@@ -69,6 +69,13 @@ def test_train_runs_on_the_tasks_training_env_and_its_entry_counts_the_warm_star
                      "--out", str(dst)]) == 0
     b = default_budget(str(dst), "test machine")
     assert b["env_steps"] == 512 + 512 and "link-delay-v1's training settings" in b["how"] and str(src) in b["how"]
+    mix = tmp_path / "mix"  # --mix: the other task's training env beside, its formations from --mix-robots
+    assert cli.main(["train", "--task", "nominal-v1", "--mix", "team16-v1", "--mix-robots", "40", "--timesteps", "512",
+                     *small, "--out", str(mix)]) == 0
+    part = load_task("team16-v1").env_kwargs("train")
+    assert json.loads((mix / "config.json").read_text())["mixture"] == [
+        {"scenario": part.pop("scenario"), "env_kwargs": part, "n_formations": 2, "task": "team16-v1"}]
+    assert "beside team16-v1's (a mixture, 2 tasks in every rollout)" in default_budget(str(mix), "here")["how"]
 
 
 def test_run_adds_a_searchs_budget(tmp_path):

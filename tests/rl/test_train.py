@@ -197,6 +197,10 @@ def test_config_files_and_overrides():
     ("residual_scale=0", "residual_scale must be a number > 0"),
     ("curriculum=[{until: 20}, {until: 10}]", "increasing 'until'"),
     ("curriculum=[{until: 10, learning_rate: -1}]", "learning_rate must be a number > 0"),
+    ("mixture=[{env_kwargs: {}}]", "mixture[0].scenario is missing"),
+    ("mixture=[{scenario: paper, n_formation: 2}]", "unknown config key 'mixture[0].n_formation'"),
+    ("mixture=[{scenario: paper, n_formations: 0}]", "mixture[0].n_formations must be an integer >= 1"),
+    ("mixture={scenario: paper}", "mixture must be a list of parts"),
 ])
 def test_bad_config_entries_name_their_key_path(override, named):
     with pytest.raises(ValueError, match=re.escape(named)):
@@ -351,3 +355,15 @@ def test_the_residual_recipe_is_ppo_yaml_with_a_zero_start_a_smaller_scale_and_t
     assert rec == base
     central = load_config("ppo", os.path.join(CONFIG_DIR, "ppo_residual.yaml"), "central").algo_kwargs
     assert (central["n_steps"], central["batch_size"]) == (512, 2048)  # ppo.yaml's central section
+
+
+def test_a_mixture_trains_its_parts_side_by_side_and_records_them(tmp_path):
+    part = {"scenario": "figure_eight", "env_kwargs": {"n_robots": 3}, "n_formations": 2, "task": "mine"}
+    out, res = _train(tmp_path, "ppo", name="mix", timesteps=1000,
+                      extra=["algo_kwargs.n_steps=64", "algo_kwargs.batch_size=64", "mixture=" + json.dumps([part])])
+    _check_run_dir(out, "ppo")
+    cfg = json.load(open(os.path.join(out, "config.json")))
+    assert cfg["mixture"] == [part]
+    with pytest.raises(ValueError, match="mixture: needs mode 'shared'"):
+        _train(tmp_path, "ppo", name="mix_central", mode="central", timesteps=500,
+               extra=["mixture=" + json.dumps([part])])

@@ -334,3 +334,28 @@ def test_replay_buffer_marks_timeouts():
     assert np.all(rb.dones[:2] == 0)
     # next_obs of the last step is the terminal observation, not the reset one
     assert not np.allclose(rb.next_observations[2], rb.observations[0])
+
+
+def test_a_mixture_steps_its_parts_as_they_step_alone():
+    from baselines.rl.vec_env import MixtureVecEnv
+
+    def parts():
+        return [_venv(B=2), _venv(B=1, env_kwargs={"n_robots": 6, "neighbour_slots": 1})]
+
+    alone, mix = parts(), MixtureVecEnv(parts())
+    assert mix.num_envs == 2 * 4 + 1 * 6 and mix.observation_space == alone[0].observation_space
+    assert np.array_equal(mix.reset(), np.concatenate([p.reset() for p in alone]))
+    for k in range(8):  # past the 6-step episodes: every part autoresets on its own
+        a = _actions(mix, k)
+        mix.step_async(a)
+        got = mix.step_wait()
+        want = []
+        for p, lo, hi in zip(alone, mix.bounds[:-1], mix.bounds[1:]):
+            p.step_async(a[lo:hi])
+            want.append(p.step_wait())
+        for j in range(3):
+            assert np.array_equal(got[j], np.concatenate([w[j] for w in want]))
+        assert [i.get("TimeLimit.truncated") for i in got[3]] == [i.get("TimeLimit.truncated") for w in want for i in w[3]]
+    assert mix.get_attr("B", [0, 9]) == [2, 1]
+    with pytest.raises(ValueError, match="same features and neighbour_slots"):
+        MixtureVecEnv([_venv(B=1), _venv(B=1, env_kwargs={"neighbour_slots": 2})])
