@@ -101,7 +101,7 @@ PPO_RESIDUAL_J_RUNS     ?= $(call SEEDS,baselines/pretrained/ppo_residual_j_2slo
 PPO_RESIDUAL_J_GATED    ?= $(foreach s,0 1 2,--policy sb3:baselines/pretrained/ppo_residual_j_2slot_s$(s)+gate)
 # its budget on top of the model's: the dropped J fine-tune (1 trial) besides the gate's 45 (5 shares x 9 tasks)
 GATED_BUDGET := '{"tuning_trials": 46}'
-GATED_DESCRIPTION := "SB3 PPO residual trained on J (ppo-residual-j-2slot's seeds), gated per task: the share of its correction in {0, 0.25, 0.5, 0.75, 1} with the best mean score on the task's last 32 training seeds, above 0 only with a paired one-sided 95 % lower bound above the base controller's (baselines.bench.gate); 0 is the controller"
+GATED_DESCRIPTION := "SB3 PPO residual trained on J (ppo-residual-j-2slot's seeds), gated per task: the share of its correction in {0, 0.25, 0.5, 0.75, 1} with the best mean score on the task's last 32 training seeds, above 0 only with a paired one-sided 95 % lower bound above the base controller's (baselines.bench.gate); 0 is the controller. Tuning trials: the gate's 45 and the model's dropped J fine-tune"
 BENCHMARL_MAPPO_RUNS ?= $(call SEEDS,benchmarl:baselines/pretrained/benchmarl_mappo)
 BENCHMARL_IPPO_RUNS  ?= $(call SEEDS,benchmarl:baselines/pretrained/benchmarl_ippo)
 submissions: $(VENV)/.train

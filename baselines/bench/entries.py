@@ -112,8 +112,10 @@ def default_budget(spec: str, hw: str) -> dict:
         timing = read_json(timing_path, "timing") if os.path.exists(timing_path) else {}
         steps, wall = int(cfg.get("timesteps", 0)), timing.get("wall_total_s")
         task = cfg.get("task") or "the nominal task"
+        cmd = str(cfg.get("command") or "").split()  # the config file the run was started with
+        src = os.path.basename(cmd[cmd.index("--config") + 1]) if "--config" in cmd[:-1] else f"{cfg.get('algo')}.yaml"
         how = (f"{cfg.get('algo')} {cfg.get('mode')}{' residual' if cfg.get('residual') else ''}, hyper-parameters "
-               f"set by hand (baselines/configs/{cfg.get('algo')}.yaml), trained on {task}'s training settings")
+               f"set by hand (baselines/configs/{src}), trained on {task}'s training settings")
         mix = [m.get("task") or m.get("scenario") for m in cfg.get("mixture") or [] if isinstance(m, dict)]
         if mix:  # the multi-task protocol: other tasks' formations in the same rollouts
             how += f" beside {', '.join(map(str, mix))}'s (a mixture, {len(mix) + 1} tasks in every rollout)"
