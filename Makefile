@@ -221,16 +221,18 @@ track-a-gate: $(VENV)/.train
 # The J-aligned residual on all of Track A's training settings at once (the multi-task protocol;
 # docs/benchmark.md, "Multi-task"): each ppo-residual-j-2slot seed warm-started and trained 2M robot
 # transitions on nominal-v1's formations (8 x 4 robots) beside 32 robot slots of every other Track-A
-# task (hand-set: lr 3e-4, 10 epochs, no curriculum; about 5 min a seed), shipped actor-only in
-# baselines/pretrained/track_a/multi-task/, gated per task and scored as ppo-residual-j-mix(-gated).
+# task (hand-set: lr 3e-4, 10 epochs, no curriculum; 5-8 min a seed), once with every task's reward
+# as it is (--mix-scale none) and once weighted by the score's slope (score: "_scaled"); shipped
+# actor-only in baselines/pretrained/track_a/multi-task/ and scored as ppo-residual-j-mix(-scaled).
 TRACK_A_MIX := dropout-v1,figure-eight-v1,link-delay-v1,mismatch-noise-v1,plant-mismatch-v1,random-disturbance-v1,switching-graph-v1,team16-v1
 MIX_DIR := baselines/pretrained/track_a/multi-task/ppo_residual_j
+MIX_TAG = $$([ $$m = score ] && echo _scaled)
 train-residual-j-mix: $(VENV)/.train
-	for s in 0 1 2; do \
-	    $(PER_TASK_TRAIN) --task nominal-v1 --mix $(TRACK_A_MIX) --set n_formations=8 --config baselines/configs/ppo_residual_j.yaml \
-	        --init baselines/pretrained/ppo_residual_j_2slot_s$$s --residual $(J_REWARD) --timesteps 2000000 --seed $$s \
-	        --out runs/tracka/multi-task_residual_j_s$$s || exit 1; \
-	    $(SHIP_ACTOR) runs/tracka/multi-task_residual_j_s$$s $(MIX_DIR)_s$$s; done
+	for m in none score; do for s in 0 1 2; do \
+	    $(PER_TASK_TRAIN) --task nominal-v1 --mix $(TRACK_A_MIX) --mix-scale $$m --set n_formations=8 \
+	        --config baselines/configs/ppo_residual_j.yaml --init baselines/pretrained/ppo_residual_j_2slot_s$$s --residual \
+	        $(J_REWARD) --timesteps 2000000 --seed $$s --out runs/tracka/multi-task$(MIX_TAG)_residual_j_s$$s || exit 1; \
+	    $(SHIP_ACTOR) runs/tracka/multi-task$(MIX_TAG)_residual_j_s$$s $(MIX_DIR)$(MIX_TAG)_s$$s; done; done
 
 # Memory on link-delay-v1 (docs/benchmark.md, "Memory"): ppo-shared-2slot's seeds fine-tuned on the
 # task's training settings as track-a-residuals' runs are (0.5M robot transitions, hand-set settings),

@@ -234,6 +234,9 @@ def build_parser():
                                                "--task's in every rollout (the config's mixture)")
     t.add_argument("--mix-robots", type=int, default=32, help="robot slots of each --mix task (its formations: this "
                                                               "over its team size, at least 1)")
+    t.add_argument("--mix-scale", choices=("none", "score"), default="none",
+                   help="score: each --mix task's rewards times the score's slope there relative to --task's, "
+                        "(J1 ln(J0/J1)) of --task over the task's, from the frozen references (docs/benchmark.md)")
     t.add_argument("--out", required=True, help="output folder (one run per folder)")
     se = sub.add_parser("search", help="a learner's hyper-parameter search on a task's validation seeds")
     se.add_argument("--task", required=True, help="the task id")
@@ -328,11 +331,16 @@ def _cmd_train(args):
     if args.mix:
         if args.mix_robots < 1:
             raise CLIError(f"--mix-robots must be >= 1, got {args.mix_robots}")
-        parts = []
+        parts, refs = [], load_references()["tasks"]
+
+        def slope(tid):  # d(score)/d(ln J) is -1 / ln(J0 / J1); per unit of J at J1: 1 / (J1 ln(J0 / J1))
+            return refs[tid]["J1"] * np.log(refs[tid]["J0"] / refs[tid]["J1"])
+
         for tid in parse_list(args.mix, "--mix"):
             kw = load_task(tid).env_kwargs("train")
             parts.append({"scenario": kw.pop("scenario"), "env_kwargs": kw, "task": tid,
-                          "n_formations": max(1, args.mix_robots // int(kw["n_robots"]))})
+                          "n_formations": max(1, args.mix_robots // int(kw["n_robots"])),
+                          "reward_scale": float(slope(task.id) / slope(tid)) if args.mix_scale == "score" else 1.0})
         sets.append("mixture=" + json.dumps(parts))
     result = train(algo=args.algo, scenario=scenario, timesteps=args.timesteps, seed=args.seed, out=args.out,
                    config=args.config, overrides=sets + list(args.overrides), residual=args.residual)

@@ -190,13 +190,14 @@ class CurriculumStage:
 @dataclass
 class MixturePart:
     """More formations trained beside the run's own, on another scenario: ``n_formations`` of
-    ``scenario`` with the run's (stage's) ``env_kwargs`` updated by ``env_kwargs``; ``task`` records
-    the benchmark task whose training settings they are."""
+    ``scenario`` with the run's (stage's) ``env_kwargs`` updated by ``env_kwargs``, their rewards
+    times ``reward_scale``; ``task`` records the benchmark task whose training settings they are."""
 
     scenario: str
     env_kwargs: dict = field(default_factory=dict)
     n_formations: int = 1
     task: str | None = None
+    reward_scale: float = 1.0  # the part's rewards times this (e.g. to weigh the tasks as a score does)
 
     @classmethod
     def from_mapping(cls, data, path: str) -> MixturePart:
@@ -209,7 +210,9 @@ class MixturePart:
                    n_formations=check_count(_at(path, "n_formations"),
                                             _number(_at(path, "n_formations"), d.get("n_formations", 1), "int", 1),
                                             MAX_FORMATIONS),
-                   task=None if task is None else _text(_at(path, "task"), task))
+                   task=None if task is None else _text(_at(path, "task"), task),
+                   reward_scale=_number(_at(path, "reward_scale"), d.get("reward_scale", 1.0), "float", 0.0,
+                                        low_open=True))
 
 
 @dataclass

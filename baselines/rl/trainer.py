@@ -152,7 +152,8 @@ class _StageEnvs:
                                                         env_kwargs={**stage_kwargs, **m.env_kwargs},
                                                         seed=s.seed + seed_offset + MIXTURE_SEED_STRIDE * (k + 1),
                                                         **common)
-                                           for k, m in enumerate(c.mixture)])
+                                           for k, m in enumerate(c.mixture)],
+                                 reward_scales=[1.0] + [m.reward_scale for m in c.mixture])
         core.timers = self.timers
         self.core, self.kwargs, self.stage = core, stage_kwargs, stage_no
         venv = VecMonitor(core)

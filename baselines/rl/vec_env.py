@@ -469,11 +469,16 @@ class MixtureVecEnv(VecEnv):
 
     The parts must share the observation and action spaces (the same features and neighbour slots;
     the team size may differ: every robot is a slot). Each part keeps its own simulator, RNG,
-    autoreset and residual controller; :attr:`timers` is one set over all parts.
+    autoreset and residual controller; :attr:`timers` is one set over all parts. Part k's rewards
+    are multiplied by ``reward_scales[k]`` (default 1: as the part returns them).
     """
 
-    def __init__(self, parts):
+    def __init__(self, parts, reward_scales=None):
         parts = list(parts)
+        scales = [1.0] * len(parts) if reward_scales is None else [float(x) for x in reward_scales]
+        if len(scales) != len(parts) or not all(0.0 < x < float("inf") for x in scales):
+            raise ValueError(f"mixture: reward_scales must be one number > 0 per part, got {reward_scales!r}")
+        self.reward_scales = scales
         if not parts or any(p.central for p in parts):
             raise ValueError("mixture: needs at least one part, all parameter-shared (mode 'shared')")
         for p in parts[1:]:
@@ -514,7 +519,8 @@ class MixtureVecEnv(VecEnv):
 
     def step_wait(self):
         out = [p.step_wait() for p in self.parts]
-        return (np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out]),
+        rews = [o[1] if c == 1.0 else (o[1] * np.float32(c)) for o, c in zip(out, self.reward_scales)]
+        return (np.concatenate([o[0] for o in out]), np.concatenate(rews),
                 np.concatenate([o[2] for o in out]), [i for o in out for i in o[3]])
 
     def close(self) -> None:
@@ -549,7 +555,8 @@ class MixtureVecEnv(VecEnv):
         return self.parts[0].env_seconds  # the timers are shared: every part's time is in them
 
     def describe(self) -> dict:
-        return {**self.parts[0].describe(), "mixture": [p.describe() for p in self.parts[1:]]}
+        return {**self.parts[0].describe(), "mixture": [{**p.describe(), "reward_scale": c}
+                                                        for p, c in zip(self.parts[1:], self.reward_scales[1:])]}
 
 
 def make_vec_env(mode: str = "shared", **kwargs) -> _FormationVecEnvBase:

@@ -1,6 +1,7 @@
 """``python -m baselines.bench``: list, run into a folder, one-line errors, frozen references."""
 
 import json
+import math
 import subprocess
 import sys
 
@@ -54,6 +55,7 @@ def test_train_runs_on_the_tasks_training_env_and_its_entry_counts_the_warm_star
     budget adds the folder's and names the task."""
     pytest.importorskip("stable_baselines3")
     from baselines.bench.entries import default_budget
+    from baselines.bench.scoring import load_references
     from baselines.bench.tasks import load_task
 
     small = ["--set", "n_formations=2", "--set", "algo_kwargs.n_steps=64", "--set", "algo_kwargs.batch_size=128",
@@ -70,11 +72,15 @@ def test_train_runs_on_the_tasks_training_env_and_its_entry_counts_the_warm_star
     b = default_budget(str(dst), "test machine")
     assert b["env_steps"] == 512 + 512 and "link-delay-v1's training settings" in b["how"] and str(src) in b["how"]
     mix = tmp_path / "mix"  # --mix: the other task's training env beside, its formations from --mix-robots
-    assert cli.main(["train", "--task", "nominal-v1", "--mix", "team16-v1", "--mix-robots", "40", "--timesteps", "512",
-                     *small, "--out", str(mix)]) == 0
+    assert cli.main(["train", "--task", "nominal-v1", "--mix", "team16-v1", "--mix-robots", "40", "--mix-scale", "score",
+                     "--timesteps", "512", *small, "--out", str(mix)]) == 0
     part = load_task("team16-v1").env_kwargs("train")
-    assert json.loads((mix / "config.json").read_text())["mixture"] == [
-        {"scenario": part.pop("scenario"), "env_kwargs": part, "n_formations": 2, "task": "team16-v1"}]
+    (got,) = json.loads((mix / "config.json").read_text())["mixture"]
+    r = load_references()["tasks"]
+    slope = {t: r[t]["J1"] * math.log(r[t]["J0"] / r[t]["J1"]) for t in ("nominal-v1", "team16-v1")}
+    assert got == {"scenario": part.pop("scenario"), "env_kwargs": part, "n_formations": 2, "task": "team16-v1",
+                   "reward_scale": pytest.approx(slope["nominal-v1"] / slope["team16-v1"], rel=1e-12)}
+    assert 3 < got["reward_scale"] < 5  # team16's J is about a fifth of nominal's: its score moves faster per metre
     assert "beside team16-v1's (a mixture, 2 tasks in every rollout)" in default_budget(str(mix), "here")["how"]
 
 

@@ -358,7 +358,7 @@ def test_the_residual_recipe_is_ppo_yaml_with_a_zero_start_a_smaller_scale_and_t
 
 
 def test_a_mixture_trains_its_parts_side_by_side_and_records_them(tmp_path):
-    part = {"scenario": "figure_eight", "env_kwargs": {"n_robots": 3}, "n_formations": 2, "task": "mine"}
+    part = {"scenario": "figure_eight", "env_kwargs": {"n_robots": 3}, "n_formations": 2, "task": "mine", "reward_scale": 2.0}
     out, res = _train(tmp_path, "ppo", name="mix", timesteps=1000,
                       extra=["algo_kwargs.n_steps=64", "algo_kwargs.batch_size=64", "mixture=" + json.dumps([part])])
     _check_run_dir(out, "ppo")

@@ -357,5 +357,14 @@ def test_a_mixture_steps_its_parts_as_they_step_alone():
             assert np.array_equal(got[j], np.concatenate([w[j] for w in want]))
         assert [i.get("TimeLimit.truncated") for i in got[3]] == [i.get("TimeLimit.truncated") for w in want for i in w[3]]
     assert mix.get_attr("B", [0, 9]) == [2, 1]
+    scaled, alone = MixtureVecEnv(parts(), reward_scales=[1.0, 2.5]), parts()
+    scaled.reset(), [p.reset() for p in alone]
+    scaled.step_async(_actions(scaled, 0))
+    rew = scaled.step_wait()[1]
+    for p, lo, hi, c in zip(alone, scaled.bounds[:-1], scaled.bounds[1:], (1.0, 2.5)):
+        p.step_async(_actions(scaled, 0)[lo:hi])
+        assert np.array_equal(rew[lo:hi], p.step_wait()[1] * np.float32(c))
+    with pytest.raises(ValueError, match="one number > 0 per part"):
+        MixtureVecEnv(parts(), reward_scales=[1.0, 0.0])
     with pytest.raises(ValueError, match="same features and neighbour_slots"):
         MixtureVecEnv([_venv(B=1), _venv(B=1, env_kwargs={"neighbour_slots": 2})])
