@@ -86,3 +86,19 @@ def test_a_gate_file_with_a_share_outside_the_range_is_refused(tmp_path):
     (tmp_path / "gate.json").write_text(json.dumps({"tasks": {}}))
     with pytest.raises(ValueError, match="not a fftenv-residual-gate file"):
         gate_mod.read_gate(str(tmp_path))
+
+
+def test_the_shipped_gates_cover_track_a_and_are_the_gated_entrys():
+    import glob
+    import os
+
+    from baselines.bench.results import load_submission
+    from baselines.bench.tasks import task_ids
+
+    folders = sorted(os.path.dirname(p) for p in glob.glob("baselines/pretrained/**/gate.json", recursive=True))
+    assert folders
+    for f in folders:
+        g = gate_mod.read_gate(f)
+        assert sorted(g.alphas) == sorted(task_ids("A")) and g.budget["tuning_trials"] == 5 * len(g.alphas)
+    meta, _ = load_submission("submissions/ppo-residual-j-gated")
+    assert sorted(r["policy"]["spec"] for r in meta["runs"].values()) == [f"sb3:{f}+gate" for f in folders]
