@@ -232,7 +232,10 @@ train-residual-j-mix: $(VENV)/.train
 	    $(PER_TASK_TRAIN) --task nominal-v1 --mix $(TRACK_A_MIX) --mix-scale $$m --set n_formations=8 \
 	        --config baselines/configs/ppo_residual_j.yaml --init baselines/pretrained/ppo_residual_j_2slot_s$$s --residual \
 	        $(J_REWARD) --timesteps 2000000 --seed $$s --out runs/tracka/multi-task$(MIX_TAG)_residual_j_s$$s || exit 1; \
-	    $(SHIP_ACTOR) runs/tracka/multi-task$(MIX_TAG)_residual_j_s$$s $(MIX_DIR)$(MIX_TAG)_s$$s; done; done
+	    $(SHIP_ACTOR) runs/tracka/multi-task$(MIX_TAG)_residual_j_s$$s $(MIX_DIR)$(MIX_TAG)_s$$s; done; \
+	$(BENCH) --tasks A --protocol multi-task $(call SEEDS,$(MIX_DIR)$(MIX_TAG)) --entry ppo-residual-j-mix$$(echo "$(MIX_TAG)" | tr _ -) \
+	    --description "SB3 PPO residual trained on J, ppo-residual-j-2slot's seed warm-started and trained 2M robot transitions on all nine Track-A tasks' training settings at once (32 robot slots each), $$([ $$m = score ] && echo 'each task'"'"'s rewards weighted by the score'"'"'s slope there' || echo 'every task'"'"'s rewards as they are') (lr 3e-4 and 10 epochs set by hand, no curriculum)" \
+	    --out submissions/ppo-residual-j-mix$$(echo "$(MIX_TAG)" | tr _ -) || exit 1; done
 
 # Memory on link-delay-v1 (docs/benchmark.md, "Memory"): ppo-shared-2slot's seeds fine-tuned on the
 # task's training settings as track-a-residuals' runs are (0.5M robot transitions, hand-set settings),
