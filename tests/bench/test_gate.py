@@ -102,3 +102,4 @@ def test_the_shipped_gates_cover_track_a_and_are_the_gated_entrys():
         assert sorted(g.alphas) == sorted(task_ids("A")) and g.budget["tuning_trials"] == 5 * len(g.alphas)
     meta, _ = load_submission("submissions/ppo-residual-j-gated")
     assert sorted(r["policy"]["spec"] for r in meta["runs"].values()) == [f"sb3:{f}+gate" for f in folders]
+

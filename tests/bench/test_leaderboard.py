@@ -145,3 +145,16 @@ def test_the_claim_per_task_names_the_best_learned_entry_and_its_verdict():
     assert "| good |" in rows["t1"] and rows["t1"].endswith("**yes** |")
     assert "| good |" in rows["t2"] and rows["t2"].endswith("| no |")  # IQM above 1, P(impr.) 0.67
     assert "no learned entry" in rows["t3"]
+
+
+def test_a_submissions_protocol_is_one_of_three():
+    import copy
+
+    from baselines.bench.results import load_submission, validate_meta
+
+    meta, _ = load_submission("submissions/ppo-residual-j-mix")
+    assert meta["protocol"] == "multi-task"
+    bad = copy.deepcopy(meta)
+    bad["protocol"] = "mixed"
+    with pytest.raises(ValueError, match=r"protocol must be one of \('robustness', 'per-task', 'multi-task'\)"):
+        validate_meta(bad, "meta")
