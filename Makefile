@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= results/paper
 
 .PHONY: reproduce test test-slow test-faults bench train-deps train-ppo train-ppo-seeds train-residual-zero train-residual-j seeds compare clean
-.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory track-a-residuals track-a-residuals-j track-a-memory track-a-gate train-residual-j-mix
+.PHONY: rllib-deps test-rllib clients-deps test-clients submissions leaderboard track-b-search track-b-learners track-b-submissions track-b-memory track-a-residuals track-a-residuals-j track-a-memory track-a-gate train-residual-j-mix track-a-mix-gate
 
 $(VENV)/.core: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -236,6 +236,16 @@ train-residual-j-mix: $(VENV)/.train
 	$(BENCH) --tasks A --protocol multi-task $(call SEEDS,$(MIX_DIR)$(MIX_TAG)) --entry ppo-residual-j-mix$$(echo "$(MIX_TAG)" | tr _ -) \
 	    --description "SB3 PPO residual trained on J, ppo-residual-j-2slot's seed warm-started and trained 2M robot transitions on all nine Track-A tasks' training settings at once (32 robot slots each), $$([ $$m = score ] && echo 'each task'"'"'s rewards weighted by the score'"'"'s slope there' || echo 'every task'"'"'s rewards as they are') (lr 3e-4 and 10 epochs set by hand, no curriculum)" \
 	    --out submissions/ppo-residual-j-mix$$(echo "$(MIX_TAG)" | tr _ -) || exit 1; done
+
+# The multi-task residual gated per task as track-a-gate gates ppo-residual-j-2slot: the plain mixture's seeds
+# (the score-weighted ones, gated the same way, scored 1.00617 against 1.00632 over the 27 chosen shares'
+# training-seed means, so the plain ones were kept), entry ppo-residual-j-mix-gated (per-task protocol).
+PPO_RESIDUAL_J_MIX_GATED ?= $(foreach s,0 1 2,--policy sb3:$(MIX_DIR)_s$(s)+gate)
+# 3M (J) + 2M (mixture) + 7.68M (its gate) + 2M + 7.68M (the dropped score-weighted mixture and its gate)
+MIX_GATED_BUDGET := '{"tuning_trials": 91, "env_steps": 22360000}'
+track-a-mix-gate: $(VENV)/.train
+	$(PY) -m baselines.bench gate --tasks A $(call SEEDS,$(MIX_DIR))
+	$(BENCH) --tasks A --protocol per-task $(PPO_RESIDUAL_J_MIX_GATED) --entry ppo-residual-j-mix-gated --description "SB3 PPO residual trained on J and then on all nine Track-A tasks at once (ppo-residual-j-mix's seeds), gated per task as ppo-residual-j-gated is (baselines.bench.gate). Tuning trials: the gate's 45, the dropped score-weighted mixture's gate (45) and the J model's dropped fine-tune; env_steps add the dropped mixture's training and gate (2M + 7.68M robot transitions), the wall time does not" --budget $(MIX_GATED_BUDGET) --out submissions/ppo-residual-j-mix-gated
 
 # Memory on link-delay-v1 (docs/benchmark.md, "Memory"): ppo-shared-2slot's seeds fine-tuned on the
 # task's training settings as track-a-residuals' runs are (0.5M robot transitions, hand-set settings),

@@ -88,7 +88,7 @@ def test_a_gate_file_with_a_share_outside_the_range_is_refused(tmp_path):
         gate_mod.read_gate(str(tmp_path))
 
 
-def test_the_shipped_gates_cover_track_a_and_are_the_gated_entrys():
+def test_the_shipped_gates_cover_track_a_and_are_the_gated_entries():
     import glob
     import os
 
@@ -100,6 +100,9 @@ def test_the_shipped_gates_cover_track_a_and_are_the_gated_entrys():
     for f in folders:
         g = gate_mod.read_gate(f)
         assert sorted(g.alphas) == sorted(task_ids("A")) and g.budget["tuning_trials"] == 5 * len(g.alphas)
-    meta, _ = load_submission("submissions/ppo-residual-j-gated")
-    assert sorted(r["policy"]["spec"] for r in meta["runs"].values()) == [f"sb3:{f}+gate" for f in folders]
+    specs = []
+    for entry in ("ppo-residual-j-gated", "ppo-residual-j-mix-gated"):
+        meta, _ = load_submission(f"submissions/{entry}")
+        specs += [r["policy"]["spec"] for r in meta["runs"].values()]
+    assert sorted(specs) == sorted(f"sb3:{f}+gate" for f in folders)
 
