@@ -56,9 +56,6 @@ STAGE_SEED_STRIDE = 104729
 #: new episodes, not a replay of those the run trained on before the checkpoint. A prime (the
 #: 1000th) other than the stage stride, for the same reason
 RESUME_SEED_STRIDE = 7919
-#: mixture part k draws its episodes from env seed ``seed + MIXTURE_SEED_STRIDE * (k + 1)`` (the
-#: 100 000th prime, apart from the other strides)
-MIXTURE_SEED_STRIDE = 1299709
 
 
 @dataclass
@@ -147,13 +144,12 @@ class _StageEnvs:
         if c.mixture:
             if s.mode != "shared":
                 raise ValueError("mixture: needs mode 'shared' (a central policy's input depends on the team size)")
-            # each part draws its episodes from a stream of its own: seed + MIXTURE_SEED_STRIDE * (k + 1)
-            core = MixtureVecEnv([core] + [make_vec_env("shared", scenario=m.scenario, n_formations=m.n_formations,
-                                                        env_kwargs={**stage_kwargs, **m.env_kwargs},
-                                                        seed=s.seed + seed_offset + MIXTURE_SEED_STRIDE * (k + 1),
-                                                        **common)
-                                           for k, m in enumerate(c.mixture)],
-                                 reward_scales=[1.0] + [m.reward_scale for m in c.mixture])
+            parts = [core]
+            for m in c.mixture:  # each part's stream starts at its first slot, as MixtureVecEnv.seed() sets it
+                parts.append(make_vec_env("shared", scenario=m.scenario, n_formations=m.n_formations,
+                                          env_kwargs={**stage_kwargs, **m.env_kwargs},
+                                          seed=s.seed + seed_offset + sum(p.num_envs for p in parts), **common))
+            core = MixtureVecEnv(parts, reward_scales=[1.0] + [m.reward_scale for m in c.mixture])
         core.timers = self.timers
         self.core, self.kwargs, self.stage = core, stage_kwargs, stage_no
         venv = VecMonitor(core)

@@ -506,6 +506,7 @@ class MixtureVecEnv(VecEnv):
         return [x[lo:hi] for lo, hi in zip(self.bounds[:-1], self.bounds[1:])]
 
     def seed(self, seed: int | None = None):
+        """Part k's stream starts at ``seed`` plus its first slot (slot j reports ``seed + j``)."""
         if seed is None:
             seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
         return [s for k, p in enumerate(self.parts) for s in p.seed(seed + int(self.bounds[k]))]

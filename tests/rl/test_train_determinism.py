@@ -37,3 +37,27 @@ def test_same_seed_same_run(tmp_path):
     ea, eb = (json.load(open(os.path.join(d, "evaluations.json"))) for d in (a, b))
     strip = lambda rows: [{k: v for k, v in r.items() if "time" not in k and "wall" not in k} for r in rows]  # noqa: E731
     assert strip(ea) == strip(eb)
+
+
+def test_same_seed_same_mixture_run(tmp_path):
+    """A mixture's parts are seeded from the run's seed at construction as SB3's reseed of a new
+    model sets them (part k from its first slot), so two runs agree bit for bit."""
+    part = {"scenario": "figure_eight", "env_kwargs": {"n_robots": 3}, "n_formations": 2, "reward_scale": 2.0}
+    extra = ["algo_kwargs.n_steps=64", "algo_kwargs.batch_size=64", "mixture=" + json.dumps([part])]
+    a, _ = _train(tmp_path, "ppo", name="a", timesteps=800, seed=5, extra=extra)
+    b, _ = _train(tmp_path, "ppo", name="b", timesteps=800, seed=5, extra=extra)
+    wa, wb = _weights(a), _weights(b)
+    for k in wa:
+        np.testing.assert_array_equal(wa[k], wb[k], err_msg=k)
+
+
+def test_a_mixtures_parts_start_where_its_reseed_puts_them():
+    from baselines.rl.vec_env import MixtureVecEnv, SharedFormationVecEnv
+
+    fast = dict(control_dt=0.05, physics_dt=0.01, max_cycles=6)
+    built = [SharedFormationVecEnv(n_formations=2, env_kwargs=fast, seed=7, desync=False),
+             SharedFormationVecEnv(n_formations=1, env_kwargs=fast, seed=7 + 8, desync=False)]
+    reseeded = MixtureVecEnv([SharedFormationVecEnv(n_formations=2, env_kwargs=fast, desync=False),
+                              SharedFormationVecEnv(n_formations=1, env_kwargs=fast, desync=False)])
+    assert reseeded.seed(7) == list(range(7, 7 + 12))
+    np.testing.assert_array_equal(reseeded.reset(), MixtureVecEnv(built).reset())
