@@ -27,7 +27,8 @@ Rules and the metric: docs/benchmark.md.
 ``train`` runs :func:`baselines.rl.train.train` on a task's training env (``env_kwargs("train")``:
 the evaluation env plus the task's training-only overrides), records the task in ``config.json``,
 and with ``--init DIR`` starts from a training folder's weights and observation statistics (a warm
-start, whose budget the entry adds to its own).
+start, whose budget the entry adds to its own); ``--mix TASKS`` trains those tasks' formations beside
+in every rollout (``baselines.rl.vec_env.MixtureVecEnv``; the multi-task protocol).
 
 ``gate`` chooses a residual's share of its correction on each task from the task's training seeds
 (``baselines.bench.gate``) and writes ``DIR/gate.json``; ``--policy sb3:DIR+gate`` then acts with it.
