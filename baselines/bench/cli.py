@@ -52,7 +52,7 @@ from baselines.bench.results import (META_FILE, PROTOCOLS, RESULTS_FILE, add_run
                                      load_submission, make_meta, validate_results, write_json)
 from baselines.bench.runner import run_task
 from baselines.bench.scoring import (REFERENCES_PATH, SUITE_VERSION, episode_scores, geometric_mean,
-                                     load_references, references_hash)
+                                     load_references, references_hash, score_slope)
 from baselines.bench.tasks import TRACKS, list_tasks, load_task, task_ids
 
 __all__ = ["main", "build_parser", "resolve_tasks", "run_entry", "measure_references", "verify_entry"]
@@ -333,10 +333,7 @@ def _cmd_train(args):
         if args.mix_robots < 1:
             raise CLIError(f"--mix-robots must be >= 1, got {args.mix_robots}")
         parts, refs = [], load_references()["tasks"]
-
-        def slope(tid):  # d(score)/d(ln J) is -1 / ln(J0 / J1); per unit of J at J1: 1 / (J1 ln(J0 / J1))
-            return refs[tid]["J1"] * np.log(refs[tid]["J0"] / refs[tid]["J1"])
-
+        slope = lambda tid: score_slope(refs[tid]["J0"], refs[tid]["J1"])  # noqa: E731
         for tid in parse_list(args.mix, "--mix"):
             kw = load_task(tid).env_kwargs("train")
             parts.append({"scenario": kw.pop("scenario"), "env_kwargs": kw, "task": tid,

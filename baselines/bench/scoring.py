@@ -28,8 +28,8 @@ import os
 
 import numpy as np
 
-__all__ = ["REFERENCES_PATH", "SUITE_VERSION", "episode_cost", "geometric_mean", "episode_scores", "load_references",
-           "references_hash"]
+__all__ = ["REFERENCES_PATH", "SUITE_VERSION", "episode_cost", "geometric_mean", "episode_scores", "score_slope",
+           "load_references", "references_hash"]
 
 REFERENCES_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "references.json")
 #: the version of the frozen references: a new reference is a new suite version, never a rewrite
@@ -54,6 +54,14 @@ def episode_scores(j, J0: float, J1: float) -> np.ndarray:
     if not (J0 > 0 and J1 > 0 and J0 != J1):
         raise ValueError(f"references must be > 0 and differ, got J0={J0!r}, J1={J1!r}")
     return np.log(J0 / np.asarray(j, float)) / math.log(J0 / J1)
+
+
+def score_slope(J0: float, J1: float) -> float:
+    """``J1 ln(J0 / J1)``: the score falls by ``dJ / (J1 ln(J0 / J1))`` when J rises by ``dJ`` from J1,
+    so a task's score moves per metre-second of J in inverse proportion to this."""
+    if not (J0 > 0 and J1 > 0 and J0 != J1):
+        raise ValueError(f"references must be > 0 and differ, got J0={J0!r}, J1={J1!r}")
+    return J1 * math.log(J0 / J1)
 
 
 def load_references(path: str = REFERENCES_PATH) -> dict:

@@ -96,12 +96,12 @@ def select_gate(folder: str, tasks, alphas=gate_mod.ALPHAS, verbose: bool = True
     lo, hi = gate_mod.SELECTION_SEEDS
     for tid in tasks:
         task, r = load_task(tid), refs["tasks"][tid]
-        seeds = task.seeds("train")[lo:hi]
+        seeds, n_robots = task.seeds("train")[lo:hi], int(task.env["n_robots"])
         scores, steps, t0 = {}, 0, time.perf_counter()
         for a in alphas:
             res = run_task(task, f"sb3:{folder}+gate={a!r}", seeds=seeds)
             scores[a] = episode_scores(res["episodes"]["J"], r["J0"], r["J1"])
-            steps += res["env_steps"] * task.config().n_robots
+            steps += res["env_steps"] * n_robots
         alpha = gate_mod.choose(scores)
         rows[tid] = {"alpha": alpha, "mean_score": {repr(a): float(np.mean(s)) for a, s in scores.items()},
                      "trials": len(alphas), "robot_transitions": int(steps), "wall_s": time.perf_counter() - t0}
