@@ -2,8 +2,9 @@
 random actions, observations/rewards/autoreset included) vs VMAS on the CPU (torch,
 ``simple_spread`` with 4 agents, the same B), measured in the same process.
 
-Two fftenv lines per B: the default physics (20 RK4 substeps of 1 ms per 20 ms step) and one
-RK4 step per env step (``physics_dt = control_dt``; VMAS's own default is one Euler substep).
+Three fftenv lines per B: the default physics (20 RK4 substeps of 1 ms per 20 ms step), the same in
+``precision="float32"`` (VMAS's own precision) and one RK4 step per env step (``physics_dt =
+control_dt``; VMAS's own default is one Euler substep).
 Both sides run on one thread by default (``torch.set_num_threads(1)``, numba's serial kernel):
 on a shared machine, oversubscribed thread pools make multi-threaded figures meaningless.
 ``--threads 2`` lets torch use 2 threads and fftenv its threaded kernels (``numba.set_num_threads(2)``,
@@ -11,7 +12,7 @@ on a shared machine, oversubscribed thread pools make multi-threaded figures mea
 
 The three steppers' timing rounds alternate (best of 5 rounds each), so load changes on a shared
 machine hit every side alike. Run: ``python benchmarks/bench_batched.py``. Target: at least VMAS's throughput at every B,
-more at B >= 1024.
+1.5x at B = 4096.
 """
 
 from __future__ import annotations
@@ -85,14 +86,18 @@ def main(batches=BATCHES, threads=1):
         if quick() and B > 1024:
             continue
         mt = 0.5 if B < 1024 else 1.0
-        t_vmas, t_ours, t_one = timeit_interleaved(
-            [vmas_stepper(B), fftenv_stepper(B), fftenv_stepper(B, physics_dt=0.02)], min_time=mt)
+        t_vmas, t_ours, t_f32, t_one = timeit_interleaved(
+            [vmas_stepper(B), fftenv_stepper(B), fftenv_stepper(B, precision="float32"),
+             fftenv_stepper(B, physics_dt=0.02)], min_time=mt)
         rs = lambda t: 4 * B / t  # noqa: E731
         ratio = t_vmas / t_ours
-        target = "1x" if B < 1024 else ">1x"
-        ok = ratio >= 1.0 if B < 1024 else ratio > 1.0
+        goal = 1.5 if B >= 4096 else 1.0
         out.append(line(f"robot-steps/s B={B} x 4 robots (VectorEnv, 20 RK4 substeps/step)",
-                        f"fftenv {rs(t_ours):,.0f}", f"VMAS-CPU simple_spread {rs(t_vmas):,.0f}", ratio, target, ok))
+                        f"fftenv {rs(t_ours):,.0f}", f"VMAS-CPU simple_spread {rs(t_vmas):,.0f}", ratio, f"{goal:g}x",
+                        ratio >= goal))
+        out.append(line(f"robot-steps/s B={B} x 4 robots (VectorEnv, 20 RK4 substeps/step, precision=float32)",
+                        f"fftenv {rs(t_f32):,.0f}", f"VMAS-CPU simple_spread {rs(t_vmas):,.0f}", t_vmas / t_f32,
+                        f"{goal:g}x", t_vmas / t_f32 >= goal))
         out.append(line(f"robot-steps/s B={B} x 4 robots (VectorEnv, 1 RK4 step/step)",
                         f"fftenv {rs(t_one):,.0f}", f"VMAS-CPU simple_spread {rs(t_vmas):,.0f}", t_vmas / t_one))
     return out

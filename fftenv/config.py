@@ -84,6 +84,7 @@ class EnvConfig:
     contact: ContactSpec | None = None
     object_slots: int = 0  # K nearest objects at the end of each robot's observation
     obs_messages: bool = False  # each neighbour slot's v_j, after everything else in the observation
+    precision: str = default("precision")  # "float64" | "float32": the arithmetic of the robots' RK4 substeps
 
     @property
     def comm_adjacency(self) -> np.ndarray:
@@ -142,6 +143,7 @@ class EnvConfig:
                                                        "contact") if getattr(self, k) is not None},
             **({"object_slots": self.object_slots} if self.object_slots else {}),
             **({"obs_messages": True} if self.obs_messages else {}),
+            **({"precision": self.precision} if self.precision != default("precision") else {}),
         }
 
 
@@ -216,7 +218,7 @@ def _make_config(scenario="paper", **kwargs) -> EnvConfig:
         render_trail=checked(spec, "render_trail"),
         sensing=sensing, comm=comm, actuation=ActuatorModel.from_spec(spec.get("actuation", default("actuation")), action_mode),
         randomize_robot=randomize_robot, obstacles=obstacles, contact=contact, object_slots=object_slots,
-        obs_messages=checked(spec, "obs_messages"),
+        obs_messages=checked(spec, "obs_messages"), precision=checked(spec, "precision"),
     )
 
 

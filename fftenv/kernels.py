@@ -105,15 +105,34 @@ class Coefficients(NamedTuple):
 
 
 class Constants(NamedTuple):
-    """Per-config constants (:class:`KernelConsts`): robot records ``rob (B, N)``, ``cw (N,)`` and the
+    """Per-config constants (:class:`KernelConsts`): robot records ``rob (B, N)``, ``cw (N,)``, the
     one-record arrays ``sc`` (:class:`IntegratorConsts`), ``lc`` (:class:`~fftenv.leader.LeaderConsts`),
-    ``ps`` (:class:`~fftenv.paths.PathSpec`)."""
+    ``ps`` (:class:`~fftenv.paths.PathSpec`), and ``hc (8,)`` the :class:`StepConsts` in the robots'
+    precision: its dtype is the dtype the robots are integrated in (float64, or float32 with
+    ``precision="float32"``)."""
 
     rob: np.ndarray
     cw: np.ndarray
     sc: np.ndarray
     lc: np.ndarray
     ps: np.ndarray
+    hc: np.ndarray
+
+
+class StepConsts(NamedTuple):
+    """The robots' RK4 constants ``h, h/2, h/6``, the numbers ``1, 0`` and the inner loop's
+    :class:`~fftenv.dynamics.InnerLoop` numbers, all of the robots' dtype (a float64 number, a literal such
+    as ``2.0`` included, would promote a float32 equation to float64: so ``2 k`` is written ``k + k``,
+    the same number)."""
+
+    h: float
+    hh: float
+    h6: float
+    one: float
+    zero: float
+    k_inner: float
+    lim_v: float
+    lim_omega: float
 
 
 class Carried(NamedTuple):
@@ -260,16 +279,20 @@ def _stage_state(a, st, k, kt, trig):
 
 
 @jit(inline=True)
-def _substep(sc, uv, uw, p, st, d, trig):
-    """One RK4 step of (1)-(2) of one robot ``st`` (:class:`RobotState`; ``p`` its
-    :class:`~fftenv.dynamics.RobotConsts`, ``uv, uw`` the held action, ``d`` the :class:`Forces`):
+def _rk4(a, h6, k1, k2, k3, k4):
+    """RK4's combination ``a + h/6 (k1 + 2 k2 + 2 k3 + k4)`` (``2 k`` as ``k + k``: no float64 literal)."""
+    return a + h6 * (k1 + (k2 + k2) + (k3 + k3) + k4)
+
+
+@jit(inline=True)
+def _substep(hk, loop, uv, uw, p, st, d, trig):
+    """One RK4 step of (1)-(2) of one robot ``st`` (:class:`RobotState`; ``hk`` the :class:`StepConsts`,
+    ``loop`` the :class:`~fftenv.dynamics.InnerLoop`, ``p`` the robot's :class:`~fftenv.dynamics.RobotConsts`,
+    ``uv, uw`` the held action, ``d`` the :class:`Forces`):
     ``(new state, stage positions (x2, y2, x3, y3, x4, y4) for the leader's P, stage-1 torques)``. The
     heading is carried as the unit vector ``(c, s)``, ``(c, s)' = omega (-s, c)``; with ``trig`` (a robot
     spinning faster than :data:`TRIG_ABOVE` ``/ h``) the stage headings are ``cos``/``sin`` of the stage angles."""
-    h = sc.h
-    hh = 0.5 * h
-    h6 = h / 6.0
-    loop = sc.loop
+    h, hh, h6 = hk.h, hk.hh, hk.h6
     k1 = _stage(loop, uv, uw, p, st, d.v0, d.omega0)
     s2 = _stage_state(hh, st, k1, st.omega, trig)
     k2 = _stage(loop, uv, uw, p, s2, d.v_mid, d.omega_mid)
@@ -277,15 +300,14 @@ def _substep(sc, uv, uw, p, st, d, trig):
     k3 = _stage(loop, uv, uw, p, s3, d.v_mid, d.omega_mid)
     s4 = _stage_state(h, st, k3, s3.omega, trig)
     k4 = _stage(loop, uv, uw, p, s4, d.v_end, d.omega_end)
-    th_new = st.theta + h6 * (st.omega + 2.0 * s2.omega + 2.0 * s3.omega + s4.omega)  # theta' = omega, (1)
+    th_new = _rk4(st.theta, h6, st.omega, s2.omega, s3.omega, s4.omega)  # theta' = omega, (1)
     if trig:
         c_new, s_new = math.cos(th_new), math.sin(th_new)
     else:
-        c_new = st.c + h6 * (k1.c + 2.0 * k2.c + 2.0 * k3.c + k4.c)
-        s_new = st.s + h6 * (k1.s + 2.0 * k2.s + 2.0 * k3.s + k4.s)
-    new = RobotState(st.x + h6 * (k1.x + 2.0 * k2.x + 2.0 * k3.x + k4.x), st.y + h6 * (k1.y + 2.0 * k2.y + 2.0 * k3.y + k4.y),
-                     th_new, c_new, s_new, st.v + h6 * (k1.v + 2.0 * k2.v + 2.0 * k3.v + k4.v),
-                     st.omega + h6 * (k1.omega + 2.0 * k2.omega + 2.0 * k3.omega + k4.omega))
+        c_new = _rk4(st.c, h6, k1.c, k2.c, k3.c, k4.c)
+        s_new = _rk4(st.s, h6, k1.s, k2.s, k3.s, k4.s)
+    new = RobotState(_rk4(st.x, h6, k1.x, k2.x, k3.x, k4.x), _rk4(st.y, h6, k1.y, k2.y, k3.y, k4.y), th_new, c_new,
+                     s_new, _rk4(st.v, h6, k1.v, k2.v, k3.v, k4.v), _rk4(st.omega, h6, k1.omega, k2.omega, k3.omega, k4.omega))
     return new, (s2.x, s2.y, s3.x, s3.y, s4.x, s4.y), k1.tau_v, k1.tau_omega
 
 
@@ -319,13 +341,13 @@ def _leaders_loop(F, sc, lc, ps, L, P):
                                        (P.x3[f], P.y3[f]))
         a4, b4, c4, s4 = _leader_stage(lc, ps, cp, ph + h * a3, w + h * b3, cu + h * c3, su + h * s3,
                                        (P.x4[f], P.y4[f]))
-        cu = cu + h6 * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
-        su = su + h6 * (s1 + 2.0 * s2 + 2.0 * s3 + s4)
+        cu = _rk4(cu, h6, c1, c2, c3, c4)
+        su = _rk4(su, h6, s1, s2, s3, s4)
         if abs(ps.k * a4) * h > 1.0:  # back onto the unit circle (as for the robots' heading)
             nrm = 1.0 / math.sqrt(cu * cu + su * su)
             cu, su = cu * nrm, su * nrm
-        LP[f] = ph + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        LW[f] = w + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        LP[f] = _rk4(ph, h6, a1, a2, a3, a4)
+        LW[f] = _rk4(w, h6, b1, b2, b3, b4)
         LC[f], LS[f] = cu, su
 
 
@@ -374,6 +396,9 @@ def _chunk(b0, b1, st, co, kc, cv, out):
     s, t0, u = st.s, st.t0, st.u
     hv, lv, ph, ph_t = cv.hv, cv.lv, cv.ph, cv.ph_t
     sc, lc, ps, cw = _integrator_consts(kc.sc[0]), kc.lc[0], kc.ps[0], kc.cw
+    hc, dt = kc.hc, kc.hc.dtype  # the robots' dtype (their rows below)
+    hk = StepConsts(hc[0], hc[1], hc[2], hc[3], hc[4], hc[5], hc[6], hc[7])
+    loop = InnerLoop(sc.loop.velocity, hk.k_inner, hk.lim_v, hk.lim_omega)
     N = s.shape[1]
     K = co.A.shape[3]
     F = b1 - b0
@@ -381,17 +406,17 @@ def _chunk(b0, b1, st, co, kc, cv, out):
     n_sub = sc.n_sub
     fast = not sc.loop.velocity  # torque mode: the torque term a1 tau is held over the step
     undamped = True
-    Z = np.empty((21, R))
+    Z = np.empty((21, R), dt)
     rows = RobotRows(Z[0], Z[1], Z[2], Z[3], Z[4], Z[5], Z[6])
     pr = PlantRows(Z[7], Z[8], Z[9], Z[10], Z[11], Z[12], Z[13], Z[14])
     TV, TW = Z[15], Z[16]  # the torques applied, summed over the substeps (velocity mode)
     FV, FW = Z[17], Z[18]  # a1 tau_v, a2 tau_omega of (5)-(6), held (torque mode)
     DCV, DCW = Z[19], Z[20]  # the disturbances' constant terms
-    D = np.empty((6, R))  # (d_v, d_omega) at the substep's start, midpoint and end
-    G = np.empty((6, R))  # the same as the lumped disturbances (5)-(6) (torque mode without damping)
-    PH = np.empty((2, K, 2, R))  # each sinusoid's phase: sin, cos
-    RT = np.empty((2, K, 2, R))  # its half-step rotation: cos, sin
-    AMP = np.empty((2, K, R))
+    D = np.empty((6, R), dt)  # (d_v, d_omega) at the substep's start, midpoint and end
+    G = np.empty((6, R), dt)  # the same as the lumped disturbances (5)-(6) (torque mode without damping)
+    PH = np.empty((2, K, 2, R), dt)  # each sinusoid's phase: sin, cos
+    RT = np.empty((2, K, 2, R), dt)  # its half-step rotation: cos, sin
+    AMP = np.empty((2, K, R), dt)
     for i in range(N):
         for f in range(F):
             r = i * F + f
@@ -413,7 +438,7 @@ def _chunk(b0, b1, st, co, kc, cv, out):
             DCV[r], DCW[r] = co.c[b, i, 0], co.c[b, i, 1]
             carried = ph_t[b] == t0[b]
             for ch in range(2):
-                acc = 0.0
+                acc = hk.zero
                 for q in range(K):  # the sinusoids at t0 (fftenv.disturbances.sinusoids)
                     if carried:
                         PH[ch, q, 0, r], PH[ch, q, 1, r] = ph[b, i, ch, q, 0], ph[b, i, ch, q, 1]
@@ -441,7 +466,7 @@ def _chunk(b0, b1, st, co, kc, cv, out):
             wmax = max(wmax, abs(rows.omega[r]))
         fast_sub = fast and wmax * sc.h <= TRIG_ABOVE  # v', omega' do not depend on the state
         if fast_sub:
-            _lumped_rows(R, pr, D, G)  # G = sigma of (5)-(6)
+            _lumped_rows(R, hk, pr, D, G)  # G = sigma of (5)-(6)
         if lc.adaptive:  # the pinned robots' stage states enter (27) through P
             for j in range(8):
                 P[j][:] = 0.0
@@ -449,13 +474,13 @@ def _chunk(b0, b1, st, co, kc, cv, out):
                 if cw[i] == 0.0:
                     continue
                 if fast_sub:
-                    _pinned_fast(i * F, F, cw[i], sc, rows, (FV, FW), G, P)
+                    _pinned_fast(i * F, F, cw[i], hk, loop, rows, (FV, FW), G, P)
                 else:
-                    _pinned(i * F, F, cw[i], sc, rows, pr, D, P)
+                    _pinned(i * F, F, cw[i], hk, loop, rows, pr, D, P)
         if fast_sub:
-            _robots_fast(R, sc, rows, (FV, FW), G)
+            _robots_fast(R, hk, loop, rows, (FV, FW), G)
         else:
-            _robots(R, sc, rows, pr, D, TV, TW)
+            _robots(R, hk, loop, rows, pr, D, TV, TW)
         for r in range(R):
             D[0, r], D[1, r] = D[4, r], D[5, r]
         _leaders(F, sc, lc, ps, L, P)
@@ -499,17 +524,18 @@ def _disturbances(R, DCV, DCW, AMP, PH, RT, D):
 
 
 @jit
-def _lumped_rows(R, pr, D, G):
+def _lumped_rows(R, hk, pr, D, G):
     """``G``: the lumped disturbances (5)-(6) of ``D`` at the three times (no damping: ``v`` drops out)."""
     IM, II = pr.inv_m, pr.inv_I
+    one, zero = hk.one, hk.zero
     for j in range(3):
         Dv, Dw, Gv, Gw = D[2 * j], D[2 * j + 1], G[2 * j], G[2 * j + 1]
         for r in range(R):
-            Gv[r], Gw[r] = lumped(0.0, 0.0, Dv[r], Dw[r], RobotConsts(1.0, 1.0, IM[r], II[r], 0.0, 0.0))
+            Gv[r], Gw[r] = lumped(zero, zero, Dv[r], Dw[r], RobotConsts(one, one, IM[r], II[r], zero, zero))
 
 
 @jit
-def _robots_fast(R, sc, rows, held, G):
+def _robots_fast(R, hk, loop, rows, held, G):
     """:func:`_substep` of rows ``0..R`` in torque mode without damping, where (2) reads
     ``v' = a1 tau_v + sigma_v`` with both terms known: ``plant`` with ``a1 = 1, tau = a1 tau`` (``held``)
     and ``1/m = 1, d = sigma`` (the rows of ``G``). Few arrays and no branch, so LLVM vectorizes the loop
@@ -517,40 +543,40 @@ def _robots_fast(R, sc, rows, held, G):
     X, Y, TH, C, S, V, W = rows
     G0, G1, G2, G3, G4, G5 = G[0], G[1], G[2], G[3], G[4], G[5]
     FV, FW = held
-    unit = RobotConsts(1.0, 1.0, 1.0, 1.0, 0.0, 0.0)
+    unit = RobotConsts(hk.one, hk.one, hk.one, hk.one, hk.zero, hk.zero)
     for r in range(R):
-        new = _substep(sc, FV[r], FW[r], unit, RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
+        new = _substep(hk, loop, FV[r], FW[r], unit, RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
                        Forces(G0[r], G1[r], G2[r], G3[r], G4[r], G5[r]), False)[0]
         X[r], Y[r], TH[r], C[r], S[r], V[r], W[r] = new
 
 
 @jit
-def _robots(R, sc, rows, pr, D, TV, TW):
+def _robots(R, hk, loop, rows, pr, D, TV, TW):
     """:func:`_substep` of rows ``0..R``, every mode (velocity loop, damping, fast spin); ``TV, TW`` sum
     the torques applied."""
     X, Y, TH, C, S, V, W = rows
     UV, UW, A1, A2, IM, II, CV, CO = pr
     for r in range(R):
-        new, _, tv, tw = _substep(sc, UV[r], UW[r], RobotConsts(A1[r], A2[r], IM[r], II[r], CV[r], CO[r]),
+        new, _, tv, tw = _substep(hk, loop, UV[r], UW[r], RobotConsts(A1[r], A2[r], IM[r], II[r], CV[r], CO[r]),
                                   RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
                                   Forces(D[0, r], D[1, r], D[2, r], D[3, r], D[4, r], D[5, r]),
-                                  abs(W[r]) * sc.h > TRIG_ABOVE)
+                                  abs(W[r]) * hk.h > TRIG_ABOVE)
         X[r], Y[r], TH[r], C[r], S[r], V[r], W[r] = new
         TV[r] += tv
         TW[r] += tw
 
 
 @jit
-def _pinned_fast(o, F, cwi, sc, rows, held, G, P):
+def _pinned_fast(o, F, cwi, hk, loop, rows, held, G, P):
     """:func:`_pinned` in torque mode without damping, as :func:`_robots_fast` calls :func:`_substep`."""
     X, Y, TH, C, S, V, W = rows
     G0, G1, G2, G3, G4, G5 = G[0], G[1], G[2], G[3], G[4], G[5]
     FV, FW = held
     P1X, P1Y, P2X, P2Y, P3X, P3Y, P4X, P4Y = P
-    unit = RobotConsts(1.0, 1.0, 1.0, 1.0, 0.0, 0.0)
+    unit = RobotConsts(hk.one, hk.one, hk.one, hk.one, hk.zero, hk.zero)
     for f in range(F):
         r = o + f
-        x2, y2, x3, y3, x4, y4 = _substep(sc, FV[r], FW[r], unit, RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
+        x2, y2, x3, y3, x4, y4 = _substep(hk, loop, FV[r], FW[r], unit, RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
                                           Forces(G0[r], G1[r], G2[r], G3[r], G4[r], G5[r]), False)[1]
         P1X[f] += cwi * X[r]
         P1Y[f] += cwi * Y[r]
@@ -563,17 +589,17 @@ def _pinned_fast(o, F, cwi, sc, rows, held, G, P):
 
 
 @jit
-def _pinned(o, F, cwi, sc, rows, pr, D, P):
+def _pinned(o, F, cwi, hk, loop, rows, pr, D, P):
     """Add the stage positions of rows ``o..o+F`` (one pinned robot of each formation), weighted by
     ``cwi``, to the :class:`StageSums` ``P``: the same :func:`_substep` as the robots' (its new state unused here)."""
     X, Y, TH, C, S, V, W = rows
     UV, UW, A1, A2, IM, II, CV, CO = pr
     for f in range(F):
         r = o + f
-        x2, y2, x3, y3, x4, y4 = _substep(sc, UV[r], UW[r], RobotConsts(A1[r], A2[r], IM[r], II[r], CV[r], CO[r]),
+        x2, y2, x3, y3, x4, y4 = _substep(hk, loop, UV[r], UW[r], RobotConsts(A1[r], A2[r], IM[r], II[r], CV[r], CO[r]),
                                           RobotState(X[r], Y[r], TH[r], C[r], S[r], V[r], W[r]),
                                           Forces(D[0, r], D[1, r], D[2, r], D[3, r], D[4, r], D[5, r]),
-                                          abs(W[r]) * sc.h > TRIG_ABOVE)[1]
+                                          abs(W[r]) * hk.h > TRIG_ABOVE)[1]
         P.x1[f] += cwi * X[r]
         P.y1[f] += cwi * Y[r]
         P.x2[f] += cwi * x2
@@ -589,7 +615,7 @@ def control_step(step, coeffs, consts, carried, out):
     """One control step of every formation. Each argument is a tuple in the order of a NamedTuple
     (plain tuples type fastest at a call from Python): ``step`` :class:`StepState` ``(s, lead, t0, u)``,
     ``coeffs`` :class:`Coefficients` ``(c, A, w, phi, rot)``, ``consts`` :class:`Constants`
-    ``(rob, cw, sc, lc, ps)``, ``carried`` :class:`Carried` ``(hv, lv, ph, ph_t)`` and ``out``
+    ``(rob, cw, sc, lc, ps, hc)``, ``carried`` :class:`Carried` ``(hv, lv, ph, ph_t)`` and ``out``
     :class:`StepOut` ``(s, lead, tau)``, written.
 
     The carried unit vectors are read and written in place; each is used only where its key
@@ -607,14 +633,14 @@ def control_step_parallel(step, coeffs, consts, carried, out):
     parallel loop takes no tuple from outside: the arrays are unpacked and the tuples built in the loop."""
     s, lead, t0, u = step
     dc, dA, dw, dphi, rot = coeffs
-    rob, cw, sc, lc, ps = consts
+    rob, cw, sc, lc, ps, hc = consts
     hv, lv, ph, ph_t = carried
     s_out, lead_out, tau_out = out
     B = s.shape[0]
     n = (B + CHUNK - 1) // CHUNK
     for c in prange(n):
         _chunk(c * CHUNK, min(B, (c + 1) * CHUNK), StepState(s, lead, t0, u), Coefficients(dc, dA, dw, dphi, rot),
-               Constants(rob, cw, sc, lc, ps), Carried(hv, lv, ph, ph_t), StepOut(s_out, lead_out, tau_out))
+               Constants(rob, cw, sc, lc, ps, hc), Carried(hv, lv, ph, ph_t), StepOut(s_out, lead_out, tau_out))
 
 
 class KernelConsts:
@@ -632,13 +658,16 @@ class KernelConsts:
                                        LeaderCoupling(float(cq[0]), float(cq[1]), float(pp)))
         # as one-record arrays: numba types those at a call in a third of a NamedTuple's time
         self.sc, self.lc, self.ps = (as_record(x) for x in (self.consts, cfg.leader.consts(), cfg.path.spec()))
+        h = float(cfg.physics_dt)
+        self.hc = np.array(StepConsts(h, 0.5 * h, h / 6.0, 1.0, 0.0, loop.k_inner, loop.lim_v, loop.lim_omega),
+                           dtype=cfg.precision)
         self.rob = robot_records({k: np.broadcast_to(v, (int(batch_size), cfg.n_robots)) for k, v in p.items()})
         if not self.rob.flags.c_contiguous:
             self.rob = np.ascontiguousarray(self.rob).view(type(self.rob))
 
     def arrays(self) -> tuple:
         """The :class:`Constants` argument of :func:`control_step`, as a plain tuple."""
-        return (self.rob, self.cw, self.sc, self.lc, self.ps)
+        return (self.rob, self.cw, self.sc, self.lc, self.ps, self.hc)
 
     def set_robot(self, p, index=slice(None)):
         """Write the per-robot parameters ``p`` (arrays ``(N,)`` or ``(len(index), N)``, keys of

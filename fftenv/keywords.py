@@ -21,6 +21,7 @@ __all__ = ["Param", "PARAMS", "DEFAULTS", "ENV_PARAMETERS", "ENV_KWARGS", "ENV_O
            "OBS_MODES", "DEFAULT_EPISODE_S", "param", "default", "checked", "arguments_table"]
 
 ACTION_MODES = ("torque", "velocity")
+PRECISIONS = ("float64", "float32")
 OBS_MODES = ("output", "full")
 #: s, the episode length when ``max_cycles`` is not given (the paper's 20 s): max_cycles = this / control_dt
 DEFAULT_EPISODE_S = 20.0
@@ -82,6 +83,10 @@ PARAMS = (
     Param("init_phi", "float", 0.0, "phi(0), the leader's start on the path", check_number),
     Param("control_dt", "float", 0.02, "agent step [s], a multiple of physics_dt (zero-order hold)", _pos),
     Param("physics_dt", "float", 1e-3, "RK4 step [s]", _pos),
+    Param("precision", "str", "float64", '"float64" or "float32": the arithmetic of the robots\' RK4 substeps; '
+          '"float32" (VMAS\'s precision) is for training: a step about 10 % faster at num_envs >= 1024, the states '
+          "within 1e-4 m of float64's over the paper's 20 s (benchmarks/README.md); states are kept in float64",
+          lambda name, v: check_choice(name, v, PRECISIONS)),
     Param("max_cycles", "int", None, "truncation", shown=f"{DEFAULT_EPISODE_S:g} s / control_dt"),
     Param("action_mode", "str", "torque", '"torque" or "velocity" (inner loop on commanded v, omega)',
           lambda name, v: check_choice(name, v, ACTION_MODES)),

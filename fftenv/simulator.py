@@ -25,6 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .buffers import Recycler
 from .disturbances import SinusoidCoeffs, evaluate
 from .dynamics import lumped_disturbance
 from .formation import slot_error
@@ -161,6 +162,7 @@ class FormationSim:
         self._robots_collide = cfg.contact is not None and cfg.contact.robots
         self.contacts = np.zeros((B, N), dtype=np.int8)
         self._centre = np.asarray(cfg.formation, dtype=float).mean(axis=0)
+        self._buf = Recycler()  # a step's large arrays (fftenv.buffers): reused once nothing else holds them
 
     @property
     def obstacles(self) -> np.ndarray:
@@ -320,7 +322,8 @@ class FormationSim:
     def _integrate(self, u):
         """One control step of every formation: ``(s_new, lead_new, tau)`` (not yet checked)."""
         args = self.integrator_inputs()
-        s_new, lead_new, tau = np.empty_like(self.s), np.empty_like(self.lead), np.empty(u.shape)
+        s_new, lead_new = self._buf.empty("s", self.s.shape), self._buf.empty("lead", self.lead.shape)
+        tau = self._buf.empty("tau", u.shape)
         step = control_step_parallel if self._threaded(self.B) else control_step
         with self._quiet():  # interpreted, a blow-up would warn; compiled code follows IEEE silently
             step((self.s, self.lead, self.t, np.ascontiguousarray(u, dtype=float)), *args, (s_new, lead_new, tau))
@@ -335,7 +338,7 @@ class FormationSim:
         them to torques or velocity commands. Returns ``(u, clipped_mask (B, N))``."""
         if self.tau_max is None:
             return a, np.zeros(a.shape[:2], dtype=bool)
-        u = np.clip(a, -1.0, 1.0)
+        u = np.clip(a, -1.0, 1.0, out=self._buf.empty("u", a.shape) if a.shape[0] == self.B else None)
         ne = (u != a) & (a == a)  # a NaN is not counted as clipped (it is reported by step's checks)
         u *= self._act_scale
         return u, ne[..., 0] | ne[..., 1]  # faster than any(axis=-1) over the pair
@@ -380,8 +383,8 @@ class FormationSim:
         (a formation whose new state is not finite keeps its last finite one, so nothing non-finite
         leaves), caches the path at the new ``phi`` and returns the step's termination events."""
         p_d, ps, vmax, arena2, bound = self._chk
-        p_r, T = np.empty((self.B, 2)), np.empty((self.B, 2))
-        flags = np.empty(self.B, dtype=np.int8)
+        p_r, T = self._buf.empty("p_r", (self.B, 2)), self._buf.empty("T", (self.B, 2))
+        flags = self._buf.empty("flags", (self.B,), np.int8)
         n_event = step_checks(s_new, lead_new, p_d, ps, vmax, arena2, bound, p_r, T, flags)
         return self._keep(s_new, lead_new, tau_new, n_event, flags, p_r, T)
 
@@ -452,7 +455,8 @@ class FormationSim:
         Wo = np.ascontiguousarray(lm.weights(self.t)[sel]) if lm is not None else self._nbr_w[None]
         ob = self.obs_builder
         B, N = s.shape[0], self.N
-        e, obs, terms = np.empty((B, N, 2)), np.empty((B, N, ob.base_dim), obs_dtype), np.empty((B, N, len(TERM_NAMES)))
+        new = self._buf.empty if index is None else (lambda name, shape, dtype=np.float64: np.empty(shape, dtype))
+        e, obs, terms = new("e", (B, N, 2)), new("obs", (B, N, ob.base_dim), obs_dtype), new("terms", (B, N, len(TERM_NAMES)))
         c = np.ascontiguousarray
         fn = outputs_parallel if self._threaded(B) else outputs
         fn((c(s), c(meas), c(p_r[sel]), c(tan[sel]), c(om), c(tau), c(term)),

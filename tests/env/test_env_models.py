@@ -221,7 +221,7 @@ def _table_names(text):
 
 def test_the_generated_arguments_table_lists_every_accepted_keyword():
     assert tuple(name for name, *_ in ENV_PARAMETERS) == ENV_KWARGS
-    assert len(set(ENV_KWARGS)) == len(ENV_KWARGS) == 34
+    assert len(set(ENV_KWARGS)) == len(ENV_KWARGS) == 35
     for text in (arguments_table(), PathFormationEnv.__doc__, (ROOT / "docs" / "api.md").read_text()):
         names = _table_names(text)
         assert names == ["scenario", *ENV_KWARGS, "render_mode"]
