@@ -29,16 +29,22 @@ _UNHELD = _counts([np.empty(0)])[0]  # the count of an array only the ring holds
 
 class Recycler:
     """Per key, up to ``depth`` arrays of one shape and dtype; :meth:`empty` returns one that only the
-    recycler holds, or a new one (kept if there is room)."""
+    recycler holds, or a new one (kept if there is room). ``enabled=False``: always a new one (small
+    arrays come from malloc's heap without page faults, and the look-up would cost more than it saves)."""
 
-    def __init__(self, depth: int = 3):
+    def __init__(self, depth: int = 3, enabled: bool = True):
         self.depth = int(depth)
+        self.enabled = bool(enabled)
         self._rings: dict[tuple, list[np.ndarray]] = {}
 
     def empty(self, name: str, shape: tuple, dtype=np.float64) -> np.ndarray:
         """An array of ``shape`` and ``dtype`` that nothing outside this recycler refers to (contents undefined)."""
-        key = (name, tuple(shape), np.dtype(dtype))
-        ring = self._rings.setdefault(key, [])
+        if not self.enabled:
+            return np.empty(shape, dtype)
+        key = (name, shape, dtype)
+        ring = self._rings.get(key)
+        if ring is None:
+            ring = self._rings[key] = []
         for a, n in zip(ring, _counts(ring)):
             if n <= _UNHELD:
                 return a

@@ -200,7 +200,7 @@ class PathFormationVectorEnv(VectorEnv):
     def step(self, actions):
         if self._needs_reset:
             raise ResetNeeded("step() called before reset(); call reset() first")
-        a = as_real_array(actions, (self.num_envs, 2 * self.n), "actions", rows="formations")
+        a = as_real_array(actions, (self.num_envs, 2 * self.n), "actions", rows="formations", keep_float32=True)
         res = self.sim.step(a.reshape(self.num_envs, self.n, 2), obs_dtype=np.float32)
         obs = res.obs.reshape(self.num_envs, -1)
         rew = res.rewards.mean(axis=1)

@@ -63,7 +63,10 @@ def info_arrays(sim, e_p, terms, index=None, keys=INFO_KEYS) -> dict[str, np.nda
     if "e_p" in want:
         out["e_p"] = np.asarray(e_p, dtype=float)  # fresh from sim.outputs()
     if "termination_code" in want:
-        out["termination_code"] = np.repeat(sim.code[sel, None], N, axis=1)
+        code = sim.code[sel]
+        out["termination_code"] = tc = np.empty((code.shape[0], N), np.int64) if fresh else \
+            sim.output_array("termination_code", (code.shape[0], N), np.int64)
+        tc[:] = code[:, None]
     terms = np.asarray(terms, dtype=float)  # fresh from sim.outputs(): its slices are handed out, not copied
     for j, k in enumerate(TERM_NAMES):
         out[f"reward_{k}"] = terms[..., j]

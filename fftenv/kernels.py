@@ -107,7 +107,7 @@ class Coefficients(NamedTuple):
 class Constants(NamedTuple):
     """Per-config constants (:class:`KernelConsts`): robot records ``rob (B, N)``, ``cw (N,)``, the
     one-record arrays ``sc`` (:class:`IntegratorConsts`), ``lc`` (:class:`~fftenv.leader.LeaderConsts`),
-    ``ps`` (:class:`~fftenv.paths.PathSpec`), and ``hc (8,)`` the :class:`StepConsts` in the robots'
+    ``ps`` (:class:`~fftenv.paths.PathSpec`), and ``hc (9,)`` the :class:`StepConsts` in the robots'
     precision: its dtype is the dtype the robots are integrated in (float64, or float32 with
     ``precision="float32"``)."""
 
@@ -120,14 +120,14 @@ class Constants(NamedTuple):
 
 
 class StepConsts(NamedTuple):
-    """The robots' RK4 constants ``h, h/2, h/6``, the numbers ``1, 0`` and the inner loop's
+    """The robots' RK4 constants ``h, h/2, h/6``, the numbers ``2, 1, 0`` and the inner loop's
     :class:`~fftenv.dynamics.InnerLoop` numbers, all of the robots' dtype (a float64 number, a literal such
-    as ``2.0`` included, would promote a float32 equation to float64: so ``2 k`` is written ``k + k``,
-    the same number)."""
+    as ``2.0`` included, would promote a float32 equation to float64)."""
 
     h: float
     hh: float
     h6: float
+    two: float
     one: float
     zero: float
     k_inner: float
@@ -279,9 +279,9 @@ def _stage_state(a, st, k, kt, trig):
 
 
 @jit(inline=True)
-def _rk4(a, h6, k1, k2, k3, k4):
-    """RK4's combination ``a + h/6 (k1 + 2 k2 + 2 k3 + k4)`` (``2 k`` as ``k + k``: no float64 literal)."""
-    return a + h6 * (k1 + (k2 + k2) + (k3 + k3) + k4)
+def _rk4(a, h6, two, k1, k2, k3, k4):
+    """RK4's combination ``a + h/6 (k1 + 2 k2 + 2 k3 + k4)``; ``two`` of the dtype of the ``k``."""
+    return a + h6 * (k1 + two * k2 + two * k3 + k4)
 
 
 @jit(inline=True)
@@ -292,7 +292,7 @@ def _substep(hk, loop, uv, uw, p, st, d, trig):
     ``(new state, stage positions (x2, y2, x3, y3, x4, y4) for the leader's P, stage-1 torques)``. The
     heading is carried as the unit vector ``(c, s)``, ``(c, s)' = omega (-s, c)``; with ``trig`` (a robot
     spinning faster than :data:`TRIG_ABOVE` ``/ h``) the stage headings are ``cos``/``sin`` of the stage angles."""
-    h, hh, h6 = hk.h, hk.hh, hk.h6
+    h, hh, h6, two = hk.h, hk.hh, hk.h6, hk.two
     k1 = _stage(loop, uv, uw, p, st, d.v0, d.omega0)
     s2 = _stage_state(hh, st, k1, st.omega, trig)
     k2 = _stage(loop, uv, uw, p, s2, d.v_mid, d.omega_mid)
@@ -300,14 +300,14 @@ def _substep(hk, loop, uv, uw, p, st, d, trig):
     k3 = _stage(loop, uv, uw, p, s3, d.v_mid, d.omega_mid)
     s4 = _stage_state(h, st, k3, s3.omega, trig)
     k4 = _stage(loop, uv, uw, p, s4, d.v_end, d.omega_end)
-    th_new = _rk4(st.theta, h6, st.omega, s2.omega, s3.omega, s4.omega)  # theta' = omega, (1)
+    th_new = _rk4(st.theta, h6, two, st.omega, s2.omega, s3.omega, s4.omega)  # theta' = omega, (1)
     if trig:
         c_new, s_new = math.cos(th_new), math.sin(th_new)
     else:
-        c_new = _rk4(st.c, h6, k1.c, k2.c, k3.c, k4.c)
-        s_new = _rk4(st.s, h6, k1.s, k2.s, k3.s, k4.s)
-    new = RobotState(_rk4(st.x, h6, k1.x, k2.x, k3.x, k4.x), _rk4(st.y, h6, k1.y, k2.y, k3.y, k4.y), th_new, c_new,
-                     s_new, _rk4(st.v, h6, k1.v, k2.v, k3.v, k4.v), _rk4(st.omega, h6, k1.omega, k2.omega, k3.omega, k4.omega))
+        c_new = _rk4(st.c, h6, two, k1.c, k2.c, k3.c, k4.c)
+        s_new = _rk4(st.s, h6, two, k1.s, k2.s, k3.s, k4.s)
+    new = RobotState(_rk4(st.x, h6, two, k1.x, k2.x, k3.x, k4.x), _rk4(st.y, h6, two, k1.y, k2.y, k3.y, k4.y), th_new, c_new,
+                     s_new, _rk4(st.v, h6, two, k1.v, k2.v, k3.v, k4.v), _rk4(st.omega, h6, two, k1.omega, k2.omega, k3.omega, k4.omega))
     return new, (s2.x, s2.y, s3.x, s3.y, s4.x, s4.y), k1.tau_v, k1.tau_omega
 
 
@@ -341,13 +341,13 @@ def _leaders_loop(F, sc, lc, ps, L, P):
                                        (P.x3[f], P.y3[f]))
         a4, b4, c4, s4 = _leader_stage(lc, ps, cp, ph + h * a3, w + h * b3, cu + h * c3, su + h * s3,
                                        (P.x4[f], P.y4[f]))
-        cu = _rk4(cu, h6, c1, c2, c3, c4)
-        su = _rk4(su, h6, s1, s2, s3, s4)
+        cu = _rk4(cu, h6, 2.0, c1, c2, c3, c4)
+        su = _rk4(su, h6, 2.0, s1, s2, s3, s4)
         if abs(ps.k * a4) * h > 1.0:  # back onto the unit circle (as for the robots' heading)
             nrm = 1.0 / math.sqrt(cu * cu + su * su)
             cu, su = cu * nrm, su * nrm
-        LP[f] = _rk4(ph, h6, a1, a2, a3, a4)
-        LW[f] = _rk4(w, h6, b1, b2, b3, b4)
+        LP[f] = _rk4(ph, h6, 2.0, a1, a2, a3, a4)
+        LW[f] = _rk4(w, h6, 2.0, b1, b2, b3, b4)
         LC[f], LS[f] = cu, su
 
 
@@ -397,7 +397,7 @@ def _chunk(b0, b1, st, co, kc, cv, out):
     hv, lv, ph, ph_t = cv.hv, cv.lv, cv.ph, cv.ph_t
     sc, lc, ps, cw = _integrator_consts(kc.sc[0]), kc.lc[0], kc.ps[0], kc.cw
     hc, dt = kc.hc, kc.hc.dtype  # the robots' dtype (their rows below)
-    hk = StepConsts(hc[0], hc[1], hc[2], hc[3], hc[4], hc[5], hc[6], hc[7])
+    hk = StepConsts(hc[0], hc[1], hc[2], hc[3], hc[4], hc[5], hc[6], hc[7], hc[8])
     loop = InnerLoop(sc.loop.velocity, hk.k_inner, hk.lim_v, hk.lim_omega)
     N = s.shape[1]
     K = co.A.shape[3]
@@ -659,7 +659,7 @@ class KernelConsts:
         # as one-record arrays: numba types those at a call in a third of a NamedTuple's time
         self.sc, self.lc, self.ps = (as_record(x) for x in (self.consts, cfg.leader.consts(), cfg.path.spec()))
         h = float(cfg.physics_dt)
-        self.hc = np.array(StepConsts(h, 0.5 * h, h / 6.0, 1.0, 0.0, loop.k_inner, loop.lim_v, loop.lim_omega),
+        self.hc = np.array(StepConsts(h, 0.5 * h, h / 6.0, 2.0, 1.0, 0.0, loop.k_inner, loop.lim_v, loop.lim_omega),
                            dtype=cfg.precision)
         self.rob = robot_records({k: np.broadcast_to(v, (int(batch_size), cfg.n_robots)) for k, v in p.items()})
         if not self.rob.flags.c_contiguous:

@@ -78,6 +78,8 @@ class FormationSim:
     #: 2-core machine 128 (two chunks of the vectorized kernel) gives 1.6-1.75x per call, but with
     #: one core taken by another process the threaded calls were 3-7x slower (benchmarks/README.md)
     PARALLEL_MIN_BATCH = 10 ** 12
+    #: robots (B N) from which a step's large arrays are recycled (:class:`fftenv.buffers.Recycler`)
+    RECYCLE_FROM = 1024
 
     def __init__(self, cfg, batch_size: int = 1):
         check_count("batch_size", batch_size, MAX_FORMATIONS)
@@ -162,7 +164,9 @@ class FormationSim:
         self._robots_collide = cfg.contact is not None and cfg.contact.robots
         self.contacts = np.zeros((B, N), dtype=np.int8)
         self._centre = np.asarray(cfg.formation, dtype=float).mean(axis=0)
-        self._buf = Recycler()  # a step's large arrays (fftenv.buffers): reused once nothing else holds them
+        # a step's large arrays (fftenv.buffers): reused once nothing else holds them, from RECYCLE_FROM robots (a
+        # step's arrays of about 1 MB: below, malloc's heap serves them without page faults and the look-ups cost more)
+        self._buf = Recycler(enabled=B * N >= self.RECYCLE_FROM)
 
     @property
     def obstacles(self) -> np.ndarray:
@@ -334,11 +338,11 @@ class FormationSim:
         return B >= self.PARALLEL_MIN_BATCH and _threads() > 1
 
     def scale_action(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Clip normalized actions to [-1, 1] (no clipping when ``tau_max is None``) and scale
-        them to torques or velocity commands. Returns ``(u, clipped_mask (B, N))``."""
+        """Clip normalized actions (float64 or float32) to [-1, 1] (no clipping when ``tau_max is None``) and
+        scale them to torques or velocity commands, in float64. Returns ``(u, clipped_mask (B, N))``."""
         if self.tau_max is None:
-            return a, np.zeros(a.shape[:2], dtype=bool)
-        u = np.clip(a, -1.0, 1.0, out=self._buf.empty("u", a.shape) if a.shape[0] == self.B else None)
+            return a.astype(float, copy=False), np.zeros(a.shape[:2], dtype=bool)
+        u = np.clip(a, -1.0, 1.0, out=self._buf.empty("u", a.shape) if a.shape[0] == self.B else np.empty(a.shape))
         ne = (u != a) & (a == a)  # a NaN is not counted as clipped (it is reported by step's checks)
         u *= self._act_scale
         return u, ne[..., 0] | ne[..., 1]  # faster than any(axis=-1) over the pair
@@ -352,7 +356,8 @@ class FormationSim:
         """Advance every formation by one control step under the (held) action ``(B, N, 2)``:
         actuators, integration, termination, then what the robots measure and receive. Returns the
         step's :class:`StepResult` (observation in ``obs_dtype``), truncation included."""
-        u, clipped = self.scale_action(np.asarray(action, dtype=float))
+        a = np.asarray(action)
+        u, clipped = self.scale_action(a if a.dtype == np.float32 else a.astype(float, copy=False))
         self.n_clipped += clipped
         if self.actuator is not None:  # actuator lag, then rate limit, from the torque applied last step
             u = self.actuator.apply(u, self.tau, self.t)
@@ -469,6 +474,11 @@ class FormationSim:
             obs = np.concatenate([obs, (sent * (Wo > 0.0)[..., None]).reshape(B, N, -1).astype(obs_dtype)], axis=-1)
         return e, obs, terms
 
+    def output_array(self, name: str, shape: tuple, dtype=np.float64) -> np.ndarray:
+        """An array (contents undefined) for a step's output ``name`` of ``shape``: one of the simulator's
+        recycled arrays that nothing else refers to any more (:class:`fftenv.buffers.Recycler`), or a new one."""
+        return self._buf.empty(name, shape, dtype)
+
     def object_slots(self, meas=None, index=None) -> np.ndarray:
         """``(B, N, K, 5)`` each robot's ``K = object_slots`` nearest objects
         (:data:`fftenv.obstacles.OBJECT_FIELDS`) seen from the measured positions ``meas`` (default: the
@@ -499,7 +509,9 @@ class FormationSim:
         ``"penalty"`` also ``-control_dt * penalty`` per robot in contact (:attr:`contacts`; ``index``: the
         formations of ``terms``)."""
         c = self._rw  # one 2-D product: NumPy's stacked (B, N, 6) @ (6,) is 6x slower
-        r = (np.ascontiguousarray(terms).reshape(-1, c.size) @ c).reshape(terms.shape[:-1])
+        flat = np.ascontiguousarray(terms).reshape(-1, c.size)
+        out = self._buf.empty("rewards", flat.shape[:1]) if terms.shape[0] == self.B else None
+        r = np.matmul(flat, c, out=out).reshape(terms.shape[:-1])
         if self.contact is not None and self.contact.mode == "penalty":  # outside the terms: see docs/scenarios.md
             r -= self.cfg.control_dt * self.contact.penalty * self.contacts[index]
         return r

@@ -60,8 +60,9 @@ def check_kwargs(owner: str, kwargs, accepted) -> None:
                         f"Accepted: {list(accepted)}")
 
 
-def as_real_array(x, shape: tuple, name: str, rows=None) -> np.ndarray:
-    """``x`` as a finite float64 array of ``shape``. Bool, complex, string and object dtypes,
+def as_real_array(x, shape: tuple, name: str, rows=None, keep_float32=False) -> np.ndarray:
+    """``x`` as a finite float64 array of ``shape`` (``keep_float32``: a float32 array as it is, for a
+    reader that takes both). Bool, complex, string and object dtypes,
     ragged nesting, another shape and NaN/inf raise ``ValueError`` naming ``name``; for NaN/inf
     also the offending rows: ``rows`` is a label (``"formations"``: indices along axis 0) or
     one name per equal block of the flattened array (``["robot_1", ...]``)."""
@@ -73,7 +74,8 @@ def as_real_array(x, shape: tuple, name: str, rows=None) -> np.ndarray:
     if arr.dtype.kind not in "fiu" or arr.shape != shape:
         raise ValueError(f"{name} must be a real array of shape {shape} (float or integer dtype), "
                          f"got dtype {arr.dtype} shape {arr.shape}")
-    arr = arr.astype(np.float64, copy=False)
+    if not (keep_float32 and arr.dtype == np.float32):
+        arr = arr.astype(np.float64, copy=False)
     finite = np.isfinite(arr)
     if not finite.all():
         if isinstance(rows, str):

@@ -39,11 +39,13 @@ def test_shape_dtype_and_depth():
     assert rec.empty("y", (2,)).shape == (2,)
 
 
-def test_simulator_never_changes_arrays_it_handed_out():
+def test_simulator_never_changes_arrays_it_handed_out(monkeypatch):
     """Every array a step handed out keeps its values while it is referenced, over steps that recycle
-    the others; and recycling changes no number (same seed, same trajectory as a fresh simulator per step)."""
+    the others; and recycling changes no number (same seed, same trajectory without recycling)."""
     cfg = make_config(scenario="paper")
+    monkeypatch.setattr(FormationSim, "RECYCLE_FROM", 1)
     sim = FormationSim(cfg, batch_size=8)
+    assert sim._buf.enabled
     sim.reset(np.random.default_rng(0))
     rng = np.random.default_rng(1)
     acts = [rng.uniform(-1, 1, (8, cfg.n_robots, 2)) for _ in range(6)]
@@ -56,9 +58,10 @@ def test_simulator_never_changes_arrays_it_handed_out():
     for s, res, copies in kept:
         for x, c in zip((s, *res), copies):
             np.testing.assert_array_equal(x, c)
+    monkeypatch.setattr(FormationSim, "RECYCLE_FROM", 10 ** 9)
     ref = FormationSim(cfg, batch_size=8)
+    assert not ref._buf.enabled
     ref.reset(np.random.default_rng(0))
     for a in acts:
         ref.step(a)
-        ref._buf = type(ref._buf)(depth=0)  # no recycling
     np.testing.assert_array_equal(ref.s, sim.s)
