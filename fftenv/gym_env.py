@@ -217,18 +217,19 @@ class PathFormationVectorEnv(VectorEnv):
                 self._last_codes[reset] = 0
             self._pending = (term | trunc) & ~reset
             return obs, rew, term, trunc, infos
-        if done.any():  # the finished rows only, zeros elsewhere (as Gymnasium's numeric infos): a copy of every
-            # row would map fresh pages each step (at num_envs = 4096 about 0.9 ms of page faults)
-            final = {k: _rows_of(v, done) if k[0] != "_" else done.copy() for k, v in infos.items()}
-            final_obs = _rows_of(obs, done)
+        if done.any():  # the finished rows only, zeros elsewhere (as Gymnasium's numeric infos)
+            rows = np.flatnonzero(done)
+            final = {k: self._rows_of(k, v, rows) if k[0] != "_" else done.copy() for k, v in infos.items()}
+            final_obs = self._rows_of("obs", obs, rows)
             self._reset_rows(done, obs, infos)
             infos.update(final_obs=final_obs, _final_obs=done, final_info=final, _final_info=done.copy())
         return obs, rew, term, trunc, infos
 
-
-def _rows_of(x: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """A fresh array of ``x``'s shape and dtype with ``x``'s rows ``mask`` and zeros elsewhere (``np.zeros``
-    maps its pages on first write: only the rows written cost a page)."""
-    out = np.zeros(x.shape, x.dtype)  # calloc: zeros_like would write every page
-    out[mask] = x[mask]
-    return out
+    def _rows_of(self, name: str, x: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """An array of ``x``'s shape and dtype, not referenced elsewhere, with ``x``'s ``rows`` and zeros elsewhere
+        (a recycled one, :meth:`FormationSim.output_array`: ``np.zeros`` of a large array maps and unmaps its
+        pages at every step, about 25 us each)."""
+        out = self.sim.output_array("final_" + name, x.shape, x.dtype)
+        out.fill(0)
+        out[rows] = x[rows]
+        return out

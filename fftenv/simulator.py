@@ -31,7 +31,7 @@ from .dynamics import lumped_disturbance
 from .formation import slot_error
 from .kernels import KernelConsts, control_step, control_step_parallel, disturbance_rotation
 from .limits import MAX_FORMATIONS, check_count
-from .numerics import compile_notice, numba_enabled
+from .numerics import compile_notice, jit, numba_enabled
 from .observations import ObservationBuilder
 from .obstacles import OBJECT_DIM, contact_flags, nearest_objects
 from .outputs import outputs, outputs_parallel
@@ -63,6 +63,23 @@ def _threads() -> int:
     import numba
 
     return numba.get_num_threads()
+
+
+@jit
+def _clip_scale(a, scale, u, clipped):
+    """``u = clip(a, -1, 1) * scale`` per channel, ``clipped``: a robot's action had an entry outside [-1, 1]
+    (a NaN is not clipped: it stays NaN and the step's checks report it). One pass over ``a (B, N, 2)``."""
+    for b in range(a.shape[0]):
+        for i in range(a.shape[1]):
+            hit = False
+            for c in range(2):
+                x = a[b, i, c]
+                if x > 1.0:
+                    x, hit = 1.0, True
+                elif x < -1.0:
+                    x, hit = -1.0, True
+                u[b, i, c] = x * scale[c]
+            clipped[b, i] = hit
 
 
 class FormationSim:
@@ -342,10 +359,11 @@ class FormationSim:
         scale them to torques or velocity commands, in float64. Returns ``(u, clipped_mask (B, N))``."""
         if self.tau_max is None:
             return a.astype(float, copy=False), np.zeros(a.shape[:2], dtype=bool)
-        u = np.clip(a, -1.0, 1.0, out=self._buf.empty("u", a.shape) if a.shape[0] == self.B else np.empty(a.shape))
-        ne = (u != a) & (a == a)  # a NaN is not counted as clipped (it is reported by step's checks)
-        u *= self._act_scale
-        return u, ne[..., 0] | ne[..., 1]  # faster than any(axis=-1) over the pair
+        big = a.shape[0] == self.B
+        u = self._buf.empty("u", a.shape) if big else np.empty(a.shape)
+        clipped = self._buf.empty("clipped", a.shape[:2], np.bool_) if big else np.empty(a.shape[:2], np.bool_)
+        _clip_scale(np.ascontiguousarray(a), np.asarray(self._act_scale, dtype=float), u, clipped)
+        return u, clipped
 
     @property
     def reason(self) -> np.ndarray:
