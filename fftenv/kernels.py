@@ -461,10 +461,10 @@ def _chunk(b0, b1, st, co, kc, cv, out):
             L.c[f], L.s[f] = math.cos(ps.k * L.phi[f]), math.sin(ps.k * L.phi[f])
     for sub in range(n_sub):
         _disturbances(R, DCV, DCW, AMP, PH, RT, D)
-        wmax = 0.0
+        spinning = 0  # robots with |omega| h above TRIG_ABOVE (or NaN): a count, which LLVM vectorizes (a max is not)
         for r in range(R):
-            wmax = max(wmax, abs(rows.omega[r]))
-        fast_sub = fast and wmax * sc.h <= TRIG_ABOVE  # v', omega' do not depend on the state
+            spinning += not abs(rows.omega[r]) * sc.h <= TRIG_ABOVE
+        fast_sub = fast and spinning == 0  # v', omega' do not depend on the state
         if fast_sub:
             _lumped_rows(R, hk, pr, D, G)  # G = sigma of (5)-(6)
         if lc.adaptive:  # the pinned robots' stage states enter (27) through P
