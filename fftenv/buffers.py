@@ -37,6 +37,9 @@ class Recycler:
         self.enabled = bool(enabled)
         self._rings: dict[tuple, list[np.ndarray]] = {}
 
+    def __getstate__(self):  # a copied or pickled simulator takes no kept arrays along
+        return {"depth": self.depth, "enabled": self.enabled, "_rings": {}}
+
     def empty(self, name: str, shape: tuple, dtype=np.float64) -> np.ndarray:
         """An array of ``shape`` and ``dtype`` that nothing outside this recycler refers to (contents undefined)."""
         if not self.enabled:

@@ -28,6 +28,16 @@ def test_a_held_array_or_view_is_not_reused():
     assert not np.shares_memory(c, v) and not np.shares_memory(c, np.asarray(mv))
 
 
+def test_a_copy_keeps_no_arrays():
+    import copy
+    import pickle
+
+    rec = Recycler()
+    rec.empty("x", (1000,))
+    for c in (copy.deepcopy(rec), pickle.loads(pickle.dumps(rec))):
+        assert c._rings == {} and c.depth == rec.depth and c.enabled == rec.enabled
+
+
 def test_shape_dtype_and_depth():
     rec = Recycler(depth=1)
     a = rec.empty("x", (4,), np.float32)
