@@ -118,7 +118,8 @@ class FormationSim:
         self._rw = np.append(-cfg.control_dt * self.w[:5], -self.w[5])  # rewards = terms @ _rw
         self.tau_ref = np.ascontiguousarray(cfg.tau_ref, dtype=float)
         self.tau_max = None if cfg.tau_max is None else np.asarray(cfg.tau_max)
-        self._act_scale = self.tau_max if cfg.action_mode == "torque" else np.asarray(cfg.velocity_limits, float)
+        scale = self.tau_max if cfg.action_mode == "torque" else cfg.velocity_limits
+        self._act_scale = None if scale is None else np.asarray(scale, float)  # None: raw torques, not scaled
         self._k = KernelConsts(cfg, self.p, self.H, self.pin, self.p_d, self.B)
         # (w, phi, [cos, sin](w h/2)) of the disturbance sinusoids; the rows of formations reset since the last
         # step (_fresh) are recomputed at the next step. So w and phi edited in place count from the first step
@@ -362,7 +363,7 @@ class FormationSim:
         big = a.shape[0] == self.B
         u = self._buf.empty("u", a.shape) if big else np.empty(a.shape)
         clipped = self._buf.empty("clipped", a.shape[:2], np.bool_) if big else np.empty(a.shape[:2], np.bool_)
-        _clip_scale(np.ascontiguousarray(a), np.asarray(self._act_scale, dtype=float), u, clipped)
+        _clip_scale(np.ascontiguousarray(a), self._act_scale, u, clipped)
         return u, clipped
 
     @property
@@ -478,8 +479,11 @@ class FormationSim:
         Wo = np.ascontiguousarray(lm.weights(self.t)[sel]) if lm is not None else self._nbr_w[None]
         ob = self.obs_builder
         B, N = s.shape[0], self.N
-        new = self._buf.empty if index is None else (lambda name, shape, dtype=np.float64: np.empty(shape, dtype))
-        e, obs, terms = new("e", (B, N, 2)), new("obs", (B, N, ob.base_dim), obs_dtype), new("terms", (B, N, len(TERM_NAMES)))
+        if index is None:  # a step's (or a full reset's) outputs: recycled; a partial reset's: new (their shapes vary)
+            e, obs, terms = (self._buf.empty("e", (B, N, 2)), self._buf.empty("obs", (B, N, ob.base_dim), obs_dtype),
+                             self._buf.empty("terms", (B, N, len(TERM_NAMES))))
+        else:
+            e, obs, terms = np.empty((B, N, 2)), np.empty((B, N, ob.base_dim), obs_dtype), np.empty((B, N, len(TERM_NAMES)))
         c = np.ascontiguousarray
         fn = outputs_parallel if self._threaded(B) else outputs
         fn((c(s), c(meas), c(p_r[sel]), c(tan[sel]), c(om), c(tau), c(term)),
