@@ -57,7 +57,7 @@ from .numerics import as_record, jit
 from .paths import CIRCLE, FIGURE_EIGHT, LINE, PAPER, SINE, PathSpec, path_eval
 
 __all__ = ["IntegratorConsts", "LeaderCoupling", "StepState", "Coefficients", "Constants", "Carried", "StepOut",
-           "KernelConsts", "leader_coupling", "control_step", "control_step_parallel", "disturbance_rotation", "CHUNK"]
+           "KernelConsts", "chunk_rows", "leader_coupling", "control_step", "control_step_parallel", "disturbance_rotation", "CHUNK"]
 
 CHUNK = 64  # formations per chunk: the chunk's arrays stay in the L1/L2 caches
 
@@ -105,13 +105,14 @@ class Coefficients(NamedTuple):
 
 
 class Constants(NamedTuple):
-    """Per-config constants (:class:`KernelConsts`): robot records ``rob (B, N)``, ``cw (N,)``, the
+    """Per-config constants (:class:`KernelConsts`): the robots' :class:`~fftenv.dynamics.RobotConsts` as rows
+    ``pr (6, B N)`` (one per field, in :func:`chunk_rows` order, in the robots' dtype), ``cw (N,)``, the
     one-record arrays ``sc`` (:class:`IntegratorConsts`), ``lc`` (:class:`~fftenv.leader.LeaderConsts`),
     ``ps`` (:class:`~fftenv.paths.PathSpec`), and ``hc (9,)`` the :class:`StepConsts` in the robots'
     precision: its dtype is the dtype the robots are integrated in (float64, or float32 with
     ``precision="float32"``)."""
 
-    rob: np.ndarray
+    pr: np.ndarray
     cw: np.ndarray
     sc: np.ndarray
     lc: np.ndarray
@@ -136,9 +137,11 @@ class StepConsts(NamedTuple):
 
 
 class Carried(NamedTuple):
-    """The unit vectors carried from step to step, read and written in place: ``hv (B, N, 3)``
-    ``[theta, cos theta, sin theta]``, ``lv (B, 3)`` ``[phi, cos k phi, sin k phi]`` and ``ph (B, N, 2, K, 2)``
-    each sinusoid's ``[sin, cos]`` of its phase at the times ``ph_t (B,)``."""
+    """The unit vectors carried from step to step, read and written in place: ``hv (3, B N)`` the rows
+    ``theta, cos theta, sin theta`` and ``ph (4 K, B N)`` each sinusoid's rows ``sin, cos`` of its phase at
+    the times ``ph_t (B,)`` (row ``2 (ch K + q)`` the sine of channel ``ch``'s sinusoid ``q``), both in
+    :func:`chunk_rows` order and the robots' dtype, so that a step works on them in place; ``lv (B, 3)``
+    ``[phi, cos k phi, sin k phi]``."""
 
     hv: np.ndarray
     lv: np.ndarray
@@ -244,6 +247,17 @@ def leader_coupling(H: np.ndarray, pinning: np.ndarray, p_d: np.ndarray):
     ``cq = cw^T p_d``, ``pp = a_0^T a_0``."""
     cw = np.asarray(pinning, float) @ np.asarray(H, float)
     return cw, cw @ p_d, float(np.dot(pinning, pinning))
+
+
+def chunk_rows(B: int, N: int) -> np.ndarray:
+    """``(B, N)``: the row of robot ``i`` of formation ``b`` in the integrator's row order, chunk by chunk
+    (:data:`CHUNK` formations ``b0..b1``, ``F = b1 - b0``), robot-major inside a chunk: ``b0 N + i F + b - b0``.
+    The carried vectors (:class:`Carried`) and the robot constants (:class:`Constants`) are kept in this
+    order between steps, so a chunk reads them as contiguous rows, in place."""
+    b = np.arange(B)[:, None]
+    b0 = b - b % CHUNK
+    F = np.minimum(CHUNK, B - b0)
+    return b0 * N + np.arange(N)[None, :] * F + (b - b0)
 
 
 def disturbance_rotation(w: np.ndarray, h: float) -> np.ndarray:
@@ -392,7 +406,8 @@ def _chunk(b0, b1, st, co, kc, cv, out):
     """Formations ``b0..b1`` (:func:`control_step`'s named arguments), their robots in 1-D arrays
     (robot-major rows ``r = i F + f``), one substep at a time: the disturbances, the pinned robots' stage
     sums for (27), the robots, the leaders. The carried unit vectors (:class:`Carried`) are taken where
-    their key equals the state's, else rebuilt by ``cos``/``sin``; the step writes them back."""
+    their key equals the state's, else rebuilt by ``cos``/``sin``; the step advances them in place (its rows
+    ``b0 N .. b1 N``, :func:`chunk_rows`) and sets their keys."""
     s, t0, u = st.s, st.t0, st.u
     hv, lv, ph, ph_t = cv.hv, cv.lv, cv.ph, cv.ph_t
     sc, lc, ps, cw = _integrator_consts(kc.sc[0]), kc.lc[0], kc.ps[0], kc.cw
@@ -403,19 +418,21 @@ def _chunk(b0, b1, st, co, kc, cv, out):
     K = co.A.shape[3]
     F = b1 - b0
     R = F * N
+    o = b0 * N  # the chunk's first row (chunk_rows)
     n_sub = sc.n_sub
     fast = not sc.loop.velocity  # torque mode: the torque term a1 tau is held over the step
     undamped = True
-    Z = np.empty((21, R), dt)
-    rows = RobotRows(Z[0], Z[1], Z[2], Z[3], Z[4], Z[5], Z[6])
-    pr = PlantRows(Z[7], Z[8], Z[9], Z[10], Z[11], Z[12], Z[13], Z[14])
-    TV, TW = Z[15], Z[16]  # the torques applied, summed over the substeps (velocity mode)
-    FV, FW = Z[17], Z[18]  # a1 tau_v, a2 tau_omega of (5)-(6), held (torque mode)
-    DCV, DCW = Z[19], Z[20]  # the disturbances' constant terms
+    Z = np.empty((13, R), dt)
+    HK, pc = hv[0, o:o + R], kc.pr  # the headings' keys; the robot constants' rows
+    rows = RobotRows(Z[0], Z[1], Z[2], hv[1, o:o + R], hv[2, o:o + R], Z[3], Z[4])
+    pr = PlantRows(Z[5], Z[6], pc[0, o:o + R], pc[1, o:o + R], pc[2, o:o + R], pc[3, o:o + R], pc[4, o:o + R],
+                   pc[5, o:o + R])
+    TV, TW = Z[7], Z[8]  # the torques applied, summed over the substeps (velocity mode)
+    FV, FW = Z[9], Z[10]  # a1 tau_v, a2 tau_omega of (5)-(6), held (torque mode)
+    DCV, DCW = Z[11], Z[12]  # the disturbances' constant terms
     D = np.empty((6, R), dt)  # (d_v, d_omega) at the substep's start, midpoint and end
     G = np.empty((6, R), dt)  # the same as the lumped disturbances (5)-(6) (torque mode without damping)
-    PH = np.empty((2, K, 2, R), dt)  # each sinusoid's phase: sin, cos
-    RT = np.empty((2, K, 2, R), dt)  # its half-step rotation: cos, sin
+    RT = np.empty((2, K, 2, R), dt)  # each sinusoid's half-step rotation: cos, sin
     AMP = np.empty((2, K, R), dt)
     for i in range(N):
         for f in range(F):
@@ -423,32 +440,25 @@ def _chunk(b0, b1, st, co, kc, cv, out):
             b = b0 + f
             th = s[b, i, 2]
             rows.x[r], rows.y[r], rows.theta[r], rows.v[r], rows.omega[r] = s[b, i, 0], s[b, i, 1], th, s[b, i, 3], s[b, i, 4]
-            if hv[b, i, 0] == th:
-                rows.c[r], rows.s[r] = hv[b, i, 1], hv[b, i, 2]
-            else:  # a reset, or a state set from outside
+            if HK[r] != th:  # a reset, or a state set from outside
                 rows.c[r], rows.s[r] = math.cos(th), math.sin(th)
             pr.u_v[r], pr.u_omega[r] = u[b, i, 0], u[b, i, 1]
-            p = kc.rob[b, i]
-            pr.a1[r], pr.a2[r], pr.inv_m[r], pr.inv_I[r], pr.c_v[r], pr.c_omega[r] = (p.a1, p.a2, p.inv_m, p.inv_I,
-                                                                                      p.c_v, p.c_omega)
-            if p.c_v != 0.0 or p.c_omega != 0.0:
-                undamped = False
-            FV[r], FW[r] = p.a1 * u[b, i, 0], p.a2 * u[b, i, 1]  # (5)-(6): a1 tau_v, a2 tau_omega
             TV[r], TW[r] = 0.0, 0.0
             DCV[r], DCW[r] = co.c[b, i, 0], co.c[b, i, 1]
-            carried = ph_t[b] == t0[b]
+            carried, j = ph_t[b] == t0[b], o + r
             for ch in range(2):
                 acc = hk.zero
                 for q in range(K):  # the sinusoids at t0 (fftenv.disturbances.sinusoids)
-                    if carried:
-                        PH[ch, q, 0, r], PH[ch, q, 1, r] = ph[b, i, ch, q, 0], ph[b, i, ch, q, 1]
-                    else:
+                    if not carried:
                         ang = co.w[b, i, ch, q] * t0[b] + co.phi[b, i, ch, q]
-                        PH[ch, q, 0, r], PH[ch, q, 1, r] = math.sin(ang), math.cos(ang)
+                        ph[2 * (ch * K + q), j], ph[2 * (ch * K + q) + 1, j] = math.sin(ang), math.cos(ang)
                     RT[ch, q, 0, r], RT[ch, q, 1, r] = co.rot[0, b, i, ch, q], co.rot[1, b, i, ch, q]
                     AMP[ch, q, r] = co.A[b, i, ch, q]
-                    acc += AMP[ch, q, r] * PH[ch, q, 0, r]
+                    acc += AMP[ch, q, r] * ph[2 * (ch * K + q), j]
                 D[ch, r] = co.c[b, i, ch] + acc
+    for r in range(R):
+        FV[r], FW[r] = pr.a1[r] * pr.u_v[r], pr.a2[r] * pr.u_omega[r]  # (5)-(6): a1 tau_v, a2 tau_omega
+        undamped = undamped and pr.c_v[r] == 0.0 and pr.c_omega[r] == 0.0
     fast = fast and undamped
     L = LeaderRows(np.empty(F), np.empty(F), np.empty(F), np.empty(F))
     P = StageSums(np.zeros(F), np.zeros(F), np.zeros(F), np.zeros(F), np.zeros(F), np.zeros(F), np.zeros(F),
@@ -460,7 +470,7 @@ def _chunk(b0, b1, st, co, kc, cv, out):
         else:
             L.c[f], L.s[f] = math.cos(ps.k * L.phi[f]), math.sin(ps.k * L.phi[f])
     for sub in range(n_sub):
-        _disturbances(R, DCV, DCW, AMP, PH, RT, D)
+        _disturbances(R, DCV, DCW, AMP, ph, o, RT, D)
         spinning = 0  # robots with |omega| h above TRIG_ABOVE (or NaN): a count, which LLVM vectorizes (a max is not)
         for r in range(R):
             spinning += not abs(rows.omega[r]) * sc.h <= TRIG_ABOVE
@@ -490,10 +500,7 @@ def _chunk(b0, b1, st, co, kc, cv, out):
             b = b0 + f
             out.s[b, i, 0], out.s[b, i, 1], out.s[b, i, 2] = rows.x[r], rows.y[r], rows.theta[r]
             out.s[b, i, 3], out.s[b, i, 4] = rows.v[r], rows.omega[r]
-            hv[b, i, 0], hv[b, i, 1], hv[b, i, 2] = rows.theta[r], rows.c[r], rows.s[r]
-            for ch in range(2):
-                for q in range(K):
-                    ph[b, i, ch, q, 0], ph[b, i, ch, q, 1] = PH[ch, q, 0, r], PH[ch, q, 1, r]
+            HK[r] = rows.theta[r]
             if sc.loop.velocity:
                 out.tau[b, i, 0], out.tau[b, i, 1] = TV[r] / n_sub, TW[r] / n_sub
             else:
@@ -504,16 +511,19 @@ def _chunk(b0, b1, st, co, kc, cv, out):
 
 
 @jit
-def _disturbances(R, DCV, DCW, AMP, PH, RT, D):
+def _disturbances(R, DCV, DCW, AMP, ph, o, RT, D):
     """``D[2:6]``: the disturbances at the substep's midpoint and end (constant terms ``DCV, DCW``, the
-    sinusoids' amplitudes ``AMP``, phases ``PH`` and half-step rotations ``RT``), each sinusoid's phase
-    advanced by ``w h / 2`` twice (:func:`~fftenv.disturbances.advance`)."""
+    sinusoids' amplitudes ``AMP``, phases ``ph`` (the :class:`Carried` rows ``o..o+R``) and half-step
+    rotations ``RT``), each sinusoid's phase advanced by ``w h / 2`` twice
+    (:func:`~fftenv.disturbances.advance`)."""
     for r in range(R):
         D[2, r], D[4, r] = DCV[r], DCV[r]
         D[3, r], D[5, r] = DCW[r], DCW[r]
+    K = AMP.shape[1]
     for ch in range(2):
-        for q in range(AMP.shape[1]):
-            Pn, Pc, Rc, Rs, A = PH[ch, q, 0], PH[ch, q, 1], RT[ch, q, 0], RT[ch, q, 1], AMP[ch, q]
+        for q in range(K):
+            j = 2 * (ch * K + q)
+            Pn, Pc, Rc, Rs, A = ph[j, o:o + R], ph[j + 1, o:o + R], RT[ch, q, 0], RT[ch, q, 1], AMP[ch, q]
             Dm, De = D[2 + ch], D[4 + ch]
             for r in range(R):
                 s1, c1 = advance(Pn[r], Pc[r], Rc[r], Rs[r])
@@ -615,7 +625,7 @@ def control_step(step, coeffs, consts, carried, out):
     """One control step of every formation. Each argument is a tuple in the order of a NamedTuple
     (plain tuples type fastest at a call from Python): ``step`` :class:`StepState` ``(s, lead, t0, u)``,
     ``coeffs`` :class:`Coefficients` ``(c, A, w, phi, rot)``, ``consts`` :class:`Constants`
-    ``(rob, cw, sc, lc, ps, hc)``, ``carried`` :class:`Carried` ``(hv, lv, ph, ph_t)`` and ``out``
+    ``(pr, cw, sc, lc, ps, hc)``, ``carried`` :class:`Carried` ``(hv, lv, ph, ph_t)`` and ``out``
     :class:`StepOut` ``(s, lead, tau)``, written.
 
     The carried unit vectors are read and written in place; each is used only where its key
@@ -633,21 +643,22 @@ def control_step_parallel(step, coeffs, consts, carried, out):
     parallel loop takes no tuple from outside: the arrays are unpacked and the tuples built in the loop."""
     s, lead, t0, u = step
     dc, dA, dw, dphi, rot = coeffs
-    rob, cw, sc, lc, ps, hc = consts
+    pr, cw, sc, lc, ps, hc = consts
     hv, lv, ph, ph_t = carried
     s_out, lead_out, tau_out = out
     B = s.shape[0]
     n = (B + CHUNK - 1) // CHUNK
     for c in prange(n):
         _chunk(c * CHUNK, min(B, (c + 1) * CHUNK), StepState(s, lead, t0, u), Coefficients(dc, dA, dw, dphi, rot),
-               Constants(rob, cw, sc, lc, ps, hc), Carried(hv, lv, ph, ph_t), StepOut(s_out, lead_out, tau_out))
+               Constants(pr, cw, sc, lc, ps, hc), Carried(hv, lv, ph, ph_t), StepOut(s_out, lead_out, tau_out))
 
 
 class KernelConsts:
     """Per-config constants of the integrator, computed once: :class:`IntegratorConsts`,
-    :class:`~fftenv.leader.LeaderConsts`, :class:`~fftenv.paths.PathSpec`, ``cw (N,)`` and the robot
+    :class:`~fftenv.leader.LeaderConsts`, :class:`~fftenv.paths.PathSpec`, ``cw (N,)``, the robot
     records ``rob (B, N)`` (:data:`fftenv.dynamics.ROBOT_DTYPE`; per formation under domain
-    randomization, see :meth:`set_robot`)."""
+    randomization, see :meth:`set_robot`) and the same as the integrator's rows ``pr`` (:class:`Constants`);
+    ``rows (B, N)`` is :func:`chunk_rows`."""
 
     def __init__(self, cfg, p, H, pin, p_d, batch_size=1):
         lim = cfg.tau_max if cfg.tau_max is not None else (np.inf, np.inf)
@@ -664,12 +675,22 @@ class KernelConsts:
         self.rob = robot_records({k: np.broadcast_to(v, (int(batch_size), cfg.n_robots)) for k, v in p.items()})
         if not self.rob.flags.c_contiguous:
             self.rob = np.ascontiguousarray(self.rob).view(type(self.rob))
+        self.rows = chunk_rows(int(batch_size), cfg.n_robots)
+        self.pr = np.empty((len(RobotConsts._fields), self.rows.size), dtype=cfg.precision)
+        self._pack(slice(None))
+
+    def _pack(self, index):
+        """The integrator's rows ``pr`` of the records of formations ``index``."""
+        rec, rows = self.rob[index], self.rows[index]
+        for j, name in enumerate(RobotConsts._fields):
+            self.pr[j, rows] = rec[name]
 
     def arrays(self) -> tuple:
         """The :class:`Constants` argument of :func:`control_step`, as a plain tuple."""
-        return (self.rob, self.cw, self.sc, self.lc, self.ps, self.hc)
+        return (self.pr, self.cw, self.sc, self.lc, self.ps, self.hc)
 
     def set_robot(self, p, index=slice(None)):
         """Write the per-robot parameters ``p`` (arrays ``(N,)`` or ``(len(index), N)``, keys of
         :meth:`RobotParams.arrays`) into the formations ``index``."""
         self.rob[index] = robot_records(p)
+        self._pack(index)

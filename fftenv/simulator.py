@@ -168,9 +168,11 @@ class FormationSim:
         # a step's start), each with its key: [theta, cos theta, sin theta] per robot, [phi, cos k phi, sin k phi]
         # per leader, the sinusoids' [sin, cos] of their phases at the times _ph_t. A key that differs from the
         # state's (a reset: NaN; a state set from outside) makes the integrator rebuild that vector by cos/sin.
-        self._hv = np.full((B, N, 3), np.nan)
+        # The robots' are rows in the integrator's order and dtype (fftenv.kernels.Carried): _rows (B, N).
+        self._rows = self._k.rows
+        self._hv = np.full((3, B * N), np.nan, dtype=cfg.precision)
         self._lv = np.full((B, 3), np.nan)
-        self._ph = np.zeros((B, N, 2, 0, 2))
+        self._ph = np.zeros((0, B * N), dtype=cfg.precision)
         self._ph_t = np.full(B, np.nan)
         # static obstacles and the footprint contact test (fftenv.obstacles): the discs (B, M, 3) of each
         # formation's episode and the contacts (B, N) of the last step
@@ -214,7 +216,7 @@ class FormationSim:
         if drawn:
             self._set_coeffs(idx, drawn)
         self._fresh[idx] = True
-        self._hv[idx] = np.nan
+        self._hv[0, self._rows[idx]] = np.nan
         self._lv[idx] = np.nan
         self._ph_t[idx] = np.nan
         self.lead[idx] = (cfg.init_phi, 0.0)
@@ -334,7 +336,7 @@ class FormationSim:
         co = self.coeffs
         if self._rot is None or self._rot[0] is not co.w or self._rot[1] is not co.phi:  # new coefficient arrays
             self._rot = (co.w, co.phi, disturbance_rotation(co.w, self.h))
-            self._ph = np.zeros(co.w.shape + (2,))
+            self._ph = np.zeros((4 * co.w.shape[-1], self.B * self.N), dtype=self.cfg.precision)
             self._ph_t[:] = np.nan
         elif self._fresh.any():  # formations reset since the last step: their coefficients as they are now
             self._rot[2][:, self._fresh] = disturbance_rotation(co.w[self._fresh], self.h)
@@ -426,7 +428,7 @@ class FormationSim:
             s_new = np.where(bad[:, None, None], self.s, s_new)
             lead_new = np.where(bad[:, None], self.lead, lead_new)
             tau_new = np.where(bad[:, None, None], self.tau, tau_new)
-            self._hv[bad, :, 0], self._lv[bad, 0] = np.nan, np.nan  # their last finite state's vectors: rebuilt
+            self._hv[0, self._rows[bad]], self._lv[bad, 0] = np.nan, np.nan  # their last finite state's vectors: rebuilt
             p_r[bad], T[bad] = self.cfg.path.point(lead_new[bad, 0]), self.cfg.path.tangent(lead_new[bad, 0])
         self.s, self.lead, self.tau = s_new, lead_new, tau_new
         self._pcache = (lead_new[:, 0].copy(), p_r, T)
