@@ -152,7 +152,14 @@ def _sig(x, alpha):
 
 
 def _wrap_angle(theta):
-    return (theta + math.pi) % (2.0 * math.pi) - math.pi
+    x = theta + math.pi
+    # Python's floor modulo is fmod (a libm call) and a sign fix-up; on (-2 pi, 2 pi), fmod is exact and both
+    # reduce to these two sums, bit for bit
+    if 0.0 <= x < 2.0 * math.pi:
+        return x - math.pi
+    if -2.0 * math.pi < x < 0.0:
+        return (x + 2.0 * math.pi) - math.pi
+    return x % (2.0 * math.pi) - math.pi
 
 
 
