@@ -469,14 +469,13 @@ def _chunk(b0, b1, st, co, kc, cv, out):
             L.c[f], L.s[f] = lv[b0 + f, 1], lv[b0 + f, 2]
         else:
             L.c[f], L.s[f] = math.cos(ps.k * L.phi[f]), math.sin(ps.k * L.phi[f])
+    g_on = False  # G holds the last substep's lumped disturbances
     for sub in range(n_sub):
-        _disturbances(R, DCV, DCW, AMP, ph, o, RT, D)
-        spinning = 0  # robots with |omega| h above TRIG_ABOVE (or NaN): a count, which LLVM vectorizes (a max is not)
-        for r in range(R):
-            spinning += not abs(rows.omega[r]) * sc.h <= TRIG_ABOVE
+        spinning = _disturbances(sub > 0, R, sc.h, DCV, DCW, AMP, ph, o, RT, D, rows.omega)
         fast_sub = fast and spinning == 0  # v', omega' do not depend on the state
         if fast_sub:
-            _lumped_rows(R, hk, pr, D, G)  # G = sigma of (5)-(6)
+            _lumped_rows(R, hk, pr, D, G, g_on)  # G = sigma of (5)-(6)
+        g_on = fast_sub
         if lc.adaptive:  # the pinned robots' stage states enter (27) through P
             for j in range(8):
                 P[j][:] = 0.0
@@ -491,8 +490,6 @@ def _chunk(b0, b1, st, co, kc, cv, out):
             _robots_fast(R, hk, loop, rows, (FV, FW), G)
         else:
             _robots(R, hk, loop, rows, pr, D, TV, TW)
-        for r in range(R):
-            D[0, r], D[1, r] = D[4, r], D[5, r]
         _leaders(F, sc, lc, ps, L, P)
     for i in range(N):
         for f in range(F):
@@ -511,14 +508,20 @@ def _chunk(b0, b1, st, co, kc, cv, out):
 
 
 @jit
-def _disturbances(R, DCV, DCW, AMP, ph, o, RT, D):
-    """``D[2:6]``: the disturbances at the substep's midpoint and end (constant terms ``DCV, DCW``, the
-    sinusoids' amplitudes ``AMP``, phases ``ph`` (the :class:`Carried` rows ``o..o+R``) and half-step
-    rotations ``RT``), each sinusoid's phase advanced by ``w h / 2`` twice
-    (:func:`~fftenv.disturbances.advance`)."""
+def _disturbances(shift, R, h, DCV, DCW, AMP, ph, o, RT, D, W):
+    """A substep's disturbances ``D``: with ``shift`` its start ``D[0:2]`` is the last substep's end
+    ``D[4:6]``; ``D[2:6]`` at its midpoint and end (constant terms ``DCV, DCW``, the sinusoids' amplitudes
+    ``AMP``, phases ``ph`` (the :class:`Carried` rows ``o..o+R``) and half-step rotations ``RT``), each
+    sinusoid's phase advanced by ``w h / 2`` twice (:func:`~fftenv.disturbances.advance`). Returns how many
+    robots spin with ``|omega| h`` (``W`` the rows' ``omega``) above :data:`TRIG_ABOVE` (or NaN): a count, which
+    LLVM vectorizes (a max is not); in the same pass as the shift, so one loop fewer a substep."""
+    spinning = 0
     for r in range(R):
+        if shift:
+            D[0, r], D[1, r] = D[4, r], D[5, r]
         D[2, r], D[4, r] = DCV[r], DCV[r]
         D[3, r], D[5, r] = DCW[r], DCW[r]
+        spinning += not abs(W[r]) * h <= TRIG_ABOVE
     K = AMP.shape[1]
     for ch in range(2):
         for q in range(K):
@@ -531,17 +534,25 @@ def _disturbances(R, DCV, DCW, AMP, ph, o, RT, D):
                 Pn[r], Pc[r] = s2, c2
                 Dm[r] += A[r] * s1
                 De[r] += A[r] * s2
+    return spinning
 
 
 @jit
-def _lumped_rows(R, hk, pr, D, G):
-    """``G``: the lumped disturbances (5)-(6) of ``D`` at the three times (no damping: ``v`` drops out)."""
+def _lumped_rows(R, hk, pr, D, G, carried):
+    """``G``: the lumped disturbances (5)-(6) of ``D`` at the three times (no damping: ``v`` drops out). With
+    ``carried`` (``G`` is the last substep's), the start's are its end's: the same numbers, as ``D[0:2]`` is."""
     IM, II = pr.inv_m, pr.inv_I
     one, zero = hk.one, hk.zero
-    for j in range(3):
-        Dv, Dw, Gv, Gw = D[2 * j], D[2 * j + 1], G[2 * j], G[2 * j + 1]
-        for r in range(R):
-            Gv[r], Gw[r] = lumped(zero, zero, Dv[r], Dw[r], RobotConsts(one, one, IM[r], II[r], zero, zero))
+    D0, D1, D2, D3, D4, D5 = D[0], D[1], D[2], D[3], D[4], D[5]
+    G0, G1, G2, G3, G4, G5 = G[0], G[1], G[2], G[3], G[4], G[5]
+    for r in range(R):
+        p = RobotConsts(one, one, IM[r], II[r], zero, zero)
+        if carried:
+            G0[r], G1[r] = G4[r], G5[r]
+        else:
+            G0[r], G1[r] = lumped(zero, zero, D0[r], D1[r], p)
+        G2[r], G3[r] = lumped(zero, zero, D2[r], D3[r], p)
+        G4[r], G5[r] = lumped(zero, zero, D4[r], D5[r], p)
 
 
 @jit
