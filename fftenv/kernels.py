@@ -30,6 +30,9 @@ The method, exact for the coupled RK4:
   branch, and LLVM vectorizes it (4 robots per instruction); so does the leaders' loop for the
   paper's ``beta_s = 1/2`` (:func:`_leaders`). Tried and slower: each robot over all substeps with
   its state in registers (scalar, 2x slower at B = 4096).
+* What the robots carry from step to step (the heading vectors, the sinusoids' phases) and their
+  constants are kept in that row order (:func:`chunk_rows`) and the robots' dtype, so a chunk works on
+  them in place; only the state and the actions are copied from their ``(B, N, ...)`` arrays.
 * Every argument is named: :func:`control_step` takes five tuples laid out as :class:`StepState`,
   :class:`Coefficients`, :class:`Constants`, :class:`Carried` and :class:`StepOut` (plain tuples: numba
   types them at a call in about the time of their arrays; NamedTuples would take twice that) and

@@ -548,6 +548,49 @@ def test_carried_unit_vectors_are_part_of_the_state():
     np.testing.assert_array_equal(moved.s, fresh.s)
 
 
+@pytest.mark.parametrize("B", [1, 63, 64, 65, 200])
+def test_chunk_rows_are_each_chunks_rows_robot_major(B):
+    """``chunk_rows`` numbers every robot once; chunk c's formations b0..b1 hold the rows b0 N .. b1 N,
+    robot-major (``b0 N + i F + b - b0``), so a chunk reads its robots' carried rows as contiguous slices."""
+    N = 3
+    rows = kernels.chunk_rows(B, N)
+    assert rows.shape == (B, N)
+    np.testing.assert_array_equal(np.sort(rows.ravel()), np.arange(B * N))
+    for b0 in range(0, B, kernels.CHUNK):
+        F = min(kernels.CHUNK, B - b0)
+        block = rows[b0:b0 + F]
+        np.testing.assert_array_equal(block.T.ravel(), b0 * N + np.arange(F * N))
+
+
+def test_randomized_robots_reach_the_integrators_rows():
+    """Domain randomization writes each reset formation's constants into the integrator's rows
+    (``KernelConsts.pr``, in ``chunk_rows`` order), and only those: the rows equal the records of every
+    formation after a partial reset, and a formation's trajectory is that of a batch of one with its
+    parameters (up to FMA contraction)."""
+    cfg = make_config("paper", randomize_robot={"m": [0.7, 1.3], "I": [0.7, 1.3]})
+    B = 70
+    sim = FormationSim(cfg, B)
+    sim.reset(np.random.default_rng(0))
+    before = sim._k.pr.copy()
+    sim.reset(np.random.default_rng(1), np.array([3, 66]))
+    k = sim._k
+    for j, name in enumerate(("a1", "a2", "inv_m", "inv_I", "c_v", "c_omega")):
+        np.testing.assert_array_equal(k.pr[j, k.rows], k.rob[name])
+    changed = np.any(k.pr != before, axis=0)
+    assert set(np.flatnonzero(changed)) <= set(k.rows[[3, 66]].ravel()) and changed.any()
+    acts = np.random.default_rng(2).uniform(-1, 1, (5, B, cfg.n_robots, 2))
+    one = FormationSim(cfg, 1)
+    one.reset(np.random.default_rng(0))
+    one.s[:], one.lead[:], one.coeffs = sim.s[66:67].copy(), sim.lead[66:67].copy(), \
+        SinusoidCoeffs(*(np.ascontiguousarray(getattr(sim.coeffs, n)[66:67]) for n in "c A w phi".split()))
+    one._k.set_robot({n: v[66:67] for n, v in sim.p.items()}, slice(None))
+    for a in acts:
+        sim.step(a)
+        one.step(a[66:67])
+    # a batch of one runs the remainder of a vectorized loop: the same sums, contracted to FMAs maybe otherwise
+    np.testing.assert_allclose(one.s[0], sim.s[66], rtol=1e-12, atol=1e-12)
+
+
 # ----------------------------------------------------------------------------- the step record
 def test_step_returns_the_record_of_the_new_state():
     """``step`` returns obs, e_p, reward terms, rewards, terminated, truncated and code of the state it
