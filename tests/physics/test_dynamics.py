@@ -339,7 +339,8 @@ def test_sig_and_wrap_angle(rng):
     assert np.all((w >= -np.pi) & (w < np.pi))
     np.testing.assert_allclose(np.cos(w), np.cos(x * 10), atol=1e-12)
     np.testing.assert_allclose(np.sin(w), np.sin(x * 10), atol=1e-12)
-    # the short cuts on (-3 pi, pi) are Python's floor modulo bit for bit, at their edges too
+    # the short cuts on (-3 pi, pi) are Python's floor modulo bit for bit, at their edges too: fmod is exact in
+    # IEEE arithmetic and the fix-up one rounded sum, so every correct libm or SIMD remainder gives these bits
     two_pi = 2 * np.pi
     edges = np.array([-np.pi, np.pi, -3 * np.pi, 3 * np.pi, -np.pi - 1e-16, np.pi - 4e-16, -np.pi + 4e-16,
                       -3 * np.pi + 1e-15, -3 * np.pi - 1e-15, np.pi + 1e-15, 0.0, -0.0, 1e300, -1e300, np.inf, np.nan])

@@ -579,16 +579,28 @@ def test_randomized_robots_reach_the_integrators_rows():
     changed = np.any(k.pr != before, axis=0)
     assert set(np.flatnonzero(changed)) <= set(k.rows[[3, 66]].ravel()) and changed.any()
     acts = np.random.default_rng(2).uniform(-1, 1, (5, B, cfg.n_robots, 2))
-    one = FormationSim(cfg, 1)
-    one.reset(np.random.default_rng(0))
-    one.s[:], one.lead[:], one.coeffs = sim.s[66:67].copy(), sim.lead[66:67].copy(), \
-        SinusoidCoeffs(*(np.ascontiguousarray(getattr(sim.coeffs, n)[66:67]) for n in "c A w phi".split()))
-    one._k.set_robot({n: v[66:67] for n, v in sim.p.items()}, slice(None))
+    start = copy.deepcopy(sim)
+    got = []
     for a in acts:
         sim.step(a)
-        one.step(a[66:67])
-    # a batch of one runs the remainder of a vectorized loop: the same sums, contracted to FMAs maybe otherwise
-    np.testing.assert_allclose(one.s[0], sim.s[66], rtol=1e-12, atol=1e-12)
+        got.append(sim.s[66].copy())
+
+    def one(direction):
+        x = FormationSim(cfg, 1)
+        x.reset(np.random.default_rng(0))
+        x.s, x.lead = nudge(start.s[66:67], direction), start.lead[66:67].copy()
+        for name in ("c", "A", "w", "phi"):
+            getattr(x.coeffs, name)[0] = getattr(start.coeffs, name)[66]
+        x._k.set_robot({n: v[66:67] for n, v in start.p.items()})
+        out = []
+        for a in acts:
+            x.step(a[66:67])
+            out.append(x.s[0].copy())
+        return {"s": np.stack(out)}
+
+    # a batch of one runs the remainder of a vectorized loop: FMA contraction may differ
+    ref, tol = ulp_tolerances(one, time_major=("s",))
+    assert_close_within(ref, {"s": np.stack(got)}, tol)
 
 
 # ----------------------------------------------------------------------------- the step record
